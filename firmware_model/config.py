@@ -1,0 +1,199 @@
+"""Parameters of the firmware model (what the controller board is configured with).
+
+All values SI unless the name carries a unit suffix. The bench builds these from
+the TOML config (``hil.config``); the firmware never reads files itself.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass, field
+
+
+class ControllerKind(enum.Enum):
+    """Which control structure the firmware runs."""
+
+    MPC_POSITION = "mpc_position"
+    """Full FCS-MPC position control (paper Fig. 1)."""
+    MPC_SPEED_P = "mpc_speed_p"
+    """P position controller + FCS-MPC speed control (paper Fig. 2)."""
+    FOC = "foc"
+    """Cascade FOC (P position, PI speed, PI currents) with SVPWM."""
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class MotorModel:
+    """The firmware's model of the PMSM (it may differ from the plant's truth).
+
+    ===========  ============  ==========================================
+    field        unit          meaning
+    ===========  ============  ==========================================
+    ``r_s``      ohm           stator resistance
+    ``l_d``      H             d-axis inductance
+    ``l_q``      H             q-axis inductance
+    ``psi_p``    Wb            permanent-magnet flux linkage
+    ``p``        1             pole pairs
+    ``j_rotor``  kg*m^2        total inertia
+    ``b_visc``   N*m*s/rad     viscous friction coefficient
+    ===========  ============  ==========================================
+    """
+
+    r_s: float
+    l_d: float
+    l_q: float
+    psi_p: float
+    p: int
+    j_rotor: float
+    b_visc: float
+
+    def __post_init__(self) -> None:
+        for name in ("r_s", "l_d", "l_q", "psi_p", "j_rotor"):
+            if not getattr(self, name) > 0.0:
+                raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
+        if self.p < 1:
+            raise ValueError(f"p must be >= 1, got {self.p!r}")
+        if self.b_visc < 0.0:
+            raise ValueError(f"b_visc must be >= 0, got {self.b_visc!r}")
+
+    @property
+    def k_t(self) -> float:
+        """Torque constant 1.5 * p * psi_p in N*m/A."""
+        return 1.5 * self.p * self.psi_p
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class Move:
+    """One segment of the ramp generator's square-wave acceleration.
+
+    From ``start`` (s) the speed reference ramps with ``|alpha|`` (rad/s^2) to
+    ``omega_target`` (rad/s) and stays there.
+    """
+
+    start: float
+    omega_target: float
+    alpha: float
+
+    def __post_init__(self) -> None:
+        if self.start < 0.0:
+            raise ValueError(f"start must be >= 0, got {self.start!r}")
+        if not self.alpha > 0.0:
+            raise ValueError(f"alpha must be > 0 (its sign follows the target), got {self.alpha!r}")
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class SensorModel:
+    """How the firmware reads the raw codes.
+
+    ==================  =====  ==========================================
+    ``adc_lsb``         A      current per ADC code (1/32 A)
+    ``encoder_counts``  1      encoder counts per mechanical revolution
+    ==================  =====  ==========================================
+    """
+
+    adc_lsb: float = 1.0 / 32.0
+    encoder_counts: int = 65536
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class MpcWeights:
+    """Weights of cost (17): w1 position, w2 speed, w3 q current, w4 d current."""
+
+    w1: float
+    w2: float
+    w3: float
+    w4: float
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class EkfTuning:
+    """Noise covariances of the EKF over x = [i_d, i_q, omega, theta, t_load].
+
+    ``q_*`` are process-noise variances per step (A^2, (rad/s)^2, rad^2, (N*m)^2);
+    ``r_*`` measurement-noise variances (A^2 for the dq currents, rad^2 for the
+    encoder angle).
+    """
+
+    q_i: float = 1e-2
+    q_omega: float = 1e-2
+    q_theta: float = 1e-10
+    q_t_load: float = 1e-6
+    r_i: float = 2.5e-3
+    r_theta: float = 1e-8
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class FocTuning:
+    """Gains of the cascade FOC baseline (SPEC §1 starting values).
+
+    ==================  ==========  ===============================
+    ``pwm_frequency``   Hz          centre-aligned SVPWM carrier
+    ``current_kp``      V/A         current PI proportional gain
+    ``current_ki``      V/(A*s)     current PI integral gain
+    ``speed_kp``        A*s/rad     speed PI proportional gain
+    ``speed_ki``        A/rad       speed PI integral gain
+    ``position_kp``     1/s         position P gain
+    ==================  ==========  ===============================
+    """
+
+    pwm_frequency: float = 10_000.0
+    current_kp: float = 1.65
+    current_ki: float = 600.0
+    speed_kp: float = 7.0
+    speed_ki: float = 1458.0
+    position_kp: float = 100.0
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class FirmwareConfig:
+    """Everything one firmware instance needs.
+
+    ===========================  =====  ===========================================
+    ``kind``                     -      control structure
+    ``t_s``                      s      MPC / EKF sampling time (FOC uses 1/pwm)
+    ``u_dc``                     V      DC-link voltage the firmware assumes
+    ``i_max``                    A      current limit of (21) and of FOC
+    ``position_kp``              1/s    P position gain (mpc_speed_p)
+    ``actuation_delay_steps``    1      0: vector acts in the period it was computed
+                                        for; 1: in the next (firmware compensates)
+    ``moves``                    -      ramp generator profile
+    ===========================  =====  ===========================================
+    """
+
+    kind: ControllerKind
+    motor: MotorModel
+    sensors: SensorModel = field(default_factory=SensorModel)
+    t_s: float = 25e-6
+    u_dc: float = 48.0
+    i_max: float = 40.0
+    weights: MpcWeights | None = None
+    position_kp: float = 100.0
+    ekf: EkfTuning = field(default_factory=EkfTuning)
+    foc: FocTuning = field(default_factory=FocTuning)
+    actuation_delay_steps: int = 0
+    moves: tuple[Move, ...] = ()
+    extra_compute_delay: float = 0.0
+    """Busy-wait added to each step, s (to test deadline-miss detection)."""
+
+    def __post_init__(self) -> None:
+        if not self.t_s > 0.0:
+            raise ValueError(f"t_s must be > 0, got {self.t_s!r}")
+        if not self.u_dc > 0.0:
+            raise ValueError(f"u_dc must be > 0, got {self.u_dc!r}")
+        if not self.i_max > 0.0:
+            raise ValueError(f"i_max must be > 0, got {self.i_max!r}")
+        if self.actuation_delay_steps not in (0, 1):
+            raise ValueError(
+                f"actuation_delay_steps must be 0 or 1, got {self.actuation_delay_steps!r}"
+            )
+        if self.kind is not ControllerKind.FOC and self.weights is None:
+            raise ValueError(f"controller {self.kind.value} needs MPC weights")
+        if not math.isfinite(self.position_kp) or self.position_kp < 0.0:
+            raise ValueError(f"position_kp must be finite and >= 0, got {self.position_kp!r}")
+
+    @property
+    def control_period(self) -> float:
+        """Period of one firmware step in s: t_s for MPC, 1/pwm_frequency for FOC."""
+        if self.kind is ControllerKind.FOC:
+            return 1.0 / self.foc.pwm_frequency
+        return self.t_s

@@ -1,0 +1,1 @@
+"""The ``hil`` command line (one entry point, argparse subcommands)."""

@@ -1,0 +1,99 @@
+"""``hil`` entry point: dispatches to one module per subcommand.
+
+Each module in :data:`SUBCOMMANDS` provides ``add_subparser(subparsers)`` which
+registers its parser and ``set_defaults(func=...)``; ``func(args) -> int`` returns
+the exit code (SPEC §5: 0 ok, 1 check failed, 2 bad usage/config/input,
+3 bus/transport/peer failure, 130 interrupted).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import logging
+import sys
+from collections.abc import Sequence
+
+from hil import __version__
+from hil.errors import BenchError
+
+logger = logging.getLogger(__name__)
+
+SUBCOMMANDS: tuple[str, ...] = (
+    "simulate",
+    "compare",
+    "bench",
+    "plant",
+    "firmware",
+    "hub",
+    "check",
+    "probe",
+    "dashboard",
+    "sweep",
+)
+"""Subcommand modules under ``hil.cli``, in the order ``--help`` lists them."""
+
+EXIT_INTERRUPTED = 130
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """Build the top-level parser with every available subcommand."""
+    parser = argparse.ArgumentParser(
+        prog="hil",
+        description="HIL test bench over CAN for PMSM servo drives (FCS-MPC position control).",
+        epilog=(
+            "examples:\n"
+            "  hil simulate bench_configs/paper_mpc_position_designed.toml --out runs/sim\n"
+            "  hil bench bench_configs/paper_mpc_position_designed.toml --out runs/bench\n"
+            "  hil COMMAND --help"
+        ),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
+    parser.add_argument("-v", "--verbose", action="count", default=0, help="more log output")
+    parser.add_argument("-q", "--quiet", action="store_true", help="only warnings and errors")
+    parser.add_argument("--debug", action="store_true", help="show tracebacks on errors")
+    subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name in SUBCOMMANDS:
+        try:
+            module = importlib.import_module(f"hil.cli.{name}")
+        except ModuleNotFoundError as exc:
+            if exc.name == f"hil.cli.{name}":
+                continue  # subcommand not part of this build yet
+            raise
+        module.add_subparser(subparsers)
+    return parser
+
+
+def _configure_logging(verbose: int, quiet: bool) -> None:
+    level = logging.WARNING if quiet else (logging.DEBUG if verbose > 1 else logging.INFO)
+    if verbose == 0 and not quiet:
+        level = logging.WARNING
+    if verbose == 1:
+        level = logging.INFO
+    logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the ``hil`` command line and return its exit code."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    _configure_logging(args.verbose, args.quiet)
+    if args.command is None:
+        parser.print_help()
+        return 2
+    try:
+        code: int = args.func(args)
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except BenchError as exc:
+        if args.debug:
+            logger.exception("%s failed", args.command)
+        print(f"error: {exc}", file=sys.stderr)
+        return exc.exit_code
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())
