@@ -1,0 +1,58 @@
+"""Helpers shared by the subcommands: config loading, overrides, progress display."""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+from collections.abc import Iterator
+from typing import TYPE_CHECKING
+
+from rich.console import Console
+from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+
+from hil.config import BenchConfig
+
+if TYPE_CHECKING:
+    from hil.runtime.offline import ProgressCallback
+
+
+def add_config_argument(parser: argparse.ArgumentParser) -> None:
+    """The positional CONFIG plus the scenario overrides every run command takes."""
+    parser.add_argument("config", metavar="CONFIG", help="bench config TOML (see bench_configs/)")
+    parser.add_argument("--duration", type=float, default=None, metavar="S",
+                        help="override [scenario] duration (s)")
+    parser.add_argument("--seed", type=int, default=None, help="override [scenario] seed")
+
+
+def load_config(args: argparse.Namespace) -> BenchConfig:
+    """Load ``args.config`` and apply the command-line overrides."""
+    config = BenchConfig.from_toml(args.config)
+    if getattr(args, "duration", None) is not None:
+        config = config.with_duration(args.duration)
+    if getattr(args, "seed", None) is not None:
+        config = config.with_seed(args.seed)
+    return config
+
+
+def stderr_console() -> Console:
+    """Console for progress and status (stdout stays for results)."""
+    return Console(stderr=True)
+
+
+@contextlib.contextmanager
+def progress_bar(description: str, enabled: bool = True) -> Iterator[ProgressCallback | None]:
+    """A rich progress bar fed as ``progress(done, total)``; no-op when disabled."""
+    if not enabled:
+        yield None
+        return
+    progress = Progress(
+        TextColumn("[bold]{task.description}"), BarColumn(), TextColumn("{task.percentage:>5.1f}%"),
+        TimeElapsedColumn(), TimeRemainingColumn(), console=stderr_console(), transient=True,
+    )
+    task = progress.add_task(description, total=None)
+
+    def update(done: int, total: int) -> None:
+        progress.update(task, completed=done, total=total)
+
+    with progress:
+        yield update

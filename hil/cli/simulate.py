@@ -1,0 +1,53 @@
+"""``hil simulate``: run a bench config offline (no bus) and write metrics and trace."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+from hil.cli.common import add_config_argument, load_config, progress_bar
+from hil.report.metrics import compute_metrics
+from hil.report.outputs import prepare_out_dir, write_run
+from hil.runtime.offline import simulate
+
+EPILOG = """\
+examples:
+  hil simulate bench_configs/paper_mpc_position_designed.toml --out runs/designed
+  hil simulate bench_configs/paper_foc.toml --out runs/foc --duration 0.2 --seed 7
+  hil simulate bench_configs/paper_mpc_speed_p.toml --out runs/p --no-progress
+
+writes OUT/metrics.json, OUT/trace.npz (one row per control step) and OUT/samples.npz
+(true plant states every 5 µs); prints the metrics.
+"""
+
+
+def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    """Register ``hil simulate``."""
+    parser = subparsers.add_parser(
+        "simulate", help="run a config offline (plant and firmware without a bus)",
+        description="Run the scenario of CONFIG offline: the plant emulator and the firmware "
+        "model called directly, exactly as the lockstep bench runs them over CAN.",
+        epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    add_config_argument(parser)
+    parser.add_argument("--out", required=True, metavar="DIR",
+                        help="output directory (created if needed; files overwritten)")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Execute ``hil simulate``."""
+    config = load_config(args)
+    out = prepare_out_dir(args.out)
+    with progress_bar(f"simulate {config.name}", not args.no_progress) as progress:
+        result = simulate(config, progress)
+    t0 = time.perf_counter()
+    metrics = compute_metrics(config, result.plant, result.samples, result.firmware,
+                              result.loop_wall_s)
+    write_run(out, config, metrics, result.plant, result.samples, result.firmware)
+    print(json.dumps(metrics, indent=2))
+    print(f"wrote {out}/metrics.json, trace.npz, samples.npz "
+          f"(writing took {time.perf_counter() - t0:.2f} s)")
+    return 0

@@ -1,0 +1,454 @@
+"""Bench configuration: one TOML file -> frozen dataclasses, validated.
+
+Sections (all values SI unless the key carries a unit suffix)::
+
+    [motor]      r_s, l_d, l_q, psi_p | k_t, p, j_rotor, b_visc
+    [inverter]   u_dc
+    [sensors]    current_noise_std, adc_lsb, adc_bits, encoder_counts
+    [scenario]   duration, seed, t_load_initial, load_steps = [[t, T], ...],
+                 [[scenario.moves]] start, omega_target, alpha
+    [controller] kind, t_s, i_max, position_kp,
+                 [controller.mpc] weights = "paper_si" | "paper_el" | "designed" | "custom",
+                     w1..w4 (custom), omega_n, zeta (designed position), omega_c (designed speed)
+                 [controller.ekf] q_i, q_omega, q_theta, q_t_load, r_i, r_theta
+                 [controller.foc] pwm_frequency, current_kp, current_ki, speed_kp, speed_ki,
+                     position_kp
+    [timing]     mode, time_scale, actuation_delay_steps, extra_compute_delay_us,
+                 watchdog_ticks, max_latency_p99_us, max_period_error_p99_us,
+                 max_deadline_miss_ratio, max_frames_lost, max_frames_corrupt
+    [bus]        interface, channel, bitrate, fd, data_bitrate, node_id, use_python_can_config
+
+An unknown key, a wrong type or a non-physical value raises :class:`ConfigError`
+naming the file, the key and what is wrong.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+import tomllib
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+from firmware_model import weights as weight_design
+from firmware_model.config import (
+    ControllerKind,
+    EkfTuning,
+    FirmwareConfig,
+    FocTuning,
+    MotorModel,
+    Move,
+    MpcWeights,
+    SensorModel,
+)
+from hil.errors import ConfigError
+from hil.plant.params import InverterParams, LoadProfile, PmsmParams, SensorParams
+
+
+class BenchMode(enum.Enum):
+    """How the plant is paced on the bus."""
+
+    LOCKSTEP = "lockstep"
+    """The plant advances one control period per command frame."""
+    REALTIME = "realtime"
+    """The plant ticks on the wall clock every control_period * time_scale."""
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class ScenarioConfig:
+    """The working cycle: duration (s), noise seed, load profile, ramp moves."""
+
+    duration: float
+    seed: int
+    load: LoadProfile
+    moves: tuple[Move, ...]
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class TimingConfig:
+    """Pacing and pass/fail thresholds of a bench run (wall-clock µs where suffixed)."""
+
+    mode: BenchMode = BenchMode.LOCKSTEP
+    time_scale: float = 1.0
+    actuation_delay_steps: int = 0
+    extra_compute_delay_us: float = 0.0
+    watchdog_ticks: int = 50
+    max_latency_p99_us: float | None = None
+    max_period_error_p99_us: float | None = None
+    max_deadline_miss_ratio: float = 0.001
+    max_frames_lost: int = 0
+    max_frames_corrupt: int = 0
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class BusSettings:
+    """Where the bench's CAN traffic goes (python-can names and options)."""
+
+    interface: str = "auto"
+    channel: str | None = None
+    bitrate: int | None = 1_000_000
+    fd: bool = False
+    data_bitrate: int | None = None
+    node_id: int = 1
+    use_python_can_config: bool = False
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class BenchConfig:
+    """A complete bench configuration (plant, firmware, scenario, timing, bus)."""
+
+    path: Path | None
+    name: str
+    motor: PmsmParams
+    inverter: InverterParams
+    sensors: SensorParams
+    scenario: ScenarioConfig
+    firmware: FirmwareConfig
+    timing: TimingConfig
+    bus: BusSettings = field(default_factory=BusSettings)
+
+    @classmethod
+    def from_toml(cls, path: str | Path) -> BenchConfig:
+        """Load and validate a bench config file.
+
+        Raises
+        ------
+        ConfigError
+            If the file is missing or not TOML, or a key is unknown, mistyped or
+            non-physical.
+        """
+        path = Path(path)
+        try:
+            text = path.read_text(encoding="utf-8")
+        except OSError as exc:
+            raise ConfigError(f"{path}: cannot read config: {exc.strerror or exc}") from exc
+        try:
+            data = tomllib.loads(text)
+        except tomllib.TOMLDecodeError as exc:
+            raise ConfigError(f"{path}: not valid TOML: {exc}") from exc
+        return cls.from_dict(data, source=str(path), path=path)
+
+    @classmethod
+    def from_dict(
+        cls, data: dict[str, Any], *, source: str = "<config>", path: Path | None = None
+    ) -> BenchConfig:
+        """Build from a parsed TOML document (``source`` names it in errors)."""
+        return _Parser(source).parse(data, path)
+
+    @property
+    def control_period(self) -> float:
+        """Period of one control step (s)."""
+        return self.firmware.control_period
+
+    @property
+    def steps(self) -> int:
+        """Number of control periods in the scenario."""
+        return round(self.scenario.duration / self.control_period)
+
+    def with_duration(self, duration: float) -> BenchConfig:
+        """The same config with a shorter or longer scenario."""
+        if not duration > 0.0:
+            raise ConfigError(f"duration must be > 0, got {duration!r}")
+        return replace(self, scenario=replace(self.scenario, duration=duration))
+
+    def with_seed(self, seed: int) -> BenchConfig:
+        """The same config with another noise seed."""
+        return replace(self, scenario=replace(self.scenario, seed=seed))
+
+
+_MISSING = object()
+
+
+class _Section:
+    """Typed, validated access to one TOML table; leftover keys are errors."""
+
+    def __init__(self, source: str, name: str, data: object) -> None:
+        self.source = source
+        self.name = name
+        if not isinstance(data, dict):
+            raise ConfigError(f"{source}: [{name}] must be a table, got {type(data).__name__}")
+        self.data: dict[str, Any] = dict(data)
+
+    def _key(self, key: str) -> str:
+        return f"{self.name}.{key}"
+
+    def error(self, key: str, message: str) -> ConfigError:
+        return ConfigError(f"{self.source}: {self._key(key)}: {message}")
+
+    def number(
+        self,
+        key: str,
+        default: object = _MISSING,
+        *,
+        positive: bool = False,
+        nonnegative: bool = False,
+        optional: bool = False,
+    ) -> Any:
+        value = self.data.pop(key, default)
+        if value is _MISSING:
+            raise self.error(key, "missing (required)")
+        if value is None and optional:
+            return None
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise self.error(key, f"expected a number, got {value!r}")
+        value = float(value)
+        if not math.isfinite(value):
+            raise self.error(key, f"must be finite, got {value!r}")
+        if positive and not value > 0.0:
+            raise self.error(key, f"must be > 0, got {value!r}")
+        if nonnegative and value < 0.0:
+            raise self.error(key, f"must be >= 0, got {value!r}")
+        return value
+
+    def integer(self, key: str, default: object = _MISSING, *, lo: int | None = None,
+                hi: int | None = None) -> int:
+        value = self.data.pop(key, default)
+        if value is _MISSING:
+            raise self.error(key, "missing (required)")
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise self.error(key, f"expected an integer, got {value!r}")
+        if (lo is not None and value < lo) or (hi is not None and value > hi):
+            raise self.error(key, f"must be in {lo}..{hi}, got {value!r}")
+        return value
+
+    def string(self, key: str, default: object = _MISSING, *,
+               choices: tuple[str, ...] | None = None, optional: bool = False) -> Any:
+        value = self.data.pop(key, default)
+        if value is _MISSING:
+            raise self.error(key, "missing (required)")
+        if value is None and optional:
+            return None
+        if not isinstance(value, str):
+            raise self.error(key, f"expected a string, got {value!r}")
+        if choices is not None and value not in choices:
+            raise self.error(key, f"must be one of {', '.join(choices)}; got {value!r}")
+        return value
+
+    def boolean(self, key: str, default: object = _MISSING) -> bool:
+        value = self.data.pop(key, default)
+        if value is _MISSING:
+            raise self.error(key, "missing (required)")
+        if not isinstance(value, bool):
+            raise self.error(key, f"expected true or false, got {value!r}")
+        return value
+
+    def sub(self, key: str) -> _Section:
+        return _Section(self.source, self._key(key), self.data.pop(key, {}))
+
+    def raw(self, key: str, default: object = _MISSING) -> Any:
+        value = self.data.pop(key, default)
+        if value is _MISSING:
+            raise self.error(key, "missing (required)")
+        return value
+
+    def done(self) -> None:
+        if self.data:
+            unknown = ", ".join(sorted(self._key(k) for k in self.data))
+            raise ConfigError(f"{self.source}: unknown key(s): {unknown}")
+
+
+class _Parser:
+    def __init__(self, source: str) -> None:
+        self.source = source
+
+    def parse(self, data: dict[str, Any], path: Path | None) -> BenchConfig:
+        root = _Section(self.source, "config", data)
+        root.name = ""
+        name = root.string("name", path.stem if path is not None else "bench")
+        motor = self._motor(_Section(self.source, "motor", root.raw("motor")))
+        inverter_s = _Section(self.source, "inverter", root.raw("inverter", {}))
+        inverter = InverterParams(u_dc=inverter_s.number("u_dc", 48.0, positive=True))
+        inverter_s.done()
+        sensors = self._sensors(_Section(self.source, "sensors", root.raw("sensors", {})))
+        scenario = self._scenario(_Section(self.source, "scenario", root.raw("scenario")))
+        timing = self._timing(_Section(self.source, "timing", root.raw("timing", {})))
+        bus = self._bus(_Section(self.source, "bus", root.raw("bus", {})))
+        firmware = self._controller(
+            _Section(self.source, "controller", root.raw("controller")),
+            motor, inverter, sensors, scenario, timing,
+        )
+        if root.data:
+            unknown = ", ".join(sorted(root.data))
+            raise ConfigError(f"{self.source}: unknown top-level key(s)/section(s): {unknown}")
+        return BenchConfig(path=path, name=name, motor=motor, inverter=inverter,
+                           sensors=sensors, scenario=scenario, firmware=firmware,
+                           timing=timing, bus=bus)
+
+    def _motor(self, s: _Section) -> PmsmParams:
+        p = s.integer("p", lo=1, hi=100)
+        psi_p = s.number("psi_p", None, positive=True, optional=True)
+        k_t = s.number("k_t", None, positive=True, optional=True)
+        if (psi_p is None) == (k_t is None):
+            raise s.error("psi_p", "give exactly one of psi_p (Wb) and k_t (N*m/A)")
+        if psi_p is None:
+            psi_p = k_t / (1.5 * p)
+        l_d = s.number("l_d", positive=True)
+        motor = PmsmParams(
+            r_s=s.number("r_s", positive=True),
+            l_d=l_d,
+            l_q=s.number("l_q", l_d, positive=True),
+            psi_p=psi_p,
+            p=p,
+            j_rotor=s.number("j_rotor", positive=True),
+            b_visc=s.number("b_visc", 0.0, nonnegative=True),
+        )
+        s.done()
+        return motor
+
+    def _sensors(self, s: _Section) -> SensorParams:
+        sensors = SensorParams(
+            current_noise_std=s.number("current_noise_std", 0.05, nonnegative=True),
+            adc_lsb=s.number("adc_lsb", 1.0 / 32.0, positive=True),
+            adc_bits=s.integer("adc_bits", 12, lo=2, hi=16),
+            encoder_counts=s.integer("encoder_counts", 65536, lo=4, hi=65536),
+        )
+        s.done()
+        return sensors
+
+    def _scenario(self, s: _Section) -> ScenarioConfig:
+        duration = s.number("duration", positive=True)
+        seed = s.integer("seed", 1, lo=0)
+        t0 = s.number("t_load_initial", 0.0)
+        steps_raw = s.raw("load_steps", [])
+        if not isinstance(steps_raw, list):
+            raise s.error("load_steps", "expected a list of [time_s, torque_nm] pairs")
+        steps: list[tuple[float, float]] = []
+        for i, pair in enumerate(steps_raw):
+            ok = (isinstance(pair, list) and len(pair) == 2
+                  and all(isinstance(v, int | float) and not isinstance(v, bool) for v in pair))
+            if not ok:
+                raise s.error(f"load_steps[{i}]", f"expected [time_s, torque_nm], got {pair!r}")
+            steps.append((float(pair[0]), float(pair[1])))
+        try:
+            load = LoadProfile(t_load_initial=t0, steps=tuple(steps))
+        except ValueError as exc:
+            raise s.error("load_steps", str(exc)) from exc
+        moves_raw = s.raw("moves", [])
+        if not isinstance(moves_raw, list):
+            raise s.error("moves", "expected an array of tables [[scenario.moves]]")
+        moves: list[Move] = []
+        for i, item in enumerate(moves_raw):
+            m = _Section(self.source, f"scenario.moves[{i}]", item)
+            try:
+                moves.append(Move(start=m.number("start", nonnegative=True),
+                                  omega_target=m.number("omega_target"),
+                                  alpha=m.number("alpha", positive=True)))
+            except ValueError as exc:
+                raise ConfigError(f"{self.source}: scenario.moves[{i}]: {exc}") from exc
+            m.done()
+        starts = [m.start for m in moves]
+        if starts != sorted(starts):
+            raise s.error("moves", "moves must be in increasing start order")
+        s.done()
+        return ScenarioConfig(duration=duration, seed=seed, load=load, moves=tuple(moves))
+
+    def _timing(self, s: _Section) -> TimingConfig:
+        mode = s.string("mode", "lockstep", choices=tuple(m.value for m in BenchMode))
+        timing = TimingConfig(
+            mode=BenchMode(mode),
+            time_scale=s.number("time_scale", 1.0, positive=True),
+            actuation_delay_steps=s.integer("actuation_delay_steps", 0, lo=0, hi=1),
+            extra_compute_delay_us=s.number("extra_compute_delay_us", 0.0, nonnegative=True),
+            watchdog_ticks=s.integer("watchdog_ticks", 50, lo=1),
+            max_latency_p99_us=s.number("max_latency_p99_us", None, positive=True,
+                                        optional=True),
+            max_period_error_p99_us=s.number("max_period_error_p99_us", None, positive=True,
+                                             optional=True),
+            max_deadline_miss_ratio=s.number("max_deadline_miss_ratio", 0.001,
+                                             nonnegative=True),
+            max_frames_lost=s.integer("max_frames_lost", 0, lo=0),
+            max_frames_corrupt=s.integer("max_frames_corrupt", 0, lo=0),
+        )
+        s.done()
+        return timing
+
+    def _bus(self, s: _Section) -> BusSettings:
+        bitrate = s.data.pop("bitrate", 1_000_000)
+        if bitrate is not None and (isinstance(bitrate, bool) or not isinstance(bitrate, int)
+                                    or bitrate <= 0):
+            raise s.error("bitrate", f"expected a positive integer (bit/s), got {bitrate!r}")
+        data_bitrate = s.data.pop("data_bitrate", None)
+        if data_bitrate is not None and (isinstance(data_bitrate, bool)
+                                         or not isinstance(data_bitrate, int)
+                                         or data_bitrate <= 0):
+            raise s.error("data_bitrate",
+                          f"expected a positive integer (bit/s), got {data_bitrate!r}")
+        bus = BusSettings(
+            interface=s.string("interface", "auto"),
+            channel=s.string("channel", None, optional=True),
+            bitrate=bitrate,
+            fd=s.boolean("fd", False),
+            data_bitrate=data_bitrate,
+            node_id=s.integer("node_id", 1, lo=0, hi=63),
+            use_python_can_config=s.boolean("use_python_can_config", False),
+        )
+        s.done()
+        return bus
+
+    def _controller(self, s: _Section, motor: PmsmParams, inverter: InverterParams,
+                    sensors: SensorParams, scenario: ScenarioConfig,
+                    timing: TimingConfig) -> FirmwareConfig:
+        kind_name = s.string("kind", choices=tuple(k.value for k in ControllerKind))
+        kind = ControllerKind(kind_name)
+        model = MotorModel(r_s=motor.r_s, l_d=motor.l_d, l_q=motor.l_q, psi_p=motor.psi_p,
+                           p=motor.p, j_rotor=motor.j_rotor, b_visc=motor.b_visc)
+        t_s = s.number("t_s", 25e-6, positive=True)
+        i_max = s.number("i_max", 40.0, positive=True)
+        position_kp = s.number("position_kp", 100.0, nonnegative=True)
+        mpc = s.sub("mpc")
+        weights: MpcWeights | None = None
+        if kind is not ControllerKind.FOC:
+            weights = self._weights(mpc, kind, model, t_s)
+        mpc.done()
+        ekf_s = s.sub("ekf")
+        defaults = EkfTuning()
+        ekf = EkfTuning(**{
+            name: ekf_s.number(name, getattr(defaults, name), positive=True)
+            for name in ("q_i", "q_omega", "q_theta", "q_t_load", "r_i", "r_theta")
+        })
+        ekf_s.done()
+        foc_s = s.sub("foc")
+        fdef = FocTuning()
+        foc = FocTuning(**{
+            name: foc_s.number(name, getattr(fdef, name), positive=True)
+            for name in ("pwm_frequency", "current_kp", "current_ki", "speed_kp", "speed_ki",
+                         "position_kp")
+        })
+        foc_s.done()
+        s.done()
+        try:
+            return FirmwareConfig(
+                kind=kind, motor=model,
+                sensors=SensorModel(adc_lsb=sensors.adc_lsb,
+                                    encoder_counts=sensors.encoder_counts),
+                t_s=t_s, u_dc=inverter.u_dc, i_max=i_max, weights=weights,
+                position_kp=position_kp, ekf=ekf, foc=foc,
+                actuation_delay_steps=timing.actuation_delay_steps,
+                moves=scenario.moves,
+                extra_compute_delay=timing.extra_compute_delay_us * 1e-6,
+            )
+        except ValueError as exc:
+            raise ConfigError(f"{self.source}: controller: {exc}") from exc
+
+    def _weights(self, s: _Section, kind: ControllerKind, model: MotorModel,
+                 t_s: float) -> MpcWeights:
+        how = s.string("weights", choices=("paper_si", "paper_el", "designed", "custom"))
+        w3 = s.number("w3", 5e-6, positive=True)
+        w4 = s.number("w4", 3e-6, nonnegative=True)
+        if how == "custom":
+            w1 = s.number("w1", 0.0 if kind is ControllerKind.MPC_SPEED_P else _MISSING,
+                          nonnegative=True)
+            return MpcWeights(w1=w1, w2=s.number("w2", nonnegative=True), w3=w3, w4=w4)
+        if how in ("paper_si", "paper_el"):
+            reading = (weight_design.WeightReading.SI if how == "paper_si"
+                       else weight_design.WeightReading.ELECTRICAL)
+            w = weight_design.paper_weights(
+                reading, model.p, speed_variant=kind is ControllerKind.MPC_SPEED_P)
+            return replace(w, w3=w3, w4=w4)
+        if kind is ControllerKind.MPC_POSITION:
+            return weight_design.design_position_weights(
+                model, t_s, omega_n=s.number("omega_n", positive=True),
+                zeta=s.number("zeta", positive=True), w3=w3, w4=w4)
+        return weight_design.design_speed_weights(
+            model, t_s, omega_c=s.number("omega_c", positive=True), w3=w3, w4=w4)

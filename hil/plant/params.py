@@ -1,0 +1,141 @@
+"""Physical parameters of the emulated drive (SI units, gym-electric-motor names)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+
+def _positive(obj: object, *names: str) -> None:
+    for name in names:
+        value = getattr(obj, name)
+        if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
+            raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class PmsmParams:
+    """Permanent-magnet synchronous motor with its mechanical load.
+
+    ===========  ============  ==========================================
+    field        unit          meaning
+    ===========  ============  ==========================================
+    ``r_s``      ohm           stator resistance
+    ``l_d``      H             d-axis inductance
+    ``l_q``      H             q-axis inductance
+    ``psi_p``    Wb            permanent-magnet flux linkage
+    ``p``        1             pole pairs
+    ``j_rotor``  kg*m^2        total inertia of rotor and load
+    ``b_visc``   N*m*s/rad     viscous friction coefficient
+    ===========  ============  ==========================================
+
+    Examples
+    --------
+    >>> m = PmsmParams(r_s=0.12, l_d=0.33e-3, l_q=0.33e-3, psi_p=0.07 / 7.5, p=5,
+    ...                j_rotor=5.88e-4, b_visc=1e-4)
+    >>> round(m.k_t, 6)
+    0.07
+    """
+
+    r_s: float
+    l_d: float
+    l_q: float
+    psi_p: float
+    p: int
+    j_rotor: float
+    b_visc: float = 0.0
+
+    def __post_init__(self) -> None:
+        _positive(self, "r_s", "l_d", "l_q", "psi_p", "j_rotor")
+        if not isinstance(self.p, int) or self.p < 1:
+            raise ValueError(f"p must be an integer >= 1, got {self.p!r}")
+        if not (math.isfinite(self.b_visc) and self.b_visc >= 0.0):
+            raise ValueError(f"b_visc must be finite and >= 0, got {self.b_visc!r}")
+
+    @property
+    def k_t(self) -> float:
+        """Torque constant 1.5 * p * psi_p (N*m/A)."""
+        return 1.5 * self.p * self.psi_p
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class InverterParams:
+    """Two-level voltage-source inverter with ideal switches.
+
+    ========  ====  =================
+    ``u_dc``  V     DC-link voltage
+    ========  ====  =================
+    """
+
+    u_dc: float
+
+    def __post_init__(self) -> None:
+        _positive(self, "u_dc")
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class SensorParams:
+    """Phase-current sensors (noise, then ADC) and incremental encoder.
+
+    =====================  =====  ===============================================
+    ``current_noise_std``  A      standard deviation of white sensor noise
+    ``adc_lsb``            A      current per ADC code
+    ``adc_bits``           1      signed ADC resolution (codes -2^(b-1)..2^(b-1)-1)
+    ``encoder_counts``     1      counts per mechanical revolution
+    =====================  =====  ===============================================
+    """
+
+    current_noise_std: float = 0.05
+    adc_lsb: float = 1.0 / 32.0
+    adc_bits: int = 12
+    encoder_counts: int = 65536
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.current_noise_std) and self.current_noise_std >= 0.0):
+            raise ValueError(f"current_noise_std must be >= 0, got {self.current_noise_std!r}")
+        _positive(self, "adc_lsb")
+        if not 2 <= self.adc_bits <= 16:
+            raise ValueError(f"adc_bits must be 2..16, got {self.adc_bits!r}")
+        if not 4 <= self.encoder_counts <= 65536:
+            raise ValueError(f"encoder_counts must be 4..65536, got {self.encoder_counts!r}")
+
+    @property
+    def adc_code_min(self) -> int:
+        """Smallest ADC code."""
+        return -(1 << (self.adc_bits - 1))
+
+    @property
+    def adc_code_max(self) -> int:
+        """Largest ADC code."""
+        return (1 << (self.adc_bits - 1)) - 1
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class LoadProfile:
+    """Active (gravity-like) load torque as a step function of time.
+
+    ``t_load_initial`` (N*m) holds from t = 0; each ``(time_s, t_load_nm)`` pair of
+    ``steps`` sets the torque from that time on.
+    """
+
+    t_load_initial: float = 0.0
+    steps: tuple[tuple[float, float], ...] = ()
+
+    def __post_init__(self) -> None:
+        times = [t for t, _ in self.steps]
+        if any(t < 0.0 for t in times) or times != sorted(times):
+            raise ValueError(f"load steps must have increasing times >= 0, got {self.steps!r}")
+
+    def at(self, t: float) -> float:
+        """Load torque at time ``t`` (N*m)."""
+        value = self.t_load_initial
+        for time, torque in self.steps:
+            if t >= time:
+                value = torque
+            else:
+                break
+        return value
+
+    def change_times(self) -> tuple[float, ...]:
+        """Times at which the torque changes (s)."""
+        return tuple(t for t, _ in self.steps)

@@ -1,0 +1,1 @@
+"""What a run leaves behind: metrics.json, trace.npz, plots and tables."""

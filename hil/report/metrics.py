@@ -1,0 +1,122 @@
+"""Tracking and quality metrics of a run (SPEC §5, keys frozen).
+
+Everything but the timing figures is computed from the true plant states sampled
+every 5 µs, against the ramp generator's exact reference at those instants.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from firmware_model.config import ControllerKind
+from firmware_model.ramp import RampGenerator
+
+if TYPE_CHECKING:
+    from numpy.typing import NDArray
+
+    from hil.config import BenchConfig
+    from hil.plant.emulator import PlantLog
+    from hil.plant.pmsm import SampleLog
+    from hil.runtime.records import FirmwareRecord
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class MetricWindows:
+    """Time windows (s) of the window-based metrics; SPEC §5 defaults."""
+
+    ripple: tuple[float, float] = (0.10, 0.15)
+    ripple_mean_width: float = 0.5e-3
+    load_estimate: tuple[tuple[float, float], ...] = ((0.17, 0.20), (0.32, 0.35))
+
+
+def reference_at(config: BenchConfig, t: NDArray[np.float64]) -> tuple[
+        NDArray[np.float64], NDArray[np.float64]]:
+    """Exact position and speed references (rad, rad/s) at the instants ``t``."""
+    ramp = RampGenerator(config.firmware.moves)
+    theta = np.empty_like(t)
+    omega = np.empty_like(t)
+    for i, ti in enumerate(t.tolist()):
+        theta[i], omega[i], _ = ramp.reference(ti)
+    return theta, omega
+
+
+def _moving_mean(x: NDArray[np.float64], width: int) -> NDArray[np.float64]:
+    """Centred moving mean over ``width`` samples (odd), shrinking at the ends."""
+    half = width // 2
+    c = np.concatenate(([0.0], np.cumsum(x)))
+    idx = np.arange(x.size)
+    lo = np.maximum(idx - half, 0)
+    hi = np.minimum(idx + half + 1, x.size)
+    result: NDArray[np.float64] = (c[hi] - c[lo]) / (hi - lo)
+    return result
+
+
+def _finite_or_none(value: float) -> float | None:
+    return value if math.isfinite(value) else None
+
+
+def compute_metrics(
+    config: BenchConfig,
+    plant: PlantLog,
+    samples: SampleLog,
+    firmware: FirmwareRecord,
+    loop_wall_s: float,
+    windows: MetricWindows | None = None,
+) -> dict[str, Any]:
+    """The ``metrics.json`` dictionary of a run (SPEC §5 keys; NaN becomes null)."""
+    w = windows or MetricWindows()
+    steps = len(plant.t)
+    period = config.control_period
+    duration = steps * period
+    t = np.asarray(samples.t, dtype=np.float64)
+    keep = t <= duration + 1e-12
+    t = t[keep]
+    i_d = np.asarray(samples.i_d, dtype=np.float64)[keep]
+    i_q = np.asarray(samples.i_q, dtype=np.float64)[keep]
+    omega = np.asarray(samples.omega, dtype=np.float64)[keep]
+    theta = np.asarray(samples.theta, dtype=np.float64)[keep]
+    theta_ref, omega_ref = reference_at(config, t)
+    e_theta = theta_ref - theta
+    e_omega = omega_ref - omega
+
+    dt = float(np.median(np.diff(t))) if t.size > 1 else period
+    width = max(1, round(w.ripple_mean_width / dt)) | 1
+    in_ripple = (t >= w.ripple[0]) & (t <= w.ripple[1])
+    ripple = math.nan
+    if np.count_nonzero(in_ripple) > 1:
+        ripple = float(np.std((i_q - _moving_mean(i_q, width))[in_ripple]))
+
+    load_err = math.nan
+    if config.firmware.kind is not ControllerKind.FOC:
+        tk = np.asarray(plant.t, dtype=np.float64)
+        hat = np.asarray(firmware.t_load_hat, dtype=np.float64)
+        true = np.asarray(plant.t_load, dtype=np.float64)
+        errors = []
+        for lo, hi in w.load_estimate:
+            sel = (tk >= lo) & (tk <= hi)
+            if np.any(sel):
+                errors.append(abs(float(np.mean(hat[sel] - true[sel]))))
+        if errors:
+            load_err = max(errors)
+
+    step_us = np.asarray(firmware.step_ns, dtype=np.float64) / 1e3
+    return {
+        "controller": config.firmware.kind.value,
+        "sim_time_s": duration,
+        "steps": steps,
+        "position_error_rms_rad": float(np.sqrt(np.mean(e_theta**2))),
+        "position_error_max_rad": float(np.max(np.abs(e_theta))),
+        "speed_error_rms_rad_s": float(np.sqrt(np.mean(e_omega**2))),
+        "speed_error_max_rad_s": float(np.max(np.abs(e_omega))),
+        "iq_ripple_a": _finite_or_none(ripple),
+        "id_rms_a": float(np.sqrt(np.mean(i_d**2))),
+        "current_peak_a": float(np.max(np.hypot(i_d, i_q))),
+        "switching_frequency_hz": plant.leg_transitions / (6.0 * duration),
+        "load_torque_estimate_error_nm": _finite_or_none(load_err),
+        "firmware_step_median_us": float(np.median(step_us)) if step_us.size else None,
+        "loop_wall_s": loop_wall_s,
+    }

@@ -1,0 +1,1 @@
+"""Run loops: the offline closed loop, the bus processes and their orchestration."""
