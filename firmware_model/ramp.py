@@ -1,0 +1,104 @@
+"""Ramp generator: square-wave acceleration, exactly integrated speed and position.
+
+The reference acceleration is piecewise constant; speed and position are its
+closed-form integrals (paper eqs (22)-(23)), so ``reference(t)`` has no
+integration error and a ramp ends exactly when the speed reaches its target
+(e.g. at ``0.005 + 200/4500`` s for the paper's first move).
+
+Example
+-------
+>>> from firmware_model.config import Move
+>>> gen = RampGenerator((Move(start=0.005, omega_target=200.0, alpha=4500.0),))
+>>> theta, omega, alpha = gen.reference(0.005 + 200.0 / 4500.0)
+>>> round(omega, 9), alpha
+(200.0, 0.0)
+"""
+
+from __future__ import annotations
+
+import bisect
+import math
+from typing import TYPE_CHECKING
+
+from firmware_model.config import Move
+
+if TYPE_CHECKING:
+    from collections.abc import Sequence
+
+
+class RampGenerator:
+    """Position, speed and acceleration references from a list of moves.
+
+    Each :class:`~firmware_model.config.Move` ramps the speed, from its ``start``
+    time (s), with ``|alpha|`` (rad/s^2) towards ``omega_target`` (rad/s) and
+    holds it there. A move that begins before the previous ramp has finished
+    takes over from the speed reached at that instant.
+
+    ==================  ========  ==========================================
+    ``reference(t)``    unit      meaning
+    ==================  ========  ==========================================
+    ``theta_ref``       rad       mechanical position reference
+    ``omega_ref``       rad/s     mechanical speed reference
+    ``alpha_ref``       rad/s^2   acceleration reference (piecewise constant)
+    ==================  ========  ==========================================
+
+    Parameters
+    ----------
+    moves : sequence of Move
+        The profile; sorted by start time internally.
+    theta0, omega0 : float
+        Initial position (rad) and speed (rad/s) of the reference.
+    """
+
+    __slots__ = ("_segments", "_starts")
+
+    def __init__(self, moves: Sequence[Move], *, theta0: float = 0.0, omega0: float = 0.0) -> None:
+        segments: list[tuple[float, float, float, float]] = [(0.0, theta0, omega0, 0.0)]
+        ordered = sorted(moves, key=lambda m: m.start)
+        for i, move in enumerate(ordered):
+            theta_s, omega_s, _ = _evaluate(segments[-1], move.start)
+            delta = move.omega_target - omega_s
+            if delta == 0.0:
+                segments.append((move.start, theta_s, omega_s, 0.0))
+                continue
+            alpha = math.copysign(move.alpha, delta)
+            end = move.start + abs(delta) / move.alpha
+            ramp = (move.start, theta_s, omega_s, alpha)
+            segments.append(ramp)
+            next_start = ordered[i + 1].start if i + 1 < len(ordered) else math.inf
+            if end <= next_start:
+                theta_e, _, _ = _evaluate(ramp, end)
+                segments.append((end, theta_e, move.omega_target, 0.0))
+        self._segments = tuple(segments)
+        self._starts = tuple(s[0] for s in segments)
+
+    @property
+    def segments(self) -> tuple[tuple[float, float, float, float], ...]:
+        """Segments ``(t_start s, theta rad, omega rad/s, alpha rad/s^2)`` in time order."""
+        return self._segments
+
+    def reference(self, t: float) -> tuple[float, float, float]:
+        """References ``(theta_ref, omega_ref, alpha_ref)`` at time ``t`` (s), exact.
+
+        Before ``t = 0`` the initial state is returned (alpha 0).
+        """
+        i = bisect.bisect_right(self._starts, t) - 1
+        if i < 0:
+            seg = self._segments[0]
+            return seg[1], seg[2], 0.0
+        return _evaluate(self._segments[i], t)
+
+
+def _evaluate(seg: tuple[float, float, float, float], t: float) -> tuple[float, float, float]:
+    """Closed-form position, speed, acceleration of a constant-acceleration segment."""
+    t0, theta0, omega0, alpha = seg
+    dt = t - t0
+    return theta0 + dt * (omega0 + 0.5 * alpha * dt), omega0 + alpha * dt, alpha
+
+
+def paper_moves() -> tuple[Move, ...]:
+    """The paper's working cycle (SPEC §1): +4500 rad/s^2 to 200 rad/s at 5 ms, back at 0.2 s."""
+    return (
+        Move(start=0.005, omega_target=200.0, alpha=4500.0),
+        Move(start=0.2, omega_target=0.0, alpha=4500.0),
+    )

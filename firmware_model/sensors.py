@@ -1,0 +1,72 @@
+"""Decoding of the raw sensor codes: ADC phase currents and the wrapping encoder.
+
+* Phase currents: ``i = code * adc_lsb`` (A); ``i_c = -i_a - i_b``; amplitude-
+  invariant Clarke then gives ``i_alpha = i_a``, ``i_beta = (i_a + 2 i_b)/sqrt(3)``.
+* Encoder: ``encoder_counts`` per mechanical turn, zero on the d axis, wraps every
+  revolution. :class:`EncoderUnwrapper` accumulates the shortest signed count
+  difference into a multi-turn count (valid while the rotor turns less than half a
+  revolution per sample). The first reading is taken in ``[-N/2, N/2)`` so a rotor
+  starting just below zero does not start one turn away.
+
+Example
+-------
+>>> enc = EncoderUnwrapper(65536)
+>>> enc.update(65535), enc.update(1)
+(-1, 1)
+"""
+
+from __future__ import annotations
+
+import math
+
+_SQRT3 = math.sqrt(3.0)
+
+
+def currents_alpha_beta(i_a_code: int, i_b_code: int, adc_lsb: float) -> tuple[float, float]:
+    """alpha-beta current (A) from the two phase ADC codes (LSB ``adc_lsb`` A)."""
+    i_a = i_a_code * adc_lsb
+    i_b = i_b_code * adc_lsb
+    return i_a, (i_a + 2.0 * i_b) / _SQRT3
+
+
+class EncoderUnwrapper:
+    """Multi-turn count from a wrapping encoder count.
+
+    Parameters
+    ----------
+    counts_per_rev : int
+        Counts per mechanical revolution (a power of two is not required).
+    """
+
+    __slots__ = ("_half", "_last", "_n", "_total")
+
+    def __init__(self, counts_per_rev: int) -> None:
+        if counts_per_rev < 2:
+            raise ValueError(f"counts_per_rev must be >= 2, got {counts_per_rev!r}")
+        self._n = counts_per_rev
+        self._half = counts_per_rev // 2
+        self._last = -1
+        self._total = 0
+
+    @property
+    def radians_per_count(self) -> float:
+        """Mechanical angle of one count, rad."""
+        return 2.0 * math.pi / self._n
+
+    def reset(self) -> None:
+        """Forget the history: the next reading starts a new count."""
+        self._last = -1
+        self._total = 0
+
+    def update(self, count: int) -> int:
+        """Multi-turn count after reading ``count`` (0..N-1)."""
+        if self._last < 0:
+            total = count - self._n if count >= self._half else count
+        else:
+            delta = (count - self._last) % self._n
+            if delta >= self._half:
+                delta -= self._n
+            total = self._total + delta
+        self._last = count
+        self._total = total
+        return total
