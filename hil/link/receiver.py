@@ -1,0 +1,179 @@
+"""Receiving side of the link: decode, check counters, count and drop bad frames.
+
+:class:`FrameReceiver` wraps a :class:`~hil.link.codec.Codec` with one
+:class:`~hil.link.sequence.SequenceChecker` per counted stream. Its :meth:`handle` is
+the bus-free seam (canopen ``Network.notify`` style): it never raises for a bad frame; it
+counts it (unknown id, wrong DLC, bad CRC, bad value, duplicate, out of order, lost) and
+returns ``None`` so the process keeps running.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+from hil.link.codec import (
+    BENCH_CONTROL,
+    FIRMWARE_HEARTBEAT,
+    GATE_COMMAND,
+    MEASUREMENT,
+    PLANT_HEARTBEAT,
+    PWM_COMMAND,
+)
+from hil.link.errors import CrcError, DlcError, FrameError, SignalValueError, UnknownIdError
+from hil.link.sequence import SequenceChecker, SequenceStats
+
+if TYPE_CHECKING:
+    from collections.abc import Mapping
+
+    import can
+
+    from hil.link.codec import Codec
+    from hil.link.frames import DecodedFrame
+
+COUNTER_MODULI: Mapping[str, int] = {
+    MEASUREMENT: 256,
+    GATE_COMMAND: 256,
+    PWM_COMMAND: 16,
+    BENCH_CONTROL: 256,
+    PLANT_HEARTBEAT: 256,
+    FIRMWARE_HEARTBEAT: 256,
+}
+"""Streams whose counter is checked, and the counter range of each."""
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class LinkStats:
+    """What a receiver has seen.
+
+    ``corrupt`` = ``dlc_errors + crc_errors + value_errors`` (frames with a known id that
+    could not be used); ``frames`` counts accepted frames per DBC message name.
+    """
+
+    received: int
+    accepted: int
+    unknown_id: int
+    dlc_errors: int
+    crc_errors: int
+    value_errors: int
+    error_frames: int
+    lost: int
+    duplicate: int
+    out_of_order: int
+    frames: Mapping[str, int]
+    streams: Mapping[str, SequenceStats]
+
+    @property
+    def corrupt(self) -> int:
+        """Frames with a known id rejected by DLC, CRC or value checks."""
+        return self.dlc_errors + self.crc_errors + self.value_errors
+
+
+class FrameReceiver:
+    """Decode received frames for one node id, count and drop the bad ones.
+
+    Parameters
+    ----------
+    codec : Codec
+        The node's codec (its node id selects which identifiers are ours).
+    max_delta : Mapping[str, int], optional
+        Per-stream override of :class:`SequenceChecker`'s ``max_delta``.
+
+    Example
+    -------
+    >>> from firmware_model.signals import Measurement
+    >>> from hil.link.codec import Codec
+    >>> codec = Codec()
+    >>> rx = FrameReceiver(codec)
+    >>> fid, data = codec.encode_measurement(Measurement(1, 0, 0, 0))
+    >>> rx.handle(fid, data, 0.0).payload.counter
+    1
+    >>> rx.handle(fid, data, 0.0) is None  # duplicate
+    True
+    >>> rx.handle(fid, bytes(8), 0.0) is None  # bad CRC
+    True
+    >>> s = rx.stats
+    >>> s.accepted, s.duplicate, s.crc_errors
+    (1, 1, 1)
+    """
+
+    def __init__(self, codec: Codec, *, max_delta: Mapping[str, int] | None = None) -> None:
+        self.codec = codec
+        overrides = dict(max_delta or {})
+        self.sequences: dict[str, SequenceChecker] = {
+            name: SequenceChecker(mod, max_delta=overrides.get(name))
+            for name, mod in COUNTER_MODULI.items()
+        }
+        self._by_id: dict[int, SequenceChecker] = {
+            codec.frame_ids[name]: seq for name, seq in self.sequences.items()
+        }
+        self._frames: dict[str, int] = dict.fromkeys(codec.frame_ids, 0)
+        self._received = 0
+        self._unknown = 0
+        self._dlc = 0
+        self._crc = 0
+        self._value = 0
+        self._error_frames = 0
+
+    def handle(
+        self, frame_id: int, data: bytes | bytearray, timestamp: float
+    ) -> DecodedFrame | None:
+        """Decode and check one frame; ``None`` when it was dropped (and counted)."""
+        self._received += 1
+        try:
+            frame = self.codec.decode(frame_id, data, timestamp)
+        except UnknownIdError:
+            self._unknown += 1
+            return None
+        except FrameError as exc:
+            if isinstance(exc, DlcError):
+                self._dlc += 1
+            elif isinstance(exc, CrcError):
+                self._crc += 1
+            elif isinstance(exc, SignalValueError):
+                self._value += 1
+            seq = self._by_id.get(frame_id)
+            if seq is not None:
+                seq.count_corrupt()
+            return None
+        seq = self._by_id.get(frame_id)
+        if seq is not None and frame.counter is not None and not seq.check(frame.counter).accepted:
+            return None
+        self._frames[frame.name] += 1
+        return frame
+
+    def handle_message(self, msg: can.Message) -> DecodedFrame | None:
+        """:meth:`handle` for a python-can message (error, remote and extended frames dropped)."""
+        if msg.is_error_frame:
+            self._received += 1
+            self._error_frames += 1
+            return None
+        if msg.is_extended_id or msg.is_remote_frame:
+            self._received += 1
+            self._unknown += 1
+            return None
+        return self.handle(msg.arbitration_id, msg.data, msg.timestamp)
+
+    def resync(self) -> None:
+        """Forget every stream's last counter (after a bench reset)."""
+        for seq in self.sequences.values():
+            seq.resync()
+
+    @property
+    def stats(self) -> LinkStats:
+        """A snapshot of all counters."""
+        streams = {name: seq.stats for name, seq in self.sequences.items()}
+        return LinkStats(
+            received=self._received,
+            accepted=sum(self._frames.values()),
+            unknown_id=self._unknown,
+            dlc_errors=self._dlc,
+            crc_errors=self._crc,
+            value_errors=self._value,
+            error_frames=self._error_frames,
+            lost=sum(s.lost for s in streams.values()),
+            duplicate=sum(s.duplicate for s in streams.values()),
+            out_of_order=sum(s.out_of_order for s in streams.values()),
+            frames=dict(self._frames),
+            streams=streams,
+        )
