@@ -112,14 +112,21 @@ class EkfTuning:
     ``q_*`` are process-noise variances per step (A^2, (rad/s)^2, rad^2, (N*m)^2);
     ``r_*`` measurement-noise variances (A^2 for the dq currents, rad^2 for the
     encoder angle).
+
+    Tuned on the paper's cycle (48 V, noisy sensors): ``q_t_load`` = 1e-3 settles the
+    load estimate within 0.02 N*m of a 0.4 N*m step in < 5 ms; ``r_theta`` = 1e-7 rad^2
+    (about 3 encoder counts rms) keeps the quantisation steps at standstill from kicking
+    the load estimate. The variances are per MPC step ``t_s``; FOC's filter, stepped at
+    the PWM period, scales ``q_*`` by ``T_pwm / t_s`` (a random walk's variance grows
+    linearly in time).
     """
 
     q_i: float = 1e-2
-    q_omega: float = 1e-2
+    q_omega: float = 1e-4
     q_theta: float = 1e-10
-    q_t_load: float = 1e-6
+    q_t_load: float = 1e-3
     r_i: float = 2.5e-3
-    r_theta: float = 1e-8
+    r_theta: float = 1e-7
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)

@@ -109,7 +109,8 @@ class FocFirmware:
         self._rad_per_count = self._encoder.radians_per_count
         self._ramp = RampGenerator(cfg.moves)
         t = cfg.ekf
-        self._q = (t.q_i, t.q_omega, t.q_theta, t.q_t_load)
+        scale = self._dt / cfg.t_s  # q_* are per MPC step t_s (random walk: var ~ time)
+        self._q = (t.q_i * scale, t.q_omega * scale, t.q_theta * scale, t.q_t_load * scale)
         self._r = (t.r_i, t.r_theta)
         self.reset()
 
