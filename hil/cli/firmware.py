@@ -1,0 +1,74 @@
+"""``hil firmware``: the firmware-model process alone (to face a real drive or `hil plant`)."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+
+from hil.cli.busargs import (
+    add_bus_options,
+    bus_settings,
+    check_armed,
+    extra_bus_kwargs,
+    open_settings_bus,
+    require_standalone_bus,
+)
+from hil.cli.common import add_config_argument, load_config
+from hil.cli.main import EXIT_INTERRUPTED
+from hil.link.codec import Codec
+from hil.report.outputs import prepare_out_dir
+from hil.runtime.firmware_node import FirmwareNode
+from hil.runtime.records import save_firmware_record
+
+logger = logging.getLogger(__name__)
+
+EPILOG = """\
+examples:
+  hil firmware bench_configs/paper_mpc_position_designed.toml -i remote \\
+      -c ws://127.0.0.1:47000/ --out runs/fw
+  hil firmware bench_configs/paper_foc.toml -i socketcan -c vcan0 --out runs/fw
+  hil firmware bench_configs/paper_foc.toml -i kvaser -c 0 -b 1000000 --arm --out runs/fw
+
+answers every Measurement frame with one command frame until BenchControl STOP, then writes
+OUT/firmware_record.npz (its own log: references, estimates, cost, step times).
+"""
+
+
+def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    """Register ``hil firmware``."""
+    parser = subparsers.add_parser(
+        "firmware", help="run the firmware-model process on a bus",
+        description="The firmware model (EKF + FCS-MPC or FOC) as a CAN node.",
+        epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    add_config_argument(parser)
+    parser.add_argument("--out", required=True, metavar="DIR",
+                        help="where firmware_record.npz goes")
+    parser.add_argument("--peer-timeout", type=float, default=60.0, metavar="S",
+                        help="seconds to wait for the first measurement (default: %(default)s)")
+    parser.add_argument("--measurement-timeout", type=float, default=5.0, metavar="S",
+                        help="watchdog once running (default: %(default)s)")
+    add_bus_options(parser)
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Execute ``hil firmware``."""
+    config = load_config(args)
+    settings = require_standalone_bus(bus_settings(config.bus, args))
+    check_armed(settings, args.arm, "gate vectors (they would switch a real inverter)")
+    out = prepare_out_dir(args.out)
+    codec = Codec(node_id=settings.node_id)
+    bus = open_settings_bus(settings, **extra_bus_kwargs(args))
+    node = FirmwareNode(config, bus, codec, peer_timeout=args.peer_timeout,
+                        measurement_timeout=args.measurement_timeout)
+    code = 0
+    try:
+        node.run()
+    except KeyboardInterrupt:
+        code = EXIT_INTERRUPTED
+    finally:
+        save_firmware_record(out / "firmware_record.npz", node.record)
+        bus.shutdown()
+    logger.info("firmware: %d steps, stopped by %s", len(node.record), node.stopped_by or "-")
+    return code

@@ -1,0 +1,227 @@
+"""``hil bench`` orchestration: hub (when needed), firmware and plant processes, a passive
+monitor that counts (and optionally records) every frame, and the merge of both logs
+into the same metrics.json / trace.npz as the offline twin."""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import can
+
+from hil.errors import TransportError
+from hil.link.bus import transport
+from hil.link.codec import Codec
+from hil.link.receiver import FrameReceiver
+from hil.runtime.records import load_firmware_record, load_plant_log
+
+if TYPE_CHECKING:
+    from hil.config import BenchConfig, BusSettings
+    from hil.link.receiver import LinkStats
+    from hil.plant.emulator import PlantLog
+    from hil.plant.pmsm import SampleLog
+    from hil.runtime.records import FirmwareRecord
+
+logger = logging.getLogger(__name__)
+
+EXIT_INTERRUPTED = 130
+
+
+@dataclass(slots=True)
+class BenchOutcome:
+    """What a bench run left: both logs, the monitor's view of the bus, exit codes."""
+
+    interface: str
+    channel: str
+    transport_reason: str
+    plant: PlantLog
+    samples: SampleLog
+    firmware: FirmwareRecord
+    monitor: LinkStats
+    loop_wall_s: float
+    plant_exit: int
+    firmware_exit: int
+    interrupted: bool = False
+    messages: list[str] = field(default_factory=list)
+
+
+def _child_command(sub: str, config_path: Path, out: Path, interface: str, channel: str,
+                   settings: BusSettings, overrides: list[str], verbose: bool) -> list[str]:
+    cmd = [sys.executable, "-m", "hil.cli.main"]
+    if verbose:
+        cmd.append("-v")
+    cmd += [sub, str(config_path), "--out", str(out), "-i", interface, "-c", channel,
+            "--node-id", str(settings.node_id), *overrides]
+    return cmd
+
+
+class _Children:
+    """Both node processes; terminated together on error or interrupt."""
+
+    def __init__(self) -> None:
+        self.procs: dict[str, subprocess.Popen[bytes]] = {}
+
+    def start(self, name: str, cmd: list[str], log: Path) -> None:
+        logger.debug("starting %s: %s", name, " ".join(cmd))
+        handle = log.open("wb")
+        self.procs[name] = subprocess.Popen(  # noqa: S603
+            cmd, stdout=handle, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
+        handle.close()
+
+    def interrupt(self) -> None:
+        for proc in self.procs.values():
+            if proc.poll() is None:
+                with contextlib.suppress(ProcessLookupError):
+                    proc.send_signal(signal.SIGINT)
+
+    def stop(self, timeout: float = 10.0) -> None:
+        deadline = time.monotonic() + timeout
+        for proc in self.procs.values():
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                proc.wait(max(0.1, deadline - time.monotonic()))
+        for proc in self.procs.values():
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+
+
+def _tail(path: Path, lines: int = 8) -> str:
+    try:
+        text = path.read_text(encoding="utf-8", errors="replace").strip().splitlines()
+    except OSError:
+        return ""
+    return "\n".join(text[-lines:])
+
+
+@contextlib.contextmanager
+def _monitor(interface: str, channel: str, settings: BusSettings,
+             log_file: Path | None) -> Iterator[tuple[can.BufferedReader, can.BusABC]]:
+    from hil.cli.busargs import open_settings_bus  # noqa: PLC0415
+
+    from dataclasses import replace  # noqa: PLC0415
+
+    bus = open_settings_bus(replace(settings, interface=interface, channel=channel))
+    reader = can.BufferedReader()
+    listeners: list[can.Listener] = [reader]
+    logger_listener = None
+    if log_file is not None:
+        logger_listener = can.Logger(str(log_file))
+        listeners.append(logger_listener)
+    notifier = can.Notifier(bus, listeners, timeout=0.05)
+    try:
+        yield reader, bus
+    finally:
+        notifier.stop()
+        if logger_listener is not None:
+            logger_listener.stop()
+        bus.shutdown()
+
+
+def run_bench(
+    config: BenchConfig,
+    config_path: Path,
+    out: Path,
+    settings: BusSettings,
+    *,
+    overrides: list[str],
+    log_file: Path | None = None,
+    progress: Callable[[int, int], None] | None = None,
+    verbose: bool = False,
+    startup_timeout: float = 120.0,
+) -> BenchOutcome:
+    """Run plant and firmware as two processes on the configured bus and collect both logs."""
+    work = out / "nodes"
+    work.mkdir(parents=True, exist_ok=True)
+    for stale in ("plant_log.npz", "firmware_record.npz"):
+        (work / stale).unlink(missing_ok=True)
+    steps = config.steps
+    codec = Codec(node_id=settings.node_id)
+    monitor_rx = FrameReceiver(codec)
+    children = _Children()
+    interrupted = False
+    with transport(settings.interface, settings.channel) as resolved:
+        channel = str(resolved.channel)
+        logger.info("bench bus: %s %s (%s)", resolved.interface, channel, resolved.reason)
+        with _monitor(resolved.interface, channel, settings, log_file) as (reader, _bus):
+            common = [resolved.interface, channel]
+            children.start("firmware", _child_command(
+                "firmware", config_path, work, *common, settings, overrides, verbose),
+                work / "firmware.log")
+            children.start("plant", _child_command(
+                "plant", config_path, work, *common, settings, overrides, verbose),
+                work / "plant.log")
+            start = time.perf_counter()
+            plant = children.procs["plant"]
+            firmware = children.procs["firmware"]
+            meas_id = codec.frame_ids["Measurement"]
+            seen = 0
+            try:
+                while plant.poll() is None:
+                    msg = reader.get_message(0.1)
+                    while msg is not None:
+                        monitor_rx.handle_message(msg)
+                        if msg.arbitration_id == meas_id:
+                            seen += 1
+                        msg = reader.get_message(0.0)
+                    if progress is not None:
+                        progress(min(seen, steps), steps)
+                    if firmware.poll() is not None and firmware.returncode != 0:
+                        children.interrupt()
+                        break
+                    if seen == 0 and time.perf_counter() - start > startup_timeout:
+                        children.interrupt()
+                        raise TransportError(
+                            f"no measurement on the bus within {startup_timeout:.0f} s")
+            except KeyboardInterrupt:
+                interrupted = True
+                children.interrupt()
+            finally:
+                children.stop(timeout=15.0)
+            wall = time.perf_counter() - start
+            time.sleep(0.05)
+            msg = reader.get_message(0.0)
+            while msg is not None:
+                monitor_rx.handle_message(msg)
+                msg = reader.get_message(0.0)
+    plant_rc = children.procs["plant"].returncode
+    fw_rc = children.procs["firmware"].returncode
+    messages = []
+    for name, rc in (("plant", plant_rc), ("firmware", fw_rc)):
+        if rc not in (0, EXIT_INTERRUPTED) or (rc != 0 and not interrupted):
+            messages.append(f"{name} exited with {rc}:\n{_tail(work / f'{name}.log')}")
+    plant_path, fw_path = work / "plant_log.npz", work / "firmware_record.npz"
+    if not plant_path.exists() or not fw_path.exists():
+        detail = "\n".join(messages) or "a node wrote no log"
+        raise TransportError(f"bench run failed:\n{detail}")
+    plant_log, samples = load_plant_log(plant_path)
+    record = load_firmware_record(fw_path)
+    if not interrupted and (plant_rc != 0 or fw_rc != 0):
+        raise TransportError("bench run failed:\n" + "\n".join(messages))
+    return BenchOutcome(
+        interface=resolved.interface, channel=channel, transport_reason=resolved.reason,
+        plant=plant_log, samples=samples, firmware=record, monitor=monitor_rx.stats,
+        loop_wall_s=wall, plant_exit=plant_rc, firmware_exit=fw_rc, interrupted=interrupted,
+        messages=messages)
+
+
+def bus_summary(outcome: BenchOutcome) -> dict[str, Any]:
+    """The ``bus`` object of metrics.json (SPEC §5)."""
+    return {
+        "interface": outcome.interface,
+        "channel": outcome.channel,
+        "frames": dict(outcome.monitor.frames),
+    }
+
+
+def environment_note() -> str:
+    """One line naming the Python running the bench (for reports)."""
+    return f"python {sys.version.split()[0]} pid {os.getpid()}"

@@ -1,0 +1,137 @@
+"""The firmware-model process: answers every measurement frame with one command frame.
+
+The firmware never paces itself: it reacts to measurements as a drive's
+controller board reacts to its ADC interrupt. It stops on ``BenchControl STOP``
+and, once a run has started, stops commanding (watchdog) when measurements stay
+away for ``measurement_timeout`` seconds.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Callable
+from typing import TYPE_CHECKING
+
+from firmware_model.firmware import build_firmware
+from firmware_model.signals import GateCommand, Measurement
+from hil.errors import TransportError
+from hil.link.frames import (
+    BenchCommand,
+    BenchControl,
+    Fault,
+    FirmwareTelemetry,
+    NodeRole,
+    NodeState,
+)
+from hil.runtime.node import NodeLink
+from hil.runtime.records import FirmwareRecord
+
+if TYPE_CHECKING:
+    import can
+
+    from hil.config import BenchConfig
+    from hil.link.codec import Codec
+
+logger = logging.getLogger(__name__)
+
+TELEMETRY_PERIOD = 1e-3
+"""Simulated seconds between telemetry frame groups (~1 kHz in real time)."""
+
+
+class FirmwareNode:
+    """Runs the firmware model on a bus.
+
+    Parameters
+    ----------
+    config : BenchConfig
+        Firmware config (controller, timing).
+    bus, codec :
+        The injected bus and the node's codec.
+    peer_timeout : float
+        Seconds to wait for the first measurement.
+    measurement_timeout : float
+        Seconds without a measurement, once running, before it stops commanding.
+    """
+
+    def __init__(
+        self,
+        config: BenchConfig,
+        bus: can.BusABC,
+        codec: Codec,
+        *,
+        peer_timeout: float = 60.0,
+        measurement_timeout: float = 5.0,
+        clock: Callable[[], float] = time.perf_counter,
+    ) -> None:
+        self.config = config
+        self.link = NodeLink(bus, codec, NodeRole.FIRMWARE, fd=config.bus.fd, clock=clock)
+        self.firmware = build_firmware(config.firmware)
+        self.record = FirmwareRecord()
+        self.peer_timeout = peer_timeout
+        self.measurement_timeout = measurement_timeout
+        self.clock = clock
+        self.telemetry_every = max(1, round(TELEMETRY_PERIOD / config.control_period))
+        self.stopped_by = ""
+
+    def _send_telemetry(self, vector: int | None, compute_ns: int, counter: int) -> None:
+        log = self.firmware.log
+        telemetry = FirmwareTelemetry(
+            theta_ref=log.theta_ref, theta_hat=log.theta_hat, omega_ref=log.omega_ref,
+            omega_hat=log.omega_hat, t_load_hat=log.t_load_hat, alpha_ref=log.alpha_ref,
+            cost=log.cost, compute_us=compute_ns / 1e3, meas_counter=counter, vector=vector)
+        for frame in self.link.codec.encode_telemetry(telemetry):
+            self.link.send(frame)
+
+    def run(self) -> None:
+        """Serve measurements until STOP (or a watchdog / peer timeout)."""
+        link = self.link
+        link.state = NodeState.READY
+        step = self.firmware.step
+        encode = link.codec.encode_command
+        send = link.send
+        record = self.record
+        clock_ns = time.perf_counter_ns
+        started = False
+        last_meas = self.clock()
+        wait_start = last_meas
+        n = 0
+        telemetry_every = self.telemetry_every
+        while True:
+            frame = link.receive(0.05)
+            now = self.clock()
+            link.beat(now)
+            if frame is None:
+                if started and now - last_meas > self.measurement_timeout:
+                    link.state = NodeState.SAFE_STATE
+                    link.faults |= Fault.NO_MEASUREMENT
+                    link.beat(force=True)
+                    raise TransportError(
+                        f"watchdog: no measurement for {self.measurement_timeout:.1f} s; "
+                        "stopped commanding")
+                if not started and now - wait_start > self.peer_timeout:
+                    raise TransportError(
+                        f"no measurement within {self.peer_timeout:.0f} s on "
+                        f"{link.bus.channel_info}: is `hil plant` running on this bus?")
+                continue
+            payload = frame.payload
+            if isinstance(payload, Measurement):
+                if not started:
+                    started = True
+                    link.state = NodeState.RUNNING
+                t0 = clock_ns()
+                command = step(payload)
+                t1 = clock_ns()
+                send(encode(command))
+                record.append(self.firmware.log, t1 - t0)
+                last_meas = now
+                if n % telemetry_every == 0:
+                    vector = command.vector if isinstance(command, GateCommand) else None
+                    self._send_telemetry(vector, t1 - t0, payload.counter)
+                n += 1
+            elif isinstance(payload, BenchControl) and payload.command in (
+                    BenchCommand.STOP, BenchCommand.EMERGENCY_STOP):
+                self.stopped_by = payload.command.name
+                break
+        link.state = NodeState.STOPPED
+        link.beat(force=True)
