@@ -1,0 +1,38 @@
+"""Shortened paper cycles for the closed-loop and bench tests: a ramp and a load step."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+CONFIG_DIR = ROOT / "bench_configs"
+
+
+def shortened(text: str, *, duration: float = 0.03, load_at: float = 0.018) -> str:
+    """The paper cycle cut short: ramp 5..49 ms is replaced by a 2 ms start to 60 rad/s,
+    a 0.4 N*m load step at ``load_at``, end at ``duration``."""
+    replacements = {
+        "duration = 0.35": f"duration = {duration}",
+        "load_steps = [[0.15, 0.4], [0.30, 0.2]]": f"load_steps = [[{load_at}, 0.4]]",
+        "start = 0.005\nomega_target = 200.0": "start = 0.002\nomega_target = 60.0",
+        "start = 0.2\nomega_target = 0.0": f"start = {duration + 1.0}\nomega_target = 0.0",
+    }
+    for old, new in replacements.items():
+        assert old in text, old
+        text = text.replace(old, new)
+    return text
+
+
+@pytest.fixture
+def short_config(tmp_path: Path):  # type: ignore[no-untyped-def]
+    """Factory: ``short_config("paper_foc")`` -> path of a shortened copy in tmp_path."""
+
+    def make(name: str, **kwargs: float) -> Path:
+        text = (CONFIG_DIR / f"{name}.toml").read_text(encoding="utf-8")
+        path = tmp_path / f"{name}.toml"
+        path.write_text(shortened(text, **kwargs), encoding="utf-8")
+        return path
+
+    return make
