@@ -38,8 +38,16 @@ class TestPlant:
 
     __test__ = False
 
-    def __init__(self, motor: MotorModel, dt: float, *, seed: int = 0, noise: float = 0.05,
-                 substeps: int = 5, u_dc: float = 48.0) -> None:
+    def __init__(
+        self,
+        motor: MotorModel,
+        dt: float,
+        *,
+        seed: int = 0,
+        noise: float = 0.05,
+        substeps: int = 5,
+        u_dc: float = 48.0,
+    ) -> None:
         import numpy as np
 
         self.m = motor
@@ -77,8 +85,10 @@ class TestPlant:
             k2 = self._f([a + 0.5 * h * b for a, b in zip(x, k1, strict=True)], u_a, u_b)
             k3 = self._f([a + 0.5 * h * b for a, b in zip(x, k2, strict=True)], u_a, u_b)
             k4 = self._f([a + h * b for a, b in zip(x, k3, strict=True)], u_a, u_b)
-            x = [a + h / 6.0 * (b1 + 2 * b2 + 2 * b3 + b4)
-                 for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4, strict=True)]
+            x = [
+                a + h / 6.0 * (b1 + 2 * b2 + 2 * b3 + b4)
+                for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4, strict=True)
+            ]
         self.x = x
 
     def measure(self):  # type: ignore[no-untyped-def]
@@ -94,8 +104,9 @@ class TestPlant:
         code_a = max(-2048, min(2047, round((i_a + n[0]) / lsb)))
         code_b = max(-2048, min(2047, round((i_b + n[1]) / lsb)))
         enc = math.floor(th / (2 * math.pi) * 65536) % 65536
-        meas = Measurement(counter=self.counter, i_a_code=code_a, i_b_code=code_b,
-                           encoder_count=enc)
+        meas = Measurement(
+            counter=self.counter, i_a_code=code_a, i_b_code=code_b, encoder_count=enc
+        )
         self.counter = (self.counter + 1) % 256
         return meas
 

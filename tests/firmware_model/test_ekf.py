@@ -30,8 +30,10 @@ def test_jacobian_matches_finite_differences(motor: MotorModel) -> None:
         xm = list(x)
         xp[i] += h
         xm[i] -= h
-        J[:, i] = (np.array(predict_state(tuple(xp), u_a, u_b, mp))  # type: ignore[arg-type]
-                   - np.array(predict_state(tuple(xm), u_a, u_b, mp))) / (2 * h)  # type: ignore[arg-type]
+        J[:, i] = (
+            np.array(predict_state(tuple(xp), u_a, u_b, mp))  # type: ignore[arg-type]
+            - np.array(predict_state(tuple(xm), u_a, u_b, mp))
+        ) / (2 * h)  # type: ignore[arg-type]
     Fm = np.eye(5)
     Fm[:2, :4] = np.array(F[:8]).reshape(2, 4)
     Fm[2, :] = F[8:13]
@@ -52,14 +54,20 @@ def test_scalar_kernels_match_numpy_reference(motor: MotorModel) -> None:
     x1, F = ekf.predict_with_jacobian(x, 10.0, 5.0, mp)
     P1 = ekf.propagate_covariance(P, F, q)  # type: ignore[arg-type]
     x1_ref, P1_ref = reference.ekf_predict(
-        np.array(x), P_full, np.array([10.0, 5.0]), np.diag([q[0], q[0], q[1], q[2], q[3]]),
-        motor, 25e-6,
+        np.array(x),
+        P_full,
+        np.array([10.0, 5.0]),
+        np.diag([q[0], q[0], q[1], q[2], q[3]]),
+        motor,
+        25e-6,
     )
     assert np.array(x1) == pytest.approx(x1_ref, rel=1e-12)
     assert _full(P1) == pytest.approx(P1_ref, rel=1e-9, abs=1e-15)
     y = (0.6, 7.9, 3.0001)
     x2, P2 = ekf.correct(x1, P1, y, (2.5e-3, 1e-7))
-    x2_ref, P2_ref = reference.ekf_correct(x1_ref, P1_ref, np.array(y), np.diag([2.5e-3, 2.5e-3, 1e-7]))
+    x2_ref, P2_ref = reference.ekf_correct(
+        x1_ref, P1_ref, np.array(y), np.diag([2.5e-3, 2.5e-3, 1e-7])
+    )
     assert np.array(x2) == pytest.approx(x2_ref, rel=1e-9, abs=1e-12)
     assert _full(P2) == pytest.approx(P2_ref, rel=1e-7, abs=1e-14)
 
@@ -71,8 +79,11 @@ def test_covariance_stays_symmetric_positive_definite(motor: MotorModel) -> None
     volts = state_voltages(48.0)
     x_true = [0.0, 0.0, 0.0, 0.0]
     for k in range(20000):
-        y = (x_true[0] + rng.normal(0, 0.05), x_true[1] + rng.normal(0, 0.05),
-             x_true[3] + rng.normal(0, 1e-4))
+        y = (
+            x_true[0] + rng.normal(0, 0.05),
+            x_true[1] + rng.normal(0, 0.05),
+            x_true[3] + rng.normal(0, 1e-4),
+        )
         kf.correct(*y)
         P = _full(kf.P)
         assert np.allclose(P, P.T)

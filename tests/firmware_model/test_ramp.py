@@ -45,9 +45,12 @@ def test_slope_limit_and_bounds() -> None:
 
 def test_move_interrupting_a_ramp_takes_over() -> None:
     gen = RampGenerator(
-        (Move(start=0.0, omega_target=100.0, alpha=1000.0), Move(start=0.05, omega_target=0.0, alpha=1000.0))
+        (
+            Move(start=0.0, omega_target=100.0, alpha=1000.0),
+            Move(start=0.05, omega_target=0.0, alpha=1000.0),
+        )
     )
-    theta, omega, alpha = gen.reference(0.05)
+    _theta, omega, alpha = gen.reference(0.05)
     assert omega == pytest.approx(50.0)
     assert alpha == -1000.0
     assert gen.reference(0.1)[1] == pytest.approx(0.0, abs=1e-9)

@@ -37,7 +37,7 @@ def test_state_index_and_legs_round_trip() -> None:
     for k in range(8):
         assert tf.state_index(*tf.state_legs(k)) == k
     assert tf.state_index(1, 0, 0) == 4
-    with pytest.raises(ValueError, match="0..7"):
+    with pytest.raises(ValueError, match=r"0\.\.7"):
         tf.state_legs(8)
 
 
