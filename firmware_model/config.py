@@ -114,16 +114,17 @@ class EkfTuning:
     encoder angle).
 
     Tuned on the paper's cycle (48 V, noisy sensors): ``q_t_load`` = 1e-3 settles the
-    load estimate within 0.02 N*m of a 0.4 N*m step in < 5 ms; ``r_theta`` = 1e-7 rad^2
-    (about 3 encoder counts rms) keeps the quantisation steps at standstill from kicking
-    the load estimate. The variances are per MPC step ``t_s``; FOC's filter, stepped at
-    the PWM period, scales ``q_*`` by ``T_pwm / t_s`` (a random walk's variance grows
-    linearly in time).
+    load estimate within 0.02 N*m of a 0.4 N*m step in ~4 ms; ``q_theta`` = 1e-8 and
+    ``r_theta`` = 1e-7 rad^2 (about 3 encoder counts rms) let the angle estimate, not
+    the load estimate, absorb the one-count steps of the encoder at standstill (load
+    jitter there 0.008 instead of 0.025 N*m rms). The variances are per MPC step
+    ``t_s``; FOC's filter, stepped at the PWM period, scales ``q_*`` by
+    ``T_pwm / t_s`` (a random walk's variance grows linearly in time).
     """
 
     q_i: float = 1e-2
     q_omega: float = 1e-4
-    q_theta: float = 1e-10
+    q_theta: float = 1e-8
     q_t_load: float = 1e-3
     r_i: float = 2.5e-3
     r_theta: float = 1e-7
