@@ -21,7 +21,9 @@ PWM period and fed with the mean alpha-beta voltage of the duties it applied
 current, so the averaged model is the right one). Why not a PLL: the EKF uses the
 measured currents as a torque feed-forward, so its speed estimate has no lag during
 the 4500 rad/s^2 ramps, the FOC and MPC see the speed through the same filter
-(a fair comparison), and it yields a load estimate for the log at no extra design.
+(a fair comparison), and its load estimate is there for diagnostics
+(:attr:`FocFirmware.state_estimate`; the log's ``t_load_hat`` is NaN as SPEC §5
+wants for FOC).
 
 With ``actuation_delay_steps = 1`` the controller runs on the EKF's prediction at
 ``t_{k+1}`` (made with the duties already applied), the usual delay compensation.
@@ -140,17 +142,21 @@ class FocFirmware:
 
     @property
     def log(self) -> FirmwareLog:
-        """References and corrected estimates at ``t_k``; cost NaN (no cost in FOC)."""
+        """References and corrected estimates at ``t_k``; cost NaN (no cost in FOC).
+
+        ``t_load_hat`` is NaN (SPEC §5): FOC does not use a load estimate; the EKF's
+        internal one is available through :attr:`state_estimate`.
+        """
         k = self._k - 1 if self._k > 0 else 0
         theta_ref, omega_ref, alpha_ref = self._ramp.reference(k * self._dt)
-        i_d, i_q, w, th, tl = self._x_c
+        i_d, i_q, w, th, _tl = self._x_c
         return FirmwareLog(
             theta_ref=theta_ref,
             omega_ref=omega_ref,
             alpha_ref=alpha_ref,
             theta_hat=th,
             omega_hat=w,
-            t_load_hat=tl,
+            t_load_hat=math.nan,
             i_d_hat=i_d,
             i_q_hat=i_q,
             cost=math.nan,

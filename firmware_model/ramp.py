@@ -16,7 +16,6 @@ Example
 
 from __future__ import annotations
 
-import bisect
 import math
 from typing import TYPE_CHECKING
 
@@ -50,7 +49,7 @@ class RampGenerator:
         Initial position (rad) and speed (rad/s) of the reference.
     """
 
-    __slots__ = ("_segments", "_starts")
+    __slots__ = ("_segments",)
 
     def __init__(self, moves: Sequence[Move], *, theta0: float = 0.0, omega0: float = 0.0) -> None:
         segments: list[tuple[float, float, float, float]] = [(0.0, theta0, omega0, 0.0)]
@@ -70,7 +69,6 @@ class RampGenerator:
                 theta_e, _, _ = _evaluate(ramp, end)
                 segments.append((end, theta_e, move.omega_target, 0.0))
         self._segments = tuple(segments)
-        self._starts = tuple(s[0] for s in segments)
 
     @property
     def segments(self) -> tuple[tuple[float, float, float, float], ...]:
@@ -82,11 +80,23 @@ class RampGenerator:
 
         Before ``t = 0`` the initial state is returned (alpha 0).
         """
-        i = bisect.bisect_right(self._starts, t) - 1
-        if i < 0:
-            seg = self._segments[0]
-            return seg[1], seg[2], 0.0
-        return _evaluate(self._segments[i], t)
+        return evaluate_ramp(self._segments, t)
+
+
+def evaluate_ramp(
+    segments: tuple[tuple[float, float, float, float], ...], t: float
+) -> tuple[float, float, float]:
+    """Kernel of :meth:`RampGenerator.reference` over the segment tuple (floats only).
+
+    ``segments`` as :attr:`RampGenerator.segments` (sorted by start; a handful of
+    entries, so a backward scan beats a bisection).
+    """
+    for i in range(len(segments) - 1, -1, -1):
+        seg = segments[i]
+        if seg[0] <= t:
+            return _evaluate(seg, t)
+    seg = segments[0]
+    return seg[1], seg[2], 0.0
 
 
 def _evaluate(seg: tuple[float, float, float, float], t: float) -> tuple[float, float, float]:

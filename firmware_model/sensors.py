@@ -38,13 +38,12 @@ class EncoderUnwrapper:
         Counts per mechanical revolution (a power of two is not required).
     """
 
-    __slots__ = ("_half", "_last", "_n", "_total")
+    __slots__ = ("_last", "_n", "_total")
 
     def __init__(self, counts_per_rev: int) -> None:
         if counts_per_rev < 2:
             raise ValueError(f"counts_per_rev must be >= 2, got {counts_per_rev!r}")
         self._n = counts_per_rev
-        self._half = counts_per_rev // 2
         self._last = -1
         self._total = 0
 
@@ -60,13 +59,21 @@ class EncoderUnwrapper:
 
     def update(self, count: int) -> int:
         """Multi-turn count after reading ``count`` (0..N-1)."""
-        if self._last < 0:
-            total = count - self._n if count >= self._half else count
-        else:
-            delta = (count - self._last) % self._n
-            if delta >= self._half:
-                delta -= self._n
-            total = self._total + delta
+        total = unwrap_count(self._last, self._total, count, self._n)
         self._last = count
         self._total = total
         return total
+
+
+def unwrap_count(last: int, total: int, count: int, n: int) -> int:
+    """Kernel of :meth:`EncoderUnwrapper.update`: new multi-turn count (ints only).
+
+    ``last < 0`` means no previous reading: ``count`` is then taken in ``[-n/2, n/2)``.
+    """
+    half = n // 2
+    if last < 0:
+        return count - n if count >= half else count
+    delta = (count - last) % n
+    if delta >= half:
+        delta -= n
+    return total + delta

@@ -68,20 +68,26 @@ def test_foc_first_step_and_counter(motor: MotorModel) -> None:
     assert fw.log.theta_ref == 0.0
 
 
-def test_foc_closed_loop_tracks_the_ramp(motor: MotorModel, plant_factory) -> None:  # type: ignore[no-untyped-def]
+@pytest.mark.parametrize("delay", [0, 1])
+def test_foc_closed_loop_tracks_the_ramp(motor: MotorModel, plant_factory, delay: int) -> None:  # type: ignore[no-untyped-def]
     """FOC on the test plant (PWM averaged: the plant holds the mean voltage per period)."""
-    fw = build_firmware(_foc_config(motor))
+    fw = build_firmware(_foc_config(motor, actuation_delay_steps=delay))
     dt = fw.config.control_period
-    plant = plant_factory(dt, noise=0.0, substeps=10)
+    plant = plant_factory(dt, noise=0.05, substeps=10)
     errs = []
+    applied = modulate(0.0, 0.0, U_DC)
     for _ in range(round(0.08 / dt)):
         theta_k = plant.x[3]
         cmd = fw.step(plant.measure())
         assert isinstance(cmd, PwmCommand)
         codes = (cmd.duty_a_code, cmd.duty_b_code, cmd.duty_c_code)
         assert all(0 <= c <= DUTY_CODE_MAX for c in codes)
+        assert math.isnan(fw.log.t_load_hat)
         errs.append(fw.log.theta_ref - theta_k)
-        plant.advance(*mean_voltage(codes, U_DC))
+        if delay == 0:
+            applied = codes
+        plant.advance(*mean_voltage(applied, U_DC))
+        applied = codes
         assert abs(plant.x[0]) < 41
         assert abs(plant.x[1]) < 41
     assert plant.x[2] == pytest.approx(200.0, abs=2.0)
