@@ -182,6 +182,11 @@ class ReferenceMpcFirmware:
         self._encoder = EncoderUnwrapper(cfg.sensors.encoder_counts)
         self.reset()
 
+    @property
+    def config(self) -> FirmwareConfig:
+        """The configuration it was built from."""
+        return self.cfg
+
     def reset(self) -> None:
         """Back to the state before the first step."""
         t = self.cfg.ekf
