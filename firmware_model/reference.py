@@ -35,8 +35,17 @@ from firmware_model.transforms import state_voltages
 
 Array = NDArray[np.float64]
 I_D, I_Q, OMEGA, THETA, T_LOAD = 0, 1, 2, 3, 4
-H = np.zeros((3, 5))
-H[0, I_D] = H[1, I_Q] = H[2, THETA] = 1.0
+
+
+def _measurement_matrix() -> Array:
+    h = np.zeros((3, 5))
+    h[0, I_D] = h[1, I_Q] = h[2, THETA] = 1.0
+    h.flags.writeable = False
+    return h
+
+
+H = _measurement_matrix()
+"""Measurement matrix (read-only): ``y = H x = [i_d, i_q, theta]``."""
 
 
 def _derivs(x: Array, u_dq: Array, motor: MotorModel) -> tuple[Array, Array, Array, Array]:
