@@ -16,7 +16,9 @@ Sections (all values SI unless the key carries a unit suffix)::
     [timing]     mode, time_scale, actuation_delay_steps, extra_compute_delay_us,
                  watchdog_ticks, max_latency_p99_us, max_period_error_p99_us,
                  max_deadline_miss_ratio, max_frames_lost, max_frames_corrupt
+                 max_latency_p99_period_ratio, max_tracking_ratio, statistics, spin_us
     [bus]        interface, channel, bitrate, fd, data_bitrate, node_id, use_python_can_config
+    [faults]     drop_measurement_every, drop_command_every (fault injection for tests)
 
 An unknown key, a wrong type or a non-physical value raises :class:`ConfigError`
 naming the file, the key and what is wrong.
@@ -79,6 +81,24 @@ class TimingConfig:
     max_deadline_miss_ratio: float = 0.001
     max_frames_lost: int = 0
     max_frames_corrupt: int = 0
+    max_latency_p99_period_ratio: float | None = None
+    """p99 latency limit as a fraction of the wall period (T * time_scale)."""
+    max_tracking_ratio: float | None = None
+    """Real time: tracking RMS errors at most this many times the offline twin's."""
+    statistics: bool = True
+    """Keep the per-cycle timing statistics (off only to measure their cost)."""
+    spin_us: float = 300.0
+    """Busy-wait margin before each real-time tick, wall µs."""
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class FaultConfig:
+    """Fault injection for testing the checks (0 = off)."""
+
+    drop_measurement_every: int = 0
+    """The plant does not send every N-th measurement."""
+    drop_command_every: int = 0
+    """The firmware does not send every N-th command."""
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -107,6 +127,7 @@ class BenchConfig:
     firmware: FirmwareConfig
     timing: TimingConfig
     bus: BusSettings = field(default_factory=BusSettings)
+    faults: FaultConfig = field(default_factory=FaultConfig)
 
     @classmethod
     def from_toml(cls, path: str | Path) -> BenchConfig:
@@ -151,6 +172,12 @@ class BenchConfig:
         if not duration > 0.0:
             raise ConfigError(f"duration must be > 0, got {duration!r}")
         return replace(self, scenario=replace(self.scenario, duration=duration))
+
+    def with_time_scale(self, time_scale: float) -> BenchConfig:
+        """The same config with another real-time scale (wall period = T * time_scale)."""
+        if not time_scale > 0.0:
+            raise ConfigError(f"time_scale must be > 0, got {time_scale!r}")
+        return replace(self, timing=replace(self.timing, time_scale=time_scale))
 
     def with_seed(self, seed: int) -> BenchConfig:
         """The same config with another noise seed."""
@@ -264,6 +291,12 @@ class _Parser:
         scenario = self._scenario(_Section(self.source, "scenario", root.raw("scenario")))
         timing = self._timing(_Section(self.source, "timing", root.raw("timing", {})))
         bus = self._bus(_Section(self.source, "bus", root.raw("bus", {})))
+        faults_s = _Section(self.source, "faults", root.raw("faults", {}))
+        faults = FaultConfig(
+            drop_measurement_every=faults_s.integer("drop_measurement_every", 0, lo=0),
+            drop_command_every=faults_s.integer("drop_command_every", 0, lo=0),
+        )
+        faults_s.done()
         firmware = self._controller(
             _Section(self.source, "controller", root.raw("controller")),
             motor, inverter, sensors, scenario, timing,
@@ -273,7 +306,7 @@ class _Parser:
             raise ConfigError(f"{self.source}: unknown top-level key(s)/section(s): {unknown}")
         return BenchConfig(path=path, name=name, motor=motor, inverter=inverter,
                            sensors=sensors, scenario=scenario, firmware=firmware,
-                           timing=timing, bus=bus)
+                           timing=timing, bus=bus, faults=faults)
 
     def _motor(self, s: _Section) -> PmsmParams:
         p = s.integer("p", lo=1, hi=100)
@@ -359,6 +392,12 @@ class _Parser:
                                              nonnegative=True),
             max_frames_lost=s.integer("max_frames_lost", 0, lo=0),
             max_frames_corrupt=s.integer("max_frames_corrupt", 0, lo=0),
+            max_latency_p99_period_ratio=s.number("max_latency_p99_period_ratio", None,
+                                                  positive=True, optional=True),
+            max_tracking_ratio=s.number("max_tracking_ratio", None, positive=True,
+                                        optional=True),
+            statistics=s.boolean("statistics", True),
+            spin_us=s.number("spin_us", 300.0, nonnegative=True),
         )
         s.done()
         return timing
@@ -386,9 +425,10 @@ class _Parser:
         s.done()
         return bus
 
-    def _controller(self, s: _Section, motor: PmsmParams, inverter: InverterParams,
-                    sensors: SensorParams, scenario: ScenarioConfig,
-                    timing: TimingConfig) -> FirmwareConfig:
+    def _controller(  # noqa: PLR0917
+            self, s: _Section, motor: PmsmParams, inverter: InverterParams,
+            sensors: SensorParams, scenario: ScenarioConfig,
+            timing: TimingConfig) -> FirmwareConfig:
         kind_name = s.string("kind", choices=tuple(k.value for k in ControllerKind))
         kind = ControllerKind(kind_name)
         model = MotorModel(r_s=motor.r_s, l_d=motor.l_d, l_q=motor.l_q, psi_p=motor.psi_p,

@@ -2,17 +2,17 @@
 
 from __future__ import annotations
 
-import argparse
 from dataclasses import replace
 from typing import TYPE_CHECKING, Any
 
+import can
 import can.cli
 
 from hil.errors import ConfigError
 from hil.link.bus import is_virtual, open_bus, resolve_auto
 
 if TYPE_CHECKING:
-    import can
+    import argparse
 
     from hil.config import BusSettings
 

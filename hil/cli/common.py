@@ -2,17 +2,19 @@
 
 from __future__ import annotations
 
-import argparse
 import contextlib
-from collections.abc import Iterator
 from typing import TYPE_CHECKING
 
 from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
-from hil.config import BenchConfig
+from hil.config import BenchConfig, BenchMode
+from hil.errors import ConfigError
 
 if TYPE_CHECKING:
+    import argparse
+    from collections.abc import Iterator
+
     from hil.runtime.offline import ProgressCallback
 
 
@@ -31,7 +33,18 @@ def load_config(args: argparse.Namespace) -> BenchConfig:
         config = config.with_duration(args.duration)
     if getattr(args, "seed", None) is not None:
         config = config.with_seed(args.seed)
+    if getattr(args, "time_scale", None) is not None:
+        config = config.with_time_scale(args.time_scale)
     return config
+
+
+def check_realtime_config(config: BenchConfig, mode: BenchMode) -> None:
+    """Real time needs the one-step actuation delay (the firmware compensates it)."""
+    if mode is BenchMode.REALTIME and config.timing.actuation_delay_steps != 1:
+        raise ConfigError(
+            f"{config.path or config.name}: real-time mode applies each command one tick "
+            "after its measurement, as a real drive: set [timing] actuation_delay_steps = 1 "
+            "so the firmware compensates the delay")
 
 
 def stderr_console() -> Console:

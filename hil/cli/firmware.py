@@ -13,12 +13,13 @@ from hil.cli.busargs import (
     open_settings_bus,
     require_standalone_bus,
 )
-from hil.cli.common import add_config_argument, load_config
+from hil.cli.common import add_config_argument, check_realtime_config, load_config
 from hil.cli.main import EXIT_INTERRUPTED
+from hil.config import BenchMode
 from hil.link.codec import Codec
 from hil.report.outputs import prepare_out_dir
 from hil.runtime.firmware_node import FirmwareNode
-from hil.runtime.records import save_firmware_record
+from hil.runtime.records import save_firmware_record, save_link_counters
 
 logger = logging.getLogger(__name__)
 
@@ -48,6 +49,11 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
                         help="seconds to wait for the first measurement (default: %(default)s)")
     parser.add_argument("--measurement-timeout", type=float, default=5.0, metavar="S",
                         help="watchdog once running (default: %(default)s)")
+    parser.add_argument("--time-scale", type=float, default=None, metavar="X",
+                        help="override [timing] time_scale")
+    parser.add_argument("--mode", choices=[m.value for m in BenchMode], default=None,
+                        help="override [timing] mode (the firmware only reacts to "
+                        "measurements; real time requires actuation_delay_steps = 1)")
     add_bus_options(parser)
     parser.set_defaults(func=run)
 
@@ -55,6 +61,7 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
 def run(args: argparse.Namespace) -> int:
     """Execute ``hil firmware``."""
     config = load_config(args)
+    check_realtime_config(config, BenchMode(args.mode) if args.mode else config.timing.mode)
     settings = require_standalone_bus(bus_settings(config.bus, args))
     check_armed(settings, args.arm, "gate vectors (they would switch a real inverter)")
     out = prepare_out_dir(args.out)
@@ -69,6 +76,7 @@ def run(args: argparse.Namespace) -> int:
         code = EXIT_INTERRUPTED
     finally:
         save_firmware_record(out / "firmware_record.npz", node.record)
+        save_link_counters(out / "firmware_link.npz", node.counters, node.dropped_on_purpose)
         bus.shutdown()
     logger.info("firmware: %d steps, stopped by %s", len(node.record), node.stopped_by or "-")
     return code

@@ -7,6 +7,7 @@ amplitude-invariant alpha-beta components: an active vector has magnitude
 
 from __future__ import annotations
 
+import itertools
 import math
 
 SQRT3 = math.sqrt(3.0)
@@ -52,7 +53,7 @@ def pwm_segments(
         edges.append(((1.0 - d) * 0.5 * period, (1.0 + d) * 0.5 * period))
     times = sorted({0.0, period, *(e for pair in edges for e in pair)})
     segments: list[tuple[float, int]] = []
-    for start, end in zip(times[:-1], times[1:], strict=True):
+    for start, end in itertools.pairwise(times):
         if end - start <= 0.0:
             continue
         mid = 0.5 * (start + end)

@@ -47,7 +47,7 @@ class PmsmParams:
 
     def __post_init__(self) -> None:
         _positive(self, "r_s", "l_d", "l_q", "psi_p", "j_rotor")
-        if not isinstance(self.p, int) or self.p < 1:
+        if self.p < 1:
             raise ValueError(f"p must be an integer >= 1, got {self.p!r}")
         if not (math.isfinite(self.b_visc) and self.b_visc >= 0.0):
             raise ValueError(f"b_visc must be finite and >= 0, got {self.b_visc!r}")

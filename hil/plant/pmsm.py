@@ -9,7 +9,8 @@ freezes u_dq per step). The model (SPEC §1, physical signs)::
     J   domega/dt = 1.5 p (psi_p i_q + (L_d - L_q) i_d i_q) - b_visc omega - t_load
         dtheta/dt = omega
 
-is integrated with classic RK4 on sub-steps of at most ``h_max`` (default 5 µs; tests show it within 1e-8 A of a 0.1 µs RK4),
+is integrated with classic RK4 on sub-steps of at most ``h_max`` (default 5 µs; within
+1e-6 A of a 0.1 µs RK4 over 20 ms at 200 rad/s, tests/plant),,
 which stop exactly at every sample instant, every load-torque change and every
 inverter switching instant.
 """

@@ -65,6 +65,7 @@ def compute_metrics(
     samples: SampleLog,
     firmware: FirmwareRecord,
     loop_wall_s: float,
+    *,
     windows: MetricWindows | None = None,
 ) -> dict[str, Any]:
     """The ``metrics.json`` dictionary of a run (SPEC §5 keys; NaN becomes null)."""

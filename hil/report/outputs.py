@@ -79,7 +79,7 @@ def trace_arrays(
     return arrays
 
 
-def write_run(
+def write_run(  # noqa: PLR0917
     out: Path,
     config: BenchConfig,
     metrics: dict[str, Any],
@@ -89,7 +89,8 @@ def write_run(
 ) -> None:
     """Write metrics.json, trace.npz and samples.npz (5 µs true states) into ``out``."""
     write_json(out / "metrics.json", metrics)
-    np.savez_compressed(out / "trace.npz", **trace_arrays(config, plant, firmware))
+    np.savez_compressed(out / "trace.npz", allow_pickle=False,
+                        **trace_arrays(config, plant, firmware))
     np.savez_compressed(
         out / "samples.npz",
         t=np.asarray(samples.t), i_d=np.asarray(samples.i_d), i_q=np.asarray(samples.i_q),

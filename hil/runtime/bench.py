@@ -6,14 +6,11 @@ from __future__ import annotations
 
 import contextlib
 import logging
-import os
 import signal
 import subprocess
 import sys
 import time
-from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import can
@@ -22,9 +19,19 @@ from hil.errors import TransportError
 from hil.link.bus import transport
 from hil.link.codec import Codec
 from hil.link.receiver import FrameReceiver
-from hil.runtime.records import load_firmware_record, load_plant_log
+from hil.runtime.records import (
+    LinkCounters,
+    PlantTiming,
+    load_firmware_record,
+    load_link_counters,
+    load_plant_log,
+    load_plant_timing,
+)
 
 if TYPE_CHECKING:
+    from collections.abc import Callable, Iterator
+    from pathlib import Path
+
     from hil.config import BenchConfig, BusSettings
     from hil.link.receiver import LinkStats
     from hil.plant.emulator import PlantLog
@@ -50,18 +57,18 @@ class BenchOutcome:
     loop_wall_s: float
     plant_exit: int
     firmware_exit: int
+    plant_timing: PlantTiming = field(default_factory=PlantTiming)
+    firmware_link: LinkCounters = field(default_factory=LinkCounters)
     interrupted: bool = False
     messages: list[str] = field(default_factory=list)
 
 
-def _child_command(sub: str, config_path: Path, out: Path, interface: str, channel: str,
-                   settings: BusSettings, overrides: list[str], verbose: bool) -> list[str]:
+def _child_command(sub: str, config_path: Path, out: Path, bus_args: list[str],
+                   overrides: list[str], *, verbose: bool) -> list[str]:
     cmd = [sys.executable, "-m", "hil.cli.main"]
     if verbose:
         cmd.append("-v")
-    cmd += [sub, str(config_path), "--out", str(out), "-i", interface, "-c", channel,
-            "--node-id", str(settings.node_id), *overrides]
-    return cmd
+    return [*cmd, sub, str(config_path), "--out", str(out), *bus_args, *overrides]
 
 
 class _Children:
@@ -73,7 +80,7 @@ class _Children:
     def start(self, name: str, cmd: list[str], log: Path) -> None:
         logger.debug("starting %s: %s", name, " ".join(cmd))
         handle = log.open("wb")
-        self.procs[name] = subprocess.Popen(  # noqa: S603
+        self.procs[name] = subprocess.Popen(
             cmd, stdout=handle, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
         handle.close()
 
@@ -105,9 +112,9 @@ def _tail(path: Path, lines: int = 8) -> str:
 @contextlib.contextmanager
 def _monitor(interface: str, channel: str, settings: BusSettings,
              log_file: Path | None) -> Iterator[tuple[can.BufferedReader, can.BusABC]]:
-    from hil.cli.busargs import open_settings_bus  # noqa: PLC0415
-
     from dataclasses import replace  # noqa: PLC0415
+
+    from hil.cli.busargs import open_settings_bus  # noqa: PLC0415
 
     bus = open_settings_bus(replace(settings, interface=interface, channel=channel))
     reader = can.BufferedReader()
@@ -137,11 +144,20 @@ def run_bench(
     progress: Callable[[int, int], None] | None = None,
     verbose: bool = False,
     startup_timeout: float = 120.0,
+    on_message: Callable[[can.Message], None] | None = None,
+    should_stop: Callable[[], bool] | None = None,
+    on_started: Callable[[], None] | None = None,
 ) -> BenchOutcome:
-    """Run plant and firmware as two processes on the configured bus and collect both logs."""
+    """Run plant and firmware as two processes on the configured bus and collect both logs.
+
+    ``on_message`` sees every frame the monitor drains (a dashboard's feed);
+    ``should_stop`` is polled by the loop, True stops the run as Ctrl-C does;
+    ``on_started`` is called once, when the first measurement is on the bus.
+    """
     work = out / "nodes"
     work.mkdir(parents=True, exist_ok=True)
-    for stale in ("plant_log.npz", "firmware_record.npz"):
+    for stale in ("plant_log.npz", "firmware_record.npz", "plant_timing.npz",
+                  "firmware_link.npz"):
         (work / stale).unlink(missing_ok=True)
     steps = config.steps
     codec = Codec(node_id=settings.node_id)
@@ -152,13 +168,12 @@ def run_bench(
         channel = str(resolved.channel)
         logger.info("bench bus: %s %s (%s)", resolved.interface, channel, resolved.reason)
         with _monitor(resolved.interface, channel, settings, log_file) as (reader, _bus):
-            common = [resolved.interface, channel]
-            children.start("firmware", _child_command(
-                "firmware", config_path, work, *common, settings, overrides, verbose),
-                work / "firmware.log")
-            children.start("plant", _child_command(
-                "plant", config_path, work, *common, settings, overrides, verbose),
-                work / "plant.log")
+            bus_args = ["-i", resolved.interface, "-c", channel,
+                        "--node-id", str(settings.node_id)]
+            for name in ("firmware", "plant"):
+                cmd = _child_command(name, config_path, work, bus_args, overrides,
+                                     verbose=verbose)
+                children.start(name, cmd, work / f"{name}.log")
             start = time.perf_counter()
             plant = children.procs["plant"]
             firmware = children.procs["firmware"]
@@ -169,11 +184,19 @@ def run_bench(
                     msg = reader.get_message(0.1)
                     while msg is not None:
                         monitor_rx.handle_message(msg)
+                        if on_message is not None:
+                            on_message(msg)
                         if msg.arbitration_id == meas_id:
+                            if seen == 0 and on_started is not None:
+                                on_started()
                             seen += 1
                         msg = reader.get_message(0.0)
                     if progress is not None:
                         progress(min(seen, steps), steps)
+                    if should_stop is not None and should_stop():
+                        interrupted = True
+                        children.interrupt()
+                        break
                     if firmware.poll() is not None and firmware.returncode != 0:
                         children.interrupt()
                         break
@@ -195,22 +218,31 @@ def run_bench(
     plant_rc = children.procs["plant"].returncode
     fw_rc = children.procs["firmware"].returncode
     messages = []
+    # the plant exits 1 when its watchdog trips: a failed check, reported by timing.json
+    plant_ok = (0, 1)
     for name, rc in (("plant", plant_rc), ("firmware", fw_rc)):
-        if rc not in (0, EXIT_INTERRUPTED) or (rc != 0 and not interrupted):
+        ok = plant_ok if name == "plant" else (0,)
+        if rc not in ok and not (interrupted and rc == EXIT_INTERRUPTED):
             messages.append(f"{name} exited with {rc}:\n{_tail(work / f'{name}.log')}")
     plant_path, fw_path = work / "plant_log.npz", work / "firmware_record.npz"
+    if interrupted and seen == 0:
+        raise KeyboardInterrupt  # before the run started: nothing to write
     if not plant_path.exists() or not fw_path.exists():
         detail = "\n".join(messages) or "a node wrote no log"
         raise TransportError(f"bench run failed:\n{detail}")
     plant_log, samples = load_plant_log(plant_path)
     record = load_firmware_record(fw_path)
-    if not interrupted and (plant_rc != 0 or fw_rc != 0):
+    plant_timing = (load_plant_timing(work / "plant_timing.npz")
+                    if (work / "plant_timing.npz").exists() else PlantTiming())
+    fw_link = (load_link_counters(work / "firmware_link.npz")[0]
+               if (work / "firmware_link.npz").exists() else LinkCounters())
+    if messages and not interrupted:
         raise TransportError("bench run failed:\n" + "\n".join(messages))
     return BenchOutcome(
         interface=resolved.interface, channel=channel, transport_reason=resolved.reason,
         plant=plant_log, samples=samples, firmware=record, monitor=monitor_rx.stats,
-        loop_wall_s=wall, plant_exit=plant_rc, firmware_exit=fw_rc, interrupted=interrupted,
-        messages=messages)
+        loop_wall_s=wall, plant_exit=plant_rc, firmware_exit=fw_rc, plant_timing=plant_timing,
+        firmware_link=fw_link, interrupted=interrupted, messages=messages)
 
 
 def bus_summary(outcome: BenchOutcome) -> dict[str, Any]:
@@ -222,6 +254,3 @@ def bus_summary(outcome: BenchOutcome) -> dict[str, Any]:
     }
 
 
-def environment_note() -> str:
-    """One line naming the Python running the bench (for reports)."""
-    return f"python {sys.version.split()[0]} pid {os.getpid()}"

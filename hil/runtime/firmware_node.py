@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import logging
 import time
-from collections.abc import Callable
 from typing import TYPE_CHECKING
 
 from firmware_model.firmware import build_firmware
@@ -25,9 +24,11 @@ from hil.link.frames import (
     NodeState,
 )
 from hil.runtime.node import NodeLink
-from hil.runtime.records import FirmwareRecord
+from hil.runtime.records import FirmwareRecord, LinkCounters
 
 if TYPE_CHECKING:
+    from collections.abc import Callable
+
     import can
 
     from hil.config import BenchConfig
@@ -73,6 +74,8 @@ class FirmwareNode:
         self.clock = clock
         self.telemetry_every = max(1, round(TELEMETRY_PERIOD / config.control_period))
         self.stopped_by = ""
+        self.dropped_on_purpose = 0
+        self._drop_every = config.faults.drop_command_every
 
     def _send_telemetry(self, vector: int | None, compute_ns: int, counter: int) -> None:
         log = self.firmware.log
@@ -97,6 +100,7 @@ class FirmwareNode:
         wait_start = last_meas
         n = 0
         telemetry_every = self.telemetry_every
+        drop_every = self._drop_every
         while True:
             frame = link.receive(0.05)
             now = self.clock()
@@ -119,10 +123,14 @@ class FirmwareNode:
                 if not started:
                     started = True
                     link.state = NodeState.RUNNING
+                    logger.info("firmware: first measurement, running")
                 t0 = clock_ns()
                 command = step(payload)
                 t1 = clock_ns()
-                send(encode(command))
+                if drop_every and n % drop_every == drop_every - 1:
+                    self.dropped_on_purpose += 1
+                else:
+                    send(encode(command))
                 record.append(self.firmware.log, t1 - t0)
                 last_meas = now
                 if n % telemetry_every == 0:
@@ -135,3 +143,10 @@ class FirmwareNode:
                 break
         link.state = NodeState.STOPPED
         link.beat(force=True)
+
+    @property
+    def counters(self) -> LinkCounters:
+        """Frame-integrity counters of the measurements this node received."""
+        s = self.link.receiver.stats
+        return LinkCounters(lost=s.lost, duplicate=s.duplicate, out_of_order=s.out_of_order,
+                            corrupt=s.corrupt, unknown_id=s.unknown_id)

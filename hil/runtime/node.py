@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import logging
 import time
-from collections.abc import Callable
 from typing import TYPE_CHECKING
 
 from hil.link.bus import make_message
@@ -13,6 +12,8 @@ from hil.link.frames import Fault, Heartbeat, NodeRole, NodeState
 from hil.link.receiver import FrameReceiver
 
 if TYPE_CHECKING:
+    from collections.abc import Callable
+
     import can
 
     from hil.link.codec import Codec

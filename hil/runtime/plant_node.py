@@ -1,16 +1,26 @@
-"""The plant emulator process: measurements out, gate commands in (lockstep pacing).
+"""The plant emulator process: measurements out, gate commands in.
 
-Lockstep: the plant sends measurement k, waits for the command that echoes
+*Lockstep*: the plant sends measurement k, waits for the command that echoes
 counter k, advances one control period with it and sends measurement k + 1.
-It starts when it hears the firmware's heartbeat and ends with a
-``BenchControl STOP`` frame.
+
+*Real time*: tick k is due at ``t0 + k * control_period * time_scale`` on the
+wall clock. At tick k the plant sends measurement k and applies, over period k,
+the newest command it holds: normally the one answering measurement k - 1
+(actuation delay of one step, as a real drive; the firmware compensates). A
+command that has not arrived by its tick is a deadline miss: the previous
+command stays applied and the late one takes over at the next tick. No command
+at all for ``watchdog_ticks`` ticks trips the watchdog: the inverter goes to
+the safe state (all lower switches on, 000), latched, and the run ends.
+
+Either way the run starts when the firmware's heartbeat is heard and ends with
+a ``BenchControl STOP`` frame.
 """
 
 from __future__ import annotations
 
 import logging
 import time
-from collections.abc import Callable
+from dataclasses import replace
 from typing import TYPE_CHECKING
 
 from firmware_model.signals import GateCommand, PwmCommand
@@ -27,13 +37,18 @@ from hil.link.frames import (
 )
 from hil.runtime.node import NodeLink
 from hil.runtime.offline import build_plant
+from hil.runtime.records import LinkCounters, PlantTiming
+from hil.timing.pacer import Pacer
 
 if TYPE_CHECKING:
+    from collections.abc import Callable
+
     import can
 
     from firmware_model.signals import Command, Measurement
     from hil.config import BenchConfig
     from hil.link.codec import Codec
+    from hil.link.frames import DecodedFrame
 
 logger = logging.getLogger(__name__)
 
@@ -47,15 +62,17 @@ class PlantNode:
     Parameters
     ----------
     config : BenchConfig
-        Plant, scenario and timing.
+        Plant, scenario, timing and fault injection.
     bus : can.BusABC
         An open bus (injected; not closed here).
     codec : Codec
         The DBC codec for the configured node id.
+    realtime : bool
+        Pace on the wall clock instead of one period per command.
     peer_timeout : float
         Seconds to wait for the firmware's first heartbeat.
     command_timeout : float
-        Seconds without the awaited command after which the watchdog trips.
+        Lockstep watchdog: seconds without the awaited command.
     """
 
     def __init__(
@@ -64,19 +81,27 @@ class PlantNode:
         bus: can.BusABC,
         codec: Codec,
         *,
+        realtime: bool = False,
         peer_timeout: float = 30.0,
         command_timeout: float = 5.0,
         clock: Callable[[], float] = time.perf_counter,
     ) -> None:
         self.config = config
+        self.realtime = realtime
         self.link = NodeLink(bus, codec, NodeRole.PLANT, fd=config.bus.fd, clock=clock)
+        if realtime:
+            # the loop below implements the one-step actuation delay itself
+            config = replace(config, timing=replace(config.timing, actuation_delay_steps=0))
         self.emulator = build_plant(config)
         self.peer_timeout = peer_timeout
         self.command_timeout = command_timeout
         self.clock = clock
-        self.stale_commands = 0
+        self.timing = PlantTiming()
         self.truth_every = max(1, round(TRUTH_PERIOD / config.control_period))
+        self._drop_every = config.faults.drop_measurement_every
+        self._stats = config.timing.statistics
 
+    # ------------------------------------------------------------------ common
     def wait_for_firmware(self) -> None:
         """Beat until the firmware's heartbeat is heard (READY or RUNNING)."""
         link = self.link
@@ -96,16 +121,37 @@ class PlantNode:
                 if hb.state in (NodeState.READY, NodeState.RUNNING):
                     return
 
-    def _await_command(self, counter: int) -> Command:
+    def _send_measurement(self, meas: Measurement, k: int) -> bool:
+        """Send measurement k unless fault injection drops it; True when sent."""
+        if self._drop_every and k % self._drop_every == self._drop_every - 1:
+            self.timing.dropped_on_purpose += 1
+            return False
+        self.link.send(self.link.codec.encode_measurement(meas))
+        return True
+
+    def _send_truth(self, meas: Measurement, command: Command) -> None:
+        p = self.emulator.plant
+        vector = command.vector if isinstance(command, GateCommand) else None
+        truth = PlantTruth(theta=p._theta, omega=p._omega, t_load=p.load.at(p._t),
+                           i_d=p._i_d, i_q=p._i_q, meas_counter=meas.counter, vector=vector)
+        for frame in self.link.codec.encode_truth(truth):
+            self.link.send(frame)
+
+    def _check_peer(self, frame: DecodedFrame) -> None:
+        payload = frame.payload
+        if (isinstance(payload, Heartbeat) and payload.role is NodeRole.FIRMWARE
+                and payload.state is NodeState.FAULT):
+            raise TransportError("firmware reports FAULT")
+
+    # ---------------------------------------------------------------- lockstep
+    def _await_command(self, counter: int, sent_at: float) -> Command:
         link = self.link
-        deadline = self.clock() + self.command_timeout
+        deadline = sent_at + self.command_timeout
         while True:
             now = self.clock()
             remaining = deadline - now
             if remaining <= 0.0:
-                link.state = NodeState.SAFE_STATE
-                link.faults |= Fault.NO_COMMAND
-                link.beat(force=True)
+                self._trip(self.emulator.steps)
                 raise TransportError(
                     f"watchdog: no command for measurement {counter} within "
                     f"{self.command_timeout:.1f} s (firmware stopped or bus down); "
@@ -117,49 +163,147 @@ class PlantNode:
             payload = frame.payload
             if isinstance(payload, GateCommand | PwmCommand):
                 if payload.counter == counter:
+                    if self._stats:
+                        self.timing.latency_us.append((self.clock() - sent_at) * 1e6)
                     return payload
-                self.stale_commands += 1
-            elif isinstance(payload, Heartbeat) and payload.role is NodeRole.FIRMWARE and (
-                    payload.state is NodeState.FAULT):
-                raise TransportError("firmware reports FAULT")
-
-    def _send_truth(self, meas: Measurement, command: Command) -> None:
-        p = self.emulator.plant
-        vector = command.vector if isinstance(command, GateCommand) else None
-        truth = PlantTruth(theta=p._theta, omega=p._omega, t_load=p.load.at(p._t),
-                           i_d=p._i_d, i_q=p._i_q, meas_counter=meas.counter, vector=vector)
-        for frame in self.link.codec.encode_truth(truth):
-            self.link.send(frame)
+                self.timing.stale_commands += 1
+            else:
+                self._check_peer(frame)
 
     def run_lockstep(self, steps: int, progress: Callable[[int, int], None] | None = None) -> None:
         """Run ``steps`` control periods, one per command frame."""
         link = self.link
         emulator = self.emulator
+        timing = self.timing
         meas = emulator.start()
         link.state = NodeState.RUNNING
         link.beat(force=True)
-        encode = link.codec.encode_measurement
-        send = link.send
         truth_every = self.truth_every
+        clock = self.clock
         try:
             for k in range(steps):
-                send(encode(meas))
-                command = self._await_command(meas.counter)
+                now = clock()
+                timing.tick.append(now)
+                timing.late_us.append(0.0)
+                if not self._send_measurement(meas, k):
+                    raise TransportError(
+                        "drop_measurement_every makes no sense in lockstep: the plant would "
+                        "wait for an answer to a frame it never sent")
+                command = self._await_command(meas.counter, now)
                 if k % truth_every == 0:
                     self._send_truth(meas, command)
                 meas = emulator.step(command)
                 if progress is not None and k % 1000 == 0:
                     progress(k, steps)
         finally:
-            link.state = NodeState.STOPPED
-            self.stop_peers()
+            self._finish()
+
+    # --------------------------------------------------------------- real time
+    def run_realtime(self, steps: int) -> None:
+        """Run ``steps`` ticks on the wall clock (see the module docstring)."""
+        link = self.link
+        emulator = self.emulator
+        timing = self.timing
+        stats = self._stats
+        cfg = self.config.timing
+        pacer = Pacer(self.config.control_period * cfg.time_scale, spin=cfg.spin_us * 1e-6,
+                      clock=self.clock)
+        clock = self.clock
+        receive = link.receive
+        watchdog_ticks = cfg.watchdog_ticks
+        truth_every = self.truth_every
+        sent_at: dict[int, float] = {}
+        state = {"newest": -1}
+        applied: Command = emulator._idle_command()  # before the first command: 000 / 50 %
+        commands: dict[int, Command] = {}
+        last_sent = -1
+
+        def poll(timeout: float) -> None:
+            frame = receive(timeout)
+            if frame is None:
+                return
+            payload = frame.payload
+            if isinstance(payload, GateCommand | PwmCommand):
+                arrived = clock()
+                # unwrap the 8-bit echo to the newest measurement index it can answer
+                j = last_sent - ((last_sent - payload.counter) & 0xFF)
+                if j < 0 or j <= state["newest"]:
+                    timing.stale_commands += 1
+                    return
+                state["newest"] = j
+                commands[j] = payload
+                sent = sent_at.pop(j, None)
+                if stats and sent is not None:
+                    timing.latency_us.append((arrived - sent) * 1e6)
+            else:
+                self._check_peer(frame)
+
+        meas = emulator.start()
+        link.state = NodeState.RUNNING
+        link.beat(force=True)
+        pacer.start()
+        try:
+            for k in range(steps):
+                late = pacer.wait(k, poll)
+                t_tick = clock()
+                if stats:
+                    timing.tick.append(t_tick)
+                    timing.late_us.append(late * 1e6)
+                if self._send_measurement(meas, k):
+                    sent_at[k] = clock()
+                last_sent = k
+                newest = state["newest"]
+                if k > 0 and newest < k - 1:
+                    timing.deadline_misses += 1
+                    link.faults |= Fault.DEADLINE_MISS
+                    if k - 1 - newest >= watchdog_ticks:
+                        self._trip(k)
+                        break
+                if newest >= 0 and newest in commands:
+                    applied = commands.pop(newest)
+                    commands.clear()
+                if k % truth_every == 0:
+                    self._send_truth(meas, applied)
+                meas = emulator.step(applied)
+                link.beat(t_tick)
+                if stats:
+                    timing.busy_us.append((clock() - t_tick) * 1e6)
+                if len(sent_at) > 512:
+                    for old in [i for i in sent_at if i < k - 256]:
+                        del sent_at[old]
+        finally:
+            timing.last_answered = state["newest"]
+            self._finish()
+
+    # ------------------------------------------------------------------- end
+    def _trip(self, k: int) -> None:
+        """Watchdog: safe state (000), latched, reported."""
+        self.timing.watchdog_tick = k
+        self.link.state = NodeState.SAFE_STATE
+        self.link.faults |= Fault.NO_COMMAND
+        logger.error("watchdog: no command for %d ticks at tick %d; safe state (000)",
+                     self.config.timing.watchdog_ticks, k)
+        try:
+            self.link.beat(force=True)
+        except Exception:
+            logger.warning("could not send the safe-state heartbeat", exc_info=True)
+
+    def _finish(self) -> None:
+        if self.link.state is not NodeState.SAFE_STATE:
+            self.link.state = NodeState.STOPPED
+        s = self.link.receiver.stats
+        self.timing.link = LinkCounters(lost=s.lost, duplicate=s.duplicate,
+                                        out_of_order=s.out_of_order, corrupt=s.corrupt,
+                                        unknown_id=s.unknown_id)
+        self.stop_peers()
 
     def stop_peers(self) -> None:
-        """Tell the firmware the run is over (BenchControl STOP) and beat STOPPED."""
+        """Tell the firmware the run is over (BenchControl STOP) and beat the final state."""
         link = self.link
+        mode = RunMode.REALTIME if self.realtime else RunMode.LOCKSTEP
         try:
             link.send(link.codec.encode_control(
-                BenchControl(command=BenchCommand.STOP, mode=RunMode.LOCKSTEP,
+                BenchControl(command=BenchCommand.STOP, mode=mode,
                              seed=self.config.scenario.seed & 0xFFFF_FFFF)))
             link.beat(force=True)
         except Exception:  # the bus may be gone already; the run's log still counts
@@ -169,11 +313,3 @@ class PlantNode:
     def steps_done(self) -> int:
         """Control periods completed."""
         return self.emulator.steps
-
-    def summary(self) -> dict[str, float | int]:
-        """Counters worth reporting."""
-        s = self.link.receiver.stats
-        return {"steps": self.steps_done, "stale_commands": self.stale_commands,
-                "frames_lost": s.lost, "frames_corrupt": s.corrupt,
-                "frames_duplicate": s.duplicate, "frames_out_of_order": s.out_of_order,
-                "sent": self.link.sent}

@@ -93,3 +93,88 @@ def _save(path: Path, arrays: dict[str, Any]) -> None:
     tmp = path.with_name(path.name + ".tmp.npz")
     np.savez(tmp, **arrays)
     tmp.replace(path)
+
+
+@dataclass(slots=True)
+class LinkCounters:
+    """Frame-integrity counters of one receiving node."""
+
+    lost: int = 0
+    duplicate: int = 0
+    out_of_order: int = 0
+    corrupt: int = 0
+    unknown_id: int = 0
+
+    def as_array(self) -> np.ndarray[Any, Any]:
+        """The counters as an int64 array (for .npz)."""
+        return np.asarray([self.lost, self.duplicate, self.out_of_order, self.corrupt,
+                           self.unknown_id], dtype=np.int64)
+
+    @classmethod
+    def from_array(cls, values: np.ndarray[Any, Any]) -> LinkCounters:
+        """Inverse of :meth:`as_array`."""
+        lost, dup, ooo, corrupt, unknown = (int(v) for v in values)
+        return cls(lost=lost, duplicate=dup, out_of_order=ooo, corrupt=corrupt,
+                   unknown_id=unknown)
+
+
+@dataclass(slots=True)
+class PlantTiming:
+    """Wall-clock record of the plant's loop (s on its monotonic clock, µs where named).
+
+    ``tick`` holds when each control period started, ``late_us`` how late that was
+    against its absolute deadline (real time; 0 in lockstep), ``latency_us`` the
+    measurement -> command time of every command by its echoed counter,
+    ``deadline_misses`` the ticks whose command had not arrived.
+    """
+
+    tick: list[float] = field(default_factory=list)
+    late_us: list[float] = field(default_factory=list)
+    latency_us: list[float] = field(default_factory=list)
+    deadline_misses: int = 0
+    late_commands: int = 0
+    stale_commands: int = 0
+    watchdog_tick: int = -1
+    last_answered: int = -1
+    dropped_on_purpose: int = 0
+    busy_us: list[float] = field(default_factory=list)
+    link: LinkCounters = field(default_factory=LinkCounters)
+
+
+def save_plant_timing(path: Path, timing: PlantTiming) -> None:
+    """Write the plant's timing record (.npz)."""
+    _save(path, {
+        "tick": np.asarray(timing.tick, dtype=np.float64),
+        "late_us": np.asarray(timing.late_us, dtype=np.float64),
+        "latency_us": np.asarray(timing.latency_us, dtype=np.float64),
+        "busy_us": np.asarray(timing.busy_us, dtype=np.float64),
+        "counters": np.asarray([timing.deadline_misses, timing.late_commands,
+                                timing.stale_commands, timing.watchdog_tick,
+                                timing.dropped_on_purpose, timing.last_answered],
+                               dtype=np.int64),
+        "link": timing.link.as_array(),
+    })
+
+
+def load_plant_timing(path: Path) -> PlantTiming:
+    """Read what :func:`save_plant_timing` wrote."""
+    with np.load(path) as data:
+        misses, late, stale, watchdog, dropped, answered = (int(v) for v in data["counters"])
+        return PlantTiming(
+            tick=data["tick"].tolist(), late_us=data["late_us"].tolist(),
+            latency_us=data["latency_us"].tolist(), busy_us=data["busy_us"].tolist(),
+            deadline_misses=misses, late_commands=late, stale_commands=stale,
+            watchdog_tick=watchdog, dropped_on_purpose=dropped, last_answered=answered,
+            link=LinkCounters.from_array(data["link"]))
+
+
+def save_link_counters(path: Path, counters: LinkCounters, dropped_on_purpose: int = 0) -> None:
+    """Write a node's receive counters (.npz)."""
+    _save(path, {"link": counters.as_array(),
+                 "dropped_on_purpose": np.asarray(dropped_on_purpose, dtype=np.int64)})
+
+
+def load_link_counters(path: Path) -> tuple[LinkCounters, int]:
+    """Read what :func:`save_link_counters` wrote."""
+    with np.load(path) as data:
+        return LinkCounters.from_array(data["link"]), int(data["dropped_on_purpose"])

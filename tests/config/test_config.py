@@ -66,7 +66,7 @@ def _mutated(old: str, new: str) -> str:
 def test_bad_values_name_the_file_and_key(tmp_path: Path, old: str, new: str,
                                           expected: str) -> None:
     path = _write(tmp_path, _mutated(old, new))
-    with pytest.raises(ConfigError, match="bad.toml") as info:
+    with pytest.raises(ConfigError, match=r"bad\.toml") as info:
         BenchConfig.from_toml(path)
     assert expected in str(info.value)
 
@@ -86,5 +86,7 @@ def test_cli_reports_a_bad_config_with_exit_code_2_and_no_traceback(tmp_path: Pa
         capture_output=True, text=True, timeout=120, check=False,
     )
     assert proc.returncode == 2
-    assert "error:" in proc.stderr and "motor.r_s" in proc.stderr and "bad.toml" in proc.stderr
+    assert "error:" in proc.stderr
+    assert "motor.r_s" in proc.stderr
+    assert "bad.toml" in proc.stderr
     assert "Traceback" not in proc.stderr

@@ -146,7 +146,8 @@ def test_pwm_segments_cover_the_period_and_average_the_duties() -> None:
     duties = (0.8, 0.35, 0.1)
     segments = pwm_segments(*duties, period)
     assert sum(d for d, _ in segments) == pytest.approx(period, abs=1e-15)
-    assert segments[0][1] == 0 and segments[-1][1] == 0  # starts and ends in 000
+    assert segments[0][1] == 0  # starts in 000
+    assert segments[-1][1] == 0  # and ends in 000
     for bit, duty in zip((4, 2, 1), duties, strict=True):
         on_time = sum(d for d, v in segments if v & bit)
         assert on_time == pytest.approx(duty * period, abs=1e-15)
@@ -158,6 +159,7 @@ def test_load_step_is_applied_at_its_instant() -> None:
     plant.advance(0.0, 0.0, 1.2e-3)
     s = plant.samples
     assert all(w == 0.0 for t, w in zip(s.t, s.omega, strict=True) if t <= 1e-3 + 1e-12)
-    assert s.t_load[10] == 0.5 and s.t_load[9] == 0.0
+    assert s.t_load[10] == 0.5
+    assert s.t_load[9] == 0.0
     # just after the step the rotor accelerates at -T/J (braking currents still tiny)
     assert s.omega[11] == pytest.approx(-0.5 / MOTOR.j_rotor * 1e-4, rel=1e-3)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import json
 import os
 import signal
@@ -68,7 +69,7 @@ def test_lockstep_bench_reproduces_offline_twin(name: str, short_config, tmp_pat
     counters = [codec.decode(m.arbitration_id, bytes(m.data), m.timestamp).counter
                 for m in can.LogReader(str(log)) if m.arbitration_id == meas_id]
     assert len(counters) == config.steps
-    assert all((b - a) % 256 == 1 for a, b in zip(counters, counters[1:], strict=False))
+    assert all((b - a) % 256 == 1 for a, b in itertools.pairwise(counters))
 
 
 def test_unarmed_physical_bus_is_refused_with_exit_code_2(tmp_path: Path) -> None:
@@ -79,7 +80,8 @@ def test_unarmed_physical_bus_is_refused_with_exit_code_2(tmp_path: Path) -> Non
             [*HIL, sub, config, "--out", str(tmp_path / sub), "-i", "socketcan", "-c", "can0"],
             capture_output=True, text=True, timeout=120, check=False, cwd=root)
         assert proc.returncode == 2, (sub, proc.stderr)
-        assert "--arm" in proc.stderr and "Traceback" not in proc.stderr
+        assert "--arm" in proc.stderr
+        assert "Traceback" not in proc.stderr
 
 
 @pytest.mark.timeout(300)
@@ -89,14 +91,17 @@ def test_ctrl_c_stops_the_bench_cleanly_with_outputs(short_config, tmp_path: Pat
     proc = subprocess.Popen([*HIL, "bench", str(path), "--out", str(out), "--no-progress"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             start_new_session=True)
-    # wait until the nodes are running (the plant has written nothing yet, so poll the log)
-    deadline = time.monotonic() + 120
-    plant_log = out / "nodes" / "plant.log"
-    while time.monotonic() < deadline and not plant_log.exists():
-        time.sleep(0.1)
-    time.sleep(4.0)
+    # wait until the bench says its nodes run, then let them run a little
+    assert proc.stderr is not None
+    started = False
+    for line in proc.stderr:
+        if "nodes running" in line:
+            started = True
+            break
+    assert started
+    time.sleep(2.0)
     os.killpg(proc.pid, signal.SIGINT)  # as a terminal's Ctrl-C: the whole process group
-    stdout, stderr = proc.communicate(timeout=120)
+    _stdout, stderr = proc.communicate(timeout=120)
     assert proc.returncode == 130, stderr
     metrics = json.loads((out / "metrics.json").read_text())
     assert 0 < metrics["steps"] < 80000

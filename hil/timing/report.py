@@ -1,0 +1,124 @@
+"""``timing.json`` of a bench run (SPEC §5) and its pass/fail checks."""
+
+from __future__ import annotations
+
+from dataclasses import asdict
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from hil.config import BenchMode
+from hil.timing.stats import histogram_us, summary_us
+
+if TYPE_CHECKING:
+    from hil.config import BenchConfig
+    from hil.runtime.records import FirmwareRecord, LinkCounters, PlantTiming
+
+
+def _thresholds(config: BenchConfig) -> dict[str, Any]:
+    t = config.timing
+    return {
+        "max_latency_p99_us": t.max_latency_p99_us,
+        "max_latency_p99_period_ratio": t.max_latency_p99_period_ratio,
+        "max_period_error_p99_us": t.max_period_error_p99_us,
+        "max_deadline_miss_ratio": t.max_deadline_miss_ratio,
+        "max_frames_lost": t.max_frames_lost,
+        "max_frames_corrupt": t.max_frames_corrupt,
+        "max_tracking_ratio": t.max_tracking_ratio,
+    }
+
+
+def timing_report(
+    config: BenchConfig,
+    mode: BenchMode,
+    plant: PlantTiming,
+    firmware: FirmwareRecord,
+    firmware_link: LinkCounters,
+    *,
+    frames_per_id: dict[str, int] | None = None,
+    wall_s: float | None = None,
+    extra_violations: list[str] | None = None,
+) -> dict[str, Any]:
+    """Statistics of both nodes, the thresholds and the verdict."""
+    realtime = mode is BenchMode.REALTIME
+    cycles = len(plant.tick)
+    wall_period_us = config.control_period * config.timing.time_scale * 1e6
+    ticks = np.asarray(plant.tick, dtype=np.float64)
+    period = np.diff(ticks) * 1e6 if ticks.size > 1 else np.empty(0)
+    latency = np.asarray(plant.latency_us, dtype=np.float64)
+    compute = np.asarray(firmware.step_ns, dtype=np.float64) / 1e3
+    plant_link = plant.link
+    lost = plant_link.lost + firmware_link.lost
+    corrupt = plant_link.corrupt + firmware_link.corrupt
+    misses = plant.deadline_misses if realtime else 0
+    report: dict[str, Any] = {
+        "mode": mode.value,
+        "cycles": cycles,
+        "time_scale": config.timing.time_scale if realtime else None,
+        "nominal_period_us": wall_period_us if realtime else None,
+        "period_us": summary_us(period),
+        "period_error_us": summary_us(plant.late_us) if realtime else summary_us([]),
+        "latency_us": summary_us(latency),
+        "compute_us": summary_us(compute),
+        "histogram_us": histogram_us(latency),
+        "loop_busy_us": summary_us(plant.busy_us),
+        "deadline_misses": misses,
+        "late_commands": plant.late_commands,
+        "stale_commands": plant.stale_commands,
+        "frames_lost": lost,
+        "frames_duplicate": plant_link.duplicate + firmware_link.duplicate,
+        "frames_out_of_order": plant_link.out_of_order + firmware_link.out_of_order,
+        "frames_corrupt": corrupt,
+        "frames_unknown_id": plant_link.unknown_id + firmware_link.unknown_id,
+        "link": {"plant_rx": asdict(plant_link), "firmware_rx": asdict(firmware_link)},
+        "watchdog_tripped_at_cycle": plant.watchdog_tick if plant.watchdog_tick >= 0 else None,
+        "frame_rate_hz": ({name: count / wall_s for name, count in frames_per_id.items()}
+                          if frames_per_id and wall_s else {}),
+        "thresholds": _thresholds(config),
+    }
+    violations = check(report, config, realtime=realtime)
+    violations += extra_violations or []
+    report["passed"] = not violations
+    report["violations"] = violations
+    return report
+
+
+def check(report: dict[str, Any], config: BenchConfig, *, realtime: bool) -> list[str]:
+    """The thresholds a report violates, one readable line each."""
+    t = config.timing
+    out: list[str] = []
+    if report["frames_lost"] > t.max_frames_lost:
+        out.append(f"frames lost: {report['frames_lost']} > {t.max_frames_lost}")
+    if report["frames_corrupt"] > t.max_frames_corrupt:
+        out.append(f"frames corrupt: {report['frames_corrupt']} > {t.max_frames_corrupt}")
+    if report["watchdog_tripped_at_cycle"] is not None:
+        out.append(f"plant watchdog tripped at cycle {report['watchdog_tripped_at_cycle']} "
+                   f"(no command for {t.watchdog_ticks} ticks)")
+    if not realtime:
+        return out
+    cycles = max(report["cycles"], 1)
+    ratio = report["deadline_misses"] / cycles
+    if ratio > t.max_deadline_miss_ratio:
+        out.append(f"deadline misses: {report['deadline_misses']} of {report['cycles']} "
+                   f"cycles = {ratio:.3%} > {t.max_deadline_miss_ratio:.3%}")
+    p99 = report["latency_us"]["p99"]
+    if p99 is not None and t.max_latency_p99_us is not None and p99 > t.max_latency_p99_us:
+        out.append(f"latency p99 {p99:.0f} µs > {t.max_latency_p99_us:.0f} µs")
+    if p99 is not None and t.max_latency_p99_period_ratio is not None:
+        limit = t.max_latency_p99_period_ratio * report["nominal_period_us"]
+        if p99 > limit:
+            out.append(f"latency p99 {p99:.0f} µs > {t.max_latency_p99_period_ratio:g} x "
+                       f"wall period = {limit:.0f} µs")
+    pe = report["period_error_us"]["p99"]
+    if pe is not None and t.max_period_error_p99_us is not None and pe > t.max_period_error_p99_us:
+        out.append(f"period error p99 {pe:.0f} µs > {t.max_period_error_p99_us:.0f} µs")
+    return out
+
+
+def tracking_violations(bench: dict[str, Any], twin: dict[str, Any], ratio: float) -> list[str]:
+    """Tracking RMS errors of a real-time run more than ``ratio`` x its offline twin's."""
+    out = []
+    for key in ("position_error_rms_rad", "speed_error_rms_rad_s"):
+        if bench[key] > ratio * twin[key]:
+            out.append(f"{key} {bench[key]:.3g} > {ratio:g} x offline twin {twin[key]:.3g}")
+    return out

@@ -1,0 +1,135 @@
+"""Real-time mode: the timing checks can fail (slow firmware, lost frames, stopped firmware).
+
+Short runs over the embedded hub; what is asserted is detection (counts, exit codes,
+watchdog bound), never how fast this machine is.
+"""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from hil.link.hub import EmbeddedHub
+from hil.runtime.records import load_plant_timing
+
+HIL = [sys.executable, "-m", "hil.cli.main"]
+SPEC5_TIMING_KEYS = {
+    "mode", "cycles", "period_us", "period_error_us", "latency_us", "compute_us",
+    "histogram_us", "deadline_misses", "frames_lost", "frames_duplicate",
+    "frames_out_of_order", "frames_corrupt", "thresholds", "passed", "violations",
+}
+
+
+def _realtime_config(short_config, tmp_path: Path, *, timing: dict[str, str],
+                     faults: dict[str, int] | None = None, duration: float = 0.01) -> Path:
+    path = short_config("paper_mpc_realtime", duration=duration, load_at=duration / 2)
+    text = path.read_text(encoding="utf-8")
+    for key, value in timing.items():
+        lines = [ln for ln in text.splitlines() if ln.startswith(f"{key} =")]
+        if lines:
+            text = text.replace(lines[0], f"{key} = {value}")
+        else:
+            text = text.replace("[timing]\n", f"[timing]\n{key} = {value}\n")
+    if faults:
+        text += "\n[faults]\n" + "".join(f"{k} = {v}\n" for k, v in faults.items())
+    path.write_text(text, encoding="utf-8")
+    return path
+
+
+def _bench(path: Path, out: Path) -> tuple[subprocess.CompletedProcess[str], dict]:  # type: ignore[type-arg]
+    proc = subprocess.run([*HIL, "bench", str(path), "--out", str(out), "--no-progress"],
+                          capture_output=True, text=True, timeout=300, check=False)
+    timing = json.loads((out / "timing.json").read_text()) if (out / "timing.json").exists() \
+        else {}
+    return proc, timing
+
+
+@pytest.mark.timeout(300)
+def test_realtime_run_writes_the_timing_report(short_config, tmp_path: Path) -> None:
+    path = _realtime_config(short_config, tmp_path, timing={
+        "time_scale": "40.0", "max_deadline_miss_ratio": "1.0",
+        "max_latency_p99_period_ratio": "1000.0", "max_tracking_ratio": "1000.0"})
+    proc, timing = _bench(path, tmp_path / "out")
+    assert proc.returncode == 0, proc.stderr
+    assert SPEC5_TIMING_KEYS <= timing.keys()
+    assert timing["mode"] == "realtime"
+    assert timing["cycles"] == 400
+    assert timing["frames_lost"] == 0
+    assert timing["frames_corrupt"] == 0
+    assert timing["passed"] is True
+    # absolute deadlines: the median tick period is the nominal one (1 ms), no drift
+    assert timing["period_us"]["p50"] == pytest.approx(1000.0, rel=0.05)
+    assert sum(timing["histogram_us"]["counts"]) > 0
+    metrics = json.loads((tmp_path / "out" / "metrics.json").read_text())
+    assert metrics["steps"] == 400
+    assert "offline_twin" in metrics
+
+
+@pytest.mark.timeout(300)
+def test_slow_firmware_misses_deadlines_and_fails_the_run(short_config, tmp_path: Path) -> None:
+    path = _realtime_config(short_config, tmp_path, timing={
+        "time_scale": "40.0", "extra_compute_delay_us": "2500.0", "watchdog_ticks": "100000"})
+    proc, timing = _bench(path, tmp_path / "out")
+    assert proc.returncode == 1, proc.stderr
+    # a 2.5 ms step cannot answer within a 1 ms tick: most ticks miss
+    assert timing["deadline_misses"] > 0.5 * timing["cycles"]
+    assert any("deadline misses" in v for v in timing["violations"])
+    assert timing["compute_us"]["p50"] >= 2500.0
+    assert "timing check failed" in proc.stderr
+
+
+@pytest.mark.timeout(300)
+def test_frames_dropped_at_the_sender_show_up_as_losses(short_config, tmp_path: Path) -> None:
+    path = _realtime_config(short_config, tmp_path, timing={
+        "time_scale": "40.0", "max_deadline_miss_ratio": "1.0",
+        "max_latency_p99_period_ratio": "1000.0", "max_tracking_ratio": "1000.0"},
+        faults={"drop_measurement_every": 25})
+    proc, timing = _bench(path, tmp_path / "out")
+    assert proc.returncode == 1, proc.stderr
+    # 16 frames never sent (k = 24, 49, ..., 399); the last one cannot be told from the
+    # end of the stream, the other 15 are counted exactly
+    assert timing["frames_lost"] == 15
+    assert timing["link"]["firmware_rx"]["lost"] == 15
+    assert any("frames lost" in v for v in timing["violations"])
+    metrics = json.loads((tmp_path / "out" / "metrics.json").read_text())
+    assert metrics["bus"]["frames"]["Measurement"] == 400 - 16
+
+
+@pytest.mark.timeout(300)
+def test_stopped_firmware_trips_the_plant_watchdog_within_its_bound(
+        short_config, tmp_path: Path) -> None:
+    watchdog = 20
+    path = _realtime_config(short_config, tmp_path, duration=0.1, timing={
+        "time_scale": "40.0", "watchdog_ticks": str(watchdog)})
+    with EmbeddedHub() as hub:
+        bus = ["-i", "remote", "-c", hub.channel]
+        firmware = subprocess.Popen(
+            [*HIL, "-v", "firmware", str(path), "--out", str(tmp_path / "fw"), *bus],
+            stderr=subprocess.PIPE, text=True)
+        plant = subprocess.Popen(
+            [*HIL, "plant", str(path), "--out", str(tmp_path / "pl"), *bus],
+            stderr=subprocess.PIPE, text=True)
+        try:
+            assert firmware.stderr is not None
+            for line in firmware.stderr:
+                if "first measurement, running" in line:
+                    break
+            firmware.send_signal(signal.SIGSTOP)  # a hung controller board
+            _, plant_err = plant.communicate(timeout=120)
+        finally:
+            firmware.kill()
+            firmware.wait()
+            if plant.poll() is None:
+                plant.kill()
+    assert plant.returncode == 1, plant_err
+    assert "watchdog tripped" in plant_err
+    timing = load_plant_timing(tmp_path / "pl" / "plant_timing.npz")
+    assert timing.watchdog_tick >= 0
+    assert timing.watchdog_tick < 4000  # tripped long before the end of the run
+    # it trips exactly when `watchdog` ticks have passed without a command
+    assert timing.watchdog_tick - 1 - timing.last_answered == watchdog
