@@ -10,12 +10,15 @@ import json
 import signal
 import subprocess
 import sys
-from pathlib import Path
+from typing import TYPE_CHECKING
 
 import pytest
 
 from hil.link.hub import EmbeddedHub
 from hil.runtime.records import load_plant_timing
+
+if TYPE_CHECKING:
+    from pathlib import Path
 
 HIL = [sys.executable, "-m", "hil.cli.main"]
 SPEC5_TIMING_KEYS = {
