@@ -9,19 +9,18 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from firmware_model.config import ControllerKind
 from firmware_model.firmware import build_firmware
 from hil.plant.emulator import PlantEmulator, PlantLog
-from hil.plant.pmsm import SampleLog
 from hil.runtime.records import FirmwareRecord
-
-from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
     from hil.config import BenchConfig
+    from hil.plant.pmsm import SampleLog
 
 ProgressCallback = Callable[[int, int], None]
 """Called as ``progress(done_steps, total_steps)`` every few hundred steps."""
