@@ -242,6 +242,7 @@ class PlantNode:
         link.state = NodeState.RUNNING
         link.beat(force=True)
         pacer.start()
+        cpu0 = time.process_time()
         try:
             for k in range(steps):
                 late = pacer.wait(k, poll)
@@ -272,6 +273,7 @@ class PlantNode:
                     for old in [i for i in sent_at if i < k - 256]:
                         del sent_at[old]
         finally:
+            timing.loop_cpu_s = time.process_time() - cpu0
             timing.last_answered = state["newest"]
             self._finish()
 

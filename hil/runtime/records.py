@@ -138,6 +138,8 @@ class PlantTiming:
     last_answered: int = -1
     dropped_on_purpose: int = 0
     busy_us: list[float] = field(default_factory=list)
+    loop_cpu_s: float = 0.0
+    """CPU time of the plant process over its loop (s): per-cycle cost benchmarks."""
     link: LinkCounters = field(default_factory=LinkCounters)
 
 
@@ -153,6 +155,7 @@ def save_plant_timing(path: Path, timing: PlantTiming) -> None:
                                 timing.dropped_on_purpose, timing.last_answered],
                                dtype=np.int64),
         "link": timing.link.as_array(),
+        "loop_cpu_s": np.asarray(timing.loop_cpu_s, dtype=np.float64),
     })
 
 
@@ -165,7 +168,8 @@ def load_plant_timing(path: Path) -> PlantTiming:
             latency_us=data["latency_us"].tolist(), busy_us=data["busy_us"].tolist(),
             deadline_misses=misses, late_commands=late, stale_commands=stale,
             watchdog_tick=watchdog, dropped_on_purpose=dropped, last_answered=answered,
-            link=LinkCounters.from_array(data["link"]))
+            link=LinkCounters.from_array(data["link"]),
+            loop_cpu_s=float(data["loop_cpu_s"]))
 
 
 def save_link_counters(path: Path, counters: LinkCounters, dropped_on_purpose: int = 0) -> None:

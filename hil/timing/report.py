@@ -62,6 +62,7 @@ def timing_report(
         "compute_us": summary_us(compute),
         "histogram_us": histogram_us(latency),
         "loop_busy_us": summary_us(plant.busy_us),
+        "loop_cpu_per_cycle_us": plant.loop_cpu_s / cycles * 1e6 if cycles else None,
         "deadline_misses": misses,
         "late_commands": plant.late_commands,
         "stale_commands": plant.stale_commands,

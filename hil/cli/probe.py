@@ -1,0 +1,72 @@
+"""``hil probe``: the echo round trip of the configured bus (the floor bench timings sit on)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from rich.table import Table
+
+from hil.cli.busargs import add_bus_options, bus_settings, open_settings_bus
+from hil.cli.common import stderr_console
+from hil.config import BenchConfig, BusSettings
+from hil.link.codec import Codec
+from hil.report.outputs import write_json
+from hil.runtime.probe import probe, run_echo
+
+EPILOG = """\
+examples:
+  hil probe                                   # auto: vcan0 or an embedded hub
+  hil probe bench_configs/paper_mpc_realtime.toml --count 5000 --out runs/probe.json
+  hil probe -i remote -c ws://127.0.0.1:47000/ --interval-us 500
+
+starts an echo node (a child `hil probe --echo`) that answers every Measurement frame
+with a GateCommand, and prints min/p50/p99/max of the round trip in wall µs.
+"""
+
+
+def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    """Register ``hil probe``."""
+    parser = subparsers.add_parser(
+        "probe", help="measure the bus's echo round trip",
+        description="Measure the measurement -> command round trip of the bus with a trivial "
+        "echo node, so bench latencies can be read against the link's own floor.",
+        epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("config", metavar="CONFIG", nargs="?", default=None,
+                        help="bench config whose [bus] to use (default: auto)")
+    parser.add_argument("--count", type=int, default=2000, help="pings (default: %(default)s)")
+    parser.add_argument("--interval-us", type=float, default=1000.0,
+                        help="wall µs between pings (default: %(default)s)")
+    parser.add_argument("--out", type=Path, default=None, metavar="FILE",
+                        help="also write the result as JSON")
+    parser.add_argument("--echo", action="store_true", help="run as the echo node")
+    add_bus_options(parser, arm=False)
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Execute ``hil probe``."""
+    base = BenchConfig.from_toml(args.config).bus if args.config else BusSettings()
+    settings = bus_settings(base, args)
+    if args.echo:
+        bus = open_settings_bus(settings)
+        try:
+            run_echo(bus, Codec(node_id=settings.node_id))
+        finally:
+            bus.shutdown()
+        return 0
+    result = probe(settings, count=args.count, interval=args.interval_us * 1e-6)
+    table = Table(title=f"echo round trip on {result['interface']} {result['channel']}")
+    for col in ("pings", "lost", "min µs", "p50 µs", "p99 µs", "max µs"):
+        table.add_column(col, justify="right")
+    rtt = result["rtt_us"]
+    table.add_row(str(result["count"]), str(result["lost"]),
+                  *("-" if rtt[c] is None else f"{rtt[c]:.0f}" for c in ("min", "p50", "p99",
+                                                                          "max")))
+    stderr_console().print(table)
+    if args.out is not None:
+        write_json(args.out, result)
+    print(json.dumps(result["rtt_us"]))
+    return 0 if result["lost"] == 0 else 3
