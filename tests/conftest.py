@@ -1,0 +1,51 @@
+"""Project-wide fixtures: virtual-bus leak check, free TCP ports, an embedded CAN hub."""
+
+from __future__ import annotations
+
+import socket
+from typing import TYPE_CHECKING
+
+import can.interfaces.virtual
+import pytest
+
+from hil.link.hub import EmbeddedHub
+
+if TYPE_CHECKING:
+    from collections.abc import Callable, Iterator
+
+
+@pytest.fixture(autouse=True)
+def _no_virtual_channel_leak() -> Iterator[None]:
+    """Fail a test that leaves a python-can ``virtual`` bus open (python-can's conftest)."""
+    before = set(can.interfaces.virtual.channels)
+    yield
+    with can.interfaces.virtual.channels_lock:
+        leaked = set(can.interfaces.virtual.channels) - before
+    assert not leaked, f"virtual CAN channels left open (call bus.shutdown()): {sorted(leaked)}"
+
+
+def _free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        port: int = s.getsockname()[1]
+        return port
+
+
+@pytest.fixture
+def free_port() -> Callable[[], int]:
+    """Factory returning a TCP port on 127.0.0.1 that was free a moment ago."""
+    return _free_port
+
+
+@pytest.fixture(scope="session")
+def hub() -> Iterator[str]:
+    """An embedded python-can-remote hub for the whole session; yields its channel URL."""
+    with EmbeddedHub() as running:
+        yield running.channel
+
+
+@pytest.fixture
+def fresh_hub() -> Iterator[str]:
+    """A hub of the test's own (no traffic from other tests); yields its channel URL."""
+    with EmbeddedHub() as running:
+        yield running.channel
