@@ -1,0 +1,109 @@
+"""The bench on a real SocketCAN vcan0: lockstep equals its offline twin; real time runs.
+
+One lockstep and one real-time bench run per session (imports are ~10x slower inside the
+CI VM); correctness is exact, timing only what an emulated VM can honestly hold.
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import can
+import numpy as np
+import pytest
+
+pytestmark = pytest.mark.vcan
+
+CONFIG = Path(__file__).resolve().parents[1] / "data" / "vcan_short_mpc.toml"
+HIL = [sys.executable, "-m", "hil.cli.main"]
+
+
+def _run_bench(out: Path, vcan_channel: str, *extra: str, timeout: float) -> dict[str, Any]:
+    proc = subprocess.run(
+        [*HIL, "bench", str(CONFIG), "--out", str(out), "-i", "socketcan", "-c", vcan_channel,
+         "--no-progress", "--log", str(out / "bus.log"), *extra],
+        capture_output=True, text=True, timeout=timeout, check=False)
+    return {"returncode": proc.returncode, "stderr": proc.stderr, "out": out}
+
+
+@pytest.fixture(scope="session")
+def lockstep_run(tmp_path_factory: pytest.TempPathFactory, vcan_channel: str,
+                 timing_slack: float) -> dict[str, Any]:
+    return _run_bench(tmp_path_factory.mktemp("lockstep"), vcan_channel,
+                      timeout=120 * timing_slack)
+
+
+@pytest.fixture(scope="session")
+def realtime_run(tmp_path_factory: pytest.TempPathFactory, vcan_channel: str,
+                 timing_slack: float) -> dict[str, Any]:
+    scale = 40.0 * timing_slack  # 1 ms wall period here, 10 ms inside the emulated VM
+    return _run_bench(tmp_path_factory.mktemp("realtime"), vcan_channel, "--mode", "realtime",
+                      "--time-scale", str(scale), timeout=120 * timing_slack)
+
+
+def test_lockstep_bench_on_vcan_equals_offline_twin(lockstep_run: dict[str, Any]) -> None:
+    from hil.config import BenchConfig
+    from hil.report.metrics import compute_metrics
+    from hil.report.outputs import trace_arrays
+    from hil.runtime.offline import simulate
+
+    assert lockstep_run["returncode"] == 0, lockstep_run["stderr"]
+    out: Path = lockstep_run["out"]
+    bench = json.loads((out / "metrics.json").read_text())
+    assert bench["bus"]["interface"] == "socketcan"
+    config = BenchConfig.from_toml(CONFIG)
+    twin = simulate(config)
+    offline = compute_metrics(config, twin.plant, twin.samples, twin.firmware, twin.loop_wall_s)
+    for key, value in offline.items():
+        if key not in ("firmware_step_median_us", "loop_wall_s"):
+            assert bench[key] == value, key
+    columns = trace_arrays(config, twin.plant, twin.firmware)
+    with np.load(out / "trace.npz") as trace:
+        for key, column in columns.items():
+            assert np.array_equal(trace[key], column, equal_nan=True), key
+
+
+def test_lockstep_frames_on_vcan_have_consecutive_counters(lockstep_run: dict[str, Any]) -> None:
+    from hil.config import BenchConfig
+    from hil.link.codec import Codec
+
+    assert lockstep_run["returncode"] == 0, lockstep_run["stderr"]
+    out: Path = lockstep_run["out"]
+    steps = BenchConfig.from_toml(CONFIG).steps
+    codec = Codec()
+    counters: dict[str, list[int]] = {"Measurement": [], "GateCommand": []}
+    for msg in can.LogReader(str(out / "bus.log")):  # candump -L format, written by can.Logger
+        name = codec.names.get(msg.arbitration_id)
+        if name in counters:
+            frame = codec.decode(msg.arbitration_id, bytes(msg.data), msg.timestamp)
+            counters[name].append(frame.counter)
+    for name, seq in counters.items():
+        assert len(seq) == steps, name
+        assert all((b - a) % 256 == 1 for a, b in itertools.pairwise(seq)), name
+    timing = json.loads((out / "timing.json").read_text())
+    assert timing["passed"] is True
+    assert timing["frames_lost"] == 0
+    assert timing["frames_corrupt"] == 0
+
+
+def test_short_realtime_run_on_vcan(realtime_run: dict[str, Any]) -> None:
+    from hil.config import BenchConfig
+
+    out: Path = realtime_run["out"]
+    # exit 1 is allowed only for deadline/latency limits an emulated VM may not hold
+    assert realtime_run["returncode"] in (0, 1), realtime_run["stderr"]
+    timing = json.loads((out / "timing.json").read_text())
+    assert timing["mode"] == "realtime"
+    assert timing["cycles"] == BenchConfig.from_toml(CONFIG).steps
+    assert timing["frames_lost"] == 0
+    assert timing["frames_corrupt"] == 0
+    assert timing["watchdog_tripped_at_cycle"] is None
+    assert timing["period_us"]["p50"] == pytest.approx(timing["nominal_period_us"], rel=0.1)
+    for violation in timing["violations"]:
+        assert violation.startswith(("deadline misses", "latency p99", "period error",
+                                     "position_error_rms", "speed_error_rms")), violation
