@@ -45,7 +45,10 @@ def test_measurement_golden(codec: Codec) -> None:
     assert data.hex() == "8a0f5a00f87fefbe"
     assert compute_profile5_crc(data, 0x021) == data[0] | data[1] << 8
     assert codec.decode(frame_id, data, 1.5).payload == MEAS
-    assert codec.encode_measurement(Measurement(0, 0, 0, 0)) == (0x21, bytes.fromhex("e904") + bytes(6))
+    assert codec.encode_measurement(Measurement(0, 0, 0, 0)) == (
+        0x21,
+        bytes.fromhex("e904") + bytes(6),
+    )
 
 
 def test_node_id_moves_the_identifier_and_the_data_id() -> None:
@@ -95,7 +98,9 @@ def test_heartbeat_golden(codec: Codec) -> None:
     frame_id, data = codec.encode_heartbeat(hb)
     assert (frame_id, data.hex()) == (0x029, "3142cdabc8d20400")
     assert codec.decode(frame_id, data, 0.0).payload == hb
-    plant = Heartbeat(role=NodeRole.PLANT, state=NodeState.IDLE, dbc_hash=0x048A, counter=1, uptime=0.5)
+    plant = Heartbeat(
+        role=NodeRole.PLANT, state=NodeState.IDLE, dbc_hash=0x048A, counter=1, uptime=0.5
+    )
     assert codec.encode_heartbeat(plant) == (0x028, bytes.fromhex("10008a0401320000"))
 
 
@@ -150,9 +155,7 @@ def test_telemetry_not_available_and_foc(codec: Codec) -> None:
 
 
 def test_truth_golden(codec: Codec) -> None:
-    x = PlantTruth(
-        theta=31.25, omega=199.984375, t_load=0.2, i_d=-0.5, i_q=37.8, meas_counter=0x5A
-    )
+    x = PlantTruth(theta=31.25, omega=199.984375, t_load=0.2, i_d=-0.5, i_q=37.8, meas_counter=0x5A)
     (pid, pos), (cid, cur) = codec.encode_truth(x)
     assert (pid, pos.hex()) == (0x038, "0000fa41ff31cd00")
     assert (cid, cur.hex()) == (0x039, "80ffcd255a0f")
@@ -181,8 +184,7 @@ def test_transmit_counters_advance_and_wrap(codec: Codec) -> None:
     gate = [fresh.decode(*fresh.encode_command(GateCommand(0, 0)), 0.0).counter for _ in range(3)]
     assert gate == [0, 1, 2]
     pwm = [
-        fresh.decode(*fresh.encode_command(PwmCommand(0, 1, 2, 3)), 0.0).counter
-        for _ in range(17)
+        fresh.decode(*fresh.encode_command(PwmCommand(0, 1, 2, 3)), 0.0).counter for _ in range(17)
     ]
     assert pwm == [*range(16), 0]
 
