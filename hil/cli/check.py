@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from typing import TYPE_CHECKING
 
@@ -99,10 +100,13 @@ def render(check: LinkCheck, *, controller: str, name: str) -> str:
     else:
         lines.append("no bit timing (virtual bus without a bitrate): no wire-time figures")
     if check.achievable_period is not None:
-        lines.append(
-            f"achievable period: {check.achievable_period * 1e6:.1f} µs "
-            f"(time_scale >= {check.min_time_scale or 0.0:.2f})"
-        )
+        if math.isinf(check.achievable_period):
+            lines.append("achievable period: none (the background frames fill the bus)")
+        else:
+            lines.append(
+                f"achievable period: {check.achievable_period * 1e6:.1f} µs "
+                f"(time_scale >= {check.min_time_scale or 0.0:.2f})"
+            )
     lines.extend(f"note: {n}" for n in check.notes)
     if check.refused:
         lines.extend(f"REFUSED: {r}" for r in check.reasons)
