@@ -55,7 +55,7 @@ def _bench(path: Path, out: Path) -> tuple[subprocess.CompletedProcess[str], dic
 @pytest.mark.timeout(300)
 def test_realtime_run_writes_the_timing_report(short_config, tmp_path: Path) -> None:
     path = _realtime_config(short_config, tmp_path, timing={
-        "time_scale": "40.0", "max_deadline_miss_ratio": "1.0",
+        "time_scale": "40.0", "max_deadline_miss_ratio": "1.0", "watchdog_ticks": "100000",
         "max_latency_p99_period_ratio": "1000.0", "max_tracking_ratio": "1000.0"})
     proc, timing = _bench(path, tmp_path / "out")
     assert proc.returncode == 0, proc.stderr
@@ -89,11 +89,12 @@ def test_slow_firmware_misses_deadlines_and_fails_the_run(short_config, tmp_path
 @pytest.mark.timeout(300)
 def test_frames_dropped_at_the_sender_show_up_as_losses(short_config, tmp_path: Path) -> None:
     path = _realtime_config(short_config, tmp_path, timing={
-        "time_scale": "40.0", "max_deadline_miss_ratio": "1.0",
+        "time_scale": "40.0", "max_deadline_miss_ratio": "1.0", "watchdog_ticks": "100000",
         "max_latency_p99_period_ratio": "1000.0", "max_tracking_ratio": "1000.0"},
         faults={"drop_measurement_every": 25})
     proc, timing = _bench(path, tmp_path / "out")
     assert proc.returncode == 1, proc.stderr
+    assert timing["cycles"] == 400
     # 16 frames never sent (k = 24, 49, ..., 399); the last one cannot be told from the
     # end of the stream, the other 15 are counted exactly
     assert timing["frames_lost"] == 15
