@@ -1,8 +1,9 @@
 """Peer process for the hub tests: answer every Measurement with a GateCommand.
 
-Usage: python _echo_peer.py CHANNEL COUNT. Prints READY once connected, then for each of
-COUNT measurements sends GateCommand(echo=counter, vector=counter % 8); prints the link
-statistics as ``STATS received accepted corrupt lost duplicate`` and exits 0.
+Usage: python _echo_peer.py CHANNEL COUNT [INTERFACE] (default interface: remote).
+Prints READY once connected, then for each of COUNT measurements sends
+GateCommand(echo=counter, vector=counter % 8); at the end prints the link statistics as
+``STATS received accepted corrupt lost duplicate`` and exits 0.
 """
 
 from __future__ import annotations
@@ -18,9 +19,10 @@ from hil.link.receiver import FrameReceiver
 
 def main() -> int:
     channel, count = sys.argv[1], int(sys.argv[2])
+    interface = sys.argv[3] if len(sys.argv) > 3 else "remote"
     codec = Codec()
     rx = FrameReceiver(codec)
-    bus = open_bus("remote", channel)
+    bus = open_bus(interface, channel)
     try:
         print("READY", flush=True)
         answered = 0

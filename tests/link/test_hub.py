@@ -13,7 +13,7 @@ import pytest
 
 from firmware_model.signals import GateCommand, Measurement
 from hil.errors import TransportError
-from hil.link.bus import is_virtual, make_message, open_bus, transport
+from hil.link.bus import is_virtual, make_message, open_bus, socketcan_available, transport
 from hil.link.codec import Codec
 from hil.link.hub import EmbeddedHub
 from hil.link.receiver import FrameReceiver
@@ -30,9 +30,9 @@ PEER = HERE / "_echo_peer.py"
 pytestmark = pytest.mark.timeout(120)
 
 
-def _start_peer(channel: str, count: int) -> subprocess.Popen[str]:
+def _start_peer(channel: str, count: int, interface: str = "remote") -> subprocess.Popen[str]:
     proc = subprocess.Popen(
-        [sys.executable, str(PEER), channel, str(count)],
+        [sys.executable, str(PEER), channel, str(count), interface],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
@@ -58,11 +58,20 @@ def _collect(bus: can.BusABC, rx: FrameReceiver, n: int, timeout: float) -> list
 
 
 def test_two_process_round_trip_in_order(fresh_hub: str) -> None:
-    n_lockstep, n_burst = 50, 200
-    peer = _start_peer(fresh_hub, n_lockstep + n_burst)
+    _round_trip("remote", fresh_hub, n_lockstep=50, n_burst=200)
+
+
+@pytest.mark.vcan
+@pytest.mark.skipif(not socketcan_available("vcan0"), reason="no SocketCAN vcan0 here (CI VM)")
+def test_two_process_round_trip_on_vcan0() -> None:
+    _round_trip("socketcan", "vcan0", n_lockstep=20, n_burst=100)
+
+
+def _round_trip(interface: str, channel: str, *, n_lockstep: int, n_burst: int) -> None:
+    peer = _start_peer(channel, n_lockstep + n_burst, interface)
     codec = Codec()
     rx = FrameReceiver(codec)
-    bus = open_bus("remote", fresh_hub)
+    bus = open_bus(interface, channel)
     try:
         # lockstep: one measurement, wait for its command
         for k in range(n_lockstep):
