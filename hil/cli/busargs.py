@@ -9,7 +9,17 @@ import can
 import can.cli
 
 from hil.errors import ConfigError
-from hil.link.bus import is_virtual, open_bus, resolve_auto
+from hil.link.bus import is_virtual, resolve_auto
+from hil.runtime.connect import open_settings_bus
+
+__all__ = [
+    "add_bus_options",
+    "bus_settings",
+    "check_armed",
+    "extra_bus_kwargs",
+    "open_settings_bus",
+    "require_standalone_bus",
+]
 
 if TYPE_CHECKING:
     import argparse
@@ -79,16 +89,3 @@ def check_armed(settings: BusSettings, armed: bool, what: str) -> None:
         raise ConfigError(
             f"{settings.interface} {settings.channel or ''} is not a virtual bus: {what} would "
             "reach real hardware. Re-run with --arm once the drive is safe to energise.")
-
-
-def open_settings_bus(settings: BusSettings, **extra: Any) -> can.BusABC:
-    """Open the bus of ``settings`` (bit rates only for physical interfaces)."""
-    virtual = is_virtual(settings.interface, settings.channel)
-    return open_bus(
-        settings.interface, settings.channel,
-        bitrate=None if virtual else settings.bitrate,
-        fd=settings.fd,
-        data_bitrate=None if virtual else settings.data_bitrate,
-        use_python_can_config=settings.use_python_can_config,
-        **extra,
-    )

@@ -10,7 +10,7 @@ import signal
 import subprocess
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING, Any
 
 import can
@@ -19,6 +19,7 @@ from hil.errors import TransportError
 from hil.link.bus import transport
 from hil.link.codec import Codec
 from hil.link.receiver import FrameReceiver
+from hil.runtime.connect import open_settings_bus
 from hil.runtime.records import (
     LinkCounters,
     PlantTiming,
@@ -112,10 +113,6 @@ def _tail(path: Path, lines: int = 8) -> str:
 @contextlib.contextmanager
 def _monitor(interface: str, channel: str, settings: BusSettings,
              log_file: Path | None) -> Iterator[tuple[can.BufferedReader, can.BusABC]]:
-    from dataclasses import replace  # noqa: PLC0415
-
-    from hil.cli.busargs import open_settings_bus  # noqa: PLC0415
-
     bus = open_settings_bus(replace(settings, interface=interface, channel=channel))
     reader = can.BufferedReader()
     listeners: list[can.Listener] = [reader]

@@ -11,6 +11,7 @@ import contextlib
 import subprocess
 import sys
 import time
+from dataclasses import replace
 from typing import TYPE_CHECKING, Any
 
 from firmware_model.signals import GateCommand, Measurement
@@ -18,6 +19,7 @@ from hil.errors import TransportError
 from hil.link.bus import transport
 from hil.link.codec import Codec
 from hil.link.frames import BenchCommand, BenchControl, Heartbeat, NodeRole, NodeState
+from hil.runtime.connect import open_settings_bus
 from hil.runtime.node import NodeLink
 from hil.timing.stats import histogram_us, summary_us
 
@@ -88,10 +90,6 @@ def ping(bus: can.BusABC, codec: Codec, *, count: int, interval: float,
 
 def probe(settings: BusSettings, *, count: int = 2000, interval: float = 1e-3) -> dict[str, Any]:
     """Start an echo node in a child process on the configured bus and ping it."""
-    from dataclasses import replace  # noqa: PLC0415
-
-    from hil.cli.busargs import open_settings_bus  # noqa: PLC0415
-
     codec = Codec(node_id=settings.node_id)
     with transport(settings.interface, settings.channel) as resolved:
         bus_settings = replace(settings, interface=resolved.interface,
