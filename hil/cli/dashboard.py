@@ -6,6 +6,7 @@ import argparse
 import logging
 import threading
 import time
+from pathlib import Path
 
 import can
 
@@ -28,7 +29,7 @@ EPILOG = """\
 examples:
   hil hub --port 47000 &        # where the kernel has no SocketCAN
   hil dashboard bench_configs/paper_mpc_position_designed.toml -i remote -c ws://127.0.0.1:47000/
-  hil dashboard -i socketcan -c vcan0 --duration 10 > last_frame.txt
+  hil dashboard -i socketcan -c vcan0 --duration 10 --save-svg frame.svg > frame.txt
   hil dashboard bench_configs/paper_foc.toml -i pcan -c PCAN_USBBUS1 -b 1000000 --node-id 2
 
 a passive listener: it never sends a frame, so it needs no --arm on a physical bus. It
@@ -62,6 +63,12 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
                         "%(default)s)")
     parser.add_argument("--no-keys", action="store_true",
                         help="do not read keys from the terminal")
+    parser.add_argument("--save-svg", type=Path, default=None, metavar="FILE",
+                        help="on exit, save the last frame as SVG")
+    parser.add_argument("--save-text", type=Path, default=None, metavar="FILE",
+                        help="on exit, save the last frame as plain text")
+    parser.add_argument("--save-width", type=int, default=100, metavar="COLS",
+                        help="columns of the saved frame (default: %(default)s)")
     add_bus_options(parser, arm=False)
     parser.set_defaults(func=run)
 
@@ -117,6 +124,9 @@ def run(args: argparse.Namespace) -> int:
                     time.sleep(0.05)
             finally:
                 notifier.stop()
+            if args.save_svg is not None or args.save_text is not None:
+                dash.save(svg=args.save_svg, text=args.save_text, width=args.save_width,
+                          title=f"hil dashboard · {title}")
         if feeder.error is not None:
             raise TransportError(f"bus {settings.interface} {settings.channel} failed: "
                                  f"{feeder.error}")

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from hil.dashboard.app import LiveDashboard
 from hil.dashboard.render import render
-from hil.dashboard.state import DashboardSnapshot, DashboardState
+from hil.dashboard.snapshot import DashboardSnapshot
+from hil.dashboard.state import DashboardState
 
 __all__ = ["DashboardSnapshot", "DashboardState", "LiveDashboard", "render"]

@@ -24,6 +24,7 @@ running), ``r`` reset statistics.
 from __future__ import annotations
 
 import contextlib
+import io
 import logging
 import os
 import queue
@@ -38,15 +39,17 @@ from rich.console import Console
 from rich.live import Live
 
 from hil.dashboard.render import render
-from hil.dashboard.state import DashboardSnapshot, DashboardState
+from hil.dashboard.state import DashboardState
 from hil.link.wire import BitTiming
 
 if TYPE_CHECKING:
     from collections.abc import Callable
+    from pathlib import Path
     from types import TracebackType
 
     import can
 
+    from hil.dashboard.snapshot import DashboardSnapshot
     from hil.link.codec import Codec
 
 logger = logging.getLogger(__name__)
@@ -187,6 +190,18 @@ class LiveDashboard:
     def snapshot(self) -> DashboardSnapshot:
         """The most recent snapshot (refreshed by the render thread, ``refresh_hz``)."""
         return self._snapshot
+
+    def save(self, *, svg: str | Path | None = None, text: str | Path | None = None,
+             width: int = 100, title: str = "hil dashboard") -> None:
+        """Write the current snapshot, drawn ``width`` columns wide, as SVG and/or text
+        (rich ``Console(record=True)``)."""
+        console = Console(file=io.StringIO(), width=width, record=True, color_system="truecolor",
+                          force_terminal=True, legacy_windows=False)
+        console.print(render(self._frozen or self._snapshot, width=width))
+        if svg is not None:
+            console.save_svg(str(svg), title=title, clear=False)
+        if text is not None:
+            console.save_text(str(text), clear=False)
 
     @property
     def frames_fed(self) -> int:

@@ -1,4 +1,4 @@
-"""Draw a :class:`~hil.dashboard.state.DashboardSnapshot` with rich (pure: no I/O, no clock).
+"""Draw a :class:`~hil.dashboard.snapshot.DashboardSnapshot` with rich (pure: no I/O, no clock).
 
 :func:`render` returns a renderable; the live display prints it, tests print it on a
 capture console. Compact layout below :data:`WIDE_MIN` columns (fits 80 x 24), a
@@ -18,7 +18,7 @@ from rich.panel import Panel
 from rich.table import Table
 from rich.text import Text
 
-from hil.dashboard.state import CommandKind, Reading
+from hil.dashboard.snapshot import CommandKind, Reading
 from hil.link.frames import NodeRole, NodeState
 
 if TYPE_CHECKING:
@@ -26,7 +26,7 @@ if TYPE_CHECKING:
 
     from rich.console import RenderableType
 
-    from hil.dashboard.state import (
+    from hil.dashboard.snapshot import (
         DashboardSnapshot,
         FrameRow,
         NodeStatus,

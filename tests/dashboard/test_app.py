@@ -21,7 +21,7 @@ from hil.link.frames import Heartbeat, NodeRole, NodeState
 if TYPE_CHECKING:
     from collections.abc import Callable
 
-    from hil.dashboard.state import DashboardSnapshot
+    from hil.dashboard.snapshot import DashboardSnapshot
     from hil.link.codec import Codec
 
 HIL = [sys.executable, "-m", "hil.cli.main"]

@@ -8,7 +8,8 @@ from typing import TYPE_CHECKING
 import can
 import pytest
 
-from hil.dashboard.state import CommandKind, DashboardState
+from hil.dashboard.snapshot import CommandKind
+from hil.dashboard.state import DashboardState
 from hil.link.frames import Fault, NodeRole, NodeState
 from hil.link.wire import BitTiming, frame_time
 
