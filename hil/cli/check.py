@@ -12,6 +12,7 @@ from hil.cli.common import load_config
 from hil.config import BenchMode
 from hil.link.budget import LinkCheck, background_traffic, check_link
 from hil.link.codec import GATE_COMMAND, MEASUREMENT, PWM_COMMAND, Codec
+from hil.runtime.firmware_node import TELEMETRY_PERIOD
 
 if TYPE_CHECKING:
     from hil.link.wire import ControlBudget
@@ -55,16 +56,17 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
     parser.add_argument(
         "--telemetry-rate",
         type=float,
-        default=1000.0,
+        default=None,
         metavar="HZ",
-        help="firmware telemetry rate, 3 frames each (default: %(default)s; 0 = off)",
+        help="firmware telemetry rate, 3 frames each (default: what the nodes send, one group "
+        "per ms of simulated time = 1000/time_scale Hz of wall time; 0 = off)",
     )
     parser.add_argument(
         "--truth-rate",
         type=float,
-        default=1000.0,
+        default=None,
         metavar="HZ",
-        help="plant ground-truth rate, 2 frames each (default: %(default)s; 0 = off)",
+        help="plant ground-truth rate, 2 frames each (default: as --telemetry-rate; 0 = off)",
     )
     parser.add_argument(
         "--heartbeat-rate",
@@ -154,6 +156,8 @@ def run(args: argparse.Namespace) -> int:
     mode = BenchMode(args.mode) if args.mode else config.timing.mode
     time_scale = args.time_scale if args.time_scale is not None else config.timing.time_scale
     codec = Codec(node_id=settings.node_id)
+    # the nodes send one telemetry / truth group per TELEMETRY_PERIOD of simulated time
+    node_rate = 1.0 / (TELEMETRY_PERIOD * time_scale)
     kind = config.firmware.kind
     command = PWM_COMMAND if kind.value == "foc" else GATE_COMMAND
     check = check_link(
@@ -169,8 +173,8 @@ def run(args: argparse.Namespace) -> int:
         command_bytes=codec.lengths[command],
         background=background_traffic(
             codec,
-            telemetry_rate_hz=args.telemetry_rate,
-            truth_rate_hz=args.truth_rate,
+            telemetry_rate_hz=node_rate if args.telemetry_rate is None else args.telemetry_rate,
+            truth_rate_hz=node_rate if args.truth_rate is None else args.truth_rate,
             heartbeat_rate_hz=args.heartbeat_rate,
         ),
     )

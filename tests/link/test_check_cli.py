@@ -97,10 +97,15 @@ def test_foc_on_can_fd(capsys: pytest.CaptureFixture[str]) -> None:
 
 def test_background_that_fills_the_bus_is_named(capsys: pytest.CaptureFixture[str]) -> None:
     code = main(
-        ["check", FOC, "--mode", "realtime", *PHYSICAL, "-b", "500000", "--time-scale", "100"]
+        ["check", FOC, "--mode", "realtime", *PHYSICAL, "-b", "500000", "--time-scale", "1"]
     )
     assert code == 2
     assert "background frames alone" in capsys.readouterr().err
+    # the nodes' telemetry scales with the time scale: at 100 it leaves room on the bus
+    code = main(
+        ["check", FOC, "--mode", "realtime", *PHYSICAL, "-b", "500000", "--time-scale", "100"]
+    )
+    assert "background frames alone" not in capsys.readouterr().err
 
 
 def test_realtime_on_the_hub_below_its_round_trip_is_refused() -> None:
