@@ -34,6 +34,7 @@ from __future__ import annotations
 import math
 from typing import TYPE_CHECKING
 
+from firmware_model.jit import kernel
 from firmware_model.predictor import ModelParams, State, model_params
 
 if TYPE_CHECKING:
@@ -85,12 +86,14 @@ Noise = tuple[float, float, float, float]
 """Process-noise variances per step ``(q_i, q_omega, q_theta, q_t_load)``."""
 
 
+@kernel
 def cov_from_diag(d0: float, d1: float, d2: float, d3: float, d4: float) -> Cov:
     """A diagonal covariance in the packed layout."""
     z = 0.0
     return (d0, z, z, z, z, d1, z, z, z, d2, z, z, d3, z, d4)
 
 
+@kernel
 def predict_with_jacobian(
     x: State, u_alpha: float, u_beta: float, mp: ModelParams
 ) -> tuple[State, Jac]:
@@ -172,6 +175,7 @@ def predict_with_jacobian(
     return x_next, jac
 
 
+@kernel
 def propagate_covariance(P: Cov, F: Jac, q: Noise) -> Cov:
     """``F P F^T + Q`` exploiting ``F04 = F14 = 0`` and ``F4 = e4``; result symmetric.
 
@@ -230,6 +234,7 @@ def propagate_covariance(P: Cov, F: Jac, q: Noise) -> Cov:
     )
 
 
+@kernel
 def correct(
     x: State, P: Cov, y: tuple[float, float, float], r: tuple[float, float]
 ) -> tuple[State, Cov]:

@@ -43,20 +43,29 @@ Example
 from __future__ import annotations
 
 import math
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
 from firmware_model import ekf as _ekf
 from firmware_model import mpc as _mpc
+from firmware_model import workspace as _w
 from firmware_model.clock import busy_wait
 from firmware_model.config import ControllerKind, FirmwareConfig
 from firmware_model.foc import FocFirmware
+from firmware_model.jit import JIT, float_buffer, int_buffer, kernel
 from firmware_model.predictor import State, model_params
-from firmware_model.ramp import RampGenerator
+from firmware_model.ramp import RampGenerator, evaluate_ramp
 from firmware_model.sensors import EncoderUnwrapper
 from firmware_model.signals import Command, FirmwareLog, GateCommand, Measurement
 from firmware_model.transforms import state_voltages
 
-_SQRT3 = math.sqrt(3.0)
+if TYPE_CHECKING:
+    from firmware_model.jit import FloatBuffer, IntBuffer
+
+# MPC-specific float fields (after the common header of firmware_model.workspace)
+_W = _w.COMMON_END  # w1..w4 (w1 unused by P+MPC)
+_KP = _W + 4  # P position gain of P+MPC, 1/s
+_UAB = _KP + 1  # alpha-beta voltage of states 0..7 (16 floats)
+assert _UAB + 16 <= _w.SEG
 
 
 class Firmware(Protocol):
@@ -81,12 +90,83 @@ class Firmware(Protocol):
         ...
 
 
+@kernel
+def mpc_step(ws: FloatBuffer, iw: IntBuffer, i_a_code: int, i_b_code: int,
+             encoder_count: int) -> int:
+    """One step of the MPC firmware on its workspace; returns the switching state.
+
+    The body of :meth:`MpcFirmware.step` (compiled as one function when numba is on).
+    """
+    k = iw[_w.K]
+    mp = _w.model_tuple(ws)
+    dt = mp[8]
+    y = _w.measured_outputs(ws, iw, i_a_code, i_b_code, encoder_count)
+    theta_m = y[2]
+    if k == 0:
+        x: State = (y[0], y[1], 0.0, theta_m, 0.0)
+    else:
+        x = _w.read_state(ws, _w.X)
+    q = (ws[_w.Q], ws[_w.Q + 1], ws[_w.Q + 2], ws[_w.Q + 3])
+    # --- EKF correction at t_k
+    x_c, P_c = _ekf.correct(x, _w.read_cov(ws, _w.P), y, (ws[_w.R], ws[_w.R + 1]))
+    prev = iw[_w.VEC]
+    delay = iw[_w.DELAY]
+    nseg = iw[_w.NSEG]
+    if delay == 0:
+        base = x_c
+        t_b = k * dt
+    else:
+        u_a = ws[_UAB + 2 * prev]
+        u_b = ws[_UAB + 2 * prev + 1]
+        base, F = _ekf.predict_with_jacobian(x_c, u_a, u_b, mp)
+        _w.write_cov(ws, _w.P, _ekf.propagate_covariance(P_c, F, q))
+        t_b = (k + 1) * dt
+    # --- FCS-MPC over [t_b, t_b + T] against references at t_b + T
+    theta_ref, omega_ref, alpha_ref = evaluate_ramp(ws, _w.SEG, nseg, t_b + dt)
+    i_max = ws[_w.I_MAX]
+    u_dc = ws[_w.U_DC]
+    if iw[_w.POSITION] != 0:
+        vector, cost = _mpc.select_position(
+            base,
+            (theta_ref, omega_ref, alpha_ref),
+            prev,
+            mp,
+            (ws[_W], ws[_W + 1], ws[_W + 2], ws[_W + 3]),
+            i_max,
+            u_dc,
+        )
+    else:
+        theta_b = evaluate_ramp(ws, _w.SEG, nseg, t_b)[0]
+        omega_cmd = omega_ref + ws[_KP] * (theta_b - base[3])
+        vector, cost = _mpc.select_speed(
+            base, (omega_cmd, alpha_ref), prev, mp, (ws[_W + 1], ws[_W + 2], ws[_W + 3]),
+            i_max, u_dc,
+        )
+    if delay == 0:
+        u_a = ws[_UAB + 2 * vector]
+        u_b = ws[_UAB + 2 * vector + 1]
+        x_next, F = _ekf.predict_with_jacobian(x_c, u_a, u_b, mp)
+        _w.write_state(ws, _w.X, x_next)
+        _w.write_cov(ws, _w.P, _ekf.propagate_covariance(P_c, F, q))
+    else:
+        _w.write_state(ws, _w.X, base)
+    _w.write_state(ws, _w.XC, x_c)
+    _w.write_cov(ws, _w.PC, P_c)
+    iw[_w.VEC] = vector
+    ws[_w.LOG + 8] = cost
+    iw[_w.K] = k + 1
+    _w.store_log(ws, iw, k * dt, False)
+    return vector
+
+
 class MpcFirmware:
     """EKF + FCS-MPC firmware (paper Fig. 1 position, Fig. 2 P+speed).
 
     Per step: decode the codes, EKF correction with ``y = [i_d, i_q, theta]``,
     (delay 1: predict to ``t_{k+1}`` with the applied vector), choose the vector by
-    cost (17), EKF prediction with the vector that acts next.
+    cost (17), EKF prediction with the vector that acts next. The step runs as one
+    kernel, :func:`mpc_step`, over the flat workspace of
+    :mod:`firmware_model.workspace` (compiled when numba is available).
 
     Parameters
     ----------
@@ -99,57 +179,38 @@ class MpcFirmware:
         For a FOC config.
     """
 
-    __slots__ = (
-        "_P",
-        "_P_c",
-        "_cfg",
-        "_cost",
-        "_delay",
-        "_dt",
-        "_encoder",
-        "_extra",
-        "_i_max",
-        "_k",
-        "_kp",
-        "_lsb",
-        "_mp",
-        "_position",
-        "_q",
-        "_r",
-        "_rad_per_count",
-        "_ramp",
-        "_u_ab",
-        "_u_dc",
-        "_vector",
-        "_w_speed",
-        "_weights",
-        "_x",
-        "_x_c",
-    )
+    __slots__ = ("_cfg", "_extra", "_iw", "_ws")
 
     def __init__(self, cfg: FirmwareConfig) -> None:
         if cfg.kind is ControllerKind.FOC or cfg.weights is None:
             raise ValueError("MpcFirmware needs an MPC config with weights")
         self._cfg = cfg
-        self._position = cfg.kind is ControllerKind.MPC_POSITION
-        self._dt = cfg.t_s
-        self._mp = model_params(cfg.motor, cfg.t_s)
-        w = cfg.weights
-        self._weights = (w.w1, w.w2, w.w3, w.w4)
-        self._w_speed = (w.w2, w.w3, w.w4)
-        self._i_max = cfg.i_max
-        self._u_dc = cfg.u_dc
-        self._u_ab = state_voltages(cfg.u_dc)
-        self._kp = cfg.position_kp
-        self._delay = cfg.actuation_delay_steps
         self._extra = cfg.extra_compute_delay
-        self._lsb = cfg.sensors.adc_lsb
-        self._encoder = EncoderUnwrapper(cfg.sensors.encoder_counts)
-        self._rad_per_count = self._encoder.radians_per_count
-        self._ramp = RampGenerator(cfg.moves)
+        ramp = RampGenerator(cfg.moves)
+        segments = ramp.segments
+        w = cfg.weights
+        values = [0.0] * (_w.SEG + 4 * len(segments))
+        values[_w.MP:_w.MP + 9] = model_params(cfg.motor, cfg.t_s)
         t = cfg.ekf
-        self._q = (t.q_i, t.q_omega, t.q_theta, t.q_t_load)
-        self._r = (t.r_i, t.r_theta)
+        values[_w.Q:_w.Q + 4] = (t.q_i, t.q_omega, t.q_theta, t.q_t_load)
+        values[_w.R:_w.R + 2] = (t.r_i, t.r_theta)
+        values[_w.LSB] = cfg.sensors.adc_lsb
+        values[_w.RAD] = EncoderUnwrapper(cfg.sensors.encoder_counts).radians_per_count
+        values[_w.U_DC] = cfg.u_dc
+        values[_w.I_MAX] = cfg.i_max
+        values[_W:_W + 4] = (w.w1, w.w2, w.w3, w.w4)
+        values[_KP] = cfg.position_kp
+        values[_UAB:_UAB + 16] = [v for pair in state_voltages(cfg.u_dc) for v in pair]
+        values[_w.SEG:] = [float(v) for seg in segments for v in seg]
+        self._ws = float_buffer(values)
+        ints = [0] * _w.INT_SIZE
+        ints[_w.DELAY] = cfg.actuation_delay_steps
+        ints[_w.POSITION] = 1 if cfg.kind is ControllerKind.MPC_POSITION else 0
+        ints[_w.ENC_N] = cfg.sensors.encoder_counts
+        ints[_w.NSEG] = len(segments)
+        self._iw = int_buffer(ints)
+        if JIT:  # compile (or load) the step now, not at the first measurement
+            mpc_step(float_buffer(self._ws), int_buffer(self._iw), 0, 0, 0)
         self.reset()
 
     @property
@@ -157,103 +218,48 @@ class MpcFirmware:
         """The configuration it was built from."""
         return self._cfg
 
+    @property
+    def kernel_state(self) -> tuple[FloatBuffer, IntBuffer]:
+        """The workspace ``(ws, iw)`` that :func:`mpc_step` advances (shared, not a copy)."""
+        return self._ws, self._iw
+
     def reset(self) -> None:
         """Back to the state before the first step."""
-        self._k = 0
-        self._encoder.reset()
-        self._vector = 0
-        self._x: State = (0.0, 0.0, 0.0, 0.0, 0.0)
-        self._P: _ekf.Cov = _ekf.initial_covariance(self._cfg.ekf)
-        self._x_c: State = self._x
-        self._P_c: _ekf.Cov = self._P
-        self._cost = math.nan
+        ws, iw = self._ws, self._iw
+        iw[_w.K] = 0
+        iw[_w.VEC] = 0
+        iw[_w.ENC_LAST] = -1
+        iw[_w.ENC_TOTAL] = 0
+        P0 = _ekf.initial_covariance(self._cfg.ekf)
+        for i in range(5):
+            ws[_w.X + i] = 0.0
+            ws[_w.XC + i] = 0.0
+        for i in range(15):
+            ws[_w.P + i] = P0[i]
+            ws[_w.PC + i] = P0[i]
+        ws[_w.LOG + 8] = math.nan
+        _w.store_log(ws, iw, 0.0, False)
 
     @property
     def steps(self) -> int:
         """Number of steps handled since the last reset."""
-        return self._k
+        return int(self._iw[_w.K])
 
     @property
     def state_estimate(self) -> tuple[State, _ekf.Cov]:
         """Corrected estimate at ``t_k`` of the last step and its covariance."""
-        return self._x_c, self._P_c
+        x: State = _w.read_block(self._ws, _w.XC, 5)  # type: ignore[assignment]
+        P: _ekf.Cov = _w.read_block(self._ws, _w.PC, 15)  # type: ignore[assignment]
+        return x, P
 
     @property
     def log(self) -> FirmwareLog:
         """References at ``t_k``, corrected estimates at ``t_k``, winning cost."""
-        k = self._k - 1 if self._k > 0 else 0
-        theta_ref, omega_ref, alpha_ref = self._ramp.reference(k * self._dt)
-        i_d, i_q, w, th, tl = self._x_c
-        return FirmwareLog(
-            theta_ref=theta_ref,
-            omega_ref=omega_ref,
-            alpha_ref=alpha_ref,
-            theta_hat=th,
-            omega_hat=w,
-            t_load_hat=tl,
-            i_d_hat=i_d,
-            i_q_hat=i_q,
-            cost=self._cost,
-        )
+        return FirmwareLog(*_w.read_block(self._ws, _w.LOG, _w.LOG_SIZE))
 
     def step(self, meas: Measurement) -> GateCommand:
         """Handle the measurement sampled at ``t_k``; return the vector (counter echoed)."""
-        k = self._k
-        dt = self._dt
-        mp = self._mp
-        # --- sensors: dq currents with the measured angle, multi-turn angle
-        lsb = self._lsb
-        i_a = meas.i_a_code * lsb
-        i_beta = (i_a + 2.0 * meas.i_b_code * lsb) / _SQRT3
-        theta_m = self._encoder.update(meas.encoder_count) * self._rad_per_count
-        ang = mp[4] * theta_m
-        c = math.cos(ang)
-        s = math.sin(ang)
-        y = (i_a * c + i_beta * s, -i_a * s + i_beta * c, theta_m)
-        if k == 0:
-            self._x = (y[0], y[1], 0.0, theta_m, 0.0)
-        # --- EKF correction at t_k
-        x_c, P_c = _ekf.correct(self._x, self._P, y, self._r)
-        prev = self._vector
-        u_ab = self._u_ab
-        if self._delay == 0:
-            base = x_c
-            t_b = k * dt
-        else:
-            u_a, u_b = u_ab[prev]
-            base, F = _ekf.predict_with_jacobian(x_c, u_a, u_b, mp)
-            self._P = _ekf.propagate_covariance(P_c, F, self._q)
-            t_b = (k + 1) * dt
-        # --- FCS-MPC over [t_b, t_b + T] against references at t_b + T
-        ramp = self._ramp
-        theta_ref, omega_ref, alpha_ref = ramp.reference(t_b + dt)
-        if self._position:
-            vector, cost = _mpc.select_position(
-                base,
-                (theta_ref, omega_ref, alpha_ref),
-                prev,
-                mp,
-                self._weights,
-                self._i_max,
-                self._u_dc,
-            )
-        else:
-            theta_b = ramp.reference(t_b)[0]
-            omega_cmd = omega_ref + self._kp * (theta_b - base[3])
-            vector, cost = _mpc.select_speed(
-                base, (omega_cmd, alpha_ref), prev, mp, self._w_speed, self._i_max, self._u_dc
-            )
-        if self._delay == 0:
-            u_a, u_b = u_ab[vector]
-            self._x, F = _ekf.predict_with_jacobian(x_c, u_a, u_b, mp)
-            self._P = _ekf.propagate_covariance(P_c, F, self._q)
-        else:
-            self._x = base
-        self._x_c = x_c
-        self._P_c = P_c
-        self._vector = vector
-        self._cost = cost
-        self._k = k + 1
+        vector = mpc_step(self._ws, self._iw, meas.i_a_code, meas.i_b_code, meas.encoder_count)
         if self._extra > 0.0:
             busy_wait(self._extra)
         return GateCommand(counter=meas.counter, vector=vector)

@@ -46,22 +46,125 @@ import math
 from typing import TYPE_CHECKING
 
 from firmware_model import ekf as _ekf
+from firmware_model import workspace as _w
 from firmware_model.clock import busy_wait
 from firmware_model.config import ControllerKind, FirmwareConfig
+from firmware_model.jit import JIT, float_buffer, int_buffer, kernel
 from firmware_model.predictor import State, model_params
-from firmware_model.ramp import RampGenerator
+from firmware_model.ramp import RampGenerator, evaluate_ramp
 from firmware_model.sensors import EncoderUnwrapper
 from firmware_model.signals import FirmwareLog, PwmCommand
 from firmware_model.svpwm import limit_voltage, mean_voltage, modulate
 
 if TYPE_CHECKING:
+    from firmware_model.jit import FloatBuffer, IntBuffer
     from firmware_model.signals import Measurement
 
 _SQRT3 = math.sqrt(3.0)
 
+# FOC-specific float fields (after the common header of firmware_model.workspace)
+_POS_KP = _w.COMMON_END  # position P, 1/s
+_SPEED_KP = _POS_KP + 1  # speed PI, A*s/rad
+_SPEED_KI = _POS_KP + 2  # A/rad
+_CUR_KP = _POS_KP + 3  # current PI, V/A
+_CUR_KI = _POS_KP + 4  # V/(A*s)
+_UAB = _POS_KP + 5  # mean alpha-beta voltage of the duties applied last (2 floats)
+_INT_W = _POS_KP + 7  # speed integrator, A
+_INT_D = _POS_KP + 8  # current integrators, V
+_INT_Q = _POS_KP + 9
+assert _INT_Q < _w.SEG
+
+
+@kernel
+def foc_step(ws: FloatBuffer, iw: IntBuffer, i_a_code: int, i_b_code: int,
+             encoder_count: int) -> tuple[int, int, int]:
+    """One step of the FOC firmware on its workspace; returns the duty codes.
+
+    The body of :meth:`FocFirmware.step` (compiled as one function when numba is on).
+    """
+    k = iw[_w.K]
+    mp = _w.model_tuple(ws)
+    dt = mp[8]
+    y = _w.measured_outputs(ws, iw, i_a_code, i_b_code, encoder_count)
+    if k == 0:
+        x: State = (y[0], y[1], 0.0, y[2], 0.0)
+    else:
+        x = _w.read_state(ws, _w.X)
+    q = (ws[_w.Q], ws[_w.Q + 1], ws[_w.Q + 2], ws[_w.Q + 3])
+    x_c, P_c = _ekf.correct(x, _w.read_cov(ws, _w.P), y, (ws[_w.R], ws[_w.R + 1]))
+    delay = iw[_w.DELAY]
+    if delay == 0:
+        base = x_c
+        t_b = k * dt
+    else:
+        base, F = _ekf.predict_with_jacobian(x_c, ws[_UAB], ws[_UAB + 1], mp)
+        _w.write_cov(ws, _w.P, _ekf.propagate_covariance(P_c, F, q))
+        t_b = (k + 1) * dt
+    i_d, i_q, w, th, _tl = base
+    _r, l_d, l_q, psi, p, j, b, k_t, _dt = mp
+    theta_ref, omega_ref, alpha_ref = evaluate_ramp(ws, _w.SEG, iw[_w.NSEG], t_b)
+    # position P with speed feed-forward
+    omega_cmd = omega_ref + ws[_POS_KP] * (theta_ref - th)
+    # speed PI with acceleration + friction feed-forward, limit +-i_max
+    e_w = omega_cmd - w
+    i_ff = (j * alpha_ref + b * omega_ref) / k_t
+    int_w_old = ws[_INT_W]
+    int_w = int_w_old + ws[_SPEED_KI] * dt * e_w
+    i_q_ref = i_ff + ws[_SPEED_KP] * e_w + int_w
+    i_max = ws[_w.I_MAX]
+    if i_q_ref > i_max:
+        i_q_ref = i_max
+        if e_w > 0.0:
+            int_w = int_w_old
+    elif i_q_ref < -i_max:
+        i_q_ref = -i_max
+        if e_w < 0.0:
+            int_w = int_w_old
+    # current PIs with decoupling and back-EMF feed-forward
+    e_d = -i_d
+    e_q = i_q_ref - i_q
+    w_el = p * w
+    int_d = ws[_INT_D] + ws[_CUR_KI] * dt * e_d
+    int_q = ws[_INT_Q] + ws[_CUR_KI] * dt * e_q
+    u_d = ws[_CUR_KP] * e_d + int_d - w_el * l_q * i_q
+    u_q = ws[_CUR_KP] * e_q + int_q + w_el * (l_d * i_d + psi)
+    u_dc = ws[_w.U_DC]
+    u_d, u_q, limited = limit_voltage(u_d, u_q, u_dc / _SQRT3)
+    if limited:
+        int_d = ws[_INT_D]
+        int_q = ws[_INT_Q]
+    # inverse Park at mid-period of the interval the duties act over
+    ang_u = p * (th + 0.5 * dt * w)
+    c_u = math.cos(ang_u)
+    s_u = math.sin(ang_u)
+    codes = modulate(u_d * c_u - u_q * s_u, u_d * s_u + u_q * c_u, u_dc)
+    u_ab = mean_voltage(codes, u_dc)
+    if delay == 0:
+        x_p, F = _ekf.predict_with_jacobian(x_c, u_ab[0], u_ab[1], mp)
+        _w.write_state(ws, _w.X, x_p)
+        _w.write_cov(ws, _w.P, _ekf.propagate_covariance(P_c, F, q))
+    else:
+        _w.write_state(ws, _w.X, base)
+    ws[_INT_W] = int_w
+    ws[_INT_D] = int_d
+    ws[_INT_Q] = int_q
+    _w.write_state(ws, _w.XC, x_c)
+    _w.write_cov(ws, _w.PC, P_c)
+    iw[_w.CODES] = codes[0]
+    iw[_w.CODES + 1] = codes[1]
+    iw[_w.CODES + 2] = codes[2]
+    ws[_UAB] = u_ab[0]
+    ws[_UAB + 1] = u_ab[1]
+    iw[_w.K] = k + 1
+    _w.store_log(ws, iw, k * dt, True)
+    return codes
+
 
 class FocFirmware:
     """Cascade FOC with SVPWM, one step per PWM period.
+
+    The step runs as one kernel, :func:`foc_step`, over the flat workspace of
+    :mod:`firmware_model.workspace` (compiled when numba is available).
 
     Parameters
     ----------
@@ -74,46 +177,38 @@ class FocFirmware:
         For a non-FOC config.
     """
 
-    __slots__ = (
-        "_P",
-        "_P_c",
-        "_cfg",
-        "_codes",
-        "_delay",
-        "_dt",
-        "_encoder",
-        "_extra",
-        "_int_d",
-        "_int_q",
-        "_int_w",
-        "_k",
-        "_lsb",
-        "_mp",
-        "_q",
-        "_r",
-        "_rad_per_count",
-        "_ramp",
-        "_u_ab",
-        "_x",
-        "_x_c",
-    )
+    __slots__ = ("_cfg", "_extra", "_iw", "_ws")
 
     def __init__(self, cfg: FirmwareConfig) -> None:
         if cfg.kind is not ControllerKind.FOC:
             raise ValueError("FocFirmware needs a FOC config")
         self._cfg = cfg
-        self._dt = cfg.control_period
-        self._mp = model_params(cfg.motor, self._dt)
-        self._delay = cfg.actuation_delay_steps
         self._extra = cfg.extra_compute_delay
-        self._lsb = cfg.sensors.adc_lsb
-        self._encoder = EncoderUnwrapper(cfg.sensors.encoder_counts)
-        self._rad_per_count = self._encoder.radians_per_count
-        self._ramp = RampGenerator(cfg.moves)
+        dt = cfg.control_period
+        segments = RampGenerator(cfg.moves).segments
+        values = [0.0] * (_w.SEG + 4 * len(segments))
+        values[_w.MP:_w.MP + 9] = model_params(cfg.motor, dt)
         t = cfg.ekf
-        scale = self._dt / cfg.t_s  # q_* are per MPC step t_s (random walk: var ~ time)
-        self._q = (t.q_i * scale, t.q_omega * scale, t.q_theta * scale, t.q_t_load * scale)
-        self._r = (t.r_i, t.r_theta)
+        scale = dt / cfg.t_s  # q_* are per MPC step t_s (random walk: var ~ time)
+        values[_w.Q:_w.Q + 4] = (t.q_i * scale, t.q_omega * scale, t.q_theta * scale,
+                                 t.q_t_load * scale)
+        values[_w.R:_w.R + 2] = (t.r_i, t.r_theta)
+        values[_w.LSB] = cfg.sensors.adc_lsb
+        values[_w.RAD] = EncoderUnwrapper(cfg.sensors.encoder_counts).radians_per_count
+        values[_w.U_DC] = cfg.u_dc
+        values[_w.I_MAX] = cfg.i_max
+        g = cfg.foc
+        values[_POS_KP:_POS_KP + 5] = (g.position_kp, g.speed_kp, g.speed_ki, g.current_kp,
+                                       g.current_ki)
+        values[_w.SEG:] = [float(v) for seg in segments for v in seg]
+        self._ws = float_buffer(values)
+        ints = [0] * _w.INT_SIZE
+        ints[_w.DELAY] = cfg.actuation_delay_steps
+        ints[_w.ENC_N] = cfg.sensors.encoder_counts
+        ints[_w.NSEG] = len(segments)
+        self._iw = int_buffer(ints)
+        if JIT:  # compile (or load) the step now, not at the first measurement
+            foc_step(float_buffer(self._ws), int_buffer(self._iw), 0, 0, 0)
         self.reset()
 
     @property
@@ -121,24 +216,41 @@ class FocFirmware:
         """The configuration it was built from."""
         return self._cfg
 
+    @property
+    def kernel_state(self) -> tuple[FloatBuffer, IntBuffer]:
+        """The workspace ``(ws, iw)`` that :func:`foc_step` advances (shared, not a copy)."""
+        return self._ws, self._iw
+
     def reset(self) -> None:
         """Back to the state before the first step (integrators zero, duties 50 %)."""
-        self._k = 0
-        self._encoder.reset()
-        self._codes = modulate(0.0, 0.0, self._cfg.u_dc)
-        self._u_ab = (0.0, 0.0)
-        self._int_w = 0.0
-        self._int_d = 0.0
-        self._int_q = 0.0
-        self._x: State = (0.0, 0.0, 0.0, 0.0, 0.0)
-        self._P: _ekf.Cov = _ekf.initial_covariance(self._cfg.ekf)
-        self._x_c: State = self._x
-        self._P_c: _ekf.Cov = self._P
+        ws, iw = self._ws, self._iw
+        iw[_w.K] = 0
+        iw[_w.ENC_LAST] = -1
+        iw[_w.ENC_TOTAL] = 0
+        codes = modulate(0.0, 0.0, self._cfg.u_dc)
+        for i in range(3):
+            iw[_w.CODES + i] = codes[i]
+        ws[_UAB] = 0.0
+        ws[_UAB + 1] = 0.0
+        ws[_INT_W] = 0.0
+        ws[_INT_D] = 0.0
+        ws[_INT_Q] = 0.0
+        P0 = _ekf.initial_covariance(self._cfg.ekf)
+        for i in range(5):
+            ws[_w.X + i] = 0.0
+            ws[_w.XC + i] = 0.0
+        for i in range(15):
+            ws[_w.P + i] = P0[i]
+            ws[_w.PC + i] = P0[i]
+        ws[_w.LOG + 8] = math.nan
+        _w.store_log(ws, iw, 0.0, True)
 
     @property
     def state_estimate(self) -> tuple[State, _ekf.Cov]:
         """Corrected EKF estimate at ``t_k`` of the last step and its covariance."""
-        return self._x_c, self._P_c
+        x: State = _w.read_block(self._ws, _w.XC, 5)  # type: ignore[assignment]
+        P: _ekf.Cov = _w.read_block(self._ws, _w.PC, 15)  # type: ignore[assignment]
+        return x, P
 
     @property
     def log(self) -> FirmwareLog:
@@ -147,100 +259,12 @@ class FocFirmware:
         ``t_load_hat`` is NaN (SPEC §5): FOC does not use a load estimate; the EKF's
         internal one is available through :attr:`state_estimate`.
         """
-        k = self._k - 1 if self._k > 0 else 0
-        theta_ref, omega_ref, alpha_ref = self._ramp.reference(k * self._dt)
-        i_d, i_q, w, th, _tl = self._x_c
-        return FirmwareLog(
-            theta_ref=theta_ref,
-            omega_ref=omega_ref,
-            alpha_ref=alpha_ref,
-            theta_hat=th,
-            omega_hat=w,
-            t_load_hat=math.nan,
-            i_d_hat=i_d,
-            i_q_hat=i_q,
-            cost=math.nan,
-        )
+        return FirmwareLog(*_w.read_block(self._ws, _w.LOG, _w.LOG_SIZE))
 
     def step(self, meas: Measurement) -> PwmCommand:
         """Handle the measurement at ``t_k`` (zero-vector centre); return duty codes."""
-        cfg = self._cfg
-        foc = cfg.foc
-        k = self._k
-        dt = self._dt
-        mp = self._mp
-        lsb = self._lsb
-        i_a = meas.i_a_code * lsb
-        i_beta = (i_a + 2.0 * meas.i_b_code * lsb) / _SQRT3
-        theta_m = self._encoder.update(meas.encoder_count) * self._rad_per_count
-        ang = mp[4] * theta_m
-        c = math.cos(ang)
-        s = math.sin(ang)
-        y = (i_a * c + i_beta * s, -i_a * s + i_beta * c, theta_m)
-        if k == 0:
-            self._x = (y[0], y[1], 0.0, theta_m, 0.0)
-        x_c, P_c = _ekf.correct(self._x, self._P, y, self._r)
-        if self._delay == 0:
-            base = x_c
-            t_b = k * dt
-        else:
-            u_a, u_b = self._u_ab
-            base, F = _ekf.predict_with_jacobian(x_c, u_a, u_b, mp)
-            self._P = _ekf.propagate_covariance(P_c, F, self._q)
-            t_b = (k + 1) * dt
-        i_d, i_q, w, th, _tl = base
-        _r, l_d, l_q, psi, p, j, b, k_t, _dt = mp
-        theta_ref, omega_ref, alpha_ref = self._ramp.reference(t_b)
-        # position P with speed feed-forward
-        omega_cmd = omega_ref + foc.position_kp * (theta_ref - th)
-        # speed PI with acceleration + friction feed-forward, limit +-i_max
-        e_w = omega_cmd - w
-        i_ff = (j * alpha_ref + b * omega_ref) / k_t
-        int_w = self._int_w + foc.speed_ki * dt * e_w
-        i_q_ref = i_ff + foc.speed_kp * e_w + int_w
-        i_max = cfg.i_max
-        if i_q_ref > i_max:
-            i_q_ref = i_max
-            if e_w > 0.0:
-                int_w = self._int_w
-        elif i_q_ref < -i_max:
-            i_q_ref = -i_max
-            if e_w < 0.0:
-                int_w = self._int_w
-        # current PIs with decoupling and back-EMF feed-forward
-        e_d = -i_d
-        e_q = i_q_ref - i_q
-        w_el = p * w
-        int_d = self._int_d + foc.current_ki * dt * e_d
-        int_q = self._int_q + foc.current_ki * dt * e_q
-        u_d = foc.current_kp * e_d + int_d - w_el * l_q * i_q
-        u_q = foc.current_kp * e_q + int_q + w_el * (l_d * i_d + psi)
-        u_d, u_q, limited = limit_voltage(u_d, u_q, cfg.u_dc / _SQRT3)
-        if limited:
-            int_d = self._int_d
-            int_q = self._int_q
-        # inverse Park at mid-period of the interval the duties act over
-        ang_u = p * (th + 0.5 * dt * w)
-        c_u = math.cos(ang_u)
-        s_u = math.sin(ang_u)
-        codes = modulate(u_d * c_u - u_q * s_u, u_d * s_u + u_q * c_u, cfg.u_dc)
-        u_ab = mean_voltage(codes, cfg.u_dc)
-        if self._delay == 0:
-            x_p, F = _ekf.predict_with_jacobian(x_c, u_ab[0], u_ab[1], mp)
-            self._x = x_p
-            self._P = _ekf.propagate_covariance(P_c, F, self._q)
-        else:
-            self._x = base
-        self._int_w = int_w
-        self._int_d = int_d
-        self._int_q = int_q
-        self._x_c = x_c
-        self._P_c = P_c
-        self._codes = codes
-        self._u_ab = u_ab
-        self._k = k + 1
+        a, b, c = foc_step(self._ws, self._iw, meas.i_a_code, meas.i_b_code,
+                           meas.encoder_count)
         if self._extra > 0.0:
             busy_wait(self._extra)
-        return PwmCommand(
-            counter=meas.counter, duty_a_code=codes[0], duty_b_code=codes[1], duty_c_code=codes[2]
-        )
+        return PwmCommand(counter=meas.counter, duty_a_code=a, duty_b_code=b, duty_c_code=c)

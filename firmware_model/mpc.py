@@ -37,18 +37,22 @@ from __future__ import annotations
 import math
 from typing import TYPE_CHECKING
 
+from firmware_model.jit import kernel
+
 if TYPE_CHECKING:
     from firmware_model.predictor import ModelParams, State
 
 _SQRT3 = math.sqrt(3.0)
 
 
+@kernel
 def zero_vector_state(prev_vector: int) -> int:
     """000 (state 0) or 111 (state 7), whichever needs fewer commutations from ``prev_vector``."""
     ones = (prev_vector & 1) + ((prev_vector >> 1) & 1) + ((prev_vector >> 2) & 1)
     return 7 if ones >= 2 else 0
 
 
+@kernel
 def candidate_dq_voltages(
     theta: float, omega: float, mp: ModelParams, u_dc: float
 ) -> tuple[tuple[float, float], ...]:
@@ -80,6 +84,7 @@ def candidate_dq_voltages(
     )
 
 
+@kernel
 def select_position(  # noqa: PLR0917  (positional float kernel, numba-friendly)
     x: State,
     refs: tuple[float, float, float],
@@ -162,6 +167,7 @@ def select_position(  # noqa: PLR0917  (positional float kernel, numba-friendly)
     return best, best_cost
 
 
+@kernel
 def select_speed(  # noqa: PLR0917  (positional float kernel, numba-friendly)
     x: State,
     refs: tuple[float, float],

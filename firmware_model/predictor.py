@@ -42,6 +42,8 @@ from __future__ import annotations
 import math
 from typing import TYPE_CHECKING
 
+from firmware_model.jit import kernel
+
 if TYPE_CHECKING:
     from firmware_model.config import MotorModel
 
@@ -70,6 +72,7 @@ def model_params(motor: MotorModel, dt: float) -> ModelParams:
     )
 
 
+@kernel
 def voltage_sensitivities(mp: ModelParams) -> tuple[float, float, float, float]:
     """How the step's dq voltage moves the predicted states.
 
@@ -85,11 +88,13 @@ def voltage_sensitivities(mp: ModelParams) -> tuple[float, float, float, float]:
     return dt / l_d, g_q, 0.5 * dt * k_t / j * g_q, dt * dt * k_t / (6.0 * j) * g_q
 
 
+@kernel
 def mid_step_angle(theta: float, omega: float, mp: ModelParams) -> float:
     """Electrical Park angle at mid-step ``p (theta + T omega / 2)`` (rad)."""
     return mp[4] * (theta + 0.5 * mp[8] * omega)
 
 
+@kernel
 def predict_state(x: State, u_alpha: float, u_beta: float, mp: ModelParams) -> State:
     """One Taylor step of the model with ``u_alpha_beta`` (V) held over the step.
 
@@ -128,6 +133,7 @@ def predict_state(x: State, u_alpha: float, u_beta: float, mp: ModelParams) -> S
     )
 
 
+@kernel
 def free_response(x: State, mp: ModelParams) -> tuple[float, float, float, float]:
     """Prediction of ``(i_d, i_q, omega, theta)`` after one step with zero voltage.
 

@@ -20,9 +20,12 @@ import math
 from typing import TYPE_CHECKING
 
 from firmware_model.config import Move
+from firmware_model.jit import float_buffer, kernel
 
 if TYPE_CHECKING:
     from collections.abc import Sequence
+
+    from firmware_model.jit import FloatBuffer
 
 
 class RampGenerator:
@@ -49,7 +52,7 @@ class RampGenerator:
         Initial position (rad) and speed (rad/s) of the reference.
     """
 
-    __slots__ = ("_segments",)
+    __slots__ = ("_flat", "_segments")
 
     def __init__(self, moves: Sequence[Move], *, theta0: float = 0.0, omega0: float = 0.0) -> None:
         segments: list[tuple[float, float, float, float]] = [(0.0, theta0, omega0, 0.0)]
@@ -69,6 +72,7 @@ class RampGenerator:
                 theta_e, _, _ = _evaluate(ramp, end)
                 segments.append((end, theta_e, move.omega_target, 0.0))
         self._segments = tuple(segments)
+        self._flat = float_buffer(v for seg in self._segments for v in seg)
 
     @property
     def segments(self) -> tuple[tuple[float, float, float, float], ...]:
@@ -80,30 +84,36 @@ class RampGenerator:
 
         Before ``t = 0`` the initial state is returned (alpha 0).
         """
-        return evaluate_ramp(self._segments, t)
+        return evaluate_ramp(self._flat, 0, len(self._segments), float(t))
 
 
-def evaluate_ramp(
-    segments: tuple[tuple[float, float, float, float], ...], t: float
-) -> tuple[float, float, float]:
-    """Kernel of :meth:`RampGenerator.reference` over the segment tuple (floats only).
+@kernel
+def evaluate_ramp(buf: FloatBuffer, off: int, n: int, t: float) -> tuple[float, float, float]:
+    """Kernel of :meth:`RampGenerator.reference` over a flat buffer of segments.
 
-    ``segments`` as :attr:`RampGenerator.segments` (sorted by start; a handful of
-    entries, so a backward scan beats a bisection).
+    ``buf[off + 4 i : off + 4 i + 4]`` is segment ``i`` as in
+    :attr:`RampGenerator.segments` (sorted by start; a handful of entries, so a
+    backward scan beats a bisection).
     """
-    for i in range(len(segments) - 1, -1, -1):
-        seg = segments[i]
-        if seg[0] <= t:
-            return _evaluate(seg, t)
-    seg = segments[0]
-    return seg[1], seg[2], 0.0
+    for i in range(n - 1, -1, -1):
+        j = off + 4 * i
+        if buf[j] <= t:
+            return segment_state(buf[j], buf[j + 1], buf[j + 2], buf[j + 3], t)
+    return buf[off + 1], buf[off + 2], 0.0
+
+
+@kernel
+def segment_state(
+    t0: float, theta0: float, omega0: float, alpha: float, t: float
+) -> tuple[float, float, float]:
+    """Closed-form position, speed, acceleration of a constant-acceleration segment."""
+    dt = t - t0
+    return theta0 + dt * (omega0 + 0.5 * alpha * dt), omega0 + alpha * dt, alpha
 
 
 def _evaluate(seg: tuple[float, float, float, float], t: float) -> tuple[float, float, float]:
-    """Closed-form position, speed, acceleration of a constant-acceleration segment."""
     t0, theta0, omega0, alpha = seg
-    dt = t - t0
-    return theta0 + dt * (omega0 + 0.5 * alpha * dt), omega0 + alpha * dt, alpha
+    return segment_state(float(t0), float(theta0), float(omega0), float(alpha), float(t))
 
 
 def paper_moves() -> tuple[Move, ...]:

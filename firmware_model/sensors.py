@@ -19,6 +19,8 @@ from __future__ import annotations
 
 import math
 
+from firmware_model.jit import kernel
+
 _SQRT3 = math.sqrt(3.0)
 
 
@@ -59,12 +61,13 @@ class EncoderUnwrapper:
 
     def update(self, count: int) -> int:
         """Multi-turn count after reading ``count`` (0..N-1)."""
-        total = unwrap_count(self._last, self._total, count, self._n)
+        total = unwrap_count(self._last, self._total, int(count), self._n)
         self._last = count
         self._total = total
         return total
 
 
+@kernel
 def unwrap_count(last: int, total: int, count: int, n: int) -> int:
     """Kernel of :meth:`EncoderUnwrapper.update`: new multi-turn count (ints only).
 

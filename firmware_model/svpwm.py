@@ -23,11 +23,13 @@ from __future__ import annotations
 
 import math
 
+from firmware_model.jit import kernel
 from firmware_model.signals import DUTY_CODE_MAX
 
 _SQRT3 = math.sqrt(3.0)
 
 
+@kernel
 def duties(u_alpha: float, u_beta: float, u_dc: float) -> tuple[float, float, float]:
     """Continuous duties (0..1) of legs a, b, c for the mean voltage ``u_alpha_beta`` (V)."""
     u_a = u_alpha
@@ -42,6 +44,7 @@ def duties(u_alpha: float, u_beta: float, u_dc: float) -> tuple[float, float, fl
     )
 
 
+@kernel
 def modulate(u_alpha: float, u_beta: float, u_dc: float) -> tuple[int, int, int]:
     """Duty codes 0..4095 for the mean voltage ``u_alpha_beta`` (V) at ``u_dc`` (V)."""
     d_a, d_b, d_c = duties(u_alpha, u_beta, u_dc)
@@ -49,6 +52,7 @@ def modulate(u_alpha: float, u_beta: float, u_dc: float) -> tuple[int, int, int]
     return round(d_a * full), round(d_b * full), round(d_c * full)
 
 
+@kernel
 def mean_voltage(codes: tuple[int, int, int], u_dc: float) -> tuple[float, float]:
     """Mean alpha-beta voltage (V) over one period of the duty codes ``(a, b, c)``."""
     scale = u_dc / DUTY_CODE_MAX
@@ -59,6 +63,7 @@ def mean_voltage(codes: tuple[int, int, int], u_dc: float) -> tuple[float, float
     )
 
 
+@kernel
 def limit_voltage(u_d: float, u_q: float, u_max: float) -> tuple[float, float, bool]:
     """Scale ``(u_d, u_q)`` down to magnitude ``u_max`` (V); also return whether it was limited."""
     mag2 = u_d * u_d + u_q * u_q

@@ -14,42 +14,185 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, NamedTuple
 
-from firmware_model.signals import DUTY_CODE_MAX, GateCommand, PwmCommand
-from hil.plant.inverter import SQRT3, commutations, pwm_segments, vector_voltage
-from hil.plant.pmsm import PmsmPlant
-from hil.plant.sensors import Sensors
+import numpy as np
+
+from firmware_model.jit import JIT, float_buffer, grown, kernel
+from firmware_model.signals import DUTY_CODE_MAX, GateCommand, Measurement, PwmCommand
+from hil.plant import layout as lay
+from hil.plant.inverter import (
+    SQRT3,
+    commutations,
+    pwm_edges,
+    pwm_times,
+    segment_vector,
+    state_voltage,
+)
+from hil.plant.pmsm import PmsmPlant, advance, load_at, table_columns
+from hil.plant.sensors import adc_code, encoder_count
 
 if TYPE_CHECKING:
-    import numpy as np
+    from numpy.typing import NDArray
 
-    from firmware_model.signals import Command, Measurement
+    from firmware_model.jit import FloatBuffer, IntBuffer
+    from firmware_model.signals import Command
     from hil.plant.params import InverterParams, LoadProfile, PmsmParams, SensorParams
+
+NOISE_BLOCK = 8192
+"""Sensor noise is drawn in blocks of this many values (reproducible from the seed)."""
+_RESERVE_STEPS = 2048
 
 
 @dataclass(slots=True)
 class PlantLog:
-    """Per control step rows (state at t_k, measurement k, command applied over step k)."""
+    """Per control step rows (state at t_k, measurement k, command applied over step k).
 
-    t: list[float] = field(default_factory=list)
-    theta: list[float] = field(default_factory=list)
-    omega: list[float] = field(default_factory=list)
-    i_d: list[float] = field(default_factory=list)
-    i_q: list[float] = field(default_factory=list)
-    t_load: list[float] = field(default_factory=list)
-    i_a_meas: list[float] = field(default_factory=list)
-    i_b_meas: list[float] = field(default_factory=list)
-    encoder: list[int] = field(default_factory=list)
-    vector: list[int] = field(default_factory=list)
-    duty_a: list[float] = field(default_factory=list)
-    duty_b: list[float] = field(default_factory=list)
-    duty_c: list[float] = field(default_factory=list)
+    Columns are lists or arrays (a plant emulator hands out read-only array views).
+    """
+
+    t: list[float] | NDArray[np.float64] = field(default_factory=list)
+    theta: list[float] | NDArray[np.float64] = field(default_factory=list)
+    omega: list[float] | NDArray[np.float64] = field(default_factory=list)
+    i_d: list[float] | NDArray[np.float64] = field(default_factory=list)
+    i_q: list[float] | NDArray[np.float64] = field(default_factory=list)
+    t_load: list[float] | NDArray[np.float64] = field(default_factory=list)
+    i_a_meas: list[float] | NDArray[np.float64] = field(default_factory=list)
+    i_b_meas: list[float] | NDArray[np.float64] = field(default_factory=list)
+    encoder: list[int] | NDArray[np.int64] = field(default_factory=list)
+    vector: list[int] | NDArray[np.int64] = field(default_factory=list)
+    duty_a: list[float] | NDArray[np.float64] = field(default_factory=list)
+    duty_b: list[float] | NDArray[np.float64] = field(default_factory=list)
+    duty_c: list[float] | NDArray[np.float64] = field(default_factory=list)
     leg_transitions: int = 0
+
+
+class PlantBuffers(NamedTuple):
+    """The flat buffers :func:`emulator_step` works on (see :mod:`hil.plant.layout`)."""
+
+    f: FloatBuffer
+    n: IntBuffer
+    samples: FloatBuffer
+    rows: FloatBuffer
+
+
+@kernel
+def measure(f: FloatBuffer, n: IntBuffer) -> tuple[int, int, int]:
+    """Sample the sensors at the current state; stores and returns the three codes."""
+    th = f[lay.THETA]
+    i_d = f[lay.I_D]
+    i_q = f[lay.I_Q]
+    th_el = f[lay.POLES] * th
+    c, s = math.cos(th_el), math.sin(th_el)
+    i_alpha = i_d * c - i_q * s
+    i_beta = i_d * s + i_q * c
+    i_a = i_alpha
+    i_b = -0.5 * i_alpha + 0.5 * SQRT3 * i_beta
+    sigma = f[lay.SIGMA]
+    if sigma > 0.0:
+        pos = n[lay.NOISE_POS]
+        i_a += sigma * f[pos]
+        i_b += sigma * f[pos + 1]
+        n[lay.NOISE_POS] = pos + 2
+    lsb = f[lay.LSB]
+    code_a = adc_code(i_a, lsb, n[lay.CODE_MIN], n[lay.CODE_MAX])
+    code_b = adc_code(i_b, lsb, n[lay.CODE_MIN], n[lay.CODE_MAX])
+    enc = encoder_count(th, n[lay.ENC_COUNTS])
+    n[lay.MEAS] = code_a
+    n[lay.MEAS + 1] = code_b
+    n[lay.MEAS + 2] = enc
+    return code_a, code_b, enc
+
+
+@kernel
+def log_row(  # noqa: PLR0917  (positional kernel)
+    f: FloatBuffer, n: IntBuffer, rows: FloatBuffer, vector: int, duty_a: int, duty_b: int,
+    duty_c: int,
+) -> None:
+    """Append the row of step k: state at t_k, measurement k, the command applied."""
+    j = n[lay.ROWS] * lay.ROW_WIDTH
+    t = f[lay.T]
+    rows[j] = t
+    rows[j + 1] = f[lay.THETA]
+    rows[j + 2] = f[lay.OMEGA]
+    rows[j + 3] = f[lay.I_D]
+    rows[j + 4] = f[lay.I_Q]
+    rows[j + 5] = load_at(f, n, t)
+    lsb = f[lay.LSB]
+    rows[j + 6] = n[lay.MEAS] * lsb
+    rows[j + 7] = n[lay.MEAS + 1] * lsb
+    rows[j + 8] = n[lay.MEAS + 2]
+    if n[lay.PWM] == 0:
+        rows[j + 9] = vector
+        rows[j + 10] = math.nan
+        rows[j + 11] = math.nan
+        rows[j + 12] = math.nan
+    else:
+        rows[j + 9] = -1
+        rows[j + 10] = duty_a / DUTY_CODE_MAX
+        rows[j + 11] = duty_b / DUTY_CODE_MAX
+        rows[j + 12] = duty_c / DUTY_CODE_MAX
+    n[lay.ROWS] += 1
+
+
+@kernel
+def emulator_step(  # noqa: PLR0917  (positional kernel)
+    f: FloatBuffer, n: IntBuffer, samples: FloatBuffer, rows: FloatBuffer,
+    vector: int, duty_a: int, duty_b: int, duty_c: int,
+) -> tuple[int, int, int]:
+    """One control period of :class:`PlantEmulator` (the body of its ``step``).
+
+    Takes the command answering the latest measurement (a vector, or three duty codes
+    when ``n[PWM]``), logs the row, advances one period, measures; returns the codes.
+    """
+    if n[lay.DELAY] != 0:
+        pv, pa, pb, pc = n[lay.PEND], n[lay.PEND + 1], n[lay.PEND + 2], n[lay.PEND + 3]
+        n[lay.PEND] = vector
+        n[lay.PEND + 1] = duty_a
+        n[lay.PEND + 2] = duty_b
+        n[lay.PEND + 3] = duty_c
+        vector, duty_a, duty_b, duty_c = pv, pa, pb, pc
+    log_row(f, n, rows, vector, duty_a, duty_b, duty_c)
+    k = n[lay.K]
+    period = f[lay.PERIOD]
+    t0 = k * period
+    t1 = (k + 1) * period
+    u_dc = f[lay.U_DC]
+    if n[lay.PWM] == 0:
+        n[lay.LEG_TRANS] += commutations(n[lay.LEGS], vector)
+        n[lay.LEGS] = vector
+        u_alpha, u_beta = state_voltage(vector, u_dc)
+        advance(f, n, samples, u_alpha, u_beta, t1)
+    else:
+        edges = pwm_edges(duty_a / DUTY_CODE_MAX, duty_b / DUTY_CODE_MAX,
+                          duty_c / DUTY_CODE_MAX, period)
+        times = pwm_times(edges, period)
+        last = 0
+        for i in range(7):
+            if times[i + 1] - times[i] > 0.0:
+                last = i
+        t = t0
+        for i in range(7):
+            start = times[i]
+            end = times[i + 1]
+            if end - start <= 0.0:
+                continue
+            seg = segment_vector(edges, 0.5 * (start + end))
+            n[lay.LEG_TRANS] += commutations(n[lay.LEGS], seg)
+            n[lay.LEGS] = seg
+            t = t1 if i == last else t + (end - start)
+            u_alpha, u_beta = state_voltage(seg, u_dc)
+            advance(f, n, samples, u_alpha, u_beta, t)
+    n[lay.K] = k + 1
+    return measure(f, n)
 
 
 class PlantEmulator:
     """PMSM + inverter + sensors + load, stepped one control period per command.
+
+    One step is one call of the kernel :func:`emulator_step` (compiled when numba is
+    available) over the flat buffers of :mod:`hil.plant.layout`; the offline loop
+    runs the same kernel, so both advance the physics bit for bit alike.
 
     Parameters
     ----------
@@ -62,7 +205,8 @@ class PlantEmulator:
     actuation_delay_steps : int
         0 or 1, see the module docstring.
     rng : numpy.random.Generator
-        Source of sensor noise (seeded by the scenario).
+        Source of sensor noise (seeded by the scenario), drawn in blocks of
+        :data:`NOISE_BLOCK`.
     sample_dt : float
         Grid of the true-state samples used by the metrics (s).
     """
@@ -90,13 +234,35 @@ class PlantEmulator:
         self.pwm = pwm
         self.delay = actuation_delay_steps
         self.plant = PmsmPlant(motor, load, sample_dt=sample_dt)
-        self.sensors = Sensors(sensors, rng)
+        self.sensor_params = sensors
+        self._rng = rng
         self._lsb = sensors.adc_lsb
-        self.log = PlantLog()
-        self._k = 0
-        self._pending: Command = self._idle_command()
-        self._legs = 0
-        self._last: Measurement | None = None
+        self._sigma = sensors.current_noise_std
+        self._samples_per_step = int(control_period / sample_dt) + 2
+        f, n = self.plant.f, self.plant.n
+        f[lay.U_DC] = inverter.u_dc
+        f[lay.PERIOD] = control_period
+        f[lay.LSB] = sensors.adc_lsb
+        f[lay.SIGMA] = sensors.current_noise_std
+        n[lay.DELAY] = actuation_delay_steps
+        n[lay.PWM] = 1 if pwm else 0
+        n[lay.CODE_MIN] = sensors.adc_code_min
+        n[lay.CODE_MAX] = sensors.adc_code_max
+        n[lay.ENC_COUNTS] = sensors.encoder_counts
+        self._rows: FloatBuffer = float_buffer(0)
+        self._room = 0
+        self._started = False
+        if JIT:  # compile (or load) the step now, not at the first command
+            self._warm_up()
+
+    def _warm_up(self) -> None:
+        f, n = float_buffer(self.plant.f), np.array(self.plant.n)
+        n[lay.NOISE_END] = n[lay.NOISE_OFF] = n[lay.NOISE_POS] = len(f)
+        f = grown(f, len(f) + 2)
+        rows = float_buffer(2 * lay.ROW_WIDTH)
+        samples = float_buffer(self._samples_per_step * lay.SAMPLE_WIDTH)
+        half = (DUTY_CODE_MAX + 1) // 2
+        emulator_step(f, n, samples, rows, 0, half, half, half)
 
     def _idle_command(self) -> Command:
         if self.pwm:
@@ -107,89 +273,103 @@ class PlantEmulator:
     @property
     def steps(self) -> int:
         """Control periods simulated so far."""
-        return self._k
+        return int(self.plant.n[lay.K])
 
-    def _measure(self) -> Measurement:
-        p = self.plant
-        th_el = self.motor.p * p._theta
-        c, s = math.cos(th_el), math.sin(th_el)
-        i_alpha = p._i_d * c - p._i_q * s
-        i_beta = p._i_d * s + p._i_q * c
-        i_b = -0.5 * i_alpha + 0.5 * SQRT3 * i_beta
-        meas = self.sensors.measure(self._k, i_alpha, i_b, p._theta)
-        self._last = meas
-        return meas
+    @property
+    def buffers(self) -> PlantBuffers:
+        """The buffers :func:`emulator_step` advances (valid until the next :meth:`reserve`)."""
+        return PlantBuffers(self.plant.f, self.plant.n, self.plant.sample_table, self._rows)
+
+    @property
+    def log(self) -> PlantLog:
+        """The rows so far: read-only array columns (a snapshot)."""
+        n = self.plant.n
+        table = table_columns(self._rows, int(n[lay.ROWS]), lay.ROW_WIDTH)
+        cols = {name: table[:, i] for i, name in enumerate(lay.ROW_FIELDS)}
+        cols["encoder"] = cols["encoder"].astype(np.int64)
+        cols["vector"] = cols["vector"].astype(np.int64)
+        return PlantLog(**cols, leg_transitions=int(n[lay.LEG_TRANS]))  # type: ignore[arg-type]
+
+    @property
+    def measurement(self) -> Measurement:
+        """The latest measurement (RuntimeError before :meth:`start`)."""
+        if not self._started:
+            raise RuntimeError("call start() before step()")
+        n = self.plant.n
+        return Measurement(counter=int(n[lay.K]) & 0xFF, i_a_code=int(n[lay.MEAS]),
+                           i_b_code=int(n[lay.MEAS + 1]), encoder_count=int(n[lay.MEAS + 2]))
+
+    def reserve(self, steps: int) -> None:
+        """Make room (rows, samples, sensor noise) for ``steps`` more steps without growing."""
+        plant = self.plant
+        n = plant.n
+        rows_need = (int(n[lay.ROWS]) + steps) * lay.ROW_WIDTH
+        if len(self._rows) < rows_need:
+            self._rows = grown(self._rows, max(rows_need, 2 * len(self._rows)))
+        plant.reserve_samples(steps * self._samples_per_step)
+        if self._sigma > 0.0:
+            pos, end, off = int(n[lay.NOISE_POS]), int(n[lay.NOISE_END]), int(n[lay.NOISE_OFF])
+            need = 2 * (steps + 1)  # one more measurement: start() measures before stepping
+            if end - pos < need:
+                left = list(plant.f[pos:end])
+                fresh: list[float] = []
+                while len(left) + len(fresh) < need:
+                    fresh.extend(self._rng.standard_normal(NOISE_BLOCK).tolist())
+                values = list(plant.f[:off]) + left + fresh
+                plant.f = float_buffer(values)
+                n[lay.NOISE_POS] = off
+                n[lay.NOISE_END] = len(values)
+        self._room = steps
 
     def start(self) -> Measurement:
         """Reset to standstill at t = 0 and return measurement 0."""
-        self.plant.reset()
-        self.log = PlantLog()
-        self._k = 0
-        self._pending = self._idle_command()
-        self._legs = 0
-        return self._measure()
+        plant = self.plant
+        plant.reset()
+        n = plant.n
+        n[lay.K] = 0
+        n[lay.ROWS] = 0
+        n[lay.LEGS] = 0
+        n[lay.LEG_TRANS] = 0
+        idle = self._idle_command()
+        if isinstance(idle, GateCommand):
+            n[lay.PEND], n[lay.PEND + 1], n[lay.PEND + 2], n[lay.PEND + 3] = idle.vector, 0, 0, 0
+        else:
+            n[lay.PEND] = 0
+            n[lay.PEND + 1], n[lay.PEND + 2], n[lay.PEND + 3] = (
+                idle.duty_a_code, idle.duty_b_code, idle.duty_c_code)
+        self._rows = float_buffer(_RESERVE_STEPS * lay.ROW_WIDTH)  # earlier logs stay valid
+        self.reserve(_RESERVE_STEPS)
+        measure(plant.f, n)
+        self._started = True
+        return self.measurement
+
+    def advanced(self, steps: int) -> None:
+        """Account for ``steps`` steps run directly on :attr:`buffers` (offline loop)."""
+        self._room -= steps
 
     def step(self, command: Command) -> Measurement:
         """Take the command answering the latest measurement, advance one period.
 
         Returns the measurement at the end of the period.
         """
-        if self._last is None:
+        if not self._started:
             raise RuntimeError("call start() before step()")
-        if self.pwm != isinstance(command, PwmCommand):
+        if isinstance(command, GateCommand):
+            if self.pwm:
+                raise TypeError(f"this plant takes PwmCommand, got {type(command).__name__}")
+            vector, a, b, c = command.vector, 0, 0, 0
+        elif isinstance(command, PwmCommand):
+            if not self.pwm:
+                raise TypeError(f"this plant takes GateCommand, got {type(command).__name__}")
+            vector, a, b, c = 0, command.duty_a_code, command.duty_b_code, command.duty_c_code
+        else:
             kind = "PwmCommand" if self.pwm else "GateCommand"
             raise TypeError(f"this plant takes {kind}, got {type(command).__name__}")
-        if self.delay == 0:
-            applied = command
-        else:
-            applied, self._pending = self._pending, command
-        self._log_row(applied)
-        t0 = self._k * self.control_period
-        t1 = (self._k + 1) * self.control_period
-        u_dc = self.inverter.u_dc
+        if self._room <= 0:
+            self.reserve(_RESERVE_STEPS)
         plant = self.plant
-        if isinstance(applied, GateCommand):
-            self.log.leg_transitions += commutations(self._legs, applied.vector)
-            self._legs = applied.vector
-            u_alpha, u_beta = vector_voltage(applied.vector, u_dc)
-            plant.advance(u_alpha, u_beta, t1)
-        else:
-            t = t0
-            segments = pwm_segments(
-                applied.duty_a_code / DUTY_CODE_MAX,
-                applied.duty_b_code / DUTY_CODE_MAX,
-                applied.duty_c_code / DUTY_CODE_MAX,
-                self.control_period,
-            )
-            for i, (duration, vector) in enumerate(segments):
-                self.log.leg_transitions += commutations(self._legs, vector)
-                self._legs = vector
-                t = t1 if i == len(segments) - 1 else t + duration
-                u_alpha, u_beta = vector_voltage(vector, u_dc)
-                plant.advance(u_alpha, u_beta, t)
-        self._k += 1
-        return self._measure()
-
-    def _log_row(self, applied: Command) -> None:
-        log, p, meas = self.log, self.plant, self._last
-        assert meas is not None
-        log.t.append(p._t)
-        log.theta.append(p._theta)
-        log.omega.append(p._omega)
-        log.i_d.append(p._i_d)
-        log.i_q.append(p._i_q)
-        log.t_load.append(p.load.at(p._t))
-        log.i_a_meas.append(meas.i_a_code * self._lsb)
-        log.i_b_meas.append(meas.i_b_code * self._lsb)
-        log.encoder.append(meas.encoder_count)
-        if isinstance(applied, GateCommand):
-            log.vector.append(applied.vector)
-            nan = math.nan
-            log.duty_a.append(nan)
-            log.duty_b.append(nan)
-            log.duty_c.append(nan)
-        else:
-            log.vector.append(-1)
-            log.duty_a.append(applied.duty_a_code / DUTY_CODE_MAX)
-            log.duty_b.append(applied.duty_b_code / DUTY_CODE_MAX)
-            log.duty_c.append(applied.duty_c_code / DUTY_CODE_MAX)
+        code_a, code_b, enc = emulator_step(plant.f, plant.n, plant.sample_table, self._rows,
+                                            vector, a, b, c)
+        self._room -= 1
+        return Measurement(counter=int(plant.n[lay.K]) & 0xFF, i_a_code=code_a, i_b_code=code_b,
+                           encoder_count=enc)

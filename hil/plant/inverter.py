@@ -7,10 +7,16 @@ amplitude-invariant alpha-beta components: an active vector has magnitude
 
 from __future__ import annotations
 
-import itertools
 import math
 
+from firmware_model.jit import kernel
+
 SQRT3 = math.sqrt(3.0)
+
+Edges = tuple[float, float, float, float, float, float]
+"""Switch-on and switch-off instants of legs a, b, c within a PWM period, s."""
+Times = tuple[float, float, float, float, float, float, float, float]
+"""0, the six edges and the period, sorted (duplicates kept)."""
 
 
 def vector_legs(vector: int) -> tuple[int, int, int]:
@@ -20,17 +26,56 @@ def vector_legs(vector: int) -> tuple[int, int, int]:
     return (vector >> 2) & 1, (vector >> 1) & 1, vector & 1
 
 
-def vector_voltage(vector: int, u_dc: float) -> tuple[float, float]:
-    """Alpha-beta voltage (V) of switching state ``vector`` on DC link ``u_dc``."""
-    s_a, s_b, s_c = vector_legs(vector)
+@kernel
+def state_voltage(vector: int, u_dc: float) -> tuple[float, float]:
+    """Kernel of :func:`vector_voltage` (no range check)."""
+    s_a, s_b, s_c = (vector >> 2) & 1, (vector >> 1) & 1, vector & 1
     u_alpha = u_dc * (2.0 * s_a - s_b - s_c) / 3.0
     u_beta = u_dc * (s_b - s_c) / SQRT3
     return u_alpha, u_beta
 
 
+def vector_voltage(vector: int, u_dc: float) -> tuple[float, float]:
+    """Alpha-beta voltage (V) of switching state ``vector`` on DC link ``u_dc``."""
+    vector_legs(vector)
+    return state_voltage(int(vector), float(u_dc))
+
+
+@kernel
 def commutations(a: int, b: int) -> int:
     """Number of legs that change state between switching states ``a`` and ``b``."""
     return ((a ^ b) & 1) + (((a ^ b) >> 1) & 1) + (((a ^ b) >> 2) & 1)
+
+
+@kernel
+def pwm_edges(duty_a: float, duty_b: float, duty_c: float, period: float) -> Edges:
+    """Leg x is high for ``t`` in ``[(1 - d_x) T/2, (1 + d_x) T/2]`` (duties clamped to 0..1)."""
+    d_a = min(max(duty_a, 0.0), 1.0)
+    d_b = min(max(duty_b, 0.0), 1.0)
+    d_c = min(max(duty_c, 0.0), 1.0)
+    return ((1.0 - d_a) * 0.5 * period, (1.0 + d_a) * 0.5 * period,
+            (1.0 - d_b) * 0.5 * period, (1.0 + d_b) * 0.5 * period,
+            (1.0 - d_c) * 0.5 * period, (1.0 + d_c) * 0.5 * period)
+
+
+@kernel
+def pwm_times(edges: Edges, period: float) -> Times:
+    """The period's switching instants in order, with 0 and ``period`` (duplicates kept)."""
+    t = sorted([0.0, period, edges[0], edges[1], edges[2], edges[3], edges[4], edges[5]])
+    return (t[0], t[1], t[2], t[3], t[4], t[5], t[6], t[7])
+
+
+@kernel
+def segment_vector(edges: Edges, mid: float) -> int:
+    """Switching state at instant ``mid`` of the period."""
+    vector = 0
+    if edges[0] <= mid < edges[1]:
+        vector |= 4
+    if edges[2] <= mid < edges[3]:
+        vector |= 2
+    if edges[4] <= mid < edges[5]:
+        vector |= 1
+    return vector
 
 
 def pwm_segments(
@@ -47,19 +92,12 @@ def pwm_segments(
         Consecutive segments covering exactly ``period``; zero-length segments
         are dropped.
     """
-    edges = []
-    for duty in (duty_a, duty_b, duty_c):
-        d = min(max(duty, 0.0), 1.0)
-        edges.append(((1.0 - d) * 0.5 * period, (1.0 + d) * 0.5 * period))
-    times = sorted({0.0, period, *(e for pair in edges for e in pair)})
+    edges = pwm_edges(float(duty_a), float(duty_b), float(duty_c), float(period))
+    times = pwm_times(edges, float(period))
     segments: list[tuple[float, int]] = []
-    for start, end in itertools.pairwise(times):
+    for i in range(7):
+        start, end = times[i], times[i + 1]
         if end - start <= 0.0:
             continue
-        mid = 0.5 * (start + end)
-        vector = 0
-        for bit, (on, off) in zip((4, 2, 1), edges, strict=True):
-            if on <= mid < off:
-                vector |= bit
-        segments.append((end - start, vector))
+        segments.append((end - start, segment_vector(edges, 0.5 * (start + end))))
     return segments

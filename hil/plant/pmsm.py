@@ -21,12 +21,18 @@ import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
+from firmware_model.jit import as_array, float_buffer, grown, int_buffer, kernel
+from hil.plant import layout as lay
+
 if TYPE_CHECKING:
+    import numpy as np
+    from numpy.typing import NDArray
+
+    from firmware_model.jit import FloatBuffer, IntBuffer
     from hil.plant.params import LoadProfile, PmsmParams
 
 _EPS_T = 1e-12
 """Two instants closer than this (s) are the same instant."""
-
 
 @dataclass(frozen=True, slots=True)
 class PlantState:
@@ -42,21 +48,151 @@ class PlantState:
 
 
 class SampleLog:
-    """True states sampled on a fixed grid (every ``sample_dt``)."""
+    """True states sampled on a fixed grid (every ``sample_dt``): one column per field.
+
+    Columns are lists or float64 arrays (a plant hands out read-only array views).
+    """
 
     __slots__ = ("i_d", "i_q", "omega", "t", "t_load", "theta")
 
     def __init__(self) -> None:
-        self.t: list[float] = []
-        self.i_d: list[float] = []
-        self.i_q: list[float] = []
-        self.omega: list[float] = []
-        self.theta: list[float] = []
-        self.t_load: list[float] = []
+        self.t: list[float] | NDArray[np.float64] = []
+        self.i_d: list[float] | NDArray[np.float64] = []
+        self.i_q: list[float] | NDArray[np.float64] = []
+        self.omega: list[float] | NDArray[np.float64] = []
+        self.theta: list[float] | NDArray[np.float64] = []
+        self.t_load: list[float] | NDArray[np.float64] = []
+
+
+def table_columns(buffer: FloatBuffer, rows: int, width: int) -> NDArray[np.float64]:
+    """The first ``rows`` rows of a flat row-major table as a read-only (rows, width) array."""
+    table = as_array(buffer[: rows * width]).reshape(rows, width)
+    table.flags.writeable = False
+    return table
+
+
+@kernel
+def load_at(f: FloatBuffer, n: IntBuffer, t: float) -> float:
+    """Load torque at ``t`` (N*m): :meth:`LoadProfile.at` over the flat buffer."""
+    value: float = f[lay.T_LOAD0]
+    for i in range(n[lay.N_LOADS]):
+        if t >= f[lay.LOAD + 2 * i]:
+            value = f[lay.LOAD + 2 * i + 1]
+        else:
+            break
+    return value
+
+
+@kernel
+def next_load_change(f: FloatBuffer, n: IntBuffer, t: float) -> float:
+    """First load-step time after ``t`` (s), +inf if none."""
+    for i in range(n[lay.N_LOADS]):
+        change: float = f[lay.LOAD + 2 * i]
+        if change > t + _EPS_T:
+            return change
+    return math.inf
+
+
+@kernel
+def record_sample(f: FloatBuffer, n: IntBuffer, samples: FloatBuffer) -> None:
+    """Append the current state to the sample table."""
+    j = n[lay.SAMPLES] * lay.SAMPLE_WIDTH
+    t = f[lay.T]
+    samples[j] = t
+    samples[j + 1] = f[lay.I_D]
+    samples[j + 2] = f[lay.I_Q]
+    samples[j + 3] = f[lay.OMEGA]
+    samples[j + 4] = f[lay.THETA]
+    samples[j + 5] = load_at(f, n, t)
+    n[lay.SAMPLES] += 1
+
+
+@kernel
+def advance(  # noqa: PLR0917  (positional kernel)
+    f: FloatBuffer, n: IntBuffer, samples: FloatBuffer, u_alpha: float, u_beta: float,
+    t_end: float,
+) -> None:
+    """Integrate the state in ``f`` to ``t_end`` (s) under constant u_alpha, u_beta (V).
+
+    RK4 on sub-steps of at most ``f[H_MAX]`` that stop at every sample instant and
+    every load change; samples are appended to ``samples`` (room for
+    ``(t_end - t) / sample_dt + 2`` of them must be there).
+    """
+    r_s = f[lay.R_S]
+    l_d = f[lay.L_D]
+    l_q = f[lay.L_Q]
+    psi = f[lay.PSI_P]
+    p = f[lay.POLES]
+    j = f[lay.J_ROTOR]
+    b = f[lay.B_VISC]
+    h_max = f[lay.H_MAX]
+    sample_dt = f[lay.SAMPLE_DT]
+    kt15 = 1.5 * p
+    dl = l_d - l_q
+    inv_ld, inv_lq, inv_j = 1.0 / l_d, 1.0 / l_q, 1.0 / j
+    t = f[lay.T]
+    i_d, i_q, w, th = f[lay.I_D], f[lay.I_Q], f[lay.OMEGA], f[lay.THETA]
+    next_sample_t = n[lay.SAMPLES] * sample_dt
+    next_change = next_load_change(f, n, t)
+    t_load = load_at(f, n, t)
+    cos, sin = math.cos, math.sin
+
+    def deriv(i_d: float, i_q: float, w: float, th: float,
+              t_load: float) -> tuple[float, float, float]:
+        c = cos(p * th)
+        s = sin(p * th)
+        u_d = u_alpha * c + u_beta * s
+        u_q = -u_alpha * s + u_beta * c
+        pw = p * w
+        did = (u_d - r_s * i_d + pw * l_q * i_q) * inv_ld
+        diq = (u_q - r_s * i_q - pw * (l_d * i_d + psi)) * inv_lq
+        dw = (kt15 * (psi * i_q + dl * i_d * i_q) - b * w - t_load) * inv_j
+        return did, diq, dw
+
+    while t < t_end - _EPS_T:
+        t_next = min(t_end, next_sample_t, next_change, t + h_max)
+        h = t_next - t
+        a1, b1, c1 = deriv(i_d, i_q, w, th, t_load)
+        h2 = 0.5 * h
+        a2, b2, c2 = deriv(i_d + h2 * a1, i_q + h2 * b1, w + h2 * c1, th + h2 * w, t_load)
+        w2 = w + h2 * c1
+        a3, b3, c3 = deriv(i_d + h2 * a2, i_q + h2 * b2, w + h2 * c2, th + h2 * w2, t_load)
+        w3 = w + h2 * c2
+        a4, b4, c4 = deriv(i_d + h * a3, i_q + h * b3, w + h * c3, th + h * w3, t_load)
+        w4 = w + h * c3
+        h6 = h / 6.0
+        i_d += h6 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
+        i_q += h6 * (b1 + 2.0 * b2 + 2.0 * b3 + b4)
+        th += h6 * (w + 2.0 * w2 + 2.0 * w3 + w4)
+        w += h6 * (c1 + 2.0 * c2 + 2.0 * c3 + c4)
+        t = t_next
+        if abs(t - next_sample_t) <= _EPS_T:
+            t = next_sample_t
+            f[lay.T] = t
+            f[lay.I_D] = i_d
+            f[lay.I_Q] = i_q
+            f[lay.OMEGA] = w
+            f[lay.THETA] = th
+            record_sample(f, n, samples)
+            next_sample_t = n[lay.SAMPLES] * sample_dt
+        if abs(t - next_change) <= _EPS_T:
+            t = next_change
+            next_change = next_load_change(f, n, t)
+            t_load = load_at(f, n, t)
+    if abs(t - t_end) <= _EPS_T:
+        t = t_end
+    f[lay.T] = t
+    f[lay.I_D] = i_d
+    f[lay.I_Q] = i_q
+    f[lay.OMEGA] = w
+    f[lay.THETA] = th
 
 
 class PmsmPlant:
     """The motor and its mechanical load, advanced under constant alpha-beta voltages.
+
+    Its state lives in the flat buffers of :mod:`hil.plant.layout`; :func:`advance` (a
+    kernel, compiled when numba is available) integrates it.
 
     Parameters
     ----------
@@ -93,100 +229,91 @@ class PmsmPlant:
         self.load = load
         self.sample_dt = sample_dt
         self.h_max = h_max
-        self._load_changes = load.change_times()
-        self.samples = SampleLog()
+        m = motor
+        values = [0.0] * (lay.LOAD + 2 * len(load.steps))
+        values[lay.R_S:lay.B_VISC + 1] = (m.r_s, m.l_d, m.l_q, m.psi_p, float(m.p), m.j_rotor,
+                                      m.b_visc)
+        values[lay.H_MAX] = h_max
+        values[lay.SAMPLE_DT] = sample_dt
+        values[lay.T_LOAD0] = load.t_load_initial
+        for i, (time_s, torque) in enumerate(load.steps):
+            values[lay.LOAD + 2 * i] = time_s
+            values[lay.LOAD + 2 * i + 1] = torque
+        self.f: FloatBuffer = float_buffer(values)
+        """Float state (:mod:`hil.plant.layout`); may be replaced by a larger buffer."""
+        ints = [0] * lay.INT_SIZE
+        ints[lay.N_LOADS] = len(load.steps)
+        ints[lay.NOISE_OFF] = ints[lay.NOISE_POS] = ints[lay.NOISE_END] = len(values)
+        self.n: IntBuffer = int_buffer(ints)
+        """Int state (:mod:`hil.plant.layout`)."""
+        self.sample_table: FloatBuffer = float_buffer(0)
+        """Flat sample table, ``SAMPLE_WIDTH`` floats per sample."""
         self.reset()
 
     def reset(self, i_d: float = 0.0, i_q: float = 0.0, omega: float = 0.0,
               theta: float = 0.0) -> None:
         """Restart at t = 0 from the given state and clear the samples."""
-        self._t = 0.0
-        self._i_d = i_d
-        self._i_q = i_q
-        self._omega = omega
-        self._theta = theta
-        self.samples = SampleLog()
-        self._next_sample = 0
-        self._record()
+        f = self.f
+        f[lay.T] = 0.0
+        f[lay.I_D] = i_d
+        f[lay.I_Q] = i_q
+        f[lay.OMEGA] = omega
+        f[lay.THETA] = theta
+        self.n[lay.SAMPLES] = 0
+        # a fresh table: sample logs handed out before stay valid
+        self.sample_table = float_buffer(1024 * lay.SAMPLE_WIDTH)
+        record_sample(self.f, self.n, self.sample_table)
+
+    def reserve_samples(self, count: int) -> None:
+        """Make room for ``count`` more samples."""
+        need = (int(self.n[lay.SAMPLES]) + count) * lay.SAMPLE_WIDTH
+        if len(self.sample_table) < need:
+            self.sample_table = grown(self.sample_table, max(need, 2 * len(self.sample_table)))
 
     @property
     def t(self) -> float:
         """Current simulated time (s)."""
-        return self._t
+        return float(self.f[lay.T])
+
+    @property
+    def _t(self) -> float:
+        return float(self.f[lay.T])
+
+    @property
+    def _i_d(self) -> float:
+        return float(self.f[lay.I_D])
+
+    @property
+    def _i_q(self) -> float:
+        return float(self.f[lay.I_Q])
+
+    @property
+    def _omega(self) -> float:
+        return float(self.f[lay.OMEGA])
+
+    @property
+    def _theta(self) -> float:
+        return float(self.f[lay.THETA])
 
     @property
     def state(self) -> PlantState:
         """The current true state."""
-        return PlantState(self._t, self._i_d, self._i_q, self._omega, self._theta,
-                          self.load.at(self._t))
+        f = self.f
+        t = float(f[lay.T])
+        return PlantState(t, float(f[lay.I_D]), float(f[lay.I_Q]), float(f[lay.OMEGA]),
+                          float(f[lay.THETA]), self.load.at(t))
 
-    def _record(self) -> None:
-        s = self.samples
-        s.t.append(self._t)
-        s.i_d.append(self._i_d)
-        s.i_q.append(self._i_q)
-        s.omega.append(self._omega)
-        s.theta.append(self._theta)
-        s.t_load.append(self.load.at(self._t))
-        self._next_sample += 1
-
-    def _next_load_change(self, t: float) -> float:
-        for change in self._load_changes:
-            if change > t + _EPS_T:
-                return change
-        return math.inf
+    @property
+    def samples(self) -> SampleLog:
+        """The samples so far: read-only array columns (a snapshot of the table)."""
+        table = table_columns(self.sample_table, int(self.n[lay.SAMPLES]), lay.SAMPLE_WIDTH)
+        log = SampleLog()
+        for i, name in enumerate(lay.SAMPLE_FIELDS):
+            setattr(log, name, table[:, i])
+        return log
 
     def advance(self, u_alpha: float, u_beta: float, t_end: float) -> None:
         """Integrate from the current time to ``t_end`` (s) under constant u_alpha, u_beta (V)."""
-        m = self.motor
-        r_s, l_d, l_q, psi, p, j, b = m.r_s, m.l_d, m.l_q, m.psi_p, m.p, m.j_rotor, m.b_visc
-        kt15 = 1.5 * p
-        dl = l_d - l_q
-        inv_ld, inv_lq, inv_j = 1.0 / l_d, 1.0 / l_q, 1.0 / j
-        t = self._t
-        i_d, i_q, w, th = self._i_d, self._i_q, self._omega, self._theta
-        next_sample_t = self._next_sample * self.sample_dt
-        next_change = self._next_load_change(t)
-        t_load = self.load.at(t)
-        cos, sin = math.cos, math.sin
-
-        def deriv(i_d: float, i_q: float, w: float, th: float) -> tuple[float, float, float]:
-            c = cos(p * th)
-            s = sin(p * th)
-            u_d = u_alpha * c + u_beta * s
-            u_q = -u_alpha * s + u_beta * c
-            pw = p * w
-            did = (u_d - r_s * i_d + pw * l_q * i_q) * inv_ld
-            diq = (u_q - r_s * i_q - pw * (l_d * i_d + psi)) * inv_lq
-            dw = (kt15 * (psi * i_q + dl * i_d * i_q) - b * w - t_load) * inv_j
-            return did, diq, dw
-
-        while t < t_end - _EPS_T:
-            t_next = min(t_end, next_sample_t, next_change, t + self.h_max)
-            h = t_next - t
-            a1, b1, c1 = deriv(i_d, i_q, w, th)
-            h2 = 0.5 * h
-            a2, b2, c2 = deriv(i_d + h2 * a1, i_q + h2 * b1, w + h2 * c1, th + h2 * w)
-            w2 = w + h2 * c1
-            a3, b3, c3 = deriv(i_d + h2 * a2, i_q + h2 * b2, w + h2 * c2, th + h2 * w2)
-            w3 = w + h2 * c2
-            a4, b4, c4 = deriv(i_d + h * a3, i_q + h * b3, w + h * c3, th + h * w3)
-            w4 = w + h * c3
-            h6 = h / 6.0
-            i_d += h6 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
-            i_q += h6 * (b1 + 2.0 * b2 + 2.0 * b3 + b4)
-            th += h6 * (w + 2.0 * w2 + 2.0 * w3 + w4)
-            w += h6 * (c1 + 2.0 * c2 + 2.0 * c3 + c4)
-            t = t_next
-            if abs(t - next_sample_t) <= _EPS_T:
-                t = next_sample_t
-                self._t, self._i_d, self._i_q, self._omega, self._theta = t, i_d, i_q, w, th
-                self._record()
-                next_sample_t = self._next_sample * self.sample_dt
-            if abs(t - next_change) <= _EPS_T:
-                t = next_change
-                next_change = self._next_load_change(t)
-                t_load = self.load.at(t)
-        if abs(t - t_end) <= _EPS_T:
-            t = t_end
-        self._t, self._i_d, self._i_q, self._omega, self._theta = t, i_d, i_q, w, th
+        span = max(0.0, t_end - float(self.f[lay.T]))
+        self.reserve_samples(int(span / self.sample_dt) + 2)
+        advance(self.f, self.n, self.sample_table, float(u_alpha), float(u_beta), float(t_end))

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 from typing import TYPE_CHECKING
 
+from firmware_model.jit import kernel
 from firmware_model.signals import Measurement
 
 if TYPE_CHECKING:
@@ -48,13 +49,11 @@ class Sensors:
     def adc_code(self, current: float) -> int:
         """Quantise a (noisy) current in A to the signed ADC code (rounding, clipped)."""
         p = self.params
-        code = math.floor(current / p.adc_lsb + 0.5)
-        return min(max(code, p.adc_code_min), p.adc_code_max)
+        return adc_code(float(current), p.adc_lsb, p.adc_code_min, p.adc_code_max)
 
     def encoder_count(self, theta: float) -> int:
         """Encoder count 0..counts-1 of the mechanical angle ``theta`` (rad, multi-turn)."""
-        counts = self.params.encoder_counts
-        return math.floor((theta % TWO_PI) / TWO_PI * counts) % counts
+        return encoder_count(float(theta), self.params.encoder_counts)
 
     def measure(self, counter: int, i_a: float, i_b: float, theta: float) -> Measurement:
         """Sample the sensors: true phase currents i_a, i_b (A) and angle theta (rad)."""
@@ -68,3 +67,16 @@ class Sensors:
             i_b_code=self.adc_code(i_b),
             encoder_count=self.encoder_count(theta),
         )
+
+
+@kernel
+def adc_code(current: float, lsb: float, code_min: int, code_max: int) -> int:
+    """Signed ADC code of ``current`` (A): rounded to the LSB (A), clipped to the range."""
+    code = math.floor(current / lsb + 0.5)
+    return min(max(code, code_min), code_max)
+
+
+@kernel
+def encoder_count(theta: float, counts: int) -> int:
+    """Encoder count 0..counts-1 of the mechanical angle ``theta`` (rad, multi-turn)."""
+    return math.floor((theta % TWO_PI) / TWO_PI * counts) % counts

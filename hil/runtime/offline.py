@@ -1,7 +1,14 @@
 """The offline closed loop: plant emulator and firmware model called directly.
 
 It is the twin of a lockstep bench run: the same :class:`PlantEmulator`, the same
-firmware, the same integer measurements and commands, only without the bus.
+firmware, the same integer measurements and commands, only without the bus. The
+loop itself is a kernel (:func:`run_steps`, compiled when numba is available) that
+calls the very step kernels the bus processes call once per frame
+(:func:`~hil.plant.emulator.emulator_step`, :func:`~firmware_model.firmware.mpc_step`,
+:func:`~firmware_model.foc.foc_step`), so both produce the same bits.
+
+``loop_wall_s`` covers the loop alone: building the plant and firmware (and compiling
+or loading the kernels, :attr:`RunResult.startup_s`) happens before it.
 """
 
 from __future__ import annotations
@@ -13,12 +20,18 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from firmware_model import workspace as _w
 from firmware_model.config import ControllerKind
-from firmware_model.firmware import build_firmware
-from hil.plant.emulator import PlantEmulator, PlantLog
+from firmware_model.firmware import MpcFirmware, build_firmware, mpc_step
+from firmware_model.foc import FocFirmware, foc_step
+from firmware_model.jit import JIT, as_array, float_buffer, int_buffer, kernel, monotonic_ns
+from hil.plant import layout as lay
+from hil.plant.emulator import PlantEmulator, PlantLog, emulator_step
 from hil.runtime.records import FirmwareRecord
 
 if TYPE_CHECKING:
+    from firmware_model.firmware import Firmware
+    from firmware_model.jit import FloatBuffer, IntBuffer
     from hil.config import BenchConfig
     from hil.plant.pmsm import SampleLog
 
@@ -26,17 +39,27 @@ ProgressCallback = Callable[[int, int], None]
 """Called as ``progress(done_steps, total_steps)`` every few hundred steps."""
 
 PROGRESS_EVERY = 500
+CHUNK_STEPS = 2000
+"""Steps per call of the compiled loop (progress is reported between calls)."""
+
+RECORD_WIDTH = 6
+"""Firmware record row: theta_ref, omega_ref, theta_hat, omega_hat, t_load_hat, cost."""
 
 
 @dataclass(frozen=True, slots=True)
 class RunResult:
-    """Everything a run produced: plant rows and samples, firmware record, wall time."""
+    """Everything a run produced: plant rows and samples, firmware record, wall times.
+
+    ``loop_wall_s`` is the closed loop alone; ``startup_s`` building plant and
+    firmware before it (including compiling or loading the kernels).
+    """
 
     config: BenchConfig
     plant: PlantLog
     samples: SampleLog
     firmware: FirmwareRecord
     loop_wall_s: float
+    startup_s: float = 0.0
 
 
 def build_plant(config: BenchConfig) -> PlantEmulator:
@@ -53,28 +76,96 @@ def build_plant(config: BenchConfig) -> PlantEmulator:
     )
 
 
+@kernel
+def run_steps(  # noqa: PLR0917  (positional kernel)
+    f: FloatBuffer, n: IntBuffer, samples: FloatBuffer, rows: FloatBuffer,
+    ws: FloatBuffer, iw: IntBuffer, record: FloatBuffer, step_ns: IntBuffer,
+    clock: IntBuffer, foc: bool, extra_ns: int, k0: int, k1: int,
+) -> None:
+    """Closed-loop steps ``k0..k1-1``: firmware step (timed), record, plant step.
+
+    The firmware answers the plant's latest measurement (``n[MEAS:]``); its log row
+    goes to ``record`` (``RECORD_WIDTH`` floats per step) and its wall time, ns, to
+    ``step_ns``. ``extra_ns`` is the firmware's emulated extra compute time (busy wait).
+    """
+    meas = lay.MEAS
+    for k in range(k0, k1):
+        code_a, code_b, enc = n[meas], n[meas + 1], n[meas + 2]
+        t0 = monotonic_ns(clock)
+        vector, duty_a, duty_b, duty_c = 0, 0, 0, 0
+        if foc:
+            duty_a, duty_b, duty_c = foc_step(ws, iw, code_a, code_b, enc)
+        else:
+            vector = mpc_step(ws, iw, code_a, code_b, enc)
+        t1 = monotonic_ns(clock)
+        if extra_ns > 0:
+            while t1 - t0 < extra_ns:
+                t1 = monotonic_ns(clock)
+        step_ns[k] = t1 - t0
+        j = k * RECORD_WIDTH
+        record[j] = ws[_w.LOG]
+        record[j + 1] = ws[_w.LOG + 1]
+        record[j + 2] = ws[_w.LOG + 3]
+        record[j + 3] = ws[_w.LOG + 4]
+        record[j + 4] = ws[_w.LOG + 5]
+        record[j + 5] = ws[_w.LOG + 8]
+        emulator_step(f, n, samples, rows, vector, duty_a, duty_b, duty_c)
+
+
+def _firmware_record(record: FloatBuffer, step_ns: IntBuffer, steps: int) -> FirmwareRecord:
+    table = as_array(record[: steps * RECORD_WIDTH]).reshape(steps, RECORD_WIDTH)
+    return FirmwareRecord(
+        theta_ref=table[:, 0].tolist(), omega_ref=table[:, 1].tolist(),
+        theta_hat=table[:, 2].tolist(), omega_hat=table[:, 3].tolist(),
+        t_load_hat=table[:, 4].tolist(), cost=table[:, 5].tolist(),
+        step_ns=as_array(step_ns[:steps], np.int64).tolist())
+
+
+def _kernel_state(firmware: Firmware) -> tuple[FloatBuffer, IntBuffer, bool]:
+    if isinstance(firmware, MpcFirmware):
+        ws, iw = firmware.kernel_state
+        return ws, iw, False
+    if isinstance(firmware, FocFirmware):
+        ws, iw = firmware.kernel_state
+        return ws, iw, True
+    raise TypeError(f"no step kernel for {type(firmware).__name__}")
+
+
 def simulate(config: BenchConfig, progress: ProgressCallback | None = None) -> RunResult:
     """Run the scenario of ``config`` offline and return what it produced."""
+    t_build = time.perf_counter()
     plant = build_plant(config)
     firmware = build_firmware(config.firmware)
-    record = FirmwareRecord()
     steps = config.steps
-    clock = time.perf_counter_ns
-    append = record.append
-    fw_step = firmware.step
-    plant_step = plant.step
+    ws, iw, foc = _kernel_state(firmware)
+    record = float_buffer(steps * RECORD_WIDTH)
+    step_ns = int_buffer(steps)
+    clock = int_buffer(2)
+    extra_ns = round(config.firmware.extra_compute_delay * 1e9)
+    if JIT:  # compile (or load) the loop before timing it: zero steps
+        buf = plant.buffers
+        run_steps(buf.f, buf.n, buf.samples, buf.rows, float_buffer(ws), int_buffer(iw),
+                  record, step_ns, clock, foc, extra_ns, 0, 0)
+    startup = time.perf_counter() - t_build
     start = time.perf_counter()
-    meas = plant.start()
-    for k in range(steps):
-        t0 = clock()
-        command = fw_step(meas)
-        t1 = clock()
-        append(firmware.log, t1 - t0)
-        meas = plant_step(command)
-        if progress is not None and k % PROGRESS_EVERY == 0:
+    plant.start()
+    plant.reserve(steps)
+    buf = plant.buffers
+    chunk = CHUNK_STEPS if progress is not None else steps
+    k = 0
+    while k < steps:
+        k1 = min(steps, k + chunk)
+        run_steps(buf.f, buf.n, buf.samples, buf.rows, ws, iw, record, step_ns, clock, foc,
+                  extra_ns, k, k1)
+        plant.advanced(k1 - k)
+        k = k1
+        if progress is not None:
             progress(k, steps)
+    fw_record = _firmware_record(record, step_ns, steps)
+    plant_log = plant.log
+    samples = plant.plant.samples
     wall = time.perf_counter() - start
     if progress is not None:
         progress(steps, steps)
-    return RunResult(config=config, plant=plant.log, samples=plant.plant.samples,
-                     firmware=record, loop_wall_s=wall)
+    return RunResult(config=config, plant=plant_log, samples=samples, firmware=fw_record,
+                     loop_wall_s=wall, startup_s=startup)

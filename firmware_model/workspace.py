@@ -1,0 +1,142 @@
+"""Flat state of a firmware instance: the layout its compiled step kernel works on.
+
+A firmware keeps everything its step needs in two flat buffers (see
+:mod:`firmware_model.jit`): floats ``ws`` and ints ``iw``, indexed by the offsets
+below. Both MPC and FOC share the header up to :data:`COMMON_END`, so the log and
+the state estimate are read the same way for either.
+
+=============  =====  ==========================================================
+float offset   size   meaning
+=============  =====  ==========================================================
+``MP``         9      model parameters ``(r_s, l_d, l_q, psi_p, p, J, B, k_t, T)``
+``X``          5      predicted state for the next measurement
+``P``          15     its covariance (packed upper triangle, :data:`ekf.Cov`)
+``XC``         5      corrected state at ``t_k`` of the last step
+``PC``         15     its covariance
+``LOG``        9      :class:`~firmware_model.signals.FirmwareLog` fields in order
+``Q``, ``R``   4, 2   process and measurement noise
+``LSB``        1      A per ADC code
+``RAD``        1      rad per encoder count
+``U_DC``       1      DC-link voltage, V
+``I_MAX``      1      current limit, A
+=============  =====  ==========================================================
+
+Variant fields follow (:mod:`firmware_model.firmware`, :mod:`firmware_model.foc`),
+then the ramp generator's segments (4 floats each, ``iw[NSEG]`` of them) from
+``ws[SEG]``.
+
+============  ===============================================================
+int offset    meaning
+============  ===============================================================
+``K``         steps handled since reset
+``VEC``       last switching state (MPC)
+``DELAY``     actuation delay, 0 or 1
+``POSITION``  1: full MPC position control, 0: P + MPC speed
+``ENC_LAST``  last encoder reading (-1 before the first)
+``ENC_TOTAL`` multi-turn count
+``ENC_N``     counts per revolution
+``NSEG``      number of ramp segments
+``CODES``     3 duty codes applied last (FOC)
+============  ===============================================================
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING
+
+from firmware_model.jit import kernel, to_list
+from firmware_model.ramp import evaluate_ramp
+from firmware_model.sensors import unwrap_count
+
+if TYPE_CHECKING:
+    from firmware_model.ekf import Cov
+    from firmware_model.jit import FloatBuffer, IntBuffer
+    from firmware_model.predictor import ModelParams, State
+
+_SQRT3 = math.sqrt(3.0)
+
+MP, X, P, XC, PC, LOG, Q, R = 0, 9, 14, 29, 34, 49, 58, 62
+LSB, RAD, U_DC, I_MAX = 64, 65, 66, 67
+COMMON_END = 68
+SEG = 96
+"""First float of the ramp segments (room for the variant fields before it)."""
+
+K, VEC, DELAY, POSITION, ENC_LAST, ENC_TOTAL, ENC_N, NSEG, CODES = 0, 1, 2, 3, 4, 5, 6, 7, 8
+INT_SIZE = 11
+
+LOG_SIZE = 9
+
+
+@kernel
+def store_log(ws: FloatBuffer, iw: IntBuffer, t: float, t_load_nan: bool) -> None:
+    """Fill ``ws[LOG:]`` with the references at ``t`` and the corrected state ``ws[XC:]``.
+
+    The cost (``ws[LOG + 8]``) is left as the step wrote it.
+    """
+    theta_ref, omega_ref, alpha_ref = evaluate_ramp(ws, SEG, iw[NSEG], t)
+    ws[LOG] = theta_ref
+    ws[LOG + 1] = omega_ref
+    ws[LOG + 2] = alpha_ref
+    ws[LOG + 3] = ws[XC + 3]
+    ws[LOG + 4] = ws[XC + 2]
+    ws[LOG + 5] = math.nan if t_load_nan else ws[XC + 4]
+    ws[LOG + 6] = ws[XC]
+    ws[LOG + 7] = ws[XC + 1]
+
+
+@kernel
+def read_state(ws: FloatBuffer, off: int) -> State:
+    """The 5-float state at ``ws[off:]``."""
+    return (ws[off], ws[off + 1], ws[off + 2], ws[off + 3], ws[off + 4])
+
+
+@kernel
+def read_cov(ws: FloatBuffer, off: int) -> Cov:
+    """The packed covariance at ``ws[off:]``."""
+    return (ws[off], ws[off + 1], ws[off + 2], ws[off + 3], ws[off + 4], ws[off + 5],
+            ws[off + 6], ws[off + 7], ws[off + 8], ws[off + 9], ws[off + 10], ws[off + 11],
+            ws[off + 12], ws[off + 13], ws[off + 14])
+
+
+@kernel
+def write_state(ws: FloatBuffer, off: int, x: State) -> None:
+    """Store a state at ``ws[off:]``."""
+    for i in range(5):
+        ws[off + i] = x[i]
+
+
+@kernel
+def write_cov(ws: FloatBuffer, off: int, P: Cov) -> None:
+    """Store a packed covariance at ``ws[off:]``."""
+    for i in range(15):
+        ws[off + i] = P[i]
+
+
+@kernel
+def model_tuple(ws: FloatBuffer) -> ModelParams:
+    """The kernels' :data:`~firmware_model.predictor.ModelParams` from ``ws[MP:]``."""
+    return (ws[0], ws[1], ws[2], ws[3], ws[4], ws[5], ws[6], ws[7], ws[8])
+
+
+@kernel
+def measured_outputs(
+    ws: FloatBuffer, iw: IntBuffer, i_a_code: int, i_b_code: int, encoder_count: int
+) -> tuple[float, float, float]:
+    """``y = (i_d, i_q, theta)`` from the raw codes (Park at the measured angle); unwraps."""
+    lsb = ws[LSB]
+    i_a = i_a_code * lsb
+    i_beta = (i_a + 2.0 * i_b_code * lsb) / _SQRT3
+    total = unwrap_count(iw[ENC_LAST], iw[ENC_TOTAL], encoder_count, iw[ENC_N])
+    iw[ENC_LAST] = encoder_count
+    iw[ENC_TOTAL] = total
+    theta_m = total * ws[RAD]
+    ang = ws[4] * theta_m
+    c = math.cos(ang)
+    s = math.sin(ang)
+    return i_a * c + i_beta * s, -i_a * s + i_beta * c, theta_m
+
+
+def read_block(ws: FloatBuffer, start: int, size: int) -> tuple[float, ...]:
+    """``size`` floats from ``start`` as a tuple of Python floats."""
+    return tuple(to_list(ws, start, start + size))

@@ -1,0 +1,65 @@
+"""Flat state of the plant: the layout its compiled kernels work on.
+
+The plant keeps its parameters and state in two flat buffers (see
+:mod:`firmware_model.jit`), floats ``f`` and ints ``n``, indexed by the offsets below,
+plus two growing tables: the true-state samples (``SAMPLE_WIDTH`` floats per sample)
+and the per-step rows of the emulator (``ROW_WIDTH`` floats per row).
+
+==============  ===================================================================
+float offset    meaning
+==============  ===================================================================
+``R_S`` ..      motor: r_s, l_d, l_q, psi_p, p, J, B (SI)
+``H_MAX``       largest RK4 sub-step, s
+``SAMPLE_DT``   grid of the true-state samples, s
+``T`` ..        state: t (s), i_d, i_q (A), omega (rad/s), theta (rad, multi-turn)
+``T_LOAD0``     load torque from t = 0, N*m
+``U_DC``        DC-link voltage, V
+``PERIOD``      control period, s
+``LSB``         A per ADC code
+``SIGMA``       current-sensor noise, A
+``LOAD``        load steps, ``(time s, torque N*m)`` pairs, ``n[N_LOADS]`` of them;
+                then the sensor noise buffer from ``n[NOISE_OFF]``
+==============  ===================================================================
+
+============  ======================================================================
+int offset    meaning
+============  ======================================================================
+``SAMPLES``   samples recorded (the next one is due at ``SAMPLES * sample_dt``)
+``N_LOADS``   number of load steps
+``K``         control periods simulated
+``LEGS``      switching state the inverter holds
+``LEG_TRANS`` leg transitions so far
+``PEND``      pending command (delay 1): vector, duty codes a, b, c
+``DELAY``     actuation delay, 0 or 1
+``PWM``       1: commands are duty codes (FOC), 0: gate vectors
+``NOISE_OFF`` first noise value in ``f``; ``NOISE_POS`` next unused; ``NOISE_END`` end
+``CODE_MIN``  smallest / largest ADC code, encoder counts per revolution
+``MEAS``      last measurement: i_a code, i_b code, encoder count
+``ROWS``      emulator rows written
+============  ======================================================================
+
+Row columns (:class:`~hil.plant.emulator.PlantLog` fields in order): t, theta, omega,
+i_d, i_q, t_load, i_a_meas, i_b_meas, encoder, vector, duty_a, duty_b, duty_c.
+Sample columns (:class:`~hil.plant.pmsm.SampleLog`): t, i_d, i_q, omega, theta, t_load.
+"""
+
+from __future__ import annotations
+
+R_S, L_D, L_Q, PSI_P, POLES, J_ROTOR, B_VISC, H_MAX, SAMPLE_DT = 0, 1, 2, 3, 4, 5, 6, 7, 8
+T, I_D, I_Q, OMEGA, THETA = 9, 10, 11, 12, 13
+T_LOAD0, U_DC, PERIOD, LSB, SIGMA = 14, 15, 16, 17, 18
+LOAD = 19
+
+SAMPLES, N_LOADS, K, LEGS, LEG_TRANS = 0, 1, 2, 3, 4
+PEND = 5
+DELAY, PWM, NOISE_OFF, NOISE_POS, NOISE_END = 9, 10, 11, 12, 13
+CODE_MIN, CODE_MAX, ENC_COUNTS = 14, 15, 16
+MEAS = 17
+ROWS = 20
+INT_SIZE = 21
+
+SAMPLE_WIDTH = 6
+ROW_WIDTH = 13
+ROW_FIELDS = ("t", "theta", "omega", "i_d", "i_q", "t_load", "i_a_meas", "i_b_meas",
+              "encoder", "vector", "duty_a", "duty_b", "duty_c")
+SAMPLE_FIELDS = ("t", "i_d", "i_q", "omega", "theta", "t_load")
