@@ -1,0 +1,125 @@
+"""The compiled kernels and their plain-Python run (the same source) agree bit for bit.
+
+A closed loop is run in this process (compiled when numba is installed) and in a child
+process with ``HIL_JIT=0`` (plain Python, numba not even imported); every trace column,
+every 5 µs sample and every metric but the wall-clock ones must be identical.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from firmware_model import jit
+
+ROOT = Path(__file__).resolve().parents[2]
+WALL_CLOCK_KEYS = {"firmware_step_median_us", "loop_wall_s"}
+
+VARIANTS = {
+    "designed": ("paper_mpc_position_designed", {}),
+    "designed_delay1": ("paper_mpc_position_designed", {"timing.actuation_delay_steps": 1}),
+    "speed_p": ("paper_mpc_speed_p", {}),
+    "foc": ("paper_foc", {}),
+    "foc_delay1": ("paper_foc", {"timing.actuation_delay_steps": 1}),
+}
+
+RUNNER = """
+import json, sys, tomllib
+import numpy as np
+from pathlib import Path
+sys.path.insert(0, sys.argv[1])
+from test_jit_equivalence import run
+out = Path(sys.argv[3])
+arrays, metrics = run(sys.argv[2])
+np.savez(out / "run.npz", **arrays)
+(out / "metrics.json").write_text(json.dumps(metrics))
+numba = sorted(m for m in sys.modules if m.startswith("numba"))
+(out / "modules.json").write_text(json.dumps(numba))
+"""
+
+
+def variant_config(name: str):  # type: ignore[no-untyped-def]
+    """A 25 ms cut of a paper config with a ramp, a load step at 15 ms and the overrides."""
+    from hil.config import BenchConfig
+
+    base, overrides = VARIANTS[name]
+    path = ROOT / "bench_configs" / f"{base}.toml"
+    data = tomllib.loads(path.read_text(encoding="utf-8"))
+    data["scenario"]["duration"] = 0.025
+    data["scenario"]["load_steps"] = [[0.015, 0.4]]
+    data["scenario"]["moves"][0]["start"] = 0.002
+    data["scenario"]["moves"][0]["omega_target"] = 60.0
+    data["scenario"]["moves"][1]["start"] = 0.02
+    for key, value in overrides.items():
+        section, leaf = key.split(".")
+        data[section][leaf] = value
+    return BenchConfig.from_dict(data, source=f"{path} ({name})", path=path)
+
+
+def run(name: str) -> tuple[dict[str, np.ndarray], dict[str, object]]:
+    """Simulate a variant: its trace and sample columns, and its metrics."""
+    from hil.report.metrics import compute_metrics
+    from hil.report.outputs import trace_arrays
+    from hil.runtime.offline import simulate
+
+    config = variant_config(name)
+    result = simulate(config)
+    arrays = {f"trace_{k}": v for k, v in trace_arrays(config, result.plant,
+                                                      result.firmware).items()}
+    for field in ("t", "i_d", "i_q", "omega", "theta", "t_load"):
+        arrays[f"sample_{field}"] = np.asarray(getattr(result.samples, field))
+    arrays["leg_transitions"] = np.asarray(result.plant.leg_transitions)
+    metrics = compute_metrics(config, result.plant, result.samples, result.firmware,
+                              result.loop_wall_s)
+    return arrays, {k: v for k, v in metrics.items() if k not in WALL_CLOCK_KEYS}
+
+
+def _plain_python_run(name: str, tmp_path: Path) -> tuple[dict[str, np.ndarray], dict, list]:
+    env = {**os.environ, "HIL_JIT": "0"}
+    here = str(Path(__file__).resolve().parent)
+    proc = subprocess.run([sys.executable, "-c", RUNNER, here, name, str(tmp_path)],
+                          capture_output=True, text=True, timeout=600, check=False, env=env,
+                          cwd=ROOT)
+    assert proc.returncode == 0, proc.stderr
+    with np.load(tmp_path / "run.npz") as data:
+        arrays = {k: data[k] for k in data.files}
+    metrics = json.loads((tmp_path / "metrics.json").read_text())
+    modules = json.loads((tmp_path / "modules.json").read_text())
+    return arrays, metrics, modules
+
+
+@pytest.mark.timeout(900)
+@pytest.mark.parametrize("name", sorted(VARIANTS))
+def test_compiled_and_plain_python_runs_are_bit_identical(name: str, tmp_path: Path) -> None:
+    if not jit.JIT:
+        pytest.skip("numba is not installed or switched off here: nothing compiled to compare")
+    got, metrics = run(name)
+    want, want_metrics, numba_modules = _plain_python_run(name, tmp_path)
+    assert numba_modules == []  # HIL_JIT=0: the plain run never imported numba
+    assert sorted(got) == sorted(want)
+    for key, column in want.items():
+        assert column.dtype == got[key].dtype, key
+        assert np.array_equal(got[key], column, equal_nan=True), key
+    assert json.loads(json.dumps(metrics)) == want_metrics
+    assert got["trace_t"].size == variant_config(name).steps
+
+
+def test_switched_off_jit_runs_without_numba(tmp_path: Path) -> None:
+    """HIL_JIT=0: the product imports and runs with no trace of numba (as where it is absent)."""
+    code = ("import sys; from firmware_model import jit; assert not jit.JIT; "
+            "from hil.config import BenchConfig; from hil.runtime.offline import simulate; "
+            "c = BenchConfig.from_toml('bench_configs/paper_foc.toml').with_duration(0.002); "
+            "r = simulate(c); assert len(r.plant.t) == c.steps; "
+            "assert not any(m.startswith('numba') for m in sys.modules), 'numba imported'")
+    for env in ({"HIL_JIT": "0"}, {"NUMBA_DISABLE_JIT": "1"}, {"HIL_IN_VM": "1"}):
+        clean = {k: v for k, v in os.environ.items() if k not in ("HIL_JIT", "HIL_IN_VM")}
+        proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                              timeout=300, check=False, env={**clean, **env}, cwd=ROOT)
+        assert proc.returncode == 0, (env, proc.stderr)
