@@ -13,7 +13,9 @@ of the whole lockstep loop; a slower bus round trip shows up there). Real time
 ``--attach process`` (default) attaches a separate ``hil dashboard`` process (one more hub
 client; its CPU time during each run is reported too); ``--attach bench`` runs
 ``hil bench --dashboard`` instead (the dashboard inside the bench process, fed by its
-monitor: no extra hub client), on a pseudo-terminal as well.
+monitor: no extra hub client), on a pseudo-terminal as well; ``--attach listener``
+attaches a bare python-can client that only receives (the cost of one more hub client
+alone, for comparison).
 
 Prints every run, then per variant the median, min-max and interquartile spread, and the
 ratio of the medians (with / without).
@@ -83,15 +85,32 @@ def cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
+LISTENER = """
+import signal, sys, can
+bus = can.Bus(interface="remote", channel=sys.argv[1], ignore_config=True)
+print("x" * 4000, flush=True)
+signal.signal(signal.SIGINT, lambda *a: sys.exit(0))
+try:
+    while True:
+        bus.recv(0.5)
+finally:
+    bus.shutdown()
+"""
+"""A bare hub client that receives every frame and does nothing with it (--attach listener:
+what one more hub client costs, without decoding or drawing)."""
+
+
 @contextlib.contextmanager
-def dashboard_process(channel: str, refresh: float) -> Iterator[subprocess.Popen[bytes]]:
+def dashboard_process(channel: str, refresh: float, *,
+                      listener: bool = False) -> Iterator[subprocess.Popen[bytes]]:
     """A ``hil dashboard`` on a pty (drained in a thread), stopped with SIGINT at exit."""
     master, slave = _pty()
     env = dict(os.environ, TERM="xterm-256color")
+    cmd = ([sys.executable, "-c", LISTENER, channel] if listener else
+           [*HIL, "dashboard", "-i", "remote", "-c", channel, "--no-keys",
+            "--refresh", str(refresh)])
     proc = subprocess.Popen(
-        [*HIL, "dashboard", "-i", "remote", "-c", channel, "--no-keys",
-         "--refresh", str(refresh)],
-        stdin=subprocess.DEVNULL, stdout=slave, stderr=slave, env=env, close_fds=True)
+        cmd, stdin=subprocess.DEVNULL, stdout=slave, stderr=slave, env=env, close_fds=True)
     os.close(slave)
     drained = [0]
     thread = _drain_thread(master, drained)
@@ -143,12 +162,15 @@ def bench_once(config: str, channel: str, duration: float, mode: str, work: Path
         code = proc_pty.wait(600)
         os.close(master)
         thread.join(2)
-        if code != 0:
-            raise SystemExit(f"bench --dashboard failed ({code})")
+        stderr = ""
     else:
         proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600, check=False)
-        if proc.returncode != 0:
-            raise SystemExit(f"bench failed ({proc.returncode}):\n{proc.stderr[-2000:]}")
+        code, stderr = proc.returncode, proc.stderr
+    # exit 1 = the run completed but a timing check failed: its figures still count
+    if code not in (0, 1) or not (out / "metrics.json").exists():
+        raise SystemExit(f"bench failed ({code}):\n{stderr[-2000:]}")
+    if code == 1:
+        print("  (a timing check failed in this run; its figures are used)", flush=True)
     if mode == "realtime":
         p50 = _latency_p50(out)
         if p50 is None:
@@ -174,9 +196,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
     parser.add_argument("--refresh", type=float, default=10.0, help="dashboard refresh Hz")
     parser.add_argument("--warmup", type=int, default=1, help="unrecorded runs first")
-    parser.add_argument("--attach", choices=("process", "bench"), default="process",
-                        help="a separate `hil dashboard` process on the hub, or "
-                        "`hil bench --dashboard` (default: %(default)s)")
+    parser.add_argument("--attach", choices=("process", "bench", "listener"),
+                        default="process",
+                        help="a separate `hil dashboard` process on the hub, "
+                        "`hil bench --dashboard`, or a bare receiving hub client for "
+                        "comparison (default: %(default)s)")
     args = parser.parse_args(argv)
     unit = "µs latency p50" if args.mode == "realtime" else "s loop_wall_s"
     results: dict[str, list[float]] = {"without": [], "with": []}
@@ -196,7 +220,8 @@ def main(argv: list[str] | None = None) -> int:
                     value = bench_once(args.config, hub.channel, args.duration, args.mode,
                                        work, dashboard=True)
                 elif variant == "with":
-                    with dashboard_process(hub.channel, args.refresh) as dash:
+                    with dashboard_process(hub.channel, args.refresh,
+                                           listener=args.attach == "listener") as dash:
                         c0, t0 = cpu_seconds(dash.pid), time.monotonic()
                         value = bench_once(args.config, hub.channel, args.duration,
                                            args.mode, work)

@@ -90,6 +90,9 @@ class LiveDashboard:
         Use the terminal's alternate screen; default: when the console is a terminal.
     max_backlog : int
         Frames the queue may hold before :meth:`feed` drops (and counts) new ones.
+    render_nice : int
+        Added to the render thread's nice value (Linux, per thread; default 10), so
+        decoding and drawing yield the CPU to the bench's processes; 0 leaves it.
     clock : Callable[[], float]
         Dashboard clock (s), default :func:`time.monotonic`.
 
@@ -121,6 +124,7 @@ class LiveDashboard:
         keys: bool | None = None,
         screen: bool | None = None,
         max_backlog: int = 200_000,
+        render_nice: int = 10,
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
         if refresh_hz <= 0.0:
@@ -137,6 +141,7 @@ class LiveDashboard:
         self._keys = (terminal and _stdin_is_tty()) if keys is None else keys
         self._screen = terminal if screen is None else screen
         self._max_backlog = max_backlog
+        self.render_nice = render_nice
         self._queue: queue.SimpleQueue[tuple[can.Message, float]] = queue.SimpleQueue()
         self._dropped = 0
         self._fed = 0
@@ -285,6 +290,7 @@ class LiveDashboard:
                 return
 
     def _render_loop(self) -> None:
+        _lower_thread_priority(self.render_nice)
         period = 1.0 / self.refresh_hz
         next_t = time.monotonic() + period
         try:
@@ -362,6 +368,20 @@ class LiveDashboard:
                 self.toggle_pause()
             elif ch in KEY_RESET:
                 self.reset_stats()
+
+
+def _lower_thread_priority(nice: int) -> None:
+    """Raise the calling thread's nice value (Linux: per thread); elsewhere a no-op.
+
+    The display must yield the CPU to the bench's processes when cores are scarce."""
+    if nice <= 0 or not sys.platform.startswith("linux"):
+        return
+    try:
+        tid = threading.get_native_id()
+        os.setpriority(os.PRIO_PROCESS, tid, min(19, os.getpriority(os.PRIO_PROCESS, tid)
+                                                 + nice))
+    except (OSError, AttributeError):
+        logger.debug("cannot lower the render thread's priority", exc_info=True)
 
 
 def _stdin_is_tty() -> bool:

@@ -171,17 +171,43 @@ def _labelled(label: str, body: Text | str, style: str = "") -> Text:
 
 
 # --------------------------------------------------------------------- panels
-def _motion(s: DashboardSnapshot, spark: int, *, estimates: bool) -> Table:
-    t = Table.grid(padding=(0, 1))
-    t.add_column("signal", style="bold", no_wrap=True, width=5)
-    t.add_column("value", justify="right", no_wrap=True, min_width=13)
-    t.add_column("ref", justify="right", no_wrap=True, min_width=12)
-    if estimates:
-        t.add_column("est", justify="right", no_wrap=True, min_width=12)
-    t.add_column("error", justify="right", no_wrap=True, min_width=16)
-    if spark:
-        t.add_column("trend", no_wrap=True, width=spark)
-    t.add_column("age", no_wrap=True, overflow="ellipsis")
+def _cell(text: Text, width: int, *, left: bool = False) -> Text:
+    """``text`` padded to ``width`` cells (right-aligned unless ``left``); never cut."""
+    gap = width - text.cell_len
+    if gap <= 0:
+        return text
+    out = Text(" " * gap) if not left else text.copy()
+    if left:
+        out.append(" " * gap)
+    else:
+        out.append_text(text)
+    return out
+
+
+class _Rows:
+    """Fixed-width columns as plain Text lines (a Table would measure every cell on every
+    refresh: ~2 ms per draw for the motion panel alone)."""
+
+    def __init__(self, widths: Sequence[int]) -> None:
+        self.widths = widths
+        self.lines: list[Text] = []
+
+    def add_row(self, label: str, *cells: Text) -> None:
+        line = Text(label.ljust(self.widths[0]), style="bold", no_wrap=True,
+                    overflow="ellipsis")
+        for width, cell in zip(self.widths[1:], cells, strict=False):
+            line.append(" ")
+            line.append_text(_cell(cell, width) if width > 0 else cell)
+        self.lines.append(line)
+
+    def renderable(self) -> Group:
+        return Group(*self.lines)
+
+
+def _motion(s: DashboardSnapshot, spark: int, *, estimates: bool) -> Group:
+    # label, value, ref, [est], error, [trend], age (0: as long as it is)
+    widths = [5, 13, 12, *([12] if estimates else []), 16, *([-spark] if spark else []), 0]
+    t = _Rows([w if w >= 0 else 0 for w in widths])
     tr = s.trends
     blank = Text("")
 
@@ -222,7 +248,7 @@ def _motion(s: DashboardSnapshot, spark: int, *, estimates: bool) -> Table:
                  _prefixed("cost", s.cost, ".3g") if estimates else None,
                  _prefixed("max", _us(s.compute.max, s.compute.stale))),
         "compute", s.compute_us)
-    return t
+    return t.renderable()
 
 
 def _prefixed(prefix: str, body: Reading | Text, fmt: str = "", unit: str = "") -> Text:
