@@ -1,0 +1,336 @@
+"""What a firmware step, a plant step and the offline loop cost, against the straightforward
+numpy versions (issue "Performance").
+
+    .venv/bin/python benchmarks/bench_perf.py            # everything (~1-2 min, two cold compiles)
+    .venv/bin/python benchmarks/bench_perf.py --quick    # fewer steps, no cold compile
+
+Prints medians (µs) per call and the ratio to the reference path:
+
+* firmware step (EKF + 7 candidates + cost; FOC: its whole step), called once per step from
+  Python with the measurements of a recorded closed loop of the paper cycle: the numpy
+  reference (:mod:`firmware_model.reference`), the product's kernels run as plain Python
+  (``HIL_JIT=0``, a child process) and compiled (numba);
+* plant step per 25 µs of simulated time: a straightforward numpy RK4 with 1 µs sub-steps
+  (written below, the reference), the product's plant (RK4 on <= 5 µs sub-steps: the
+  :func:`hil.plant.pmsm.advance` kernel and the whole :meth:`PlantEmulator.step` with sensors
+  and logging), plain and compiled;
+* the offline loop on the paper cycle (``loop_wall_s``, real-time factor = 0.35 s / wall);
+* start-up: ``import numba``, first compile of every kernel into an empty cache, and the same
+  start-up with the cache filled (what every later process pays).
+
+No figure here is asserted by a test; medians are over every call, best of ``--repeat``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+CONFIGS = {
+    "mpc": ROOT / "bench_configs" / "paper_mpc_position_designed.toml",
+    "p_mpc": ROOT / "bench_configs" / "paper_mpc_speed_p.toml",
+    "foc": ROOT / "bench_configs" / "paper_foc.toml",
+}
+
+
+def _median_per_call(fn: Any, args: list[Any], repeat: int) -> float:
+    """Median wall time (µs) of ``fn(a)`` over ``args``, best of ``repeat`` passes."""
+    clock = time.perf_counter_ns
+    best = math.inf
+    for _ in range(repeat):
+        times = []
+        for a in args:
+            t0 = clock()
+            fn(a)
+            times.append(clock() - t0)
+        best = min(best, statistics.median(times) / 1e3)
+    return best
+
+
+def _recorded_loop(name: str, steps: int) -> tuple[Any, list[Any], list[Any]]:
+    """Config, measurements and commands of the first ``steps`` steps of the paper cycle."""
+    from firmware_model.signals import GateCommand, Measurement, PwmCommand
+    from hil.config import BenchConfig
+    from hil.report.outputs import trace_arrays
+    from hil.runtime.offline import simulate
+
+    config = BenchConfig.from_toml(CONFIGS[name])
+    # the busy middle of the cycle: ramp, hold, load step
+    result = simulate(config)
+    trace = trace_arrays(config, result.plant, result.firmware)
+    lsb = config.sensors.adc_lsb
+    first = 0
+    idx = range(first, min(first + steps, config.steps))
+    meas = [Measurement(counter=k & 0xFF, i_a_code=round(trace["i_a_meas"][k] / lsb),
+                        i_b_code=round(trace["i_b_meas"][k] / lsb),
+                        encoder_count=int(trace["encoder"][k])) for k in idx]
+    if name == "foc":
+        codes = [round(trace[c][k] * 4095) for c in ("duty_a", "duty_b", "duty_c") for k in idx]
+        n = len(meas)
+        commands: list[Any] = [PwmCommand(counter=0, duty_a_code=codes[i],
+                                          duty_b_code=codes[n + i], duty_c_code=codes[2 * n + i])
+                               for i in range(n)]
+    else:
+        commands = [GateCommand(counter=0, vector=int(trace["vector"][k])) for k in idx]
+    return config, meas, commands
+
+
+def product_figures(steps: int, repeat: int) -> dict[str, Any]:
+    """Per-call medians of the product's paths in this process's mode (plain or compiled)."""
+    from firmware_model import jit
+    from firmware_model.firmware import build_firmware
+    from hil.plant.pmsm import PmsmPlant
+    from hil.runtime.offline import build_plant, simulate
+
+    out: dict[str, Any] = {"jit": jit.JIT}
+    for name in ("mpc", "p_mpc", "foc"):
+        config, meas, commands = _recorded_loop(name, steps)
+        fw = build_firmware(config.firmware)
+
+        def fw_step(m: Any, fw: Any = fw) -> None:
+            fw.step(m)
+
+        fw.reset()
+        out[f"firmware_{name}_us"] = _median_per_call(fw_step, meas, repeat)
+        if name == "mpc":
+            plant = build_plant(config)
+            plant.start()
+            out["plant_emulator_step_us"] = _median_per_call(plant.step, commands, repeat)
+            pmsm = PmsmPlant(config.motor, config.scenario.load)
+            pmsm.reset()
+            u_dc = config.inverter.u_dc
+            from hil.plant.inverter import vector_voltage
+
+            volts = [vector_voltage(c.vector, u_dc) for c in commands]
+            period = config.control_period
+            k = [0]
+
+            def plant_advance(v: tuple[float, float], pmsm: PmsmPlant = pmsm,
+                              k: list[int] = k, period: float = period) -> None:
+                k[0] += 1
+                pmsm.advance(v[0], v[1], k[0] * period)
+
+            out["plant_advance_us"] = _median_per_call(plant_advance, volts[:steps], 1)
+    for name in ("mpc", "p_mpc", "foc"):
+        config = _recorded_loop(name, 1)[0]
+        walls, fw_inside = [], []
+        for _ in range(max(3, repeat)):
+            result = simulate(config)
+            walls.append(result.loop_wall_s)
+            fw_inside.append(statistics.median(result.firmware.step_ns) / 1e3)
+        out[f"loop_{name}_wall_s"] = min(walls)
+        out[f"loop_{name}_wall_median_s"] = statistics.median(walls)
+        out[f"loop_{name}_firmware_us"] = statistics.median(fw_inside)
+    config = _recorded_loop("mpc", 1)[0]
+    out["sim_time_s"] = config.scenario.duration
+    return out
+
+
+def reference_figures(steps: int, repeat: int) -> dict[str, Any]:
+    """The straightforward numpy versions: reference MPC firmware and a 1 µs RK4 plant."""
+    from firmware_model.reference import ReferenceMpcFirmware
+
+    out: dict[str, Any] = {}
+    for name in ("mpc", "p_mpc"):
+        config, meas, _ = _recorded_loop(name, steps)
+        ref = ReferenceMpcFirmware(config.firmware)
+        out[f"firmware_{name}_us"] = _median_per_call(ref.step, meas, repeat)
+    config, _, commands = _recorded_loop("mpc", steps)
+    plant = NumpyRk4Plant(config.motor, config.inverter.u_dc, config.control_period)
+    out["plant_advance_us"] = _median_per_call(plant.step, [c.vector for c in commands], 1)
+    return out
+
+
+class NumpyRk4Plant:
+    """Reference plant: the dq model on numpy arrays, RK4 with 1 µs sub-steps, 25 per step."""
+
+    def __init__(self, motor: Any, u_dc: float, period: float, h: float = 1e-6) -> None:
+        self.m = motor
+        self.u_dc = u_dc
+        self.n_sub = round(period / h)
+        self.h = period / self.n_sub
+        self.x = np.array([0.0, 0.0, 0.0, 0.0])
+        self.t_load = 0.0
+
+    def _f(self, x: np.ndarray, u_ab: np.ndarray) -> np.ndarray:
+        m = self.m
+        c, s = np.cos(m.p * x[3]), np.sin(m.p * x[3])
+        u_d = u_ab[0] * c + u_ab[1] * s
+        u_q = -u_ab[0] * s + u_ab[1] * c
+        i_d, i_q, w = x[0], x[1], x[2]
+        return np.array([
+            (u_d - m.r_s * i_d + m.p * w * m.l_q * i_q) / m.l_d,
+            (u_q - m.r_s * i_q - m.p * w * (m.l_d * i_d + m.psi_p)) / m.l_q,
+            (1.5 * m.p * (m.psi_p * i_q + (m.l_d - m.l_q) * i_d * i_q) - m.b_visc * w
+             - self.t_load) / m.j_rotor,
+            w,
+        ])
+
+    def step(self, vector: int) -> None:
+        s_a, s_b, s_c = (vector >> 2) & 1, (vector >> 1) & 1, vector & 1
+        u_ab = np.array([self.u_dc * (2 * s_a - s_b - s_c) / 3.0,
+                         self.u_dc * (s_b - s_c) / np.sqrt(3.0)])
+        x, h = self.x, self.h
+        for _ in range(self.n_sub):
+            k1 = self._f(x, u_ab)
+            k2 = self._f(x + 0.5 * h * k1, u_ab)
+            k3 = self._f(x + 0.5 * h * k2, u_ab)
+            k4 = self._f(x + h * k3, u_ab)
+            x = x + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+        self.x = x
+
+
+STARTUP = """
+import json, time
+t0 = time.perf_counter()
+from firmware_model import jit
+t_import = time.perf_counter() - t0
+from hil.config import BenchConfig
+from firmware_model.firmware import build_firmware
+from hil.runtime.offline import build_plant, simulate
+cfgs = {n: BenchConfig.from_toml(p) for n, p in %r.items()}
+out = {"jit": jit.JIT, "import_numba_s": jit.IMPORT_S, "import_s": t_import}
+def timed(key, fn):
+    t = time.perf_counter()
+    fn()
+    out[key] = time.perf_counter() - t
+timed("mpc_firmware_s", lambda: build_firmware(cfgs["mpc"].firmware))
+timed("foc_firmware_s", lambda: build_firmware(cfgs["foc"].firmware))
+timed("plant_s", lambda: build_plant(cfgs["mpc"]))
+timed("loop_s", lambda: simulate(cfgs["mpc"].with_duration(1e-4)))
+out["total_s"] = time.perf_counter() - t0
+print(json.dumps(out))
+"""
+
+
+def startup_figures() -> dict[str, Any]:
+    """Import and compile times into an empty cache (cold) and from the filled cache (warm)."""
+    code = STARTUP % {k: str(v) for k, v in CONFIGS.items()}
+    out: dict[str, Any] = {}
+    with tempfile.TemporaryDirectory(prefix="hil-jit-cache-") as cache:
+        env = {**os.environ, "HIL_JIT_CACHE_DIR": cache}
+        for label in ("cold", "warm"):
+            proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                                  env=env, check=True, cwd=ROOT)
+            out[label] = json.loads(proc.stdout.strip().splitlines()[-1])
+        out["cache_mib"] = sum(p.stat().st_size for p in Path(cache).rglob("*")
+                               if p.is_file()) / 2**20
+    proc = subprocess.run([sys.executable, "-c", "import time; t = time.perf_counter(); "
+                           "import numba; print(time.perf_counter() - t)"],
+                          capture_output=True, text=True, check=False)
+    out["import_numba_alone_s"] = float(proc.stdout) if proc.returncode == 0 else None
+    return out
+
+
+def _plain_figures(steps: int, repeat: int) -> dict[str, Any] | None:
+    env = {**os.environ, "HIL_JIT": "0"}
+    proc = subprocess.run([sys.executable, __file__, "--worker", "--steps", str(steps),
+                           "--repeat", str(repeat)], capture_output=True, text=True, env=env,
+                          check=False, cwd=ROOT)
+    if proc.returncode != 0:
+        print(proc.stderr, file=sys.stderr)
+        return None
+    result: dict[str, Any] = json.loads(proc.stdout.strip().splitlines()[-1])
+    return result
+
+
+def _fmt(value: float | None, unit: str = "") -> str:
+    if value is None:
+        return "-"
+    return f"{value:.3g}{unit}"
+
+
+def report(ref: dict[str, Any], plain: dict[str, Any] | None, fast: dict[str, Any],
+           startup: dict[str, Any] | None) -> None:
+    """Print the tables."""
+    jit_label = "compiled" if fast["jit"] else "plain (no numba)"
+    print(f"per call, median µs (best of the passes); ratio = reference / {jit_label}\n")
+    print(f"{'':38s}{'numpy ref':>11s}{'plain Python':>14s}{jit_label:>11s}{'ratio':>9s}")
+    rows = [
+        ("firmware step, full MPC", "firmware_mpc_us"),
+        ("firmware step, P + MPC", "firmware_p_mpc_us"),
+        ("firmware step, FOC (no numpy ref)", "firmware_foc_us"),
+        ("plant step per 25 µs: integration", "plant_advance_us"),
+        ("plant step per 25 µs: PlantEmulator.step", "plant_emulator_step_us"),
+    ]
+    for label, key in rows:
+        r = ref.get(key) if key != "plant_emulator_step_us" else ref.get("plant_advance_us")
+        p = plain.get(key) if plain else None
+        f = fast[key]
+        ratio = f"{r / f:.0f}x" if r else "-"
+        print(f"{label:38s}{_fmt(r):>11s}{_fmt(p):>14s}{_fmt(f):>11s}{ratio:>9s}")
+    print("\n(reference plant: numpy RK4, 1 µs sub-steps; the product's plant: RK4 on <= 5 µs "
+          "sub-steps, within 1e-8 A of a 0.1 µs RK4)")
+    sim = fast["sim_time_s"]
+    print(f"\noffline loop, paper cycle ({sim:g} s, {round(sim / 25e-6)} steps of the designed "
+          "MPC config):")
+    for label, data in (("plain Python", plain), (jit_label, fast)):
+        if data:
+            wall = data["loop_mpc_wall_s"]
+            print(f"  {label:16s} loop_wall_s {wall * 1e3:7.1f} ms (median "
+                  f"{data['loop_mpc_wall_median_s'] * 1e3:.1f} ms), real-time factor "
+                  f"{sim / wall:5.1f}")
+    print("\nfirmware step timed inside the offline loop (metrics.json firmware_step_median_us), "
+          "µs; whole loop per step:")
+    for label, data in (("plain Python", plain), (jit_label, fast)):
+        if data:
+            parts = []
+            for name, title in (("mpc", "full MPC"), ("p_mpc", "P+MPC"), ("foc", "FOC")):
+                steps = round(sim / (1e-4 if name == "foc" else 25e-6))
+                parts.append(f"{title} {data[f'loop_{name}_firmware_us']:.3g} "
+                             f"({data[f'loop_{name}_wall_s'] / steps * 1e6:.3g}/step)")
+            print(f"  {label:16s} " + ", ".join(parts))
+    if startup:
+        print("\nstart-up (fresh process; s):")
+        print(f"  import numba alone: {_fmt(startup['import_numba_alone_s'])}")
+        for label in ("cold", "warm"):
+            s = startup[label]
+            what = "empty cache: first compile" if label == "cold" else "filled cache"
+            print(f"  {what:28s} import {s['import_s']:.2f} (numba {s['import_numba_s']:.2f}), "
+                  f"MPC firmware {s['mpc_firmware_s']:.2f}, FOC firmware "
+                  f"{s['foc_firmware_s']:.2f}, plant {s['plant_s']:.2f}, loop "
+                  f"{s['loop_s']:.2f}; total {s['total_s']:.2f}")
+        print(f"  on-disk cache: {startup['cache_mib']:.1f} MiB")
+
+
+def main() -> int:
+    """Run the benchmark."""
+    parser = argparse.ArgumentParser(description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--steps", type=int, default=8000, help="calls per figure")
+    parser.add_argument("--repeat", type=int, default=3, help="passes (best one counts)")
+    parser.add_argument("--quick", action="store_true", help="2000 steps, 2 passes, no cold start")
+    parser.add_argument("--no-plain", action="store_true", help="skip the plain-Python child")
+    parser.add_argument("--json", metavar="PATH", help="also write the figures as JSON")
+    parser.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
+    args = parser.parse_args()
+    if args.quick:
+        args.steps, args.repeat = 2000, 2
+    if args.worker:
+        print(json.dumps(product_figures(args.steps, args.repeat)))
+        return 0
+    fast = product_figures(args.steps, args.repeat)
+    ref = reference_figures(min(args.steps, 2000), 1)
+    plain = None if args.no_plain else _plain_figures(min(args.steps, 4000), args.repeat)
+    startup = None if args.quick else startup_figures()
+    report(ref, plain, fast, startup)
+    if args.json:
+        Path(args.json).write_text(json.dumps({"reference": ref, "plain": plain, "fast": fast,
+                                               "startup": startup}, indent=2) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
