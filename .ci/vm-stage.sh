@@ -59,6 +59,7 @@ fi
 
 # Which files hold vcan tests: collected on the host (cheap), so that inside the slow VM pytest
 # imports only those (collecting the whole tree there costs ~30 s more). Falls back to tests/vcan.
+# Hypothesis's pytest plugin is left out there: importing it costs ~9 s in the VM.
 mapfile -t files < <("$PY" -m pytest --collect-only -q -m vcan -p no:cacheprovider 2>/dev/null \
     | sed -n 's/^\([^ :]*\.py\)::.*/\1/p' | sort -u)
 [[ ${#files[@]} -gt 0 ]] || files=(tests/vcan)
@@ -67,7 +68,7 @@ say "vcan test files: ${files[*]}"
 OUT="$(mktemp -d "${TMPDIR:-/tmp}/vm-stage.XXXXXX")"
 trap 'rm -rf "$OUT"' EXIT
 JUNIT="$OUT/junit.xml"
-pytest_cmd=(python -m pytest -m vcan -p no:cacheprovider -rA --junitxml="$JUNIT"
+pytest_cmd=(python -m pytest -m vcan -p no:cacheprovider -p no:hypothesispytest -rA --junitxml="$JUNIT"
             -o junit_family=xunit2 "${files[@]}")
 
 if [[ "$MODE" == host ]]; then
@@ -125,7 +126,11 @@ fi
 say "vcan stage on $where took ${elapsed} s"
 
 problems=()
-[[ $rc -eq 0 ]] || problems+=("pytest exit $rc$([[ $rc -eq 5 ]] && echo ' (no tests collected)')")
+if [[ $rc -eq 5 ]]; then
+    problems+=("pytest exit 5 (no tests collected)")
+elif [[ $rc -ne 0 ]]; then
+    problems+=("pytest exit $rc")
+fi
 [[ $tests -gt 0 ]] || problems+=("no vcan test ran")
 [[ $skipped -eq 0 ]] || problems+=("$skipped vcan test(s) skipped: none may be skipped here")
 [[ $(( failures + errors )) -eq 0 ]] || problems+=("$failures failed, $errors errors")

@@ -103,7 +103,7 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
 
 def pytest_report_header(config: pytest.Config) -> str | None:
     if os.environ.get("HIL_IN_VM") == "1" or _in_vm():
-        return f"vcan: inside the CI VM (qemu TCG), channel {channel_name()}"
+        return f"SocketCAN tests: inside the CI VM (qemu TCG), channel {channel_name()}"
     return None
 
 

@@ -122,7 +122,9 @@ def test_bcm_heartbeat_modify_and_stop(
         before = [rx.recv(timeout=10 * timing_slack) for _ in range(32)]
         assert all(m is not None for m in before)
         task.modify_data(second)  # the kernel swaps the data in place (TX_SETUP, same task)
-        after = collect(rx, until_quiet=1.0, limit=1.0 + 2 * timing_slack)
+        # the next 128 frames (0.64 s): some queued ones still carry the old data, then the new
+        after = [rx.recv(timeout=10 * timing_slack) for _ in range(128)]
+        assert all(m is not None for m in after)
     finally:
         task.stop()
     assert op not in bcm_ops()  # deleted from the kernel
