@@ -19,11 +19,15 @@ from __future__ import annotations
 import math
 from typing import TYPE_CHECKING
 
+import numpy as np
+
 from firmware_model.config import Move
-from firmware_model.jit import float_buffer, kernel
+from firmware_model.jit import JIT, float_buffer, kernel
 
 if TYPE_CHECKING:
     from collections.abc import Sequence
+
+    from numpy.typing import NDArray
 
     from firmware_model.jit import FloatBuffer
 
@@ -86,6 +90,22 @@ class RampGenerator:
         """
         return evaluate_ramp(self._flat, 0, len(self._segments), float(t))
 
+    def references(self, t: NDArray[np.float64]) -> tuple[NDArray[np.float64],
+                                                           NDArray[np.float64]]:
+        """``(theta_ref, omega_ref)`` at every instant of ``t`` (s): :meth:`reference`, vectorised.
+
+        Each element equals :meth:`reference` at that instant, bit for bit.
+        """
+        times = np.asarray(t, dtype=np.float64).ravel()
+        if JIT:
+            theta, omega = np.empty_like(times), np.empty_like(times)
+            evaluate_ramp_many(self._flat, 0, len(self._segments), times, theta, omega)
+            return theta, omega
+        th_list = [0.0] * times.size
+        w_list = [0.0] * times.size
+        evaluate_ramp_many(self._flat, 0, len(self._segments), times.tolist(), th_list, w_list)
+        return np.asarray(th_list), np.asarray(w_list)
+
 
 @kernel
 def evaluate_ramp(buf: FloatBuffer, off: int, n: int, t: float) -> tuple[float, float, float]:
@@ -100,6 +120,17 @@ def evaluate_ramp(buf: FloatBuffer, off: int, n: int, t: float) -> tuple[float, 
         if buf[j] <= t:
             return segment_state(buf[j], buf[j + 1], buf[j + 2], buf[j + 3], t)
     return buf[off + 1], buf[off + 2], 0.0
+
+
+@kernel
+def evaluate_ramp_many(  # noqa: PLR0917  (positional kernel)
+    buf: FloatBuffer, off: int, n: int, t: FloatBuffer, theta: FloatBuffer, omega: FloatBuffer
+) -> None:
+    """:func:`evaluate_ramp` at every ``t[i]``, into ``theta[i]``, ``omega[i]``."""
+    for i in range(len(t)):
+        th, w, _alpha = evaluate_ramp(buf, off, n, t[i])
+        theta[i] = th
+        omega[i] = w
 
 
 @kernel
