@@ -123,3 +123,20 @@ def test_switched_off_jit_runs_without_numba(tmp_path: Path) -> None:
         proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                               timeout=300, check=False, env={**clean, **env}, cwd=ROOT)
         assert proc.returncode == 0, (env, proc.stderr)
+
+
+def test_chunked_loop_with_progress_equals_one_call(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The offline loop reports progress between chunks of the compiled loop: same bits."""
+    from hil.runtime import offline
+
+    config = variant_config("designed_delay1")
+    whole = offline.simulate(config)
+    monkeypatch.setattr(offline, "CHUNK_STEPS", 128)
+    calls: list[tuple[int, int]] = []
+    chunked = offline.simulate(config, lambda done, total: calls.append((done, total)))
+    assert calls[-1] == (config.steps, config.steps)
+    assert len(calls) >= config.steps // 128
+    for name in ("t", "theta", "omega", "i_d", "i_q", "i_a_meas", "encoder", "vector"):
+        assert np.array_equal(getattr(chunked.plant, name), getattr(whole.plant, name)), name
+    assert chunked.firmware.theta_hat == whole.firmware.theta_hat
+    assert np.array_equal(chunked.samples.i_q, whole.samples.i_q)
