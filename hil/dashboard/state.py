@@ -169,6 +169,11 @@ class DashboardState:
         Seconds over which frame and switching rates are counted.
     trend_period, trend_points : float, int
         Sparkline sampling: at most one point per ``trend_period`` s, ``trend_points`` kept.
+    resync_after : float
+        A counted stream silent for longer than this (s) starts a new sequence when it
+        comes back (a restarted node or a new run), so the restart of its counter is not
+        counted as lost frames. A ``BenchControl`` frame (START, STOP, RESET, ...) resyncs
+        every stream at once.
 
     Example
     -------
@@ -201,6 +206,7 @@ class DashboardState:
         rate_window: float = 1.0,
         trend_period: float = 0.1,
         trend_points: int = 60,
+        resync_after: float = 2.0,
     ) -> None:
         if stale_after <= 0.0 or rate_window <= 0.0 or window < 1:
             raise ValueError("stale_after, rate_window and window must be positive")
@@ -213,6 +219,7 @@ class DashboardState:
         self.title = title
         self.rate_window = rate_window
         self.trend_period = trend_period
+        self.resync_after = resync_after
         self._window = window
         ids = codec.frame_ids
         self._id_meas = ids["Measurement"]
@@ -257,6 +264,14 @@ class DashboardState:
         self._switch: deque[tuple[float, int]] = deque(maxlen=200_000)
         self._switch_first = math.inf
         self._last_gate_vector: int | None = None
+
+    def _new_run(self) -> None:
+        """A run ended or starts (BenchControl): counters of the next frames start afresh,
+        and no latency or period is measured across the boundary."""
+        self.receiver.resync()
+        self._meas_ts = [math.nan] * 256
+        self._last_meas_ts = math.nan
+        self._last_gate_vector = None
 
     def reset_stats(self) -> None:
         """Zero the counters and statistics (losses, rates, latency, period, compute time,
@@ -304,10 +319,18 @@ class DashboardState:
             self._heartbeats[payload.role] = (payload, now, 1 if old is None else old[2] + 1)
         elif isinstance(payload, BenchControl):
             self._control = (payload.command, now)
+            if payload.command is not BenchCommand.NOP:
+                self._new_run()
 
     def _count_id(self, msg: can.Message, now: float) -> None:
+        if msg.is_error_frame:
+            return  # counted by the receiver
         fid = int(msg.arbitration_id)
         stats = self._ids.get(fid)
+        if stats is not None and now - stats.last > self.resync_after:
+            seq = self.receiver.sequences.get(stats.name)
+            if seq is not None:
+                seq.resync()  # a stream back after a silence: a new run, not losses
         if stats is None:
             name = self.codec.names.get(fid) if not msg.is_extended_id else None
             if name is None:
@@ -317,7 +340,7 @@ class DashboardState:
                 name = "?"
             stats = self._ids[fid] = _IdStats(name)
             stats.first = now
-        if self.timing is not None and math.isnan(stats.wire_best) and not msg.is_error_frame:
+        if self.timing is not None and math.isnan(stats.wire_best):
             wire = frame_time(len(msg.data), self.timing, extended=bool(msg.is_extended_id))
             stats.wire_best, stats.wire_worst = wire.best, wire.worst
         stats.arrivals.append(now)

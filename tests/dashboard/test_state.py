@@ -10,7 +10,7 @@ import pytest
 
 from hil.dashboard.snapshot import CommandKind
 from hil.dashboard.state import DashboardState
-from hil.link.frames import Fault, NodeRole, NodeState
+from hil.link.frames import BenchCommand, Fault, NodeRole, NodeState
 from hil.link.wire import BitTiming, frame_time
 
 from .conftest import ManualClock, Source
@@ -254,3 +254,19 @@ def test_trends_sample_at_most_once_per_trend_period(
     assert len(trend) == 5
     assert list(trend) == sorted(trend)
     assert trend[-1] >= 90.0
+
+
+def test_a_new_run_is_not_counted_as_lost_frames(source: Source, state: DashboardState,
+                                                clock: ManualClock) -> None:
+    source.run(300)  # counters end at 299 % 256 = 43
+    source.control(BenchCommand.STOP)
+    source.run(300)  # restarts at 0: a new run after STOP
+    clock.advance(3.0)  # silence longer than resync_after, then a restarted node
+    source.run(200, start=0)
+    s = state.snapshot()
+    assert s.link.lost == 0
+    assert s.link.out_of_order == 0
+    assert s.link.duplicate == 0
+    assert s.control == "STOP"
+    source.measurement(250)  # a real gap is still a loss
+    assert state.snapshot().link.lost > 0
