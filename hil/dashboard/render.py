@@ -311,6 +311,9 @@ def _window(label: str, w: WindowStats, *, jitter: bool = False) -> Text:
 
 def _timing(s: DashboardSnapshot, spark: int) -> Group:
     lat = _window("latency", s.latency)
+    if s.commands_answered:
+        lat.append("  late ")
+        lat.append(str(s.commands_late), style="bold red" if s.commands_late else "green")
     if spark:
         lat.append("  ")
         lat.append(sparkline(s.trends.get("latency", ()), min(spark, 16)), style="cyan")

@@ -121,9 +121,12 @@ class DashboardSnapshot:
     ``switching_rate_hz`` counts leg commutations per wall second;
     ``commutations_per_period`` per command frame; ``switching_frequency_hz`` is the
     per-leg switching frequency in simulated time (needs ``control_period``; NaN
-    otherwise), as ``metrics.json`` defines it. ``trends`` hold the sparkline samples of
-    :data:`TREND_KEYS`, oldest first. ``backlog`` and ``dropped`` are the live display's
-    queue depth and frames it had to drop (0 when the state is used directly).
+    otherwise), as ``metrics.json`` defines it. ``commands_late`` counts commands that
+    reached the bus after the next measurement (a missed tick seen from the bus; never in
+    lockstep), out of ``commands_answered`` matched to their measurement. ``trends`` hold
+    the sparkline samples of :data:`TREND_KEYS`, oldest first. ``backlog`` and ``dropped``
+    are the live display's queue depth and frames it had to drop (0 when the state is used
+    directly).
     """
 
     title: str
@@ -162,6 +165,8 @@ class DashboardSnapshot:
     compute: WindowStats
     cost: Reading
     latency: WindowStats
+    commands_answered: int = 0
+    commands_late: int = 0
     period: WindowStats
     nominal_period: float | None
     link: LinkStats

@@ -261,6 +261,9 @@ class DashboardState:
         self._compute = _Window(self._window)
         self._meas_ts = [math.nan] * 256
         self._last_meas_ts = math.nan
+        self._last_meas_counter = -1
+        self._answered = 0
+        self._late = 0
         self._switch: deque[tuple[float, int]] = deque(maxlen=200_000)
         self._switch_first = math.inf
         self._last_gate_vector: int | None = None
@@ -365,6 +368,7 @@ class DashboardState:
         if not math.isnan(self._last_meas_ts):
             self._period.add(ts - self._last_meas_ts, now)
         self._last_meas_ts = ts
+        self._last_meas_counter = m.counter
         self._meas_ts[m.counter] = ts
 
     def _on_command(self, echo: int, ts: float, now: float) -> None:
@@ -375,6 +379,9 @@ class DashboardState:
             if 0.0 <= latency < 1.0:
                 self._latency.add(latency, now)
                 self._trend("latency", latency, now)
+                self._answered += 1
+                if echo & 0xFF != self._last_meas_counter:
+                    self._late += 1  # the next measurement was already on the bus
         self._command_t = now
 
     def _on_gate(self, g: GateCommand, ts: float, now: float) -> None:
@@ -521,6 +528,7 @@ class DashboardState:
             switching_frequency_hz=f_sw, compute_us=v["compute_us"],
             compute=self._compute.stats(now, sa), cost=v["cost"],
             latency=self._latency.stats(now, sa), period=self._period.stats(now, sa),
+            commands_answered=self._answered, commands_late=self._late,
             nominal_period=self.nominal_period, link=self.receiver.stats,
             frames=tuple(rows), frame_rate_hz=total_rate, bus_load=bus_load,
             bus_load_best=bus_best, bus_description=bus_desc, nodes=tuple(nodes),

@@ -51,6 +51,7 @@ def test_running_bench_shows_values_with_units(running: DashboardState) -> None:
     assert "17.5 µs" in out  # compute time
     assert "latency p50 300 µs" in out
     assert "period  p50 1.00 ms" in out
+    assert "late 0" in out
     assert "f_sw" in out
     assert "kHz" in out
     assert "lost 0  dup 0  ooo 0  corrupt 0" in out

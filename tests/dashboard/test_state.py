@@ -270,3 +270,16 @@ def test_a_new_run_is_not_counted_as_lost_frames(source: Source, state: Dashboar
     assert s.control == "STOP"
     source.measurement(250)  # a real gap is still a loss
     assert state.snapshot().link.lost > 0
+
+
+def test_command_after_the_next_measurement_is_late(source: Source,
+                                                   state: DashboardState) -> None:
+    source.measurement(0, ts=1.000)
+    source.gate(0, 1, ts=1.0002)  # in time
+    source.measurement(1, ts=1.001)
+    source.measurement(2, ts=1.002)
+    source.gate(1, 1, ts=1.0021)  # measurement 2 already on the bus: missed its tick
+    source.gate(2, 1, ts=1.0022)
+    s = state.snapshot()
+    assert s.commands_answered == 3
+    assert s.commands_late == 1
