@@ -102,15 +102,15 @@ def read_cov(ws: FloatBuffer, off: int) -> Cov:
 @kernel
 def write_state(ws: FloatBuffer, off: int, x: State) -> None:
     """Store a state at ``ws[off:]``."""
-    for i in range(5):
-        ws[off + i] = x[i]
+    ws[off], ws[off + 1], ws[off + 2], ws[off + 3], ws[off + 4] = x
 
 
 @kernel
 def write_cov(ws: FloatBuffer, off: int, P: Cov) -> None:
     """Store a packed covariance at ``ws[off:]``."""
-    for i in range(15):
-        ws[off + i] = P[i]
+    (ws[off], ws[off + 1], ws[off + 2], ws[off + 3], ws[off + 4], ws[off + 5], ws[off + 6],
+     ws[off + 7], ws[off + 8], ws[off + 9], ws[off + 10], ws[off + 11], ws[off + 12],
+     ws[off + 13], ws[off + 14]) = P
 
 
 @kernel
