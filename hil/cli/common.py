@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import signal
 from typing import TYPE_CHECKING
 
 from rich.console import Console
@@ -45,6 +46,12 @@ def check_realtime_config(config: BenchConfig, mode: BenchMode) -> None:
             f"{config.path or config.name}: real-time mode applies each command one tick "
             "after its measurement, as a real drive: set [timing] actuation_delay_steps = 1 "
             "so the firmware compensates the delay")
+
+
+def ignore_further_interrupts() -> None:
+    """After the first Ctrl-C: let the outputs be written whole (a terminal's Ctrl-C reaches
+    every process of the group, and the orchestrator may forward one more)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 def stderr_console() -> Console:

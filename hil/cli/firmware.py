@@ -13,7 +13,12 @@ from hil.cli.busargs import (
     open_settings_bus,
     require_standalone_bus,
 )
-from hil.cli.common import add_config_argument, check_realtime_config, load_config
+from hil.cli.common import (
+    add_config_argument,
+    check_realtime_config,
+    ignore_further_interrupts,
+    load_config,
+)
 from hil.cli.main import EXIT_INTERRUPTED
 from hil.config import BenchMode
 from hil.link.codec import Codec
@@ -73,6 +78,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         node.run()
     except KeyboardInterrupt:
+        ignore_further_interrupts()
         code = EXIT_INTERRUPTED
     finally:
         save_firmware_record(out / "firmware_record.npz", node.record)

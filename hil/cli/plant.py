@@ -14,7 +14,12 @@ from hil.cli.busargs import (
     open_settings_bus,
     require_standalone_bus,
 )
-from hil.cli.common import add_config_argument, check_realtime_config, load_config
+from hil.cli.common import (
+    add_config_argument,
+    check_realtime_config,
+    ignore_further_interrupts,
+    load_config,
+)
 from hil.cli.main import EXIT_INTERRUPTED
 from hil.config import BenchMode
 from hil.link.codec import Codec
@@ -80,6 +85,7 @@ def run(args: argparse.Namespace) -> int:
         else:
             node.run_lockstep(config.steps)
     except KeyboardInterrupt:
+        ignore_further_interrupts()
         code = EXIT_INTERRUPTED
     finally:
         save_plant_log(out / "plant_log.npz", node.emulator.log, node.emulator.plant.samples)

@@ -91,6 +91,12 @@ class _Children:
                 with contextlib.suppress(ProcessLookupError):
                     proc.send_signal(signal.SIGINT)
 
+    def wait_all(self, timeout: float) -> None:
+        deadline = time.monotonic() + timeout
+        for proc in self.procs.values():
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                proc.wait(max(0.0, deadline - time.monotonic()))
+
     def stop(self, timeout: float = 10.0) -> None:
         deadline = time.monotonic() + timeout
         for proc in self.procs.values():
@@ -203,6 +209,10 @@ def run_bench(
                             f"no measurement on the bus within {startup_timeout:.0f} s")
             except KeyboardInterrupt:
                 interrupted = True
+                # a terminal's Ctrl-C has reached the nodes too: give them a moment to
+                # write their logs before forwarding one (for a SIGINT sent to us alone)
+                signal.signal(signal.SIGINT, signal.SIG_IGN)
+                children.wait_all(2.0)
                 children.interrupt()
             finally:
                 children.stop(timeout=15.0)
