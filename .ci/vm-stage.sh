@@ -121,6 +121,7 @@ passed=$(( tests - failures - errors - skipped ))
 if [[ "$MODE" == vm && -f "$OUT/times" ]]; then
     # shellcheck disable=SC1091
     source "$OUT/times"
+    # shellcheck disable=SC2154  # set by the sourced file
     say "VM: ${total} s in all: boot/shutdown ${boot_overhead} s (vcan0 up at ${vcan_ready} s kernel uptime), tests ${cmd} s"
 fi
 say "vcan stage on $where took ${elapsed} s"

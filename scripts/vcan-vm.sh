@@ -10,7 +10,9 @@
 # cwd = this repo (read-write), the project venv first on PATH and VIRTUAL_ENV set. CMD's stdout
 # and stderr come back on this script's stdout and stderr; its exit status is this script's.
 #
-# Exit status: CMD's own, or
+# Exit status: CMD's own (virtme-ng itself passes the guest command's status back through a
+# virtio serial port; this script also records it in a file on a shared read-write directory, to
+# tell "CMD failed" from "the VM never ran CMD"), or
 #   124  the VM did not finish within VCAN_VM_TIMEOUT
 #   125  the VM did not boot or never ran CMD (kernel panic, qemu error, ...): rerun with
 #        VCAN_VM_VERBOSE=1 to see the kernel console
