@@ -262,7 +262,7 @@ class MpcFirmware:
         vector = mpc_step(self._ws, self._iw, meas.i_a_code, meas.i_b_code, meas.encoder_count)
         if self._extra > 0.0:
             busy_wait(self._extra)
-        return GateCommand(counter=meas.counter, vector=vector)
+        return GateCommand(meas.counter, vector)  # positional: ~0.1 µs less per step
 
 
 def build_firmware(cfg: FirmwareConfig) -> Firmware:

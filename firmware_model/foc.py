@@ -267,4 +267,4 @@ class FocFirmware:
                            meas.encoder_count)
         if self._extra > 0.0:
             busy_wait(self._extra)
-        return PwmCommand(counter=meas.counter, duty_a_code=a, duty_b_code=b, duty_c_code=c)
+        return PwmCommand(meas.counter, a, b, c)  # positional: ~0.15 µs less per step
