@@ -149,8 +149,11 @@ def kernel(fn: F) -> F:
     config = _numba.config
     old = config.CACHE_DIR
     config.CACHE_DIR = _CACHE
+    options = {"fastmath": False, "error_model": "python"}
     try:
-        compiled: F = _numba.njit(cache=bool(_CACHE), fastmath=False, error_model="python")(fn)
+        compiled: F = _numba.njit(cache=bool(_CACHE), **options)(fn)
+    except RuntimeError:  # no source file to key a cache on (an interactive definition)
+        compiled = _numba.njit(cache=False, **options)(fn)
     finally:
         config.CACHE_DIR = old
     return compiled
