@@ -90,6 +90,9 @@ class LiveDashboard:
         Use the terminal's alternate screen; default: when the console is a terminal.
     max_backlog : int
         Frames the queue may hold before :meth:`feed` drops (and counts) new ones.
+    keep_last : bool
+        After leaving the alternate screen, print the last frame once (default True), so
+        the final state stays visible in the terminal.
     render_nice : int
         Added to the render thread's nice value (Linux, per thread; default 10), so
         decoding and drawing yield the CPU to the bench's processes; 0 leaves it.
@@ -125,6 +128,7 @@ class LiveDashboard:
         screen: bool | None = None,
         max_backlog: int = 200_000,
         render_nice: int = 10,
+        keep_last: bool = True,
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
         if refresh_hz <= 0.0:
@@ -142,6 +146,7 @@ class LiveDashboard:
         self._screen = terminal if screen is None else screen
         self._max_backlog = max_backlog
         self.render_nice = render_nice
+        self.keep_last = keep_last
         self._queue: queue.SimpleQueue[tuple[can.Message, float]] = queue.SimpleQueue()
         self._dropped = 0
         self._fed = 0
@@ -259,6 +264,9 @@ class LiveDashboard:
                 with contextlib.suppress(Exception):
                     live.update(self._renderable(), refresh=False)
                 live.stop()
+                if self._screen and self.keep_last:
+                    with contextlib.suppress(Exception):
+                        self.console.print(self._renderable())
         finally:
             self._restore_terminal()
         if self._error is not None:
