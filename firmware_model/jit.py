@@ -130,7 +130,7 @@ def _setup() -> tuple[bool, Any, str]:
         return False, None, ""
     try:
         cache = str(_cache_dir(numba.__version__))
-    except OSError:
+    except (OSError, RuntimeError):  # no writable (or no) home: compile without a disk cache
         cache = ""
     return True, numba, cache
 
