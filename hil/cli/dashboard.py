@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import logging
+import os
 import threading
 import time
 from pathlib import Path
@@ -63,6 +65,9 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
                         "%(default)s)")
     parser.add_argument("--no-keys", action="store_true",
                         help="do not read keys from the terminal")
+    parser.add_argument("--nice", type=int, default=10, metavar="N",
+                        help="lower this process's CPU priority by N (default: %(default)s): "
+                        "a passive display yields the CPU to the bench's nodes")
     parser.add_argument("--save-svg", type=Path, default=None, metavar="FILE",
                         help="on exit, save the last frame as SVG")
     parser.add_argument("--save-text", type=Path, default=None, metavar="FILE",
@@ -95,6 +100,9 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError("--duration must be > 0")
     if args.refresh <= 0 or args.stale_after <= 0:
         raise ConfigError("--refresh and --stale-after must be > 0")
+    if args.nice > 0 and hasattr(os, "nice"):
+        with contextlib.suppress(OSError):
+            os.nice(args.nice)
     config = BenchConfig.from_toml(args.config) if args.config else None
     base = config.bus if config is not None else BusSettings()
     settings = require_standalone_bus(bus_settings(base, args))

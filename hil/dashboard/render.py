@@ -163,24 +163,13 @@ def _stale_tag(*readings: Reading) -> Text:
     return Text("")
 
 
-def _labelled(label: str, body: Text | str, style: str = "") -> Text:
-    out = Text(label, style="bold")
-    out.append(" ")
-    out.append(body if isinstance(body, Text) else Text(body, style=style))
-    return out
-
-
-# --------------------------------------------------------------------- panels
-def _cell(text: Text, width: int, *, left: bool = False) -> Text:
-    """``text`` padded to ``width`` cells (right-aligned unless ``left``); never cut."""
+def _cell(text: Text, width: int) -> Text:
+    """``text`` right-aligned in ``width`` cells; never cut."""
     gap = width - text.cell_len
     if gap <= 0:
         return text
-    out = Text(" " * gap) if not left else text.copy()
-    if left:
-        out.append(" " * gap)
-    else:
-        out.append_text(text)
+    out = Text(" " * gap)
+    out.append_text(text)
     return out
 
 
