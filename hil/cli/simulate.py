@@ -4,9 +4,16 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
 
-from hil.cli.common import add_config_argument, load_config, progress_bar
+from hil.cli.common import (
+    add_config_argument,
+    ignore_further_interrupts,
+    load_config,
+    progress_bar,
+)
+from hil.cli.main import EXIT_INTERRUPTED
 from hil.report.metrics import compute_metrics
 from hil.report.outputs import prepare_out_dir, write_run
 from hil.runtime.offline import simulate
@@ -43,11 +50,19 @@ def run(args: argparse.Namespace) -> int:
     out = prepare_out_dir(args.out)
     with progress_bar(f"simulate {config.name}", not args.no_progress) as progress:
         result = simulate(config, progress)
+    if result.interrupted:
+        ignore_further_interrupts()
     t0 = time.perf_counter()
     metrics = compute_metrics(config, result.plant, result.samples, result.firmware,
                               result.loop_wall_s)
     write_run(out, config, metrics, result.plant, result.samples, result.firmware)
     print(json.dumps(metrics, indent=2))
-    print(f"wrote {out}/metrics.json, trace.npz, samples.npz "
-          f"(writing took {time.perf_counter() - t0:.2f} s)")
+    print(f"start-up {result.startup_s:.2f} s (building plant and firmware, loading or "
+          f"compiling kernels), loop {result.loop_wall_s * 1e3:.1f} ms for "
+          f"{metrics['sim_time_s']:.3f} s simulated (real-time factor "
+          f"{metrics['sim_time_s'] / max(result.loop_wall_s, 1e-9):.1f}); wrote {out}/"
+          f"metrics.json, trace.npz, samples.npz in {time.perf_counter() - t0:.2f} s")
+    if result.interrupted:
+        print(f"interrupted after {metrics['steps']} steps; outputs written", file=sys.stderr)
+        return EXIT_INTERRUPTED
     return 0

@@ -36,12 +36,7 @@ class MetricWindows:
 def reference_at(config: BenchConfig, t: NDArray[np.float64]) -> tuple[
         NDArray[np.float64], NDArray[np.float64]]:
     """Exact position and speed references (rad, rad/s) at the instants ``t``."""
-    ramp = RampGenerator(config.firmware.moves)
-    theta = np.empty_like(t)
-    omega = np.empty_like(t)
-    for i, ti in enumerate(t.tolist()):
-        theta[i], omega[i], _ = ramp.reference(ti)
-    return theta, omega
+    return RampGenerator(config.firmware.moves).references(t)
 
 
 def _moving_mean(x: NDArray[np.float64], width: int) -> NDArray[np.float64]:
@@ -70,7 +65,8 @@ def compute_metrics(
 ) -> dict[str, Any]:
     """The ``metrics.json`` dictionary of a run (SPEC §5 keys; NaN becomes null)."""
     w = windows or MetricWindows()
-    steps = len(plant.t)
+    # an interrupted run may hold a few more plant rows than firmware entries: use both
+    steps = min(len(plant.t), len(firmware))
     period = config.control_period
     duration = steps * period
     t = np.asarray(samples.t, dtype=np.float64)
@@ -93,9 +89,9 @@ def compute_metrics(
 
     load_err = math.nan
     if config.firmware.kind is not ControllerKind.FOC:
-        tk = np.asarray(plant.t, dtype=np.float64)
-        hat = np.asarray(firmware.t_load_hat, dtype=np.float64)
-        true = np.asarray(plant.t_load, dtype=np.float64)
+        tk = np.asarray(plant.t, dtype=np.float64)[:steps]
+        hat = np.asarray(firmware.t_load_hat, dtype=np.float64)[:steps]
+        true = np.asarray(plant.t_load, dtype=np.float64)[:steps]
         errors = []
         for lo, hi in w.load_estimate:
             sel = (tk >= lo) & (tk <= hi)

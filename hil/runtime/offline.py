@@ -60,6 +60,8 @@ class RunResult:
     firmware: FirmwareRecord
     loop_wall_s: float
     startup_s: float = 0.0
+    interrupted: bool = False
+    """Ctrl-C stopped the loop; everything holds the steps completed before it."""
 
 
 def build_plant(config: BenchConfig) -> PlantEmulator:
@@ -151,21 +153,25 @@ def simulate(config: BenchConfig, progress: ProgressCallback | None = None) -> R
     plant.start()
     plant.reserve(steps)
     buf = plant.buffers
-    chunk = CHUNK_STEPS if progress is not None else steps
+    chunk = CHUNK_STEPS  # also without a progress bar: Ctrl-C is seen between chunks
     k = 0
-    while k < steps:
-        k1 = min(steps, k + chunk)
-        run_steps(buf.f, buf.n, buf.samples, buf.rows, ws, iw, record, step_ns, clock, foc,
-                  extra_ns, k, k1)
-        plant.advanced(k1 - k)
-        k = k1
-        if progress is not None:
-            progress(k, steps)
-    fw_record = _firmware_record(record, step_ns, steps)
+    interrupted = False
+    try:
+        while k < steps:
+            k1 = min(steps, k + chunk)
+            run_steps(buf.f, buf.n, buf.samples, buf.rows, ws, iw, record, step_ns, clock, foc,
+                      extra_ns, k, k1)
+            plant.advanced(k1 - k)
+            k = k1
+            if progress is not None:
+                progress(k, steps)
+    except KeyboardInterrupt:  # keep what is complete: the chunks before the interrupt
+        interrupted = True
+    fw_record = _firmware_record(record, step_ns, k)
     plant_log = plant.log
     samples = plant.plant.samples
     wall = time.perf_counter() - start
-    if progress is not None:
+    if progress is not None and not interrupted:
         progress(steps, steps)
     return RunResult(config=config, plant=plant_log, samples=samples, firmware=fw_record,
-                     loop_wall_s=wall, startup_s=startup)
+                     loop_wall_s=wall, startup_s=startup, interrupted=interrupted)

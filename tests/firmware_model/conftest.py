@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import pytest
+from hypothesis import settings
 
 from firmware_model.config import ControllerKind, FirmwareConfig, MotorModel
 from firmware_model.ramp import paper_moves
@@ -119,3 +120,7 @@ def plant_factory(motor: MotorModel):  # type: ignore[no-untyped-def]
         return TestPlant(motor, dt, **kw)  # type: ignore[arg-type]
 
     return make
+
+# no per-example deadline: shared CI machines have load spikes (checks stay as strict)
+settings.register_profile("bench", deadline=None)
+settings.load_profile("bench")
