@@ -278,14 +278,10 @@ class LiveDashboard:
         snap = self._frozen if self._frozen is not None else self._snapshot
         return render(snap, width=self.console.width)
 
-    def _drain(self, deadline: float) -> None:
+    def _drain(self, budget: float) -> None:
+        """Decode what the queue holds, for at most ``budget`` s (the rest waits)."""
         q, feed = self._queue, self._state.feed
-        remaining = deadline - time.monotonic()
-        try:
-            msg, now = q.get(timeout=max(remaining, 0.0)) if remaining > 0 else q.get_nowait()
-        except queue.Empty:
-            return
-        feed(msg, now)
+        deadline = time.monotonic() + budget
         n = 0
         while True:
             try:
@@ -298,18 +294,18 @@ class LiveDashboard:
                 return
 
     def _render_loop(self) -> None:
+        """Sleep until the next refresh, then decode everything queued and draw: about
+        ``refresh_hz`` wake-ups per second whatever the frame rate (no per-frame thread
+        switches competing with the receiving thread)."""
         _lower_thread_priority(self.render_nice)
         period = 1.0 / self.refresh_hz
         next_t = time.monotonic() + period
         try:
-            while not self._stop.is_set():
-                while not self._stop.is_set() and time.monotonic() < next_t:
-                    self._drain(min(next_t, time.monotonic() + 0.05))
-                self._drain(time.monotonic())  # whatever arrived meanwhile, bounded
+            while not self._stop.wait(max(0.0, next_t - time.monotonic())):
+                self._drain(0.8 * period)
                 self._refresh()
-                now = time.monotonic()
-                next_t = max(next_t + period, now + 0.2 * period)
-            self._drain(time.monotonic() + 0.2)
+                next_t = max(next_t + period, time.monotonic() + 0.2 * period)
+            self._drain(0.2)
             self._refresh()
         except Exception as exc:  # keep the owner alive; report at stop()
             self._error = exc
