@@ -5,24 +5,9 @@ from __future__ import annotations
 import argparse
 import logging
 
-from hil.cli.busargs import (
-    add_bus_options,
-    bus_settings,
-    check_armed,
-    extra_bus_kwargs,
-    open_settings_bus,
-    require_standalone_bus,
-)
-from hil.cli.common import (
-    add_config_argument,
-    check_realtime_config,
-    ignore_further_interrupts,
-    load_config,
-)
+from hil.cli.common import ignore_further_interrupts
 from hil.cli.main import EXIT_INTERRUPTED
-from hil.config import BenchMode
-from hil.link.codec import Codec
-from hil.report.outputs import prepare_out_dir
+from hil.cli.node_setup import add_bus_options, add_node_arguments, setup_node
 from hil.runtime.firmware_node import FirmwareNode
 from hil.runtime.records import save_firmware_record, save_link_counters
 
@@ -47,32 +32,22 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
         description="The firmware model (EKF + FCS-MPC or FOC) as a CAN node.",
         epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    add_config_argument(parser)
-    parser.add_argument("--out", required=True, metavar="DIR",
-                        help="where firmware_record.npz goes")
+    add_node_arguments(parser, out_help="where firmware_record.npz goes",
+                       mode_help="override [timing] mode (the firmware only reacts to "
+                       "measurements; real time requires actuation_delay_steps = 1)")
     parser.add_argument("--peer-timeout", type=float, default=60.0, metavar="S",
                         help="seconds to wait for the first measurement (default: %(default)s)")
     parser.add_argument("--measurement-timeout", type=float, default=5.0, metavar="S",
                         help="watchdog once running (default: %(default)s)")
-    parser.add_argument("--time-scale", type=float, default=None, metavar="X",
-                        help="override [timing] time_scale")
-    parser.add_argument("--mode", choices=[m.value for m in BenchMode], default=None,
-                        help="override [timing] mode (the firmware only reacts to "
-                        "measurements; real time requires actuation_delay_steps = 1)")
     add_bus_options(parser)
     parser.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     """Execute ``hil firmware``."""
-    config = load_config(args)
-    check_realtime_config(config, BenchMode(args.mode) if args.mode else config.timing.mode)
-    settings = require_standalone_bus(bus_settings(config.bus, args))
-    check_armed(settings, args.arm, "gate vectors (they would switch a real inverter)")
-    out = prepare_out_dir(args.out)
-    codec = Codec(node_id=settings.node_id)
-    bus = open_settings_bus(settings, **extra_bus_kwargs(args))
-    node = FirmwareNode(config, bus, codec, peer_timeout=args.peer_timeout,
+    node_setup = setup_node(args, "gate vectors (they would switch a real inverter)")
+    out, bus = node_setup.out, node_setup.bus
+    node = FirmwareNode(node_setup.config, bus, node_setup.codec, peer_timeout=args.peer_timeout,
                         measurement_timeout=args.measurement_timeout)
     code = 0
     try:

@@ -6,24 +6,10 @@ import argparse
 import logging
 import sys
 
-from hil.cli.busargs import (
-    add_bus_options,
-    bus_settings,
-    check_armed,
-    extra_bus_kwargs,
-    open_settings_bus,
-    require_standalone_bus,
-)
-from hil.cli.common import (
-    add_config_argument,
-    check_realtime_config,
-    ignore_further_interrupts,
-    load_config,
-)
+from hil.cli.common import ignore_further_interrupts
 from hil.cli.main import EXIT_INTERRUPTED
+from hil.cli.node_setup import add_bus_options, add_node_arguments, setup_node
 from hil.config import BenchMode
-from hil.link.codec import Codec
-from hil.report.outputs import prepare_out_dir
 from hil.runtime.plant_node import PlantNode
 from hil.runtime.records import save_plant_log, save_plant_timing
 
@@ -49,34 +35,24 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
         description="The plant emulator (PMSM, inverter, sensors, load) as a CAN node.",
         epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    add_config_argument(parser)
-    parser.add_argument("--out", required=True, metavar="DIR", help="where plant_log.npz goes")
+    add_node_arguments(parser, out_help="where plant_log.npz and plant_timing.npz go",
+                       mode_help="override [timing] mode (lockstep or realtime)")
     parser.add_argument("--peer-timeout", type=float, default=30.0, metavar="S",
                         help="seconds to wait for the firmware heartbeat (default: %(default)s)")
     parser.add_argument("--command-timeout", type=float, default=5.0, metavar="S",
-                        help="watchdog: seconds without the awaited command (default: "
-                        "%(default)s)")
-    parser.add_argument("--time-scale", type=float, default=None, metavar="X",
-                        help="override [timing] time_scale")
-    parser.add_argument("--mode", choices=[m.value for m in BenchMode], default=None,
-                        help="override [timing] mode (lockstep or realtime)")
+                        help="lockstep watchdog: seconds without the awaited command "
+                        "(default: %(default)s)")
     add_bus_options(parser)
     parser.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     """Execute ``hil plant``."""
-    config = load_config(args)
-    mode = BenchMode(args.mode) if args.mode else config.timing.mode
-    check_realtime_config(config, mode)
-    settings = require_standalone_bus(bus_settings(config.bus, args))
-    check_armed(settings, args.arm, "measurements (the plant would answer a real controller)")
-    out = prepare_out_dir(args.out)
-    codec = Codec(node_id=settings.node_id)
-    bus = open_settings_bus(settings, **extra_bus_kwargs(args))
-    realtime = mode is BenchMode.REALTIME
-    node = PlantNode(config, bus, codec, realtime=realtime, peer_timeout=args.peer_timeout,
-                     command_timeout=args.command_timeout)
+    node_setup = setup_node(args, "measurements (the plant would answer a real controller)")
+    config, out, bus = node_setup.config, node_setup.out, node_setup.bus
+    realtime = node_setup.mode is BenchMode.REALTIME
+    node = PlantNode(config, bus, node_setup.codec, realtime=realtime,
+                     peer_timeout=args.peer_timeout, command_timeout=args.command_timeout)
     code = 0
     try:
         node.wait_for_firmware()
