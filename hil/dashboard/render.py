@@ -37,6 +37,8 @@ WIDE_MIN = 132
 """Columns from which the wide layout (estimates, frame table) is used."""
 FRAMES_WIDTH = 58
 """Columns of the frame table panel in the wide layout."""
+BACKLOG_SHOWN = 1000
+"""Queued frames from which the footer says the display is falling behind."""
 SPARK_CHARS = "▁▂▃▄▅▆▇█"
 MISSING = "—"
 STALE_STYLE = "dim"
@@ -442,8 +444,8 @@ def _footer(s: DashboardSnapshot) -> Text:
     out.append(f"   stale after {s.stale_after:g} s", style="dim")
     if s.paused:
         out.append("   PAUSED: display frozen", style="bold yellow")
-    if s.backlog:
-        out.append(f"   backlog {s.backlog}", style="dim")
+    if s.backlog > BACKLOG_SHOWN:
+        out.append(f"   behind: {s.backlog} frames queued", style="yellow")
     return out
 
 
