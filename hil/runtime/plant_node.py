@@ -291,6 +291,7 @@ class PlantNode:
             logger.warning("could not send the safe-state heartbeat", exc_info=True)
 
     def _finish(self) -> None:
+        self.timing.cycles = self.emulator.steps
         if self.link.state is not NodeState.SAFE_STATE:
             self.link.state = NodeState.STOPPED
         s = self.link.receiver.stats

@@ -140,6 +140,8 @@ class PlantTiming:
     busy_us: list[float] = field(default_factory=list)
     loop_cpu_s: float = 0.0
     """CPU time of the plant process over its loop (s): per-cycle cost benchmarks."""
+    cycles: int = 0
+    """Control periods run (kept also when the statistics are off)."""
     link: LinkCounters = field(default_factory=LinkCounters)
 
 
@@ -152,7 +154,8 @@ def save_plant_timing(path: Path, timing: PlantTiming) -> None:
         "busy_us": np.asarray(timing.busy_us, dtype=np.float64),
         "counters": np.asarray([timing.deadline_misses, timing.late_commands,
                                 timing.stale_commands, timing.watchdog_tick,
-                                timing.dropped_on_purpose, timing.last_answered],
+                                timing.dropped_on_purpose, timing.last_answered,
+                                timing.cycles],
                                dtype=np.int64),
         "link": timing.link.as_array(),
         "loop_cpu_s": np.asarray(timing.loop_cpu_s, dtype=np.float64),
@@ -162,12 +165,14 @@ def save_plant_timing(path: Path, timing: PlantTiming) -> None:
 def load_plant_timing(path: Path) -> PlantTiming:
     """Read what :func:`save_plant_timing` wrote."""
     with np.load(path) as data:
-        misses, late, stale, watchdog, dropped, answered = (int(v) for v in data["counters"])
+        misses, late, stale, watchdog, dropped, answered, cycles = (
+            int(v) for v in data["counters"])
         return PlantTiming(
             tick=data["tick"].tolist(), late_us=data["late_us"].tolist(),
             latency_us=data["latency_us"].tolist(), busy_us=data["busy_us"].tolist(),
             deadline_misses=misses, late_commands=late, stale_commands=stale,
             watchdog_tick=watchdog, dropped_on_purpose=dropped, last_answered=answered,
+            cycles=cycles,
             link=LinkCounters.from_array(data["link"]),
             loop_cpu_s=float(data["loop_cpu_s"]))
 

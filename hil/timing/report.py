@@ -41,7 +41,7 @@ def timing_report(
 ) -> dict[str, Any]:
     """Statistics of both nodes, the thresholds and the verdict."""
     realtime = mode is BenchMode.REALTIME
-    cycles = len(plant.tick)
+    cycles = plant.cycles or len(plant.tick)
     wall_period_us = config.control_period * config.timing.time_scale * 1e6
     ticks = np.asarray(plant.tick, dtype=np.float64)
     period = np.diff(ticks) * 1e6 if ticks.size > 1 else np.empty(0)
