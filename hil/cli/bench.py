@@ -109,11 +109,22 @@ def run(args: argparse.Namespace) -> int:
     kwargs: dict[str, Any] = {}
     dashboard = None
     if args.dashboard:
+        from rich.console import Console  # noqa: PLC0415
+
         from hil.dashboard.app import LiveDashboard  # noqa: PLC0415
+        from hil.link.bus import is_virtual  # noqa: PLC0415
         from hil.link.codec import Codec  # noqa: PLC0415
 
-        dashboard = LiveDashboard(Codec(node_id=settings.node_id), title=config.name,
-                                  bitrate=settings.bitrate)
+        virtual = settings.interface == "auto" or is_virtual(settings.interface,
+                                                              settings.channel)
+        dashboard = LiveDashboard(
+            Codec(node_id=settings.node_id), title=config.name,
+            console=Console(stderr=True),  # `hil bench --dashboard > metrics.json` still draws
+            bitrate=None if virtual else settings.bitrate, fd=settings.fd,
+            data_bitrate=None if virtual else settings.data_bitrate,
+            control_period=config.control_period,
+            nominal_period=(config.control_period * config.timing.time_scale
+                            if mode is BenchMode.REALTIME else None))
         kwargs = {"on_message": dashboard.feed, "should_stop": lambda: dashboard.quit_requested}
     if dashboard is not None:
         with dashboard:
