@@ -132,7 +132,6 @@ class PlantTiming:
     late_us: list[float] = field(default_factory=list)
     latency_us: list[float] = field(default_factory=list)
     deadline_misses: int = 0
-    late_commands: int = 0
     stale_commands: int = 0
     watchdog_tick: int = -1
     last_answered: int = -1
@@ -152,11 +151,9 @@ def save_plant_timing(path: Path, timing: PlantTiming) -> None:
         "late_us": np.asarray(timing.late_us, dtype=np.float64),
         "latency_us": np.asarray(timing.latency_us, dtype=np.float64),
         "busy_us": np.asarray(timing.busy_us, dtype=np.float64),
-        "counters": np.asarray([timing.deadline_misses, timing.late_commands,
-                                timing.stale_commands, timing.watchdog_tick,
-                                timing.dropped_on_purpose, timing.last_answered,
-                                timing.cycles],
-                               dtype=np.int64),
+        "counters": np.asarray([timing.deadline_misses, timing.stale_commands,
+                                timing.watchdog_tick, timing.dropped_on_purpose,
+                                timing.last_answered, timing.cycles], dtype=np.int64),
         "link": timing.link.as_array(),
         "loop_cpu_s": np.asarray(timing.loop_cpu_s, dtype=np.float64),
     })
@@ -165,12 +162,12 @@ def save_plant_timing(path: Path, timing: PlantTiming) -> None:
 def load_plant_timing(path: Path) -> PlantTiming:
     """Read what :func:`save_plant_timing` wrote."""
     with np.load(path) as data:
-        misses, late, stale, watchdog, dropped, answered, cycles = (
+        misses, stale, watchdog, dropped, answered, cycles = (
             int(v) for v in data["counters"])
         return PlantTiming(
             tick=data["tick"].tolist(), late_us=data["late_us"].tolist(),
             latency_us=data["latency_us"].tolist(), busy_us=data["busy_us"].tolist(),
-            deadline_misses=misses, late_commands=late, stale_commands=stale,
+            deadline_misses=misses, stale_commands=stale,
             watchdog_tick=watchdog, dropped_on_purpose=dropped, last_answered=answered,
             cycles=cycles,
             link=LinkCounters.from_array(data["link"]),

@@ -64,7 +64,6 @@ def timing_report(
         "loop_busy_us": summary_us(plant.busy_us),
         "loop_cpu_per_cycle_us": plant.loop_cpu_s / cycles * 1e6 if cycles else None,
         "deadline_misses": misses,
-        "late_commands": plant.late_commands,
         "stale_commands": plant.stale_commands,
         "frames_lost": lost,
         "frames_duplicate": plant_link.duplicate + firmware_link.duplicate,
