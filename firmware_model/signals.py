@@ -14,6 +14,9 @@ field              meaning
                    zero aligned with the d axis; wraps every revolution
 ``vector``         switching state 0..7 = 4*S_a + 2*S_b + S_c (1 = upper on)
 ``duty_*_code``    12-bit duty code 0..4095, duty = code / 4095
+``enable``         False = the firmware requests the safe state (the plant
+                   latches it; what the power stage then does is the
+                   plant's ``[safety] safe_state``)
 =================  =====================================================
 """
 
@@ -42,6 +45,8 @@ class GateCommand:
     counter: int
     """Echo of the measurement counter this command answers."""
     vector: int
+    enable: bool = True
+    """False: the firmware requests the safe state (DBC ``Enable`` = 0)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -53,6 +58,8 @@ class PwmCommand:
     duty_a_code: int
     duty_b_code: int
     duty_c_code: int
+    enable: bool = True
+    """False: the firmware requests the safe state (DBC ``Enable`` = 0)."""
 
 
 Command = GateCommand | PwmCommand

@@ -222,12 +222,16 @@ class Codec:
             MEASUREMENT: E2eProfile5(ids[MEASUREMENT]),
             GATE_COMMAND: E2eProfile5(ids[GATE_COMMAND]),
             BENCH_CONTROL: E2eProfile5(ids[BENCH_CONTROL]),
+            PLANT_HEARTBEAT: E2eProfile5(ids[PLANT_HEARTBEAT]),
+            FIRMWARE_HEARTBEAT: E2eProfile5(ids[FIRMWARE_HEARTBEAT]),
             PWM_COMMAND: E2eProfile2(tuple((ids[PWM_COMMAND] + c) % 256 for c in range(16))),
         }
         self._p_meas = self.e2e[MEASUREMENT]
         self._p_gate = self.e2e[GATE_COMMAND]
         self._p_ctrl = self.e2e[BENCH_CONTROL]
         self._p_pwm = self.e2e[PWM_COMMAND]
+        self._p_hb = {ids[PLANT_HEARTBEAT]: self.e2e[PLANT_HEARTBEAT],
+                      ids[FIRMWARE_HEARTBEAT]: self.e2e[FIRMWARE_HEARTBEAT]}
         self._s_omega = _scaled(self._m_tspd, "OmegaRef")
         self._s_tload_hat = _scaled(self._m_tspd, "TLoadHat", reserve_min=True)
         self._s_alpha = _scaled(self._m_tspd, "AlphaRef")
@@ -313,6 +317,7 @@ class Codec:
                     "S_a": v >> 2,
                     "S_b": (v >> 1) & 1,
                     "S_c": v & 1,
+                    "Enable": 1 if cmd.enable else 0,
                 },
                 scaling=False,
                 padding=False,
@@ -331,6 +336,7 @@ class Codec:
             {
                 "CRC": 0,
                 "Counter": seq,
+                "Enable": 1 if cmd.enable else 0,
                 "MeasCounter": cmd.counter,
                 "Duty_a": cmd.duty_a_code,
                 "Duty_b": cmd.duty_b_code,
@@ -372,8 +378,11 @@ class Codec:
             raise ValueError(f"no heartbeat frame for role {hb.role}")
         if not 0 <= hb.dbc_hash <= 0xFFFF:
             raise ValueError(f"dbc_hash must fit 16 bits, got {hb.dbc_hash!r}")
-        uptime_raw = max(0, round(hb.uptime / self._s_uptime.scale)) % (self._s_uptime.raw_max + 1)
+        # whole units of the Uptime signal (1 s), wrapping like the field
+        uptime_raw = int(max(0.0, hb.uptime) // self._s_uptime.scale) % (
+            self._s_uptime.raw_max + 1)
         signals: dict[str, int] = {
+            "CRC": 0,
             "Role": hb.role.value,
             "State": hb.state.value,
             "DbcHash": hb.dbc_hash,
@@ -383,7 +392,8 @@ class Codec:
         for name, bit in FAULT_SIGNALS:
             signals[name] = 1 if hb.faults & bit else 0
         raw = msg.encode(signals, scaling=False, padding=False, strict=False)
-        return self.frame_ids[msg.name], bytes(raw)
+        frame_id = self.frame_ids[msg.name]
+        return frame_id, self._p_hb[frame_id].protect(raw)
 
     def encode_telemetry(self, t: FirmwareTelemetry) -> tuple[Frame, Frame, Frame]:
         """Encode firmware telemetry as its three frames (position, speed, step)."""
@@ -527,7 +537,8 @@ class Codec:
         r = self._protected(self._m_gate, self._p_gate, frame_id, data)
         vector = 4 * r["S_a"] + 2 * r["S_b"] + r["S_c"]
         return self._frame(
-            self._m_gate, frame_id, ts, r["Counter"], GateCommand(r["MeasCounter"], vector)
+            self._m_gate, frame_id, ts, r["Counter"],
+            GateCommand(r["MeasCounter"], vector, r["Enable"] == 1),
         )
 
     def _dec_pwm(self, frame_id: int, data: bytes, ts: float) -> DecodedFrame:
@@ -536,7 +547,8 @@ class Codec:
         if max(duties) > DUTY_CODE_MAX:
             raise SignalValueError(f"PwmCommand: duty code above {DUTY_CODE_MAX}", frame_id)
         return self._frame(
-            self._m_pwm, frame_id, ts, r["Counter"], PwmCommand(r["MeasCounter"], *duties)
+            self._m_pwm, frame_id, ts, r["Counter"],
+            PwmCommand(r["MeasCounter"], *duties, r["Enable"] == 1),
         )
 
     def _dec_control(self, frame_id: int, data: bytes, ts: float) -> DecodedFrame:
@@ -551,7 +563,7 @@ class Codec:
 
     def _dec_heartbeat(self, frame_id: int, data: bytes, ts: float) -> DecodedFrame:
         msg = self._msgs[self.names[frame_id]]
-        r = self._raw(msg, frame_id, data)
+        r = self._protected(msg, self._p_hb[frame_id], frame_id, data)
         faults = Fault.NONE
         for name, bit in FAULT_SIGNALS:
             if r[name]:

@@ -94,8 +94,8 @@ class Heartbeat:
     ``state``     -      node state
     ``faults``    -      fault bits
     ``dbc_hash``  1      low 16 bits of the sender's DBC layout hash
-    ``counter``   1      alive counter 0..255
-    ``uptime``    s      since start, 10 ms resolution, wraps at 167772 s
+    ``counter``   1      alive counter = E2E profile 5 counter 0..255
+    ``uptime``    s      since start, whole seconds on the wire, wraps at 2048 s
     ============  =====  =============================================
     """
 

@@ -1,10 +1,13 @@
 """Receiving side of the link: decode, check counters, count and drop bad frames.
 
 :class:`FrameReceiver` wraps a :class:`~hil.link.codec.Codec` with one
-:class:`~hil.link.sequence.SequenceChecker` per counted stream. Its :meth:`handle` is
-the bus-free seam (canopen ``Network.notify`` style): it never raises for a bad frame; it
-counts it (unknown id, wrong DLC, bad CRC, bad value, duplicate, out of order, lost) and
-returns ``None`` so the process keeps running.
+:class:`~hil.link.sequence.SequenceChecker` (AUTOSAR E2E profile check and receiver state
+machine) per E2E-protected stream: ``Measurement``, ``GateCommand``, ``PwmCommand``,
+``BenchControl`` and both heartbeats. Its :meth:`handle` is the bus-free seam (canopen
+``Network.notify`` style): it never raises for a bad frame; it counts it (unknown id,
+wrong DLC, bad CRC, bad value, repeated, wrong sequence, synchronising, lost) and returns
+``None`` so the process keeps running. Only frames the state machine takes are returned:
+a heartbeat or bench command with a bad CRC or out of sequence is never believed.
 """
 
 from __future__ import annotations
@@ -60,6 +63,8 @@ class LinkStats:
     lost: int
     duplicate: int
     out_of_order: int
+    sync: int
+    resyncs: int
     frames: Mapping[str, int]
     streams: Mapping[str, SequenceStats]
 
@@ -76,8 +81,10 @@ class FrameReceiver:
     ----------
     codec : Codec
         The node's codec (its node id selects which identifiers are ours).
-    max_delta : Mapping[str, int], optional
-        Per-stream override of :class:`SequenceChecker`'s ``max_delta``.
+    max_delta : int, optional
+        ``[link] e2e_max_delta_counter`` of every stream (see :class:`SequenceChecker`).
+    min_ok : int, optional
+        ``[link] e2e_min_ok_to_valid`` of every stream.
 
     Example
     -------
@@ -97,11 +104,11 @@ class FrameReceiver:
     (1, 1, 1)
     """
 
-    def __init__(self, codec: Codec, *, max_delta: Mapping[str, int] | None = None) -> None:
+    def __init__(self, codec: Codec, *, max_delta: int | None = None,
+                 min_ok: int | None = None) -> None:
         self.codec = codec
-        overrides = dict(max_delta or {})
         self.sequences: dict[str, SequenceChecker] = {
-            name: SequenceChecker(mod, max_delta=overrides.get(name))
+            name: SequenceChecker(mod, max_delta=max_delta, min_ok=min_ok)
             for name, mod in COUNTER_MODULI.items()
         }
         self._by_id: dict[int, SequenceChecker] = {
@@ -174,6 +181,8 @@ class FrameReceiver:
             lost=sum(s.lost for s in streams.values()),
             duplicate=sum(s.duplicate for s in streams.values()),
             out_of_order=sum(s.out_of_order for s in streams.values()),
+            sync=sum(s.sync for s in streams.values()),
+            resyncs=sum(s.resyncs for s in streams.values()),
             frames=dict(self._frames),
             streams=streams,
         )

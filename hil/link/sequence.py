@@ -1,10 +1,45 @@
-"""Counter checking per received stream (AUTOSAR E2E style, counters wrap).
+"""E2E receiving of one counted stream: the AUTOSAR profile check and state machine.
 
-:class:`SequenceChecker` classifies each counter of one stream against the last accepted
-one: the next value is ``OK``; a forward jump of 2..max_delta is ``LOST`` (the gap is
-counted and the frame accepted); the same value again is ``DUPLICATE``; anything else is
-``OUT_OF_ORDER`` (an old frame). Duplicates and out-of-order frames should be ignored.
-Corrupt frames (bad CRC, DLC) of the stream are counted with :meth:`count_corrupt`.
+:class:`SequenceChecker` runs, per received stream (one CAN id), the counter check of the
+AUTOSAR E2E profiles 2/5 (``E2E_P0xCheck``) and a receiver state machine in the spirit of
+``E2E_SMCheck``. The CRC is checked by the codec before; a frame that fails it reaches
+the checker only as :meth:`count_corrupt`.
+
+Profile check, against the reference counter ``last`` (``delta = counter - last`` modulo
+the counter range):
+
+==============  =========================  ============================================
+status          AUTOSAR                    when / what happens
+==============  =========================  ============================================
+FIRST           INITIAL                    first frame after reset: taken, sets ``last``
+OK              OK                         ``delta == 1``: taken
+LOST            OKSOMELOST                 ``2 <= delta <= max_delta``: taken, the
+                                           ``delta - 1`` missing frames counted as lost
+DUPLICATE       REPEATED                   ``delta == 0``: dropped
+OUT_OF_ORDER    WRONGSEQUENCE              any other delta (an old, replayed or forged
+                                           frame): dropped, ``last`` kept; the counter
+                                           opens a *candidate* sequence
+SYNC            (SM state SYNC)            in sequence with the candidate, not with
+                                           ``last``: dropped, counted toward ``min_ok``
+RESYNC          (SM SYNC -> VALID)         the ``min_ok``-th frame in a row of the
+                                           candidate: taken, the candidate becomes
+                                           ``last`` (a peer that restarted its counter)
+==============  =========================  ============================================
+
+State machine (:class:`E2eState`): ``NODATA`` (nothing since reset) -> ``INIT`` (one frame
+taken) -> ``VALID`` (in sequence). A rejected frame (corrupt, repeated, wrong sequence)
+makes it ``INVALID``; the reference is kept, so the next in-sequence frame of the
+reference stream is taken again at once and the state is ``VALID``: one replayed or
+forged frame costs itself, never the stream. When frames keep arriving in sequence with a
+candidate instead, the state is ``SYNC``; after ``min_ok`` consecutive such frames the
+checker adopts the candidate (``RESYNC``) and is ``VALID`` again. A resync therefore costs
+``min_ok`` frames (those of the new sequence before adoption), whatever came before.
+
+``max_delta`` is also the largest counter gap a receiver's time base can bridge exactly
+(:mod:`firmware_model` advances its time by ``last_gap + 1`` periods); a longer outage
+ends in a resync whose ``last_gap`` is a lower bound (the candidate's own span).
+
+The per-frame cost is a handful of integer operations; nothing is allocated.
 """
 
 from __future__ import annotations
@@ -12,105 +47,200 @@ from __future__ import annotations
 import enum
 from dataclasses import dataclass
 
+DEFAULT_MAX_DELTA = 4
+"""Default ``[link] e2e_max_delta_counter``: gaps of up to 3 lost frames bridged exactly."""
+DEFAULT_MIN_OK = 2
+"""Default ``[link] e2e_min_ok_to_valid``: frames in a row of a new sequence to adopt it."""
+MAX_DELTA_LIMIT = 7
+"""Largest ``max_delta`` allowed: below half the 4-bit counter range of profile 2, so a
+replayed old frame is always told from a forward jump."""
+
 
 class SeqStatus(enum.Enum):
-    """Classification of one received counter."""
+    """Profile-check status of one received counter."""
 
     FIRST = "first"
     OK = "ok"
     LOST = "lost"
     DUPLICATE = "duplicate"
     OUT_OF_ORDER = "out_of_order"
+    SYNC = "sync"
+    RESYNC = "resync"
 
     @property
     def accepted(self) -> bool:
-        """True when the frame should be used (FIRST, OK, LOST)."""
-        return self in (SeqStatus.FIRST, SeqStatus.OK, SeqStatus.LOST)
+        """True when the frame should be used (FIRST, OK, LOST, RESYNC)."""
+        return self in _ACCEPTED
+
+
+_ACCEPTED = frozenset({SeqStatus.FIRST, SeqStatus.OK, SeqStatus.LOST, SeqStatus.RESYNC})
+
+
+class E2eState(enum.Enum):
+    """Receiver state of one stream."""
+
+    NODATA = "nodata"
+    INIT = "init"
+    VALID = "valid"
+    INVALID = "invalid"
+    SYNC = "sync"
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
 class SequenceStats:
-    """Counters of one stream: frames accepted, frames missing, and rejected frames."""
+    """Counters of one stream.
+
+    Every frame offered to the checker lands in exactly one of ``accepted``,
+    ``duplicate``, ``out_of_order``, ``sync`` or ``corrupt``; ``lost`` counts frames that
+    never arrived (counter gaps of accepted frames); ``resyncs`` how often a new sequence
+    was adopted (each also counted in ``accepted``).
+    """
 
     accepted: int = 0
     lost: int = 0
     duplicate: int = 0
     out_of_order: int = 0
     corrupt: int = 0
+    sync: int = 0
+    resyncs: int = 0
 
 
 class SequenceChecker:
-    """Classify the counters of one stream.
+    """E2E counter check and receiver state machine for one stream.
 
     Parameters
     ----------
     modulus : int
         Counter range: 256 for profile 5 (8 bits), 16 for profile 2 (4 bits).
     max_delta : int, optional
-        Largest forward jump still taken as loss; default ``modulus // 2``. Larger jumps
-        (mod ``modulus``) count as out of order.
+        Largest forward jump taken as loss (``[link] e2e_max_delta_counter``), 1..7;
+        default :data:`DEFAULT_MAX_DELTA`.
+    min_ok : int, optional
+        Consecutive in-sequence frames of a new sequence before it is adopted
+        (``[link] e2e_min_ok_to_valid``), >= 1; default :data:`DEFAULT_MIN_OK`.
+
+    Raises
+    ------
+    ValueError
+        A modulus below 16, ``max_delta`` outside 1..7 or ``min_ok`` below 1.
 
     Example
     -------
     >>> s = SequenceChecker(256)
-    >>> [s.check(c).value for c in (10, 11, 11, 14, 12)]
-    ['first', 'ok', 'duplicate', 'lost', 'out_of_order']
+    >>> [s.check(c).value for c in (10, 11, 11, 13, 200, 14)]
+    ['first', 'ok', 'duplicate', 'lost', 'out_of_order', 'ok']
     >>> s.stats
-    SequenceStats(accepted=3, lost=2, duplicate=1, out_of_order=1, corrupt=0)
+    SequenceStats(accepted=4, lost=1, duplicate=1, out_of_order=1, corrupt=0, sync=0, resyncs=0)
+    >>> [s.check(c).value for c in (100, 101, 102)]  # a peer restarted at 100
+    ['out_of_order', 'sync', 'resync']
+    >>> s.state.value, s.last
+    ('valid', 102)
     """
 
-    def __init__(self, modulus: int = 256, *, max_delta: int | None = None) -> None:
-        if modulus < 2:
-            raise ValueError(f"modulus must be >= 2, got {modulus!r}")
+    __slots__ = (
+        "_accepted", "_cand", "_cand_first", "_cand_ok", "_corrupt", "_duplicate", "_lost",
+        "_out_of_order", "_resyncs", "_sync", "consecutive_invalid", "last", "last_gap",
+        "max_delta", "min_ok", "modulus", "state",
+    )
+
+    def __init__(self, modulus: int = 256, *, max_delta: int | None = None,
+                 min_ok: int | None = None) -> None:
+        if modulus < 16:
+            raise ValueError(f"modulus must be >= 16, got {modulus!r}")
         self.modulus = modulus
-        self.max_delta = modulus // 2 if max_delta is None else max_delta
-        if not 1 <= self.max_delta < modulus:
-            raise ValueError(f"max_delta must be 1..{modulus - 1}, got {self.max_delta!r}")
+        self.max_delta = DEFAULT_MAX_DELTA if max_delta is None else max_delta
+        if not 1 <= self.max_delta <= MAX_DELTA_LIMIT:
+            raise ValueError(f"max_delta must be 1..{MAX_DELTA_LIMIT}, got {self.max_delta!r}")
+        self.min_ok = DEFAULT_MIN_OK if min_ok is None else min_ok
+        if self.min_ok < 1:
+            raise ValueError(f"min_ok must be >= 1, got {self.min_ok!r}")
         self.reset()
 
     def reset(self) -> None:
-        """Forget the last counter and zero the statistics."""
-        self.last: int | None = None
-        self.last_gap = 0
+        """Back to NODATA and zero the statistics."""
+        self.resync()
         self._accepted = 0
         self._lost = 0
         self._duplicate = 0
         self._out_of_order = 0
         self._corrupt = 0
+        self._sync = 0
+        self._resyncs = 0
 
     def resync(self) -> None:
-        """Forget the last counter only (the next one is FIRST), e.g. after a reset."""
-        self.last = None
+        """Forget the reference (the next frame is FIRST), e.g. after a bench reset."""
+        self.last: int | None = None
+        self.last_gap = 0
+        self.state = E2eState.NODATA
+        self.consecutive_invalid = 0
+        self._cand = -1
+        self._cand_first = -1
+        self._cand_ok = 0
 
     def check(self, counter: int) -> SeqStatus:
-        """Classify ``counter`` and update the statistics; accepted ones become ``last``."""
+        """Classify ``counter`` (CRC already good), update state and statistics."""
+        mod = self.modulus
+        counter %= mod
         last = self.last
         if last is None:
-            self.last = counter % self.modulus
-            self._accepted += 1
+            self.last = counter
             self.last_gap = 0
+            self._accepted += 1
+            self.consecutive_invalid = 0
+            self.state = E2eState.INIT
+            self._cand = -1
+            self._cand_ok = 0
             return SeqStatus.FIRST
-        delta = (counter - last) % self.modulus
-        if delta == 1:
-            self.last = counter % self.modulus
+        delta = (counter - last) % mod
+        if 1 <= delta <= self.max_delta:
+            self.last = counter
+            self.last_gap = delta - 1
             self._accepted += 1
-            self.last_gap = 0
-            return SeqStatus.OK
+            self._lost += delta - 1
+            self.consecutive_invalid = 0
+            self.state = E2eState.VALID
+            self._cand = -1
+            self._cand_ok = 0
+            return SeqStatus.OK if delta == 1 else SeqStatus.LOST
+        self.consecutive_invalid += 1
         if delta == 0:
             self._duplicate += 1
+            self.state = E2eState.INVALID
             return SeqStatus.DUPLICATE
-        if delta <= self.max_delta:
-            self.last = counter % self.modulus
-            self._accepted += 1
-            self.last_gap = delta - 1
-            self._lost += delta - 1
-            return SeqStatus.LOST
+        cand = self._cand
+        if cand >= 0 and 1 <= (counter - cand) % mod <= self.max_delta:
+            self._cand = counter
+            self._cand_ok += 1
+            if self._cand_ok >= self.min_ok:
+                # adopt the new sequence; its span is what is known to have passed (the
+                # time before its first frame is not: last_gap is a lower bound)
+                gap = (counter - self._cand_first) % mod
+                self.last = counter
+                self.last_gap = gap
+                self._lost += gap - self._cand_ok  # frames of the span that never came
+                self._accepted += 1
+                self._resyncs += 1
+                self.consecutive_invalid = 0
+                self.state = E2eState.VALID
+                self._cand = -1
+                self._cand_ok = 0
+                return SeqStatus.RESYNC
+            self._sync += 1
+            self.state = E2eState.SYNC
+            return SeqStatus.SYNC
         self._out_of_order += 1
+        self._cand = counter
+        self._cand_first = counter
+        self._cand_ok = 0
+        self.state = E2eState.INVALID
         return SeqStatus.OUT_OF_ORDER
 
     def count_corrupt(self) -> None:
-        """Count one corrupt frame of this stream (it carries no usable counter)."""
+        """Count one corrupt frame of this stream (bad CRC, DLC or value; no usable counter)."""
         self._corrupt += 1
+        self.consecutive_invalid += 1
+        if self.last is not None:
+            self.state = E2eState.INVALID
 
     @property
     def stats(self) -> SequenceStats:
@@ -121,4 +251,6 @@ class SequenceChecker:
             duplicate=self._duplicate,
             out_of_order=self._out_of_order,
             corrupt=self._corrupt,
+            sync=self._sync,
+            resyncs=self._resyncs,
         )

@@ -64,9 +64,10 @@ def test_running_bench_shows_values_with_units(running: DashboardState) -> None:
 
 
 def test_fits_80_by_24(running: DashboardState, source: Source) -> None:
-    source.heartbeat(NodeRole.PLANT, NodeState.SAFE_STATE, 99,
+    # the next alive counters after run(1200) (0..11): E2E-checked, so in sequence
+    source.heartbeat(NodeRole.PLANT, NodeState.SAFE_STATE, 12,
                      faults=Fault.NO_COMMAND | Fault.LOST_FRAMES)
-    source.heartbeat(NodeRole.FIRMWARE, NodeState.FAULT, 99,
+    source.heartbeat(NodeRole.FIRMWARE, NodeState.FAULT, 12,
                      faults=Fault.NO_MEASUREMENT | Fault.DEADLINE_MISS, dbc_hash=1)
     out = capture(render(running.snapshot(), width=80), width=80)
     lines = _lines(out)

@@ -217,7 +217,7 @@ def test_heartbeats_faults_and_dbc_mismatch(source: Source, state: DashboardStat
     assert plant.role is NodeRole.PLANT
     assert plant.state is NodeState.SAFE_STATE
     assert plant.fault_names == ("NO_COMMAND",)
-    assert plant.uptime == pytest.approx(12.5)
+    assert plant.uptime == 12.0  # whole seconds on the wire (Uptime, 1 s)
     assert plant.age == pytest.approx(0.5)
     assert plant.dbc_ok
     assert firmware.fault_names == ()
@@ -268,8 +268,8 @@ def test_a_new_run_is_not_counted_as_lost_frames(source: Source, state: Dashboar
     assert s.link.out_of_order == 0
     assert s.link.duplicate == 0
     assert s.control == "STOP"
-    source.measurement(250)  # a real gap is still a loss
-    assert state.snapshot().link.lost > 0
+    source.measurement(202)  # a real gap (within e2e_max_delta_counter) is still a loss
+    assert state.snapshot().link.lost == 2
 
 
 def test_command_after_the_next_measurement_is_late(source: Source,

@@ -7,6 +7,7 @@ also recomputed with cantools' own AUTOSAR helpers.
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import pytest
 from cantools.autosar.end_to_end import compute_profile2_crc, compute_profile5_crc
@@ -61,21 +62,32 @@ def test_node_id_moves_the_identifier_and_the_data_id() -> None:
 def test_gate_command_golden(codec: Codec) -> None:
     frame_id, data = codec.encode_command(GateCommand(0x5A, 6), counter=0x11)
     assert frame_id == 0x022
-    assert data.hex() == "b370115a06"  # byte 4 = vector 4*S_a + 2*S_b + S_c
+    # byte 4 = vector 4*S_a + 2*S_b + S_c (bits 32-34) + 8 * Enable (bit 35)
+    assert data.hex() == "12d9115a0e"
     assert compute_profile5_crc(data, 0x022) == data[0] | data[1] << 8
     decoded = codec.decode(frame_id, data, 0.0)
-    assert decoded.payload == GateCommand(0x5A, 6)
+    assert decoded.payload == GateCommand(0x5A, 6, True)
     assert decoded.counter == 0x11
+    # enable = 0: the safe-state request, the switch bits still carried
+    frame_id, data = codec.encode_command(GateCommand(0x5A, 6, enable=False), counter=0x11)
+    assert data.hex() == "b370115a06"
+    assert compute_profile5_crc(data, 0x022) == data[0] | data[1] << 8
+    assert codec.decode(frame_id, data, 0.0).payload == GateCommand(0x5A, 6, enable=False)
 
 
 def test_pwm_command_golden(codec: Codec) -> None:
     frame_id, data = codec.encode_command(PwmCommand(0x5A, 0, 2048, 4095), counter=9)
     assert frame_id == 0x023
-    assert data.hex() == "09095a000080ff0f"
+    assert data.hex() == "ab195a000080ff0f"  # byte 1 = counter 9 (bits 8-11) + 16 * Enable (12)
     assert compute_profile2_crc(data, (0x023 + 9) % 256) == data[0]
     decoded = codec.decode(frame_id, data, 0.0)
     assert decoded.payload == PwmCommand(0x5A, 0, 2048, 4095)
     assert decoded.counter == 9
+    frame_id, data = codec.encode_command(PwmCommand(0x5A, 0, 2048, 4095, enable=False),
+                                          counter=9)
+    assert data.hex() == "09095a000080ff0f"
+    assert compute_profile2_crc(data, (0x023 + 9) % 256) == data[0]
+    assert codec.decode(frame_id, data, 0.0).payload.enable is False  # type: ignore[union-attr]
 
 
 def test_bench_control_golden(codec: Codec) -> None:
@@ -96,17 +108,22 @@ def test_heartbeat_golden(codec: Codec) -> None:
         uptime=12.34,
     )
     frame_id, data = codec.encode_heartbeat(hb)
-    assert (frame_id, data.hex()) == (0x029, "3142cdabc8d20400")
-    assert codec.decode(frame_id, data, 0.0).payload == hb
+    # CRC 0-1, counter 200 (byte 2), faults 0x42 (byte 3), DbcHash (4-5), byte 6 =
+    # role 1 | state 3 << 2 | (uptime 12 & 7) << 5, byte 7 = uptime 12 >> 3 (whole seconds)
+    assert (frame_id, data.hex()) == (0x029, "a2c0c842cdab8d01")
+    assert compute_profile5_crc(data, 0x029) == data[0] | data[1] << 8
+    assert codec.decode(frame_id, data, 0.0).payload == replace(hb, uptime=12.0)
     plant = Heartbeat(
         role=NodeRole.PLANT, state=NodeState.IDLE, dbc_hash=0x048A, counter=1, uptime=0.5
     )
-    assert codec.encode_heartbeat(plant) == (0x028, bytes.fromhex("10008a0401320000"))
+    frame_id, data = codec.encode_heartbeat(plant)
+    assert (frame_id, data.hex()) == (0x028, "77e801008a040400")
+    assert compute_profile5_crc(data, 0x028) == data[0] | data[1] << 8
 
 
 def test_layout_hash_is_pinned(codec: Codec) -> None:
     # Changing any frame layout must change this (and the heartbeats then disagree).
-    assert codec.layout_hash == 0x048A
+    assert codec.layout_hash == 0x7EEB
 
 
 def test_telemetry_golden(codec: Codec) -> None:

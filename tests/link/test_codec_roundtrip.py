@@ -50,20 +50,22 @@ def test_measurement_roundtrip_is_exact(c: int, a: int, b: int, enc: int, node: 
     assert decoded.node_id == node
 
 
-@given(u8, st.integers(0, 7), u8)
-def test_gate_roundtrip_is_exact(echo: int, vector: int, seq: int) -> None:
-    frame_id, data = CODEC.encode_command(GateCommand(echo, vector), counter=seq)
+@given(u8, st.integers(0, 7), u8, st.booleans())
+def test_gate_roundtrip_is_exact(echo: int, vector: int, seq: int, enable: bool) -> None:
+    frame_id, data = CODEC.encode_command(GateCommand(echo, vector, enable), counter=seq)
     d = CODEC.decode(frame_id, data, 0.0)
-    assert d.payload == GateCommand(echo, vector)
+    assert d.payload == GateCommand(echo, vector, enable)
     assert d.counter == seq
-    assert data[4] == vector
+    assert data[4] == vector | (8 if enable else 0)
 
 
-@given(u8, duty, duty, duty, st.integers(0, 15))
-def test_pwm_roundtrip_is_exact(echo: int, a: int, b: int, c: int, seq: int) -> None:
-    frame_id, data = CODEC.encode_command(PwmCommand(echo, a, b, c), counter=seq)
+@given(u8, duty, duty, duty, st.integers(0, 15), st.booleans())
+def test_pwm_roundtrip_is_exact(  # noqa: PLR0917
+    echo: int, a: int, b: int, c: int, seq: int, enable: bool
+) -> None:
+    frame_id, data = CODEC.encode_command(PwmCommand(echo, a, b, c, enable), counter=seq)
     d = CODEC.decode(frame_id, data, 0.0)
-    assert d.payload == PwmCommand(echo, a, b, c)
+    assert d.payload == PwmCommand(echo, a, b, c, enable)
     assert d.counter == seq
 
 
@@ -80,7 +82,7 @@ def test_control_roundtrip(cmd: BenchCommand, mode: RunMode, seed: int, seq: int
     faults=st.integers(0, 255),
     dbc_hash=st.integers(0, 0xFFFF),
     counter=u8,
-    uptime=st.floats(0.0, 167772.15),
+    uptime=st.floats(0.0, 1e6),
 )
 def test_heartbeat_roundtrip(
     *, role: NodeRole, state: NodeState, faults: int, dbc_hash: int, counter: int, uptime: float
@@ -102,9 +104,8 @@ def test_heartbeat_roundtrip(
         dbc_hash,
         counter,
     )
-    # within scale/2, modulo the 24-bit wrap
-    err = abs(got.uptime - uptime) % 167772.16
-    assert min(err, 167772.16 - err) <= 0.005 + 1e-9
+    # whole seconds (the signal's scale, truncated), modulo the 11-bit wrap at 2048 s
+    assert got.uptime == float(int(uptime) % 2048)
 
 
 def _within(got: float, want: float, scale: float, lo: float, hi: float) -> None:

@@ -100,14 +100,14 @@ def test_sequence_checker_classifies_and_wraps() -> None:
 
 def test_sequence_checker_4_bit() -> None:
     s = SequenceChecker(16)
-    assert [s.check(c).value for c in (14, 15, 0, 8, 7)] == [
+    assert [s.check(c).value for c in (14, 15, 0, 3, 2)] == [
         "first",
         "ok",
         "ok",
         "lost",
         "out_of_order",
     ]
-    assert s.stats.lost == 7
+    assert s.stats.lost == 2
 
 
 def test_receiver_counts_and_ignores_bad_frames() -> None:

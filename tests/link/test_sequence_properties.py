@@ -14,11 +14,11 @@ pytestmark = pytest.mark.timeout(60)
 @given(
     modulus=st.sampled_from([16, 256]),
     start=st.integers(0, 255),
-    gaps=st.lists(st.integers(0, 7), min_size=1, max_size=300),
+    gaps=st.lists(st.integers(0, 6), min_size=1, max_size=300),
 )
 def test_losses_are_counted_exactly(modulus: int, start: int, gaps: list[int]) -> None:
     """Frames sent with counter += 1; ``gap`` frames dropped before each delivered one."""
-    s = SequenceChecker(modulus)
+    s = SequenceChecker(modulus, max_delta=7)
     counter = start % modulus
     s.check(counter)
     for gap in gaps:
@@ -37,7 +37,7 @@ def test_every_counter_is_classified_once(counters: list[int]) -> None:
     s = SequenceChecker(256)
     results = [s.check(c) for c in counters]
     stats = s.stats
-    assert stats.accepted + stats.duplicate + stats.out_of_order == len(counters)
+    assert stats.accepted + stats.duplicate + stats.out_of_order + stats.sync == len(counters)
     assert results[0] is SeqStatus.FIRST
     assert stats.accepted == sum(r.accepted for r in results)
 
