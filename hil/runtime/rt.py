@@ -1,0 +1,174 @@
+"""Real-time hygiene for the node loops, as real-time Linux test tools apply it.
+
+What cyclictest does before it measures, applied to the plant's and the firmware's
+real-time loops, each step opt-in or harmless, and each *reported* rather than fatal when
+the process may not do it (a non-root user's run never fails because of it):
+
+=================  ====================================================================
+step               what it does
+=================  ====================================================================
+``priority``       ``SCHED_FIFO`` (or ``SCHED_RR``) at that priority (1-99); 0 = leave
+                   the scheduler alone (the default). Needs root or ``CAP_SYS_NICE``.
+``cpus``           CPU affinity (``os.sched_setaffinity``); empty = leave it.
+``lock_memory``    ``mlockall(MCL_CURRENT | MCL_FUTURE)``: no page fault in the loop.
+``timer_slack``    ``prctl(PR_SET_TIMERSLACK, 1 ns)``: the kernel's default 50 µs slack
+                   would make every sleep of a normal-priority process wake up to 50 µs
+                   late. Always applied (harmless, permitted to everyone).
+``gc``             the garbage collector's generations frozen and automatic collection
+                   disabled inside the loop (``gc.freeze`` / ``gc.disable``), restored
+                   after it: no collection pause in the middle of a tick.
+=================  ====================================================================
+
+Example
+-------
+>>> settings = RtSettings()
+>>> report = apply_rt(settings)
+>>> report.applied["timer_slack_ns"]
+1
+>>> with gc_paused():
+...     pass
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import ctypes.util
+import enum
+import gc
+import logging
+import os
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from collections.abc import Iterator
+
+logger = logging.getLogger(__name__)
+
+_PR_SET_TIMERSLACK = 29
+_MCL_CURRENT = 1
+_MCL_FUTURE = 2
+
+
+class RtPolicy(enum.Enum):
+    """Real-time scheduling policy for :attr:`RtSettings.priority` > 0."""
+
+    FIFO = "fifo"
+    RR = "rr"
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class RtSettings:
+    """What a real-time node loop asks of the OS.
+
+    ===============  =========  ===================================================
+    field            unit       meaning
+    ===============  =========  ===================================================
+    ``priority``     1..99      real-time priority; 0 = normal scheduling (default)
+    ``policy``       -          :class:`RtPolicy` used when ``priority`` > 0
+    ``cpus``         CPU ids    affinity; empty = unchanged
+    ``lock_memory``  -          ``mlockall`` current and future pages
+    ``gc_freeze``    -          freeze + disable the garbage collector in the loop
+    ===============  =========  ===================================================
+    """
+
+    priority: int = 0
+    policy: RtPolicy = RtPolicy.FIFO
+    cpus: tuple[int, ...] = ()
+    lock_memory: bool = False
+    gc_freeze: bool = True
+
+    def __post_init__(self) -> None:
+        if not 0 <= self.priority <= 99:
+            raise ValueError(f"priority must be 0..99, got {self.priority}")
+        if any(c < 0 for c in self.cpus):
+            raise ValueError(f"cpus must be CPU ids >= 0, got {self.cpus}")
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class RtReport:
+    """What :func:`apply_rt` did: ``applied`` settings and ``refused`` ones with why."""
+
+    applied: dict[str, object] = field(default_factory=dict)
+    refused: dict[str, str] = field(default_factory=dict)
+
+    def as_dict(self) -> dict[str, object]:
+        """JSON-ready form (for ``timing.json``)."""
+        return {"applied": dict(self.applied), "refused": dict(self.refused)}
+
+
+def _libc() -> ctypes.CDLL | None:
+    name = ctypes.util.find_library("c")
+    try:
+        return ctypes.CDLL(name, use_errno=True)
+    except OSError:
+        return None
+
+
+def apply_rt(settings: RtSettings) -> RtReport:
+    """Apply ``settings`` to the calling process; never raises for lack of permission.
+
+    Returns
+    -------
+    RtReport
+        Each step applied (with its value) or refused (with the OS's reason).
+    """
+    applied: dict[str, object] = {}
+    refused: dict[str, str] = {}
+    libc = _libc()
+    if libc is not None and libc.prctl(_PR_SET_TIMERSLACK, 1, 0, 0, 0) == 0:
+        applied["timer_slack_ns"] = 1
+    else:
+        refused["timer_slack_ns"] = "prctl(PR_SET_TIMERSLACK) not available"
+    if settings.cpus:
+        try:
+            os.sched_setaffinity(0, set(settings.cpus))
+            applied["cpus"] = sorted(os.sched_getaffinity(0))
+        except OSError as exc:
+            refused["cpus"] = exc.strerror or str(exc)
+    if settings.priority > 0:
+        policy = os.SCHED_FIFO if settings.policy is RtPolicy.FIFO else os.SCHED_RR
+        try:
+            os.sched_setscheduler(0, policy, os.sched_param(settings.priority))
+            applied["priority"] = settings.priority
+            applied["policy"] = settings.policy.value
+        except PermissionError:
+            refused["priority"] = (f"SCHED_{settings.policy.name} {settings.priority} not "
+                                   "permitted (needs root or CAP_SYS_NICE); running at "
+                                   "normal priority")
+        except OSError as exc:
+            refused["priority"] = exc.strerror or str(exc)
+    if settings.lock_memory:
+        if libc is not None and libc.mlockall(_MCL_CURRENT | _MCL_FUTURE) == 0:
+            applied["lock_memory"] = True
+        else:
+            err = ctypes.get_errno()
+            refused["lock_memory"] = (os.strerror(err) if err else "mlockall not available")
+    applied["gc_freeze"] = settings.gc_freeze
+    report = RtReport(applied=applied, refused=refused)
+    for key, why in refused.items():
+        logger.warning("real-time hygiene: %s refused: %s", key, why)
+    return report
+
+
+@contextlib.contextmanager
+def gc_paused(enabled: bool = True) -> Iterator[None]:
+    """Freeze the collector's generations and disable collection for the block.
+
+    The objects alive at entry move to the permanent generation (never scanned), so
+    the loop allocates into young generations that are collected once, after it.
+    """
+    if not enabled:
+        yield
+        return
+    was_enabled = gc.isenabled()
+    gc.collect()
+    gc.freeze()
+    gc.disable()
+    try:
+        yield
+    finally:
+        gc.unfreeze()
+        if was_enabled:
+            gc.enable()
