@@ -235,6 +235,22 @@ def propagate_covariance(P: Cov, F: Jac, q: Noise) -> Cov:
 
 
 @kernel
+def bridge(  # noqa: PLR0917  (positional kernel)
+    x: State, P: Cov, u_a: float, u_b: float, mp: ModelParams, q: Noise, periods: int
+) -> tuple[State, Cov]:
+    """Predict ``x`` and ``P`` over ``periods`` control periods without a measurement.
+
+    The time base's answer to a counter gap: measurements lost on the link leave the
+    estimate to run open loop, with the alpha-beta voltage ``(u_a, u_b)`` the power stage
+    holds meanwhile (the last command), as a drive keeps time by its own timer.
+    """
+    for _ in range(periods):
+        x, F = predict_with_jacobian(x, u_a, u_b, mp)
+        P = propagate_covariance(P, F, q)
+    return x, P
+
+
+@kernel
 def correct(
     x: State, P: Cov, y: tuple[float, float, float], r: tuple[float, float]
 ) -> tuple[State, Cov]:

@@ -81,8 +81,14 @@ class Firmware(Protocol):
         """References at ``t_k`` and corrected estimates at ``t_k`` of the last step."""
         ...
 
-    def step(self, meas: Measurement) -> Command:
-        """Handle the measurement sampled at ``t_k``; return the command (counter echoed)."""
+    def step(self, meas: Measurement, periods: int = 1) -> Command:
+        """Handle the measurement sampled ``periods`` control periods after the previous one
+        (1 = none lost; the time base advances by it); return the command (counter echoed)."""
+        ...
+
+    @property
+    def gaps(self) -> tuple[int, int]:
+        """``(gaps, periods)``: measurement gaps bridged since reset and periods they spanned."""
         ...
 
     def reset(self) -> None:
@@ -91,25 +97,35 @@ class Firmware(Protocol):
 
 
 @kernel
-def mpc_step(ws: FloatBuffer, iw: IntBuffer, i_a_code: int, i_b_code: int,
-             encoder_count: int) -> int:
+def mpc_step(ws: FloatBuffer, iw: IntBuffer, i_a_code: int, i_b_code: int,  # noqa: PLR0917
+             encoder_count: int, periods: int) -> int:
     """One step of the MPC firmware on its workspace; returns the switching state.
 
     The body of :meth:`MpcFirmware.step` (compiled as one function when numba is on).
+    ``periods`` = control periods since the previous measurement (its counter gap; 1
+    when none was lost): the time base and the estimate advance by that many periods,
+    the lost ones with the vector the power stage held.
     """
     k = iw[_w.K]
     mp = _w.model_tuple(ws)
     dt = mp[8]
     y = _w.measured_outputs(ws, iw, i_a_code, i_b_code, encoder_count)
     theta_m = y[2]
+    prev = iw[_w.VEC]
+    q = (ws[_w.Q], ws[_w.Q + 1], ws[_w.Q + 2], ws[_w.Q + 3])
+    P = _w.read_cov(ws, _w.P)
     if k == 0:
         x: State = (y[0], y[1], 0.0, theta_m, 0.0)
     else:
         x = _w.read_state(ws, _w.X)
-    q = (ws[_w.Q], ws[_w.Q + 1], ws[_w.Q + 2], ws[_w.Q + 3])
+        if periods > 1:  # lost measurements: the held vector acted meanwhile
+            x, P = _ekf.bridge(x, P, ws[_UAB + 2 * prev], ws[_UAB + 2 * prev + 1], mp, q,
+                               periods - 1)
+            k += periods - 1
+            iw[_w.GAPS] += 1
+            iw[_w.GAP_PERIODS] += periods - 1
     # --- EKF correction at t_k
-    x_c, P_c = _ekf.correct(x, _w.read_cov(ws, _w.P), y, (ws[_w.R], ws[_w.R + 1]))
-    prev = iw[_w.VEC]
+    x_c, P_c = _ekf.correct(x, P, y, (ws[_w.R], ws[_w.R + 1]))
     delay = iw[_w.DELAY]
     nseg = iw[_w.NSEG]
     if delay == 0:
@@ -210,7 +226,7 @@ class MpcFirmware:
         ints[_w.NSEG] = len(segments)
         self._iw = int_buffer(ints)
         if JIT:  # compile (or load) the step now, not at the first measurement
-            mpc_step(float_buffer(self._ws), int_buffer(self._iw), 0, 0, 0)
+            mpc_step(float_buffer(self._ws), int_buffer(self._iw), 0, 0, 0, 1)
         self.reset()
 
     @property
@@ -227,6 +243,8 @@ class MpcFirmware:
         """Back to the state before the first step."""
         ws, iw = self._ws, self._iw
         iw[_w.K] = 0
+        iw[_w.GAPS] = 0
+        iw[_w.GAP_PERIODS] = 0
         iw[_w.VEC] = 0
         iw[_w.ENC_LAST] = -1
         iw[_w.ENC_TOTAL] = 0
@@ -242,8 +260,13 @@ class MpcFirmware:
 
     @property
     def steps(self) -> int:
-        """Number of steps handled since the last reset."""
+        """Control periods since the last reset (steps handled plus periods bridged)."""
         return int(self._iw[_w.K])
+
+    @property
+    def gaps(self) -> tuple[int, int]:
+        """``(gaps, periods)``: measurement gaps bridged since reset and periods they spanned."""
+        return int(self._iw[_w.GAPS]), int(self._iw[_w.GAP_PERIODS])
 
     @property
     def state_estimate(self) -> tuple[State, _ekf.Cov]:
@@ -257,9 +280,11 @@ class MpcFirmware:
         """References at ``t_k``, corrected estimates at ``t_k``, winning cost."""
         return FirmwareLog(*_w.read_block(self._ws, _w.LOG, _w.LOG_SIZE))
 
-    def step(self, meas: Measurement) -> GateCommand:
-        """Handle the measurement sampled at ``t_k``; return the vector (counter echoed)."""
-        vector = mpc_step(self._ws, self._iw, meas.i_a_code, meas.i_b_code, meas.encoder_count)
+    def step(self, meas: Measurement, periods: int = 1) -> GateCommand:
+        """Handle the measurement sampled ``periods`` control periods after the previous one
+        (its counter gap; 1 = none lost); return the vector (counter echoed)."""
+        vector = mpc_step(self._ws, self._iw, meas.i_a_code, meas.i_b_code, meas.encoder_count,
+                          periods)
         if self._extra > 0.0:
             busy_wait(self._extra)
         return GateCommand(meas.counter, vector)  # positional: ~0.1 µs less per step

@@ -76,22 +76,31 @@ assert _INT_Q < _w.SEG
 
 
 @kernel
-def foc_step(ws: FloatBuffer, iw: IntBuffer, i_a_code: int, i_b_code: int,
-             encoder_count: int) -> tuple[int, int, int]:
+def foc_step(ws: FloatBuffer, iw: IntBuffer, i_a_code: int, i_b_code: int,  # noqa: PLR0917
+             encoder_count: int, periods: int) -> tuple[int, int, int]:
     """One step of the FOC firmware on its workspace; returns the duty codes.
 
     The body of :meth:`FocFirmware.step` (compiled as one function when numba is on).
+    ``periods`` = PWM periods since the previous measurement (its counter gap; 1 when
+    none was lost): time base and estimate advance by that many, the lost ones with the
+    duties the power stage held.
     """
     k = iw[_w.K]
     mp = _w.model_tuple(ws)
     dt = mp[8]
     y = _w.measured_outputs(ws, iw, i_a_code, i_b_code, encoder_count)
+    q = (ws[_w.Q], ws[_w.Q + 1], ws[_w.Q + 2], ws[_w.Q + 3])
+    P = _w.read_cov(ws, _w.P)
     if k == 0:
         x: State = (y[0], y[1], 0.0, y[2], 0.0)
     else:
         x = _w.read_state(ws, _w.X)
-    q = (ws[_w.Q], ws[_w.Q + 1], ws[_w.Q + 2], ws[_w.Q + 3])
-    x_c, P_c = _ekf.correct(x, _w.read_cov(ws, _w.P), y, (ws[_w.R], ws[_w.R + 1]))
+        if periods > 1:  # lost measurements: the held duties acted meanwhile
+            x, P = _ekf.bridge(x, P, ws[_UAB], ws[_UAB + 1], mp, q, periods - 1)
+            k += periods - 1
+            iw[_w.GAPS] += 1
+            iw[_w.GAP_PERIODS] += periods - 1
+    x_c, P_c = _ekf.correct(x, P, y, (ws[_w.R], ws[_w.R + 1]))
     delay = iw[_w.DELAY]
     if delay == 0:
         base = x_c
@@ -208,7 +217,7 @@ class FocFirmware:
         ints[_w.NSEG] = len(segments)
         self._iw = int_buffer(ints)
         if JIT:  # compile (or load) the step now, not at the first measurement
-            foc_step(float_buffer(self._ws), int_buffer(self._iw), 0, 0, 0)
+            foc_step(float_buffer(self._ws), int_buffer(self._iw), 0, 0, 0, 1)
         self.reset()
 
     @property
@@ -225,6 +234,8 @@ class FocFirmware:
         """Back to the state before the first step (integrators zero, duties 50 %)."""
         ws, iw = self._ws, self._iw
         iw[_w.K] = 0
+        iw[_w.GAPS] = 0
+        iw[_w.GAP_PERIODS] = 0
         iw[_w.ENC_LAST] = -1
         iw[_w.ENC_TOTAL] = 0
         codes = modulate(0.0, 0.0, self._cfg.u_dc)
@@ -246,6 +257,11 @@ class FocFirmware:
         _w.store_log(ws, iw, 0.0, True)
 
     @property
+    def gaps(self) -> tuple[int, int]:
+        """``(gaps, periods)``: measurement gaps bridged since reset and periods they spanned."""
+        return int(self._iw[_w.GAPS]), int(self._iw[_w.GAP_PERIODS])
+
+    @property
     def state_estimate(self) -> tuple[State, _ekf.Cov]:
         """Corrected EKF estimate at ``t_k`` of the last step and its covariance."""
         x: State = _w.read_block(self._ws, _w.XC, 5)  # type: ignore[assignment]
@@ -261,10 +277,11 @@ class FocFirmware:
         """
         return FirmwareLog(*_w.read_block(self._ws, _w.LOG, _w.LOG_SIZE))
 
-    def step(self, meas: Measurement) -> PwmCommand:
-        """Handle the measurement at ``t_k`` (zero-vector centre); return duty codes."""
+    def step(self, meas: Measurement, periods: int = 1) -> PwmCommand:
+        """Handle the measurement (zero-vector centre) sampled ``periods`` PWM periods after
+        the previous one (1 = none lost); return duty codes."""
         a, b, c = foc_step(self._ws, self._iw, meas.i_a_code, meas.i_b_code,
-                           meas.encoder_count)
+                           meas.encoder_count, periods)
         if self._extra > 0.0:
             busy_wait(self._extra)
         return PwmCommand(meas.counter, a, b, c)  # positional: ~0.15 µs less per step

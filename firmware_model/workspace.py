@@ -37,6 +37,8 @@ int offset    meaning
 ``ENC_N``     counts per revolution
 ``NSEG``      number of ramp segments
 ``CODES``     3 duty codes applied last (FOC)
+``GAPS``      measurement gaps bridged since reset (counter jumps > 1)
+``GAP_PERIODS`` control periods those gaps spanned without a measurement
 ============  ===============================================================
 """
 
@@ -63,7 +65,8 @@ SEG = 96
 """First float of the ramp segments (room for the variant fields before it)."""
 
 K, VEC, DELAY, POSITION, ENC_LAST, ENC_TOTAL, ENC_N, NSEG, CODES = 0, 1, 2, 3, 4, 5, 6, 7, 8
-INT_SIZE = 11
+GAPS, GAP_PERIODS = 11, 12
+INT_SIZE = 13
 
 LOG_SIZE = 9
 

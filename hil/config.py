@@ -19,6 +19,7 @@ Sections (all values SI unless the key carries a unit suffix)::
                  max_latency_p99_period_ratio, max_tracking_ratio, statistics, spin_us
     [bus]        interface, channel, bitrate, fd, data_bitrate, node_id, use_python_can_config
     [faults]     drop_measurement_every, drop_command_every (fault injection for tests)
+    [link]       e2e_max_delta_counter, e2e_min_ok_to_valid, max_invalid_measurements
 
 An unknown key, a wrong type or a non-physical value raises :class:`ConfigError`
 naming the file, the key and what is wrong.
@@ -45,6 +46,7 @@ from firmware_model.config import (
     SensorModel,
 )
 from hil.errors import ConfigError
+from hil.link.sequence import DEFAULT_MAX_DELTA, DEFAULT_MIN_OK, MAX_DELTA_LIMIT
 from hil.plant.params import InverterParams, LoadProfile, PmsmParams, SensorParams
 
 
@@ -101,6 +103,30 @@ class FaultConfig:
     """The firmware does not send every N-th command."""
 
 
+DEFAULT_MAX_INVALID_MEASUREMENTS = 10
+"""Default ``[link] max_invalid_measurements``: 10 control periods (0.25 ms at 25 µs)."""
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class LinkConfig:
+    """E2E receiving of every node (``[link]``; see ``hil.link.sequence``).
+
+    ============================  =====  ==============================================
+    ``e2e_max_delta_counter``     1      largest counter jump taken as loss (1..7); the
+                                         largest gap the firmware's time base bridges
+    ``e2e_min_ok_to_valid``       1      frames in a row of a new counter sequence
+                                         before the receiver adopts it (>= 1)
+    ``max_invalid_measurements``  1      consecutive invalid measurement frames after
+                                         which the firmware requests the safe state
+                                         (``enable = 0``) and stops commanding (>= 1)
+    ============================  =====  ==============================================
+    """
+
+    e2e_max_delta_counter: int = DEFAULT_MAX_DELTA
+    e2e_min_ok_to_valid: int = DEFAULT_MIN_OK
+    max_invalid_measurements: int = DEFAULT_MAX_INVALID_MEASUREMENTS
+
+
 @dataclass(frozen=True, slots=True, kw_only=True)
 class BusSettings:
     """Where the bench's CAN traffic goes (python-can names and options)."""
@@ -128,6 +154,7 @@ class BenchConfig:
     timing: TimingConfig
     bus: BusSettings = field(default_factory=BusSettings)
     faults: FaultConfig = field(default_factory=FaultConfig)
+    link: LinkConfig = field(default_factory=LinkConfig)
 
     @classmethod
     def from_toml(cls, path: str | Path) -> BenchConfig:
@@ -297,6 +324,17 @@ class _Parser:
             drop_command_every=faults_s.integer("drop_command_every", 0, lo=0),
         )
         faults_s.done()
+        link_s = _Section(self.source, "link", root.raw("link", {}))
+        link = LinkConfig(
+            e2e_max_delta_counter=link_s.integer("e2e_max_delta_counter", DEFAULT_MAX_DELTA,
+                                                 lo=1, hi=MAX_DELTA_LIMIT),
+            e2e_min_ok_to_valid=link_s.integer("e2e_min_ok_to_valid", DEFAULT_MIN_OK,
+                                               lo=1, hi=255),
+            max_invalid_measurements=link_s.integer(
+                "max_invalid_measurements", DEFAULT_MAX_INVALID_MEASUREMENTS, lo=1,
+                hi=1_000_000),
+        )
+        link_s.done()
         firmware = self._controller(
             _Section(self.source, "controller", root.raw("controller")),
             motor, inverter, sensors, scenario, timing,
@@ -306,7 +344,7 @@ class _Parser:
             raise ConfigError(f"{self.source}: unknown top-level key(s)/section(s): {unknown}")
         return BenchConfig(path=path, name=name, motor=motor, inverter=inverter,
                            sensors=sensors, scenario=scenario, firmware=firmware,
-                           timing=timing, bus=bus, faults=faults)
+                           timing=timing, bus=bus, faults=faults, link=link)
 
     def _motor(self, s: _Section) -> PmsmParams:
         p = s.integer("p", lo=1, hi=100)

@@ -100,7 +100,8 @@ def compute_metrics(
         if errors:
             load_err = max(errors)
 
-    step_us = np.asarray(firmware.step_ns, dtype=np.float64) / 1e3
+    step_ns = np.asarray(firmware.step_ns, dtype=np.float64)
+    step_us = step_ns[step_ns >= 0] / 1e3  # -1: a period without a measurement (lost)
     return {
         "controller": config.firmware.kind.value,
         "sim_time_s": duration,

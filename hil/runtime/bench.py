@@ -164,7 +164,8 @@ def run_bench(
         (work / stale).unlink(missing_ok=True)
     steps = config.steps
     codec = Codec(node_id=settings.node_id)
-    monitor_rx = FrameReceiver(codec)
+    monitor_rx = FrameReceiver(codec, max_delta=config.link.e2e_max_delta_counter,
+                               min_ok=config.link.e2e_min_ok_to_valid)
     children = _Children()
     interrupted = False
     with transport(settings.interface, settings.channel) as resolved:

@@ -4,6 +4,18 @@ The firmware never paces itself: it reacts to measurements as a drive's
 controller board reacts to its ADC interrupt. It stops on ``BenchControl STOP``
 and, once a run has started, stops commanding (watchdog) when measurements stay
 away for ``measurement_timeout`` seconds.
+
+Time base: the measurement counter. A measurement taken after a counter gap of ``n``
+(``n - 1`` measurements lost on the link) advances the firmware ``n`` control periods
+(:meth:`Firmware.step` with ``periods = n``), so its references never slip behind the
+plant; its record holds the last entry over the lost periods (one row per control
+period), and the gaps are counted (:class:`~hil.runtime.records.LinkCounters`).
+
+Invalid measurements: after ``[link] max_invalid_measurements`` consecutive measurement
+frames the E2E receiver rejected (corrupt, repeated, out of sequence, synchronising), the
+firmware requests the safe state once (a command with ``enable = 0``, echoing the counter
+it expected next), reports ``SAFE_STATE`` in its heartbeat and stops commanding (latched
+until the run ends).
 """
 
 from __future__ import annotations
@@ -12,9 +24,11 @@ import logging
 import time
 from typing import TYPE_CHECKING
 
+from firmware_model.config import ControllerKind
 from firmware_model.firmware import build_firmware
-from firmware_model.signals import GateCommand, Measurement
+from firmware_model.signals import GateCommand, Measurement, PwmCommand
 from hil.errors import TransportError
+from hil.link.codec import MEASUREMENT
 from hil.link.frames import (
     BenchCommand,
     BenchControl,
@@ -66,7 +80,8 @@ class FirmwareNode:
         clock: Callable[[], float] = time.perf_counter,
     ) -> None:
         self.config = config
-        self.link = NodeLink(bus, codec, NodeRole.FIRMWARE, fd=config.bus.fd, clock=clock)
+        self.link = NodeLink(bus, codec, NodeRole.FIRMWARE, fd=config.bus.fd, clock=clock,
+                             link=config.link)
         self.firmware = build_firmware(config.firmware)
         self.record = FirmwareRecord()
         self.peer_timeout = peer_timeout
@@ -76,7 +91,28 @@ class FirmwareNode:
         self.stopped_by = ""
         self.dropped_on_purpose = 0
         self._drop_every = config.faults.drop_command_every
+        self.max_invalid = config.link.max_invalid_measurements
+        self.safe_state_requests = 0
+        self.safe_requested_at = -1
+        """Measurement counter the safe-state request echoed (-1: none)."""
 
+    def _request_safe_state(self, echo: int) -> None:
+        """One command with ``enable = 0``; then the firmware stops commanding."""
+        link = self.link
+        command: GateCommand | PwmCommand
+        if self.config.firmware.kind is ControllerKind.FOC:
+            half = (1 << 11)  # 50 % duties: no voltage even if a stage ignored Enable
+            command = PwmCommand(echo, half, half, half, False)
+        else:
+            command = GateCommand(echo, 0, False)
+        link.send(link.codec.encode_command(command))
+        self.safe_state_requests += 1
+        self.safe_requested_at = echo
+        link.state = NodeState.SAFE_STATE
+        link.faults |= Fault.NO_MEASUREMENT | Fault.CORRUPT_FRAMES
+        link.beat(force=True)
+        logger.error("firmware: %d invalid measurements in a row; safe state requested "
+                     "(enable = 0), stopped commanding", self.max_invalid)
     def _send_telemetry(self, vector: int | None, compute_ns: int, counter: int) -> None:
         log = self.firmware.log
         telemetry = FirmwareTelemetry(
@@ -101,10 +137,17 @@ class FirmwareNode:
         n = 0
         telemetry_every = self.telemetry_every
         drop_every = self._drop_every
+        meas_seq = link.receiver.sequences[MEASUREMENT]
+        max_invalid = self.max_invalid
+        safe = False
+        expected = 0  # the measurement counter expected next (echoed by a safe request)
         while True:
             frame = link.receive(0.05)
             now = self.clock()
             link.beat(now)
+            if not safe and meas_seq.consecutive_invalid >= max_invalid:
+                safe = True
+                self._request_safe_state(expected)
             if frame is None:
                 if started and now - last_meas > self.measurement_timeout:
                     link.state = NodeState.SAFE_STATE
@@ -120,12 +163,19 @@ class FirmwareNode:
                 continue
             payload = frame.payload
             if isinstance(payload, Measurement):
+                if safe:
+                    last_meas = now  # latched: no more commands, but the plant is alive
+                    continue
                 if not started:
                     started = True
                     link.state = NodeState.RUNNING
                     logger.info("firmware: first measurement, running")
+                periods = meas_seq.last_gap + 1 if n else 1
+                if periods > 1:
+                    record.hold(periods - 1)
+                expected = (payload.counter + 1) & 0xFF
                 t0 = clock_ns()
-                command = step(payload)
+                command = step(payload, periods)
                 t1 = clock_ns()
                 if drop_every and n % drop_every == drop_every - 1:
                     self.dropped_on_purpose += 1
@@ -141,12 +191,20 @@ class FirmwareNode:
                     BenchCommand.STOP, BenchCommand.EMERGENCY_STOP):
                 self.stopped_by = payload.command.name
                 break
-        link.state = NodeState.STOPPED
+        gaps, gap_periods = self.firmware.gaps
+        if gaps:
+            logger.info("firmware: %d measurement gaps bridged by the counter time base "
+                        "(%d control periods without a measurement)", gaps, gap_periods)
+        if not safe:
+            link.state = NodeState.STOPPED
         link.beat(force=True)
 
     @property
     def counters(self) -> LinkCounters:
-        """Frame-integrity counters of the measurements this node received."""
+        """Frame-integrity counters of what this node received, and its time-base gaps."""
         s = self.link.receiver.stats
+        gaps, gap_periods = self.firmware.gaps
         return LinkCounters(lost=s.lost, duplicate=s.duplicate, out_of_order=s.out_of_order,
-                            corrupt=s.corrupt, unknown_id=s.unknown_id)
+                            corrupt=s.corrupt, unknown_id=s.unknown_id, sync=s.sync,
+                            resyncs=s.resyncs, gaps=gaps, gap_periods=gap_periods,
+                            safe_state_requests=self.safe_state_requests)

@@ -7,6 +7,7 @@ import logging
 import time
 from typing import TYPE_CHECKING
 
+from hil.config import LinkConfig
 from hil.link.bus import make_message
 from hil.link.frames import Fault, Heartbeat, NodeRole, NodeState
 from hil.link.receiver import FrameReceiver
@@ -29,6 +30,7 @@ class NodeLink:
     """A node's end of the bus: send encoded frames, receive checked ones, beat.
 
     The bus is injected (python-can ``BusABC``); the link never opens or closes it.
+    ``link`` sets the E2E receiving (``[link]``; defaults when None).
     """
 
     def __init__(
@@ -39,13 +41,16 @@ class NodeLink:
         *,
         fd: bool = False,
         clock: Callable[[], float] = time.perf_counter,
+        link: LinkConfig | None = None,
     ) -> None:
         self.bus = bus
         self.codec = codec
         self.role = role
         self.fd = fd
         self.clock = clock
-        self.receiver = FrameReceiver(codec)
+        lc = link or LinkConfig()
+        self.receiver = FrameReceiver(codec, max_delta=lc.e2e_max_delta_counter,
+                                      min_ok=lc.e2e_min_ok_to_valid)
         self.state = NodeState.INIT
         self.faults = Fault.NONE
         self._started = clock()

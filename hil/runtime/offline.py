@@ -82,28 +82,42 @@ def build_plant(config: BenchConfig) -> PlantEmulator:
 def run_steps(  # noqa: PLR0917  (positional kernel)
     f: FloatBuffer, n: IntBuffer, samples: FloatBuffer, rows: FloatBuffer,
     ws: FloatBuffer, iw: IntBuffer, record: FloatBuffer, step_ns: IntBuffer,
-    clock: IntBuffer, foc: bool, extra_ns: int, k0: int, k1: int,
+    clock: IntBuffer, foc: bool, extra_ns: int, k0: int, k1: int, drop_every: int,
 ) -> None:
     """Closed-loop steps ``k0..k1-1``: firmware step (timed), record, plant step.
 
     The firmware answers the plant's latest measurement (``n[MEAS:]``); its log row
     goes to ``record`` (``RECORD_WIDTH`` floats per step) and its wall time, ns, to
     ``step_ns``. ``extra_ns`` is the firmware's emulated extra compute time (busy wait).
+    ``drop_every`` > 0 loses measurement k when ``k % drop_every == drop_every - 1`` (the
+    bus runs' ``[faults] drop_measurement_every``): no firmware step, its record row holds
+    the last log (``step_ns`` -1), the plant keeps the last command, and the next step
+    bridges the gap (``periods`` = 2), as the firmware node does on the bus.
     """
     meas = lay.MEAS
     for k in range(k0, k1):
         code_a, code_b, enc = n[meas], n[meas + 1], n[meas + 2]
-        t0 = monotonic_ns(clock)
         vector, duty_a, duty_b, duty_c = 0, 0, 0, 0
-        if foc:
-            duty_a, duty_b, duty_c = foc_step(ws, iw, code_a, code_b, enc)
+        if drop_every > 0 and k % drop_every == drop_every - 1:
+            if foc:
+                duty_a, duty_b, duty_c = iw[_w.CODES], iw[_w.CODES + 1], iw[_w.CODES + 2]
+            else:
+                vector = iw[_w.VEC]
+            step_ns[k] = -1
         else:
-            vector = mpc_step(ws, iw, code_a, code_b, enc)
-        t1 = monotonic_ns(clock)
-        if extra_ns > 0:
-            while t1 - t0 < extra_ns:
-                t1 = monotonic_ns(clock)
-        step_ns[k] = t1 - t0
+            periods = 1
+            if drop_every > 1 and k > 0 and (k - 1) % drop_every == drop_every - 1:
+                periods = 2
+            t0 = monotonic_ns(clock)
+            if foc:
+                duty_a, duty_b, duty_c = foc_step(ws, iw, code_a, code_b, enc, periods)
+            else:
+                vector = mpc_step(ws, iw, code_a, code_b, enc, periods)
+            t1 = monotonic_ns(clock)
+            if extra_ns > 0:
+                while t1 - t0 < extra_ns:
+                    t1 = monotonic_ns(clock)
+            step_ns[k] = t1 - t0
         j = k * RECORD_WIDTH
         record[j] = ws[_w.LOG]
         record[j + 1] = ws[_w.LOG + 1]
@@ -144,10 +158,11 @@ def simulate(config: BenchConfig, progress: ProgressCallback | None = None) -> R
     step_ns = int_buffer(steps)
     clock = int_buffer(2)
     extra_ns = round(config.firmware.extra_compute_delay * 1e9)
+    drop_every = config.faults.drop_measurement_every
     if JIT:  # compile (or load) the loop before timing it: zero steps
         buf = plant.buffers
         run_steps(buf.f, buf.n, buf.samples, buf.rows, float_buffer(ws), int_buffer(iw),
-                  record, step_ns, clock, foc, extra_ns, 0, 0)
+                  record, step_ns, clock, foc, extra_ns, 0, 0, 0)
     startup = time.perf_counter() - t_build
     start = time.perf_counter()
     plant.start()
@@ -160,7 +175,7 @@ def simulate(config: BenchConfig, progress: ProgressCallback | None = None) -> R
         while k < steps:
             k1 = min(steps, k + chunk)
             run_steps(buf.f, buf.n, buf.samples, buf.rows, ws, iw, record, step_ns, clock, foc,
-                      extra_ns, k, k1)
+                      extra_ns, k, k1, drop_every)
             plant.advanced(k1 - k)
             k = k1
             if progress is not None:

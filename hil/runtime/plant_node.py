@@ -88,7 +88,8 @@ class PlantNode:
     ) -> None:
         self.config = config
         self.realtime = realtime
-        self.link = NodeLink(bus, codec, NodeRole.PLANT, fd=config.bus.fd, clock=clock)
+        self.link = NodeLink(bus, codec, NodeRole.PLANT, fd=config.bus.fd, clock=clock,
+                             link=config.link)
         if realtime:
             # the loop below implements the one-step actuation delay itself
             config = replace(config, timing=replace(config.timing, actuation_delay_steps=0))
@@ -180,16 +181,16 @@ class PlantNode:
         link.beat(force=True)
         truth_every = self.truth_every
         clock = self.clock
+        command: Command = emulator._idle_command()  # before the first command: 000 / 50 %
         try:
             for k in range(steps):
                 now = clock()
                 timing.tick.append(now)
                 timing.late_us.append(0.0)
-                if not self._send_measurement(meas, k):
-                    raise TransportError(
-                        "drop_measurement_every makes no sense in lockstep: the plant would "
-                        "wait for an answer to a frame it never sent")
-                command = self._await_command(meas.counter, now)
+                if self._send_measurement(meas, k):
+                    command = self._await_command(meas.counter, now)
+                # else: measurement k lost on purpose; nothing will answer it and the last
+                # command stays applied (the offline twin does the same)
                 if k % truth_every == 0:
                     self._send_truth(meas, command)
                 meas = emulator.step(command)
@@ -217,6 +218,7 @@ class PlantNode:
         applied: Command = emulator._idle_command()  # before the first command: 000 / 50 %
         commands: dict[int, Command] = {}
         last_sent = -1
+        prev_sent = True
 
         def poll(timeout: float) -> None:
             frame = receive(timeout)
@@ -250,13 +252,17 @@ class PlantNode:
                 if stats:
                     timing.tick.append(t_tick)
                     timing.late_us.append(late * 1e6)
-                if self._send_measurement(meas, k):
+                sent = self._send_measurement(meas, k)
+                if sent:
                     sent_at[k] = clock()
                 last_sent = k
                 newest = state["newest"]
-                if k > 0 and newest < k - 1:
+                # a measurement dropped on purpose has no command that could be late
+                if k > 0 and newest < k - 1 and (prev_sent or newest < k - 2):
                     timing.deadline_misses += 1
                     link.faults |= Fault.DEADLINE_MISS
+                prev_sent = sent
+                if k > 0 and newest < k - 1:
                     if k - 1 - newest >= watchdog_ticks:
                         self._trip(k)
                         break
@@ -297,7 +303,8 @@ class PlantNode:
         s = self.link.receiver.stats
         self.timing.link = LinkCounters(lost=s.lost, duplicate=s.duplicate,
                                         out_of_order=s.out_of_order, corrupt=s.corrupt,
-                                        unknown_id=s.unknown_id)
+                                        unknown_id=s.unknown_id, sync=s.sync,
+                                        resyncs=s.resyncs)
         self.stop_peers()
 
     def stop_peers(self) -> None:

@@ -28,6 +28,16 @@ class FirmwareRecord:
     cost: list[float] = field(default_factory=list)
     step_ns: list[int] = field(default_factory=list)
 
+    def hold(self, periods: int) -> None:
+        """Repeat the last entry for ``periods`` control periods without a measurement
+        (lost on the link), with ``step_ns`` -1: one entry per control period stays."""
+        if not self.theta_ref:
+            return
+        for name in _FIRMWARE_FIELDS:
+            column: list[float] = getattr(self, name)
+            column.extend([column[-1]] * periods)
+        self.step_ns.extend([-1] * periods)
+
     def append(self, log: FirmwareLog, step_ns: int) -> None:
         """Add the log of one firmware step and its wall time (ns)."""
         self.theta_ref.append(log.theta_ref)
@@ -104,18 +114,31 @@ class LinkCounters:
     out_of_order: int = 0
     corrupt: int = 0
     unknown_id: int = 0
+    sync: int = 0
+    """Frames dropped while the E2E receiver synchronised to a new counter sequence."""
+    resyncs: int = 0
+    """New counter sequences adopted (E2E SYNC -> VALID)."""
+    gaps: int = 0
+    """Firmware: measurement counter gaps its time base bridged."""
+    gap_periods: int = 0
+    """Firmware: control periods those gaps spanned without a measurement."""
+    safe_state_requests: int = 0
+    """Firmware: commands sent with ``enable = 0`` (invalid measurements in a row)."""
 
     def as_array(self) -> np.ndarray[Any, Any]:
         """The counters as an int64 array (for .npz)."""
         return np.asarray([self.lost, self.duplicate, self.out_of_order, self.corrupt,
-                           self.unknown_id], dtype=np.int64)
+                           self.unknown_id, self.sync, self.resyncs, self.gaps,
+                           self.gap_periods, self.safe_state_requests], dtype=np.int64)
 
     @classmethod
     def from_array(cls, values: np.ndarray[Any, Any]) -> LinkCounters:
         """Inverse of :meth:`as_array`."""
-        lost, dup, ooo, corrupt, unknown = (int(v) for v in values)
+        (lost, dup, ooo, corrupt, unknown, sync, resyncs, gaps, gap_periods,
+         safe) = (int(v) for v in values)
         return cls(lost=lost, duplicate=dup, out_of_order=ooo, corrupt=corrupt,
-                   unknown_id=unknown)
+                   unknown_id=unknown, sync=sync, resyncs=resyncs, gaps=gaps,
+                   gap_periods=gap_periods, safe_state_requests=safe)
 
 
 @dataclass(slots=True)

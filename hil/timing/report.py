@@ -46,7 +46,8 @@ def timing_report(
     ticks = np.asarray(plant.tick, dtype=np.float64)
     period = np.diff(ticks) * 1e6 if ticks.size > 1 else np.empty(0)
     latency = np.asarray(plant.latency_us, dtype=np.float64)
-    compute = np.asarray(firmware.step_ns, dtype=np.float64) / 1e3
+    step_ns = np.asarray(firmware.step_ns, dtype=np.float64)
+    compute = step_ns[step_ns >= 0] / 1e3  # -1: a period without a measurement (lost)
     plant_link = plant.link
     lost = plant_link.lost + firmware_link.lost
     corrupt = plant_link.corrupt + firmware_link.corrupt
