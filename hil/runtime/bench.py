@@ -240,6 +240,10 @@ def run_bench(
         raise TransportError(f"bench run failed:\n{detail}")
     plant_log, samples = load_plant_log(plant_path)
     record = load_firmware_record(fw_path)
+    if not interrupted and 0 < len(record) < len(plant_log.t):
+        # periods after the firmware's last measurement (the last ones lost on the link,
+        # or it stopped commanding): its belief held, one row per control period
+        record.hold(len(plant_log.t) - len(record))
     plant_timing = (load_plant_timing(work / "plant_timing.npz")
                     if (work / "plant_timing.npz").exists() else PlantTiming())
     fw_link = (load_link_counters(work / "firmware_link.npz")[0]

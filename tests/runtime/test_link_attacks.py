@@ -1,0 +1,197 @@
+"""Bad frames on a live bus: counted, never believed; invalid measurements -> safe state.
+
+* The firmware node on a ``virtual`` bus: ``[link] max_invalid_measurements`` corrupt
+  measurement frames in a row make it send one command with ``enable = 0`` (echoing the
+  measurement it expected next) and stop commanding; one fewer does not.
+* A live lockstep bench on the embedded hub, with random frames on both heartbeat ids
+  (laid out so the old, unprotected layout decoded them as a FAULT) and a valid-CRC
+  FirmwareHeartbeat FAULT out of sequence: the bench runs to the end, equal to its
+  offline twin bit for bit, and every such frame is counted.
+"""
+
+from __future__ import annotations
+
+import json
+import queue
+import subprocess
+import sys
+import threading
+import time
+import uuid
+from typing import TYPE_CHECKING
+
+import can
+import numpy as np
+import pytest
+
+from firmware_model.signals import GateCommand, Measurement
+from hil.config import BenchConfig
+from hil.link.bus import make_message
+from hil.link.codec import FIRMWARE_HEARTBEAT, MEASUREMENT, PLANT_HEARTBEAT, Codec
+from hil.link.errors import FrameError
+from hil.link.frames import BenchCommand, BenchControl, Heartbeat, NodeRole, NodeState
+from hil.link.hub import EmbeddedHub
+from hil.report.outputs import trace_arrays
+from hil.runtime.firmware_node import FirmwareNode
+from hil.runtime.offline import simulate
+
+if TYPE_CHECKING:
+    from pathlib import Path
+
+HIL = [sys.executable, "-m", "hil.cli.main"]
+
+
+def _with_link(short_config, **keys: int) -> Path:  # type: ignore[no-untyped-def]
+    path: Path = short_config("paper_mpc_position_designed")
+    text = path.read_text(encoding="utf-8") + "\n[link]\n" + "".join(
+        f"{k} = {v}\n" for k, v in keys.items())
+    path.write_text(text, encoding="utf-8")
+    return path
+
+
+class _Peer:
+    """The test's end of a virtual bus: send frames, collect decoded commands/heartbeats."""
+
+    def __init__(self, channel: str, codec: Codec) -> None:
+        self.bus = can.Bus(interface="virtual", channel=channel, ignore_config=True)
+        self.codec = codec
+        self.frames: queue.Queue[object] = queue.Queue()
+        self.notifier = can.Notifier(self.bus, [self._on], timeout=0.02)
+
+    def _on(self, msg: can.Message) -> None:
+        try:
+            self.frames.put(self.codec.decode(msg.arbitration_id, bytes(msg.data)).payload)
+        except FrameError:  # frames the codec rejects are not the peer's business
+            return
+
+    def send(self, frame: tuple[int, bytes]) -> None:
+        self.bus.send(make_message(*frame))
+
+    def command(self, timeout: float) -> GateCommand | None:
+        """The next gate command within ``timeout`` s (heartbeats skipped), else None."""
+        end = time.monotonic() + timeout
+        while (left := end - time.monotonic()) > 0:
+            try:
+                payload = self.frames.get(timeout=left)
+            except queue.Empty:
+                return None
+            if isinstance(payload, GateCommand):
+                return payload
+        return None
+
+    def close(self) -> None:
+        self.notifier.stop()
+        self.bus.shutdown()
+
+
+@pytest.mark.timeout(120)
+@pytest.mark.parametrize("invalid", [4, 5])
+def test_invalid_measurements_in_a_row_request_the_safe_state(
+        short_config, invalid: int) -> None:  # type: ignore[no-untyped-def]
+    limit = 5
+    config = BenchConfig.from_toml(_with_link(short_config, max_invalid_measurements=limit))
+    codec = Codec()
+    channel = f"hil-i10-link-{uuid.uuid4().hex}"
+    node_bus = can.Bus(interface="virtual", channel=channel, ignore_config=True)
+    peer = _Peer(channel, codec)
+    node = FirmwareNode(config, node_bus, codec, peer_timeout=30.0)
+    thread = threading.Thread(target=node.run, daemon=True)
+    thread.start()
+    try:
+        meas_id = codec.frame_ids[MEASUREMENT]
+        peer.send(codec.encode_measurement(Measurement(0, 0, 0, 0)))
+        first = peer.command(20.0)
+        assert first is not None
+        assert (first.counter, first.enable) == (0, True)
+        good = codec.encode_measurement(Measurement(1, 0, 0, 0))[1]
+        for j in range(invalid):  # bad CRCs: the frame of measurement 1, bytes 0-1 broken
+            peer.send((meas_id, bytes([good[0] ^ (j + 1), good[1]]) + good[2:]))
+        peer.send((meas_id, good))
+        answer = peer.command(5.0)
+        assert answer is not None
+        if invalid < limit:  # one fewer: the stream goes on
+            assert (answer.counter, answer.enable) == (1, True)
+        else:  # the request echoes the measurement expected next; nothing follows
+            assert (answer.counter, answer.enable) == (1, False)
+            assert peer.command(0.5) is None  # measurement 1 itself is not answered
+        peer.send(codec.encode_control(BenchControl(command=BenchCommand.STOP)))
+        thread.join(10.0)
+        assert not thread.is_alive()
+    finally:
+        peer.close()
+        node_bus.shutdown()
+    counters = node.counters
+    assert counters.corrupt == invalid
+    assert counters.safe_state_requests == (1 if invalid >= limit else 0)
+    assert (node.link.state is NodeState.SAFE_STATE) == (invalid >= limit)
+
+
+@pytest.mark.timeout(600)
+def test_forged_heartbeats_do_not_stop_a_live_bench(short_config, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    path = short_config("paper_mpc_position_designed")
+    text = path.read_text(encoding="utf-8").replace(
+        "[timing]\n", "[timing]\nmax_frames_corrupt = 100000  # the forged frames below\n")
+    path.write_text(text, encoding="utf-8")
+    codec = Codec()
+    rng = np.random.default_rng(10)
+    forged: list[tuple[int, bytes]] = []
+    for name, role in ((FIRMWARE_HEARTBEAT, 1), (PLANT_HEARTBEAT, 0)):
+        for _ in range(20):
+            # old layout: byte 0 = role | state << 4; state 6 = FAULT
+            data = bytes([role | 6 << 4]) + rng.integers(0, 256, 7, dtype=np.uint8).tobytes()
+            assert not codec.e2e[name].check(data)
+            forged.append((codec.frame_ids[name], data))
+    out = tmp_path / "bench"
+    with EmbeddedHub() as hub:
+        bus = can.Bus(interface="remote", channel=hub.channel, ignore_config=True)
+        proc = subprocess.Popen(
+            [*HIL, "bench", str(path), "--mode", "lockstep", "--out", str(out),
+             "--no-progress", "-i", "remote", "-c", hub.channel],
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        try:
+            fw_hb = codec.frame_ids[FIRMWARE_HEARTBEAT]
+            meas_id = codec.frame_ids[MEASUREMENT]
+            running, hb_counter = False, None
+            deadline = time.monotonic() + 300
+            while (not running or hb_counter is None) and time.monotonic() < deadline:
+                msg = bus.recv(0.5)
+                if msg is None:
+                    continue
+                running |= msg.arbitration_id == meas_id
+                if msg.arbitration_id == fw_hb:
+                    hb_counter = codec.decode(fw_hb, bytes(msg.data)).counter
+            assert running, "the bench never started"
+            assert hb_counter is not None, "no firmware heartbeat"
+            while (msg := bus.recv(0.0)) is not None:  # catch up: the newest counter
+                if msg.arbitration_id == fw_hb:
+                    hb_counter = codec.decode(fw_hb, bytes(msg.data)).counter
+            assert hb_counter is not None
+            # valid CRC, FAULT, counter half the range away from the real one (~10 Hz:
+            # it moves by a few during the sends below): wrong sequence
+            fault = codec.encode_heartbeat(Heartbeat(
+                role=NodeRole.FIRMWARE, state=NodeState.FAULT, counter=(hb_counter + 128) % 256,
+                dbc_hash=codec.layout_hash & 0xFFFF))
+            for frame in [*forged[:20], fault, *forged[20:]]:
+                bus.send(make_message(*frame))
+                time.sleep(0.01)
+            _, err = proc.communicate(timeout=300)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+            bus.shutdown()
+    assert proc.returncode == 0, err
+    timing = json.loads((out / "timing.json").read_text())
+    for rx in ("plant_rx", "firmware_rx"):  # both nodes hear every frame on the hub
+        assert timing["link"][rx]["corrupt"] == len(forged)
+    # the valid-CRC FAULT: out of sequence for the plant, which follows the firmware's
+    # heartbeats (the firmware never hears its own, so for it the frame is a first one
+    # on a stream it ignores)
+    assert timing["link"]["plant_rx"]["out_of_order"] == 1, timing["link"]
+    # and the run itself did not notice: the offline twin, bit for bit
+    config = BenchConfig.from_toml(path)
+    result = simulate(config)
+    twin = trace_arrays(config, result.plant, result.firmware)
+    with np.load(out / "trace.npz") as trace:
+        for key, column in twin.items():
+            assert np.array_equal(trace[key], column, equal_nan=True), key
