@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import enum
 import math
+import os
 import tomllib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -88,7 +89,20 @@ class TimingConfig:
     statistics: bool = True
     """Keep the per-cycle timing statistics (off only to measure their cost)."""
     spin_us: float = 300.0
-    """Busy-wait margin before each real-time tick, wall µs."""
+    """Busy-wait margin before each real-time tick, wall µs (the ceiling if adaptive)."""
+    adaptive_spin: bool = False
+    """Let the spin margin follow the observed oversleep (:class:`hil.timing.pacer.Pacer`)."""
+    rt_priority: int = 0
+    """Real time: SCHED_FIFO/RR priority of both node loops (1-99; 0 = normal scheduling).
+    Applied where permitted, reported in ``timing.json`` ``rt`` where not."""
+    rt_policy: str = "fifo"
+    """``"fifo"`` or ``"rr"``, with ``rt_priority`` > 0."""
+    lock_memory: bool = False
+    """Real time: ``mlockall`` in both node processes."""
+    plant_cpus: tuple[int, ...] = ()
+    """Real time: CPU affinity of the plant process (empty = unchanged)."""
+    firmware_cpus: tuple[int, ...] = ()
+    """Real time: CPU affinity of the firmware process (empty = unchanged)."""
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -178,6 +192,13 @@ class BenchConfig:
         if not time_scale > 0.0:
             raise ConfigError(f"time_scale must be > 0, got {time_scale!r}")
         return replace(self, timing=replace(self.timing, time_scale=time_scale))
+
+    def with_rt_priority(self, priority: int) -> BenchConfig:
+        """The same config with another real-time priority of the node loops (0-99)."""
+        if not 0 <= priority <= 99:
+            raise ConfigError(f"rt_priority must be 0..99 (0 = normal scheduling), "
+                              f"got {priority!r}")
+        return replace(self, timing=replace(self.timing, rt_priority=priority))
 
     def with_seed(self, seed: int) -> BenchConfig:
         """The same config with another noise seed."""
@@ -398,9 +419,27 @@ class _Parser:
                                         optional=True),
             statistics=s.boolean("statistics", True),
             spin_us=s.number("spin_us", 300.0, nonnegative=True),
+            adaptive_spin=s.boolean("adaptive_spin", False),
+            rt_priority=s.integer("rt_priority", 0, lo=0, hi=99),
+            rt_policy=s.string("rt_policy", "fifo", choices=("fifo", "rr")),
+            lock_memory=s.boolean("lock_memory", False),
+            plant_cpus=self._cpus(s, "plant_cpus"),
+            firmware_cpus=self._cpus(s, "firmware_cpus"),
         )
         s.done()
         return timing
+
+    @staticmethod
+    def _cpus(s: _Section, key: str) -> tuple[int, ...]:
+        raw = s.raw(key, [])
+        if not isinstance(raw, list) or not all(
+                isinstance(c, int) and not isinstance(c, bool) and c >= 0 for c in raw):
+            raise s.error(key, f"must be a list of CPU ids >= 0, got {raw!r}")
+        available = os.cpu_count() or 1
+        if any(c >= available for c in raw):
+            raise s.error(key, f"CPU ids must be < {available} (this machine's CPUs), "
+                          f"got {raw!r}")
+        return tuple(raw)
 
     def _bus(self, s: _Section) -> BusSettings:
         bitrate = s.data.pop("bitrate", 1_000_000)

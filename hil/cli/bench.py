@@ -13,6 +13,7 @@ from rich.table import Table
 from hil.cli.busargs import add_bus_options, bus_settings, check_armed
 from hil.cli.common import (
     add_config_argument,
+    add_rt_priority_argument,
     check_realtime_config,
     load_config,
     progress_bar,
@@ -23,6 +24,7 @@ from hil.report.metrics import compute_metrics
 from hil.report.outputs import prepare_out_dir, write_json, write_run
 from hil.runtime.bench import EXIT_INTERRUPTED, bus_summary, run_bench
 from hil.runtime.offline import simulate
+from hil.runtime.rt import read_reports
 from hil.timing.report import timing_report, tracking_violations
 
 EPILOG = """\
@@ -55,6 +57,7 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
                         help="override [timing] mode (default: the config's)")
     parser.add_argument("--time-scale", type=float, default=None, metavar="X",
                         help="override [timing] time_scale (real time: wall period = T x X)")
+    add_rt_priority_argument(parser)
     parser.add_argument("--log", type=Path, default=None, metavar="FILE",
                         help="record every frame (.blf/.asc/.log/.csv ...)")
     parser.add_argument("--dashboard", action="store_true",
@@ -91,6 +94,8 @@ def _overrides(args: argparse.Namespace, mode: BenchMode) -> list[str]:
         overrides += ["--seed", str(args.seed)]
     if args.time_scale is not None:
         overrides += ["--time-scale", repr(args.time_scale)]
+    if args.rt_priority is not None:
+        overrides += ["--rt-priority", str(args.rt_priority)]
     if args.arm:
         overrides.append("--arm")
     return overrides
@@ -155,6 +160,7 @@ def run(args: argparse.Namespace) -> int:
     timing = timing_report(config, mode, outcome.plant_timing, outcome.firmware,
                            outcome.firmware_link, frames_per_id=dict(outcome.monitor.frames),
                            wall_s=outcome.loop_wall_s, extra_violations=extra)
+    timing["rt"] = read_reports(out / "nodes")
     write_run(out, config, metrics, outcome.plant, outcome.samples, outcome.firmware)
     write_json(out / "timing.json", timing)
     print(json.dumps(metrics, indent=2))

@@ -36,7 +36,18 @@ def load_config(args: argparse.Namespace) -> BenchConfig:
         config = config.with_seed(args.seed)
     if getattr(args, "time_scale", None) is not None:
         config = config.with_time_scale(args.time_scale)
+    if getattr(args, "rt_priority", None) is not None:
+        config = config.with_rt_priority(args.rt_priority)
     return config
+
+
+def add_rt_priority_argument(parser: argparse.ArgumentParser) -> None:
+    """``--rt-priority N``: SCHED_FIFO priority of the real-time node loops."""
+    parser.add_argument(
+        "--rt-priority", type=int, default=None, metavar="N",
+        help="real time: run the node loops at SCHED_FIFO priority N (1-99; 0 = normal "
+             "scheduling) where permitted (root or CAP_SYS_NICE), else say so and run "
+             "normally; overrides [timing] rt_priority")
 
 
 def check_realtime_config(config: BenchConfig, mode: BenchMode) -> None:

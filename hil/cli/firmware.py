@@ -8,8 +8,10 @@ import logging
 from hil.cli.common import ignore_further_interrupts
 from hil.cli.main import EXIT_INTERRUPTED
 from hil.cli.node_setup import add_bus_options, add_node_arguments, setup_node
+from hil.config import BenchMode
 from hil.runtime.firmware_node import FirmwareNode
 from hil.runtime.records import save_firmware_record, save_link_counters
+from hil.runtime.rt import GcPause, apply_rt, node_settings, write_report
 
 logger = logging.getLogger(__name__)
 
@@ -50,12 +52,19 @@ def run(args: argparse.Namespace) -> int:
     node = FirmwareNode(node_setup.config, bus, node_setup.codec, peer_timeout=args.peer_timeout,
                         measurement_timeout=args.measurement_timeout)
     code = 0
+    realtime = node_setup.mode is BenchMode.REALTIME
+    gc_pause = GcPause(realtime)
+    if realtime:
+        write_report(out, "firmware", apply_rt(node_settings(node_setup.config.timing,
+                                                              "firmware")))
     try:
+        gc_pause.start()
         node.run()
     except KeyboardInterrupt:
         ignore_further_interrupts()
         code = EXIT_INTERRUPTED
     finally:
+        gc_pause.stop()
         save_firmware_record(out / "firmware_record.npz", node.record)
         save_link_counters(out / "firmware_link.npz", node.counters, node.dropped_on_purpose)
         bus.shutdown()

@@ -13,7 +13,12 @@ from hil.cli.busargs import (
     open_settings_bus,
     require_standalone_bus,
 )
-from hil.cli.common import add_config_argument, check_realtime_config, load_config
+from hil.cli.common import (
+    add_config_argument,
+    add_rt_priority_argument,
+    check_realtime_config,
+    load_config,
+)
 from hil.config import BenchMode
 from hil.link.codec import Codec
 from hil.report.outputs import prepare_out_dir
@@ -34,6 +39,7 @@ def add_node_arguments(parser: argparse.ArgumentParser, *, out_help: str,
     parser.add_argument("--out", required=True, metavar="DIR", help=out_help)
     parser.add_argument("--time-scale", type=float, default=None, metavar="X",
                         help="override [timing] time_scale")
+    add_rt_priority_argument(parser)
     parser.add_argument("--mode", choices=[m.value for m in BenchMode], default=None,
                         help=mode_help)
 

@@ -12,6 +12,7 @@ from hil.cli.node_setup import add_bus_options, add_node_arguments, setup_node
 from hil.config import BenchMode
 from hil.runtime.plant_node import PlantNode
 from hil.runtime.records import save_plant_log, save_plant_timing
+from hil.runtime.rt import write_report
 
 logger = logging.getLogger(__name__)
 
@@ -64,6 +65,8 @@ def run(args: argparse.Namespace) -> int:
         ignore_further_interrupts()
         code = EXIT_INTERRUPTED
     finally:
+        if node.rt_report is not None:
+            write_report(out, "plant", node.rt_report)
         save_plant_log(out / "plant_log.npz", node.emulator.log, node.emulator.plant.samples)
         save_plant_timing(out / "plant_timing.npz", node.timing)
         bus.shutdown()

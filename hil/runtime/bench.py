@@ -160,7 +160,7 @@ def run_bench(
     work = out / "nodes"
     work.mkdir(parents=True, exist_ok=True)
     for stale in ("plant_log.npz", "firmware_record.npz", "plant_timing.npz",
-                  "firmware_link.npz"):
+                  "firmware_link.npz", "rt_plant.json", "rt_firmware.json"):
         (work / stale).unlink(missing_ok=True)
     steps = config.steps
     codec = Codec(node_id=settings.node_id)

@@ -38,6 +38,7 @@ from hil.link.frames import (
 from hil.runtime.node import NodeLink
 from hil.runtime.offline import build_plant
 from hil.runtime.records import LinkCounters, PlantTiming
+from hil.runtime.rt import GcPause, RtReport, apply_rt, node_settings
 from hil.timing.pacer import Pacer
 
 if TYPE_CHECKING:
@@ -97,6 +98,8 @@ class PlantNode:
         self.command_timeout = command_timeout
         self.clock = clock
         self.timing = PlantTiming()
+        self.rt_report: RtReport | None = None
+        """What the real-time hygiene did (set by :meth:`run_realtime`)."""
         self.truth_every = max(1, round(TRUTH_PERIOD / config.control_period))
         self._drop_every = config.faults.drop_measurement_every
         self._stats = config.timing.statistics
@@ -207,7 +210,9 @@ class PlantNode:
         stats = self._stats
         cfg = self.config.timing
         pacer = Pacer(self.config.control_period * cfg.time_scale, spin=cfg.spin_us * 1e-6,
-                      clock=self.clock)
+                      clock=self.clock, adaptive=cfg.adaptive_spin,
+                      min_spin=min(20e-6, cfg.spin_us * 1e-6))
+        self.rt_report = apply_rt(node_settings(cfg, "plant"))
         clock = self.clock
         receive = link.receive
         watchdog_ticks = cfg.watchdog_ticks
@@ -241,6 +246,8 @@ class PlantNode:
         meas = emulator.start()
         link.state = NodeState.RUNNING
         link.beat(force=True)
+        gc_pause = GcPause()
+        gc_pause.start()
         pacer.start()
         cpu0 = time.process_time()
         try:
@@ -273,6 +280,7 @@ class PlantNode:
                     for old in [i for i in sent_at if i < k - 256]:
                         del sent_at[old]
         finally:
+            gc_pause.stop()
             timing.loop_cpu_s = time.process_time() - cpu0
             timing.last_answered = state["newest"]
             self._finish()

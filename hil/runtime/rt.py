@@ -36,6 +36,7 @@ import ctypes
 import ctypes.util
 import enum
 import gc
+import json
 import logging
 import os
 from dataclasses import dataclass, field
@@ -43,6 +44,9 @@ from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
     from collections.abc import Iterator
+    from pathlib import Path
+
+    from hil.config import TimingConfig
 
 logger = logging.getLogger(__name__)
 
@@ -152,23 +156,72 @@ def apply_rt(settings: RtSettings) -> RtReport:
     return report
 
 
+class GcPause:
+    """Freeze the collector's generations and disable collection between start and stop.
+
+    The objects alive at :meth:`start` move to the permanent generation (never
+    scanned), so the loop allocates into young generations that are collected once,
+    after :meth:`stop`. Both calls are idempotent; ``enabled=False`` makes them no-ops.
+    """
+
+    def __init__(self, enabled: bool = True) -> None:
+        self.enabled = enabled
+        self._active = False
+        self._was_enabled = False
+
+    def start(self) -> None:
+        """Collect once, freeze, disable."""
+        if not self.enabled or self._active:
+            return
+        self._was_enabled = gc.isenabled()
+        gc.collect()
+        gc.freeze()
+        gc.disable()
+        self._active = True
+
+    def stop(self) -> None:
+        """Unfreeze and restore the collector as it was."""
+        if not self._active:
+            return
+        gc.unfreeze()
+        if self._was_enabled:
+            gc.enable()
+        self._active = False
+
+
 @contextlib.contextmanager
 def gc_paused(enabled: bool = True) -> Iterator[None]:
-    """Freeze the collector's generations and disable collection for the block.
-
-    The objects alive at entry move to the permanent generation (never scanned), so
-    the loop allocates into young generations that are collected once, after it.
-    """
-    if not enabled:
-        yield
-        return
-    was_enabled = gc.isenabled()
-    gc.collect()
-    gc.freeze()
-    gc.disable()
+    """:class:`GcPause` as a context manager."""
+    pause = GcPause(enabled)
+    pause.start()
     try:
         yield
     finally:
-        gc.unfreeze()
-        if was_enabled:
-            gc.enable()
+        pause.stop()
+
+def node_settings(timing: TimingConfig, role: str) -> RtSettings:
+    """The :class:`RtSettings` of the ``"plant"`` or ``"firmware"`` node from ``[timing]``."""
+    cpus = timing.plant_cpus if role == "plant" else timing.firmware_cpus
+    return RtSettings(priority=timing.rt_priority, policy=RtPolicy(timing.rt_policy),
+                      cpus=cpus, lock_memory=timing.lock_memory)
+
+
+def write_report(out: Path, role: str, report: RtReport) -> None:
+    """``OUT/rt_<role>.json``: what the node's real-time hygiene did (read by ``hil bench``)."""
+    out.mkdir(parents=True, exist_ok=True)
+    tmp = out / f".rt_{role}.json.tmp"
+    tmp.write_text(json.dumps(report.as_dict(), indent=2), encoding="utf-8")
+    tmp.replace(out / f"rt_{role}.json")
+
+
+def read_reports(out: Path) -> dict[str, object]:
+    """Both nodes' reports found in ``out`` (``{}`` when none ran in real time)."""
+    found: dict[str, object] = {}
+    for role in ("plant", "firmware"):
+        path = out / f"rt_{role}.json"
+        if path.is_file():
+            try:
+                found[role] = json.loads(path.read_text(encoding="utf-8"))
+            except (OSError, ValueError):
+                logger.warning("unreadable %s", path)
+    return found

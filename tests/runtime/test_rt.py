@@ -7,11 +7,14 @@ import json
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
 from hil.runtime.rt import RtSettings, apply_rt, gc_paused
 from hil.timing.pacer import Pacer
+
+REALTIME = Path(__file__).resolve().parents[2] / "bench_configs" / "paper_mpc_realtime.toml"
 
 _CHILD = """
 import json, os, sys
@@ -102,3 +105,32 @@ def test_fixed_margin_is_unchanged() -> None:
     for k in range(1, 50):
         pacer.wait(k, ft.poll)
     assert pacer.spin == 300e-6
+
+
+def test_bench_reports_the_hygiene_of_both_nodes(tmp_path: Path, fresh_hub: str) -> None:
+    """``hil bench --rt-priority`` reaches both node processes; timing.json says what each
+    got (applied as root, refused with a reason otherwise: never a failed run)."""
+    out = tmp_path / "rt"
+    proc = subprocess.run(
+        [sys.executable, "-m", "hil.cli.main", "bench", str(REALTIME), "--mode", "realtime",
+         "--duration", "0.005", "--time-scale", "400", "--rt-priority", "5",
+         "-i", "remote", "-c", fresh_hub, "--out", str(out), "--no-progress"],
+        capture_output=True, text=True, timeout=240, check=False)
+    assert (out / "timing.json").exists(), proc.stderr
+    rt = json.loads((out / "timing.json").read_text())["rt"]
+    for role in ("plant", "firmware"):
+        if os.geteuid() == 0:
+            assert rt[role]["applied"]["priority"] == 5
+            assert rt[role]["applied"]["policy"] == "fifo"
+        else:
+            assert "not permitted" in rt[role]["refused"]["priority"]
+
+
+def test_rt_priority_out_of_range_is_a_usage_error(tmp_path: Path) -> None:
+    proc = subprocess.run(
+        [sys.executable, "-m", "hil.cli.main", "bench", str(REALTIME), "--rt-priority", "120",
+         "--out", str(tmp_path / "x")], capture_output=True, text=True, timeout=120,
+        check=False)
+    assert proc.returncode == 2
+    assert "rt_priority must be 0..99" in proc.stderr
+    assert "Traceback" not in proc.stderr
