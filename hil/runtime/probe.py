@@ -85,7 +85,8 @@ def ping(bus: can.BusABC, codec: Codec, *, count: int, interval: float,
                 break
     link.send(codec.encode_control(BenchControl(command=BenchCommand.STOP)))
     return {"count": count, "interval_us": interval * 1e6, "lost": lost,
-            "rtt_us": summary_us(rtt_us), "histogram_us": histogram_us(rtt_us)}
+            "rtt_us": summary_us(rtt_us), "histogram_us": histogram_us(rtt_us),
+            "samples_us": rtt_us}
 
 
 def probe(settings: BusSettings, *, count: int = 2000, interval: float = 1e-3) -> dict[str, Any]:
