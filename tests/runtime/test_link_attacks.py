@@ -126,6 +126,87 @@ def test_invalid_measurements_in_a_row_request_the_safe_state(
     assert (node.link.state is NodeState.SAFE_STATE) == (invalid >= limit)
 
 
+@pytest.mark.timeout(120)
+def test_a_forged_or_replayed_measurement_costs_itself_not_the_stream(
+        short_config) -> None:  # type: ignore[no-untyped-def]
+    """Before: after one valid-CRC measurement with counter +100 (or one old frame) every
+    legitimate measurement was out of order, so the firmware never answered again (lockstep
+    deadlocked, real time tripped the watchdog)."""
+    config = BenchConfig.from_toml(short_config("paper_mpc_position_designed"))
+    codec = Codec()
+    channel = f"hil-i10-link-{uuid.uuid4().hex}"
+    node_bus = can.Bus(interface="virtual", channel=channel, ignore_config=True)
+    peer = _Peer(channel, codec)
+    node = FirmwareNode(config, node_bus, codec, peer_timeout=30.0)
+    thread = threading.Thread(target=node.run, daemon=True)
+    thread.start()
+    try:
+        def meas(c: int) -> tuple[int, bytes]:
+            return codec.encode_measurement(Measurement(c % 256, 0, 0, 0))
+
+        answers = []
+        for c in range(6):
+            peer.send(meas(c))
+            answer = peer.command(20.0)
+            assert answer is not None, c
+            answers.append(answer.counter)
+            if c == 2:
+                peer.send(meas(c + 100))  # forged: valid CRC, counter +100
+                assert peer.command(0.3) is None
+            if c == 4:
+                peer.send(meas(1))  # replayed old frame
+                assert peer.command(0.3) is None
+        assert answers == [0, 1, 2, 3, 4, 5]  # every legitimate one answered
+        peer.send(codec.encode_control(BenchControl(command=BenchCommand.STOP)))
+        thread.join(10.0)
+        assert not thread.is_alive()
+    finally:
+        peer.close()
+        node_bus.shutdown()
+    counters = node.counters
+    assert (counters.out_of_order, counters.lost, counters.gaps) == (2, 0, 0)
+    assert node.firmware.gaps == (0, 0)  # the time base never jumped
+
+
+@pytest.mark.timeout(120)
+@pytest.mark.parametrize(("max_delta", "min_ok", "answered"), [
+    (4, 2, [0, 2, 3, 4, 5, 6]),  # defaults: a gap of 2 is a loss, bridged
+    (1, 3, [0, 5, 6]),  # no gap allowed: 2 opens a new sequence, adopted at its 3rd frame
+])
+def test_link_keys_set_the_firmware_receiver(short_config, max_delta: int, min_ok: int,
+                                             answered: list[int]) -> None:  # type: ignore[no-untyped-def]
+    path = _with_link(short_config, e2e_max_delta_counter=max_delta,
+                      e2e_min_ok_to_valid=min_ok)
+    config = BenchConfig.from_toml(path)
+    codec = Codec()
+    channel = f"hil-i10-link-{uuid.uuid4().hex}"
+    node_bus = can.Bus(interface="virtual", channel=channel, ignore_config=True)
+    peer = _Peer(channel, codec)
+    node = FirmwareNode(config, node_bus, codec, peer_timeout=30.0)
+    thread = threading.Thread(target=node.run, daemon=True)
+    thread.start()
+    got = []
+    try:
+        for c in (0, 2, 3, 4, 5, 6):  # measurement 1 lost
+            peer.send(codec.encode_measurement(Measurement(c, 0, 0, 0)))
+            answer = peer.command(20.0 if c == 0 else 0.5)
+            if answer is not None:
+                got.append(answer.counter)
+        peer.send(codec.encode_control(BenchControl(command=BenchCommand.STOP)))
+        thread.join(10.0)
+    finally:
+        peer.close()
+        node_bus.shutdown()
+    assert got == answered
+    gaps, periods = node.firmware.gaps
+    if max_delta > 1:
+        assert (gaps, periods) == (1, 1)  # 0 -> 2: one period bridged
+    else:  # adopted at 5: the span of the new sequence (2..5) is what is known
+        assert node.counters.resyncs == 1
+        assert node.counters.sync == min_ok - 1
+        assert (gaps, periods) == (1, 3)
+
+
 @pytest.mark.timeout(600)
 def test_forged_heartbeats_do_not_stop_a_live_bench(short_config, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
     path = short_config("paper_mpc_position_designed")
