@@ -33,7 +33,12 @@ reference stream is taken again at once and the state is ``VALID``: one replayed
 forged frame costs itself, never the stream. When frames keep arriving in sequence with a
 candidate instead, the state is ``SYNC``; after ``min_ok`` consecutive such frames the
 checker adopts the candidate (``RESYNC``) and is ``VALID`` again. A resync therefore costs
-``min_ok`` frames (those of the new sequence before adoption), whatever came before.
+``min_ok`` frames (those of the new sequence before adoption). Bound: after the last
+foreign frame, the legitimate stream is taken again by its ``min_ok + 2``-th frame at the
+latest (worst case: a forged frame became the reference; the legitimate frames open a
+candidate adopted at its ``min_ok + 1``-th frame, unless one of them repeats the forged
+counter, which is never taken, and the next then fits the reference). The stateful test
+``tests/link/test_e2e_stateful.py`` checks this bound.
 
 ``max_delta`` is also the largest counter gap a receiver's time base can bridge exactly
 (:mod:`firmware_model` advances its time by ``last_gap + 1`` periods); a longer outage

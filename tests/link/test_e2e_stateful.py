@@ -17,7 +17,10 @@ Checked after every frame:
 * a frame with a bad CRC is never taken (a random heartbeat is counted, never believed);
 * without attacker frames since the last reset, losses are counted exactly;
 * recovery bound: after the last attacker frame, the legitimate stream is taken again
-  (state VALID) by its ``e2e_min_ok_to_valid + 1``-th frame at the latest.
+  (state VALID) by its ``e2e_min_ok_to_valid + 2``-th frame at the latest (the worst case:
+  a forged frame became the reference; the legitimate frames open a candidate sequence,
+  adopted at its ``min_ok + 1``-th frame, unless one of them repeats the forged counter,
+  which is never taken, and the next then fits the reference).
 """
 
 from __future__ import annotations
@@ -135,8 +138,8 @@ class BusUnderAttack(RuleBasedStateMachine):
             self.legit_lost[name] += lost
         got = self._put(CODEC.frame_ids[name], _legit(name, counter))
         self.since_attack[name] += 1
-        if self.attacked[name] and self.since_attack[name] > self.min_ok:
-            # the recovery bound: taken again by the (min_ok + 1)-th legit frame
+        if self.attacked[name] and self.since_attack[name] > self.min_ok + 1:
+            # the recovery bound: taken again by the (min_ok + 2)-th legit frame
             assert all(g is not None for g in got), (name, self.since_attack[name])
             for rx in self.rx.values():
                 assert rx.sequences[name].state is E2eState.VALID
@@ -206,5 +209,5 @@ class BusUnderAttack(RuleBasedStateMachine):
 
 TestBusUnderAttack = BusUnderAttack.TestCase
 TestBusUnderAttack.settings = settings(
-    max_examples=150, stateful_step_count=60, deadline=None,
+    max_examples=300, stateful_step_count=60, deadline=None,
     suppress_health_check=[HealthCheck.too_slow])
