@@ -85,14 +85,17 @@ class Move:
 class SensorModel:
     """How the firmware reads the raw codes.
 
-    ==================  =====  ==========================================
-    ``adc_lsb``         A      current per ADC code (1/32 A)
-    ``encoder_counts``  1      encoder counts per mechanical revolution
-    ==================  =====  ==========================================
+    =====================  =====  ==========================================
+    ``adc_lsb``            A      current per ADC code (1/32 A)
+    ``encoder_counts``     1      encoder counts per mechanical revolution
+    ``current_noise_std``  A      white noise of each phase current sensor
+                                  (what the EKF design assumes)
+    =====================  =====  ==========================================
     """
 
     adc_lsb: float = 1.0 / 32.0
     encoder_counts: int = 65536
+    current_noise_std: float = 0.05
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -113,13 +116,11 @@ class EkfTuning:
     ``r_*`` measurement-noise variances (A^2 for the dq currents, rad^2 for the
     encoder angle).
 
-    Tuned on the paper's cycle (48 V, noisy sensors): ``q_t_load`` = 1e-3 settles the
-    load estimate within 0.02 N*m of a 0.4 N*m step in ~4 ms; ``q_theta`` = 1e-8 and
-    ``r_theta`` = 1e-7 rad^2 (about 3 encoder counts rms) let the angle estimate, not
-    the load estimate, absorb the one-count steps of the encoder at standstill (load
-    jitter there 0.008 instead of 0.025 N*m rms). The variances are per MPC step
+    The bench designs them (:func:`firmware_model.design.design_ekf`: sensor model,
+    load settling time, J, T_s); the defaults here are the earlier hand tuning of the
+    paper motor, kept for direct use of the filter. The variances are per MPC step
     ``t_s``; FOC's filter, stepped at the PWM period, scales ``q_*`` by
-    ``T_pwm / t_s`` (a random walk's variance grows linearly in time).
+    ``(T_pwm / t_s)^2`` (the gains depend on ``q / (r dt^2)``: same observer in seconds).
     """
 
     q_i: float = 1e-2
@@ -182,6 +183,13 @@ class FirmwareConfig:
     moves: tuple[Move, ...] = ()
     extra_compute_delay: float = 0.0
     """Busy-wait added to each step, s (to test deadline-miss detection)."""
+    ekf_load_settling_s: float | None = None
+    """The load settling time the EKF covariances were designed for, s (None: not designed)."""
+    encoder_offset: float = 0.0
+    """Mechanical angle the firmware adds to the decoded encoder angle, rad: its belief of
+    where the d axis lies against the encoder's zero (0 = aligned, as the plant's encoder).
+    The ramp's positions are shifted by the same angle, so a wrong belief misaligns the
+    commutation (the Park angle, by ``p`` times it) but not the position loop."""
 
     def __post_init__(self) -> None:
         if not self.t_s > 0.0:

@@ -186,7 +186,7 @@ class MpcFirmware:
             raise ValueError("MpcFirmware needs an MPC config with weights")
         self._cfg = cfg
         self._extra = cfg.extra_compute_delay
-        ramp = RampGenerator(cfg.moves)
+        ramp = RampGenerator(cfg.moves, theta0=cfg.encoder_offset)
         segments = ramp.segments
         w = cfg.weights
         values = [0.0] * (_w.SEG + 4 * len(segments))
@@ -196,6 +196,7 @@ class MpcFirmware:
         values[_w.R:_w.R + 2] = (t.r_i, t.r_theta)
         values[_w.LSB] = cfg.sensors.adc_lsb
         values[_w.RAD] = EncoderUnwrapper(cfg.sensors.encoder_counts).radians_per_count
+        values[_w.ENC_OFF] = cfg.encoder_offset
         values[_w.U_DC] = cfg.u_dc
         values[_w.I_MAX] = cfg.i_max
         values[_W:_W + 4] = (w.w1, w.w2, w.w3, w.w4)

@@ -36,8 +36,9 @@ Example
 ...                j_rotor=5.88e-4, b_visc=1e-4)
 >>> fw = FocFirmware(FirmwareConfig(kind=ControllerKind.FOC, motor=m))
 >>> cmd = fw.step(Measurement(counter=3, i_a_code=0, i_b_code=0, encoder_count=0))
->>> cmd.counter, cmd.duty_a_code, cmd.duty_b_code, cmd.duty_c_code
-(3, 2048, 2048, 2048)
+>>> cmd.counter, all(abs(c - 2048) < 16 for c in (cmd.duty_a_code, cmd.duty_b_code,
+...                                                   cmd.duty_c_code))
+(3, True)
 """
 
 from __future__ import annotations
@@ -185,16 +186,20 @@ class FocFirmware:
         self._cfg = cfg
         self._extra = cfg.extra_compute_delay
         dt = cfg.control_period
-        segments = RampGenerator(cfg.moves).segments
+        segments = RampGenerator(cfg.moves, theta0=cfg.encoder_offset).segments
         values = [0.0] * (_w.SEG + 4 * len(segments))
         values[_w.MP:_w.MP + 9] = model_params(cfg.motor, dt)
         t = cfg.ekf
-        scale = dt / cfg.t_s  # q_* are per MPC step t_s (random walk: var ~ time)
+        # q_* are per MPC step t_s. The filter's gains depend on q / (r dt^2) (the ratio of
+        # the process- to the measurement-noise densities, q / dt over r dt), and r is per
+        # sample: (dt / t_s)^2 keeps the observer's dynamics, in seconds, those of t_s.
+        scale = (dt / cfg.t_s) ** 2
         values[_w.Q:_w.Q + 4] = (t.q_i * scale, t.q_omega * scale, t.q_theta * scale,
                                  t.q_t_load * scale)
         values[_w.R:_w.R + 2] = (t.r_i, t.r_theta)
         values[_w.LSB] = cfg.sensors.adc_lsb
         values[_w.RAD] = EncoderUnwrapper(cfg.sensors.encoder_counts).radians_per_count
+        values[_w.ENC_OFF] = cfg.encoder_offset
         values[_w.U_DC] = cfg.u_dc
         values[_w.I_MAX] = cfg.i_max
         g = cfg.foc

@@ -187,7 +187,7 @@ class ReferenceMpcFirmware:
         self._Q = np.diag([t.q_i, t.q_i, t.q_omega, t.q_theta, t.q_t_load])
         self._R = np.diag([t.r_i, t.r_i, t.r_theta])
         self._u_ab = np.array(state_voltages(cfg.u_dc))
-        self._ramp = RampGenerator(cfg.moves)
+        self._ramp = RampGenerator(cfg.moves, theta0=cfg.encoder_offset)
         self._encoder = EncoderUnwrapper(cfg.sensors.encoder_counts)
         self.reset()
 
@@ -214,10 +214,10 @@ class ReferenceMpcFirmware:
         k = max(self._k - 1, 0)
         theta_ref, omega_ref, alpha_ref = self._ramp.reference(k * self.cfg.t_s)
         return FirmwareLog(
-            theta_ref=theta_ref,
+            theta_ref=theta_ref - self.cfg.encoder_offset,
             omega_ref=omega_ref,
             alpha_ref=alpha_ref,
-            theta_hat=float(self.x_c[THETA]),
+            theta_hat=float(self.x_c[THETA]) - self.cfg.encoder_offset,
             omega_hat=float(self.x_c[OMEGA]),
             t_load_hat=float(self.x_c[T_LOAD]),
             i_d_hat=float(self.x_c[I_D]),
@@ -229,7 +229,8 @@ class ReferenceMpcFirmware:
         """Handle the measurement at ``t_k``; return the vector."""
         cfg, motor, dt = self.cfg, self.cfg.motor, self.cfg.t_s
         i_ab = np.array(currents_alpha_beta(meas.i_a_code, meas.i_b_code, cfg.sensors.adc_lsb))
-        theta_m = self._encoder.update(meas.encoder_count) * self._encoder.radians_per_count
+        theta_m = ((self._encoder.update(meas.encoder_count) + 0.5)
+                   * self._encoder.radians_per_count + self.cfg.encoder_offset)
         i_dq = rotation(motor.p * theta_m) @ i_ab
         y = np.array([i_dq[0], i_dq[1], theta_m])
         if self._k == 0:

@@ -3,8 +3,9 @@
 * Phase currents: ``i = code * adc_lsb`` (A); ``i_c = -i_a - i_b``; amplitude-
   invariant Clarke then gives ``i_alpha = i_a``, ``i_beta = (i_a + 2 i_b)/sqrt(3)``.
 * Encoder: ``encoder_counts`` per mechanical turn, zero on the d axis, wraps every
-  revolution. :class:`EncoderUnwrapper` accumulates the shortest signed count
-  difference into a multi-turn count (valid while the rotor turns less than half a
+  revolution; the firmware decodes the *centre* of a count, ``(count + 1/2) 2 pi / N``
+  (the encoder floors, so the lower edge is biased by half a count).
+  :class:`EncoderUnwrapper` accumulates the shortest signed count difference into a multi-turn count (valid while the rotor turns less than half a
   revolution per sample). The first reading is taken in ``[-N/2, N/2)`` so a rotor
   starting just below zero does not start one turn away.
 

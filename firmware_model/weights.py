@@ -37,6 +37,14 @@ PAPER_W2 = 2e-4
 PAPER_W3 = 5e-6
 PAPER_W4 = 3e-6
 
+OMEGA_N = 350.0
+"""Default natural frequency of the designed position loop, rad/s (about the stiffness of
+P+MPC at 100 1/s; the fastest that leaves the 0.4 N*m load step's dip inside 0.6 rad/s)."""
+ZETA = 1.0
+"""Default damping of the designed position loop."""
+OMEGA_C = 2000.0
+"""Default pole of the designed speed loop of P+MPC, rad/s (20x its 100 1/s position P)."""
+
 
 class WeightReading(enum.Enum):
     """How the paper's Table II weights are read."""

@@ -19,6 +19,9 @@ float offset   size   meaning
 ``RAD``        1      rad per encoder count
 ``U_DC``       1      DC-link voltage, V
 ``I_MAX``      1      current limit, A
+``ENC_OFF``    1      encoder offset the firmware believes, mechanical rad: added to
+                      the decoded angle and to the ramp's positions, so it shifts only
+                      the electrical (Park) angle, not the position loop
 =============  =====  ==========================================================
 
 Variant fields follow (:mod:`firmware_model.firmware`, :mod:`firmware_model.foc`),
@@ -57,8 +60,8 @@ if TYPE_CHECKING:
 _SQRT3 = math.sqrt(3.0)
 
 MP, X, P, XC, PC, LOG, Q, R = 0, 9, 14, 29, 34, 49, 58, 62
-LSB, RAD, U_DC, I_MAX = 64, 65, 66, 67
-COMMON_END = 68
+LSB, RAD, U_DC, I_MAX, ENC_OFF = 64, 65, 66, 67, 68
+COMMON_END = 69
 SEG = 96
 """First float of the ramp segments (room for the variant fields before it)."""
 
@@ -75,10 +78,10 @@ def store_log(ws: FloatBuffer, iw: IntBuffer, t: float, t_load_nan: bool) -> Non
     The cost (``ws[LOG + 8]``) is left as the step wrote it.
     """
     theta_ref, omega_ref, alpha_ref = evaluate_ramp(ws, SEG, iw[NSEG], t)
-    ws[LOG] = theta_ref
+    ws[LOG] = theta_ref - ws[ENC_OFF]  # back from the firmware's frame to the encoder's
     ws[LOG + 1] = omega_ref
     ws[LOG + 2] = alpha_ref
-    ws[LOG + 3] = ws[XC + 3]
+    ws[LOG + 3] = ws[XC + 3] - ws[ENC_OFF]
     ws[LOG + 4] = ws[XC + 2]
     ws[LOG + 5] = math.nan if t_load_nan else ws[XC + 4]
     ws[LOG + 6] = ws[XC]
@@ -123,14 +126,19 @@ def model_tuple(ws: FloatBuffer) -> ModelParams:
 def measured_outputs(
     ws: FloatBuffer, iw: IntBuffer, i_a_code: int, i_b_code: int, encoder_count: int
 ) -> tuple[float, float, float]:
-    """``y = (i_d, i_q, theta)`` from the raw codes (Park at the measured angle); unwraps."""
+    """``y = (i_d, i_q, theta)`` from the raw codes (Park at the measured angle); unwraps.
+
+    The angle is the centre of the multi-turn count, ``(count + 1/2) * 2 pi / N``: an
+    encoder reads ``floor(theta N / 2 pi)``, so the count's lower edge would be biased
+    by -1/2 count (-4.8e-5 rad at 2^16 counts).
+    """
     lsb = ws[LSB]
     i_a = i_a_code * lsb
     i_beta = (i_a + 2.0 * i_b_code * lsb) / _SQRT3
     total = unwrap_count(iw[ENC_LAST], iw[ENC_TOTAL], encoder_count, iw[ENC_N])
     iw[ENC_LAST] = encoder_count
     iw[ENC_TOTAL] = total
-    theta_m = total * ws[RAD]
+    theta_m = (total + 0.5) * ws[RAD] + ws[ENC_OFF]  # centre of the count (encoder floors)
     ang = ws[4] * theta_m
     c = math.cos(ang)
     s = math.sin(ang)

@@ -8,11 +8,17 @@ Sections (all values SI unless the key carries a unit suffix)::
     [scenario]   duration, seed, t_load_initial, load_steps = [[t, T], ...],
                  [[scenario.moves]] start, omega_target, alpha
     [controller] kind, t_s, i_max, position_kp,
-                 [controller.mpc] weights = "paper_si" | "paper_el" | "designed" | "custom",
-                     w1..w4 (custom), omega_n, zeta (designed position), omega_c (designed speed)
-                 [controller.ekf] q_i, q_omega, q_theta, q_t_load, r_i, r_theta
-                 [controller.foc] pwm_frequency, current_kp, current_ki, speed_kp, speed_ki,
-                     position_kp
+                 [controller.mpc] weights = "designed" (default) | "paper_si" | "paper_el" |
+                     "custom", w1..w4 (custom), omega_n, zeta (designed position, default
+                     350 rad/s, 1), omega_c (designed speed, default 2000 rad/s)
+                 [controller.ekf] load_settling_s (default 2 ms: covariances designed from
+                     the sensors, J and T_s), q_i, q_omega, q_theta, q_t_load, r_i, r_theta
+                     (absolute per-step variances: each given one overrides the design)
+                 [controller.foc] gains = "designed" (default) | "custom", pwm_frequency,
+                     current_kp, current_ki, speed_kp, speed_ki, position_kp (each given
+                     one overrides the designed gain)
+    [firmware.motor]  what the firmware believes (default: [motor]): r_s, l_d, l_q,
+                 psi_p | k_t, p, j_rotor, b_visc, encoder_offset_el_deg
     [timing]     mode, time_scale, actuation_delay_steps, extra_compute_delay_us,
                  watchdog_ticks, max_latency_p99_us, max_period_error_p99_us,
                  max_deadline_miss_ratio, max_frames_lost, max_frames_corrupt
@@ -33,6 +39,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+from firmware_model import design
 from firmware_model import weights as weight_design
 from firmware_model.config import (
     ControllerKind,
@@ -297,9 +304,11 @@ class _Parser:
             drop_command_every=faults_s.integer("drop_command_every", 0, lo=0),
         )
         faults_s.done()
+        believed, encoder_offset = self._firmware_motor(
+            _Section(self.source, "firmware", root.raw("firmware", {})), motor)
         firmware = self._controller(
             _Section(self.source, "controller", root.raw("controller")),
-            motor, inverter, sensors, scenario, timing,
+            believed, inverter, sensors, scenario, timing, encoder_offset,
         )
         if root.data:
             unknown = ", ".join(sorted(root.data))
@@ -328,6 +337,31 @@ class _Parser:
         )
         s.done()
         return motor
+
+    def _firmware_motor(self, s: _Section, truth: PmsmParams) -> tuple[MotorModel, float]:
+        """``[firmware.motor]``: what the firmware believes (default: the plant's truth).
+
+        Returns the firmware's motor model and its encoder offset, mechanical rad.
+        """
+        m = s.sub("motor")
+        s.done()
+        p = m.integer("p", truth.p, lo=1, hi=100)
+        psi_p = m.number("psi_p", None, positive=True, optional=True)
+        k_t = m.number("k_t", None, positive=True, optional=True)
+        if psi_p is not None and k_t is not None:
+            raise m.error("psi_p", "give at most one of psi_p (Wb) and k_t (N*m/A)")
+        if psi_p is None:
+            psi_p = k_t / (1.5 * p) if k_t is not None else truth.psi_p
+        l_d_given = "l_d" in m.data  # as in [motor]: l_q defaults to l_d when l_d is given
+        l_d = m.number("l_d", truth.l_d, positive=True)
+        model = MotorModel(
+            r_s=m.number("r_s", truth.r_s, positive=True), l_d=l_d,
+            l_q=m.number("l_q", l_d if l_d_given else truth.l_q, positive=True),
+            psi_p=psi_p, p=p, j_rotor=m.number("j_rotor", truth.j_rotor, positive=True),
+            b_visc=m.number("b_visc", truth.b_visc, nonnegative=True))
+        offset_el_deg = m.number("encoder_offset_el_deg", 0.0)
+        m.done()
+        return model, math.radians(offset_el_deg) / p
 
     def _sensors(self, s: _Section) -> SensorParams:
         sensors = SensorParams(
@@ -426,13 +460,11 @@ class _Parser:
         return bus
 
     def _controller(  # noqa: PLR0917
-            self, s: _Section, motor: PmsmParams, inverter: InverterParams,
+            self, s: _Section, model: MotorModel, inverter: InverterParams,
             sensors: SensorParams, scenario: ScenarioConfig,
-            timing: TimingConfig) -> FirmwareConfig:
+            timing: TimingConfig, encoder_offset: float) -> FirmwareConfig:
         kind_name = s.string("kind", choices=tuple(k.value for k in ControllerKind))
         kind = ControllerKind(kind_name)
-        model = MotorModel(r_s=motor.r_s, l_d=motor.l_d, l_q=motor.l_q, psi_p=motor.psi_p,
-                           p=motor.p, j_rotor=motor.j_rotor, b_visc=motor.b_visc)
         t_s = s.number("t_s", 25e-6, positive=True)
         i_max = s.number("i_max", 40.0, positive=True)
         position_kp = s.number("position_kp", 100.0, nonnegative=True)
@@ -441,29 +473,41 @@ class _Parser:
         if kind is not ControllerKind.FOC:
             weights = self._weights(mpc, kind, model, t_s)
         mpc.done()
+        sensor_model = SensorModel(adc_lsb=sensors.adc_lsb,
+                                   encoder_counts=sensors.encoder_counts,
+                                   current_noise_std=sensors.current_noise_std)
         ekf_s = s.sub("ekf")
-        defaults = EkfTuning()
-        ekf = EkfTuning(**{
-            name: ekf_s.number(name, getattr(defaults, name), positive=True)
+        load_settling_s = ekf_s.number(
+            "load_settling_s",
+            design.LOAD_SETTLING_FOC_S if kind is ControllerKind.FOC else design.LOAD_SETTLING_S,
+            positive=True)
+        try:
+            designed = design.design_ekf(model, t_s, sensor_model, u_dc=inverter.u_dc,
+                                         load_settling_s=load_settling_s)
+        except ValueError as exc:
+            raise ekf_s.error("load_settling_s", str(exc)) from exc
+        ekf = EkfTuning(**{  # absolute variances given in the file override the design
+            name: ekf_s.number(name, getattr(designed, name), positive=True)
             for name in ("q_i", "q_omega", "q_theta", "q_t_load", "r_i", "r_theta")
         })
         ekf_s.done()
         foc_s = s.sub("foc")
-        fdef = FocTuning()
-        foc = FocTuning(**{
+        gains_how = foc_s.string("gains", "designed", choices=("designed", "custom"))
+        pwm_frequency = foc_s.number("pwm_frequency", 10_000.0, positive=True)
+        fdef = (design.design_foc(model, pwm_frequency) if gains_how == "designed"
+                else FocTuning(pwm_frequency=pwm_frequency))
+        foc = FocTuning(pwm_frequency=pwm_frequency, **{  # explicit gains override
             name: foc_s.number(name, getattr(fdef, name), positive=True)
-            for name in ("pwm_frequency", "current_kp", "current_ki", "speed_kp", "speed_ki",
-                         "position_kp")
+            for name in ("current_kp", "current_ki", "speed_kp", "speed_ki", "position_kp")
         })
         foc_s.done()
         s.done()
         try:
             return FirmwareConfig(
-                kind=kind, motor=model,
-                sensors=SensorModel(adc_lsb=sensors.adc_lsb,
-                                    encoder_counts=sensors.encoder_counts),
+                kind=kind, motor=model, sensors=sensor_model,
                 t_s=t_s, u_dc=inverter.u_dc, i_max=i_max, weights=weights,
-                position_kp=position_kp, ekf=ekf, foc=foc,
+                position_kp=position_kp, ekf=ekf, foc=foc, ekf_load_settling_s=load_settling_s,
+                encoder_offset=encoder_offset,
                 actuation_delay_steps=timing.actuation_delay_steps,
                 moves=scenario.moves,
                 extra_compute_delay=timing.extra_compute_delay_us * 1e-6,
@@ -473,7 +517,8 @@ class _Parser:
 
     def _weights(self, s: _Section, kind: ControllerKind, model: MotorModel,
                  t_s: float) -> MpcWeights:
-        how = s.string("weights", choices=("paper_si", "paper_el", "designed", "custom"))
+        how = s.string("weights", "designed",
+                       choices=("paper_si", "paper_el", "designed", "custom"))
         w3 = s.number("w3", 5e-6, positive=True)
         w4 = s.number("w4", 3e-6, nonnegative=True)
         if how == "custom":
@@ -488,7 +533,8 @@ class _Parser:
             return replace(w, w3=w3, w4=w4)
         if kind is ControllerKind.MPC_POSITION:
             return weight_design.design_position_weights(
-                model, t_s, omega_n=s.number("omega_n", positive=True),
-                zeta=s.number("zeta", positive=True), w3=w3, w4=w4)
+                model, t_s, omega_n=s.number("omega_n", weight_design.OMEGA_N, positive=True),
+                zeta=s.number("zeta", weight_design.ZETA, positive=True), w3=w3, w4=w4)
         return weight_design.design_speed_weights(
-            model, t_s, omega_c=s.number("omega_c", positive=True), w3=w3, w4=w4)
+            model, t_s, omega_c=s.number("omega_c", weight_design.OMEGA_C, positive=True),
+            w3=w3, w4=w4)

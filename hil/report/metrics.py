@@ -117,3 +117,70 @@ def compute_metrics(
         "firmware_step_median_us": float(np.median(step_us)) if step_us.size else None,
         "loop_wall_s": loop_wall_s,
     }
+
+
+@dataclass(frozen=True, slots=True)
+class LoadStepSettling:
+    """How the load estimate followed one load step.
+
+    ``settle_s`` is the time from the step until the estimate's trailing moving mean
+    (``mean_width`` s) enters ``+-band`` times the step around the new load and stays
+    there for ``hold`` s (None: never within the run).
+    """
+
+    t_step: float
+    step: float
+    settle_s: float | None
+    mean_width: float = 0.5e-3
+    band: float = 0.05
+    hold: float = 10e-3
+
+
+def load_step_settling(
+    t: NDArray[np.float64], t_load_hat: NDArray[np.float64], t_load: NDArray[np.float64],
+    *, mean_width: float = 0.5e-3, band: float = 0.05, hold: float = 10e-3,
+) -> list[LoadStepSettling]:
+    """Settling of the load estimate after every step of the true load (per control step).
+
+    ``t`` (s) with a constant step; ``t_load_hat`` the firmware's estimate and ``t_load``
+    the true load (N*m) at those instants. The window of each step ends at the next step
+    (or the end of the run), so the estimate must stay ``hold`` s inside the band
+    before anything else happens.
+    """
+    t = np.asarray(t, dtype=np.float64)
+    est = np.asarray(t_load_hat, dtype=np.float64)
+    true = np.asarray(t_load, dtype=np.float64)
+    if t.size < 2:
+        return []
+    dt = float(t[1] - t[0])
+    width = max(1, round(mean_width / dt))
+    c = np.concatenate(([0.0], np.cumsum(est)))
+    mean = np.full(est.size, np.nan)
+    mean[width - 1:] = (c[width:] - c[:-width]) / width  # trailing: only the past
+    stay = max(1, round(hold / dt))
+    steps = np.nonzero(np.diff(true))[0] + 1
+    bounds = [*steps.tolist(), true.size]
+    out = []
+    for i, k in enumerate(steps.tolist()):
+        step = float(true[k] - true[k - 1])
+        inside = np.abs(mean - true[k]) <= band * abs(step)
+        end = bounds[i + 1]
+        settle = None
+        # first j in [k, end - stay] from which the next `stay` samples are all inside
+        ok = inside[k:end].astype(np.int64)
+        if ok.size >= stay:
+            run = np.convolve(ok, np.ones(stay, dtype=np.int64), mode="valid")
+            hits = np.nonzero(run == stay)[0]
+            if hits.size:
+                settle = float(t[k + hits[0]] - t[k])
+        out.append(LoadStepSettling(t_step=float(t[k]), step=step, settle_s=settle,
+                                    mean_width=mean_width, band=band, hold=hold))
+    return out
+
+
+def speed_dip(t: NDArray[np.float64], omega_ref: NDArray[np.float64],
+              omega: NDArray[np.float64], window: tuple[float, float]) -> float:
+    """Largest ``omega_ref - omega`` (rad/s) inside ``window`` (s): the dip after a load step."""
+    t = np.asarray(t, dtype=np.float64)
+    sel = (t >= window[0]) & (t <= window[1])
+    return float(np.max(np.asarray(omega_ref)[sel] - np.asarray(omega)[sel]))

@@ -26,8 +26,9 @@ def test_shipped_configs_are_present() -> None:
 @pytest.mark.parametrize("path", CONFIGS, ids=lambda p: p.stem)
 def test_shipped_config_loads(path: Path) -> None:
     cfg = BenchConfig.from_toml(path)
-    assert cfg.motor.k_t == pytest.approx(0.07)
-    assert cfg.inverter.u_dc == 48.0
+    if path.stem.startswith("paper_"):
+        assert cfg.motor.k_t == pytest.approx(0.07)
+        assert cfg.inverter.u_dc == 48.0
     assert cfg.scenario.duration == pytest.approx(0.35)
     assert cfg.timing.mode in (BenchMode.LOCKSTEP, BenchMode.REALTIME)
     if cfg.firmware.kind is ControllerKind.FOC:

@@ -98,7 +98,8 @@ def test_first_delayed_step_predicts_with_vector_zero(mpc_config) -> None:  # ty
 def test_encoder_start_just_below_zero_is_not_a_turn_away(mpc_config) -> None:  # type: ignore[no-untyped-def]
     fw = build_firmware(mpc_config)
     fw.step(Measurement(counter=0, i_a_code=0, i_b_code=0, encoder_count=65535))
-    assert fw.log.theta_hat == pytest.approx(-2 * math.pi / 65536, abs=1e-5)
+    # the centre of count -1: -1/2 count
+    assert fw.log.theta_hat == pytest.approx(-0.5 * 2 * math.pi / 65536, abs=1e-6)
 
 
 def test_extra_compute_delay_busy_waits(mpc_config) -> None:  # type: ignore[no-untyped-def]

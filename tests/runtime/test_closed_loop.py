@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from hil.config import BenchConfig
-from hil.report.metrics import compute_metrics
+from hil.report.metrics import compute_metrics, load_step_settling, speed_dip
 from hil.runtime.offline import RunResult, simulate
 
 CONFIGS = Path(__file__).resolve().parents[2] / "bench_configs"
@@ -66,20 +66,29 @@ def test_mpc_beats_foc_in_speed_tracking(runs) -> None:  # type: ignore[no-untyp
         assert runs[name][1]["speed_error_rms_rad_s"] < foc
 
 
-# (paper_mpc_position_el, less damped, takes ~6 ms after the first step: its speed swings)
 @pytest.mark.parametrize("name", ["paper_mpc_position_designed", "paper_mpc_speed_p"])
-def test_load_estimate_settles_within_0_02_nm_in_under_5_ms(runs, name: str) -> None:  # type: ignore[no-untyped-def]
+def test_load_estimate_settles_within_3_ms_of_the_step_at_speed(runs, name: str) -> None:  # type: ignore[no-untyped-def]
     result, metrics = runs[name]
-    t = np.asarray(result.plant.t)
-    err = np.asarray(result.firmware.t_load_hat) - np.asarray(result.plant.t_load)
-    # the estimate's 1 ms moving mean (40 steps): at standstill one-count encoder steps make
-    # the raw estimate jitter by ~0.008 N*m rms, which is not the estimate being unsettled
-    mean = np.abs(np.convolve(err, np.ones(40) / 40, mode="same"))
-    # each step's response until the next disturbance (the braking ramp at 0.2 s, the end)
-    for step, until in ((0.15, 0.199), (0.30, 0.349)):
-        window = (t >= step) & (t < until)
-        late = t[window & (mean >= 0.02)]
-        settle = late.max() - step if late.size else 0.0
-        assert settle < 5e-3, (step, settle)
-    assert metrics["load_torque_estimate_error_nm"] < 0.02
+    settling = load_step_settling(np.asarray(result.plant.t),
+                                  np.asarray(result.firmware.t_load_hat),
+                                  np.asarray(result.plant.t_load))
+    assert [round(s.t_step, 6) for s in settling] == [0.15, 0.3]
+    # at 200 rad/s: the designed observer (load_settling_s = 1.5 ms; the trailing 0.5 ms
+    # mean adds ~0.25 ms) within the issue's 3 ms
+    at_speed = settling[0]
+    assert at_speed.settle_s is not None
+    assert at_speed.settle_s <= 3e-3, at_speed
+    # at standstill the rotor hunts over 1-3 encoder counts: the estimate's mean error
+    # over 0.32-0.35 s stays small although its noise exceeds +-5 % of the 0.2 N*m step
+    assert metrics["load_torque_estimate_error_nm"] < 0.01
+
+
+def test_speed_dip_at_the_load_step_of_designed_mpc(runs) -> None:  # type: ignore[no-untyped-def]
+    result, _metrics = runs["paper_mpc_position_designed"]
+    dip = speed_dip(np.asarray(result.plant.t), np.asarray(result.firmware.omega_ref),
+                    np.asarray(result.plant.omega), (0.15, 0.17))
+    assert dip <= 0.6  # issue 12: 0.78 with the earlier hand-tuned EKF, 0.43 designed
+
+
+def test_foc_has_no_load_estimate_in_its_log(runs) -> None:  # type: ignore[no-untyped-def]
     assert runs["paper_foc"][1]["load_torque_estimate_error_nm"] is None
