@@ -5,9 +5,10 @@
 * Encoder: ``encoder_counts`` per mechanical turn, zero on the d axis, wraps every
   revolution; the firmware decodes the *centre* of a count, ``(count + 1/2) 2 pi / N``
   (the encoder floors, so the lower edge is biased by half a count).
-  :class:`EncoderUnwrapper` accumulates the shortest signed count difference into a multi-turn count (valid while the rotor turns less than half a
-  revolution per sample). The first reading is taken in ``[-N/2, N/2)`` so a rotor
-  starting just below zero does not start one turn away.
+  :class:`EncoderUnwrapper` accumulates the shortest signed count difference into a
+  multi-turn count (valid while the rotor turns less than half a revolution per sample).
+  The first reading is taken in ``[-N/2, N/2)`` so a rotor starting just below zero
+  does not start one turn away.
 
 Example
 -------
