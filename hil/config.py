@@ -19,6 +19,8 @@ Sections (all values SI unless the key carries a unit suffix)::
                  max_latency_p99_period_ratio, max_tracking_ratio, statistics, spin_us
     [bus]        interface, channel, bitrate, fd, data_bitrate, node_id, use_python_can_config
     [faults]     drop_measurement_every, drop_command_every (fault injection for tests)
+    [safety]     safe_state = "asc" | "freewheel", i_trip, omega_trip,
+                 missed_command = "hold" | "zero" | "safe", safe_hold_s
 
 An unknown key, a wrong type or a non-physical value raises :class:`ConfigError`
 naming the file, the key and what is wrong.
@@ -45,7 +47,15 @@ from firmware_model.config import (
     SensorModel,
 )
 from hil.errors import ConfigError
-from hil.plant.params import InverterParams, LoadProfile, PmsmParams, SensorParams
+from hil.plant.params import (
+    InverterParams,
+    LoadProfile,
+    MissedCommand,
+    PmsmParams,
+    SafeState,
+    SafetyParams,
+    SensorParams,
+)
 
 
 class BenchMode(enum.Enum):
@@ -128,6 +138,8 @@ class BenchConfig:
     timing: TimingConfig
     bus: BusSettings = field(default_factory=BusSettings)
     faults: FaultConfig = field(default_factory=FaultConfig)
+    safety: SafetyParams = field(default_factory=SafetyParams)
+    """Safe state and trips of the emulated power stage (``[safety]``)."""
 
     @classmethod
     def from_toml(cls, path: str | Path) -> BenchConfig:
@@ -297,6 +309,8 @@ class _Parser:
             drop_command_every=faults_s.integer("drop_command_every", 0, lo=0),
         )
         faults_s.done()
+        safety = self._safety(_Section(self.source, "safety", root.raw("safety", {})),
+                              motor, inverter, sensors)
         firmware = self._controller(
             _Section(self.source, "controller", root.raw("controller")),
             motor, inverter, sensors, scenario, timing,
@@ -306,7 +320,7 @@ class _Parser:
             raise ConfigError(f"{self.source}: unknown top-level key(s)/section(s): {unknown}")
         return BenchConfig(path=path, name=name, motor=motor, inverter=inverter,
                            sensors=sensors, scenario=scenario, firmware=firmware,
-                           timing=timing, bus=bus, faults=faults)
+                           timing=timing, bus=bus, faults=faults, safety=safety)
 
     def _motor(self, s: _Section) -> PmsmParams:
         p = s.integer("p", lo=1, hi=100)
@@ -328,6 +342,24 @@ class _Parser:
         )
         s.done()
         return motor
+
+    def _safety(self, s: _Section, motor: PmsmParams, inverter: InverterParams,
+                sensors: SensorParams) -> SafetyParams:
+        """``[safety]``; defaults: trip at 90 % of the ADC's full scale and at the speed whose
+        line back-EMF amplitude equals u_dc (see :class:`SafetyParams`)."""
+        i_full_scale = sensors.adc_lsb * (1 << (sensors.adc_bits - 1))
+        omega_emf = inverter.u_dc / (math.sqrt(3.0) * motor.p * motor.psi_p)
+        safety = SafetyParams(
+            safe_state=SafeState(s.string("safe_state", "asc",
+                                          choices=tuple(m.value for m in SafeState))),
+            i_trip=s.number("i_trip", 0.9 * i_full_scale, positive=True),
+            omega_trip=s.number("omega_trip", omega_emf, positive=True),
+            missed_command=MissedCommand(s.string(
+                "missed_command", "zero", choices=tuple(m.value for m in MissedCommand))),
+            safe_hold_s=s.number("safe_hold_s", 0.005, nonnegative=True),
+        )
+        s.done()
+        return safety
 
     def _sensors(self, s: _Section) -> SensorParams:
         sensors = SensorParams(

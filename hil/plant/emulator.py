@@ -29,8 +29,16 @@ from hil.plant.inverter import (
     segment_vector,
     state_voltage,
 )
-from hil.plant.pmsm import PmsmPlant, advance, load_at, table_columns
+from hil.plant.params import LatchCause, SafeState, SafetyParams
+from hil.plant.pmsm import PmsmPlant, advance, latch, load_at, table_columns
 from hil.plant.sensors import adc_code, encoder_count
+from hil.plant.stage import (
+    LEG_LOW,
+    LEG_OFF,
+    TOPO_THREE,
+    advance_stage,
+    phase_currents,
+)
 
 if TYPE_CHECKING:
     from numpy.typing import NDArray
@@ -42,6 +50,11 @@ if TYPE_CHECKING:
 NOISE_BLOCK = 8192
 """Sensor noise is drawn in blocks of this many values (reproducible from the seed)."""
 _RESERVE_STEPS = 2048
+_EPS_T = 1e-12
+ENABLED, DISABLE, SAFE_TICK = 1, 0, 2
+"""``enable`` argument of :func:`emulator_step`: the command enables the stage; it asks for
+the safe state (latched); this one step applies the safe state without latching."""
+DISABLE_CAUSE = int(LatchCause.DISABLE)
 
 
 @dataclass(slots=True)
@@ -64,6 +77,14 @@ class PlantLog:
     duty_a: list[float] | NDArray[np.float64] = field(default_factory=list)
     duty_b: list[float] | NDArray[np.float64] = field(default_factory=list)
     duty_c: list[float] | NDArray[np.float64] = field(default_factory=list)
+    latch: list[int] | NDArray[np.int64] = field(default_factory=list)
+    """Latched protection at t_k (:class:`~hil.plant.params.LatchCause` bits; 0 = none)."""
+    i_a: list[float] | NDArray[np.float64] = field(default_factory=list)
+    """True phase currents at t_k, A (exactly 0 in an open phase)."""
+    i_b: list[float] | NDArray[np.float64] = field(default_factory=list)
+    i_c: list[float] | NDArray[np.float64] = field(default_factory=list)
+    u_dc: list[float] | NDArray[np.float64] = field(default_factory=list)
+    """DC-link voltage at t_k, V."""
     leg_transitions: int = 0
 
 
@@ -132,37 +153,103 @@ def log_row(  # noqa: PLR0917  (positional kernel)
         rows[j + 10] = duty_a / DUTY_CODE_MAX
         rows[j + 11] = duty_b / DUTY_CODE_MAX
         rows[j + 12] = duty_c / DUTY_CODE_MAX
+    rows[j + 13] = n[lay.LATCH]
+    i_a, i_b, i_c = phase_currents(f, n)
+    rows[j + 14] = i_a
+    rows[j + 15] = i_b
+    rows[j + 16] = i_c
+    rows[j + 17] = f[lay.U_DC]
     n[lay.ROWS] += 1
+
+
+@kernel
+def leg_modes(n: IntBuffer, vector: int) -> tuple[int, int, int]:
+    """Leg modes (``stage.LEG_*``) over a segment commanded ``vector``: the command, or the
+    safe state once latched (or for a safe tick), then the leg faults on top."""
+    m_a, m_b, m_c = (vector >> 2) & 1, (vector >> 1) & 1, vector & 1
+    if n[lay.LATCH] != 0 or n[lay.SAFE_NOW] != 0:
+        safe = LEG_OFF if n[lay.SAFE_MODE] == 1 else LEG_LOW
+        m_a, m_b, m_c = safe, safe, safe
+    fa, fb, fc = n[lay.LEG_FAULT], n[lay.LEG_FAULT + 1], n[lay.LEG_FAULT + 2]
+    if fa != 0:
+        m_a = fa - 1
+    if fb != 0:
+        m_b = fb - 1
+    if fc != 0:
+        m_c = fc - 1
+    return m_a, m_b, m_c
+
+
+@kernel
+def apply_vector(
+    f: FloatBuffer, n: IntBuffer, samples: FloatBuffer, vector: int, t_end: float
+) -> None:
+    """Advance to ``t_end`` (s) with ``vector`` commanded: switched legs through
+    :func:`~hil.plant.pmsm.advance`, any leg off or open through
+    :func:`~hil.plant.stage.advance_stage`; a trip inside switches to the safe state for
+    the rest of the segment."""
+    while True:
+        before = n[lay.LATCH]
+        m_a, m_b, m_c = leg_modes(n, vector)
+        if m_a <= 1 and m_b <= 1 and m_c <= 1:
+            n[lay.TOPO] = TOPO_THREE
+            u_alpha, u_beta = state_voltage(4 * m_a + 2 * m_b + m_c, f[lay.U_DC])
+            advance(f, n, samples, u_alpha, u_beta, t_end)
+        else:
+            advance_stage(f, n, samples, m_a, m_b, m_c, t_end)
+        if n[lay.LATCH] == before or f[lay.T] >= t_end - _EPS_T:
+            break
 
 
 @kernel
 def emulator_step(  # noqa: PLR0917  (positional kernel)
     f: FloatBuffer, n: IntBuffer, samples: FloatBuffer, rows: FloatBuffer,
-    vector: int, duty_a: int, duty_b: int, duty_c: int,
+    vector: int, duty_a: int, duty_b: int, duty_c: int, enable: int,
 ) -> tuple[int, int, int]:
     """One control period of :class:`PlantEmulator` (the body of its ``step``).
 
     Takes the command answering the latest measurement (a vector, or three duty codes
-    when ``n[PWM]``), logs the row, advances one period, measures; returns the codes.
+    when ``n[PWM]``, and ``enable``: :data:`ENABLED`, :data:`DISABLE` = latch the safe
+    state, :data:`SAFE_TICK` = the safe state for this step only), logs the row, advances
+    one period, measures; returns the codes.
     """
     if n[lay.DELAY] != 0:
         pv, pa, pb, pc = n[lay.PEND], n[lay.PEND + 1], n[lay.PEND + 2], n[lay.PEND + 3]
+        pe = n[lay.PEND_EN]
         n[lay.PEND] = vector
         n[lay.PEND + 1] = duty_a
         n[lay.PEND + 2] = duty_b
         n[lay.PEND + 3] = duty_c
-        vector, duty_a, duty_b, duty_c = pv, pa, pb, pc
-    log_row(f, n, rows, vector, duty_a, duty_b, duty_c)
+        n[lay.PEND_EN] = enable
+        vector, duty_a, duty_b, duty_c, enable = pv, pa, pb, pc, pe
     k = n[lay.K]
     period = f[lay.PERIOD]
     t0 = k * period
     t1 = (k + 1) * period
+    if enable == DISABLE:
+        latch(f, n, DISABLE_CAUSE, t0)
+    n[lay.SAFE_NOW] = 1 if enable == SAFE_TICK else 0
+    log_row(f, n, rows, vector, duty_a, duty_b, duty_c)
     u_dc = f[lay.U_DC]
-    if n[lay.PWM] == 0:
+    plain = (n[lay.LATCH] == 0 and n[lay.SAFE_NOW] == 0 and n[lay.LEG_FAULT] == 0
+             and n[lay.LEG_FAULT + 1] == 0 and n[lay.LEG_FAULT + 2] == 0)
+    if not plain and (n[lay.LATCH] != 0 or n[lay.SAFE_NOW] != 0):
+        # the safe state over the whole period: the gate commands do not reach the legs
+        if n[lay.SAFE_MODE] == 0:
+            n[lay.LEG_TRANS] += commutations(n[lay.LEGS], 0)
+        n[lay.LEGS] = 0
+        apply_vector(f, n, samples, 0, t1)
+    elif n[lay.PWM] == 0:
         n[lay.LEG_TRANS] += commutations(n[lay.LEGS], vector)
         n[lay.LEGS] = vector
-        u_alpha, u_beta = state_voltage(vector, u_dc)
-        advance(f, n, samples, u_alpha, u_beta, t1)
+        if plain:
+            n[lay.TOPO] = TOPO_THREE
+            u_alpha, u_beta = state_voltage(vector, u_dc)
+            advance(f, n, samples, u_alpha, u_beta, t1)
+            if n[lay.LATCH] != 0 and f[lay.T] < t1 - _EPS_T:  # tripped inside the period
+                apply_vector(f, n, samples, 0, t1)
+        else:
+            apply_vector(f, n, samples, vector, t1)
     else:
         edges = pwm_edges(duty_a / DUTY_CODE_MAX, duty_b / DUTY_CODE_MAX,
                           duty_c / DUTY_CODE_MAX, period)
@@ -178,11 +265,21 @@ def emulator_step(  # noqa: PLR0917  (positional kernel)
             if end - start <= 0.0:
                 continue
             seg = segment_vector(edges, 0.5 * (start + end))
+            t = t1 if i == last else t + (end - start)
+            if n[lay.LATCH] != 0:  # tripped in an earlier segment: safe to the period's end
+                apply_vector(f, n, samples, 0, t1)
+                break
             n[lay.LEG_TRANS] += commutations(n[lay.LEGS], seg)
             n[lay.LEGS] = seg
-            t = t1 if i == last else t + (end - start)
-            u_alpha, u_beta = state_voltage(seg, u_dc)
-            advance(f, n, samples, u_alpha, u_beta, t)
+            if plain:
+                n[lay.TOPO] = TOPO_THREE
+                u_alpha, u_beta = state_voltage(seg, u_dc)
+                advance(f, n, samples, u_alpha, u_beta, t)
+                if n[lay.LATCH] != 0 and f[lay.T] < t - _EPS_T:
+                    apply_vector(f, n, samples, 0, t1)
+                    break
+            else:
+                apply_vector(f, n, samples, seg, t)
     n[lay.K] = k + 1
     return measure(f, n)
 
@@ -209,6 +306,8 @@ class PlantEmulator:
         :data:`NOISE_BLOCK`.
     sample_dt : float
         Grid of the true-state samples used by the metrics (s).
+    safety : SafetyParams, optional
+        Safe state and hardware trips (default: active short circuit, no trips).
     """
 
     def __init__(
@@ -223,6 +322,7 @@ class PlantEmulator:
         actuation_delay_steps: int,
         rng: np.random.Generator,
         sample_dt: float = 5e-6,
+        safety: SafetyParams | None = None,
     ) -> None:
         if not control_period > 0.0:
             raise ValueError(f"control_period must be > 0, got {control_period!r}")
@@ -249,6 +349,10 @@ class PlantEmulator:
         n[lay.CODE_MIN] = sensors.adc_code_min
         n[lay.CODE_MAX] = sensors.adc_code_max
         n[lay.ENC_COUNTS] = sensors.encoder_counts
+        self.safety = safety if safety is not None else SafetyParams()
+        f[lay.I_TRIP] = self.safety.i_trip
+        f[lay.OMEGA_TRIP] = self.safety.omega_trip
+        n[lay.SAFE_MODE] = 1 if self.safety.safe_state is SafeState.FREEWHEEL else 0
         self._rows: FloatBuffer = float_buffer(0)
         self._room = 0
         self._started = False
@@ -262,7 +366,7 @@ class PlantEmulator:
         rows = float_buffer(2 * lay.ROW_WIDTH)
         samples = float_buffer(self._samples_per_step * lay.SAMPLE_WIDTH)
         half = (DUTY_CODE_MAX + 1) // 2
-        emulator_step(f, n, samples, rows, 0, half, half, half)
+        emulator_step(f, n, samples, rows, 0, half, half, half, ENABLED)
 
     def _idle_command(self) -> Command:
         if self.pwm:
@@ -288,6 +392,7 @@ class PlantEmulator:
         cols = {name: table[:, i] for i, name in enumerate(lay.ROW_FIELDS)}
         cols["encoder"] = cols["encoder"].astype(np.int64)
         cols["vector"] = cols["vector"].astype(np.int64)
+        cols["latch"] = cols["latch"].astype(np.int64)
         return PlantLog(**cols, leg_transitions=int(n[lay.LEG_TRANS]))  # type: ignore[arg-type]
 
     @property
@@ -330,6 +435,13 @@ class PlantEmulator:
         n[lay.ROWS] = 0
         n[lay.LEGS] = 0
         n[lay.LEG_TRANS] = 0
+        n[lay.TOPO] = TOPO_THREE
+        n[lay.LATCH] = 0
+        n[lay.TRIP_K] = -1
+        n[lay.SAFE_NOW] = 0
+        n[lay.PEND_EN] = ENABLED
+        plant.f[lay.TRIP_T] = math.nan
+        plant.f[lay.PAIR_I] = 0.0
         idle = self._idle_command()
         if isinstance(idle, GateCommand):
             n[lay.PEND], n[lay.PEND + 1], n[lay.PEND + 2], n[lay.PEND + 3] = idle.vector, 0, 0, 0
@@ -347,10 +459,53 @@ class PlantEmulator:
         """Account for ``steps`` steps run directly on :attr:`buffers` (offline loop)."""
         self._room -= steps
 
-    def step(self, command: Command) -> Measurement:
+    # ------------------------------------------------------------ protection
+    @property
+    def latch_cause(self) -> LatchCause:
+        """What has latched the safe state (``LatchCause.NONE`` while not latched)."""
+        return LatchCause(int(self.plant.n[lay.LATCH]))
+
+    @property
+    def latched(self) -> bool:
+        """True while the safe state is latched."""
+        return int(self.plant.n[lay.LATCH]) != 0
+
+    @property
+    def latch_time(self) -> float | None:
+        """Simulated time (s) of the first latch since start or reset; None if none."""
+        t = float(self.plant.f[lay.TRIP_T])
+        return None if math.isnan(t) else t
+
+    @property
+    def latch_step(self) -> int | None:
+        """Control step in which the first latch happened; None if none."""
+        k = int(self.plant.n[lay.TRIP_K])
+        return None if k < 0 else k
+
+    def latch(self, cause: LatchCause) -> None:
+        """Latch the safe state now (before the next step), e.g. on a watchdog trip."""
+        latch(self.plant.f, self.plant.n, int(cause), self.plant.t)
+
+    def reset_latch(self) -> None:
+        """Clear the latch (``BenchControl RESET``): the next step obeys its command."""
+        n = self.plant.n
+        n[lay.LATCH] = 0
+        n[lay.TRIP_K] = -1
+        self.plant.f[lay.TRIP_T] = math.nan
+
+    @property
+    def phase_currents(self) -> tuple[float, float, float]:
+        """True phase currents i_a, i_b, i_c now (A; exactly 0 in an open phase)."""
+        i_a, i_b, i_c = phase_currents(self.plant.f, self.plant.n)
+        return float(i_a), float(i_b), float(i_c)
+
+    def step(self, command: Command, *, safe_tick: bool = False) -> Measurement:
         """Take the command answering the latest measurement, advance one period.
 
-        Returns the measurement at the end of the period.
+        ``command.enable`` False latches the safe state; ``safe_tick`` applies the safe
+        state's physics for this one period without latching (a missed real-time command
+        under ``missed_command = "safe"``). Returns the measurement at the end of the
+        period.
         """
         if not self._started:
             raise RuntimeError("call start() before step()")
@@ -368,8 +523,11 @@ class PlantEmulator:
         if self._room <= 0:
             self.reserve(_RESERVE_STEPS)
         plant = self.plant
+        enable = ENABLED if getattr(command, "enable", True) else DISABLE
+        if safe_tick and enable == ENABLED:
+            enable = SAFE_TICK
         code_a, code_b, enc = emulator_step(plant.f, plant.n, plant.sample_table, self._rows,
-                                            vector, a, b, c)
+                                            vector, a, b, c, enable)
         self._room -= 1
         # positional (counter, i_a_code, i_b_code, encoder_count): ~0.15 µs less per step
         return Measurement(int(plant.n[lay.K]) & 0xFF, code_a, code_b, enc)

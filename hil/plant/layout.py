@@ -17,6 +17,10 @@ float offset    meaning
 ``PERIOD``      control period, s
 ``LSB``         A per ADC code
 ``SIGMA``       current-sensor noise, A
+``I_TRIP``      hardware over-current trip, A (peak phase current; inf = off)
+``OMEGA_TRIP``  over-speed trip, rad/s (inf = off)
+``PAIR_I``      two-phase conduction: current of the first conducting phase, A
+``TRIP_T``      time of the first latch, s (nan before)
 ``LOAD``        load steps, ``(time s, torque N*m)`` pairs, ``n[N_LOADS]`` of them;
                 then the sensor noise buffer from ``n[NOISE_OFF]``
 ==============  ===================================================================
@@ -36,10 +40,21 @@ int offset    meaning
 ``CODE_MIN``  smallest / largest ADC code, encoder counts per revolution
 ``MEAS``      last measurement: i_a code, i_b code, encoder count
 ``ROWS``      emulator rows written
+``LATCH``     latched causes (:class:`~hil.plant.params.LatchCause` bits), 0 = none
+``SAFE_MODE`` what a latch applies: 0 = active short circuit (000), 1 = freewheel
+``TOPO``      conduction: 3 = three phases, 0/1/2 = that phase open (two-phase
+              series circuit), -1 = no current (see :mod:`hil.plant.stage`)
+``DIR``       current direction of each leg whose diodes conduct (+1 in, -1 out, 0)
+``LEG_FAULT`` per leg: 0 = as commanded, else 1 + forced leg mode (stage.LEG_*)
+``PEND_EN``   pending enable (delay 1)
+``TRIP_K``    step in which the first latch happened (-1 before)
+``SAFE_NOW``  1: this step applies the safe state without latching (missed command)
+``STAGE``     leg modes applied last (4*m_a + ... packed base 4; diagnostics)
 ============  ======================================================================
 
 Row columns (:class:`~hil.plant.emulator.PlantLog` fields in order): t, theta, omega,
-i_d, i_q, t_load, i_a_meas, i_b_meas, encoder, vector, duty_a, duty_b, duty_c.
+i_d, i_q, t_load, i_a_meas, i_b_meas, encoder, vector, duty_a, duty_b, duty_c, latch,
+i_a, i_b, i_c, u_dc.
 Sample columns (:class:`~hil.plant.pmsm.SampleLog`): t, i_d, i_q, omega, theta, t_load.
 """
 
@@ -48,7 +63,8 @@ from __future__ import annotations
 R_S, L_D, L_Q, PSI_P, POLES, J_ROTOR, B_VISC, H_MAX, SAMPLE_DT = 0, 1, 2, 3, 4, 5, 6, 7, 8
 T, I_D, I_Q, OMEGA, THETA = 9, 10, 11, 12, 13
 T_LOAD0, U_DC, PERIOD, LSB, SIGMA = 14, 15, 16, 17, 18
-LOAD = 19
+I_TRIP, OMEGA_TRIP, PAIR_I, TRIP_T = 19, 20, 21, 22
+LOAD = 23
 
 SAMPLES, N_LOADS, K, LEGS, LEG_TRANS = 0, 1, 2, 3, 4
 PEND = 5
@@ -56,10 +72,15 @@ DELAY, PWM, NOISE_OFF, NOISE_POS, NOISE_END = 9, 10, 11, 12, 13
 CODE_MIN, CODE_MAX, ENC_COUNTS = 14, 15, 16
 MEAS = 17
 ROWS = 20
-INT_SIZE = 21
+LATCH, SAFE_MODE, TOPO = 21, 22, 23
+DIR = 24
+LEG_FAULT = 27
+PEND_EN, TRIP_K, SAFE_NOW, STAGE = 30, 31, 32, 33
+INT_SIZE = 34
 
 SAMPLE_WIDTH = 6
-ROW_WIDTH = 13
+ROW_WIDTH = 18
 ROW_FIELDS = ("t", "theta", "omega", "i_d", "i_q", "t_load", "i_a_meas", "i_b_meas",
-              "encoder", "vector", "duty_a", "duty_b", "duty_c")
+              "encoder", "vector", "duty_a", "duty_b", "duty_c", "latch", "i_a", "i_b", "i_c",
+              "u_dc")
 SAMPLE_FIELDS = ("t", "i_d", "i_q", "omega", "theta", "t_load")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import enum
 import math
 from dataclasses import dataclass
 
@@ -139,3 +140,82 @@ class LoadProfile:
     def change_times(self) -> tuple[float, ...]:
         """Times at which the torque changes (s)."""
         return tuple(t for t, _ in self.steps)
+
+
+class SafeState(enum.Enum):
+    """What the power stage does once a protection has latched (``[safety] safe_state``)."""
+
+    ASC = "asc"
+    """Active short circuit: the three lower switches on (000; 111 is the same circuit)."""
+    FREEWHEEL = "freewheel"
+    """Inverter disabled: all six switches off, currents through the free-wheeling diodes."""
+
+
+class MissedCommand(enum.Enum):
+    """What a real-time tick without a fresh command applies (``[safety] missed_command``)."""
+
+    HOLD = "hold"
+    """The previous command again (an FCS-MPC vector then acts for two periods)."""
+    ZERO = "zero"
+    """Zero voltage for that tick: vector 000, or equal duties (50 %) for PWM."""
+    SAFE = "safe"
+    """The safe state's physics for that tick, not latched."""
+
+
+class LatchCause(enum.IntFlag):
+    """Why the plant's protection latched (bits of ``n[LATCH]`` and the ``latch`` trace column)."""
+
+    NONE = 0
+    OVER_CURRENT = 1 << 0
+    """A phase current exceeded ``i_trip`` (checked on every integration sub-step)."""
+    OVER_SPEED = 1 << 1
+    """|omega| exceeded ``omega_trip`` (checked on every integration sub-step)."""
+    WATCHDOG = 1 << 2
+    """No command for ``[timing] watchdog_ticks`` ticks (plant node)."""
+    DISABLE = 1 << 3
+    """The firmware asked for the safe state (command ``enable`` = False)."""
+    FAULT = 1 << 4
+    """An external fault (a peer reporting FAULT, a fault injection)."""
+    OVER_VOLTAGE = 1 << 5
+    """The DC link exceeded its over-voltage trip (DC-link model)."""
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class SafetyParams:
+    """Protection of the emulated power stage (``[safety]``).
+
+    ==================  =====  ==========================================================
+    field               unit   meaning
+    ==================  =====  ==========================================================
+    ``safe_state``      -      what a latch applies: :class:`SafeState`
+    ``i_trip``          A      hardware over-current trip on the peak phase current
+                               (inf = off); the config default is 90 % of the ADC's
+                               full scale (57.6 A for 12 bits at 1/32 A)
+    ``omega_trip``      rad/s  over-speed trip on |omega| (inf = off); the config
+                               default is the speed whose line back-EMF amplitude equals
+                               u_dc, u_dc / (sqrt(3) p psi_p) (594 rad/s for the paper's
+                               motor at 48 V): above it a disabled inverter rectifies
+    ``missed_command``  -      what a real-time tick without a fresh command applies
+    ``safe_hold_s``     s      simulated time the plant keeps stepping in the safe state
+                               after a watchdog trip before it ends the run (so the
+                               trace shows the currents decaying)
+    ==================  =====  ==========================================================
+
+    Both trips are checked after every integration sub-step (at most ``h_max`` = 5 µs
+    apart), so they latch within one control period; a latch holds until
+    :meth:`~hil.plant.emulator.PlantEmulator.reset_latch` (``BenchControl RESET``).
+    """
+
+    safe_state: SafeState = SafeState.ASC
+    i_trip: float = math.inf
+    omega_trip: float = math.inf
+    missed_command: MissedCommand = MissedCommand.ZERO
+    safe_hold_s: float = 0.005
+
+    def __post_init__(self) -> None:
+        for name in ("i_trip", "omega_trip"):
+            value = getattr(self, name)
+            if not (isinstance(value, int | float) and value > 0.0 and not math.isnan(value)):
+                raise ValueError(f"{name} must be > 0 (inf = off), got {value!r}")
+        if not (math.isfinite(self.safe_hold_s) and self.safe_hold_s >= 0.0):
+            raise ValueError(f"safe_hold_s must be finite and >= 0, got {self.safe_hold_s!r}")

@@ -23,6 +23,7 @@ from typing import TYPE_CHECKING
 
 from firmware_model.jit import as_array, float_buffer, grown, int_buffer, kernel
 from hil.plant import layout as lay
+from hil.plant.params import LatchCause
 
 if TYPE_CHECKING:
     import numpy as np
@@ -33,6 +34,9 @@ if TYPE_CHECKING:
 
 _EPS_T = 1e-12
 """Two instants closer than this (s) are the same instant."""
+SQRT3 = math.sqrt(3.0)
+OVER_CURRENT = int(LatchCause.OVER_CURRENT)
+OVER_SPEED = int(LatchCause.OVER_SPEED)
 
 @dataclass(frozen=True, slots=True)
 class PlantState:
@@ -108,6 +112,47 @@ def record_sample(f: FloatBuffer, n: IntBuffer, samples: FloatBuffer) -> None:
 
 
 @kernel
+def phase_currents_dq(i_d: float, i_q: float, th_el: float) -> tuple[float, float, float]:
+    """Phase currents (A) of the dq currents at electrical angle ``th_el``."""
+    c, s = math.cos(th_el), math.sin(th_el)
+    i_alpha = i_d * c - i_q * s
+    i_beta = i_d * s + i_q * c
+    i_b = -0.5 * i_alpha + 0.5 * SQRT3 * i_beta
+    return i_alpha, i_b, -i_alpha - i_b
+
+
+@kernel
+def trip_check(  # noqa: PLR0917  (positional kernel)
+    f: FloatBuffer, n: IntBuffer, i_d: float, i_q: float, w: float, th: float,
+    t: float,
+) -> bool:
+    """Latch over-current / over-speed when exceeded (not yet latched); True if it tripped."""
+    if n[lay.LATCH] != 0:
+        return False
+    cause = 0
+    i_trip = f[lay.I_TRIP]
+    if i_d * i_d + i_q * i_q > i_trip * i_trip:  # |i_dq| bounds every phase current
+        i_a, i_b, i_c = phase_currents_dq(i_d, i_q, f[lay.POLES] * th)
+        if max(abs(i_a), abs(i_b), abs(i_c)) > i_trip:
+            cause |= OVER_CURRENT
+    if abs(w) > f[lay.OMEGA_TRIP]:
+        cause |= OVER_SPEED
+    if cause == 0:
+        return False
+    latch(f, n, cause, t)
+    return True
+
+
+@kernel
+def latch(f: FloatBuffer, n: IntBuffer, cause: int, t: float) -> None:
+    """Latch the safe state for ``cause`` (LatchCause bits) at time ``t`` (s)."""
+    if n[lay.LATCH] == 0:
+        f[lay.TRIP_T] = t
+        n[lay.TRIP_K] = n[lay.K]
+    n[lay.LATCH] |= cause
+
+
+@kernel
 def advance(  # noqa: PLR0917  (positional kernel)
     f: FloatBuffer, n: IntBuffer, samples: FloatBuffer, u_alpha: float, u_beta: float,
     t_end: float,
@@ -116,7 +161,10 @@ def advance(  # noqa: PLR0917  (positional kernel)
 
     RK4 on sub-steps of at most ``f[H_MAX]`` that stop at every sample instant and
     every load change; samples are appended to ``samples`` (room for
-    ``(t_end - t) / sample_dt + 2`` of them must be there).
+    ``(t_end - t) / sample_dt + 2`` of them must be there). After every sub-step the
+    hardware trips are checked (:func:`trip_check`, unless already latched): when one
+    latches the integration stops there (``f[T]`` < ``t_end``) so the caller can apply
+    the safe state for the rest of the interval.
     """
     r_s = f[lay.R_S]
     l_d = f[lay.L_D]
@@ -136,6 +184,10 @@ def advance(  # noqa: PLR0917  (positional kernel)
     next_change = next_load_change(f, n, t)
     t_load = load_at(f, n, t)
     cos, sin = math.cos, math.sin
+    latched = n[lay.LATCH] != 0
+    i_trip2 = math.inf if latched else f[lay.I_TRIP] * f[lay.I_TRIP]
+    w_trip = math.inf if latched else f[lay.OMEGA_TRIP]
+    tripped = False
 
     def deriv(i_d: float, i_q: float, w: float, th: float,
               t_load: float) -> tuple[float, float, float]:
@@ -179,7 +231,11 @@ def advance(  # noqa: PLR0917  (positional kernel)
             t = next_change
             next_change = next_load_change(f, n, t)
             t_load = load_at(f, n, t)
-    if abs(t - t_end) <= _EPS_T:
+        if ((i_d * i_d + i_q * i_q > i_trip2 or abs(w) > w_trip)
+                and trip_check(f, n, i_d, i_q, w, th, t)):
+            tripped = True
+            break
+    if not tripped and abs(t - t_end) <= _EPS_T:
         t = t_end
     f[lay.T] = t
     f[lay.I_D] = i_d
@@ -236,6 +292,9 @@ class PmsmPlant:
         values[lay.H_MAX] = h_max
         values[lay.SAMPLE_DT] = sample_dt
         values[lay.T_LOAD0] = load.t_load_initial
+        values[lay.I_TRIP] = math.inf
+        values[lay.OMEGA_TRIP] = math.inf
+        values[lay.TRIP_T] = math.nan
         for i, (time_s, torque) in enumerate(load.steps):
             values[lay.LOAD + 2 * i] = time_s
             values[lay.LOAD + 2 * i + 1] = torque
@@ -243,6 +302,8 @@ class PmsmPlant:
         """Float state (:mod:`hil.plant.layout`); may be replaced by a larger buffer."""
         ints = [0] * lay.INT_SIZE
         ints[lay.N_LOADS] = len(load.steps)
+        ints[lay.TOPO] = 3  # three phases conduct (hil.plant.stage.TOPO_THREE)
+        ints[lay.TRIP_K] = -1
         ints[lay.NOISE_OFF] = ints[lay.NOISE_POS] = ints[lay.NOISE_END] = len(values)
         self.n: IntBuffer = int_buffer(ints)
         """Int state (:mod:`hil.plant.layout`)."""

@@ -70,6 +70,12 @@ def trace_arrays(
         "omega_hat": np.asarray(firmware.omega_hat[:n], dtype=f64),
         "theta_hat": np.asarray(firmware.theta_hat[:n], dtype=f64),
         "t_load_hat": np.asarray(firmware.t_load_hat[:n], dtype=f64),
+        # the plant's protection and true phase currents (beyond SPEC §5's columns)
+        "latch": np.asarray(plant.latch[:n], dtype=np.int64),
+        "i_a": np.asarray(plant.i_a[:n], dtype=f64),
+        "i_b": np.asarray(plant.i_b[:n], dtype=f64),
+        "i_c": np.asarray(plant.i_c[:n], dtype=f64),
+        "u_dc": np.asarray(plant.u_dc[:n], dtype=f64),
     }
     if config.firmware.kind is ControllerKind.FOC:
         arrays["duty_a"] = np.asarray(plant.duty_a[:n], dtype=f64)

@@ -75,6 +75,7 @@ def build_plant(config: BenchConfig) -> PlantEmulator:
         pwm=config.firmware.kind is ControllerKind.FOC,
         actuation_delay_steps=config.timing.actuation_delay_steps,
         rng=np.random.default_rng(config.scenario.seed),
+        safety=config.safety,
     )
 
 
@@ -111,7 +112,7 @@ def run_steps(  # noqa: PLR0917  (positional kernel)
         record[j + 3] = ws[_w.LOG + 4]
         record[j + 4] = ws[_w.LOG + 5]
         record[j + 5] = ws[_w.LOG + 8]
-        emulator_step(f, n, samples, rows, vector, duty_a, duty_b, duty_c)
+        emulator_step(f, n, samples, rows, vector, duty_a, duty_b, duty_c, 1)
 
 
 def _firmware_record(record: FloatBuffer, step_ns: IntBuffer, steps: int) -> FirmwareRecord:

@@ -7,10 +7,21 @@ counter k, advances one control period with it and sends measurement k + 1.
 wall clock. At tick k the plant sends measurement k and applies, over period k,
 the newest command it holds: normally the one answering measurement k - 1
 (actuation delay of one step, as a real drive; the firmware compensates). A
-command that has not arrived by its tick is a deadline miss: the previous
-command stays applied and the late one takes over at the next tick. No command
-at all for ``watchdog_ticks`` ticks trips the watchdog: the inverter goes to
-the safe state (all lower switches on, 000), latched, and the run ends.
+command that has not arrived by its tick is a deadline miss: a late one takes
+over at the next tick; a tick with no fresh command at all applies what
+``[safety] missed_command`` says (``"zero"``, the default: zero voltage for that
+tick; ``"hold"``: the previous command again; ``"safe"``: the safe state's
+physics for that tick, not latched). No command at all for ``watchdog_ticks``
+ticks trips the watchdog: the plant latches its safe state
+(``[safety] safe_state``: active short circuit or freewheel through the diodes),
+keeps stepping it for ``safe_hold_s`` of simulated time so the trace shows the
+currents decaying, and ends the run.
+
+Protection (both modes): the plant's over-current and over-speed trips, checked
+inside the integration, and a command with ``enable`` False latch the safe state;
+the firmware's commands then no longer reach the legs. The latch shows in the
+heartbeat (state SAFE_STATE, fault bits) and in the trace (``latch`` column) and
+holds until a ``BenchControl RESET`` frame.
 
 Either way the run starts when the firmware's heartbeat is heard and ends with
 a ``BenchControl STOP`` frame.
@@ -35,6 +46,7 @@ from hil.link.frames import (
     PlantTruth,
     RunMode,
 )
+from hil.plant.params import LatchCause, MissedCommand
 from hil.runtime.node import NodeLink
 from hil.runtime.offline import build_plant
 from hil.runtime.records import LinkCounters, PlantTiming
@@ -100,6 +112,7 @@ class PlantNode:
         self.truth_every = max(1, round(TRUTH_PERIOD / config.control_period))
         self._drop_every = config.faults.drop_measurement_every
         self._stats = config.timing.statistics
+        self._shown_latch = LatchCause.NONE
 
     # ------------------------------------------------------------------ common
     def wait_for_firmware(self) -> None:
@@ -142,6 +155,48 @@ class PlantNode:
         if (isinstance(payload, Heartbeat) and payload.role is NodeRole.FIRMWARE
                 and payload.state is NodeState.FAULT):
             raise TransportError("firmware reports FAULT")
+        if isinstance(payload, BenchControl) and payload.command is BenchCommand.RESET:
+            self.reset_latch()
+
+    def reset_latch(self) -> None:
+        """``BenchControl RESET``: clear the latched safe state and its fault bits."""
+        if self.emulator.latched:
+            logger.info("RESET: latch %s cleared", self.emulator.latch_cause)
+        self.emulator.reset_latch()
+        self._shown_latch = LatchCause.NONE
+        self.link.faults &= ~(Fault.OVER_CURRENT | Fault.NO_COMMAND)
+        if self.link.state is NodeState.SAFE_STATE:
+            self.link.state = NodeState.RUNNING
+
+    def _show_latch(self) -> None:
+        """Reflect a new latch in the heartbeat (state, fault bits) and the log."""
+        cause = self.emulator.latch_cause
+        if cause == self._shown_latch:
+            return
+        self._shown_latch = cause
+        if cause == LatchCause.NONE:
+            return
+        link = self.link
+        link.state = NodeState.SAFE_STATE
+        if cause & LatchCause.OVER_CURRENT:
+            link.faults |= Fault.OVER_CURRENT
+        if cause & LatchCause.WATCHDOG:
+            link.faults |= Fault.NO_COMMAND
+        if cause & ~LatchCause.WATCHDOG:
+            logger.error("protection latched (%s) at t = %.6f s; plant in safe state (%s)",
+                         cause, self.emulator.latch_time or 0.0,
+                         self.config.safety.safe_state.value)
+        try:
+            link.beat(force=True)
+        except Exception:
+            logger.warning("could not send the safe-state heartbeat", exc_info=True)
+
+    def _hold_safe_state(self) -> None:
+        """After a watchdog latch: keep stepping the safe state for ``safe_hold_s``."""
+        emulator = self.emulator
+        idle = emulator._idle_command()
+        for _ in range(round(self.config.safety.safe_hold_s / self.config.control_period)):
+            emulator.step(idle)
 
     # ---------------------------------------------------------------- lockstep
     def _await_command(self, counter: int, sent_at: float) -> Command:
@@ -152,6 +207,7 @@ class PlantNode:
             remaining = deadline - now
             if remaining <= 0.0:
                 self._trip(self.emulator.steps)
+                self._hold_safe_state()
                 raise TransportError(
                     f"watchdog: no command for measurement {counter} within "
                     f"{self.command_timeout:.1f} s (firmware stopped or bus down); "
@@ -193,6 +249,8 @@ class PlantNode:
                 if k % truth_every == 0:
                     self._send_truth(meas, command)
                 meas = emulator.step(command)
+                if emulator.latched:
+                    self._show_latch()
                 if progress is not None and k % 1000 == 0:
                     progress(k, steps)
         finally:
@@ -214,7 +272,11 @@ class PlantNode:
         truth_every = self.truth_every
         sent_at: dict[int, float] = {}
         state = {"newest": -1}
-        applied: Command = emulator._idle_command()  # before the first command: 000 / 50 %
+        idle: Command = emulator._idle_command()  # before the first command: 000 / 50 %
+        applied = idle
+        missed_policy = self.config.safety.missed_command
+        hold_ticks = round(self.config.safety.safe_hold_s / self.config.control_period)
+        stop_at = steps
         commands: dict[int, Command] = {}
         last_sent = -1
 
@@ -245,6 +307,8 @@ class PlantNode:
         cpu0 = time.process_time()
         try:
             for k in range(steps):
+                if k >= stop_at:
+                    break
                 late = pacer.wait(k, poll)
                 t_tick = clock()
                 if stats:
@@ -254,18 +318,26 @@ class PlantNode:
                     sent_at[k] = clock()
                 last_sent = k
                 newest = state["newest"]
-                if k > 0 and newest < k - 1:
+                if k > 0 and newest < k - 1 and stop_at == steps:
                     timing.deadline_misses += 1
                     link.faults |= Fault.DEADLINE_MISS
                     if k - 1 - newest >= watchdog_ticks:
                         self._trip(k)
-                        break
+                        stop_at = k + hold_ticks  # the safe state's decay, then the end
+                safe_tick = False
                 if newest >= 0 and newest in commands:
                     applied = commands.pop(newest)
                     commands.clear()
+                elif k > 0:  # no fresh command for this tick
+                    if missed_policy is MissedCommand.ZERO:
+                        applied = idle
+                    elif missed_policy is MissedCommand.SAFE:
+                        safe_tick = True
                 if k % truth_every == 0:
                     self._send_truth(meas, applied)
-                meas = emulator.step(applied)
+                meas = emulator.step(applied, safe_tick=safe_tick)
+                if emulator.latch_cause != self._shown_latch:
+                    self._show_latch()
                 link.beat(t_tick)
                 if stats:
                     timing.busy_us.append((clock() - t_tick) * 1e6)
@@ -279,16 +351,13 @@ class PlantNode:
 
     # ------------------------------------------------------------------- end
     def _trip(self, k: int) -> None:
-        """Watchdog: safe state (000), latched, reported."""
+        """Watchdog: the safe state latched (the plant's physics applies it), reported."""
         self.timing.watchdog_tick = k
-        self.link.state = NodeState.SAFE_STATE
-        self.link.faults |= Fault.NO_COMMAND
-        logger.error("watchdog: no command for %d ticks at tick %d; safe state (000)",
-                     self.config.timing.watchdog_ticks, k)
-        try:
-            self.link.beat(force=True)
-        except Exception:
-            logger.warning("could not send the safe-state heartbeat", exc_info=True)
+        self.emulator.latch(LatchCause.WATCHDOG)
+        logger.error("watchdog: no command for %d ticks at tick %d; safe state (%s)",
+                     self.config.timing.watchdog_ticks, k,
+                     self.config.safety.safe_state.value)
+        self._show_latch()
 
     def _finish(self) -> None:
         self.timing.cycles = self.emulator.steps

@@ -44,7 +44,7 @@ class FirmwareRecord:
 
 _FIRMWARE_FIELDS = ("theta_ref", "omega_ref", "theta_hat", "omega_hat", "t_load_hat", "cost")
 _PLANT_FLOAT_FIELDS = ("t", "theta", "omega", "i_d", "i_q", "t_load", "i_a_meas", "i_b_meas",
-                       "duty_a", "duty_b", "duty_c")
+                       "duty_a", "duty_b", "duty_c", "i_a", "i_b", "i_c", "u_dc")
 _SAMPLE_FIELDS = ("t", "i_d", "i_q", "omega", "theta", "t_load")
 
 
@@ -70,6 +70,7 @@ def save_plant_log(path: Path, log: PlantLog, samples: SampleLog) -> None:
               for name in _PLANT_FLOAT_FIELDS}
     arrays["row_encoder"] = np.asarray(log.encoder, dtype=np.int64)
     arrays["row_vector"] = np.asarray(log.vector, dtype=np.int64)
+    arrays["row_latch"] = np.asarray(log.latch, dtype=np.int64)
     arrays["leg_transitions"] = np.asarray(log.leg_transitions, dtype=np.int64)
     for name in _SAMPLE_FIELDS:
         arrays[f"sample_{name}"] = np.asarray(getattr(samples, name), dtype=np.float64)
@@ -82,6 +83,7 @@ def load_plant_log(path: Path) -> tuple[PlantLog, SampleLog]:
         log = PlantLog(**{name: data[f"row_{name}"].tolist() for name in _PLANT_FLOAT_FIELDS})
         log.encoder = data["row_encoder"].tolist()
         log.vector = data["row_vector"].tolist()
+        log.latch = data["row_latch"].tolist()
         log.leg_transitions = int(data["leg_transitions"])
         samples = SampleLog()
         for name in _SAMPLE_FIELDS:

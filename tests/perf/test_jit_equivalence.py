@@ -28,6 +28,10 @@ VARIANTS = {
     "speed_p": ("paper_mpc_speed_p", {}),
     "foc": ("paper_foc", {}),
     "foc_delay1": ("paper_foc", {"timing.actuation_delay_steps": 1}),
+    # the over-current trip inside the integration, then the diodes (freewheel) / the ASC
+    "designed_trip_freewheel": ("paper_mpc_position_designed",
+                                {"safety.i_trip": 20.0, "safety.safe_state": "freewheel"}),
+    "foc_trip_asc": ("paper_foc", {"safety.i_trip": 20.0}),
 }
 
 RUNNER = """
@@ -59,7 +63,7 @@ def variant_config(name: str):  # type: ignore[no-untyped-def]
     data["scenario"]["moves"][1]["start"] = 0.02
     for key, value in overrides.items():
         section, leaf = key.split(".")
-        data[section][leaf] = value
+        data.setdefault(section, {})[leaf] = value
     return BenchConfig.from_dict(data, source=f"{path} ({name})", path=path)
 
 
