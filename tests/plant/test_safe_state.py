@@ -7,6 +7,7 @@ power stage forms (SPEC §1 dq model; star connection, ideal switches and diodes
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pytest
@@ -22,8 +23,10 @@ from hil.plant.params import (
     SafetyParams,
     SensorParams,
 )
-from hil.plant.pmsm import PmsmPlant
 from hil.plant.stage import LEG_OFF, advance_stage
+
+if TYPE_CHECKING:
+    from hil.plant.pmsm import PmsmPlant
 
 MOTOR = PmsmParams(r_s=0.12, l_d=0.33e-3, l_q=0.33e-3, psi_p=0.07 / 7.5, p=5,
                    j_rotor=5.88e-4, b_visc=1e-4)
