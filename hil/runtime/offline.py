@@ -25,8 +25,10 @@ from firmware_model.config import ControllerKind
 from firmware_model.firmware import MpcFirmware, build_firmware, mpc_step
 from firmware_model.foc import FocFirmware, foc_step
 from firmware_model.jit import JIT, as_array, float_buffer, int_buffer, kernel, monotonic_ns
+from firmware_model.signals import DUTY_CODE_MAX
 from hil.plant import layout as lay
-from hil.plant.emulator import PlantEmulator, PlantLog, emulator_step
+from hil.plant.emulator import ENABLED, SAFE_TICK, PlantEmulator, PlantLog, emulator_step
+from hil.plant.params import MissedCommand
 from hil.runtime.records import FirmwareRecord
 
 if TYPE_CHECKING:
@@ -41,6 +43,11 @@ ProgressCallback = Callable[[int, int], None]
 PROGRESS_EVERY = 500
 CHUNK_STEPS = 2000
 """Steps per call of the compiled loop (progress is reported between calls)."""
+
+MISSED_HOLD, MISSED_ZERO, MISSED_SAFE = 0, 1, 2
+"""``[safety] missed_command`` as the offline kernel takes it."""
+_MISSED = {MissedCommand.HOLD: MISSED_HOLD, MissedCommand.ZERO: MISSED_ZERO,
+           MissedCommand.SAFE: MISSED_SAFE}
 
 RECORD_WIDTH = 6
 """Firmware record row: theta_ref, omega_ref, theta_hat, omega_hat, t_load_hat, cost."""
@@ -75,6 +82,7 @@ def build_plant(config: BenchConfig) -> PlantEmulator:
         pwm=config.firmware.kind is ControllerKind.FOC,
         actuation_delay_steps=config.timing.actuation_delay_steps,
         rng=np.random.default_rng(config.scenario.seed),
+        safety=config.safety,
     )
 
 
@@ -83,6 +91,7 @@ def run_steps(  # noqa: PLR0917  (positional kernel)
     f: FloatBuffer, n: IntBuffer, samples: FloatBuffer, rows: FloatBuffer,
     ws: FloatBuffer, iw: IntBuffer, record: FloatBuffer, step_ns: IntBuffer,
     clock: IntBuffer, foc: bool, extra_ns: int, k0: int, k1: int, drop_every: int,
+    missed: int, idle_duty: int,
 ) -> None:
     """Closed-loop steps ``k0..k1-1``: firmware step (timed), record, plant step.
 
@@ -91,18 +100,28 @@ def run_steps(  # noqa: PLR0917  (positional kernel)
     ``step_ns``. ``extra_ns`` is the firmware's emulated extra compute time (busy wait).
     ``drop_every`` > 0 loses measurement k when ``k % drop_every == drop_every - 1`` (the
     bus runs' ``[faults] drop_measurement_every``): no firmware step, its record row holds
-    the last log (``step_ns`` -1), the plant keeps the last command, and the next step
-    bridges the gap (``periods`` = 2), as the firmware node does on the bus.
+    the last log (``step_ns`` -1), the plant applies what its ``[safety] missed_command``
+    says (``missed``: :data:`MISSED_HOLD` the last command, :data:`MISSED_ZERO` 000 / the
+    idle duty code ``idle_duty``, :data:`MISSED_SAFE` the safe state for that period), and
+    the next step bridges the gap (``periods`` = 2), as plant and firmware do on the bus.
     """
     meas = lay.MEAS
     for k in range(k0, k1):
         code_a, code_b, enc = n[meas], n[meas + 1], n[meas + 2]
         vector, duty_a, duty_b, duty_c = 0, 0, 0, 0
+        enable = ENABLED
         if drop_every > 0 and k % drop_every == drop_every - 1:
-            if foc:
+            # no command will answer it: the plant's missed_command policy
+            if missed == MISSED_ZERO:
+                if foc:
+                    duty_a, duty_b, duty_c = idle_duty, idle_duty, idle_duty
+                # else vector 000
+            elif foc:
                 duty_a, duty_b, duty_c = iw[_w.CODES], iw[_w.CODES + 1], iw[_w.CODES + 2]
             else:
                 vector = iw[_w.VEC]
+            if missed == MISSED_SAFE:
+                enable = SAFE_TICK
             step_ns[k] = -1
         else:
             periods = 1
@@ -125,7 +144,7 @@ def run_steps(  # noqa: PLR0917  (positional kernel)
         record[j + 3] = ws[_w.LOG + 4]
         record[j + 4] = ws[_w.LOG + 5]
         record[j + 5] = ws[_w.LOG + 8]
-        emulator_step(f, n, samples, rows, vector, duty_a, duty_b, duty_c)
+        emulator_step(f, n, samples, rows, vector, duty_a, duty_b, duty_c, enable)
 
 
 def _firmware_record(record: FloatBuffer, step_ns: IntBuffer, steps: int) -> FirmwareRecord:
@@ -159,10 +178,12 @@ def simulate(config: BenchConfig, progress: ProgressCallback | None = None) -> R
     clock = int_buffer(2)
     extra_ns = round(config.firmware.extra_compute_delay * 1e9)
     drop_every = config.faults.drop_measurement_every
+    missed = _MISSED[config.safety.missed_command]
+    idle_duty = (DUTY_CODE_MAX + 1) // 2
     if JIT:  # compile (or load) the loop before timing it: zero steps
         buf = plant.buffers
         run_steps(buf.f, buf.n, buf.samples, buf.rows, float_buffer(ws), int_buffer(iw),
-                  record, step_ns, clock, foc, extra_ns, 0, 0, 0)
+                  record, step_ns, clock, foc, extra_ns, 0, 0, 0, MISSED_HOLD, 0)
     startup = time.perf_counter() - t_build
     start = time.perf_counter()
     plant.start()
@@ -175,7 +196,7 @@ def simulate(config: BenchConfig, progress: ProgressCallback | None = None) -> R
         while k < steps:
             k1 = min(steps, k + chunk)
             run_steps(buf.f, buf.n, buf.samples, buf.rows, ws, iw, record, step_ns, clock, foc,
-                      extra_ns, k, k1, drop_every)
+                      extra_ns, k, k1, drop_every, missed, idle_duty)
             plant.advanced(k1 - k)
             k = k1
             if progress is not None:
