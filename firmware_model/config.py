@@ -190,6 +190,11 @@ class FirmwareConfig:
     where the d axis lies against the encoder's zero (0 = aligned, as the plant's encoder).
     The ramp's positions are shifted by the same angle, so a wrong belief misaligns the
     commutation (the Park angle, by ``p`` times it) but not the position loop."""
+    missed_holds: bool = True
+    """What the power stage applies over a period no fresh command reached (a lost
+    measurement has no answer): True = the last command (hold), False = no voltage (the
+    zero vector / 50 % duties, or the safe state). The time base bridges lost periods
+    with it."""
 
     def __post_init__(self) -> None:
         if not self.t_s > 0.0:

@@ -114,19 +114,28 @@ def mpc_step(ws: FloatBuffer, iw: IntBuffer, i_a_code: int, i_b_code: int,  # no
     prev = iw[_w.VEC]
     q = (ws[_w.Q], ws[_w.Q + 1], ws[_w.Q + 2], ws[_w.Q + 3])
     P = _w.read_cov(ws, _w.P)
+    delay = iw[_w.DELAY]
+    # what acts over a period no fresh command reached: the last vector, or none (000)
+    missed = prev if iw[_w.MISSED_HOLDS] != 0 else 0
     if k == 0:
         x: State = (y[0], y[1], 0.0, theta_m, 0.0)
     else:
         x = _w.read_state(ws, _w.X)
-        if periods > 1:  # lost measurements: the held vector acted meanwhile
-            x, P = _ekf.bridge(x, P, ws[_UAB + 2 * prev], ws[_UAB + 2 * prev + 1], mp, q,
-                               periods - 1)
+        if periods > 1:  # lost measurements: bridge them with what the stage applied
+            # delay 0: the lost steps' periods had no fresh command; delay 1: the first
+            # one still had the last vector (computed before the loss), the rest none
+            first = prev if delay != 0 else missed
+            x, P = _ekf.bridge(x, P, ws[_UAB + 2 * first], ws[_UAB + 2 * first + 1], mp, q, 1)
+            if periods > 2:
+                x, P = _ekf.bridge(x, P, ws[_UAB + 2 * missed], ws[_UAB + 2 * missed + 1],
+                                   mp, q, periods - 2)
+            if delay != 0:
+                prev = missed  # the period after the gap has no fresh command either
             k += periods - 1
             iw[_w.GAPS] += 1
             iw[_w.GAP_PERIODS] += periods - 1
     # --- EKF correction at t_k
     x_c, P_c = _ekf.correct(x, P, y, (ws[_w.R], ws[_w.R + 1]))
-    delay = iw[_w.DELAY]
     nseg = iw[_w.NSEG]
     if delay == 0:
         base = x_c
@@ -222,6 +231,7 @@ class MpcFirmware:
         self._ws = float_buffer(values)
         ints = [0] * _w.INT_SIZE
         ints[_w.DELAY] = cfg.actuation_delay_steps
+        ints[_w.MISSED_HOLDS] = 1 if cfg.missed_holds else 0
         ints[_w.POSITION] = 1 if cfg.kind is ControllerKind.MPC_POSITION else 0
         ints[_w.ENC_N] = cfg.sensors.encoder_counts
         ints[_w.NSEG] = len(segments)

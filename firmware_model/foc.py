@@ -92,22 +92,34 @@ def foc_step(ws: FloatBuffer, iw: IntBuffer, i_a_code: int, i_b_code: int,  # no
     y = _w.measured_outputs(ws, iw, i_a_code, i_b_code, encoder_count)
     q = (ws[_w.Q], ws[_w.Q + 1], ws[_w.Q + 2], ws[_w.Q + 3])
     P = _w.read_cov(ws, _w.P)
+    delay = iw[_w.DELAY]
+    u_prev_a, u_prev_b = ws[_UAB], ws[_UAB + 1]  # mean voltage of the duties applied last
+    # what acts over a period no fresh command reached: the last duties, or none (50 %)
+    holds = iw[_w.MISSED_HOLDS] != 0
+    u_miss_a = u_prev_a if holds else 0.0
+    u_miss_b = u_prev_b if holds else 0.0
     if k == 0:
         x: State = (y[0], y[1], 0.0, y[2], 0.0)
     else:
         x = _w.read_state(ws, _w.X)
-        if periods > 1:  # lost measurements: the held duties acted meanwhile
-            x, P = _ekf.bridge(x, P, ws[_UAB], ws[_UAB + 1], mp, q, periods - 1)
+        if periods > 1:  # lost measurements: bridge them with what the stage applied
+            # delay 0: the lost steps' periods had no fresh command; delay 1: the first
+            # one still had the last duties (computed before the loss), the rest none
+            if delay != 0:
+                x, P = _ekf.bridge(x, P, u_prev_a, u_prev_b, mp, q, 1)
+                x, P = _ekf.bridge(x, P, u_miss_a, u_miss_b, mp, q, periods - 2)
+                u_prev_a, u_prev_b = u_miss_a, u_miss_b  # the period after the gap too
+            else:
+                x, P = _ekf.bridge(x, P, u_miss_a, u_miss_b, mp, q, periods - 1)
             k += periods - 1
             iw[_w.GAPS] += 1
             iw[_w.GAP_PERIODS] += periods - 1
     x_c, P_c = _ekf.correct(x, P, y, (ws[_w.R], ws[_w.R + 1]))
-    delay = iw[_w.DELAY]
     if delay == 0:
         base = x_c
         t_b = k * dt
     else:
-        base, F = _ekf.predict_with_jacobian(x_c, ws[_UAB], ws[_UAB + 1], mp)
+        base, F = _ekf.predict_with_jacobian(x_c, u_prev_a, u_prev_b, mp)
         _w.write_cov(ws, _w.P, _ekf.propagate_covariance(P_c, F, q))
         t_b = (k + 1) * dt
     i_d, i_q, w, th, _tl = base
@@ -218,6 +230,7 @@ class FocFirmware:
         self._ws = float_buffer(values)
         ints = [0] * _w.INT_SIZE
         ints[_w.DELAY] = cfg.actuation_delay_steps
+        ints[_w.MISSED_HOLDS] = 1 if cfg.missed_holds else 0
         ints[_w.ENC_N] = cfg.sensors.encoder_counts
         ints[_w.NSEG] = len(segments)
         self._iw = int_buffer(ints)

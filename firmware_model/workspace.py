@@ -42,6 +42,7 @@ int offset    meaning
 ``CODES``     3 duty codes applied last (FOC)
 ``GAPS``      measurement gaps bridged since reset (counter jumps > 1)
 ``GAP_PERIODS`` control periods those gaps spanned without a measurement
+``MISSED_HOLDS`` 1: a period without a fresh command holds the last one; 0: no voltage
 ============  ===============================================================
 """
 
@@ -68,8 +69,8 @@ SEG = 96
 """First float of the ramp segments (room for the variant fields before it)."""
 
 K, VEC, DELAY, POSITION, ENC_LAST, ENC_TOTAL, ENC_N, NSEG, CODES = 0, 1, 2, 3, 4, 5, 6, 7, 8
-GAPS, GAP_PERIODS = 11, 12
-INT_SIZE = 13
+GAPS, GAP_PERIODS, MISSED_HOLDS = 11, 12, 13
+INT_SIZE = 14
 
 LOG_SIZE = 9
 

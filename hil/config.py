@@ -383,6 +383,9 @@ class _Parser:
             _Section(self.source, "controller", root.raw("controller")),
             believed, inverter, sensors, scenario, timing, encoder_offset,
         )
+        # the drive's own power stage: what it applies when no fresh command came
+        firmware = replace(firmware,
+                           missed_holds=safety.missed_command is MissedCommand.HOLD)
         if root.data:
             unknown = ", ".join(sorted(root.data))
             raise ConfigError(f"{self.source}: unknown top-level key(s)/section(s): {unknown}")
