@@ -24,6 +24,10 @@ class TransportError(BenchError):
     exit_code = 3
 
 
+class DiskFullError(TransportError):
+    """An output could not be written: no space left or the file-size limit (exit code 3)."""
+
+
 class DeadlineMissedError(BenchError):
     """A real-time deadline was missed where that is fatal."""
 

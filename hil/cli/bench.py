@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
+import logging
+import shutil
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from rich.table import Table
 
@@ -18,12 +19,20 @@ from hil.cli.common import (
     progress_bar,
     stderr_console,
 )
+from hil.cli.run_folder import RunFolder, report_ending, run_folder
 from hil.config import BenchMode
-from hil.report.metrics import compute_metrics
-from hil.report.outputs import prepare_out_dir, write_json, write_run
-from hil.runtime.bench import EXIT_INTERRUPTED, bus_summary, run_bench
-from hil.runtime.offline import simulate
+from hil.ending import EndReason, exit_code
+from hil.report.metrics import table_metrics
+from hil.report.outputs import check_output_file, write_json, write_run_tables
+from hil.runtime.bench import bus_summary, run_bench
+from hil.runtime.offline import FileSink, simulate
+from hil.runtime.records import FirmwareRecord, NodeTables, peak_rss_mib
 from hil.timing.report import timing_report, tracking_violations
+
+if TYPE_CHECKING:
+    from hil.config import BenchConfig, BusSettings
+
+logger = logging.getLogger(__name__)
 
 EPILOG = """\
 examples:
@@ -34,9 +43,13 @@ examples:
 
 interface 'auto' (the default [bus]) uses SocketCAN vcan0 where the kernel has it, else an
 embedded python-can-remote hub on 127.0.0.1. Writes OUT/metrics.json (with "bus"),
-OUT/timing.json, OUT/trace.npz, OUT/samples.npz and the node logs in OUT/nodes/. --log
-records every frame (.blf, .asc, .log = candump, .csv, ... by python-can's can.Logger).
-Exit code 1 when a timing threshold of [timing] is violated (named in timing.json).
+OUT/timing.json (with "ended_by"), OUT/trace.npz, OUT/samples.npz, OUT/manifest.json and the
+nodes' streamed tables and logs in OUT/nodes/. --log records every frame (.blf, .asc,
+.log = candump, .csv, ... by python-can's can.Logger), finalised however the run ends.
+Whatever ends the run, the outputs hold the steps completed. Exit codes: 0 passed, 1 a
+timing threshold of [timing] violated (named in timing.json), 2 bad input or OUT in use
+by another run, 3 a node, the hub or the bus lost, or the disk full, 130 SIGINT,
+143 SIGTERM, 129 SIGHUP.
 """
 
 
@@ -104,7 +117,14 @@ def run(args: argparse.Namespace) -> int:
     settings = bus_settings(config.bus, args)
     if settings.interface != "auto":
         check_armed(settings, args.arm, "the bench's nodes")
-    out = prepare_out_dir(args.out)
+    check_output_file(args.log, "--log")
+    with run_folder(args, config, "bench") as folder:
+        return _run_in(folder, args, config, mode, settings)
+
+
+def _run_in(folder: RunFolder, args: argparse.Namespace, config: BenchConfig,
+            mode: BenchMode, settings: BusSettings) -> int:
+    out = folder.out
     console = stderr_console()
     kwargs: dict[str, Any] = {}
     dashboard = None
@@ -139,31 +159,63 @@ def run(args: argparse.Namespace) -> int:
                                 progress=progress, verbose=args.verbose > 0,
                                 on_started=lambda: console.print(
                                     f"bench: nodes running, {config.steps} steps"))
+    folder.release_reserve()
+    ended_by = outcome.ended_by
     console.print(f"bus: {outcome.interface} {outcome.channel} ({outcome.transport_reason})")
-    metrics = compute_metrics(config, outcome.plant, outcome.samples, outcome.firmware,
-                              outcome.loop_wall_s)
+    nodes = NodeTables.open(outcome.work)
+    metrics = table_metrics(config, nodes.rows, nodes.samples, nodes.record,
+                            nodes.leg_transitions, outcome.loop_wall_s)
     metrics["bus"] = bus_summary(outcome)
     extra: list[str] = []
     if (mode is BenchMode.REALTIME and config.timing.max_tracking_ratio is not None
-            and not outcome.interrupted and metrics["steps"] == config.steps):
-        twin = simulate(config)
-        twin_metrics = compute_metrics(config, twin.plant, twin.samples, twin.firmware,
-                                       twin.loop_wall_s)
-        metrics["offline_twin"] = {k: twin_metrics[k] for k in (
-            "position_error_rms_rad", "speed_error_rms_rad_s", "position_error_max_rad")}
-        extra = tracking_violations(metrics, twin_metrics, config.timing.max_tracking_ratio)
-    timing = timing_report(config, mode, outcome.plant_timing, outcome.firmware,
-                           outcome.firmware_link, frames_per_id=dict(outcome.monitor.frames),
-                           wall_s=outcome.loop_wall_s, extra_violations=extra)
-    write_run(out, config, metrics, outcome.plant, outcome.samples, outcome.firmware)
+            and ended_by is EndReason.COMPLETED and metrics["steps"] == config.steps):
+        metrics["offline_twin"], extra = _twin_check(config, metrics, out)
+    timing = timing_report(config, mode, nodes.plant_timing, FirmwareRecord(),
+                           nodes.firmware_link, frames_per_id=dict(outcome.monitor.frames),
+                           wall_s=outcome.loop_wall_s, extra_violations=extra,
+                           columns=nodes.timing_column)
+    timing["ended_by"] = ended_by.value
+    timing["peak_rss_mib"] = {"bench": peak_rss_mib(),
+                              "plant": nodes.plant_status.get("peak_rss_mib"),
+                              "firmware": nodes.firmware_status.get("peak_rss_mib")}
+    timing["exit_codes"] = {"plant": outcome.plant_exit, "firmware": outcome.firmware_exit}
+    write_run_tables(out, config, metrics, nodes.rows, nodes.samples, nodes.record)
     write_json(out / "timing.json", timing)
+    folder.manifest.finish(ended_by, metrics["steps"], messages=outcome.messages)
     print(json.dumps(metrics, indent=2))
     console.print(summary_table(timing))
+    steps = metrics["steps"]
     if outcome.interrupted:
-        print(f"interrupted after {metrics['steps']} steps; outputs written to {out}",
-              file=sys.stderr)
-        return EXIT_INTERRUPTED
-    if outcome.plant_timing.watchdog_tick >= 0 or not timing["passed"]:
-        print("error: timing check failed: " + "; ".join(timing["violations"]), file=sys.stderr)
+        report_ending(f"interrupted ({ended_by.value}) after {steps} steps; outputs written "
+                      f"to {out}")
+        return exit_code(ended_by)
+    if ended_by in (EndReason.PEER_LOST, EndReason.TRANSPORT_ERROR, EndReason.DISK_FULL):
+        detail = "; ".join(m.splitlines()[0] for m in outcome.messages) or ended_by.value
+        report_ending(f"error: run ended by {ended_by.value} after {steps} steps ({detail}); "
+                      f"outputs of the steps completed written to {out}")
+        logger.debug("node messages:\n%s", "\n".join(outcome.messages))
+        return exit_code(ended_by)
+    if nodes.plant_timing.watchdog_tick >= 0 or not timing["passed"]:
+        report_ending("error: timing check failed: " + "; ".join(timing["violations"]))
         return 1
     return 0
+
+
+def _twin_check(config: BenchConfig, metrics: dict[str, Any], out: Path) -> tuple[
+        dict[str, Any], list[str]]:
+    """The offline twin's tracking figures (streamed through a scratch folder)."""
+    work = out / ".twin"
+    sink = FileSink(work)
+    try:
+        twin = simulate(config, sink=sink)
+        sink.close()
+        rows, samples, record = sink.tables()
+        twin_metrics = table_metrics(config, rows, samples, record, sink.leg_transitions,
+                                     twin.loop_wall_s)
+    finally:
+        sink.close()
+        shutil.rmtree(work, ignore_errors=True)
+    summary = {k: twin_metrics[k] for k in (
+        "position_error_rms_rad", "speed_error_rms_rad_s", "position_error_max_rad")}
+    return summary, tracking_violations(metrics, twin_metrics, config.timing.max_tracking_ratio
+                                        or 0.0)

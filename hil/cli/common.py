@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import argparse
 import contextlib
+import math
 import signal
 from typing import TYPE_CHECKING
 
@@ -13,7 +15,6 @@ from hil.config import BenchConfig, BenchMode
 from hil.errors import ConfigError
 
 if TYPE_CHECKING:
-    import argparse
     from collections.abc import Iterator
 
     from hil.runtime.offline import ProgressCallback
@@ -25,6 +26,17 @@ def add_config_argument(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--duration", type=float, default=None, metavar="S",
                         help="override [scenario] duration (s)")
     parser.add_argument("--seed", type=int, default=None, help="override [scenario] seed")
+
+
+def positive_seconds(text: str) -> float:
+    """argparse type: a finite number of seconds > 0 (at most a day)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected seconds, got {text!r}") from None
+    if not math.isfinite(value) or not 0.0 < value <= 86400.0:
+        raise argparse.ArgumentTypeError(f"must be finite, > 0 and <= 86400 s, got {text!r}")
+    return value
 
 
 def load_config(args: argparse.Namespace) -> BenchConfig:

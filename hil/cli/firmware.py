@@ -5,11 +5,15 @@ from __future__ import annotations
 import argparse
 import logging
 
-from hil.cli.common import ignore_further_interrupts
-from hil.cli.main import EXIT_INTERRUPTED
-from hil.cli.node_setup import add_bus_options, add_node_arguments, setup_node
+from hil.cli.common import positive_seconds
+from hil.cli.node_setup import (
+    add_bus_options,
+    add_node_arguments,
+    run_node_lifecycle,
+    setup_node,
+)
+from hil.ending import exit_code
 from hil.runtime.firmware_node import FirmwareNode
-from hil.runtime.records import save_firmware_record, save_link_counters
 
 logger = logging.getLogger(__name__)
 
@@ -20,8 +24,9 @@ examples:
   hil firmware bench_configs/paper_foc.toml -i socketcan -c vcan0 --out runs/fw
   hil firmware bench_configs/paper_foc.toml -i kvaser -c 0 -b 1000000 --arm --out runs/fw
 
-answers every Measurement frame with one command frame until BenchControl STOP, then writes
-OUT/firmware_record.npz (its own log: references, estimates, cost, step times).
+answers every Measurement frame with one command frame until BenchControl STOP; streams its
+own log (references, estimates, cost, step times) into OUT/firmware_record.f64 and
+OUT/firmware_status.json while it runs.
 """
 
 
@@ -32,12 +37,12 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
         description="The firmware model (EKF + FCS-MPC or FOC) as a CAN node.",
         epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    add_node_arguments(parser, out_help="where firmware_record.npz goes",
+    add_node_arguments(parser, out_help="where the firmware streams its record",
                        mode_help="override [timing] mode (the firmware only reacts to "
                        "measurements; real time requires actuation_delay_steps = 1)")
-    parser.add_argument("--peer-timeout", type=float, default=60.0, metavar="S",
+    parser.add_argument("--peer-timeout", type=positive_seconds, default=60.0, metavar="S",
                         help="seconds to wait for the first measurement (default: %(default)s)")
-    parser.add_argument("--measurement-timeout", type=float, default=5.0, metavar="S",
+    parser.add_argument("--measurement-timeout", type=positive_seconds, default=5.0, metavar="S",
                         help="watchdog once running (default: %(default)s)")
     add_bus_options(parser)
     parser.set_defaults(func=run)
@@ -48,16 +53,9 @@ def run(args: argparse.Namespace) -> int:
     node_setup = setup_node(args, "gate vectors (they would switch a real inverter)")
     out, bus = node_setup.out, node_setup.bus
     node = FirmwareNode(node_setup.config, bus, node_setup.codec, peer_timeout=args.peer_timeout,
-                        measurement_timeout=args.measurement_timeout)
-    code = 0
-    try:
-        node.run()
-    except KeyboardInterrupt:
-        ignore_further_interrupts()
-        code = EXIT_INTERRUPTED
-    finally:
-        save_firmware_record(out / "firmware_record.npz", node.record)
-        save_link_counters(out / "firmware_link.npz", node.counters, node.dropped_on_purpose)
-        bus.shutdown()
-    logger.info("firmware: %d steps, stopped by %s", len(node.record), node.stopped_by or "-")
-    return code
+                        measurement_timeout=args.measurement_timeout, out=out)
+    reason, _error = run_node_lifecycle("firmware", node.run, node.flush, node.close, bus,
+                                        debug=args.debug)
+    logger.info("firmware: %d steps, stopped by %s (%s)", node.steps, node.stopped_by or "-",
+                reason.value)
+    return exit_code(reason)

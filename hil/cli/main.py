@@ -15,7 +15,15 @@ import sys
 from typing import TYPE_CHECKING
 
 from hil import __version__
-from hil.errors import BenchError
+from hil.ending import (
+    EXIT_SIGINT,
+    exit_code,
+    ignore_signals,
+    install_signal_handlers,
+    interrupt_reason,
+)
+from hil.errors import BenchError, ConfigError, TransportError
+from hil.report.outputs import DISK_FULL_ERRNOS
 
 if TYPE_CHECKING:
     from collections.abc import Sequence
@@ -36,7 +44,7 @@ SUBCOMMANDS: tuple[str, ...] = (
 )
 """Subcommand modules under ``hil.cli``, in the order ``--help`` lists them."""
 
-EXIT_INTERRUPTED = 130
+EXIT_INTERRUPTED = EXIT_SIGINT
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -79,6 +87,7 @@ def _configure_logging(verbose: int, quiet: bool) -> None:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the ``hil`` command line and return its exit code."""
+    install_signal_handlers()  # SIGINT even when inherited ignored; SIGTERM, SIGHUP
     parser = build_parser()
     args = parser.parse_args(argv)
     _configure_logging(args.verbose, args.quiet)
@@ -87,14 +96,34 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     try:
         code: int = args.func(args)
-    except KeyboardInterrupt:
-        print("interrupted", file=sys.stderr)
-        return EXIT_INTERRUPTED
-    except BenchError as exc:
+    except KeyboardInterrupt as exc:
+        ignore_signals()
+        reason = interrupt_reason(exc)
         if args.debug:
-            logger.exception("%s failed", args.command)
-        print(f"error: {exc}", file=sys.stderr)
-        return exc.exit_code
+            logger.exception("%s interrupted", args.command)
+        print(f"interrupted ({reason.value}) before any step ran; nothing written",
+              file=sys.stderr)
+        return exit_code(reason)
+    except BenchError as exc:
+        return _fail(args, exc, exc.exit_code)
+    except OSError as exc:  # a file or the disk, named by the error itself
+        wrapped: BenchError = (TransportError(f"disk full: {exc}") if exc.errno in
+                               DISK_FULL_ERRNOS else ConfigError(str(exc)))
+        return _fail(args, wrapped, wrapped.exit_code, exc)
+    except Exception as exc:
+        return _fail(args, exc, 1)
+    return code
+
+
+def _fail(args: argparse.Namespace, exc: Exception, code: int,
+          cause: Exception | None = None) -> int:
+    """One line on stderr (the traceback only with --debug); returns the exit code."""
+    if args.debug:
+        logger.error("%s failed", args.command, exc_info=cause or exc)
+    text = str(exc) if isinstance(exc, BenchError) else f"{type(exc).__name__}: {exc}"
+    text = text if "\n" in text else text.strip()
+    hint = "" if args.debug or isinstance(exc, BenchError) else " (--debug shows the traceback)"
+    print(f"error: {text}{hint}", file=sys.stderr)
     return code
 
 

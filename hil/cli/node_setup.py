@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import logging
+import sys
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -15,11 +17,15 @@ from hil.cli.busargs import (
 )
 from hil.cli.common import add_config_argument, check_realtime_config, load_config
 from hil.config import BenchMode
+from hil.ending import EndReason, ignore_signals, interrupt_reason
+from hil.errors import DiskFullError, TransportError
+from hil.link.bus import shutdown_quietly
 from hil.link.codec import Codec
 from hil.report.outputs import prepare_out_dir
 
 if TYPE_CHECKING:
     import argparse
+    from collections.abc import Callable
     from pathlib import Path
 
     import can
@@ -63,4 +69,51 @@ def setup_node(args: argparse.Namespace, energises: str) -> NodeSetup:
     return NodeSetup(config=config, mode=mode, settings=settings, out=out, codec=codec, bus=bus)
 
 
-__all__ = ["NodeSetup", "add_bus_options", "add_node_arguments", "setup_node"]
+logger = logging.getLogger(__name__)
+
+
+def run_node_lifecycle(
+    name: str,
+    body: Callable[[], None],
+    flush: Callable[[EndReason | None, str | None], None],
+    close: Callable[[], None],
+    bus: can.BusABC,
+    *,
+    debug: bool = False,
+) -> tuple[EndReason, str | None]:
+    """Run a node's ``body`` and end it cleanly however it ends.
+
+    Signals (SIGINT, SIGTERM, SIGHUP), a lost bus or peer, a full disk: the node's
+    buffered records are flushed with the reason, its files closed, its bus shut
+    down; returns ``(reason, error message or None)``. No traceback unless ``debug``.
+    """
+    reason, error = EndReason.COMPLETED, None
+    try:
+        body()
+    except KeyboardInterrupt as exc:
+        ignore_signals()
+        reason = interrupt_reason(exc)
+    except DiskFullError as exc:
+        ignore_signals()
+        reason, error = EndReason.DISK_FULL, str(exc)
+    except TransportError as exc:
+        ignore_signals()
+        text = str(exc)
+        reason = EndReason.TRANSPORT_ERROR if "bus lost" in text else EndReason.PEER_LOST
+        error = text
+        if debug:
+            logger.exception("%s failed", name)
+    try:
+        flush(reason, error)
+    except DiskFullError as exc:
+        reason, error = EndReason.DISK_FULL, str(exc)
+    finally:
+        close()
+        shutdown_quietly(bus)
+    if error is not None:
+        print(f"error: {name}: {error}", file=sys.stderr)
+    return reason, error
+
+
+__all__ = ["NodeSetup", "add_bus_options", "add_node_arguments", "run_node_lifecycle",
+           "setup_node"]

@@ -6,12 +6,16 @@ import argparse
 import logging
 import sys
 
-from hil.cli.common import ignore_further_interrupts
-from hil.cli.main import EXIT_INTERRUPTED
-from hil.cli.node_setup import add_bus_options, add_node_arguments, setup_node
+from hil.cli.common import positive_seconds
+from hil.cli.node_setup import (
+    add_bus_options,
+    add_node_arguments,
+    run_node_lifecycle,
+    setup_node,
+)
 from hil.config import BenchMode
+from hil.ending import EndReason, exit_code
 from hil.runtime.plant_node import PlantNode
-from hil.runtime.records import save_plant_log, save_plant_timing
 
 logger = logging.getLogger(__name__)
 
@@ -35,11 +39,11 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
         description="The plant emulator (PMSM, inverter, sensors, load) as a CAN node.",
         epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    add_node_arguments(parser, out_help="where plant_log.npz and plant_timing.npz go",
+    add_node_arguments(parser, out_help="where the plant streams its records",
                        mode_help="override [timing] mode (lockstep or realtime)")
-    parser.add_argument("--peer-timeout", type=float, default=30.0, metavar="S",
+    parser.add_argument("--peer-timeout", type=positive_seconds, default=30.0, metavar="S",
                         help="seconds to wait for the firmware heartbeat (default: %(default)s)")
-    parser.add_argument("--command-timeout", type=float, default=5.0, metavar="S",
+    parser.add_argument("--command-timeout", type=positive_seconds, default=5.0, metavar="S",
                         help="lockstep watchdog: seconds without the awaited command "
                         "(default: %(default)s)")
     add_bus_options(parser)
@@ -52,26 +56,24 @@ def run(args: argparse.Namespace) -> int:
     config, out, bus = node_setup.config, node_setup.out, node_setup.bus
     realtime = node_setup.mode is BenchMode.REALTIME
     node = PlantNode(config, bus, node_setup.codec, realtime=realtime,
-                     peer_timeout=args.peer_timeout, command_timeout=args.command_timeout)
-    code = 0
-    try:
+                     peer_timeout=args.peer_timeout, command_timeout=args.command_timeout,
+                     out=out)
+
+    def body() -> None:
         node.wait_for_firmware()
         if realtime:
             node.run_realtime(config.steps)
         else:
             node.run_lockstep(config.steps)
-    except KeyboardInterrupt:
-        ignore_further_interrupts()
-        code = EXIT_INTERRUPTED
-    finally:
-        save_plant_log(out / "plant_log.npz", node.emulator.log, node.emulator.plant.samples)
-        save_plant_timing(out / "plant_timing.npz", node.timing)
-        bus.shutdown()
+
+    assert node.stream is not None
+    reason, error = run_node_lifecycle("plant", body, node.flush, node.stream.close, bus,
+                                       debug=args.debug)
     t = node.timing
-    logger.info("plant: %d steps, %d deadline misses, watchdog tick %d", node.steps_done,
-                t.deadline_misses, t.watchdog_tick)
-    if code == 0 and t.watchdog_tick >= 0:
+    logger.info("plant: %d steps, %d deadline misses, watchdog tick %d (%s)", node.steps_done,
+                t.deadline_misses, t.watchdog_tick, reason.value)
+    if error is None and reason is EndReason.COMPLETED and t.watchdog_tick >= 0:
         print(f"error: watchdog tripped at tick {t.watchdog_tick}: no command for "
               f"{config.timing.watchdog_ticks} ticks; plant in safe state", file=sys.stderr)
         return 1
-    return code
+    return exit_code(reason)

@@ -4,19 +4,15 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
+import shutil
 import time
 
-from hil.cli.common import (
-    add_config_argument,
-    ignore_further_interrupts,
-    load_config,
-    progress_bar,
-)
-from hil.cli.main import EXIT_INTERRUPTED
-from hil.report.metrics import compute_metrics
-from hil.report.outputs import prepare_out_dir, write_run
-from hil.runtime.offline import simulate
+from hil.cli.common import add_config_argument, load_config, progress_bar
+from hil.cli.run_folder import report_ending, run_folder
+from hil.ending import exit_code, ignore_signals
+from hil.report.metrics import table_metrics
+from hil.report.outputs import write_run_tables
+from hil.runtime.offline import FileSink, simulate
 
 EPILOG = """\
 examples:
@@ -24,8 +20,11 @@ examples:
   hil simulate bench_configs/paper_foc.toml --out runs/foc --duration 0.2 --seed 7
   hil simulate bench_configs/paper_mpc_speed_p.toml --out runs/p --no-progress
 
-writes OUT/metrics.json, OUT/trace.npz (one row per control step) and OUT/samples.npz
-(true plant states every 5 µs); prints the metrics.
+writes OUT/metrics.json, OUT/trace.npz (one row per control step), OUT/samples.npz
+(true plant states every 5 µs) and OUT/manifest.json (effective config, command line, DBC
+hash, code version, seed, ended_by); prints the metrics. The run streams to disk in chunks:
+memory does not grow with --duration. Ctrl-C / SIGTERM / SIGHUP keep the steps completed
+(exit 130 / 143 / 129); a second run on the same OUT is refused while one holds it (exit 2).
 """
 
 
@@ -47,22 +46,34 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
 def run(args: argparse.Namespace) -> int:
     """Execute ``hil simulate``."""
     config = load_config(args)
-    out = prepare_out_dir(args.out)
-    with progress_bar(f"simulate {config.name}", not args.no_progress) as progress:
-        result = simulate(config, progress)
-    if result.interrupted:
-        ignore_further_interrupts()
-    t0 = time.perf_counter()
-    metrics = compute_metrics(config, result.plant, result.samples, result.firmware,
-                              result.loop_wall_s)
-    write_run(out, config, metrics, result.plant, result.samples, result.firmware)
+    with run_folder(args, config, "simulate") as folder:
+        out = folder.out
+        work = out / ".simulate"
+        sink = FileSink(work)
+        try:
+            with progress_bar(f"simulate {config.name}", not args.no_progress) as progress:
+                result = simulate(config, progress, sink=sink)
+        finally:
+            sink.close()
+        ignore_signals()  # the outputs of what ran are written whole
+        folder.release_reserve()
+        t0 = time.perf_counter()
+        try:
+            rows, samples, record = sink.tables()
+            metrics = table_metrics(config, rows, samples, record, sink.leg_transitions,
+                                    result.loop_wall_s)
+            write_run_tables(out, config, metrics, rows, samples, record)
+            folder.manifest.finish(result.ended_by, metrics["steps"])
+        finally:
+            shutil.rmtree(work, ignore_errors=True)
     print(json.dumps(metrics, indent=2))
     print(f"start-up {result.startup_s:.2f} s (building plant and firmware, loading or "
           f"compiling kernels), loop {result.loop_wall_s * 1e3:.1f} ms for "
           f"{metrics['sim_time_s']:.3f} s simulated (real-time factor "
           f"{metrics['sim_time_s'] / max(result.loop_wall_s, 1e-9):.1f}); wrote {out}/"
-          f"metrics.json, trace.npz, samples.npz in {time.perf_counter() - t0:.2f} s")
+          f"metrics.json, trace.npz, samples.npz, manifest.json in "
+          f"{time.perf_counter() - t0:.2f} s")
     if result.interrupted:
-        print(f"interrupted after {metrics['steps']} steps; outputs written", file=sys.stderr)
-        return EXIT_INTERRUPTED
-    return 0
+        report_ending(f"interrupted ({result.ended_by.value}) after {metrics['steps']} steps; "
+                      f"outputs written to {out}")
+    return exit_code(result.ended_by)

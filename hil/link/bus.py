@@ -89,6 +89,8 @@ class ResolvedBus:
     channel: str | None
     kind: TransportKind
     reason: str
+    hub_pid: int | None = None
+    """Process id of the embedded hub serving ``channel`` (None: no embedded hub)."""
 
     @property
     def needs_hub(self) -> bool:
@@ -145,7 +147,8 @@ def transport(interface: str = AUTO, channel: str | None = None) -> Iterator[Res
     with EmbeddedHub() as hub:
         logger.info("bus: remote %s (%s)", hub.channel, resolved.reason)
         yield ResolvedBus(
-            interface="remote", channel=hub.channel, kind=resolved.kind, reason=resolved.reason
+            interface="remote", channel=hub.channel, kind=resolved.kind, reason=resolved.reason,
+            hub_pid=hub.pid,
         )
 
 
@@ -242,3 +245,17 @@ def make_message(frame_id: int, data: bytes, *, fd: bool = False) -> can.Message
         is_fd=fd,
         bitrate_switch=fd,
     )
+
+
+def shutdown_quietly(bus: can.BusABC) -> None:
+    """Shut ``bus`` down; a connection already lost (hub killed) is no error here.
+
+    A failed shutdown is marked done anyway, so python-can does not retry it (and print
+    a traceback) when the object is collected.
+    """
+    try:
+        bus.shutdown()
+    except Exception:  # the transport is gone: nothing left to close
+        logger.debug("bus shutdown failed (connection already lost)", exc_info=True)
+        with contextlib.suppress(AttributeError):
+            bus._is_shutdown = True

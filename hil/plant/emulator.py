@@ -110,7 +110,7 @@ def log_row(  # noqa: PLR0917  (positional kernel)
     duty_c: int,
 ) -> None:
     """Append the row of step k: state at t_k, measurement k, the command applied."""
-    j = n[lay.ROWS] * lay.ROW_WIDTH
+    j = (n[lay.ROWS] - n[lay.ROW_BASE]) * lay.ROW_WIDTH
     t = f[lay.T]
     rows[j] = t
     rows[j + 1] = f[lay.THETA]
@@ -282,9 +282,9 @@ class PlantEmulator:
 
     @property
     def log(self) -> PlantLog:
-        """The rows so far: read-only array columns (a snapshot)."""
+        """The rows not yet drained: read-only array columns (a snapshot)."""
         n = self.plant.n
-        table = table_columns(self._rows, int(n[lay.ROWS]), lay.ROW_WIDTH)
+        table = table_columns(self._rows, self.pending_rows, lay.ROW_WIDTH)
         cols = {name: table[:, i] for i, name in enumerate(lay.ROW_FIELDS)}
         cols["encoder"] = cols["encoder"].astype(np.int64)
         cols["vector"] = cols["vector"].astype(np.int64)
@@ -303,7 +303,7 @@ class PlantEmulator:
         """Make room (rows, samples, sensor noise) for ``steps`` more steps without growing."""
         plant = self.plant
         n = plant.n
-        rows_need = (int(n[lay.ROWS]) + steps) * lay.ROW_WIDTH
+        rows_need = (self.pending_rows + steps) * lay.ROW_WIDTH
         if len(self._rows) < rows_need:
             self._rows = grown(self._rows, max(rows_need, 2 * len(self._rows)))
         plant.reserve_samples(steps * self._samples_per_step)
@@ -328,6 +328,7 @@ class PlantEmulator:
         n = plant.n
         n[lay.K] = 0
         n[lay.ROWS] = 0
+        n[lay.ROW_BASE] = 0
         n[lay.LEGS] = 0
         n[lay.LEG_TRANS] = 0
         idle = self._idle_command()
@@ -342,6 +343,28 @@ class PlantEmulator:
         measure(plant.f, n)
         self._started = True
         return self.measurement
+
+    @property
+    def pending_rows(self) -> int:
+        """Rows in the row table (logged and not yet drained)."""
+        n = self.plant.n
+        return int(n[lay.ROWS]) - int(n[lay.ROW_BASE])
+
+    @property
+    def leg_transitions(self) -> int:
+        """Inverter leg transitions since :meth:`start`."""
+        return int(self.plant.n[lay.LEG_TRANS])
+
+    def drain(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """The pending rows ``(n, ROW_WIDTH)`` and samples ``(m, SAMPLE_WIDTH)`` as copies.
+
+        Both tables start over, so memory stays flat over a long run streamed in
+        chunks; the physics (and so every value recorded) is unaffected.
+        """
+        count = self.pending_rows
+        rows = np.array(table_columns(self._rows, count, lay.ROW_WIDTH))
+        self.plant.n[lay.ROW_BASE] = int(self.plant.n[lay.ROWS])
+        return rows, self.plant.drain_samples()
 
     def advanced(self, steps: int) -> None:
         """Account for ``steps`` steps run directly on :attr:`buffers` (offline loop)."""

@@ -36,6 +36,8 @@ int offset    meaning
 ``CODE_MIN``  smallest / largest ADC code, encoder counts per revolution
 ``MEAS``      last measurement: i_a code, i_b code, encoder count
 ``ROWS``      emulator rows written
+``ROW_BASE``  rows drained out of the row table (table row = ``ROWS - ROW_BASE``)
+``SAMPLE_BASE`` samples drained out of the sample table (likewise)
 ============  ======================================================================
 
 Row columns (:class:`~hil.plant.emulator.PlantLog` fields in order): t, theta, omega,
@@ -56,7 +58,8 @@ DELAY, PWM, NOISE_OFF, NOISE_POS, NOISE_END = 9, 10, 11, 12, 13
 CODE_MIN, CODE_MAX, ENC_COUNTS = 14, 15, 16
 MEAS = 17
 ROWS = 20
-INT_SIZE = 21
+ROW_BASE, SAMPLE_BASE = 21, 22
+INT_SIZE = 23
 
 SAMPLE_WIDTH = 6
 ROW_WIDTH = 13

@@ -21,11 +21,12 @@ import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
+import numpy as np
+
 from firmware_model.jit import as_array, float_buffer, grown, int_buffer, kernel
 from hil.plant import layout as lay
 
 if TYPE_CHECKING:
-    import numpy as np
     from numpy.typing import NDArray
 
     from firmware_model.jit import FloatBuffer, IntBuffer
@@ -96,7 +97,7 @@ def next_load_change(f: FloatBuffer, n: IntBuffer, t: float) -> float:
 @kernel
 def record_sample(f: FloatBuffer, n: IntBuffer, samples: FloatBuffer) -> None:
     """Append the current state to the sample table."""
-    j = n[lay.SAMPLES] * lay.SAMPLE_WIDTH
+    j = (n[lay.SAMPLES] - n[lay.SAMPLE_BASE]) * lay.SAMPLE_WIDTH
     t = f[lay.T]
     samples[j] = t
     samples[j + 1] = f[lay.I_D]
@@ -260,13 +261,15 @@ class PmsmPlant:
         f[lay.OMEGA] = omega
         f[lay.THETA] = theta
         self.n[lay.SAMPLES] = 0
+        self.n[lay.SAMPLE_BASE] = 0
         # a fresh table: sample logs handed out before stay valid
         self.sample_table = float_buffer(1024 * lay.SAMPLE_WIDTH)
         record_sample(self.f, self.n, self.sample_table)
 
     def reserve_samples(self, count: int) -> None:
         """Make room for ``count`` more samples."""
-        need = (int(self.n[lay.SAMPLES]) + count) * lay.SAMPLE_WIDTH
+        need = (int(self.n[lay.SAMPLES]) - int(self.n[lay.SAMPLE_BASE]) + count) * \
+            lay.SAMPLE_WIDTH
         if len(self.sample_table) < need:
             self.sample_table = grown(self.sample_table, max(need, 2 * len(self.sample_table)))
 
@@ -305,12 +308,28 @@ class PmsmPlant:
 
     @property
     def samples(self) -> SampleLog:
-        """The samples so far: read-only array columns (a snapshot of the table)."""
-        table = table_columns(self.sample_table, int(self.n[lay.SAMPLES]), lay.SAMPLE_WIDTH)
+        """The samples not yet drained: read-only array columns (a snapshot of the table)."""
+        table = table_columns(self.sample_table, self.pending_samples, lay.SAMPLE_WIDTH)
         log = SampleLog()
         for i, name in enumerate(lay.SAMPLE_FIELDS):
             setattr(log, name, table[:, i])
         return log
+
+    @property
+    def pending_samples(self) -> int:
+        """Samples in the table (recorded and not yet drained)."""
+        return int(self.n[lay.SAMPLES]) - int(self.n[lay.SAMPLE_BASE])
+
+    def drain_samples(self) -> NDArray[np.float64]:
+        """The pending samples as a ``(n, SAMPLE_WIDTH)`` copy; the table starts over.
+
+        Sampling instants are unaffected (they follow the total count), so a run
+        drained in chunks records exactly the samples of one that is not.
+        """
+        count = self.pending_samples
+        table = np.array(table_columns(self.sample_table, count, lay.SAMPLE_WIDTH))
+        self.n[lay.SAMPLE_BASE] = int(self.n[lay.SAMPLES])
+        return table
 
     def advance(self, u_alpha: float, u_beta: float, t_end: float) -> None:
         """Integrate from the current time to ``t_end`` (s) under constant u_alpha, u_beta (V)."""

@@ -14,14 +14,18 @@ import numpy as np
 
 from firmware_model.config import ControllerKind
 from firmware_model.ramp import RampGenerator
+from hil.plant.layout import ROW_FIELDS, SAMPLE_FIELDS
+from hil.runtime.records import RECORD_COLUMNS, ArrayTable, column
 
 if TYPE_CHECKING:
+    from collections.abc import Iterator
+
     from numpy.typing import NDArray
 
     from hil.config import BenchConfig
     from hil.plant.emulator import PlantLog
     from hil.plant.pmsm import SampleLog
-    from hil.runtime.records import FirmwareRecord
+    from hil.runtime.records import FirmwareRecord, Table
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -54,6 +58,11 @@ def _finite_or_none(value: float) -> float | None:
     return value if math.isfinite(value) else None
 
 
+BLOCK_ROWS = 65536
+"""Rows per block when metrics stream over a table: blocks start at multiples of this
+row index whatever the table is (on disk or in memory), so both give the same bits."""
+
+
 def compute_metrics(
     config: BenchConfig,
     plant: PlantLog,
@@ -63,57 +72,125 @@ def compute_metrics(
     *,
     windows: MetricWindows | None = None,
 ) -> dict[str, Any]:
-    """The ``metrics.json`` dictionary of a run (SPEC §5 keys; NaN becomes null)."""
+    """The ``metrics.json`` dictionary of a run held in memory (see :func:`table_metrics`)."""
+    tables = tables_of(plant, samples, firmware)
+    return table_metrics(config, *tables, plant.leg_transitions, loop_wall_s, windows=windows)
+
+
+def tables_of(plant: PlantLog, samples: SampleLog, firmware: FirmwareRecord) -> tuple[
+        ArrayTable, ArrayTable, ArrayTable]:
+    """In-memory logs as the (rows, samples, record) tables the streaming code reads."""
+    rows = np.column_stack([np.asarray(getattr(plant, name), dtype=np.float64)
+                            for name in ROW_FIELDS]) if len(plant.t) else np.empty((0, 13))
+    sample_cols = [np.asarray(getattr(samples, name), dtype=np.float64)
+                   for name in SAMPLE_FIELDS]
+    sample_table = (np.column_stack(sample_cols) if sample_cols[0].size
+                    else np.empty((0, len(SAMPLE_FIELDS))))
+    record = np.column_stack([np.asarray(getattr(firmware, name), dtype=np.float64)
+                              for name in RECORD_COLUMNS]) if len(firmware) else np.empty((0, 7))
+    return ArrayTable(rows), ArrayTable(sample_table), ArrayTable(record)
+
+
+def _blocks(table: Table, stop: int) -> Iterator[NDArray[np.float64]]:
+    for start in range(0, min(stop, table.rows), BLOCK_ROWS):
+        yield table.read(start, min(stop, start + BLOCK_ROWS))
+
+
+def table_metrics(  # noqa: PLR0917
+    config: BenchConfig,
+    rows: Table,
+    samples: Table,
+    record: Table,
+    leg_transitions: int,
+    loop_wall_s: float,
+    *,
+    windows: MetricWindows | None = None,
+) -> dict[str, Any]:
+    """The ``metrics.json`` dictionary (SPEC §5 keys; NaN becomes null), streamed.
+
+    ``rows`` are the plant's per-step rows (``hil.plant.layout.ROW_FIELDS``), ``samples``
+    its 5 µs true states (``SAMPLE_FIELDS``), ``record`` the firmware's per-step record
+    (``RECORD_COLUMNS``). Memory is bounded by :data:`BLOCK_ROWS`, the ripple window and
+    one column of step times; the result does not depend on how the tables are stored.
+    A run of zero steps gives null figures.
+    """
     w = windows or MetricWindows()
     # an interrupted run may hold a few more plant rows than firmware entries: use both
-    steps = min(len(plant.t), len(firmware))
+    steps = min(rows.rows, record.rows)
     period = config.control_period
     duration = steps * period
-    t = np.asarray(samples.t, dtype=np.float64)
-    keep = t <= duration + 1e-12
-    t = t[keep]
-    i_d = np.asarray(samples.i_d, dtype=np.float64)[keep]
-    i_q = np.asarray(samples.i_q, dtype=np.float64)[keep]
-    omega = np.asarray(samples.omega, dtype=np.float64)[keep]
-    theta = np.asarray(samples.theta, dtype=np.float64)[keep]
-    theta_ref, omega_ref = reference_at(config, t)
-    e_theta = theta_ref - theta
-    e_omega = omega_ref - omega
+    refs = RampGenerator(config.firmware.moves)
+    n = 0
+    sq_theta = sq_omega = sq_id = 0.0
+    max_theta = max_omega = peak = -math.inf
+    margin = 2.0 * w.ripple_mean_width
+    ripple_t: list[NDArray[np.float64]] = []
+    ripple_iq: list[NDArray[np.float64]] = []
+    for whole in _blocks(samples, samples.rows):
+        block = whole[whole[:, 0] <= duration + 1e-12]
+        if block.shape[0] == 0:
+            continue
+        t = block[:, 0]
+        theta_ref, omega_ref = refs.references(t)
+        e_theta = theta_ref - block[:, 4]
+        e_omega = omega_ref - block[:, 3]
+        n += t.size
+        sq_theta += float(np.sum(e_theta**2))
+        sq_omega += float(np.sum(e_omega**2))
+        sq_id += float(np.sum(block[:, 1] ** 2))
+        max_theta = max(max_theta, float(np.max(np.abs(e_theta))))
+        max_omega = max(max_omega, float(np.max(np.abs(e_omega))))
+        peak = max(peak, float(np.max(np.hypot(block[:, 1], block[:, 2]))))
+        near = (t >= w.ripple[0] - margin) & (t <= w.ripple[1] + margin)
+        if np.any(near):
+            ripple_t.append(t[near])
+            ripple_iq.append(block[near, 2])
 
-    dt = float(np.median(np.diff(t))) if t.size > 1 else period
-    width = max(1, round(w.ripple_mean_width / dt)) | 1
-    in_ripple = (t >= w.ripple[0]) & (t <= w.ripple[1])
     ripple = math.nan
-    if np.count_nonzero(in_ripple) > 1:
-        ripple = float(np.std((i_q - _moving_mean(i_q, width))[in_ripple]))
+    if ripple_t:
+        t = np.concatenate(ripple_t)
+        i_q = np.concatenate(ripple_iq)
+        dt = float(np.median(np.diff(t))) if t.size > 1 else period
+        width = max(1, round(w.ripple_mean_width / dt)) | 1
+        in_ripple = (t >= w.ripple[0]) & (t <= w.ripple[1])
+        if np.count_nonzero(in_ripple) > 1:
+            ripple = float(np.std((i_q - _moving_mean(i_q, width))[in_ripple]))
 
     load_err = math.nan
     if config.firmware.kind is not ControllerKind.FOC:
-        tk = np.asarray(plant.t, dtype=np.float64)[:steps]
-        hat = np.asarray(firmware.t_load_hat, dtype=np.float64)[:steps]
-        true = np.asarray(plant.t_load, dtype=np.float64)[:steps]
-        errors = []
-        for lo, hi in w.load_estimate:
-            sel = (tk >= lo) & (tk <= hi)
-            if np.any(sel):
-                errors.append(abs(float(np.mean(hat[sel] - true[sel]))))
+        sums = [0.0] * len(w.load_estimate)
+        counts = [0] * len(w.load_estimate)
+        for start in range(0, steps, BLOCK_ROWS):
+            stop = min(steps, start + BLOCK_ROWS)
+            tk = rows.read(start, stop)
+            true = tk[:, 5]
+            hat = record.read(start, stop)[:, 4]
+            for i, (lo, hi) in enumerate(w.load_estimate):
+                sel = (tk[:, 0] >= lo) & (tk[:, 0] <= hi)
+                if np.any(sel):
+                    sums[i] += float(np.sum(hat[sel] - true[sel]))
+                    counts[i] += int(np.count_nonzero(sel))
+        errors = [abs(total / count) for total, count in zip(sums, counts, strict=True)
+                  if count]
         if errors:
             load_err = max(errors)
 
-    step_us = np.asarray(firmware.step_ns, dtype=np.float64) / 1e3
+    step_us = column(record, len(RECORD_COLUMNS) - 1, steps) / 1e3
+    median_us = float(np.median(step_us)) if step_us.size else None
+    del step_us
     return {
         "controller": config.firmware.kind.value,
         "sim_time_s": duration,
         "steps": steps,
-        "position_error_rms_rad": float(np.sqrt(np.mean(e_theta**2))),
-        "position_error_max_rad": float(np.max(np.abs(e_theta))),
-        "speed_error_rms_rad_s": float(np.sqrt(np.mean(e_omega**2))),
-        "speed_error_max_rad_s": float(np.max(np.abs(e_omega))),
+        "position_error_rms_rad": math.sqrt(sq_theta / n) if n else None,
+        "position_error_max_rad": max_theta if n else None,
+        "speed_error_rms_rad_s": math.sqrt(sq_omega / n) if n else None,
+        "speed_error_max_rad_s": max_omega if n else None,
         "iq_ripple_a": _finite_or_none(ripple),
-        "id_rms_a": float(np.sqrt(np.mean(i_d**2))),
-        "current_peak_a": float(np.max(np.hypot(i_d, i_q))),
-        "switching_frequency_hz": plant.leg_transitions / (6.0 * duration),
+        "id_rms_a": math.sqrt(sq_id / n) if n else None,
+        "current_peak_a": peak if n else None,
+        "switching_frequency_hz": leg_transitions / (6.0 * duration) if steps else None,
         "load_torque_estimate_error_nm": _finite_or_none(load_err),
-        "firmware_step_median_us": float(np.median(step_us)) if step_us.size else None,
+        "firmware_step_median_us": median_us,
         "loop_wall_s": loop_wall_s,
     }

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import contextlib
 import logging
+import os
 import signal
 import subprocess
 import sys
@@ -15,19 +16,19 @@ from typing import TYPE_CHECKING, Any
 
 import can
 
-from hil.errors import TransportError
-from hil.link.bus import transport
+from hil.ending import (
+    EXIT_SIGINT,
+    EXIT_TRANSPORT,
+    EndReason,
+    ignore_signals,
+    interrupt_reason,
+)
+from hil.errors import ConfigError
+from hil.link.bus import shutdown_quietly, transport
 from hil.link.codec import Codec
 from hil.link.receiver import FrameReceiver
 from hil.runtime.connect import open_settings_bus
-from hil.runtime.records import (
-    LinkCounters,
-    PlantTiming,
-    load_firmware_record,
-    load_link_counters,
-    load_plant_log,
-    load_plant_timing,
-)
+from hil.runtime.records import NODE_FILES, PLANT_STATUS, read_status
 
 if TYPE_CHECKING:
     from collections.abc import Callable, Iterator
@@ -35,33 +36,33 @@ if TYPE_CHECKING:
 
     from hil.config import BenchConfig, BusSettings
     from hil.link.receiver import LinkStats
-    from hil.plant.emulator import PlantLog
-    from hil.plant.pmsm import SampleLog
-    from hil.runtime.records import FirmwareRecord
 
 logger = logging.getLogger(__name__)
 
-EXIT_INTERRUPTED = 130
+EXIT_INTERRUPTED = EXIT_SIGINT
 
 
 @dataclass(slots=True)
 class BenchOutcome:
-    """What a bench run left: both logs, the monitor's view of the bus, exit codes."""
+    """What a bench run left: the node tables, the monitor's view of the bus, how it ended."""
 
     interface: str
     channel: str
     transport_reason: str
-    plant: PlantLog
-    samples: SampleLog
-    firmware: FirmwareRecord
+    work: Path
     monitor: LinkStats
     loop_wall_s: float
-    plant_exit: int
-    firmware_exit: int
-    plant_timing: PlantTiming = field(default_factory=PlantTiming)
-    firmware_link: LinkCounters = field(default_factory=LinkCounters)
-    interrupted: bool = False
+    plant_exit: int | None
+    firmware_exit: int | None
+    ended_by: EndReason = EndReason.COMPLETED
     messages: list[str] = field(default_factory=list)
+    seen_measurements: int = 0
+
+    @property
+    def interrupted(self) -> bool:
+        """A signal or the dashboard's quit key ended the run."""
+        return self.ended_by in (EndReason.SIGINT, EndReason.SIGTERM, EndReason.SIGHUP,
+                                 EndReason.QUIT)
 
 
 def _child_command(sub: str, config_path: Path, out: Path, bus_args: list[str],
@@ -73,17 +74,16 @@ def _child_command(sub: str, config_path: Path, out: Path, bus_args: list[str],
 
 
 class _Children:
-    """Both node processes; terminated together on error or interrupt."""
+    """Both node processes; stopped together (SIGINT, then SIGKILL after a grace time)."""
 
     def __init__(self) -> None:
         self.procs: dict[str, subprocess.Popen[bytes]] = {}
 
     def start(self, name: str, cmd: list[str], log: Path) -> None:
         logger.debug("starting %s: %s", name, " ".join(cmd))
-        handle = log.open("wb")
-        self.procs[name] = subprocess.Popen(
-            cmd, stdout=handle, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
-        handle.close()
+        with log.open("wb") as handle:
+            self.procs[name] = subprocess.Popen(
+                cmd, stdout=handle, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
 
     def interrupt(self) -> None:
         for proc in self.procs.values():
@@ -91,19 +91,22 @@ class _Children:
                 with contextlib.suppress(ProcessLookupError):
                     proc.send_signal(signal.SIGINT)
 
-    def wait_all(self, timeout: float) -> None:
+    def wait_all(self, timeout: float) -> bool:
+        """Wait up to ``timeout`` s for every child; True when all have ended."""
         deadline = time.monotonic() + timeout
         for proc in self.procs.values():
             with contextlib.suppress(subprocess.TimeoutExpired):
                 proc.wait(max(0.0, deadline - time.monotonic()))
+        return all(proc.poll() is not None for proc in self.procs.values())
 
-    def stop(self, timeout: float = 10.0) -> None:
-        deadline = time.monotonic() + timeout
-        for proc in self.procs.values():
-            with contextlib.suppress(subprocess.TimeoutExpired):
-                proc.wait(max(0.1, deadline - time.monotonic()))
-        for proc in self.procs.values():
+    def stop(self, grace: float) -> None:
+        """SIGINT to the children still running, SIGKILL to those still there after ``grace``."""
+        self.interrupt()
+        if self.wait_all(grace):
+            return
+        for name, proc in self.procs.items():
             if proc.poll() is None:
+                logger.warning("%s did not stop within %.1f s: killed", name, grace)
                 proc.kill()
                 proc.wait()
 
@@ -116,24 +119,70 @@ def _tail(path: Path, lines: int = 8) -> str:
     return "\n".join(text[-lines:])
 
 
+class _ErrorListener(can.Listener):
+    """Notes the first error of the monitor's receive thread (a lost hub), quietly."""
+
+    def __init__(self) -> None:
+        self.error: Exception | None = None
+
+    def on_message_received(self, msg: can.Message) -> None:
+        pass
+
+    def on_error(self, exc: Exception) -> None:
+        if self.error is None:
+            self.error = exc
+        time.sleep(0.05)  # the notifier retries at once: do not spin
+
+
 @contextlib.contextmanager
 def _monitor(interface: str, channel: str, settings: BusSettings,
-             log_file: Path | None) -> Iterator[tuple[can.BufferedReader, can.BusABC]]:
+             log_file: Path | None) -> Iterator[tuple[can.BufferedReader, _ErrorListener]]:
     bus = open_settings_bus(replace(settings, interface=interface, channel=channel))
     reader = can.BufferedReader()
-    listeners: list[can.Listener] = [reader]
+    errors = _ErrorListener()
+    listeners: list[can.Listener] = [reader, errors]
     logger_listener = None
-    if log_file is not None:
-        logger_listener = can.Logger(str(log_file))
-        listeners.append(logger_listener)
-    notifier = can.Notifier(bus, listeners, timeout=0.05)
     try:
-        yield reader, bus
+        if log_file is not None:
+            try:
+                logger_listener = can.Logger(str(log_file))
+            except (ValueError, ImportError) as exc:
+                raise ConfigError(f"--log {log_file}: {exc}") from exc
+            listeners.append(logger_listener)
+        notifier = can.Notifier(bus, listeners, timeout=0.05)
+        try:
+            yield reader, errors
+        finally:
+            notifier.stop()
     finally:
-        notifier.stop()
+        # the recording is finalised on every ending (its writer's stop closes the file)
         if logger_listener is not None:
-            logger_listener.stop()
-        bus.shutdown()
+            try:
+                logger_listener.stop()
+            except OSError as exc:
+                logger.error("could not finalise the recording %s: %s", log_file, exc)
+        shutdown_quietly(bus)
+
+
+def _alive(pid: int | None) -> bool:
+    if pid is None:
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    # a zombie (killed, not yet reaped by its parent, this process) counts as gone
+    try:
+        with open(f"/proc/{pid}/stat", encoding="ascii") as handle:
+            return handle.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return True
+
+
+DISK_FULL_HINTS = ("No space left", "File too large", "Disk quota")
+"""What a node's error line says when it stopped on a full disk (its exit code is 3)."""
 
 
 def run_bench(
@@ -150,8 +199,14 @@ def run_bench(
     on_message: Callable[[can.Message], None] | None = None,
     should_stop: Callable[[], bool] | None = None,
     on_started: Callable[[], None] | None = None,
+    stop_grace: float = 1.5,
 ) -> BenchOutcome:
-    """Run plant and firmware as two processes on the configured bus and collect both logs.
+    """Run plant and firmware as two processes on the configured bus until either ends.
+
+    However the run ends (completed, a node or the hub lost, a signal, a full disk),
+    every process is stopped within ``stop_grace`` s of it, the recording is closed,
+    and the outcome names the :class:`~hil.ending.EndReason`; the nodes' streamed
+    tables in ``out/nodes`` hold the steps completed.
 
     ``on_message`` sees every frame the monitor drains (a dashboard's feed);
     ``should_stop`` is polled by the loop, True stops the run as Ctrl-C does;
@@ -159,30 +214,36 @@ def run_bench(
     """
     work = out / "nodes"
     work.mkdir(parents=True, exist_ok=True)
-    for stale in ("plant_log.npz", "firmware_record.npz", "plant_timing.npz",
+    for stale in (*NODE_FILES, "plant_log.npz", "firmware_record.npz", "plant_timing.npz",
                   "firmware_link.npz"):
         (work / stale).unlink(missing_ok=True)
     steps = config.steps
     codec = Codec(node_id=settings.node_id)
     monitor_rx = FrameReceiver(codec)
     children = _Children()
-    interrupted = False
+    reason: EndReason | None = None
+    messages: list[str] = []
+    seen = 0
+    realtime = "realtime" in overrides
+    # real time: after the firmware dies, give the plant's watchdog time to latch the
+    # safe state (the physics under test) before stopping it
+    watchdog_wall = (config.timing.watchdog_ticks * config.control_period
+                     * config.timing.time_scale)
     with transport(settings.interface, settings.channel) as resolved:
         channel = str(resolved.channel)
         logger.info("bench bus: %s %s (%s)", resolved.interface, channel, resolved.reason)
-        with _monitor(resolved.interface, channel, settings, log_file) as (reader, _bus):
+        with _monitor(resolved.interface, channel, settings, log_file) as (reader, errors):
             bus_args = ["-i", resolved.interface, "-c", channel,
                         "--node-id", str(settings.node_id)]
-            for name in ("firmware", "plant"):
-                cmd = _child_command(name, config_path, work, bus_args, overrides,
-                                     verbose=verbose)
-                children.start(name, cmd, work / f"{name}.log")
             start = time.perf_counter()
-            plant = children.procs["plant"]
-            firmware = children.procs["firmware"]
-            meas_id = codec.frame_ids["Measurement"]
-            seen = 0
             try:
+                for name in ("firmware", "plant"):
+                    cmd = _child_command(name, config_path, work, bus_args, overrides,
+                                         verbose=verbose)
+                    children.start(name, cmd, work / f"{name}.log")
+                plant = children.procs["plant"]
+                firmware = children.procs["firmware"]
+                meas_id = codec.frame_ids["Measurement"]
                 while plant.poll() is None:
                     msg = reader.get_message(0.1)
                     while msg is not None:
@@ -197,59 +258,71 @@ def run_bench(
                     if progress is not None:
                         progress(min(seen, steps), steps)
                     if should_stop is not None and should_stop():
-                        interrupted = True
-                        children.interrupt()
+                        reason = EndReason.QUIT
                         break
                     if firmware.poll() is not None and firmware.returncode != 0:
-                        children.interrupt()
+                        reason = EndReason.PEER_LOST
+                        messages.append(f"firmware ended with exit code {firmware.returncode}")
+                        if realtime:
+                            with contextlib.suppress(subprocess.TimeoutExpired):
+                                plant.wait(min(stop_grace, watchdog_wall + 0.3))
+                        break
+                    if not _alive(resolved.hub_pid) or errors.error is not None:
+                        reason = EndReason.TRANSPORT_ERROR
+                        messages.append("the CAN hub is gone" if not _alive(resolved.hub_pid)
+                                        else f"bus lost: {errors.error}")
                         break
                     if seen == 0 and time.perf_counter() - start > startup_timeout:
-                        children.interrupt()
-                        raise TransportError(
-                            f"no measurement on the bus within {startup_timeout:.0f} s")
-            except KeyboardInterrupt:
-                interrupted = True
-                # a terminal's Ctrl-C has reached the nodes too: give them a moment to
-                # write their logs before forwarding one (for a SIGINT sent to us alone)
-                signal.signal(signal.SIGINT, signal.SIG_IGN)
-                children.wait_all(2.0)
-                children.interrupt()
+                        reason = EndReason.TRANSPORT_ERROR
+                        messages.append(f"no measurement on the bus within "
+                                        f"{startup_timeout:.0f} s")
+                        break
+            except KeyboardInterrupt as exc:
+                reason = interrupt_reason(exc)
             finally:
-                children.stop(timeout=15.0)
+                ignore_signals()  # from here on the run is being wound up and written
+                children.stop(stop_grace if reason is not None else stop_grace + 1.0)
             wall = time.perf_counter() - start
             time.sleep(0.05)
             msg = reader.get_message(0.0)
             while msg is not None:
                 monitor_rx.handle_message(msg)
                 msg = reader.get_message(0.0)
-    plant_rc = children.procs["plant"].returncode
-    fw_rc = children.procs["firmware"].returncode
-    messages = []
-    # the plant exits 1 when its watchdog trips: a failed check, reported by timing.json
-    plant_ok = (0, 1)
+    plant_rc = children.procs["plant"].returncode if "plant" in children.procs else None
+    fw_rc = children.procs["firmware"].returncode if "firmware" in children.procs else None
+    ours = reason is not None and reason not in (EndReason.COMPLETED,)
     for name, rc in (("plant", plant_rc), ("firmware", fw_rc)):
-        ok = plant_ok if name == "plant" else (0,)
-        if rc not in ok and not (interrupted and rc == EXIT_INTERRUPTED):
+        expected = rc in (0, None) or (ours and rc in (EXIT_SIGINT, -signal.SIGKILL)) or (
+            name == "plant" and rc == 1)
+        if not expected:
             messages.append(f"{name} exited with {rc}:\n{_tail(work / f'{name}.log')}")
-    plant_path, fw_path = work / "plant_log.npz", work / "firmware_record.npz"
-    if interrupted and seen == 0:
-        raise KeyboardInterrupt  # before the run started: nothing to write
-    if not plant_path.exists() or not fw_path.exists():
-        detail = "\n".join(messages) or "a node wrote no log"
-        raise TransportError(f"bench run failed:\n{detail}")
-    plant_log, samples = load_plant_log(plant_path)
-    record = load_firmware_record(fw_path)
-    plant_timing = (load_plant_timing(work / "plant_timing.npz")
-                    if (work / "plant_timing.npz").exists() else PlantTiming())
-    fw_link = (load_link_counters(work / "firmware_link.npz")[0]
-               if (work / "firmware_link.npz").exists() else LinkCounters())
-    if messages and not interrupted:
-        raise TransportError("bench run failed:\n" + "\n".join(messages))
+    if reason is None:
+        reason = _reason_from_nodes(work, plant_rc, fw_rc)
     return BenchOutcome(
         interface=resolved.interface, channel=channel, transport_reason=resolved.reason,
-        plant=plant_log, samples=samples, firmware=record, monitor=monitor_rx.stats,
-        loop_wall_s=wall, plant_exit=plant_rc, firmware_exit=fw_rc, plant_timing=plant_timing,
-        firmware_link=fw_link, interrupted=interrupted, messages=messages)
+        work=work, monitor=monitor_rx.stats, loop_wall_s=wall, plant_exit=plant_rc,
+        firmware_exit=fw_rc, ended_by=reason, messages=messages, seen_measurements=seen)
+
+
+def _reason_from_nodes(work: Path, plant_rc: int | None, fw_rc: int | None) -> EndReason:
+    """How a run ended that the orchestrator did not end itself: from the nodes' statuses."""
+    for name, rc in (("plant", plant_rc), ("firmware", fw_rc)):
+        if rc == EXIT_TRANSPORT and any(hint in _tail(work / f"{name}.log")
+                                        for hint in DISK_FULL_HINTS):
+            return EndReason.DISK_FULL
+    if plant_rc is not None and plant_rc < 0:
+        return EndReason.PEER_LOST
+    if plant_rc not in (0, 1, None):
+        status = read_status(work / PLANT_STATUS)
+        named = status.get("ended_by")
+        if named in {r.value for r in EndReason} and named != EndReason.COMPLETED.value:
+            return EndReason(named)
+        return EndReason.PEER_LOST
+    if fw_rc not in (0, None):
+        return EndReason.PEER_LOST
+    if plant_rc == 1:
+        return EndReason.WATCHDOG
+    return EndReason.COMPLETED
 
 
 def bus_summary(outcome: BenchOutcome) -> dict[str, Any]:

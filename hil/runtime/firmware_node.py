@@ -24,14 +24,29 @@ from hil.link.frames import (
     NodeState,
 )
 from hil.runtime.node import NodeLink
-from hil.runtime.records import FirmwareRecord, LinkCounters
+from hil.runtime.records import (
+    FIRMWARE_RECORD,
+    FIRMWARE_STATUS,
+    FLUSH_PERIOD_S,
+    FLUSH_STEPS,
+    RECORD_COLUMNS,
+    FirmwareRecord,
+    LinkCounters,
+    TableWriter,
+    counters_dict,
+    link_counters_of,
+    peak_rss_mib,
+    write_status,
+)
 
 if TYPE_CHECKING:
     from collections.abc import Callable
+    from pathlib import Path
 
     import can
 
     from hil.config import BenchConfig
+    from hil.ending import EndReason
     from hil.link.codec import Codec
 
 logger = logging.getLogger(__name__)
@@ -47,6 +62,10 @@ class FirmwareNode:
     ----------
     config : BenchConfig
         Firmware config (controller, timing).
+    out : Path, optional
+        Folder its record streams into (``firmware_record.f64``, ``firmware_status.json``,
+        flushed every :data:`~hil.runtime.records.FLUSH_STEPS` steps or
+        :data:`~hil.runtime.records.FLUSH_PERIOD_S` s); None keeps it in memory.
     bus, codec :
         The injected bus and the node's codec.
     peer_timeout : float
@@ -64,8 +83,13 @@ class FirmwareNode:
         peer_timeout: float = 60.0,
         measurement_timeout: float = 5.0,
         clock: Callable[[], float] = time.perf_counter,
+        out: Path | None = None,
     ) -> None:
         self.config = config
+        self.out = out
+        self.writer = (TableWriter(out / FIRMWARE_RECORD, len(RECORD_COLUMNS))
+                       if out is not None else None)
+        self.steps = 0
         self.link = NodeLink(bus, codec, NodeRole.FIRMWARE, fd=config.bus.fd, clock=clock)
         self.firmware = build_firmware(config.firmware)
         self.record = FirmwareRecord()
@@ -101,10 +125,17 @@ class FirmwareNode:
         n = 0
         telemetry_every = self.telemetry_every
         drop_every = self._drop_every
+        next_flush_t = self.clock() + FLUSH_PERIOD_S
+        next_flush_n = FLUSH_STEPS
         while True:
             frame = link.receive(0.05)
             now = self.clock()
             link.beat(now)
+            if n >= next_flush_n or now >= next_flush_t:
+                self.steps = n
+                self.flush()
+                next_flush_t = now + FLUSH_PERIOD_S
+                next_flush_n = n + FLUSH_STEPS
             if frame is None:
                 if started and now - last_meas > self.measurement_timeout:
                     link.state = NodeState.SAFE_STATE
@@ -137,6 +168,7 @@ class FirmwareNode:
                     vector = command.vector if isinstance(command, GateCommand) else None
                     self._send_telemetry(vector, t1 - t0, payload.counter)
                 n += 1
+                self.steps = n
             elif isinstance(payload, BenchControl) and payload.command in (
                     BenchCommand.STOP, BenchCommand.EMERGENCY_STOP):
                 self.stopped_by = payload.command.name
@@ -144,9 +176,30 @@ class FirmwareNode:
         link.state = NodeState.STOPPED
         link.beat(force=True)
 
+    def flush(self, ended_by: EndReason | None = None, error: str | None = None) -> None:
+        """Append the buffered record to ``firmware_record.f64``, rewrite the status file."""
+        if self.writer is None or self.out is None:
+            return
+        rows = self.record.take_rows()
+        if rows.shape[0]:
+            self.writer.append(rows)
+        write_status(self.out / FIRMWARE_STATUS, {
+            "steps": self.writer.rows,
+            "link": counters_dict(self.counters),
+            "dropped_on_purpose": self.dropped_on_purpose,
+            "stopped_by": self.stopped_by or None,
+            "state": self.link.state.name,
+            "peak_rss_mib": peak_rss_mib(),
+            "ended_by": None if ended_by is None else ended_by.value,
+            "error": error,
+        })
+
+    def close(self) -> None:
+        """Close the record file."""
+        if self.writer is not None:
+            self.writer.close()
+
     @property
     def counters(self) -> LinkCounters:
         """Frame-integrity counters of the measurements this node received."""
-        s = self.link.receiver.stats
-        return LinkCounters(lost=s.lost, duplicate=s.duplicate, out_of_order=s.out_of_order,
-                            corrupt=s.corrupt, unknown_id=s.unknown_id)
+        return link_counters_of(self.link.receiver.stats)

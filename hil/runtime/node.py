@@ -7,6 +7,7 @@ import logging
 import time
 from typing import TYPE_CHECKING
 
+from hil.errors import TransportError
 from hil.link.bus import make_message
 from hil.link.frames import Fault, Heartbeat, NodeRole, NodeState
 from hil.link.receiver import FrameReceiver
@@ -54,8 +55,11 @@ class NodeLink:
         self.sent = 0
 
     def send(self, frame: tuple[int, bytes]) -> None:
-        """Send one encoded frame."""
-        self.bus.send(make_message(frame[0], frame[1], fd=self.fd))
+        """Send one encoded frame (TransportError when the bus is lost)."""
+        try:
+            self.bus.send(make_message(frame[0], frame[1], fd=self.fd))
+        except Exception as exc:  # python-can and its plug-ins raise their own types
+            raise TransportError(f"bus lost while sending: {type(exc).__name__}: {exc}") from exc
         self.sent += 1
 
     def beat(self, now: float | None = None, *, force: bool = False) -> None:
@@ -71,8 +75,15 @@ class NodeLink:
         self.send(self.codec.encode_heartbeat(hb))
 
     def receive(self, timeout: float) -> DecodedFrame | None:
-        """Next good frame addressed to this node id, or None after ``timeout`` s."""
-        msg = self.bus.recv(timeout)
+        """Next good frame addressed to this node id, or None after ``timeout`` s.
+
+        Raises TransportError when the bus is lost (a killed hub, a removed adapter).
+        """
+        try:
+            msg = self.bus.recv(timeout)
+        except Exception as exc:  # python-can and its plug-ins raise their own types
+            raise TransportError(
+                f"bus lost while receiving: {type(exc).__name__}: {exc}") from exc
         if msg is None:
             return None
         return self.receiver.handle_message(msg)

@@ -16,7 +16,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
@@ -25,15 +25,28 @@ from firmware_model.config import ControllerKind
 from firmware_model.firmware import MpcFirmware, build_firmware, mpc_step
 from firmware_model.foc import FocFirmware, foc_step
 from firmware_model.jit import JIT, as_array, float_buffer, int_buffer, kernel, monotonic_ns
+from hil.ending import EndReason, interrupt_reason
 from hil.plant import layout as lay
 from hil.plant.emulator import PlantEmulator, PlantLog, emulator_step
-from hil.runtime.records import FirmwareRecord
+from hil.plant.pmsm import SampleLog
+from hil.runtime.records import (
+    FIRMWARE_RECORD,
+    PLANT_ROWS,
+    PLANT_SAMPLES,
+    RECORD_COLUMNS,
+    FileTable,
+    FirmwareRecord,
+    TableWriter,
+)
 
 if TYPE_CHECKING:
+    from pathlib import Path
+
+    from numpy.typing import NDArray
+
     from firmware_model.firmware import Firmware
     from firmware_model.jit import FloatBuffer, IntBuffer
     from hil.config import BenchConfig
-    from hil.plant.pmsm import SampleLog
 
 ProgressCallback = Callable[[int, int], None]
 """Called as ``progress(done_steps, total_steps)`` every few hundred steps."""
@@ -62,6 +75,10 @@ class RunResult:
     startup_s: float = 0.0
     interrupted: bool = False
     """Ctrl-C stopped the loop; everything holds the steps completed before it."""
+    steps_done: int = 0
+    """Control steps completed."""
+    ended_by: EndReason = EndReason.COMPLETED
+    """How the loop ended (a signal or completion)."""
 
 
 def build_plant(config: BenchConfig) -> PlantEmulator:
@@ -87,8 +104,9 @@ def run_steps(  # noqa: PLR0917  (positional kernel)
     """Closed-loop steps ``k0..k1-1``: firmware step (timed), record, plant step.
 
     The firmware answers the plant's latest measurement (``n[MEAS:]``); its log row
-    goes to ``record`` (``RECORD_WIDTH`` floats per step) and its wall time, ns, to
-    ``step_ns``. ``extra_ns`` is the firmware's emulated extra compute time (busy wait).
+    goes to ``record`` (``RECORD_WIDTH`` floats per step, from row 0 for step ``k0``)
+    and its wall time, ns, to ``step_ns``. ``extra_ns`` is the firmware's emulated extra
+    compute time (busy wait).
     """
     meas = lay.MEAS
     for k in range(k0, k1):
@@ -103,8 +121,8 @@ def run_steps(  # noqa: PLR0917  (positional kernel)
         if extra_ns > 0:
             while t1 - t0 < extra_ns:
                 t1 = monotonic_ns(clock)
-        step_ns[k] = t1 - t0
-        j = k * RECORD_WIDTH
+        step_ns[k - k0] = t1 - t0
+        j = (k - k0) * RECORD_WIDTH
         record[j] = ws[_w.LOG]
         record[j + 1] = ws[_w.LOG + 1]
         record[j + 2] = ws[_w.LOG + 3]
@@ -114,13 +132,58 @@ def run_steps(  # noqa: PLR0917  (positional kernel)
         emulator_step(f, n, samples, rows, vector, duty_a, duty_b, duty_c)
 
 
-def _firmware_record(record: FloatBuffer, step_ns: IntBuffer, steps: int) -> FirmwareRecord:
-    table = as_array(record[: steps * RECORD_WIDTH]).reshape(steps, RECORD_WIDTH)
-    return FirmwareRecord(
-        theta_ref=table[:, 0].tolist(), omega_ref=table[:, 1].tolist(),
-        theta_hat=table[:, 2].tolist(), omega_hat=table[:, 3].tolist(),
-        t_load_hat=table[:, 4].tolist(), cost=table[:, 5].tolist(),
-        step_ns=as_array(step_ns[:steps], np.int64).tolist())
+def _record_rows(record: FloatBuffer, step_ns: IntBuffer, steps: int) -> NDArray[np.float64]:
+    """The chunk's firmware record as ``(steps, 7)`` rows (:data:`RECORD_COLUMNS`)."""
+    table = np.empty((steps, len(RECORD_COLUMNS)))
+    table[:, :RECORD_WIDTH] = as_array(record[: steps * RECORD_WIDTH]).reshape(steps, RECORD_WIDTH)
+    table[:, RECORD_WIDTH] = as_array(step_ns[:steps], np.int64)
+    return table
+
+
+class RunSink(Protocol):
+    """Where :func:`simulate` puts each chunk: plant rows, 5 µs samples, firmware rows."""
+
+    def write_chunk(self, rows: NDArray[np.float64], samples: NDArray[np.float64],
+                    record: NDArray[np.float64], leg_transitions: int) -> None:
+        """Take one chunk (each a copy the sink may keep)."""
+
+
+class MemorySink:
+    """Keeps every chunk in memory; :meth:`result` joins them (library use, short runs)."""
+
+    def __init__(self) -> None:
+        self.rows: list[NDArray[np.float64]] = []
+        self.samples: list[NDArray[np.float64]] = []
+        self.record: list[NDArray[np.float64]] = []
+        self.leg_transitions = 0
+
+    def write_chunk(self, rows: NDArray[np.float64], samples: NDArray[np.float64],
+                    record: NDArray[np.float64], leg_transitions: int) -> None:
+        self.rows.append(rows)
+        self.samples.append(samples)
+        self.record.append(record)
+        self.leg_transitions = leg_transitions
+
+    def logs(self) -> tuple[PlantLog, SampleLog, FirmwareRecord]:
+        """Plant rows, samples and firmware record as the in-memory logs."""
+        rows = _joined(self.rows, lay.ROW_WIDTH)
+        samples = _joined(self.samples, lay.SAMPLE_WIDTH)
+        record = _joined(self.record, len(RECORD_COLUMNS))
+        cols: dict[str, Any] = {name: rows[:, i] for i, name in enumerate(lay.ROW_FIELDS)}
+        cols["encoder"] = cols["encoder"].astype(np.int64)
+        cols["vector"] = cols["vector"].astype(np.int64)
+        plant_log = PlantLog(**cols, leg_transitions=self.leg_transitions)
+        sample_log = SampleLog()
+        for i, name in enumerate(lay.SAMPLE_FIELDS):
+            setattr(sample_log, name, samples[:, i])
+        fw = FirmwareRecord(**{name: record[:, i].tolist()
+                               for i, name in enumerate(RECORD_COLUMNS[:-1])})
+        fw.step_ns = record[:, -1].astype(np.int64).tolist()
+        return plant_log, sample_log, fw
+
+
+def _joined(chunks: list[NDArray[np.float64]], width: int) -> NDArray[np.float64]:
+    return np.concatenate(chunks) if chunks else np.empty((0, width))
 
 
 def _kernel_state(firmware: Firmware) -> tuple[FloatBuffer, IntBuffer, bool]:
@@ -133,15 +196,23 @@ def _kernel_state(firmware: Firmware) -> tuple[FloatBuffer, IntBuffer, bool]:
     raise TypeError(f"no step kernel for {type(firmware).__name__}")
 
 
-def simulate(config: BenchConfig, progress: ProgressCallback | None = None) -> RunResult:
-    """Run the scenario of ``config`` offline and return what it produced."""
+def simulate(config: BenchConfig, progress: ProgressCallback | None = None,
+             sink: RunSink | None = None) -> RunResult:
+    """Run the scenario of ``config`` offline and return what it produced.
+
+    The loop runs in chunks of :data:`CHUNK_STEPS`; after each the plant's rows and
+    samples and the firmware's record go to ``sink`` and the buffers start over, so
+    memory does not grow with the duration. Without a sink they are kept in memory
+    and returned in the :class:`RunResult`; with one, the result's logs are empty.
+    """
     t_build = time.perf_counter()
     plant = build_plant(config)
     firmware = build_firmware(config.firmware)
     steps = config.steps
     ws, iw, foc = _kernel_state(firmware)
-    record = float_buffer(steps * RECORD_WIDTH)
-    step_ns = int_buffer(steps)
+    chunk = CHUNK_STEPS  # also without a progress bar: Ctrl-C is seen between chunks
+    record = float_buffer(chunk * RECORD_WIDTH)
+    step_ns = int_buffer(chunk)
     clock = int_buffer(2)
     extra_ns = round(config.firmware.extra_compute_delay * 1e9)
     if JIT:  # compile (or load) the loop before timing it: zero steps
@@ -149,29 +220,72 @@ def simulate(config: BenchConfig, progress: ProgressCallback | None = None) -> R
         run_steps(buf.f, buf.n, buf.samples, buf.rows, float_buffer(ws), int_buffer(iw),
                   record, step_ns, clock, foc, extra_ns, 0, 0)
     startup = time.perf_counter() - t_build
+    memory = MemorySink() if sink is None else None
+    out: RunSink = memory if memory is not None else sink  # type: ignore[assignment]
     start = time.perf_counter()
     plant.start()
-    plant.reserve(steps)
-    buf = plant.buffers
-    chunk = CHUNK_STEPS  # also without a progress bar: Ctrl-C is seen between chunks
     k = 0
     interrupted = False
     try:
         while k < steps:
             k1 = min(steps, k + chunk)
+            plant.reserve(k1 - k)
+            buf = plant.buffers
             run_steps(buf.f, buf.n, buf.samples, buf.rows, ws, iw, record, step_ns, clock, foc,
                       extra_ns, k, k1)
             plant.advanced(k1 - k)
+            rows, samples = plant.drain()
+            out.write_chunk(rows, samples, _record_rows(record, step_ns, k1 - k),
+                            plant.leg_transitions)
             k = k1
             if progress is not None:
                 progress(k, steps)
-    except KeyboardInterrupt:  # keep what is complete: the chunks before the interrupt
+    except KeyboardInterrupt as exc:  # keep what is complete: the chunks before the interrupt
         interrupted = True
-    fw_record = _firmware_record(record, step_ns, k)
-    plant_log = plant.log
-    samples = plant.plant.samples
+        reason = interrupt_reason(exc)
+    else:
+        reason = EndReason.COMPLETED
     wall = time.perf_counter() - start
+    if memory is not None:
+        plant_log, samples_log, fw_record = memory.logs()
+    else:
+        plant_log, samples_log, fw_record = PlantLog(), SampleLog(), FirmwareRecord()
     if progress is not None and not interrupted:
         progress(steps, steps)
-    return RunResult(config=config, plant=plant_log, samples=samples, firmware=fw_record,
-                     loop_wall_s=wall, startup_s=startup, interrupted=interrupted)
+    return RunResult(config=config, plant=plant_log, samples=samples_log, firmware=fw_record,
+                     loop_wall_s=wall, startup_s=startup, interrupted=interrupted,
+                     steps_done=k, ended_by=reason)
+
+
+class FileSink:
+    """Streams each chunk of :func:`simulate` to tables in ``folder`` (memory stays flat).
+
+    The same tables as a bench's nodes write (``plant_rows.f64``, ``plant_samples.f64``,
+    ``firmware_record.f64``), read back as :class:`~hil.runtime.records.FileTable`.
+    """
+
+    def __init__(self, folder: Path) -> None:
+        folder.mkdir(parents=True, exist_ok=True)
+        self.folder = folder
+        self._rows = TableWriter(folder / PLANT_ROWS, lay.ROW_WIDTH)
+        self._samples = TableWriter(folder / PLANT_SAMPLES, lay.SAMPLE_WIDTH)
+        self._record = TableWriter(folder / FIRMWARE_RECORD, len(RECORD_COLUMNS))
+        self.leg_transitions = 0
+
+    def write_chunk(self, rows: NDArray[np.float64], samples: NDArray[np.float64],
+                    record: NDArray[np.float64], leg_transitions: int) -> None:
+        self._samples.append(samples)
+        self._record.append(record)
+        self._rows.append(rows)
+        self.leg_transitions = leg_transitions
+
+    def close(self) -> None:
+        """Close the tables."""
+        for writer in (self._rows, self._samples, self._record):
+            writer.close()
+
+    def tables(self) -> tuple[FileTable, FileTable, FileTable]:
+        """(rows, samples, record) for reading."""
+        return (FileTable(self.folder / PLANT_ROWS, lay.ROW_WIDTH),
+                FileTable(self.folder / PLANT_SAMPLES, lay.SAMPLE_WIDTH),
+                FileTable(self.folder / FIRMWARE_RECORD, len(RECORD_COLUMNS)))

@@ -23,6 +23,8 @@ import time
 from dataclasses import replace
 from typing import TYPE_CHECKING
 
+import numpy as np
+
 from firmware_model.signals import GateCommand, PwmCommand
 from hil.errors import TransportError
 from hil.link.frames import (
@@ -35,18 +37,34 @@ from hil.link.frames import (
     PlantTruth,
     RunMode,
 )
+from hil.plant import layout as lay
 from hil.runtime.node import NodeLink
 from hil.runtime.offline import build_plant
-from hil.runtime.records import LinkCounters, PlantTiming
+from hil.runtime.records import (
+    FLUSH_PERIOD_S,
+    FLUSH_STEPS,
+    PLANT_ROWS,
+    PLANT_SAMPLES,
+    PLANT_STATUS,
+    TIMING_COLUMNS,
+    PlantTiming,
+    TableWriter,
+    counters_dict,
+    link_counters_of,
+    peak_rss_mib,
+    write_status,
+)
 from hil.timing.pacer import Pacer
 
 if TYPE_CHECKING:
     from collections.abc import Callable
+    from pathlib import Path
 
     import can
 
     from firmware_model.signals import Command, Measurement
     from hil.config import BenchConfig
+    from hil.ending import EndReason
     from hil.link.codec import Codec
     from hil.link.frames import DecodedFrame
 
@@ -56,6 +74,27 @@ TRUTH_PERIOD = 1e-3
 """Simulated seconds between ground-truth frames (~1 kHz in real time)."""
 
 
+class PlantStream:
+    """The plant's records streamed into its ``--out`` folder (see :mod:`hil.runtime.records`).
+
+    :meth:`flush` drains the emulator's rows and samples and the timing samples into
+    append-only tables and rewrites ``plant_status.json``; memory stays flat and a
+    plant killed outright leaves every step up to its last flush.
+    """
+
+    def __init__(self, out: Path) -> None:
+        self.rows = TableWriter(out / PLANT_ROWS, lay.ROW_WIDTH)
+        self.samples = TableWriter(out / PLANT_SAMPLES, lay.SAMPLE_WIDTH)
+        self.timing = {name: TableWriter(out / f"plant_{name}.f64", 1)
+                       for name in TIMING_COLUMNS}
+        self.status_path = out / PLANT_STATUS
+
+    def close(self) -> None:
+        """Close every table."""
+        for writer in (self.rows, self.samples, *self.timing.values()):
+            writer.close()
+
+
 class PlantNode:
     """Runs a :class:`~hil.plant.emulator.PlantEmulator` against firmware on a bus.
 
@@ -63,6 +102,8 @@ class PlantNode:
     ----------
     config : BenchConfig
         Plant, scenario, timing and fault injection.
+    out : Path, optional
+        Folder the records stream into (:class:`PlantStream`); None keeps them in memory.
     bus : can.BusABC
         An open bus (injected; not closed here).
     codec : Codec
@@ -85,8 +126,12 @@ class PlantNode:
         peer_timeout: float = 30.0,
         command_timeout: float = 5.0,
         clock: Callable[[], float] = time.perf_counter,
+        out: Path | None = None,
     ) -> None:
         self.config = config
+        self.stream = PlantStream(out) if out is not None else None
+        self._next_flush_t = 0.0
+        self._next_flush_k = 0
         self.realtime = realtime
         self.link = NodeLink(bus, codec, NodeRole.PLANT, fd=config.bus.fd, clock=clock)
         if realtime:
@@ -193,6 +238,8 @@ class PlantNode:
                 if k % truth_every == 0:
                     self._send_truth(meas, command)
                 meas = emulator.step(command)
+                if k >= self._next_flush_k or now >= self._next_flush_t:
+                    self.flush()
                 if progress is not None and k % 1000 == 0:
                     progress(k, steps)
         finally:
@@ -269,6 +316,9 @@ class PlantNode:
                 link.beat(t_tick)
                 if stats:
                     timing.busy_us.append((clock() - t_tick) * 1e6)
+                if k >= self._next_flush_k or t_tick >= self._next_flush_t:
+                    timing.last_answered = state["newest"]
+                    self.flush()
                 if len(sent_at) > 512:
                     for old in [i for i in sent_at if i < k - 256]:
                         del sent_at[old]
@@ -290,14 +340,52 @@ class PlantNode:
         except Exception:
             logger.warning("could not send the safe-state heartbeat", exc_info=True)
 
+    def flush(self, ended_by: EndReason | None = None, error: str | None = None) -> None:
+        """Stream what is buffered to the ``--out`` tables and rewrite the status file.
+
+        Raises :class:`~hil.errors.DiskFullError` when the disk (or file-size limit) is
+        full; the rows written before stay readable.
+        """
+        self._next_flush_k = self.emulator.steps + FLUSH_STEPS
+        self._next_flush_t = self.clock() + FLUSH_PERIOD_S
+        stream = self.stream
+        if stream is None:
+            return
+        timing = self.timing
+        if self.emulator._started:
+            rows, samples = self.emulator.drain()
+            stream.samples.append(samples)
+            stream.rows.append(rows)
+        for name, writer in stream.timing.items():
+            values = getattr(timing, name)
+            if values:
+                writer.append(np.asarray(values, dtype=np.float64).reshape(-1, 1))
+                values.clear()
+        timing.cycles = self.emulator.steps
+        timing.link = link_counters_of(self.link.receiver.stats)
+        write_status(stream.status_path, {
+            "steps": stream.rows.rows,
+            "samples": stream.samples.rows,
+            "leg_transitions": self.emulator.leg_transitions if self.emulator._started else 0,
+            "deadline_misses": timing.deadline_misses,
+            "stale_commands": timing.stale_commands,
+            "watchdog_tick": timing.watchdog_tick,
+            "last_answered": timing.last_answered,
+            "dropped_on_purpose": timing.dropped_on_purpose,
+            "loop_cpu_s": timing.loop_cpu_s,
+            "cycles": timing.cycles,
+            "link": counters_dict(timing.link),
+            "state": self.link.state.name,
+            "peak_rss_mib": peak_rss_mib(),
+            "ended_by": None if ended_by is None else ended_by.value,
+            "error": error,
+        })
+
     def _finish(self) -> None:
         self.timing.cycles = self.emulator.steps
         if self.link.state is not NodeState.SAFE_STATE:
             self.link.state = NodeState.STOPPED
-        s = self.link.receiver.stats
-        self.timing.link = LinkCounters(lost=s.lost, duplicate=s.duplicate,
-                                        out_of_order=s.out_of_order, corrupt=s.corrupt,
-                                        unknown_id=s.unknown_id)
+        self.timing.link = link_counters_of(self.link.receiver.stats)
         self.stop_peers()
 
     def stop_peers(self) -> None:

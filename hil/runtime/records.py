@@ -1,17 +1,30 @@
-"""Per-step records kept by the firmware side of a run (its own log, not telemetry)."""
+"""What the nodes of a run record, and how they stream it to disk.
+
+Each node owns its records and appends them, in chunks, to raw float64 tables in its
+``--out`` folder (``plant_rows.f64``, ``plant_samples.f64``, ``plant_ticks.f64``,
+``plant_latency.f64``, ``firmware_record.f64``) plus a small status JSON rewritten
+atomically at every flush; memory stays flat however long the run, and whatever
+kills a node, the orchestrator assembles the outputs of the steps it completed.
+"""
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any
+import contextlib
+import errno
+import json
+import os
+import resource
+from dataclasses import asdict, dataclass, field
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
-from hil.plant.emulator import PlantLog
-from hil.plant.pmsm import SampleLog
+from hil.errors import BenchError, DiskFullError, TransportError
 
 if TYPE_CHECKING:
     from pathlib import Path
+
+    from numpy.typing import NDArray
 
     from firmware_model.signals import FirmwareLog
 
@@ -41,58 +54,183 @@ class FirmwareRecord:
     def __len__(self) -> int:
         return len(self.theta_ref)
 
-
-_FIRMWARE_FIELDS = ("theta_ref", "omega_ref", "theta_hat", "omega_hat", "t_load_hat", "cost")
-_PLANT_FLOAT_FIELDS = ("t", "theta", "omega", "i_d", "i_q", "t_load", "i_a_meas", "i_b_meas",
-                       "duty_a", "duty_b", "duty_c")
-_SAMPLE_FIELDS = ("t", "i_d", "i_q", "omega", "theta", "t_load")
-
-
-def save_firmware_record(path: Path, record: FirmwareRecord) -> None:
-    """Write a firmware record to ``path`` (.npz, exact float64/int64 columns)."""
-    arrays = {name: np.asarray(getattr(record, name), dtype=np.float64)
-              for name in _FIRMWARE_FIELDS}
-    arrays["step_ns"] = np.asarray(record.step_ns, dtype=np.int64)
-    _save(path, arrays)
+    def take_rows(self) -> NDArray[np.float64]:
+        """The entries so far as ``(n, 7)`` rows (:data:`RECORD_COLUMNS`); then cleared."""
+        table = np.empty((len(self.theta_ref), len(RECORD_COLUMNS)))
+        for i, name in enumerate(RECORD_COLUMNS):
+            table[:, i] = getattr(self, name)
+            getattr(self, name).clear()
+        return table
 
 
-def load_firmware_record(path: Path) -> FirmwareRecord:
-    """Read a record written by :func:`save_firmware_record`."""
-    with np.load(path) as data:
-        record = FirmwareRecord(**{name: data[name].tolist() for name in _FIRMWARE_FIELDS})
-        record.step_ns = data["step_ns"].tolist()
-    return record
+RECORD_COLUMNS = ("theta_ref", "omega_ref", "theta_hat", "omega_hat", "t_load_hat", "cost",
+                  "step_ns")
+"""Columns of ``firmware_record.f64`` (step_ns stored as float64: exact below 2**53 ns)."""
+TIMING_COLUMNS = ("tick", "late_us", "busy_us", "latency_us")
+"""The plant's timing samples, one file ``plant_<name>.f64`` each: tick start (s,
+monotonic), lateness and busy time of each tick, latency of each command (wall µs)."""
+
+PLANT_ROWS = "plant_rows.f64"
+PLANT_SAMPLES = "plant_samples.f64"
+PLANT_STATUS = "plant_status.json"
+FIRMWARE_RECORD = "firmware_record.f64"
+FIRMWARE_STATUS = "firmware_status.json"
+NODE_FILES = (PLANT_ROWS, PLANT_SAMPLES, PLANT_STATUS, FIRMWARE_RECORD, FIRMWARE_STATUS,
+              *(f"plant_{name}.f64" for name in TIMING_COLUMNS))
+"""Every file a node streams into its ``--out`` folder."""
+
+FLUSH_STEPS = 4096
+"""A node writes its buffered rows to disk at least every this many steps ..."""
+FLUSH_PERIOD_S = 0.25
+"""... and at least this often (wall s), so a node killed outright loses at most that."""
 
 
-def save_plant_log(path: Path, log: PlantLog, samples: SampleLog) -> None:
-    """Write the plant's per-step rows and its 5 µs samples to ``path`` (.npz)."""
-    arrays = {f"row_{name}": np.asarray(getattr(log, name), dtype=np.float64)
-              for name in _PLANT_FLOAT_FIELDS}
-    arrays["row_encoder"] = np.asarray(log.encoder, dtype=np.int64)
-    arrays["row_vector"] = np.asarray(log.vector, dtype=np.int64)
-    arrays["leg_transitions"] = np.asarray(log.leg_transitions, dtype=np.int64)
-    for name in _SAMPLE_FIELDS:
-        arrays[f"sample_{name}"] = np.asarray(getattr(samples, name), dtype=np.float64)
-    _save(path, arrays)
+def _disk_error(path: Path, exc: OSError) -> BenchError:
+    if exc.errno in (errno.ENOSPC, errno.EFBIG, errno.EDQUOT):
+        return DiskFullError(f"cannot write {path}: {exc.strerror}")
+    return TransportError(f"cannot write {path}: {exc.strerror or exc}")
 
 
-def load_plant_log(path: Path) -> tuple[PlantLog, SampleLog]:
-    """Read what :func:`save_plant_log` wrote."""
-    with np.load(path) as data:
-        log = PlantLog(**{name: data[f"row_{name}"].tolist() for name in _PLANT_FLOAT_FIELDS})
-        log.encoder = data["row_encoder"].tolist()
-        log.vector = data["row_vector"].tolist()
-        log.leg_transitions = int(data["leg_transitions"])
-        samples = SampleLog()
-        for name in _SAMPLE_FIELDS:
-            setattr(samples, name, data[f"sample_{name}"].tolist())
-    return log, samples
+class TableWriter:
+    """An append-only table of float64 rows, ``width`` columns, no header.
+
+    Each :meth:`append` hands whole rows to the kernel (``os.write``), so they survive
+    the writer being killed; a reader ignores a torn last row. Errors are
+    :class:`DiskFullError` (no space, file-size limit) or :class:`TransportError`.
+    """
+
+    def __init__(self, path: Path, width: int) -> None:
+        self.path = path
+        self.width = width
+        self.rows = 0
+        try:
+            self._fd: int | None = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+        except OSError as exc:
+            raise _disk_error(path, exc) from exc
+
+    def append(self, rows: NDArray[np.float64]) -> None:
+        """Append ``rows`` (shape ``(n, width)`` or flat ``n * width``)."""
+        if self._fd is None:
+            raise ValueError(f"{self.path} is closed")
+        data = np.ascontiguousarray(rows, dtype=np.float64).tobytes()
+        if len(data) % (8 * self.width):
+            raise ValueError(f"{self.path}: {len(data) // 8} values are not whole rows of "
+                             f"{self.width}")
+        view = memoryview(data)
+        try:
+            while view:
+                view = view[os.write(self._fd, view):]
+        except OSError as exc:
+            raise _disk_error(self.path, exc) from exc
+        self.rows += len(data) // (8 * self.width)
+
+    def close(self) -> None:
+        """Close the file (idempotent)."""
+        if self._fd is not None:
+            os.close(self._fd)
+            self._fd = None
 
 
-def _save(path: Path, arrays: dict[str, Any]) -> None:
-    tmp = path.with_name(path.name + ".tmp.npz")
-    np.savez(tmp, **arrays)
-    tmp.replace(path)
+class Table(Protocol):
+    """Rows of a run's table, read in slices (on disk or in memory)."""
+
+    @property
+    def rows(self) -> int:
+        """Number of complete rows."""
+
+    @property
+    def width(self) -> int:
+        """Columns per row."""
+
+    def read(self, start: int, stop: int) -> NDArray[np.float64]:
+        """Rows ``start..stop-1`` as a ``(n, width)`` float64 array."""
+
+
+class ArrayTable:
+    """A table held in memory (a run returned by :func:`~hil.runtime.offline.simulate`)."""
+
+    def __init__(self, data: NDArray[np.float64]) -> None:
+        self.data = np.asarray(data, dtype=np.float64)
+        if self.data.ndim != 2:
+            raise ValueError("an ArrayTable is 2-D")
+
+    @property
+    def rows(self) -> int:
+        return int(self.data.shape[0])
+
+    @property
+    def width(self) -> int:
+        return int(self.data.shape[1])
+
+    def read(self, start: int, stop: int) -> NDArray[np.float64]:
+        return self.data[start:stop]
+
+
+class FileTable:
+    """A table a :class:`TableWriter` wrote (complete rows only; a missing file is empty)."""
+
+    def __init__(self, path: Path, width: int, rows: int | None = None) -> None:
+        self.path = path
+        self._width = width
+        try:
+            size = path.stat().st_size
+        except FileNotFoundError:
+            size = 0
+        whole = size // (8 * width)
+        self._rows = whole if rows is None else min(rows, whole)
+
+    @property
+    def rows(self) -> int:
+        return self._rows
+
+    @property
+    def width(self) -> int:
+        return self._width
+
+    def read(self, start: int, stop: int) -> NDArray[np.float64]:
+        stop = min(stop, self._rows)
+        if stop <= start:
+            return np.empty((0, self._width))
+        count = (stop - start) * self._width
+        data = np.fromfile(self.path, dtype=np.float64, count=count,
+                           offset=start * self._width * 8)
+        return data.reshape(-1, self._width)
+
+
+def column(table: Table, index: int, stop: int | None = None,
+           block: int = 65536) -> NDArray[np.float64]:
+    """One column of the first ``stop`` rows (all by default), read block by block."""
+    stop = table.rows if stop is None else min(stop, table.rows)
+    out = np.empty(max(stop, 0))
+    for start in range(0, stop, block):
+        out[start:min(stop, start + block)] = table.read(start, min(stop, start + block))[:, index]
+    return out
+
+
+def write_status(path: Path, status: dict[str, Any]) -> None:
+    """Write a node's status JSON atomically (temporary file, rename; removed on failure)."""
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    try:
+        tmp.write_text(json.dumps(status), encoding="utf-8")
+        os.replace(tmp, path)
+    except OSError as exc:
+        with contextlib.suppress(OSError):
+            tmp.unlink()
+        raise _disk_error(path, exc) from exc
+
+
+def read_status(path: Path) -> dict[str, Any]:
+    """A node's last status (empty when it never wrote one)."""
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return {}
+    return data if isinstance(data, dict) else {}
+
+
+def peak_rss_mib() -> float:
+    """Peak resident set size of this process so far (MiB; Linux reports KiB)."""
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
 @dataclass(slots=True)
@@ -144,43 +282,71 @@ class PlantTiming:
     link: LinkCounters = field(default_factory=LinkCounters)
 
 
-def save_plant_timing(path: Path, timing: PlantTiming) -> None:
-    """Write the plant's timing record (.npz)."""
-    _save(path, {
-        "tick": np.asarray(timing.tick, dtype=np.float64),
-        "late_us": np.asarray(timing.late_us, dtype=np.float64),
-        "latency_us": np.asarray(timing.latency_us, dtype=np.float64),
-        "busy_us": np.asarray(timing.busy_us, dtype=np.float64),
-        "counters": np.asarray([timing.deadline_misses, timing.stale_commands,
-                                timing.watchdog_tick, timing.dropped_on_purpose,
-                                timing.last_answered, timing.cycles], dtype=np.int64),
-        "link": timing.link.as_array(),
-        "loop_cpu_s": np.asarray(timing.loop_cpu_s, dtype=np.float64),
-    })
+def link_counters_of(stats: Any) -> LinkCounters:
+    """The :class:`LinkCounters` of a receiver's statistics."""
+    return LinkCounters(lost=stats.lost, duplicate=stats.duplicate,
+                        out_of_order=stats.out_of_order, corrupt=stats.corrupt,
+                        unknown_id=stats.unknown_id)
 
 
-def load_plant_timing(path: Path) -> PlantTiming:
-    """Read what :func:`save_plant_timing` wrote."""
-    with np.load(path) as data:
-        misses, stale, watchdog, dropped, answered, cycles = (
-            int(v) for v in data["counters"])
-        return PlantTiming(
-            tick=data["tick"].tolist(), late_us=data["late_us"].tolist(),
-            latency_us=data["latency_us"].tolist(), busy_us=data["busy_us"].tolist(),
-            deadline_misses=misses, stale_commands=stale,
-            watchdog_tick=watchdog, dropped_on_purpose=dropped, last_answered=answered,
-            cycles=cycles,
-            link=LinkCounters.from_array(data["link"]),
-            loop_cpu_s=float(data["loop_cpu_s"]))
+def counters_dict(counters: LinkCounters) -> dict[str, int]:
+    """LinkCounters as JSON."""
+    return asdict(counters)
 
 
-def save_link_counters(path: Path, counters: LinkCounters, dropped_on_purpose: int = 0) -> None:
-    """Write a node's receive counters (.npz)."""
-    _save(path, {"link": counters.as_array(),
-                 "dropped_on_purpose": np.asarray(dropped_on_purpose, dtype=np.int64)})
+def counters_from(data: object) -> LinkCounters:
+    """LinkCounters from a status JSON object (zeros for what is missing)."""
+    if not isinstance(data, dict):
+        return LinkCounters()
+    return LinkCounters(**{k: int(data.get(k, 0)) for k in
+                           ("lost", "duplicate", "out_of_order", "corrupt", "unknown_id")})
 
 
-def load_link_counters(path: Path) -> tuple[LinkCounters, int]:
-    """Read what :func:`save_link_counters` wrote."""
-    with np.load(path) as data:
-        return LinkCounters.from_array(data["link"]), int(data["dropped_on_purpose"])
+@dataclass(slots=True)
+class NodeTables:
+    """What both nodes streamed into a bench run's ``nodes/`` folder, opened for reading.
+
+    Works on whatever a node left: a killed node's tables end at its last flush (its
+    status names the rows that flush completed).
+    """
+
+    work: Path
+    rows: FileTable
+    samples: FileTable
+    record: FileTable
+    plant_timing: PlantTiming
+    firmware_link: LinkCounters
+    leg_transitions: int
+    plant_status: dict[str, Any]
+    firmware_status: dict[str, Any]
+
+    @classmethod
+    def open(cls, work: Path) -> NodeTables:
+        """Open the tables of ``work`` (missing files are empty tables)."""
+        from hil.plant import layout as lay  # noqa: PLC0415  (records stay import-light)
+
+        plant = read_status(work / PLANT_STATUS)
+        firmware = read_status(work / FIRMWARE_STATUS)
+        rows = FileTable(work / PLANT_ROWS, lay.ROW_WIDTH, rows=int(plant.get("steps", 0)))
+        timing = PlantTiming(
+            deadline_misses=int(plant.get("deadline_misses", 0)),
+            stale_commands=int(plant.get("stale_commands", 0)),
+            watchdog_tick=int(plant.get("watchdog_tick", -1)),
+            last_answered=int(plant.get("last_answered", -1)),
+            dropped_on_purpose=int(plant.get("dropped_on_purpose", 0)),
+            loop_cpu_s=float(plant.get("loop_cpu_s", 0.0)),
+            cycles=int(plant.get("cycles", 0)),
+            link=counters_from(plant.get("link")))
+        return cls(work=work, rows=rows,
+                   samples=FileTable(work / PLANT_SAMPLES, lay.SAMPLE_WIDTH),
+                   record=FileTable(work / FIRMWARE_RECORD, len(RECORD_COLUMNS)),
+                   plant_timing=timing, firmware_link=counters_from(firmware.get("link")),
+                   leg_transitions=int(plant.get("leg_transitions", 0)),
+                   plant_status=plant, firmware_status=firmware)
+
+    def timing_column(self, name: str) -> NDArray[np.float64]:
+        """One timing sample column: the plant's ``tick``/``late_us``/``busy_us``/
+        ``latency_us`` or the firmware's ``step_ns`` (for the timing report)."""
+        if name == "step_ns":
+            return column(self.record, len(RECORD_COLUMNS) - 1)
+        return column(FileTable(self.work / f"plant_{name}.f64", 1), 0)

@@ -11,6 +11,10 @@ from hil.config import BenchMode
 from hil.timing.stats import histogram_us, summary_us
 
 if TYPE_CHECKING:
+    from collections.abc import Callable
+
+    from numpy.typing import NDArray
+
     from hil.config import BenchConfig
     from hil.runtime.records import FirmwareRecord, LinkCounters, PlantTiming
 
@@ -38,15 +42,34 @@ def timing_report(
     frames_per_id: dict[str, int] | None = None,
     wall_s: float | None = None,
     extra_violations: list[str] | None = None,
+    columns: Callable[[str], NDArray[np.float64]] | None = None,
 ) -> dict[str, Any]:
-    """Statistics of both nodes, the thresholds and the verdict."""
+    """Statistics of both nodes, the thresholds and the verdict.
+
+    ``columns(name)``, when given, loads one sample column (``tick``, ``late_us``,
+    ``busy_us``, ``latency_us`` of the plant, ``step_ns`` of the firmware) instead of
+    the lists of ``plant`` and ``firmware``: the report then holds one column at a
+    time (streamed runs, memory flat in the run length).
+    """
     realtime = mode is BenchMode.REALTIME
-    cycles = plant.cycles or len(plant.tick)
+
+    def load(name: str) -> NDArray[np.float64]:
+        if columns is not None:
+            return columns(name)
+        source = firmware if name == "step_ns" else plant
+        return np.asarray(getattr(source, name), dtype=np.float64)
+
+    ticks = load("tick")
+    cycles = plant.cycles or len(ticks)
     wall_period_us = config.control_period * config.timing.time_scale * 1e6
-    ticks = np.asarray(plant.tick, dtype=np.float64)
-    period = np.diff(ticks) * 1e6 if ticks.size > 1 else np.empty(0)
-    latency = np.asarray(plant.latency_us, dtype=np.float64)
-    compute = np.asarray(firmware.step_ns, dtype=np.float64) / 1e3
+    period_us = summary_us(np.diff(ticks) * 1e6 if ticks.size > 1 else np.empty(0))
+    del ticks
+    latency = load("latency_us")
+    latency_us, histogram = summary_us(latency), histogram_us(latency)
+    del latency
+    compute_us = summary_us(load("step_ns") / 1e3)
+    period_error_us = summary_us(load("late_us")) if realtime else summary_us([])
+    busy_us = summary_us(load("busy_us"))
     plant_link = plant.link
     lost = plant_link.lost + firmware_link.lost
     corrupt = plant_link.corrupt + firmware_link.corrupt
@@ -56,12 +79,12 @@ def timing_report(
         "cycles": cycles,
         "time_scale": config.timing.time_scale if realtime else None,
         "nominal_period_us": wall_period_us if realtime else None,
-        "period_us": summary_us(period),
-        "period_error_us": summary_us(plant.late_us) if realtime else summary_us([]),
-        "latency_us": summary_us(latency),
-        "compute_us": summary_us(compute),
-        "histogram_us": histogram_us(latency),
-        "loop_busy_us": summary_us(plant.busy_us),
+        "period_us": period_us,
+        "period_error_us": period_error_us,
+        "latency_us": latency_us,
+        "compute_us": compute_us,
+        "histogram_us": histogram,
+        "loop_busy_us": busy_us,
         "loop_cpu_per_cycle_us": plant.loop_cpu_s / cycles * 1e6 if cycles else None,
         "deadline_misses": misses,
         "stale_commands": plant.stale_commands,
