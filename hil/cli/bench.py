@@ -186,7 +186,7 @@ def _run_in(folder: RunFolder, args: argparse.Namespace, config: BenchConfig,
     console.print(summary_table(timing))
     steps = metrics["steps"]
     if outcome.interrupted:
-        report_ending(f"interrupted ({ended_by.value}) after {steps} steps; outputs written "
+        report_ending(f"interrupted after {steps} steps ({ended_by.value}); outputs written "
                       f"to {out}")
         return exit_code(ended_by)
     if ended_by in (EndReason.PEER_LOST, EndReason.TRANSPORT_ERROR, EndReason.DISK_FULL):

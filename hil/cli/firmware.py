@@ -45,7 +45,7 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
     parser.add_argument("--measurement-timeout", type=positive_seconds, default=5.0, metavar="S",
                         help="watchdog once running (default: %(default)s)")
     add_bus_options(parser)
-    parser.set_defaults(func=run)
+    parser.set_defaults(func=run, fast_exit=True)
 
 
 def run(args: argparse.Namespace) -> int:

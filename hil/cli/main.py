@@ -9,8 +9,10 @@ the exit code (SPEC §5: 0 ok, 1 check failed, 2 bad usage/config/input,
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
 import logging
+import os
 import sys
 from typing import TYPE_CHECKING
 
@@ -94,6 +96,25 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.command is None:
         parser.print_help()
         return 2
+    code = _dispatch(args)
+    if getattr(args, "fast_exit", False):
+        _fast_exit(code)
+    return code
+
+
+def _fast_exit(code: int) -> None:
+    """End a node process at once: its records are flushed and its files closed, and
+    tearing the interpreter down (numba, numpy) would take most of a second here, which
+    counts against the bench's 2 s to stop every process."""
+    logging.shutdown()
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(Exception):
+            stream.flush()
+    os._exit(code)
+
+
+def _dispatch(args: argparse.Namespace) -> int:
+    """Run the subcommand; every failure becomes one line and an exit code (SPEC §5)."""
     try:
         code: int = args.func(args)
     except KeyboardInterrupt as exc:

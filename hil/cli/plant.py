@@ -47,7 +47,7 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
                         help="lockstep watchdog: seconds without the awaited command "
                         "(default: %(default)s)")
     add_bus_options(parser)
-    parser.set_defaults(func=run)
+    parser.set_defaults(func=run, fast_exit=True)
 
 
 def run(args: argparse.Namespace) -> int:

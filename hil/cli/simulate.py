@@ -74,6 +74,6 @@ def run(args: argparse.Namespace) -> int:
           f"metrics.json, trace.npz, samples.npz, manifest.json in "
           f"{time.perf_counter() - t0:.2f} s")
     if result.interrupted:
-        report_ending(f"interrupted ({result.ended_by.value}) after {metrics['steps']} steps; "
+        report_ending(f"interrupted after {metrics['steps']} steps ({result.ended_by.value}); "
                       f"outputs written to {out}")
     return exit_code(result.ended_by)

@@ -15,7 +15,7 @@ import numpy as np
 from firmware_model.config import ControllerKind
 from firmware_model.ramp import RampGenerator
 from hil.plant.layout import ROW_FIELDS, SAMPLE_FIELDS
-from hil.runtime.records import RECORD_COLUMNS, ArrayTable, column
+from hil.runtime.records import RECORD_COLUMNS, ArrayTable, column, read_padded
 
 if TYPE_CHECKING:
     from collections.abc import Iterator
@@ -115,8 +115,9 @@ def table_metrics(  # noqa: PLR0917
     A run of zero steps gives null figures.
     """
     w = windows or MetricWindows()
-    # an interrupted run may hold a few more plant rows than firmware entries: use both
-    steps = min(rows.rows, record.rows)
+    # the steps the plant ran; a firmware that stopped earlier (killed, or the run
+    # interrupted between its step and the plant's) has no entries for the last ones
+    steps = rows.rows
     period = config.control_period
     duration = steps * period
     refs = RampGenerator(config.firmware.moves)
@@ -164,9 +165,9 @@ def table_metrics(  # noqa: PLR0917
             stop = min(steps, start + BLOCK_ROWS)
             tk = rows.read(start, stop)
             true = tk[:, 5]
-            hat = record.read(start, stop)[:, 4]
+            hat = read_padded(record, start, stop)[:, 4]
             for i, (lo, hi) in enumerate(w.load_estimate):
-                sel = (tk[:, 0] >= lo) & (tk[:, 0] <= hi)
+                sel = (tk[:, 0] >= lo) & (tk[:, 0] <= hi) & np.isfinite(hat)
                 if np.any(sel):
                     sums[i] += float(np.sum(hat[sel] - true[sel]))
                     counts[i] += int(np.count_nonzero(sel))
@@ -175,7 +176,7 @@ def table_metrics(  # noqa: PLR0917
         if errors:
             load_err = max(errors)
 
-    step_us = column(record, len(RECORD_COLUMNS) - 1, steps) / 1e3
+    step_us = column(record, len(RECORD_COLUMNS) - 1, min(steps, record.rows)) / 1e3
     median_us = float(np.median(step_us)) if step_us.size else None
     del step_us
     return {

@@ -26,7 +26,7 @@ from firmware_model.config import ControllerKind
 from hil.errors import ConfigError, DiskFullError
 from hil.plant.layout import ROW_FIELDS, SAMPLE_FIELDS
 from hil.plant.pmsm import SampleLog
-from hil.runtime.records import RECORD_COLUMNS
+from hil.runtime.records import RECORD_COLUMNS, read_padded
 
 if TYPE_CHECKING:
     from collections.abc import Callable, Iterator
@@ -211,7 +211,7 @@ def trace_arrays(
     from hil.report.metrics import tables_of  # noqa: PLC0415  (metrics imports this module)
 
     rows, _samples, record = tables_of(plant, SampleLog(), firmware)
-    steps = min(rows.rows, record.rows)
+    steps = rows.rows
     return {name: np.concatenate(list(blocks(steps))) if steps else
             np.empty(0, dtype=dtype)
             for name, dtype, blocks in _trace_columns(config, rows, record)}
@@ -226,7 +226,7 @@ def _trace_columns(config: BenchConfig, rows: Table, record: Table) -> list[
             [int], Iterator[np.ndarray[Any, Any]]]:
         def blocks(steps: int) -> Iterator[np.ndarray[Any, Any]]:
             for start in range(0, steps, BLOCK_ROWS):
-                block = table.read(start, min(steps, start + BLOCK_ROWS))[:, index]
+                block = read_padded(table, start, min(steps, start + BLOCK_ROWS))[:, index]
                 yield block.astype(dtype)
         return blocks
 
@@ -283,7 +283,8 @@ def write_run_tables(  # noqa: PLR0917
 ) -> None:
     """Write metrics.json, trace.npz and samples.npz from (streamed) tables into ``out``.
 
-    ``trace.npz`` holds one row per completed step (``metrics["steps"]``),
+    ``trace.npz`` holds one row per step the plant completed (``metrics["steps"]``); the
+    firmware's columns are NaN for steps it has no record of (it died first);
     ``samples.npz`` the 5 µs true states up to the last completed step.
     """
     steps = int(metrics["steps"])

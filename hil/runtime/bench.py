@@ -4,12 +4,15 @@ into the same metrics.json / trace.npz as the offline twin."""
 
 from __future__ import annotations
 
+import collections
 import contextlib
 import logging
 import os
+import shutil
 import signal
 import subprocess
 import sys
+import threading
 import time
 from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING, Any
@@ -28,7 +31,7 @@ from hil.link.bus import shutdown_quietly, transport
 from hil.link.codec import Codec
 from hil.link.receiver import FrameReceiver
 from hil.runtime.connect import open_settings_bus
-from hil.runtime.records import NODE_FILES, PLANT_STATUS, read_status
+from hil.runtime.records import NODE_FILES
 
 if TYPE_CHECKING:
     from collections.abc import Callable, Iterator
@@ -78,16 +81,53 @@ class _Children:
 
     def __init__(self) -> None:
         self.procs: dict[str, subprocess.Popen[bytes]] = {}
+        self.stopped: set[str] = set()
+        """Children this orchestrator interrupted or killed (their exit code is ours)."""
+        self.tails: dict[str, collections.deque[str]] = {}
+        self.readers: list[threading.Thread] = []
 
     def start(self, name: str, cmd: list[str], log: Path) -> None:
+        """Start a node; its output goes to ``log`` through this process, which keeps the
+        last lines too (a node on a full disk cannot write its own log)."""
         logger.debug("starting %s: %s", name, " ".join(cmd))
-        with log.open("wb") as handle:
-            self.procs[name] = subprocess.Popen(
-                cmd, stdout=handle, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
+        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                stdin=subprocess.DEVNULL)
+        self.procs[name] = proc
+        self.tails[name] = collections.deque(maxlen=40)
+        reader = threading.Thread(target=self._pump, args=(proc, log, self.tails[name]),
+                                  name=f"{name}-log", daemon=True)
+        reader.start()
+        self.readers.append(reader)
+
+    @staticmethod
+    def _pump(proc: subprocess.Popen[bytes], log: Path,
+              tail: collections.deque[str]) -> None:
+        assert proc.stdout is not None
+        handle = None
+        with contextlib.suppress(OSError):
+            handle = log.open("wb")
+        for line in proc.stdout:
+            tail.append(line.decode("utf-8", errors="replace").rstrip())
+            if handle is not None:
+                try:
+                    handle.write(line)
+                    handle.flush()
+                except OSError:  # the disk is full: the tail in memory still has it
+                    handle = None
+        if handle is not None:
+            with contextlib.suppress(OSError):
+                handle.close()
+
+    def tail(self, name: str, lines: int = 8) -> str:
+        """The last lines a node wrote."""
+        for reader in self.readers:
+            reader.join(timeout=0.5)
+        return "\n".join(list(self.tails.get(name, ()))[-lines:])
 
     def interrupt(self) -> None:
-        for proc in self.procs.values():
+        for name, proc in self.procs.items():
             if proc.poll() is None:
+                self.stopped.add(name)
                 with contextlib.suppress(ProcessLookupError):
                     proc.send_signal(signal.SIGINT)
 
@@ -107,6 +147,7 @@ class _Children:
         for name, proc in self.procs.items():
             if proc.poll() is None:
                 logger.warning("%s did not stop within %.1f s: killed", name, grace)
+                self.stopped.add(name)
                 proc.kill()
                 proc.wait()
 
@@ -153,15 +194,20 @@ def _monitor(interface: str, channel: str, settings: BusSettings,
         try:
             yield reader, errors
         finally:
-            notifier.stop()
-    finally:
-        # the recording is finalised on every ending (its writer's stop closes the file)
-        if logger_listener is not None:
+            # stops every listener too: the recording is finalised on every ending
             try:
-                logger_listener.stop()
-            except OSError as exc:
+                notifier.stop()
+            except (OSError, ValueError) as exc:
                 logger.error("could not finalise the recording %s: %s", log_file, exc)
-        shutdown_quietly(bus)
+            logger_listener = None
+    finally:
+        try:
+            if logger_listener is not None:  # the notifier never started
+                logger_listener.stop()
+        except (OSError, ValueError) as exc:
+            logger.error("could not finalise the recording %s: %s", log_file, exc)
+        finally:
+            shutdown_quietly(bus)
 
 
 def _alive(pid: int | None) -> bool:
@@ -181,6 +227,10 @@ def _alive(pid: int | None) -> bool:
         return True
 
 
+WATCHDOG_WAIT_MAX_S = 0.8
+"""Real time, firmware dead: the longest the plant's own watchdog is waited for (then the
+plant is stopped, within ``stop_grace``: 0.1 s to notice + 0.8 + 1.0 < 2 s in all)."""
+
 DISK_FULL_HINTS = ("No space left", "File too large", "Disk quota")
 """What a node's error line says when it stopped on a full disk (its exit code is 3)."""
 
@@ -199,7 +249,7 @@ def run_bench(
     on_message: Callable[[can.Message], None] | None = None,
     should_stop: Callable[[], bool] | None = None,
     on_started: Callable[[], None] | None = None,
-    stop_grace: float = 1.5,
+    stop_grace: float = 1.0,
 ) -> BenchOutcome:
     """Run plant and firmware as two processes on the configured bus until either ends.
 
@@ -260,17 +310,18 @@ def run_bench(
                     if should_stop is not None and should_stop():
                         reason = EndReason.QUIT
                         break
-                    if firmware.poll() is not None and firmware.returncode != 0:
-                        reason = EndReason.PEER_LOST
-                        messages.append(f"firmware ended with exit code {firmware.returncode}")
-                        if realtime:
-                            with contextlib.suppress(subprocess.TimeoutExpired):
-                                plant.wait(min(stop_grace, watchdog_wall + 0.3))
-                        break
                     if not _alive(resolved.hub_pid) or errors.error is not None:
                         reason = EndReason.TRANSPORT_ERROR
                         messages.append("the CAN hub is gone" if not _alive(resolved.hub_pid)
                                         else f"bus lost: {errors.error}")
+                        break
+                    if firmware.poll() is not None and firmware.returncode != 0:
+                        reason = _node_reason(children.tail("firmware"), work)
+                        messages.append(f"firmware ended with exit code {firmware.returncode}:"
+                                        f" {children.tail('firmware', 1)}")
+                        if realtime and reason is EndReason.PEER_LOST:
+                            with contextlib.suppress(subprocess.TimeoutExpired):
+                                plant.wait(min(WATCHDOG_WAIT_MAX_S, watchdog_wall + 0.3))
                         break
                     if seen == 0 and time.perf_counter() - start > startup_timeout:
                         reason = EndReason.TRANSPORT_ERROR
@@ -281,7 +332,9 @@ def run_bench(
                 reason = interrupt_reason(exc)
             finally:
                 ignore_signals()  # from here on the run is being wound up and written
-                children.stop(stop_grace if reason is not None else stop_grace + 1.0)
+                if reason is None and children.procs["plant"].returncode in (0, 1):
+                    children.wait_all(stop_grace)  # the firmware follows the plant's STOP
+                children.stop(stop_grace)
             wall = time.perf_counter() - start
             time.sleep(0.05)
             msg = reader.get_message(0.0)
@@ -290,33 +343,45 @@ def run_bench(
                 msg = reader.get_message(0.0)
     plant_rc = children.procs["plant"].returncode if "plant" in children.procs else None
     fw_rc = children.procs["firmware"].returncode if "firmware" in children.procs else None
-    ours = reason is not None and reason not in (EndReason.COMPLETED,)
-    for name, rc in (("plant", plant_rc), ("firmware", fw_rc)):
-        expected = rc in (0, None) or (ours and rc in (EXIT_SIGINT, -signal.SIGKILL)) or (
-            name == "plant" and rc == 1)
-        if not expected:
-            messages.append(f"{name} exited with {rc}:\n{_tail(work / f'{name}.log')}")
+    # a child this orchestrator stopped ends with 130, by SIGINT itself (-2: it was
+    # finishing and Python had restored the default handler) or SIGKILL after the grace
+    by_us = (EXIT_SIGINT, -signal.SIGINT, -signal.SIGKILL)
+    codes = {name: (None if name in children.stopped and rc in by_us else rc)
+             for name, rc in (("plant", plant_rc), ("firmware", fw_rc))}
+    for name, rc in codes.items():
+        if rc not in (0, None) and not (name == "plant" and rc == 1):
+            messages.append(f"{name} exited with {rc}:\n{children.tail(name)}")
     if reason is None:
-        reason = _reason_from_nodes(work, plant_rc, fw_rc)
+        reason = _reason_from_nodes(work, children, codes["plant"], codes["firmware"])
     return BenchOutcome(
         interface=resolved.interface, channel=channel, transport_reason=resolved.reason,
         work=work, monitor=monitor_rx.stats, loop_wall_s=wall, plant_exit=plant_rc,
         firmware_exit=fw_rc, ended_by=reason, messages=messages, seen_measurements=seen)
 
 
-def _reason_from_nodes(work: Path, plant_rc: int | None, fw_rc: int | None) -> EndReason:
-    """How a run ended that the orchestrator did not end itself: from the nodes' statuses."""
+def _node_reason(tail: str, work: Path) -> EndReason:
+    """Why a node that exited with an error did: its last words (or a full disk)."""
+    if any(hint in tail for hint in DISK_FULL_HINTS) or _disk_nearly_full(work):
+        return EndReason.DISK_FULL
+    if "bus lost" in tail:
+        return EndReason.TRANSPORT_ERROR
+    return EndReason.PEER_LOST
+
+
+def _disk_nearly_full(work: Path) -> bool:
+    try:
+        return shutil.disk_usage(work).free < 64 * 1024
+    except OSError:
+        return False
+
+
+def _reason_from_nodes(work: Path, children: _Children, plant_rc: int | None,
+                       fw_rc: int | None) -> EndReason:
+    """How a run ended that the orchestrator did not end itself: from the nodes' exits."""
     for name, rc in (("plant", plant_rc), ("firmware", fw_rc)):
-        if rc == EXIT_TRANSPORT and any(hint in _tail(work / f"{name}.log")
-                                        for hint in DISK_FULL_HINTS):
-            return EndReason.DISK_FULL
-    if plant_rc is not None and plant_rc < 0:
-        return EndReason.PEER_LOST
-    if plant_rc not in (0, 1, None):
-        status = read_status(work / PLANT_STATUS)
-        named = status.get("ended_by")
-        if named in {r.value for r in EndReason} and named != EndReason.COMPLETED.value:
-            return EndReason(named)
+        if rc == EXIT_TRANSPORT:
+            return _node_reason(children.tail(name), work)
+    if plant_rc is not None and plant_rc not in (0, 1):
         return EndReason.PEER_LOST
     if fw_rc not in (0, None):
         return EndReason.PEER_LOST

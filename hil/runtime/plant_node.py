@@ -397,8 +397,8 @@ class PlantNode:
                 BenchControl(command=BenchCommand.STOP, mode=mode,
                              seed=self.config.scenario.seed & 0xFFFF_FFFF)))
             link.beat(force=True)
-        except Exception:  # the bus may be gone already; the run's log still counts
-            logger.warning("could not send STOP to the firmware", exc_info=True)
+        except Exception as exc:  # the bus may be gone already; the run's log still counts
+            logger.warning("could not send STOP to the firmware: %s", exc)
 
     @property
     def steps_done(self) -> int:

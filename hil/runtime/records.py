@@ -95,7 +95,8 @@ class TableWriter:
     """An append-only table of float64 rows, ``width`` columns, no header.
 
     Each :meth:`append` hands whole rows to the kernel (``os.write``), so they survive
-    the writer being killed; a reader ignores a torn last row. Errors are
+    the writer being killed; a reader ignores a torn last row. A write that fails (disk
+    full) is cut back to the last whole row and the table takes no more. Errors are
     :class:`DiskFullError` (no space, file-size limit) or :class:`TransportError`.
     """
 
@@ -103,6 +104,7 @@ class TableWriter:
         self.path = path
         self.width = width
         self.rows = 0
+        self._failed: OSError | None = None
         try:
             self._fd: int | None = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
         except OSError as exc:
@@ -112,6 +114,8 @@ class TableWriter:
         """Append ``rows`` (shape ``(n, width)`` or flat ``n * width``)."""
         if self._fd is None:
             raise ValueError(f"{self.path} is closed")
+        if self._failed is not None:  # after a failed write the table stays as it was
+            raise _disk_error(self.path, self._failed)
         data = np.ascontiguousarray(rows, dtype=np.float64).tobytes()
         if len(data) % (8 * self.width):
             raise ValueError(f"{self.path}: {len(data) // 8} values are not whole rows of "
@@ -121,6 +125,10 @@ class TableWriter:
             while view:
                 view = view[os.write(self._fd, view):]
         except OSError as exc:
+            # cut a torn row off, so that the table keeps whole rows only
+            self._failed = exc
+            with contextlib.suppress(OSError):
+                os.ftruncate(self._fd, self.rows * 8 * self.width)
             raise _disk_error(self.path, exc) from exc
         self.rows += len(data) // (8 * self.width)
 
@@ -195,6 +203,16 @@ class FileTable:
         data = np.fromfile(self.path, dtype=np.float64, count=count,
                            offset=start * self._width * 8)
         return data.reshape(-1, self._width)
+
+
+def read_padded(table: Table, start: int, stop: int) -> NDArray[np.float64]:
+    """Rows ``start..stop-1``; rows past the table's end are NaN (a node that stopped
+    before the other: its columns of the steps it did not see)."""
+    block = table.read(start, min(stop, table.rows))
+    missing = (stop - start) - block.shape[0]
+    if missing <= 0:
+        return block
+    return np.vstack([block, np.full((missing, table.width), np.nan)])
 
 
 def column(table: Table, index: int, stop: int | None = None,

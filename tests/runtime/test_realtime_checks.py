@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING
 import pytest
 
 from hil.link.hub import EmbeddedHub
-from hil.runtime.records import load_plant_timing
+from hil.runtime.records import NodeTables
 
 if TYPE_CHECKING:
     from pathlib import Path
@@ -132,7 +132,7 @@ def test_stopped_firmware_trips_the_plant_watchdog_within_its_bound(
                 plant.kill()
     assert plant.returncode == 1, plant_err
     assert "watchdog tripped" in plant_err
-    timing = load_plant_timing(tmp_path / "pl" / "plant_timing.npz")
+    timing = NodeTables.open(tmp_path / "pl").plant_timing
     assert timing.watchdog_tick >= 0
     assert timing.watchdog_tick < 4000  # tripped long before the end of the run
     # it trips exactly when `watchdog` ticks have passed without a command
