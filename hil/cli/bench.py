@@ -14,6 +14,7 @@ from rich.table import Table
 from hil.cli.busargs import add_bus_options, bus_settings, check_armed
 from hil.cli.common import (
     add_config_argument,
+    add_rt_priority_argument,
     check_realtime_config,
     load_config,
     progress_bar,
@@ -27,6 +28,7 @@ from hil.report.outputs import check_output_file, write_json, write_run_tables
 from hil.runtime.bench import bus_summary, run_bench
 from hil.runtime.offline import FileSink, simulate
 from hil.runtime.records import FirmwareRecord, NodeTables, peak_rss_mib
+from hil.runtime.rt import read_reports
 from hil.timing.report import timing_report, tracking_violations
 
 if TYPE_CHECKING:
@@ -68,6 +70,7 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
                         help="override [timing] mode (default: the config's)")
     parser.add_argument("--time-scale", type=float, default=None, metavar="X",
                         help="override [timing] time_scale (real time: wall period = T x X)")
+    add_rt_priority_argument(parser)
     parser.add_argument("--log", type=Path, default=None, metavar="FILE",
                         help="record every frame (.blf/.asc/.log/.csv ...)")
     parser.add_argument("--dashboard", action="store_true",
@@ -104,6 +107,8 @@ def _overrides(args: argparse.Namespace, mode: BenchMode) -> list[str]:
         overrides += ["--seed", str(args.seed)]
     if args.time_scale is not None:
         overrides += ["--time-scale", repr(args.time_scale)]
+    if args.rt_priority is not None:
+        overrides += ["--rt-priority", str(args.rt_priority)]
     if args.arm:
         overrides.append("--arm")
     return overrides
@@ -174,6 +179,7 @@ def _run_in(folder: RunFolder, args: argparse.Namespace, config: BenchConfig,
                            nodes.firmware_link, frames_per_id=dict(outcome.monitor.frames),
                            wall_s=outcome.loop_wall_s, extra_violations=extra,
                            columns=nodes.timing_column)
+    timing["rt"] = read_reports(out / "nodes")
     timing["ended_by"] = ended_by.value
     timing["peak_rss_mib"] = {"bench": peak_rss_mib(),
                               "plant": nodes.plant_status.get("peak_rss_mib"),

@@ -12,8 +12,10 @@ from hil.cli.node_setup import (
     run_node_lifecycle,
     setup_node,
 )
+from hil.config import BenchMode
 from hil.ending import exit_code
 from hil.runtime.firmware_node import FirmwareNode
+from hil.runtime.rt import GcPause, apply_rt, node_settings, write_report
 
 logger = logging.getLogger(__name__)
 
@@ -54,7 +56,20 @@ def run(args: argparse.Namespace) -> int:
     out, bus = node_setup.out, node_setup.bus
     node = FirmwareNode(node_setup.config, bus, node_setup.codec, peer_timeout=args.peer_timeout,
                         measurement_timeout=args.measurement_timeout, out=out)
-    reason, _error = run_node_lifecycle("firmware", node.run, node.flush, node.close, bus,
+    realtime = node_setup.mode is BenchMode.REALTIME
+    gc_pause = GcPause(realtime)
+    if realtime:
+        write_report(out, "firmware", apply_rt(node_settings(node_setup.config.timing,
+                                                              "firmware")))
+
+    def body() -> None:
+        gc_pause.start()
+        try:
+            node.run()
+        finally:
+            gc_pause.stop()
+
+    reason, _error = run_node_lifecycle("firmware", body, node.flush, node.close, bus,
                                         debug=args.debug)
     logger.info("firmware: %d steps, stopped by %s (%s)", node.steps, node.stopped_by or "-",
                 reason.value)

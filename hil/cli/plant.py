@@ -16,6 +16,7 @@ from hil.cli.node_setup import (
 from hil.config import BenchMode
 from hil.ending import EndReason, exit_code
 from hil.runtime.plant_node import PlantNode
+from hil.runtime.rt import write_report
 
 logger = logging.getLogger(__name__)
 
@@ -66,9 +67,13 @@ def run(args: argparse.Namespace) -> int:
         else:
             node.run_lockstep(config.steps)
 
-    assert node.stream is not None
-    reason, error = run_node_lifecycle("plant", body, node.flush, node.stream.close, bus,
-                                       debug=args.debug)
+    def close() -> None:
+        assert node.stream is not None
+        node.stream.close()
+        if node.rt_report is not None:
+            write_report(out, "plant", node.rt_report)
+
+    reason, error = run_node_lifecycle("plant", body, node.flush, close, bus, debug=args.debug)
     t = node.timing
     logger.info("plant: %d steps, %d deadline misses, watchdog tick %d (%s)", node.steps_done,
                 t.deadline_misses, t.watchdog_tick, reason.value)

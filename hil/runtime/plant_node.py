@@ -54,6 +54,7 @@ from hil.runtime.records import (
     peak_rss_mib,
     write_status,
 )
+from hil.runtime.rt import GcPause, RtReport, apply_rt, node_settings
 from hil.timing.pacer import Pacer
 
 if TYPE_CHECKING:
@@ -142,6 +143,8 @@ class PlantNode:
         self.command_timeout = command_timeout
         self.clock = clock
         self.timing = PlantTiming()
+        self.rt_report: RtReport | None = None
+        """What the real-time hygiene did (set by :meth:`run_realtime`)."""
         self.truth_every = max(1, round(TRUTH_PERIOD / config.control_period))
         self._drop_every = config.faults.drop_measurement_every
         self._stats = config.timing.statistics
@@ -254,7 +257,9 @@ class PlantNode:
         stats = self._stats
         cfg = self.config.timing
         pacer = Pacer(self.config.control_period * cfg.time_scale, spin=cfg.spin_us * 1e-6,
-                      clock=self.clock)
+                      clock=self.clock, adaptive=cfg.adaptive_spin,
+                      min_spin=min(20e-6, cfg.spin_us * 1e-6))
+        self.rt_report = apply_rt(node_settings(cfg, "plant"))
         clock = self.clock
         receive = link.receive
         watchdog_ticks = cfg.watchdog_ticks
@@ -288,6 +293,8 @@ class PlantNode:
         meas = emulator.start()
         link.state = NodeState.RUNNING
         link.beat(force=True)
+        gc_pause = GcPause()
+        gc_pause.start()
         pacer.start()
         cpu0 = time.process_time()
         try:
@@ -323,6 +330,7 @@ class PlantNode:
                     for old in [i for i in sent_at if i < k - 256]:
                         del sent_at[old]
         finally:
+            gc_pause.stop()
             timing.loop_cpu_s = time.process_time() - cpu0
             timing.last_answered = state["newest"]
             self._finish()
