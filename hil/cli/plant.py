@@ -29,7 +29,8 @@ examples:
   hil plant bench_configs/paper_foc.toml -i pcan -c PCAN_USBBUS1 -b 1000000 --arm --out runs/p
 
 waits for the firmware's heartbeat, runs the scenario in lockstep (one control period per
-command frame), sends BenchControl STOP, and writes OUT/plant_log.npz.
+command frame), sends BenchControl STOP. Streams its records into OUT while it runs
+(plant_rows.f64, plant_samples.f64, plant_*.f64 timing samples, plant_status.json).
 """
 
 

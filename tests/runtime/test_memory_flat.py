@@ -36,6 +36,8 @@ def _simulate_peak_mib(config: Path, duration: float, out: Path) -> float:
 @pytest.mark.timeout(900)
 def test_offline_peak_rss_is_flat_in_the_duration(tmp_path: Path) -> None:
     config = ROOT / "bench_configs" / "paper_mpc_position_designed.toml"
+    # first a tiny run: a kernel compiled (not loaded from numba's cache) costs ~90 MiB once
+    _simulate_peak_mib(config, 0.001, tmp_path / "warm")
     short = _simulate_peak_mib(config, 0.5, tmp_path / "short")   # 20 000 steps
     long = _simulate_peak_mib(config, 5.0, tmp_path / "long")     # 200 000 steps
     assert long <= short * (1.0 + GROWTH_LIMIT), (short, long)
