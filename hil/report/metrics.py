@@ -80,14 +80,16 @@ def compute_metrics(
 def tables_of(plant: PlantLog, samples: SampleLog, firmware: FirmwareRecord) -> tuple[
         ArrayTable, ArrayTable, ArrayTable]:
     """In-memory logs as the (rows, samples, record) tables the streaming code reads."""
-    rows = np.column_stack([np.asarray(getattr(plant, name), dtype=np.float64)
-                            for name in ROW_FIELDS]) if len(plant.t) else np.empty((0, 13))
+    rows = (np.column_stack([np.asarray(getattr(plant, name), dtype=np.float64)
+                             for name in ROW_FIELDS]) if len(plant.t)
+            else np.empty((0, len(ROW_FIELDS))))
     sample_cols = [np.asarray(getattr(samples, name), dtype=np.float64)
                    for name in SAMPLE_FIELDS]
     sample_table = (np.column_stack(sample_cols) if sample_cols[0].size
                     else np.empty((0, len(SAMPLE_FIELDS))))
     record = np.column_stack([np.asarray(getattr(firmware, name), dtype=np.float64)
-                              for name in RECORD_COLUMNS]) if len(firmware) else np.empty((0, 7))
+                              for name in RECORD_COLUMNS]) if len(firmware) else np.empty(
+        (0, len(RECORD_COLUMNS)))
     return ArrayTable(rows), ArrayTable(sample_table), ArrayTable(record)
 
 

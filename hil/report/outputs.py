@@ -248,6 +248,9 @@ def _trace_columns(config: BenchConfig, rows: Table, record: Table) -> list[
                 for name in ("omega_hat", "theta_hat")]
     columns.append(("t_load_hat", f64, nan_column if foc else source(record, rec["t_load_hat"],
                                                                        f64)))
+    # the plant's protection and true phase currents (beyond SPEC §5's columns)
+    columns.append(("latch", i64, source(rows, row["latch"], i64)))
+    columns += [(name, f64, source(rows, row[name], f64)) for name in ("i_a", "i_b", "i_c", "u_dc")]
     if foc:
         columns += [(name, f64, source(rows, row[name], f64))
                     for name in ("duty_a", "duty_b", "duty_c")]

@@ -92,6 +92,7 @@ def build_plant(config: BenchConfig) -> PlantEmulator:
         pwm=config.firmware.kind is ControllerKind.FOC,
         actuation_delay_steps=config.timing.actuation_delay_steps,
         rng=np.random.default_rng(config.scenario.seed),
+        safety=config.safety,
     )
 
 
@@ -129,7 +130,7 @@ def run_steps(  # noqa: PLR0917  (positional kernel)
         record[j + 3] = ws[_w.LOG + 4]
         record[j + 4] = ws[_w.LOG + 5]
         record[j + 5] = ws[_w.LOG + 8]
-        emulator_step(f, n, samples, rows, vector, duty_a, duty_b, duty_c)
+        emulator_step(f, n, samples, rows, vector, duty_a, duty_b, duty_c, 1)
 
 
 def _record_rows(record: FloatBuffer, step_ns: IntBuffer, steps: int) -> NDArray[np.float64]:
@@ -172,6 +173,7 @@ class MemorySink:
         cols: dict[str, Any] = {name: rows[:, i] for i, name in enumerate(lay.ROW_FIELDS)}
         cols["encoder"] = cols["encoder"].astype(np.int64)
         cols["vector"] = cols["vector"].astype(np.int64)
+        cols["latch"] = cols["latch"].astype(np.int64)
         plant_log = PlantLog(**cols, leg_transitions=self.leg_transitions)
         sample_log = SampleLog()
         for i, name in enumerate(lay.SAMPLE_FIELDS):
