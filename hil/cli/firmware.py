@@ -5,12 +5,16 @@ from __future__ import annotations
 import argparse
 import logging
 
-from hil.cli.common import ignore_further_interrupts
-from hil.cli.main import EXIT_INTERRUPTED
-from hil.cli.node_setup import add_bus_options, add_node_arguments, setup_node
+from hil.cli.common import positive_seconds
+from hil.cli.node_setup import (
+    add_bus_options,
+    add_node_arguments,
+    run_node_lifecycle,
+    setup_node,
+)
 from hil.config import BenchMode
+from hil.ending import exit_code
 from hil.runtime.firmware_node import FirmwareNode
-from hil.runtime.records import save_firmware_record, save_link_counters
 from hil.runtime.rt import GcPause, apply_rt, node_settings, write_report
 
 logger = logging.getLogger(__name__)
@@ -22,8 +26,9 @@ examples:
   hil firmware bench_configs/paper_foc.toml -i socketcan -c vcan0 --out runs/fw
   hil firmware bench_configs/paper_foc.toml -i kvaser -c 0 -b 1000000 --arm --out runs/fw
 
-answers every Measurement frame with one command frame until BenchControl STOP, then writes
-OUT/firmware_record.npz (its own log: references, estimates, cost, step times).
+answers every Measurement frame with one command frame until BenchControl STOP; streams its
+own log (references, estimates, cost, step times) into OUT/firmware_record.f64 and
+OUT/firmware_status.json while it runs.
 """
 
 
@@ -34,15 +39,15 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
         description="The firmware model (EKF + FCS-MPC or FOC) as a CAN node.",
         epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    add_node_arguments(parser, out_help="where firmware_record.npz goes",
+    add_node_arguments(parser, out_help="where the firmware streams its record",
                        mode_help="override [timing] mode (the firmware only reacts to "
                        "measurements; real time requires actuation_delay_steps = 1)")
-    parser.add_argument("--peer-timeout", type=float, default=60.0, metavar="S",
+    parser.add_argument("--peer-timeout", type=positive_seconds, default=60.0, metavar="S",
                         help="seconds to wait for the first measurement (default: %(default)s)")
-    parser.add_argument("--measurement-timeout", type=float, default=5.0, metavar="S",
+    parser.add_argument("--measurement-timeout", type=positive_seconds, default=5.0, metavar="S",
                         help="watchdog once running (default: %(default)s)")
     add_bus_options(parser)
-    parser.set_defaults(func=run)
+    parser.set_defaults(func=run, fast_exit=True)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -50,23 +55,22 @@ def run(args: argparse.Namespace) -> int:
     node_setup = setup_node(args, "gate vectors (they would switch a real inverter)")
     out, bus = node_setup.out, node_setup.bus
     node = FirmwareNode(node_setup.config, bus, node_setup.codec, peer_timeout=args.peer_timeout,
-                        measurement_timeout=args.measurement_timeout)
-    code = 0
+                        measurement_timeout=args.measurement_timeout, out=out)
     realtime = node_setup.mode is BenchMode.REALTIME
     gc_pause = GcPause(realtime)
     if realtime:
         write_report(out, "firmware", apply_rt(node_settings(node_setup.config.timing,
                                                               "firmware")))
-    try:
+
+    def body() -> None:
         gc_pause.start()
-        node.run()
-    except KeyboardInterrupt:
-        ignore_further_interrupts()
-        code = EXIT_INTERRUPTED
-    finally:
-        gc_pause.stop()
-        save_firmware_record(out / "firmware_record.npz", node.record)
-        save_link_counters(out / "firmware_link.npz", node.counters, node.dropped_on_purpose)
-        bus.shutdown()
-    logger.info("firmware: %d steps, stopped by %s", len(node.record), node.stopped_by or "-")
-    return code
+        try:
+            node.run()
+        finally:
+            gc_pause.stop()
+
+    reason, _error = run_node_lifecycle("firmware", body, node.flush, node.close, bus,
+                                        debug=args.debug)
+    logger.info("firmware: %d steps, stopped by %s (%s)", node.steps, node.stopped_by or "-",
+                reason.value)
+    return exit_code(reason)

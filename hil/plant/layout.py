@@ -50,6 +50,8 @@ int offset    meaning
 ``TRIP_K``    step in which the first latch happened (-1 before)
 ``SAFE_NOW``  1: this step applies the safe state without latching (missed command)
 ``STAGE``     leg modes applied last (4*m_a + ... packed base 4; diagnostics)
+``ROW_BASE``  rows drained out of the row table (table row = ``ROWS - ROW_BASE``)
+``SAMPLE_BASE`` samples drained out of the sample table (likewise)
 ============  ======================================================================
 
 Row columns (:class:`~hil.plant.emulator.PlantLog` fields in order): t, theta, omega,
@@ -76,7 +78,8 @@ LATCH, SAFE_MODE, TOPO = 21, 22, 23
 DIR = 24
 LEG_FAULT = 27
 PEND_EN, TRIP_K, SAFE_NOW, STAGE = 30, 31, 32, 33
-INT_SIZE = 34
+ROW_BASE, SAMPLE_BASE = 34, 35
+INT_SIZE = 36
 
 SAMPLE_WIDTH = 6
 ROW_WIDTH = 18
