@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+import tomllib
 from pathlib import Path
 
 import pytest
@@ -62,6 +63,13 @@ def _mutated(old: str, new: str) -> str:
         ("[bus]", "[bus]\nbitrate = \"fast\"", "bus.bitrate: expected a positive integer"),
         ("load_steps = [[0.15, 0.4], [0.30, 0.2]]", "load_steps = [[0.3, 0.4], [0.1, 0.2]]",
          "scenario.load_steps"),
+        ("[bus]", "[safety]\nsafe_state = \"off\"\n[bus]", "safety.safe_state: must be one of"),
+        ("[bus]", "[safety]\ni_trip = -1.0\n[bus]", "safety.i_trip: must be > 0"),
+        ("[bus]", "[safety]\nomega_trip = 0\n[bus]", "safety.omega_trip: must be > 0"),
+        ("[bus]", "[safety]\nmissed_command = \"skip\"\n[bus]",
+         "safety.missed_command: must be one of"),
+        ("[bus]", "[safety]\nsafe_hold_s = -1.0\n[bus]", "safety.safe_hold_s: must be >= 0"),
+        ("[bus]", "[safety]\ni_tirp = 30.0\n[bus]", "unknown key(s): safety.i_tirp"),
     ],
 )
 def test_bad_values_name_the_file_and_key(tmp_path: Path, old: str, new: str,
@@ -91,3 +99,23 @@ def test_cli_reports_a_bad_config_with_exit_code_2_and_no_traceback(tmp_path: Pa
     assert "motor.r_s" in proc.stderr
     assert "bad.toml" in proc.stderr
     assert "Traceback" not in proc.stderr
+
+
+def test_safety_defaults_and_values() -> None:
+    """Defaults: ASC, trip at 90 % of the ADC's 64 A full scale, over-speed where the line
+    back-EMF amplitude reaches u_dc, zero voltage for a missed command."""
+    from hil.plant.params import MissedCommand, SafeState
+
+    cfg = BenchConfig.from_toml(PAPER)
+    s = cfg.safety
+    assert s.safe_state is SafeState.ASC
+    assert s.i_trip == pytest.approx(0.9 * 2048 / 32)
+    assert s.omega_trip == pytest.approx(48.0 / (3**0.5 * 5 * 0.07 / 7.5))
+    assert s.missed_command is MissedCommand.ZERO
+    text = PAPER.read_text(encoding="utf-8").replace(
+        "[bus]", '[safety]\nsafe_state = "freewheel"\ni_trip = 45.0\nomega_trip = 400.0\n'
+        'missed_command = "hold"\nsafe_hold_s = 0.01\n[bus]', 1)
+    cfg = BenchConfig.from_dict(tomllib.loads(text))
+    assert (cfg.safety.safe_state, cfg.safety.i_trip, cfg.safety.omega_trip,
+            cfg.safety.missed_command, cfg.safety.safe_hold_s) == (
+        SafeState.FREEWHEEL, 45.0, 400.0, MissedCommand.HOLD, 0.01)

@@ -244,3 +244,19 @@ def test_over_speed_trips_within_one_period() -> None:
     t = np.asarray(s.t)
     assert np.all(np.asarray(s.i_d)[t > t_trip + 2 * H_MAX] == 0.0)
     assert np.all(np.asarray(s.i_q)[t > t_trip + 2 * H_MAX] == 0.0)
+
+
+def test_safe_tick_applies_the_safe_state_for_one_period_without_latching() -> None:
+    """``missed_command = "safe"``: one period of freewheel, then the commands act again."""
+    emu = _emulator(SafeState.FREEWHEEL, i_trip=math.inf)
+    _hold_vector_4(emu, 8)
+    i0 = emu.plant.state.i_d
+    emu.step(GateCommand(counter=0, vector=4), safe_tick=True)
+    assert not emu.latched
+    # one period through the diodes at standstill (vector 011 against the current)
+    want = (i0 + I_INF) * math.exp(-T_S / TAU) - I_INF
+    assert emu.plant.state.i_d == pytest.approx(want, abs=RK4_ATOL)
+    emu.step(GateCommand(counter=0, vector=4))
+    assert emu.plant.state.i_d == pytest.approx(
+        I_INF - (I_INF - want) * math.exp(-T_S / TAU), abs=RK4_ATOL)
+    assert emu.log.latch.tolist() == [0] * 10

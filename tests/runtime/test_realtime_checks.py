@@ -12,10 +12,12 @@ import subprocess
 import sys
 from typing import TYPE_CHECKING
 
+import numpy as np
 import pytest
 
 from hil.link.hub import EmbeddedHub
-from hil.runtime.records import load_plant_timing
+from hil.plant.params import LatchCause
+from hil.runtime.records import load_plant_log, load_plant_timing
 
 if TYPE_CHECKING:
     from pathlib import Path
@@ -137,3 +139,11 @@ def test_stopped_firmware_trips_the_plant_watchdog_within_its_bound(
     assert timing.watchdog_tick < 4000  # tripped long before the end of the run
     # it trips exactly when `watchdog` ticks have passed without a command
     assert timing.watchdog_tick - 1 - timing.last_answered == watchdog
+    # the plant applied its safe state (the default short circuit) from the trip on and kept
+    # stepping it for safe_hold_s = 5 ms (200 periods) so the trace shows the currents
+    log, _ = load_plant_log(tmp_path / "pl" / "plant_log.npz")
+    latch = np.asarray(log.latch)
+    assert latch.size == timing.watchdog_tick + 200
+    assert np.all(latch[: timing.watchdog_tick] == 0)
+    assert np.all(latch[timing.watchdog_tick:] == int(LatchCause.WATCHDOG))
+    assert np.all(np.asarray(log.vector)[timing.watchdog_tick:] == 0)

@@ -1,0 +1,63 @@
+"""``[safety] missed_command``: what a real-time tick without a fresh command applies.
+
+The firmware drops every 10th command on purpose (``[faults] drop_command_every``), so
+the tick after each dropped one has no fresh command. The tick period is 5 ms of wall
+time (time_scale 200) so that, on a loaded machine, the commands that are not dropped
+still arrive in time and the ticks that matter are exactly the injected ones.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from typing import TYPE_CHECKING
+
+import numpy as np
+import pytest
+
+if TYPE_CHECKING:
+    from pathlib import Path
+
+HIL = [sys.executable, "-m", "hil.cli.main"]
+DROP_EVERY = 10
+
+
+@pytest.mark.timeout(300)
+@pytest.mark.parametrize("policy", ["hold", "zero"])
+def test_tick_without_a_fresh_command_applies_the_policy(
+        policy: str, short_config, tmp_path: Path) -> None:
+    path = short_config("paper_mpc_realtime", duration=0.005, load_at=0.0025)
+    text = path.read_text(encoding="utf-8")
+    for key, value in {"time_scale": "200.0", "watchdog_ticks": "100000",
+                       "max_deadline_miss_ratio": "1.0", "max_tracking_ratio": "1000.0",
+                       "max_latency_p99_period_ratio": "1000.0"}.items():
+        lines = [ln for ln in text.splitlines() if ln.startswith(f"{key} =")]
+        if lines:
+            text = text.replace(lines[0], f"{key} = {value}")
+        else:
+            text = text.replace("[timing]\n", f"[timing]\n{key} = {value}\n")
+    text += (f"\n[faults]\ndrop_command_every = {DROP_EVERY}\n"
+             f'\n[safety]\nmissed_command = "{policy}"\n')
+    path.write_text(text, encoding="utf-8")
+    out = tmp_path / "out"
+    proc = subprocess.run([*HIL, "bench", str(path), "--out", str(out), "--no-progress"],
+                          capture_output=True, text=True, timeout=280, check=False)
+    assert proc.returncode in (0, 1), proc.stderr
+    with np.load(out / "trace.npz") as trace:
+        vector = trace["vector"]
+    assert vector.size == 200
+    # the command answering measurement k = 9, 19, ... is never sent: tick k + 1 has none
+    missed = np.arange(DROP_EVERY - 1, vector.size - 1, DROP_EVERY) + 1
+    active = np.flatnonzero((vector != 0) & (vector != 7))
+    assert active.size > 20  # the ramp: MPC applies active vectors most of the time
+    # A late (not dropped) command for tick k (load on this machine) takes over at tick
+    # k + 1 instead: then tick k itself had no fresh command, and tick k + 1 a fresh one.
+    if policy == "zero":
+        late = vector[missed] != 0
+        assert np.all(vector[missed - 1][late] == 0), (vector[missed - 1], vector[missed])
+        assert late.sum() <= 0.2 * missed.size
+    else:
+        held = vector[missed] == vector[missed - 1]
+        assert held.sum() >= 0.8 * missed.size, (vector[missed - 1], vector[missed])
+        # and an active vector is really held where one was applied before the miss
+        assert np.any(np.isin(missed[held] - 1, active))
