@@ -21,6 +21,7 @@ import numpy as np
 from firmware_model.jit import JIT, float_buffer, grown, kernel
 from firmware_model.signals import DUTY_CODE_MAX, GateCommand, Measurement, PwmCommand
 from hil.plant import layout as lay
+from hil.plant.faults import FaultRunner, PlantFaultSchedule
 from hil.plant.inverter import (
     SQRT3,
     commutations,
@@ -109,16 +110,28 @@ def measure(f: FloatBuffer, n: IntBuffer) -> tuple[int, int, int]:
     i_beta = i_d * s + i_q * c
     i_a = i_alpha
     i_b = -0.5 * i_alpha + 0.5 * SQRT3 * i_beta
+    if n[lay.SENSOR_FAULT] != 0:  # hil.plant.faults: the sensor sees gain * i + offset
+        i_a = f[lay.FI_GAIN] * i_a + f[lay.FI_OFFSET] + f[lay.FI_NOISE]
+        i_b = f[lay.FI_GAIN + 1] * i_b + f[lay.FI_OFFSET + 1] + f[lay.FI_NOISE + 1]
     sigma = f[lay.SIGMA]
     if sigma > 0.0:
         pos = n[lay.NOISE_POS]
         i_a += sigma * f[pos]
         i_b += sigma * f[pos + 1]
         n[lay.NOISE_POS] = pos + 2
+    if n[lay.SENSOR_FAULT] != 0:
+        if not math.isnan(f[lay.FI_STUCK]):
+            i_a = f[lay.FI_STUCK]
+        if not math.isnan(f[lay.FI_STUCK + 1]):
+            i_b = f[lay.FI_STUCK + 1]
     lsb = f[lay.LSB]
     code_a = adc_code(i_a, lsb, n[lay.CODE_MIN], n[lay.CODE_MAX])
     code_b = adc_code(i_b, lsb, n[lay.CODE_MIN], n[lay.CODE_MAX])
     enc = encoder_count(th, n[lay.ENC_COUNTS])
+    if n[lay.ENC_FAULT] == 1:  # a jump (glitch) or noise of ENC_OFFSET counts
+        enc = (enc + n[lay.ENC_OFFSET]) % n[lay.ENC_COUNTS]
+    elif n[lay.ENC_FAULT] == 2:  # frozen at ENC_OFFSET
+        enc = n[lay.ENC_OFFSET]
     n[lay.MEAS] = code_a
     n[lay.MEAS + 1] = code_b
     n[lay.MEAS + 2] = enc
@@ -191,7 +204,7 @@ def apply_vector(
     while True:
         before = n[lay.LATCH]
         m_a, m_b, m_c = leg_modes(n, vector)
-        if m_a <= 1 and m_b <= 1 and m_c <= 1:
+        if m_a <= 1 and m_b <= 1 and m_c <= 1 and n[lay.STALL] == 0:
             n[lay.TOPO] = TOPO_THREE
             u_alpha, u_beta = state_voltage(4 * m_a + 2 * m_b + m_c, f[lay.U_DC])
             advance(f, n, samples, u_alpha, u_beta, t_end)
@@ -232,7 +245,8 @@ def emulator_step(  # noqa: PLR0917  (positional kernel)
     log_row(f, n, rows, vector, duty_a, duty_b, duty_c)
     u_dc = f[lay.U_DC]
     plain = (n[lay.LATCH] == 0 and n[lay.SAFE_NOW] == 0 and n[lay.LEG_FAULT] == 0
-             and n[lay.LEG_FAULT + 1] == 0 and n[lay.LEG_FAULT + 2] == 0)
+             and n[lay.LEG_FAULT + 1] == 0 and n[lay.LEG_FAULT + 2] == 0
+             and n[lay.STALL] == 0)
     if not plain and (n[lay.LATCH] != 0 or n[lay.SAFE_NOW] != 0):
         # the safe state over the whole period: the gate commands do not reach the legs
         if n[lay.SAFE_MODE] == 0:
@@ -308,6 +322,8 @@ class PlantEmulator:
         Grid of the true-state samples used by the metrics (s).
     safety : SafetyParams, optional
         Safe state and hardware trips (default: active short circuit, no trips).
+    faults : PlantFaultSchedule, optional
+        Physical faults over the run (:mod:`hil.plant.faults`).
     """
 
     def __init__(
@@ -323,6 +339,7 @@ class PlantEmulator:
         rng: np.random.Generator,
         sample_dt: float = 5e-6,
         safety: SafetyParams | None = None,
+        faults: PlantFaultSchedule | None = None,
     ) -> None:
         if not control_period > 0.0:
             raise ValueError(f"control_period must be > 0, got {control_period!r}")
@@ -350,6 +367,8 @@ class PlantEmulator:
         n[lay.CODE_MAX] = sensors.adc_code_max
         n[lay.ENC_COUNTS] = sensors.encoder_counts
         self.safety = safety if safety is not None else SafetyParams()
+        self.faults = faults if faults is not None else PlantFaultSchedule()
+        self._fault_runner: FaultRunner | None = None
         f[lay.I_TRIP] = self.safety.i_trip
         f[lay.OMEGA_TRIP] = self.safety.omega_trip
         n[lay.SAFE_MODE] = 1 if self.safety.safe_state is SafeState.FREEWHEEL else 0
@@ -451,6 +470,7 @@ class PlantEmulator:
                 idle.duty_a_code, idle.duty_b_code, idle.duty_c_code)
         self._rows = float_buffer(_RESERVE_STEPS * lay.ROW_WIDTH)  # earlier logs stay valid
         self.reserve(_RESERVE_STEPS)
+        self._start_faults()
         measure(plant.f, n)
         self._started = True
         return self.measurement
@@ -458,6 +478,38 @@ class PlantEmulator:
     def advanced(self, steps: int) -> None:
         """Account for ``steps`` steps run directly on :attr:`buffers` (offline loop)."""
         self._room -= steps
+
+    # ---------------------------------------------------------------- faults
+    def _start_faults(self) -> None:
+        f, n = self.plant.f, self.plant.n
+        for j in range(2):
+            f[lay.FI_GAIN + j] = 1.0
+            f[lay.FI_OFFSET + j] = 0.0
+            f[lay.FI_NOISE + j] = 0.0
+            f[lay.FI_STUCK + j] = math.nan
+        f[lay.T_EXTRA] = 0.0
+        f[lay.U_DC] = self.inverter.u_dc
+        for name in (lay.LEG_FAULT, lay.LEG_FAULT + 1, lay.LEG_FAULT + 2, lay.SENSOR_FAULT,
+                     lay.ENC_FAULT, lay.ENC_OFFSET, lay.STALL):
+            n[name] = 0
+        self._fault_runner = None
+        if self.faults:
+            self._fault_runner = FaultRunner(self.faults, self.control_period,
+                                             self.inverter.u_dc)
+            self._fault_runner.update(-1, f, n)  # the sensors of measurement 0
+
+    def next_fault_step(self) -> float:
+        """The next step at which :meth:`apply_faults` must run (inf = none)."""
+        runner = self._fault_runner
+        return math.inf if runner is None else runner.next_step
+
+    def apply_faults(self) -> None:
+        """Write the faults of the coming step into the buffers when due (the offline
+        loop calls it between its compiled chunks; :meth:`step` calls it itself)."""
+        runner = self._fault_runner
+        k = int(self.plant.n[lay.K])
+        if runner is not None and k >= runner.next_step:
+            runner.update(k, self.plant.f, self.plant.n)
 
     # ------------------------------------------------------------ protection
     @property
@@ -523,6 +575,8 @@ class PlantEmulator:
         if self._room <= 0:
             self.reserve(_RESERVE_STEPS)
         plant = self.plant
+        if self._fault_runner is not None:
+            self.apply_faults()
         enable = ENABLED if getattr(command, "enable", True) else DISABLE
         if safe_tick and enable == ENABLED:
             enable = SAFE_TICK

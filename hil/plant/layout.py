@@ -21,6 +21,11 @@ float offset    meaning
 ``OMEGA_TRIP``  over-speed trip, rad/s (inf = off)
 ``PAIR_I``      two-phase conduction: current of the first conducting phase, A
 ``TRIP_T``      time of the first latch, s (nan before)
+``FI_GAIN``     sensor faults (:mod:`hil.plant.faults`): gain of the i_a, i_b sensors (1)
+``FI_OFFSET``   offset of the i_a, i_b sensors, A
+``FI_NOISE``    extra noise sample of the i_a, i_b sensors this step, A
+``FI_STUCK``    stuck reading of the i_a, i_b sensors, A (nan = not stuck)
+``T_EXTRA``     extra load torque (``load_impulse``), N*m
 ``LOAD``        load steps, ``(time s, torque N*m)`` pairs, ``n[N_LOADS]`` of them;
                 then the sensor noise buffer from ``n[NOISE_OFF]``
 ==============  ===================================================================
@@ -50,6 +55,9 @@ int offset    meaning
 ``TRIP_K``    step in which the first latch happened (-1 before)
 ``SAFE_NOW``  1: this step applies the safe state without latching (missed command)
 ``STAGE``     leg modes applied last (4*m_a + ... packed base 4; diagnostics)
+``SENSOR_FAULT`` 1: a current-sensor fault is active (``FI_*`` apply)
+``ENC_FAULT`` 0 none, 1 offset (``ENC_OFFSET`` counts), 2 frozen at ``ENC_OFFSET``
+``STALL``     1: rotor locked (omega = 0)
 ============  ======================================================================
 
 Row columns (:class:`~hil.plant.emulator.PlantLog` fields in order): t, theta, omega,
@@ -64,7 +72,9 @@ R_S, L_D, L_Q, PSI_P, POLES, J_ROTOR, B_VISC, H_MAX, SAMPLE_DT = 0, 1, 2, 3, 4, 
 T, I_D, I_Q, OMEGA, THETA = 9, 10, 11, 12, 13
 T_LOAD0, U_DC, PERIOD, LSB, SIGMA = 14, 15, 16, 17, 18
 I_TRIP, OMEGA_TRIP, PAIR_I, TRIP_T = 19, 20, 21, 22
-LOAD = 23
+FI_GAIN, FI_OFFSET, FI_NOISE, FI_STUCK = 23, 25, 27, 29
+T_EXTRA = 31
+LOAD = 32
 
 SAMPLES, N_LOADS, K, LEGS, LEG_TRANS = 0, 1, 2, 3, 4
 PEND = 5
@@ -76,7 +86,8 @@ LATCH, SAFE_MODE, TOPO = 21, 22, 23
 DIR = 24
 LEG_FAULT = 27
 PEND_EN, TRIP_K, SAFE_NOW, STAGE = 30, 31, 32, 33
-INT_SIZE = 34
+SENSOR_FAULT, ENC_FAULT, ENC_OFFSET, STALL = 34, 35, 36, 37
+INT_SIZE = 38
 
 SAMPLE_WIDTH = 6
 ROW_WIDTH = 18

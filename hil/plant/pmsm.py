@@ -84,6 +84,9 @@ def load_at(f: FloatBuffer, n: IntBuffer, t: float) -> float:
             value = f[lay.LOAD + 2 * i + 1]
         else:
             break
+    extra: float = f[lay.T_EXTRA]
+    if extra != 0.0:  # a load impulse (hil.plant.faults)
+        value += extra
     return value
 
 
@@ -295,6 +298,8 @@ class PmsmPlant:
         values[lay.I_TRIP] = math.inf
         values[lay.OMEGA_TRIP] = math.inf
         values[lay.TRIP_T] = math.nan
+        values[lay.FI_GAIN] = values[lay.FI_GAIN + 1] = 1.0
+        values[lay.FI_STUCK] = values[lay.FI_STUCK + 1] = math.nan
         for i, (time_s, torque) in enumerate(load.steps):
             values[lay.LOAD + 2 * i] = time_s
             values[lay.LOAD + 2 * i + 1] = torque
@@ -362,7 +367,7 @@ class PmsmPlant:
         f = self.f
         t = float(f[lay.T])
         return PlantState(t, float(f[lay.I_D]), float(f[lay.I_Q]), float(f[lay.OMEGA]),
-                          float(f[lay.THETA]), self.load.at(t))
+                          float(f[lay.THETA]), float(load_at(f, self.n, t)))
 
     @property
     def samples(self) -> SampleLog:

@@ -251,26 +251,33 @@ def pair_voltages(
 def rk4(  # noqa: PLR0917  (positional kernel)
     f: FloatBuffer, topo: int, modes: tuple[int, int, int], d: tuple[int, int, int],
     u_dc: float, i_d: float, i_q: float, ip: float, w: float, th: float, t_load: float,
-    h: float,
+    h: float, free: float,
 ) -> tuple[float, float, float, float, float]:
-    """One RK4 step of length ``h`` in topology ``topo``: (i_d, i_q, ip, omega, theta)."""
+    """One RK4 step of length ``h`` in topology ``topo``: (i_d, i_q, ip, omega, theta).
+
+    ``free`` is 1.0, or 0.0 for a locked rotor (``stall``: domega/dt forced to 0).
+    """
     h2 = 0.5 * h
     h6 = h / 6.0
     if topo == TOPO_THREE:
         ua, ub = three_voltage(modes, d, u_dc)
         a1, b1, c1 = dq_rhs(f, ua, ub, i_d, i_q, w, th, t_load)
+        c1 *= free
         w2 = w + h2 * c1
         a2, b2, c2 = dq_rhs(f, ua, ub, i_d + h2 * a1, i_q + h2 * b1, w2, th + h2 * w, t_load)
+        c2 *= free
         w3 = w + h2 * c2
         a3, b3, c3 = dq_rhs(f, ua, ub, i_d + h2 * a2, i_q + h2 * b2, w3, th + h2 * w2, t_load)
+        c3 *= free
         w4 = w + h * c3
         a4, b4, c4 = dq_rhs(f, ua, ub, i_d + h * a3, i_q + h * b3, w4, th + h * w3, t_load)
+        c4 *= free
         return (i_d + h6 * (a1 + 2.0 * a2 + 2.0 * a3 + a4),
                 i_q + h6 * (b1 + 2.0 * b2 + 2.0 * b3 + b4), ip,
                 w + h6 * (c1 + 2.0 * c2 + 2.0 * c3 + c4),
                 th + h6 * (w + 2.0 * w2 + 2.0 * w3 + w4))
     if topo == TOPO_NONE:
-        inv_j = 1.0 / f[lay.J_ROTOR]
+        inv_j = free / f[lay.J_ROTOR]
         b = f[lay.B_VISC]
         c1 = (-b * w - t_load) * inv_j
         w2 = w + h2 * c1
@@ -287,12 +294,16 @@ def rk4(  # noqa: PLR0917  (positional kernel)
     v_y = leg_voltage(modes[y], -direction, u_dc)
     v_xy = v_x - v_y
     a1, c1, _, _ = pair_rhs(f, topo, v_xy, ip, w, th, t_load)
+    c1 *= free
     w2 = w + h2 * c1
     a2, c2, _, _ = pair_rhs(f, topo, v_xy, ip + h2 * a1, w2, th + h2 * w, t_load)
+    c2 *= free
     w3 = w + h2 * c2
     a3, c3, _, _ = pair_rhs(f, topo, v_xy, ip + h2 * a2, w3, th + h2 * w2, t_load)
+    c3 *= free
     w4 = w + h * c3
     a4, c4, _, _ = pair_rhs(f, topo, v_xy, ip + h * a3, w4, th + h * w3, t_load)
+    c4 *= free
     ip1 = ip + h6 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
     w1 = w + h6 * (c1 + 2.0 * c2 + 2.0 * c3 + c4)
     th1 = th + h6 * (w + 2.0 * w2 + 2.0 * w3 + w4)
@@ -490,6 +501,7 @@ def advance_stage(  # noqa: PLR0917  (positional kernel)
     (at ``f[T]`` < ``t_end``) when a trip latches, so the caller applies the safe state.
     """
     modes = (m_a, m_b, m_c)
+    free = 0.0 if n[lay.STALL] != 0 else 1.0
     u_dc = f[lay.U_DC]
     h_max = f[lay.H_MAX]
     sample_dt = f[lay.SAMPLE_DT]
@@ -506,7 +518,7 @@ def advance_stage(  # noqa: PLR0917  (positional kernel)
     while t < t_end - _EPS_T:
         t_next = min(t_end, next_sample_t, next_change, t + h_max)
         h = t_next - t
-        s1 = rk4(f, topo, modes, d, u_dc, i_d, i_q, ip, w, th, t_load, h)
+        s1 = rk4(f, topo, modes, d, u_dc, i_d, i_q, ip, w, th, t_load, h, free)
         first_kind = -1
         if events < _MAX_EVENTS:
             h_first = h
@@ -530,7 +542,7 @@ def advance_stage(  # noqa: PLR0917  (positional kernel)
                     mid = hi - v_hi * (hi - lo) / (v_hi - v_lo)
                     if not lo < mid < hi:
                         mid = 0.5 * (lo + hi)
-                    sm = rk4(f, topo, modes, d, u_dc, i_d, i_q, ip, w, th, t_load, mid)
+                    sm = rk4(f, topo, modes, d, u_dc, i_d, i_q, ip, w, th, t_load, mid, free)
                     vm = event_value(f, kind, topo, modes, d, u_dc, sm[0], sm[1], sm[2], sm[3],
                                      sm[4], t_load)
                     if vm > 0.0:
@@ -549,7 +561,7 @@ def advance_stage(  # noqa: PLR0917  (positional kernel)
             if first_kind >= 0:
                 h = h_first
                 t_next = t + h
-                s1 = rk4(f, topo, modes, d, u_dc, i_d, i_q, ip, w, th, t_load, h)
+                s1 = rk4(f, topo, modes, d, u_dc, i_d, i_q, ip, w, th, t_load, h, free)
         i_d, i_q, ip, w, th = s1
         t = t_next
         if first_kind >= 0:

@@ -33,6 +33,7 @@ if TYPE_CHECKING:
     from firmware_model.firmware import Firmware
     from firmware_model.jit import FloatBuffer, IntBuffer
     from hil.config import BenchConfig
+    from hil.plant.faults import PlantFaultSchedule
     from hil.plant.pmsm import SampleLog
 
 ProgressCallback = Callable[[int, int], None]
@@ -64,8 +65,9 @@ class RunResult:
     """Ctrl-C stopped the loop; everything holds the steps completed before it."""
 
 
-def build_plant(config: BenchConfig) -> PlantEmulator:
-    """The plant emulator of a config, with its noise generator seeded from the scenario."""
+def build_plant(config: BenchConfig, faults: PlantFaultSchedule | None = None) -> PlantEmulator:
+    """The plant emulator of a config, with its noise generator seeded from the scenario
+    and the physical ``faults`` (:mod:`hil.plant.faults`) it is to suffer."""
     return PlantEmulator(
         config.motor,
         config.inverter,
@@ -76,6 +78,7 @@ def build_plant(config: BenchConfig) -> PlantEmulator:
         actuation_delay_steps=config.timing.actuation_delay_steps,
         rng=np.random.default_rng(config.scenario.seed),
         safety=config.safety,
+        faults=faults,
     )
 
 
@@ -134,10 +137,12 @@ def _kernel_state(firmware: Firmware) -> tuple[FloatBuffer, IntBuffer, bool]:
     raise TypeError(f"no step kernel for {type(firmware).__name__}")
 
 
-def simulate(config: BenchConfig, progress: ProgressCallback | None = None) -> RunResult:
-    """Run the scenario of ``config`` offline and return what it produced."""
+def simulate(config: BenchConfig, progress: ProgressCallback | None = None, *,
+             faults: PlantFaultSchedule | None = None) -> RunResult:
+    """Run the scenario of ``config`` offline (with the physical ``faults``) and return what
+    it produced."""
     t_build = time.perf_counter()
-    plant = build_plant(config)
+    plant = build_plant(config, faults)
     firmware = build_firmware(config.firmware)
     steps = config.steps
     ws, iw, foc = _kernel_state(firmware)
@@ -159,7 +164,8 @@ def simulate(config: BenchConfig, progress: ProgressCallback | None = None) -> R
     interrupted = False
     try:
         while k < steps:
-            k1 = min(steps, k + chunk)
+            plant.apply_faults()  # the same buffer writes at the same steps as step() does
+            k1 = int(min(steps, k + chunk, max(k + 1, plant.next_fault_step())))
             run_steps(buf.f, buf.n, buf.samples, buf.rows, ws, iw, record, step_ns, clock, foc,
                       extra_ns, k, k1)
             plant.advanced(k1 - k)

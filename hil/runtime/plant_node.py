@@ -62,6 +62,7 @@ if TYPE_CHECKING:
     from hil.config import BenchConfig
     from hil.link.codec import Codec
     from hil.link.frames import DecodedFrame
+    from hil.plant.faults import PlantFaultSchedule
 
 logger = logging.getLogger(__name__)
 
@@ -86,6 +87,8 @@ class PlantNode:
         Seconds to wait for the firmware's first heartbeat.
     command_timeout : float
         Lockstep watchdog: seconds without the awaited command.
+    faults : PlantFaultSchedule, optional
+        Physical faults (:mod:`hil.plant.faults`), applied exactly as offline.
     """
 
     def __init__(
@@ -98,6 +101,7 @@ class PlantNode:
         peer_timeout: float = 30.0,
         command_timeout: float = 5.0,
         clock: Callable[[], float] = time.perf_counter,
+        faults: PlantFaultSchedule | None = None,
     ) -> None:
         self.config = config
         self.realtime = realtime
@@ -105,7 +109,7 @@ class PlantNode:
         if realtime:
             # the loop below implements the one-step actuation delay itself
             config = replace(config, timing=replace(config.timing, actuation_delay_steps=0))
-        self.emulator = build_plant(config)
+        self.emulator = build_plant(config, faults)
         self.peer_timeout = peer_timeout
         self.command_timeout = command_timeout
         self.clock = clock
@@ -148,7 +152,7 @@ class PlantNode:
     def _send_truth(self, meas: Measurement, command: Command) -> None:
         p = self.emulator.plant
         vector = command.vector if isinstance(command, GateCommand) else None
-        truth = PlantTruth(theta=p._theta, omega=p._omega, t_load=p.load.at(p._t),
+        truth = PlantTruth(theta=p._theta, omega=p._omega, t_load=p.state.t_load,
                            i_d=p._i_d, i_q=p._i_q, meas_counter=meas.counter, vector=vector)
         for frame in self.link.codec.encode_truth(truth):
             self.link.send(frame)
