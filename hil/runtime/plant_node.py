@@ -340,6 +340,7 @@ class PlantNode:
                     applied = commands.pop(newest)
                     commands.clear()
                 elif k > 0:  # no fresh command for this tick
+                    timing.missed_ticks.append(k)
                     if missed_policy is MissedCommand.ZERO:
                         applied = idle
                     elif missed_policy is MissedCommand.SAFE:

@@ -144,6 +144,8 @@ class PlantTiming:
     cycles: int = 0
     """Control periods run (kept also when the statistics are off)."""
     link: LinkCounters = field(default_factory=LinkCounters)
+    missed_ticks: list[int] = field(default_factory=list)
+    """Real time: the ticks that had no fresh command (``[safety] missed_command`` applied)."""
 
 
 def save_plant_timing(path: Path, timing: PlantTiming) -> None:
@@ -158,6 +160,7 @@ def save_plant_timing(path: Path, timing: PlantTiming) -> None:
                                 timing.last_answered, timing.cycles], dtype=np.int64),
         "link": timing.link.as_array(),
         "loop_cpu_s": np.asarray(timing.loop_cpu_s, dtype=np.float64),
+        "missed_ticks": np.asarray(timing.missed_ticks, dtype=np.int64),
     })
 
 
@@ -173,7 +176,9 @@ def load_plant_timing(path: Path) -> PlantTiming:
             watchdog_tick=watchdog, dropped_on_purpose=dropped, last_answered=answered,
             cycles=cycles,
             link=LinkCounters.from_array(data["link"]),
-            loop_cpu_s=float(data["loop_cpu_s"]))
+            loop_cpu_s=float(data["loop_cpu_s"]),
+            missed_ticks=(data["missed_ticks"].tolist() if "missed_ticks" in data.files
+                          else []))
 
 
 def save_link_counters(path: Path, counters: LinkCounters, dropped_on_purpose: int = 0) -> None:

@@ -1,9 +1,9 @@
 """``[safety] missed_command``: what a real-time tick without a fresh command applies.
 
 The firmware drops every 10th command on purpose (``[faults] drop_command_every``), so
-the tick after each dropped one has no fresh command. The tick period is 5 ms of wall
-time (time_scale 200) so that, on a loaded machine, the commands that are not dropped
-still arrive in time and the ticks that matter are exactly the injected ones.
+the tick after each dropped one has no fresh command; on a loaded machine a late command
+adds more such ticks. The plant lists them all (``PlantTiming.missed_ticks``); at each one
+the trace must show the policy.
 """
 
 from __future__ import annotations
@@ -14,6 +14,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 import pytest
+
+from hil.runtime.records import load_plant_timing
 
 if TYPE_CHECKING:
     from pathlib import Path
@@ -46,18 +48,16 @@ def test_tick_without_a_fresh_command_applies_the_policy(
     with np.load(out / "trace.npz") as trace:
         vector = trace["vector"]
     assert vector.size == 200
-    # the command answering measurement k = 9, 19, ... is never sent: tick k + 1 has none
-    missed = np.arange(DROP_EVERY - 1, vector.size - 1, DROP_EVERY) + 1
+    # the ticks the plant found without a fresh command: at least the 19 injected ones
+    # (the command answering measurement k = 9, 19, ... is never sent), though with late
+    # commands on a loaded machine not necessarily at those ticks
+    missed = np.asarray(load_plant_timing(out / "nodes" / "plant_timing.npz").missed_ticks)
+    assert missed.size >= (vector.size - 1) // DROP_EVERY
     active = np.flatnonzero((vector != 0) & (vector != 7))
     assert active.size > 20  # the ramp: MPC applies active vectors most of the time
-    # A late (not dropped) command for tick k (load on this machine) takes over at tick
-    # k + 1 instead: then tick k itself had no fresh command, and tick k + 1 a fresh one.
     if policy == "zero":
-        late = vector[missed] != 0
-        assert np.all(vector[missed - 1][late] == 0), (vector[missed - 1], vector[missed])
-        assert late.sum() <= 0.2 * missed.size
+        assert np.all(vector[missed] == 0)
     else:
-        held = vector[missed] == vector[missed - 1]
-        assert held.sum() >= 0.8 * missed.size, (vector[missed - 1], vector[missed])
+        assert np.all(vector[missed] == vector[missed - 1])
         # and an active vector is really held where one was applied before the miss
-        assert np.any(np.isin(missed[held] - 1, active))
+        assert np.any(np.isin(missed - 1, active))
