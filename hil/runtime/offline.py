@@ -49,6 +49,7 @@ if TYPE_CHECKING:
     from firmware_model.firmware import Firmware
     from firmware_model.jit import FloatBuffer, IntBuffer
     from hil.config import BenchConfig
+    from hil.plant.faults import PlantFaultSchedule
 
 ProgressCallback = Callable[[int, int], None]
 """Called as ``progress(done_steps, total_steps)`` every few hundred steps."""
@@ -88,8 +89,9 @@ class RunResult:
     """How the loop ended (a signal or completion)."""
 
 
-def build_plant(config: BenchConfig) -> PlantEmulator:
-    """The plant emulator of a config, with its noise generator seeded from the scenario."""
+def build_plant(config: BenchConfig, faults: PlantFaultSchedule | None = None) -> PlantEmulator:
+    """The plant emulator of a config, with its noise generator seeded from the scenario
+    and the physical ``faults`` (:mod:`hil.plant.faults`) it is to suffer."""
     return PlantEmulator(
         config.motor,
         config.inverter,
@@ -100,6 +102,7 @@ def build_plant(config: BenchConfig) -> PlantEmulator:
         actuation_delay_steps=config.timing.actuation_delay_steps,
         rng=np.random.default_rng(config.scenario.seed),
         safety=config.safety,
+        faults=faults,
     )
 
 
@@ -231,8 +234,10 @@ def _kernel_state(firmware: Firmware) -> tuple[FloatBuffer, IntBuffer, bool]:
 
 
 def simulate(config: BenchConfig, progress: ProgressCallback | None = None,
-             sink: RunSink | None = None) -> RunResult:
-    """Run the scenario of ``config`` offline and return what it produced.
+             sink: RunSink | None = None, *,
+             faults: PlantFaultSchedule | None = None) -> RunResult:
+    """Run the scenario of ``config`` offline (with the physical ``faults``) and return what
+    it produced.
 
     The loop runs in chunks of :data:`CHUNK_STEPS`; after each the plant's rows and
     samples and the firmware's record go to ``sink`` and the buffers start over, so
@@ -240,7 +245,7 @@ def simulate(config: BenchConfig, progress: ProgressCallback | None = None,
     and returned in the :class:`RunResult`; with one, the result's logs are empty.
     """
     t_build = time.perf_counter()
-    plant = build_plant(config)
+    plant = build_plant(config, faults)
     firmware = build_firmware(config.firmware)
     steps = config.steps
     ws, iw, foc = _kernel_state(firmware)
@@ -265,7 +270,8 @@ def simulate(config: BenchConfig, progress: ProgressCallback | None = None,
     interrupted = False
     try:
         while k < steps:
-            k1 = min(steps, k + chunk)
+            plant.apply_faults()  # the same buffer writes at the same steps as step() does
+            k1 = int(min(steps, k + chunk, max(k + 1, plant.next_fault_step())))
             plant.reserve(k1 - k)
             buf = plant.buffers
             run_steps(buf.f, buf.n, buf.samples, buf.rows, ws, iw, record, step_ns, clock, foc,

@@ -80,6 +80,7 @@ if TYPE_CHECKING:
     from hil.ending import EndReason
     from hil.link.codec import Codec
     from hil.link.frames import DecodedFrame
+    from hil.plant.faults import PlantFaultSchedule
 
 logger = logging.getLogger(__name__)
 
@@ -127,6 +128,8 @@ class PlantNode:
         Seconds to wait for the firmware's first heartbeat.
     command_timeout : float
         Lockstep watchdog: seconds without the awaited command.
+    faults : PlantFaultSchedule, optional
+        Physical faults (:mod:`hil.plant.faults`), applied exactly as offline.
     """
 
     def __init__(
@@ -140,6 +143,7 @@ class PlantNode:
         command_timeout: float = 5.0,
         clock: Callable[[], float] = time.perf_counter,
         out: Path | None = None,
+        faults: PlantFaultSchedule | None = None,
     ) -> None:
         self.config = config
         self.stream = PlantStream(out) if out is not None else None
@@ -151,7 +155,7 @@ class PlantNode:
         if realtime:
             # the loop below implements the one-step actuation delay itself
             config = replace(config, timing=replace(config.timing, actuation_delay_steps=0))
-        self.emulator = build_plant(config)
+        self.emulator = build_plant(config, faults)
         self.peer_timeout = peer_timeout
         self.command_timeout = command_timeout
         self.clock = clock
@@ -194,7 +198,7 @@ class PlantNode:
     def _send_truth(self, meas: Measurement, command: Command) -> None:
         p = self.emulator.plant
         vector = command.vector if isinstance(command, GateCommand) else None
-        truth = PlantTruth(theta=p._theta, omega=p._omega, t_load=p.load.at(p._t),
+        truth = PlantTruth(theta=p._theta, omega=p._omega, t_load=p.state.t_load,
                            i_d=p._i_d, i_q=p._i_q, meas_counter=meas.counter, vector=vector)
         for frame in self.link.codec.encode_truth(truth):
             self.link.send(frame)
@@ -394,6 +398,7 @@ class PlantNode:
                     applied = commands.pop(newest)
                     commands.clear()
                 elif k > 0:  # no fresh command for this tick
+                    timing.missed_ticks.append(k)
                     if missed_policy is MissedCommand.ZERO:
                         applied = idle
                     elif missed_policy is MissedCommand.SAFE:
@@ -460,6 +465,7 @@ class PlantNode:
             "watchdog_tick": timing.watchdog_tick,
             "last_answered": timing.last_answered,
             "dropped_on_purpose": timing.dropped_on_purpose,
+            "missed_ticks": timing.missed_ticks,
             "loop_cpu_s": timing.loop_cpu_s,
             "cycles": timing.cycles,
             "link": counters_dict(timing.link),

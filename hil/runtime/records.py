@@ -325,6 +325,8 @@ class PlantTiming:
     cycles: int = 0
     """Control periods run (kept also when the statistics are off)."""
     link: LinkCounters = field(default_factory=LinkCounters)
+    missed_ticks: list[int] = field(default_factory=list)
+    """Real time: the ticks that had no fresh command (``[safety] missed_command`` applied)."""
 
 
 def link_counters_of(stats: Any) -> LinkCounters:
@@ -380,7 +382,8 @@ class NodeTables:
             dropped_on_purpose=int(plant.get("dropped_on_purpose", 0)),
             loop_cpu_s=float(plant.get("loop_cpu_s", 0.0)),
             cycles=int(plant.get("cycles", 0)),
-            link=counters_from(plant.get("link")))
+            link=counters_from(plant.get("link")),
+            missed_ticks=[int(k) for k in plant.get("missed_ticks", [])])
         return cls(work=work, rows=rows,
                    samples=FileTable(work / PLANT_SAMPLES, lay.SAMPLE_WIDTH),
                    record=FileTable(work / FIRMWARE_RECORD, len(RECORD_COLUMNS)),
