@@ -31,7 +31,7 @@ from hil.link.bus import shutdown_quietly, transport
 from hil.link.codec import Codec
 from hil.link.receiver import FrameReceiver
 from hil.runtime.connect import open_settings_bus
-from hil.runtime.records import NODE_FILES
+from hil.runtime.records import NODE_FILES, PLANT_STATUS, hold_record_tail, read_status
 
 if TYPE_CHECKING:
     from collections.abc import Callable, Iterator
@@ -354,6 +354,11 @@ def run_bench(
             messages.append(f"{name} exited with {rc}:\n{children.tail(name)}")
     if reason is None:
         reason = _reason_from_nodes(work, children, codes["plant"], codes["firmware"])
+    if reason is EndReason.COMPLETED:
+        # the periods after the firmware's last measurement (the last ones lost on the
+        # link): its belief held, one row per control period, as offline
+        plant_rows = int(read_status(work / PLANT_STATUS).get("steps", 0))
+        hold_record_tail(work, plant_rows)
     return BenchOutcome(
         interface=resolved.interface, channel=channel, transport_reason=resolved.reason,
         work=work, monitor=monitor_rx.stats, loop_wall_s=wall, plant_exit=plant_rc,

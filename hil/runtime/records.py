@@ -219,6 +219,36 @@ class FileTable:
         return data.reshape(-1, self._width)
 
 
+def hold_record_tail(work: Path, steps: int) -> int:
+    """Extend ``work``'s firmware record to ``steps`` rows by holding its last row.
+
+    The periods after the firmware's last measurement (the last ones lost on the link)
+    had no firmware step: its belief held, ``step_ns`` -1, one row per control period,
+    as the offline loop records a lost measurement. Returns the rows added.
+    """
+    path = work / FIRMWARE_RECORD
+    width = len(RECORD_COLUMNS)
+    table = FileTable(path, width)
+    missing = steps - table.rows
+    if table.rows == 0 or missing <= 0:
+        return 0
+    last = table.read(table.rows - 1, table.rows)[0].copy()
+    last[width - 1] = -1.0
+    data = np.tile(last, missing).tobytes()
+    try:
+        fd = os.open(path, os.O_WRONLY | os.O_APPEND)
+        try:
+            os.ftruncate(fd, table.rows * 8 * width)  # drop a torn row first
+            view = memoryview(data)
+            while view:
+                view = view[os.write(fd, view):]
+        finally:
+            os.close(fd)
+    except OSError as exc:
+        raise _disk_error(path, exc) from exc
+    return missing
+
+
 def read_padded(table: Table, start: int, stop: int) -> NDArray[np.float64]:
     """Rows ``start..stop-1``; rows past the table's end are NaN (a node that stopped
     before the other: its columns of the steps it did not see)."""
