@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 from typing import Any
 
+from rich.console import Console
 from rich.table import Table
 
 from hil.cli.busargs import add_bus_options, bus_settings, check_armed
@@ -20,6 +20,7 @@ from hil.cli.common import (
     stderr_console,
 )
 from hil.config import BenchMode
+from hil.feasibility import warn_if_infeasible
 from hil.report.metrics import compute_metrics
 from hil.report.outputs import prepare_out_dir, write_json, write_run
 from hil.runtime.bench import EXIT_INTERRUPTED, bus_summary, run_bench
@@ -38,7 +39,10 @@ interface 'auto' (the default [bus]) uses SocketCAN vcan0 where the kernel has i
 embedded python-can-remote hub on 127.0.0.1. Writes OUT/metrics.json (with "bus"),
 OUT/timing.json, OUT/trace.npz, OUT/samples.npz and the node logs in OUT/nodes/. --log
 records every frame (.blf, .asc, .log = candump, .csv, ... by python-can's can.Logger).
-Exit code 1 when a timing threshold of [timing] is violated (named in timing.json).
+Prints a summary table (metrics with units, timing, pass/fail) and writes the paper-style
+figures of the run (Figs. 3-7: i_d, i_q, speed, position, position error) into OUT unless
+--no-plots. Exit code 1 when a timing threshold of [timing] is violated (named in
+timing.json).
 """
 
 
@@ -63,8 +67,43 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
     parser.add_argument("--dashboard", action="store_true",
                         help="show the live dashboard while it runs (q quits)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument("--no-plots", action="store_true",
+                        help="do not write the paper-style figures (fig3_id.png ... "
+                        "fig7_position_error.png) into --out")
     add_bus_options(parser)
     parser.set_defaults(func=run)
+
+
+METRIC_ROWS: tuple[tuple[str, str, str, str], ...] = (
+    ("position_error_rms_rad", "position error RMS", "rad", ".3e"),
+    ("position_error_max_rad", "position error max", "rad", ".3e"),
+    ("speed_error_rms_rad_s", "speed error RMS", "rad/s", ".3f"),
+    ("speed_error_max_rad_s", "speed error max", "rad/s", ".3f"),
+    ("iq_ripple_a", "i_q ripple (0.10-0.15 s)", "A", ".3f"),
+    ("id_rms_a", "i_d RMS", "A", ".3f"),
+    ("current_peak_a", "|i_dq| peak", "A", ".1f"),
+    ("switching_frequency_hz", "switching frequency", "Hz", ".0f"),
+    ("load_torque_estimate_error_nm", "load estimate error", "N*m", ".4f"),
+    ("firmware_step_median_us", "firmware step, median in the loop", "µs", ".2f"),
+    ("loop_wall_s", "loop wall time (first to last step)", "s", ".3f"),
+)
+
+
+def metrics_table(metrics: dict[str, Any]) -> Table:
+    """The run's metrics.json as a table with units (None shown as n/a)."""
+    table = Table(title=f"{metrics['controller']}: {metrics['steps']} steps, "
+                  f"{metrics['sim_time_s']:.3f} s simulated")
+    table.add_column("metric")
+    table.add_column("value", justify="right")
+    table.add_column("unit")
+    for key, label, unit, fmt in METRIC_ROWS:
+        value = metrics.get(key)
+        table.add_row(label, "n/a" if value is None else format(value, fmt), unit)
+    frames = metrics.get("bus", {}).get("frames", {})
+    if frames:
+        table.caption = "frames on the bus: " + ", ".join(
+            f"{name} {count}" for name, count in sorted(frames.items()))
+    return table
 
 
 def summary_table(timing: dict[str, Any]) -> Table:
@@ -104,6 +143,7 @@ def _overrides(args: argparse.Namespace, mode: BenchMode) -> list[str]:
 def run(args: argparse.Namespace) -> int:
     """Execute ``hil bench``."""
     config = load_config(args)
+    warn_if_infeasible(config)
     mode = BenchMode(args.mode) if args.mode else config.timing.mode
     check_realtime_config(config, mode)
     settings = bus_settings(config.bus, args)
@@ -114,8 +154,6 @@ def run(args: argparse.Namespace) -> int:
     kwargs: dict[str, Any] = {}
     dashboard = None
     if args.dashboard:
-        from rich.console import Console  # noqa: PLC0415
-
         from hil.dashboard.app import LiveDashboard  # noqa: PLC0415
         from hil.link.bus import is_virtual  # noqa: PLC0415
         from hil.link.codec import Codec  # noqa: PLC0415
@@ -163,8 +201,18 @@ def run(args: argparse.Namespace) -> int:
     timing["rt"] = read_reports(out / "nodes")
     write_run(out, config, metrics, outcome.plant, outcome.samples, outcome.firmware)
     write_json(out / "timing.json", timing)
-    print(json.dumps(metrics, indent=2))
-    console.print(summary_table(timing))
+    figures: list[Path] = []
+    if not args.no_plots and metrics["steps"] > 0:
+        from hil.report.plots import plot_comparison, run_series  # noqa: PLC0415 (matplotlib)
+
+        figures = plot_comparison([run_series(config, outcome.samples)], out)
+    stdout = Console()
+    stdout.print(metrics_table(metrics))
+    stdout.print(summary_table(timing))
+    stdout.print(f"timing checks: {'PASS' if timing['passed'] else 'FAIL'}"
+                 + ("" if timing["passed"] else " (" + "; ".join(timing["violations"]) + ")"))
+    stdout.print(f"wrote {out}/metrics.json, timing.json, trace.npz, samples.npz"
+                 + (f" and {len(figures)} figures" if figures else ""))
     if outcome.interrupted:
         print(f"interrupted after {metrics['steps']} steps; outputs written to {out}",
               file=sys.stderr)

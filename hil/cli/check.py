@@ -10,6 +10,7 @@ from typing import TYPE_CHECKING
 from hil.cli.busargs import add_bus_options, bus_settings
 from hil.cli.common import load_config
 from hil.config import BenchMode
+from hil.feasibility import cycle_feasibility
 from hil.link.budget import LinkCheck, background_traffic, check_link
 from hil.link.codec import GATE_COMMAND, MEASUREMENT, PWM_COMMAND, Codec
 from hil.runtime.firmware_node import TELEMETRY_PERIOD
@@ -24,8 +25,10 @@ examples:
   hil check bench_configs/paper_foc.toml --mode realtime -i pcan -c PCAN_USBBUS1 \\
       -b 1000000 --fd --data-bitrate 5000000 --telemetry-rate 100 --truth-rate 0
 
-exit codes: 0 fits (or lockstep on a virtual bus, never refused), 2 the configuration
-cannot fit its bus (the message gives the achievable period) or is invalid.
+exit codes: 0 fits (or lockstep on a virtual bus, never refused), 1 the working cycle is
+infeasible (the peak current it needs, (J alpha + B omega + T_l)/k_t, exceeds i_max, or its
+peak voltage exceeds U_dc/sqrt(3); the numbers are printed), 2 the configuration cannot
+fit its bus (the message gives the achievable period) or is invalid.
 Wire times: ISO 11898-1 frame lengths, best case without / worst case with maximal bit
 stuffing; each control frame may be blocked once by a background frame.
 """
@@ -150,7 +153,7 @@ def _render_budget(b: ControlBudget) -> list[str]:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Execute ``hil check``: 0 fits, 2 refused."""
+    """Execute ``hil check``: 0 fits, 1 infeasible cycle, 2 refused."""
     config = load_config(args)
     settings = bus_settings(config.bus, args)
     mode = BenchMode(args.mode) if args.mode else config.timing.mode
@@ -179,7 +182,12 @@ def run(args: argparse.Namespace) -> int:
         ),
     )
     print(render(check, controller=kind.value, name=config.name))
+    feasibility = cycle_feasibility(config)
+    print("\n".join(feasibility.describe()))
     if check.refused:
         print(f"error: {'; '.join(check.reasons)}", file=sys.stderr)
         return 2
+    if not feasibility.feasible:
+        print(f"error: infeasible cycle: {'; '.join(feasibility.problems)}", file=sys.stderr)
+        return 1
     return 0

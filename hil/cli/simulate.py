@@ -14,6 +14,8 @@ from hil.cli.common import (
     progress_bar,
 )
 from hil.cli.main import EXIT_INTERRUPTED
+from hil.feasibility import cycle_feasibility, warn_if_infeasible
+from hil.report.design import describe_design
 from hil.report.metrics import compute_metrics
 from hil.report.outputs import prepare_out_dir, write_run
 from hil.runtime.offline import simulate
@@ -23,6 +25,7 @@ examples:
   hil simulate bench_configs/paper_mpc_position_designed.toml --out runs/designed
   hil simulate bench_configs/paper_foc.toml --out runs/foc --duration 0.2 --seed 7
   hil simulate bench_configs/paper_mpc_speed_p.toml --out runs/p --no-progress
+  hil simulate bench_configs/small_24v_4pp.toml --out runs/small --explain
 
 writes OUT/metrics.json, OUT/trace.npz (one row per control step) and OUT/samples.npz
 (true plant states every 5 µs); prints the metrics.
@@ -41,12 +44,20 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
     parser.add_argument("--out", required=True, metavar="DIR",
                         help="output directory (created if needed; files overwritten)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument("--explain", action="store_true",
+                        help="first print the design: the FOC gains or MPC weights with the "
+                        "linearised loop's omega_n and zeta, the EKF covariances and the "
+                        "cycle's peak current and voltage")
     parser.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     """Execute ``hil simulate``."""
     config = load_config(args)
+    if args.explain:
+        print("\n".join([*describe_design(config), *cycle_feasibility(config).describe()]))
+    else:
+        warn_if_infeasible(config)
     out = prepare_out_dir(args.out)
     with progress_bar(f"simulate {config.name}", not args.no_progress) as progress:
         result = simulate(config, progress)

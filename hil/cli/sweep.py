@@ -95,7 +95,7 @@ def parse_assignment(text: str, *, multi: bool) -> tuple[str, list[Value]]:
 
 
 def apply_key(data: dict[str, Any], key: str, value: Value, source: str) -> None:
-    """Set the dotted ``key`` of a parsed TOML document (its parent tables must exist)."""
+    """Set the dotted ``key`` of a parsed TOML document (missing tables are created)."""
     parts = key.split(".")
     node: Any = data
     for depth, part in enumerate(parts[:-1]):
@@ -106,6 +106,11 @@ def apply_key(data: dict[str, Any], key: str, value: Value, source: str) -> None
                                   f"{len(node)}-element array")
             node = node[int(part)]
         elif isinstance(node, dict) and isinstance(node.get(part), dict | list):
+            node = node[part]
+        elif isinstance(node, dict) and part not in node:
+            # a table the file leaves out (its defaults apply): materialise it; a misspelt
+            # name is then an unknown key of the config, exit 2 naming it
+            node[part] = {}
             node = node[part]
         else:
             raise ConfigError(f"{source}: {key}: no table [{where}] in the config")

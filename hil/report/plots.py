@@ -113,3 +113,16 @@ def markdown_table(rows: list[tuple[BenchConfig, dict[str, Any]]]) -> str:
             cells.append("n/a" if value is None else fmt.format(value))
         lines.append(f"| {cfg.name} | {m['controller']} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
+
+
+def run_series(config: BenchConfig, samples: Any, label: str | None = None) -> RunSeries:
+    """The plotting series of one run's 5 µs samples (a ``SampleLog``)."""
+    import numpy as np  # noqa: PLC0415
+
+    from hil.report.metrics import reference_at  # noqa: PLC0415
+
+    t = np.asarray(samples.t, dtype=np.float64)
+    theta_ref, omega_ref = reference_at(config, t)
+    return RunSeries(label=label or config.name, t=t, i_d=np.asarray(samples.i_d),
+                     i_q=np.asarray(samples.i_q), omega=np.asarray(samples.omega),
+                     theta=np.asarray(samples.theta), theta_ref=theta_ref, omega_ref=omega_ref)

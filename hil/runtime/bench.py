@@ -248,7 +248,10 @@ def run_bench(
     return BenchOutcome(
         interface=resolved.interface, channel=channel, transport_reason=resolved.reason,
         plant=plant_log, samples=samples, firmware=record, monitor=monitor_rx.stats,
-        loop_wall_s=wall, plant_exit=plant_rc, firmware_exit=fw_rc, plant_timing=plant_timing,
+        # SPEC §5: the loop alone, as the plant timed it (first to last control step);
+        # the orchestrator's own span (children's start-up, logs) only if it is missing
+        loop_wall_s=plant_timing.loop_wall_s if plant_timing.loop_wall_s > 0.0 else wall,
+        plant_exit=plant_rc, firmware_exit=fw_rc, plant_timing=plant_timing,
         firmware_link=fw_link, interrupted=interrupted, messages=messages)
 
 

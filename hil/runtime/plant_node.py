@@ -183,6 +183,7 @@ class PlantNode:
         link.beat(force=True)
         truth_every = self.truth_every
         clock = self.clock
+        t_first = clock()
         try:
             for k in range(steps):
                 now = clock()
@@ -199,6 +200,7 @@ class PlantNode:
                 if progress is not None and k % 1000 == 0:
                     progress(k, steps)
         finally:
+            timing.loop_wall_s = clock() - t_first
             self._finish()
 
     # --------------------------------------------------------------- real time
@@ -250,6 +252,7 @@ class PlantNode:
         gc_pause.start()
         pacer.start()
         cpu0 = time.process_time()
+        t_first = clock()
         try:
             for k in range(steps):
                 late = pacer.wait(k, poll)
@@ -280,6 +283,7 @@ class PlantNode:
                     for old in [i for i in sent_at if i < k - 256]:
                         del sent_at[old]
         finally:
+            timing.loop_wall_s = clock() - t_first
             gc_pause.stop()
             timing.loop_cpu_s = time.process_time() - cpu0
             timing.last_answered = state["newest"]

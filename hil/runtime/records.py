@@ -142,6 +142,9 @@ class PlantTiming:
     cycles: int = 0
     """Control periods run (kept also when the statistics are off)."""
     link: LinkCounters = field(default_factory=LinkCounters)
+    loop_wall_s: float = 0.0
+    """Wall time of the control loop alone (s): from the start of the first control step
+    to the end of the last (no start-up, heartbeat wait or log writing)."""
 
 
 def save_plant_timing(path: Path, timing: PlantTiming) -> None:
@@ -156,6 +159,7 @@ def save_plant_timing(path: Path, timing: PlantTiming) -> None:
                                 timing.last_answered, timing.cycles], dtype=np.int64),
         "link": timing.link.as_array(),
         "loop_cpu_s": np.asarray(timing.loop_cpu_s, dtype=np.float64),
+        "loop_wall_s": np.asarray(timing.loop_wall_s, dtype=np.float64),
     })
 
 
@@ -171,7 +175,8 @@ def load_plant_timing(path: Path) -> PlantTiming:
             watchdog_tick=watchdog, dropped_on_purpose=dropped, last_answered=answered,
             cycles=cycles,
             link=LinkCounters.from_array(data["link"]),
-            loop_cpu_s=float(data["loop_cpu_s"]))
+            loop_cpu_s=float(data["loop_cpu_s"]),
+            loop_wall_s=float(data["loop_wall_s"]) if "loop_wall_s" in data.files else 0.0)
 
 
 def save_link_counters(path: Path, counters: LinkCounters, dropped_on_purpose: int = 0) -> None:

@@ -53,8 +53,10 @@ def test_keys_go_into_existing_tables_and_array_elements() -> None:
     apply_key(data, "scenario.moves.1.alpha", 3000.0, "cfg")
     assert data["controller"]["mpc"]["zeta"] == 0.7
     assert data["scenario"]["moves"][1]["alpha"] == 3000.0
-    with pytest.raises(ConfigError, match=r"no table \[controler\]"):
-        apply_key(data, "controler.mpc.zeta", 1.0, "cfg")
+    apply_key(data, "controller.ekf.q_t_load", 1e-3, "cfg")  # [controller.ekf] is absent
+    assert data["controller"]["ekf"] == {"q_t_load": 1e-3}
+    with pytest.raises(ConfigError, match=r"no table \[controller.mpc.zeta\]"):
+        apply_key(data, "controller.mpc.zeta.x", 1.0, "cfg")
     with pytest.raises(ConfigError, match="array"):
         apply_key(data, "scenario.moves.5.alpha", 1.0, "cfg")
     with pytest.raises(ConfigError, match="is a table"):
@@ -113,8 +115,23 @@ def test_unknown_key_is_a_clear_error_with_exit_code_2(tmp_path: Path) -> None:
     proc = _hil("sweep", str(CONFIG), "--out", str(tmp_path / "s"),
                 "--grid", "controler.mpc.zeta=1")
     assert proc.returncode == 2
-    assert "no table [controler]" in proc.stderr
+    assert "unknown top-level key(s)/section(s): controler" in proc.stderr
     proc = _hil("sweep", str(CONFIG), "--out", str(tmp_path / "s"))
     assert proc.returncode == 2
     assert "--grid" in proc.stderr
     assert not (tmp_path / "s" / "sweep.csv").exists()
+
+
+@pytest.mark.timeout(600)
+def test_sweep_over_a_key_whose_table_the_file_leaves_out(tmp_path: Path) -> None:
+    assert "[controller.ekf]" not in CONFIG.read_text(encoding="utf-8")
+    out = tmp_path / "ekf"
+    proc = _hil("sweep", str(CONFIG), "--out", str(out), "--duration", "0.01", "--workers", "1",
+                "--no-progress", "--grid", "controller.ekf.load_settling_s=1e-3,4e-3")
+    assert proc.returncode == 0, proc.stderr
+    points = sorted(json.loads((out / "sweep.json").read_text())["points"],
+                    key=lambda p: p["index"])
+    assert [p["params"]["controller.ekf.load_settling_s"] for p in points] == [1e-3, 4e-3]
+    # different observers, different runs
+    rms = [p["metrics"]["position_error_rms_rad"] for p in points]
+    assert rms[0] != rms[1]

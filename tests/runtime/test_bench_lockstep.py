@@ -38,9 +38,23 @@ def test_lockstep_bench_reproduces_offline_twin(name: str, short_config, tmp_pat
     path = short_config(name)
     out = tmp_path / "bench"
     log = tmp_path / "bus.asc"
-    proc = _hil("bench", str(path), "--out", str(out), "--no-progress", "--log", str(log))
+    t0 = time.perf_counter()
+    proc = _hil("bench", str(path), "--out", str(out), "--no-progress", "--log", str(log),
+                *(() if name == "paper_mpc_position_designed" else ("--no-plots",)))
+    total = time.perf_counter() - t0
     assert proc.returncode == 0, proc.stderr
     bench = json.loads((out / "metrics.json").read_text())
+    # loop_wall_s is the loop alone (SPEC §5): the command's start-up (three interpreters,
+    # imports, kernel loading, the heartbeat wait) and log writing take well over 0.5 s
+    assert 0.0 < bench["loop_wall_s"] < total - 0.5
+    # the readable summary and, by default, the paper-style figures
+    assert "position error RMS" in proc.stdout
+    assert "timing checks: PASS" in proc.stdout
+    figures = sorted(p.name for p in out.glob("fig*.png"))
+    if name == "paper_mpc_position_designed":
+        assert {"fig4_iq.png", "fig7_position_error.png"} <= set(figures)
+    else:
+        assert figures == []  # --no-plots
 
     config = BenchConfig.from_toml(path)
     result = simulate(config)
