@@ -8,8 +8,8 @@ Prints medians (µs) per call and the ratio to the reference path:
 
 * firmware step (EKF + 7 candidates + cost; FOC: its whole step), called once per step from
   Python with the measurements of a recorded closed loop of the paper cycle: the numpy
-  reference (:mod:`firmware_model.reference`), the product's kernels run as plain Python
-  (``HIL_JIT=0``, a child process) and compiled (numba);
+  reference (``tests/firmware_model/reference_mpc.py``, the tests' oracle), the product's
+  kernels run as plain Python (``HIL_JIT=0``, a child process) and compiled (numba);
 * plant step per 25 µs of simulated time: a straightforward numpy RK4 with 1 µs sub-steps
   (written below, the reference), the product's plant (RK4 on <= 5 µs sub-steps: the
   :func:`hil.plant.pmsm.advance` kernel and the whole :meth:`PlantEmulator.step` with sensors
@@ -140,7 +140,8 @@ def product_figures(steps: int, repeat: int) -> dict[str, Any]:
 
 def reference_figures(steps: int, repeat: int) -> dict[str, Any]:
     """The straightforward numpy versions: reference MPC firmware and a 1 µs RK4 plant."""
-    from firmware_model.reference import ReferenceMpcFirmware
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "firmware_model"))
+    from reference_mpc import ReferenceMpcFirmware  # the tests' numpy oracle
 
     out: dict[str, Any] = {}
     for name in ("mpc", "p_mpc"):

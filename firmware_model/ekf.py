@@ -15,17 +15,20 @@ row-major order::
     P = (p00, p01, p02, p03, p04, p11, p12, p13, p14, p22, p23, p24, p33, p34, p44)
 
 The kernels (:func:`predict_with_jacobian`, :func:`propagate_covariance`,
-:func:`correct`) use plain floats; :class:`KalmanFilter` wraps them with state.
+:func:`correct`) use plain floats; the firmware's step kernels call them on their
+workspace (:mod:`firmware_model.workspace`).
 
 Example
 -------
 >>> from firmware_model.config import EkfTuning, MotorModel
+>>> from firmware_model.predictor import model_params
 >>> m = MotorModel(r_s=0.12, l_d=3.3e-4, l_q=3.3e-4, psi_p=0.07 / 7.5, p=5,
 ...                j_rotor=5.88e-4, b_visc=1e-4)
->>> kf = KalmanFilter(m, 25e-6, EkfTuning())
->>> kf.correct(0.0, 0.0, 0.0)
->>> kf.predict(0.0, 0.0)
->>> kf.x[2]
+>>> t = EkfTuning()
+>>> P0 = initial_covariance(t)
+>>> x, P = correct((0.0, 0.0, 0.0, 0.0, 0.0), P0, (0.0, 0.0, 0.0), (t.r_i, t.r_theta))
+>>> x_next, F = predict_with_jacobian(x, 0.0, 0.0, model_params(m, 25e-6))
+>>> x_next[2]
 0.0
 """
 
@@ -35,10 +38,10 @@ import math
 from typing import TYPE_CHECKING
 
 from firmware_model.jit import kernel
-from firmware_model.predictor import ModelParams, State, model_params
 
 if TYPE_CHECKING:
-    from firmware_model.config import EkfTuning, MotorModel
+    from firmware_model.config import EkfTuning
+    from firmware_model.predictor import ModelParams, State
 
 Cov = tuple[
     float,
@@ -333,65 +336,3 @@ def unpack_cov(P: Cov) -> list[list[float]]:
 def initial_covariance(tuning: EkfTuning) -> Cov:
     """Start-up covariance: currents and angle as measured, speed and load unknown."""
     return cov_from_diag(10.0 * tuning.r_i, 10.0 * tuning.r_i, 1.0, 10.0 * tuning.r_theta, 0.1)
-
-
-class KalmanFilter:
-    """EKF with state, over x = [i_d, i_q, omega, theta, t_load].
-
-    ============  ==========================================================
-    attribute     meaning
-    ============  ==========================================================
-    ``x``         current estimate (A, A, rad/s, rad, N*m), see ``stage``
-    ``P``         its covariance, packed upper triangle (:data:`Cov`)
-    ``stage``     ``"predicted"`` or ``"corrected"``
-    ============  ==========================================================
-
-    Parameters
-    ----------
-    motor : MotorModel
-        The firmware's motor model.
-    dt : float
-        Step of the filter, s.
-    tuning : EkfTuning
-        Noise variances.
-    x0 : State, optional
-        Initial (predicted) state; zero by default.
-    """
-
-    __slots__ = ("P", "_mp", "_q", "_r", "_tuning", "_x0", "x")
-
-    def __init__(
-        self, motor: MotorModel, dt: float, tuning: EkfTuning, x0: State | None = None
-    ) -> None:
-        self._mp = model_params(motor, dt)
-        self._tuning = tuning
-        self._q: Noise = (tuning.q_i, tuning.q_omega, tuning.q_theta, tuning.q_t_load)
-        self._r = (tuning.r_i, tuning.r_theta)
-        self._x0: State = x0 if x0 is not None else (0.0, 0.0, 0.0, 0.0, 0.0)
-        self.x: State = self._x0
-        self.P: Cov = initial_covariance(tuning)
-
-    @property
-    def params(self) -> ModelParams:
-        """The kernels' model parameter tuple."""
-        return self._mp
-
-    @property
-    def noise(self) -> Noise:
-        """Process-noise variances per step."""
-        return self._q
-
-    def reset(self, x0: State | None = None) -> None:
-        """Back to the initial state and covariance."""
-        self.x = x0 if x0 is not None else self._x0
-        self.P = initial_covariance(self._tuning)
-
-    def correct(self, y_id: float, y_iq: float, y_theta: float) -> None:
-        """Measurement update with measured ``i_d, i_q`` (A) and ``theta`` (rad)."""
-        self.x, self.P = correct(self.x, self.P, (y_id, y_iq, y_theta), self._r)
-
-    def predict(self, u_alpha: float, u_beta: float) -> None:
-        """Time update over one step with ``u_alpha_beta`` (V) applied."""
-        x_next, F = predict_with_jacobian(self.x, u_alpha, u_beta, self._mp)
-        self.P = propagate_covariance(self.P, F, self._q)
-        self.x = x_next

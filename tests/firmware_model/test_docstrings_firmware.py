@@ -11,7 +11,7 @@ MODULES = [
     "firmware_model.design", "hil.feasibility",
     "firmware_model.ekf", "firmware_model.firmware", "firmware_model.foc", "firmware_model.jit",
     "firmware_model.mpc", "firmware_model.predictor", "firmware_model.ramp",
-    "firmware_model.reference", "firmware_model.sensors", "firmware_model.svpwm",
+    "firmware_model.sensors", "firmware_model.svpwm",
     "firmware_model.transforms", "firmware_model.weights",
     "hil.plant.pmsm", "hil.plant.sensors", "hil.plant.params",
 ]

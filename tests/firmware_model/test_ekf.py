@@ -6,8 +6,10 @@ import math
 
 import numpy as np
 import pytest
+import reference_mpc as reference
+from kalman import KalmanFilter
 
-from firmware_model import ekf, reference
+from firmware_model import ekf
 from firmware_model.config import EkfTuning, MotorModel
 from firmware_model.predictor import model_params, predict_state
 from firmware_model.sensors import EncoderUnwrapper, currents_alpha_beta
@@ -75,7 +77,7 @@ def test_scalar_kernels_match_numpy_reference(motor: MotorModel) -> None:
 def test_covariance_stays_symmetric_positive_definite(motor: MotorModel) -> None:
     """Long run with noisy measurements and random vectors: P stays SPD every step."""
     rng = np.random.default_rng(7)
-    kf = ekf.KalmanFilter(motor, 25e-6, EkfTuning())
+    kf = KalmanFilter(motor, 25e-6, EkfTuning())
     volts = state_voltages(48.0)
     x_true = [0.0, 0.0, 0.0, 0.0]
     for k in range(20000):
@@ -104,7 +106,7 @@ def test_tracks_a_load_step(motor: MotorModel, plant_factory) -> None:  # type: 
     """Synthetic drive: the EKF's load estimate settles within 0.02 N*m in < 5 ms."""
     dt = 25e-6
     plant = plant_factory(dt, seed=11)
-    kf = ekf.KalmanFilter(motor, dt, EkfTuning())
+    kf = KalmanFilter(motor, dt, EkfTuning())
     enc = EncoderUnwrapper(65536)
     volts = state_voltages(48.0)
     t_step, t_end = 0.02, 0.035

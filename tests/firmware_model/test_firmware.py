@@ -8,10 +8,10 @@ import time
 
 import numpy as np
 import pytest
+from reference_mpc import ReferenceMpcFirmware
 
 from firmware_model.config import ControllerKind, FirmwareConfig
 from firmware_model.firmware import MpcFirmware, build_firmware
-from firmware_model.reference import ReferenceMpcFirmware
 from firmware_model.signals import GateCommand, Measurement
 from firmware_model.transforms import state_voltages
 from firmware_model.weights import WeightReading, paper_weights

@@ -7,8 +7,9 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 import pytest
+import reference_mpc as reference
 
-from firmware_model import mpc, reference
+from firmware_model import mpc
 from firmware_model.predictor import model_params
 from firmware_model.weights import WeightReading, paper_weights
 

@@ -6,11 +6,11 @@ import math
 
 import numpy as np
 import pytest
+from sensor_model import Sensors
 
 from firmware_model.signals import GateCommand, PwmCommand
 from hil.plant.emulator import NOISE_BLOCK, PlantEmulator
 from hil.plant.params import InverterParams, LoadProfile, PmsmParams, SensorParams
-from hil.plant.sensors import Sensors
 
 MOTOR = PmsmParams(r_s=0.12, l_d=0.33e-3, l_q=0.33e-3, psi_p=0.07 / 7.5, p=5,
                    j_rotor=5.88e-4, b_visc=1e-4)

@@ -6,8 +6,9 @@ import math
 
 import numpy as np
 import pytest
+from pwm_reference import pwm_segments
 
-from hil.plant.inverter import pwm_segments, vector_voltage
+from hil.plant.inverter import vector_voltage
 from hil.plant.params import LoadProfile, PmsmParams
 from hil.plant.pmsm import PmsmPlant
 

@@ -5,9 +5,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from sensor_model import Sensors
 
 from hil.plant.params import SensorParams
-from hil.plant.sensors import Sensors
 
 
 def test_adc_rounds_to_lsb_and_clips_at_full_scale() -> None:

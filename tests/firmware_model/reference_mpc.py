@@ -1,4 +1,4 @@
-"""Straightforward numpy implementation of the EKF + FCS-MPC step (reference path).
+"""Test oracle: a straightforward numpy EKF + FCS-MPC step (not part of the product).
 
 Array-based and written for clarity, not speed (each small numpy call costs ~1 us):
 5x5 matrices, ``F @ P @ F.T``, ``np.linalg.solve`` for the gain, all 8 candidate
