@@ -105,7 +105,7 @@ def ekf_table() -> str:
             "(rad/s) | T̂_l settled after 0.4 N·m / 0.2 N·m step (ms) |",
             "|---|---|---|---|---|"]
     for name in ("paper_mpc_position_designed", "paper_mpc_speed_p", "paper_foc"):
-        for label, ekf in (("hand-tuned (before)", HAND_TUNED_EKF),
+        for label, ekf in (("hand-tuned variances", HAND_TUNED_EKF),
                            ("designed (load_settling_s default)", None)):
             rms = []
             dip = float("nan")
@@ -181,13 +181,14 @@ def main() -> int:
     for name in args.only or list(TABLES):
         table = TABLES[name]()
         print(f"== {name}\n{table}\n", flush=True)
-        pattern = re.compile(rf"(<!-- figures:{name} -->\n).*?(\n<!-- /figures:{name} -->)",
+        pattern = re.compile(rf"(<!-- figures:{name} -->\n)(?:.*?\n)?(<!-- /figures:{name} -->)",
                              re.DOTALL)
         if not args.print:
             if not pattern.search(text):
                 print(f"README.md has no <!-- figures:{name} --> block", file=sys.stderr)
                 return 1
-            text = pattern.sub(lambda mt, body=table: mt.group(1) + body + mt.group(2), text)
+            text = pattern.sub(lambda mt, body=table: mt.group(1) + body + "\n" + mt.group(2),
+                               text)
     if not args.print:
         readme.write_text(text, encoding="utf-8")
     return 0
