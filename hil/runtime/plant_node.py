@@ -286,6 +286,7 @@ class PlantNode:
         missed_policy = self.config.safety.missed_command
         hold_ticks = round(self.config.safety.safe_hold_s / self.config.control_period)
         stop_at = steps
+        answered_at_trip: int | None = None
         commands: dict[int, Command] = {}
         last_sent = -1
 
@@ -335,6 +336,7 @@ class PlantNode:
                     if k - 1 - newest >= watchdog_ticks:
                         self._trip(k)
                         stop_at = k + hold_ticks  # the safe state's decay, then the end
+                        answered_at_trip = newest
                 safe_tick = False
                 if newest >= 0 and newest in commands:
                     applied = commands.pop(newest)
@@ -359,7 +361,9 @@ class PlantNode:
         finally:
             gc_pause.stop()
             timing.loop_cpu_s = time.process_time() - cpu0
-            timing.last_answered = state["newest"]
+            # the newest command answered when the watchdog tripped (or at the end)
+            timing.last_answered = (state["newest"] if answered_at_trip is None
+                                    else answered_at_trip)
             self._finish()
 
     # ------------------------------------------------------------------- end
