@@ -9,6 +9,7 @@ gaps the firmware bridged and the deadline misses of real-time runs.
     .venv/bin/python benchmarks/bench_lost_frames.py                      # offline, full cycle
     .venv/bin/python benchmarks/bench_lost_frames.py --modes realtime     # 3 x 140 s wall
     .venv/bin/python benchmarks/bench_lost_frames.py --modes offline lockstep --duration 0.1
+    .venv/bin/python benchmarks/bench_lost_frames.py --missed-command hold   # SPEC §3 rule
 
 Real-time figures are wall-clock and depend on the machine's load (deadline misses hold a
 vector one more period, the same physics as a lost frame): run them on an idle machine.
@@ -28,8 +29,10 @@ CONFIG = ROOT / "bench_configs" / "paper_mpc_realtime.toml"
 HIL = [sys.executable, "-m", "hil.cli.main"]
 
 
-def _config(tmp: Path, every: int) -> Path:
+def _config(tmp: Path, every: int, missed: str | None) -> Path:
     text = CONFIG.read_text(encoding="utf-8")
+    if missed is not None:
+        text += f'\n[safety]\nmissed_command = "{missed}"\n'
     if every:
         text += f"\n[faults]\ndrop_measurement_every = {every}\n"
     path = tmp / f"drop{every}.toml"
@@ -37,10 +40,11 @@ def _config(tmp: Path, every: int) -> Path:
     return path
 
 
-def run(mode: str, every: int, duration: float | None, tmp: Path) -> dict[str, object]:
+def run(mode: str, every: int, duration: float | None, tmp: Path,
+        missed: str | None = None) -> dict[str, object]:
     """One run; its metrics (and timing for bus modes)."""
     out = tmp / f"{mode}-{every}"
-    config = _config(tmp, every)
+    config = _config(tmp, every, missed)
     if mode == "offline":
         cmd = [*HIL, "simulate", str(config), "--out", str(out), "--no-progress"]
     else:
@@ -64,16 +68,19 @@ def main() -> None:
                         help="drop 1 in N measurements (default: 25 100)")
     parser.add_argument("--duration", type=float, default=None,
                         help="override [scenario] duration (default: the paper cycle)")
+    parser.add_argument("--missed-command", choices=["hold", "zero", "safe"], default=None,
+                        help="set [safety] missed_command (default: the config's)")
     args = parser.parse_args()
     print("| mode | lost | pos. err RMS | ratio to no loss | gaps bridged | deadline misses |")
     print("|---|---|---|---|---|---|")
     with tempfile.TemporaryDirectory() as tmp_name:
         tmp = Path(tmp_name)
         for mode in args.modes:
-            base = run(mode, 0, args.duration, tmp)
+            base = run(mode, 0, args.duration, tmp, args.missed_command)
             base_rms = float(base["metrics"]["position_error_rms_rad"])  # type: ignore[index]
             for every in (0, *args.every):
-                r = base if every == 0 else run(mode, every, args.duration, tmp)
+                r = base if every == 0 else run(mode, every, args.duration, tmp,
+                                                args.missed_command)
                 rms = float(r["metrics"]["position_error_rms_rad"])  # type: ignore[index]
                 timing = r.get("timing")
                 gaps = misses = "-"
