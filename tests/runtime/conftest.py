@@ -36,3 +36,16 @@ def short_config(tmp_path: Path):  # type: ignore[no-untyped-def]
         return path
 
     return make
+
+
+@pytest.fixture(scope="session")
+def session_short_config(tmp_path_factory: pytest.TempPathFactory):  # type: ignore[no-untyped-def]
+    """``short_config`` for module- or session-scoped fixtures (a fresh directory per call)."""
+
+    def make(name: str, **kwargs: float) -> Path:
+        text = (CONFIG_DIR / f"{name}.toml").read_text(encoding="utf-8")
+        path = tmp_path_factory.mktemp("short") / f"{name}.toml"
+        path.write_text(shortened(text, **kwargs), encoding="utf-8")
+        return path
+
+    return make

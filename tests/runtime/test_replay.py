@@ -1,0 +1,159 @@
+"""`hil replay`: a recorded lockstep run replays exactly; one changed gate frame (CRC fixed up
+with the real E2E code) is reported at that frame; `--to-bus` plays a recording onto a hub."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import time
+from typing import TYPE_CHECKING
+
+import can
+import pytest
+
+from firmware_model.signals import GateCommand
+from hil.link.bus import open_bus
+from hil.link.codec import Codec
+
+if TYPE_CHECKING:
+    from pathlib import Path
+
+HIL = [sys.executable, "-m", "hil.cli.main"]
+CHANGED_STEP = 300  # a gate frame in the middle of the ramp (counter 300 % 256 = 44)
+
+
+def _hil(*args: str, timeout: float = 300.0) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([*HIL, *args], capture_output=True, text=True, timeout=timeout,
+                          check=False)
+
+
+@pytest.fixture(scope="module")
+def recorded(session_short_config) -> tuple[Path, Path]:  # type: ignore[no-untyped-def]
+    """A lockstep bench run of a shortened paper cycle recorded with --log (.asc)."""
+    config = session_short_config("paper_mpc_position_designed", duration=0.02, load_at=0.012)
+    root = config.parent
+    log = root / "bus.asc"
+    proc = _hil("bench", str(config), "--out", str(root / "run"), "--no-progress",
+                "--log", str(log))
+    assert proc.returncode == 0, proc.stderr
+    return config, log
+
+
+def _with_changed_gate(src: Path, dst: Path, step: int) -> tuple[int, int, int]:
+    """Copy ``src`` to ``dst`` (format by extension) with the gate frame answering the
+    ``step``-th measurement carrying another vector; returns (counter, old, new)."""
+    codec = Codec()
+    gate_id = codec.frame_ids["GateCommand"]
+    seen = -1
+    changed: tuple[int, int, int] | None = None
+    with can.Logger(str(dst)) as writer:
+        for original in can.LogReader(str(src)):
+            msg = original
+            if msg.arbitration_id == gate_id:
+                seen += 1
+                if seen == step:
+                    frame = codec.decode(gate_id, bytes(msg.data))
+                    cmd = frame.payload
+                    assert isinstance(cmd, GateCommand)
+                    new = (cmd.vector + 3) % 7  # another active or zero vector, never 7
+                    assert new != cmd.vector
+                    # same E2E counter, CRC recomputed by the codec's profile 5
+                    fid, data = codec.encode_command(GateCommand(cmd.counter, new),
+                                                     counter=frame.counter)
+                    assert codec.decode(fid, data).payload == GateCommand(cmd.counter, new)
+                    msg = can.Message(timestamp=msg.timestamp, arbitration_id=fid, data=data,
+                                      is_extended_id=False, channel=msg.channel)
+                    changed = (cmd.counter, cmd.vector, new)
+            writer.on_message_received(msg)
+    assert changed is not None
+    return changed
+
+
+@pytest.mark.timeout(600)
+def test_recorded_lockstep_run_replays_exactly(recorded: tuple[Path, Path],
+                                               tmp_path: Path) -> None:
+    config, log = recorded
+    proc = _hil("replay", str(config), str(log))
+    assert proc.returncode == 0, proc.stderr
+    assert "exact, 800 commands reproduced over 800 measurements" in proc.stdout
+    # the same frames in candump format replay exactly too (read by can.LogReader)
+    candump = tmp_path / "bus.log"
+    with can.Logger(str(candump)) as writer:
+        for msg in can.LogReader(str(log)):
+            writer.on_message_received(msg)
+    proc = _hil("replay", str(config), str(candump))
+    assert proc.returncode == 0, proc.stderr
+
+
+@pytest.mark.timeout(600)
+def test_one_changed_gate_frame_is_reported_at_that_frame(recorded: tuple[Path, Path],
+                                                          tmp_path: Path) -> None:
+    config, log = recorded
+    changed = tmp_path / "changed.log"
+    counter, old, new = _with_changed_gate(log, changed, CHANGED_STEP)
+    proc = _hil("replay", str(config), str(changed))
+    assert proc.returncode == 1, proc.stderr
+    line = proc.stderr.splitlines()[0]
+    assert f"step {CHANGED_STEP} (t = {CHANGED_STEP * 25e-6:.6f} s, counter {counter}," in line
+    assert f"recorded vector {new}, model vector {old}" in line
+    assert f"model cost of {new}:" in line
+    assert f"{CHANGED_STEP} commands matched before it" in proc.stderr
+
+
+def test_unreadable_recordings_and_misplaced_bus_options_exit_2(
+        recorded: tuple[Path, Path], tmp_path: Path) -> None:
+    config, log = recorded
+    garbage = tmp_path / "garbage.blf"
+    garbage.write_bytes(b"not a BLF file at all" * 10)
+    empty = tmp_path / "empty.asc"
+    empty.write_text("", encoding="utf-8")
+    unknown = tmp_path / "bus.xyz"
+    unknown.write_text("x", encoding="utf-8")
+    for path in (tmp_path / "missing.asc", garbage, empty, unknown):
+        proc = _hil("replay", str(config), str(path))
+        assert proc.returncode == 2, (path, proc.stderr)
+        assert proc.stderr.startswith("error: ")
+        assert str(path) in proc.stderr
+        assert "Traceback" not in proc.stderr
+    proc = _hil("replay", str(config), str(log), "-i", "virtual")
+    assert proc.returncode == 2
+    assert "only apply with --to-bus" in proc.stderr
+
+
+@pytest.mark.timeout(300)
+def test_to_bus_plays_the_recording_at_its_timing(recorded: tuple[Path, Path],
+                                                  fresh_hub: str) -> None:
+    config, log = recorded
+    frames = list(can.LogReader(str(log)))
+    span = frames[-1].timestamp - frames[0].timestamp
+    listener = open_bus("remote", fresh_hub)
+    try:
+        start = time.monotonic()
+        proc = subprocess.Popen([*HIL, "replay", str(config), str(log), "--to-bus",
+                                 "-i", "remote", "-c", fresh_hub],
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        got: list[can.Message] = []
+        first = last = 0.0
+        while len(got) < len(frames) and time.monotonic() - start < 240:
+            msg = listener.recv(1.0)
+            if msg is not None:
+                last = time.monotonic()
+                first = first or last
+                got.append(msg)
+        out, err = proc.communicate(timeout=60)
+    finally:
+        listener.shutdown()
+    assert proc.returncode == 0, err
+    assert f"sent {len(frames)} frames" in out
+    assert [(m.arbitration_id, bytes(m.data)) for m in got] == [
+        (m.arbitration_id, bytes(m.data)) for m in frames]
+    # recorded timing: the frames arrive over the recorded span, not in a burst (the hub's
+    # relaying adds at most a few 100 ms here; it cannot make the span shorter)
+    assert last - first >= 0.9 * span
+
+
+def test_to_bus_on_a_physical_interface_needs_arm(recorded: tuple[Path, Path]) -> None:
+    config, log = recorded
+    proc = _hil("replay", str(config), str(log), "--to-bus", "-i", "socketcan", "-c", "can0")
+    assert proc.returncode == 2
+    assert "--arm" in proc.stderr
