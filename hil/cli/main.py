@@ -34,6 +34,7 @@ SUBCOMMANDS: tuple[str, ...] = (
     "dashboard",
     "sweep",
     "replay",
+    "shadow",
 )
 """Subcommand modules under ``hil.cli``, in the order ``--help`` lists them."""
 

@@ -104,11 +104,11 @@ class Comparison:
             "cost_expected": self.cost_expected, "cost_got": self.cost_got,
         }
 
-    def describe(self) -> str:
-        """One line for the terminal."""
+    def describe(self, expected_by: str = "recorded") -> str:
+        """One line for the terminal (``expected_by`` names who sent the frame)."""
         what = "vector" if isinstance(self.expected, int) else "duty codes"
         text = (f"step {self.step} (t = {self.t_s:.6f} s, counter {self.counter}, frame "
-                f"{self.frame_index} at {self.timestamp:.6f} s): recorded {what} "
+                f"{self.frame_index} at {self.timestamp:.6f} s): {expected_by} {what} "
                 f"{self.expected}, model {what} {self.got}")
         if self.cost_expected is not None and self.cost_got is not None:
             text += (f" (model cost of {self.expected}: {self.cost_expected:.6g}, "

@@ -8,7 +8,8 @@ import importlib
 import pytest
 
 MODULES = [
-    "firmware_model.decision", "firmware_model.ekf", "firmware_model.firmware", "firmware_model.foc", "firmware_model.jit",
+    "firmware_model.decision", "firmware_model.ekf", "firmware_model.firmware",
+    "firmware_model.foc", "firmware_model.jit",
     "firmware_model.mpc", "firmware_model.predictor", "firmware_model.ramp",
     "firmware_model.reference", "firmware_model.sensors", "firmware_model.svpwm",
     "firmware_model.transforms", "firmware_model.weights",

@@ -49,3 +49,20 @@ def session_short_config(tmp_path_factory: pytest.TempPathFactory):  # type: ign
         return path
 
     return make
+
+
+@pytest.fixture(scope="session")
+def recorded_lockstep(session_short_config) -> tuple[Path, Path]:  # type: ignore[no-untyped-def]
+    """(config, recording): a lockstep `hil bench --log bus.asc` run of a shortened paper
+    cycle (full MPC, designed weights, 20 ms = 800 steps, a load step at 12 ms)."""
+    import subprocess
+    import sys
+
+    config = session_short_config("paper_mpc_position_designed", duration=0.02, load_at=0.012)
+    log = config.parent / "bus.asc"
+    proc = subprocess.run(
+        [sys.executable, "-m", "hil.cli.main", "bench", str(config), "--out",
+         str(config.parent / "run"), "--no-progress", "--log", str(log)],
+        capture_output=True, text=True, timeout=300, check=False)
+    assert proc.returncode == 0, proc.stderr
+    return config, log

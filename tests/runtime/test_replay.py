@@ -22,21 +22,14 @@ HIL = [sys.executable, "-m", "hil.cli.main"]
 CHANGED_STEP = 300  # a gate frame in the middle of the ramp (counter 300 % 256 = 44)
 
 
-def _hil(*args: str, timeout: float = 300.0) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([*HIL, *args], capture_output=True, text=True, timeout=timeout,
-                          check=False)
+def _cli(capsys: pytest.CaptureFixture[str], *args: str) -> subprocess.CompletedProcess[str]:
+    """The real `hil` command line, in this process (no interpreter start-up per call)."""
+    from hil.cli.main import main
 
-
-@pytest.fixture(scope="module")
-def recorded(session_short_config) -> tuple[Path, Path]:  # type: ignore[no-untyped-def]
-    """A lockstep bench run of a shortened paper cycle recorded with --log (.asc)."""
-    config = session_short_config("paper_mpc_position_designed", duration=0.02, load_at=0.012)
-    root = config.parent
-    log = root / "bus.asc"
-    proc = _hil("bench", str(config), "--out", str(root / "run"), "--no-progress",
-                "--log", str(log))
-    assert proc.returncode == 0, proc.stderr
-    return config, log
+    capsys.readouterr()
+    code = main(list(args))
+    captured = capsys.readouterr()
+    return subprocess.CompletedProcess(list(args), code, captured.out, captured.err)
 
 
 def _with_changed_gate(src: Path, dst: Path, step: int) -> tuple[int, int, int]:
@@ -58,11 +51,17 @@ def _with_changed_gate(src: Path, dst: Path, step: int) -> tuple[int, int, int]:
                     new = (cmd.vector + 3) % 7  # another active or zero vector, never 7
                     assert new != cmd.vector
                     # same E2E counter, CRC recomputed by the codec's profile 5
-                    fid, data = codec.encode_command(GateCommand(cmd.counter, new),
-                                                     counter=frame.counter)
+                    fid, data = codec.encode_command(
+                        GateCommand(cmd.counter, new), counter=frame.counter
+                    )
                     assert codec.decode(fid, data).payload == GateCommand(cmd.counter, new)
-                    msg = can.Message(timestamp=msg.timestamp, arbitration_id=fid, data=data,
-                                      is_extended_id=False, channel=msg.channel)
+                    msg = can.Message(
+                        timestamp=msg.timestamp,
+                        arbitration_id=fid,
+                        data=data,
+                        is_extended_id=False,
+                        channel=msg.channel,
+                    )
                     changed = (cmd.counter, cmd.vector, new)
             writer.on_message_received(msg)
     assert changed is not None
@@ -70,10 +69,11 @@ def _with_changed_gate(src: Path, dst: Path, step: int) -> tuple[int, int, int]:
 
 
 @pytest.mark.timeout(600)
-def test_recorded_lockstep_run_replays_exactly(recorded: tuple[Path, Path],
-                                               tmp_path: Path) -> None:
-    config, log = recorded
-    proc = _hil("replay", str(config), str(log))
+def test_recorded_lockstep_run_replays_exactly(
+    recorded_lockstep: tuple[Path, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    config, log = recorded_lockstep
+    proc = _cli(capsys, "replay", str(config), str(log))
     assert proc.returncode == 0, proc.stderr
     assert "exact, 800 commands reproduced over 800 measurements" in proc.stdout
     # the same frames in candump format replay exactly too (read by can.LogReader)
@@ -81,17 +81,18 @@ def test_recorded_lockstep_run_replays_exactly(recorded: tuple[Path, Path],
     with can.Logger(str(candump)) as writer:
         for msg in can.LogReader(str(log)):
             writer.on_message_received(msg)
-    proc = _hil("replay", str(config), str(candump))
+    proc = _cli(capsys, "replay", str(config), str(candump))
     assert proc.returncode == 0, proc.stderr
 
 
 @pytest.mark.timeout(600)
-def test_one_changed_gate_frame_is_reported_at_that_frame(recorded: tuple[Path, Path],
-                                                          tmp_path: Path) -> None:
-    config, log = recorded
+def test_one_changed_gate_frame_is_reported_at_that_frame(
+    recorded_lockstep: tuple[Path, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    config, log = recorded_lockstep
     changed = tmp_path / "changed.log"
     counter, old, new = _with_changed_gate(log, changed, CHANGED_STEP)
-    proc = _hil("replay", str(config), str(changed))
+    proc = _cli(capsys, "replay", str(config), str(changed))
     assert proc.returncode == 1, proc.stderr
     line = proc.stderr.splitlines()[0]
     assert f"step {CHANGED_STEP} (t = {CHANGED_STEP * 25e-6:.6f} s, counter {counter}," in line
@@ -101,8 +102,9 @@ def test_one_changed_gate_frame_is_reported_at_that_frame(recorded: tuple[Path, 
 
 
 def test_unreadable_recordings_and_misplaced_bus_options_exit_2(
-        recorded: tuple[Path, Path], tmp_path: Path) -> None:
-    config, log = recorded
+    recorded_lockstep: tuple[Path, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    config, log = recorded_lockstep
     garbage = tmp_path / "garbage.blf"
     garbage.write_bytes(b"not a BLF file at all" * 10)
     empty = tmp_path / "empty.asc"
@@ -110,28 +112,32 @@ def test_unreadable_recordings_and_misplaced_bus_options_exit_2(
     unknown = tmp_path / "bus.xyz"
     unknown.write_text("x", encoding="utf-8")
     for path in (tmp_path / "missing.asc", garbage, empty, unknown):
-        proc = _hil("replay", str(config), str(path))
+        proc = _cli(capsys, "replay", str(config), str(path))
         assert proc.returncode == 2, (path, proc.stderr)
         assert proc.stderr.startswith("error: ")
         assert str(path) in proc.stderr
         assert "Traceback" not in proc.stderr
-    proc = _hil("replay", str(config), str(log), "-i", "virtual")
+    proc = _cli(capsys, "replay", str(config), str(log), "-i", "virtual")
     assert proc.returncode == 2
     assert "only apply with --to-bus" in proc.stderr
 
 
 @pytest.mark.timeout(300)
-def test_to_bus_plays_the_recording_at_its_timing(recorded: tuple[Path, Path],
-                                                  fresh_hub: str) -> None:
-    config, log = recorded
+def test_to_bus_plays_the_recording_at_its_timing(
+    recorded_lockstep: tuple[Path, Path], fresh_hub: str
+) -> None:
+    config, log = recorded_lockstep
     frames = list(can.LogReader(str(log)))
     span = frames[-1].timestamp - frames[0].timestamp
     listener = open_bus("remote", fresh_hub)
     try:
         start = time.monotonic()
-        proc = subprocess.Popen([*HIL, "replay", str(config), str(log), "--to-bus",
-                                 "-i", "remote", "-c", fresh_hub],
-                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        proc = subprocess.Popen(
+            [*HIL, "replay", str(config), str(log), "--to-bus", "-i", "remote", "-c", fresh_hub],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
         got: list[can.Message] = []
         first = last = 0.0
         while len(got) < len(frames) and time.monotonic() - start < 240:
@@ -146,14 +152,19 @@ def test_to_bus_plays_the_recording_at_its_timing(recorded: tuple[Path, Path],
     assert proc.returncode == 0, err
     assert f"sent {len(frames)} frames" in out
     assert [(m.arbitration_id, bytes(m.data)) for m in got] == [
-        (m.arbitration_id, bytes(m.data)) for m in frames]
+        (m.arbitration_id, bytes(m.data)) for m in frames
+    ]
     # recorded timing: the frames arrive over the recorded span, not in a burst (the hub's
     # relaying adds at most a few 100 ms here; it cannot make the span shorter)
     assert last - first >= 0.9 * span
 
 
-def test_to_bus_on_a_physical_interface_needs_arm(recorded: tuple[Path, Path]) -> None:
-    config, log = recorded
-    proc = _hil("replay", str(config), str(log), "--to-bus", "-i", "socketcan", "-c", "can0")
+def test_to_bus_on_a_physical_interface_needs_arm(
+    recorded_lockstep: tuple[Path, Path], capsys: pytest.CaptureFixture[str]
+) -> None:
+    config, log = recorded_lockstep
+    proc = _cli(
+        capsys, "replay", str(config), str(log), "--to-bus", "-i", "socketcan", "-c", "can0"
+    )
     assert proc.returncode == 2
     assert "--arm" in proc.stderr
