@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import math
 import sys
+from typing import Any
 
 from hil.cli.busargs import (
     add_bus_options,
@@ -101,6 +102,7 @@ def run(args: argparse.Namespace) -> int:
     out = prepare_out_dir(args.out)
     code = 0
     error: BenchError | None = None
+    source: dict[str, Any]
     if args.recording is not None:
         if _bus_options_given(args):
             raise ConfigError("bus options (-i/-c/-b/--fd ...) only apply live, without "

@@ -247,7 +247,7 @@ def _load_recording(path: Path, node_id: int) -> RunData:
                "telemetry frames (float32 / scaled integers of the DBC)"])
 
 
-def _take(d: _Decoded, payload: Any, ts: float) -> None:  # noqa: PLR0912  (one branch a frame)
+def _take(d: _Decoded, payload: Any, ts: float) -> None:
     if isinstance(payload, Measurement):
         d.meas_ts[d.steps] = ts
         d.meas_ts.pop(d.steps - 256, None)
