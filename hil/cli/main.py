@@ -35,6 +35,7 @@ SUBCOMMANDS: tuple[str, ...] = (
     "sweep",
     "replay",
     "shadow",
+    "report",
 )
 """Subcommand modules under ``hil.cli``, in the order ``--help`` lists them."""
 
