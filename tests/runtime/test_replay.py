@@ -27,7 +27,10 @@ def _cli(capsys: pytest.CaptureFixture[str], *args: str) -> subprocess.Completed
     from hil.cli.main import main
 
     capsys.readouterr()
-    code = main(list(args))
+    try:
+        code = main(list(args))
+    except SystemExit as exc:  # argparse rejects a value
+        code = exc.code if isinstance(exc.code, int) else 2
     captured = capsys.readouterr()
     return subprocess.CompletedProcess(list(args), code, captured.out, captured.err)
 
