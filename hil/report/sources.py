@@ -46,7 +46,9 @@ Array = "NDArray[np.float64]"
 
 SERIES = ("t", "theta", "omega", "i_d", "i_q", "t_load", "theta_ref", "omega_ref",
           "theta_hat", "omega_hat", "t_load_hat")
-"""Columns every source provides (NaN where unknown)."""
+"""Columns every source provides (NaN where unknown). A recording gives no
+load_torque_estimate_error_nm: its T̂_l and T_l frames are quantised to 1/1024 N*m, the
+size of the error itself."""
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -302,7 +304,10 @@ def _recording_metrics(series: dict[str, NDArray[np.float64]], vector: NDArray[n
         changed = np.bitwise_xor(vector[1:], vector[:-1])
         transitions = int(sum(int(np.count_nonzero(changed & bit)) for bit in (1, 2, 4)))
     duration = steps * dt
+    pwm = int(frames.get("PwmCommand", 0))
+    gate = int(frames.get("GateCommand", 0))
     return {
+        "controller": "fcs-mpc" if gate else ("foc" if pwm else None),
         "steps": steps,
         "sim_time_s": duration,
         "position_error_rms_rad": float(np.sqrt(np.mean(e_th[ok] ** 2))) if ok.any() else None,
