@@ -33,6 +33,9 @@ SUBCOMMANDS: tuple[str, ...] = (
     "probe",
     "dashboard",
     "sweep",
+    "replay",
+    "shadow",
+    "report",
 )
 """Subcommand modules under ``hil.cli``, in the order ``--help`` lists them."""
 
