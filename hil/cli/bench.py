@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import argparse
-import json
 import logging
 import shutil
 from pathlib import Path
+from types import SimpleNamespace
 from typing import TYPE_CHECKING, Any
 
+import numpy as np
+from rich.console import Console
 from rich.table import Table
 
 from hil.cli.busargs import add_bus_options, bus_settings, check_armed
@@ -23,6 +25,8 @@ from hil.cli.common import (
 from hil.cli.run_folder import RunFolder, report_ending, run_folder
 from hil.config import BenchMode
 from hil.ending import EndReason, exit_code
+from hil.feasibility import warn_if_infeasible
+from hil.plant.layout import SAMPLE_FIELDS
 from hil.report.metrics import table_metrics
 from hil.report.outputs import check_output_file, write_json, write_run_tables
 from hil.runtime.bench import bus_summary, run_bench
@@ -33,6 +37,7 @@ from hil.timing.report import timing_report, tracking_violations
 
 if TYPE_CHECKING:
     from hil.config import BenchConfig, BusSettings
+    from hil.runtime.records import Table as RecordTable
 
 logger = logging.getLogger(__name__)
 
@@ -52,6 +57,9 @@ Whatever ends the run, the outputs hold the steps completed. Exit codes: 0 passe
 timing threshold of [timing] violated (named in timing.json), 2 bad input or OUT in use
 by another run, 3 a node, the hub or the bus lost, or the disk full, 130 SIGINT,
 143 SIGTERM, 129 SIGHUP.
+Prints a summary table (metrics with units, timing, pass/fail) and writes the paper-style
+figures of the run (Figs. 3-7: i_d, i_q, speed, position, position error) into OUT unless
+--no-plots.
 """
 
 
@@ -76,8 +84,43 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
     parser.add_argument("--dashboard", action="store_true",
                         help="show the live dashboard while it runs (q quits)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument("--no-plots", action="store_true",
+                        help="do not write the paper-style figures (fig3_id.png ... "
+                        "fig7_position_error.png) into --out")
     add_bus_options(parser)
     parser.set_defaults(func=run)
+
+
+METRIC_ROWS: tuple[tuple[str, str, str, str], ...] = (
+    ("position_error_rms_rad", "position error RMS", "rad", ".3e"),
+    ("position_error_max_rad", "position error max", "rad", ".3e"),
+    ("speed_error_rms_rad_s", "speed error RMS", "rad/s", ".3f"),
+    ("speed_error_max_rad_s", "speed error max", "rad/s", ".3f"),
+    ("iq_ripple_a", "i_q ripple (0.10-0.15 s)", "A", ".3f"),
+    ("id_rms_a", "i_d RMS", "A", ".3f"),
+    ("current_peak_a", "|i_dq| peak", "A", ".1f"),
+    ("switching_frequency_hz", "switching frequency", "Hz", ".0f"),
+    ("load_torque_estimate_error_nm", "load estimate error", "N*m", ".4f"),
+    ("firmware_step_median_us", "firmware step, median in the loop", "µs", ".2f"),
+    ("loop_wall_s", "loop wall time (first to last step)", "s", ".3f"),
+)
+
+
+def metrics_table(metrics: dict[str, Any]) -> Table:
+    """The run's metrics.json as a table with units (None shown as n/a)."""
+    table = Table(title=f"{metrics['controller']}: {metrics['steps']} steps, "
+                  f"{metrics['sim_time_s']:.3f} s simulated")
+    table.add_column("metric")
+    table.add_column("value", justify="right")
+    table.add_column("unit")
+    for key, label, unit, fmt in METRIC_ROWS:
+        value = metrics.get(key)
+        table.add_row(label, "n/a" if value is None else format(value, fmt), unit)
+    frames = metrics.get("bus", {}).get("frames", {})
+    if frames:
+        table.caption = "frames on the bus: " + ", ".join(
+            f"{name} {count}" for name, count in sorted(frames.items()))
+    return table
 
 
 def summary_table(timing: dict[str, Any]) -> Table:
@@ -117,6 +160,7 @@ def _overrides(args: argparse.Namespace, mode: BenchMode) -> list[str]:
 def run(args: argparse.Namespace) -> int:
     """Execute ``hil bench``."""
     config = load_config(args)
+    warn_if_infeasible(config)
     mode = BenchMode(args.mode) if args.mode else config.timing.mode
     check_realtime_config(config, mode)
     settings = bus_settings(config.bus, args)
@@ -134,8 +178,6 @@ def _run_in(folder: RunFolder, args: argparse.Namespace, config: BenchConfig,
     kwargs: dict[str, Any] = {}
     dashboard = None
     if args.dashboard:
-        from rich.console import Console  # noqa: PLC0415
-
         from hil.dashboard.app import LiveDashboard  # noqa: PLC0415
         from hil.link.bus import is_virtual  # noqa: PLC0415
         from hil.link.codec import Codec  # noqa: PLC0415
@@ -168,8 +210,12 @@ def _run_in(folder: RunFolder, args: argparse.Namespace, config: BenchConfig,
     ended_by = outcome.ended_by
     console.print(f"bus: {outcome.interface} {outcome.channel} ({outcome.transport_reason})")
     nodes = NodeTables.open(outcome.work)
+    # SPEC §5: the loop alone, as the plant timed it (first to last control step); the
+    # orchestrator's own span (children's start-up, logs) only if the plant did not say
+    loop_wall_s = (nodes.plant_timing.loop_wall_s if nodes.plant_timing.loop_wall_s > 0.0
+                   else outcome.loop_wall_s)
     metrics = table_metrics(config, nodes.rows, nodes.samples, nodes.record,
-                            nodes.leg_transitions, outcome.loop_wall_s)
+                            nodes.leg_transitions, loop_wall_s)
     metrics["bus"] = bus_summary(outcome)
     extra: list[str] = []
     if (mode is BenchMode.REALTIME and config.timing.max_tracking_ratio is not None
@@ -177,7 +223,7 @@ def _run_in(folder: RunFolder, args: argparse.Namespace, config: BenchConfig,
         metrics["offline_twin"], extra = _twin_check(config, metrics, out)
     timing = timing_report(config, mode, nodes.plant_timing, FirmwareRecord(),
                            nodes.firmware_link, frames_per_id=dict(outcome.monitor.frames),
-                           wall_s=outcome.loop_wall_s, extra_violations=extra,
+                           wall_s=loop_wall_s, extra_violations=extra,
                            columns=nodes.timing_column)
     timing["rt"] = read_reports(out / "nodes")
     timing["ended_by"] = ended_by.value
@@ -188,9 +234,19 @@ def _run_in(folder: RunFolder, args: argparse.Namespace, config: BenchConfig,
     write_run_tables(out, config, metrics, nodes.rows, nodes.samples, nodes.record)
     write_json(out / "timing.json", timing)
     folder.manifest.finish(ended_by, metrics["steps"], messages=outcome.messages)
-    print(json.dumps(metrics, indent=2))
-    console.print(summary_table(timing))
     steps = metrics["steps"]
+    figures: list[Path] = []
+    if not args.no_plots and steps > 0:
+        from hil.report.plots import plot_comparison, run_series  # noqa: PLC0415 (matplotlib)
+
+        figures = plot_comparison([run_series(config, _plot_samples(nodes.samples))], out)
+    stdout = Console()
+    stdout.print(metrics_table(metrics))
+    stdout.print(summary_table(timing))
+    stdout.print(f"timing checks: {'PASS' if timing['passed'] else 'FAIL'}"
+                 + ("" if timing["passed"] else " (" + "; ".join(timing["violations"]) + ")"))
+    stdout.print(f"wrote {out}/metrics.json, timing.json, trace.npz, samples.npz"
+                 + (f" and {len(figures)} figures" if figures else ""))
     if outcome.interrupted:
         report_ending(f"interrupted after {steps} steps ({ended_by.value}); outputs written "
                       f"to {out}")
@@ -205,6 +261,20 @@ def _run_in(folder: RunFolder, args: argparse.Namespace, config: BenchConfig,
         report_ending("error: timing check failed: " + "; ".join(timing["violations"]))
         return 1
     return 0
+
+
+PLOT_POINTS = 200_000
+"""At most this many 5 µs samples go into the figures (longer runs are decimated)."""
+
+
+def _plot_samples(samples: RecordTable) -> SimpleNamespace:
+    """The true-state samples as plotting columns, decimated to :data:`PLOT_POINTS`
+    (read block by block: memory does not grow with the run)."""
+    stride = max(1, -(-samples.rows // PLOT_POINTS))
+    blocks = [samples.read(start, min(samples.rows, start + 65536))[::stride]
+              for start in range(0, samples.rows, 65536 - 65536 % stride)]
+    table = np.vstack(blocks) if blocks else np.empty((0, len(SAMPLE_FIELDS)))
+    return SimpleNamespace(**{name: table[:, i] for i, name in enumerate(SAMPLE_FIELDS)})
 
 
 def _twin_check(config: BenchConfig, metrics: dict[str, Any], out: Path) -> tuple[

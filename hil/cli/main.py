@@ -43,6 +43,9 @@ SUBCOMMANDS: tuple[str, ...] = (
     "probe",
     "dashboard",
     "sweep",
+    "replay",
+    "shadow",
+    "report",
 )
 """Subcommand modules under ``hil.cli``, in the order ``--help`` lists them."""
 

@@ -10,6 +10,8 @@ import time
 from hil.cli.common import add_config_argument, load_config, progress_bar
 from hil.cli.run_folder import report_ending, run_folder
 from hil.ending import exit_code, ignore_signals
+from hil.feasibility import cycle_feasibility, warn_if_infeasible
+from hil.report.design import describe_design
 from hil.report.metrics import table_metrics
 from hil.report.outputs import write_run_tables
 from hil.runtime.offline import FileSink, simulate
@@ -19,6 +21,7 @@ examples:
   hil simulate bench_configs/paper_mpc_position_designed.toml --out runs/designed
   hil simulate bench_configs/paper_foc.toml --out runs/foc --duration 0.2 --seed 7
   hil simulate bench_configs/paper_mpc_speed_p.toml --out runs/p --no-progress
+  hil simulate bench_configs/small_24v_4pp.toml --out runs/small --explain
 
 writes OUT/metrics.json, OUT/trace.npz (one row per control step), OUT/samples.npz
 (true plant states every 5 µs) and OUT/manifest.json (effective config, command line, DBC
@@ -40,12 +43,20 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
     parser.add_argument("--out", required=True, metavar="DIR",
                         help="output directory (created if needed; files overwritten)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument("--explain", action="store_true",
+                        help="first print the design: the FOC gains or MPC weights with the "
+                        "linearised loop's omega_n and zeta, the EKF covariances and the "
+                        "cycle's peak current and voltage")
     parser.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     """Execute ``hil simulate``."""
     config = load_config(args)
+    if args.explain:
+        print("\n".join([*describe_design(config), *cycle_feasibility(config).describe()]))
+    else:
+        warn_if_infeasible(config)
     with run_folder(args, config, "simulate") as folder:
         out = folder.out
         work = out / ".simulate"

@@ -290,6 +290,7 @@ class PlantNode:
         truth_every = self.truth_every
         clock = self.clock
         command: Command = emulator._idle_command()  # before the first command: 000 / 50 %
+        t_first = clock()
         try:
             for k in range(steps):
                 now = clock()
@@ -314,6 +315,7 @@ class PlantNode:
                 if progress is not None and k % 1000 == 0:
                     progress(k, steps)
         finally:
+            timing.loop_wall_s = clock() - t_first
             self._finish()
 
     # --------------------------------------------------------------- real time
@@ -339,6 +341,7 @@ class PlantNode:
         missed_policy = self.config.safety.missed_command
         hold_ticks = round(self.config.safety.safe_hold_s / self.config.control_period)
         stop_at = steps
+        answered_at_trip: int | None = None
         commands: dict[int, Command] = {}
         last_sent = -1
         prev_sent = True
@@ -370,6 +373,7 @@ class PlantNode:
         gc_pause.start()
         pacer.start()
         cpu0 = time.process_time()
+        t_first = clock()
         try:
             for k in range(steps):
                 if k >= stop_at:
@@ -392,6 +396,7 @@ class PlantNode:
                     if k - 1 - newest >= watchdog_ticks:
                         self._trip(k)
                         stop_at = k + hold_ticks  # the safe state's decay, then the end
+                        answered_at_trip = newest
                 prev_sent = sent
                 safe_tick = False
                 if newest >= 0 and newest in commands:
@@ -418,9 +423,12 @@ class PlantNode:
                     for old in [i for i in sent_at if i < k - 256]:
                         del sent_at[old]
         finally:
+            timing.loop_wall_s = clock() - t_first
             gc_pause.stop()
             timing.loop_cpu_s = time.process_time() - cpu0
-            timing.last_answered = state["newest"]
+            # the newest command answered when the watchdog tripped (or at the end)
+            timing.last_answered = (state["newest"] if answered_at_trip is None
+                                    else answered_at_trip)
             self._finish()
 
     # ------------------------------------------------------------------- end
@@ -467,6 +475,7 @@ class PlantNode:
             "dropped_on_purpose": timing.dropped_on_purpose,
             "missed_ticks": timing.missed_ticks,
             "loop_cpu_s": timing.loop_cpu_s,
+            "loop_wall_s": timing.loop_wall_s,
             "cycles": timing.cycles,
             "link": counters_dict(timing.link),
             "state": self.link.state.name,

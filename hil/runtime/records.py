@@ -355,6 +355,9 @@ class PlantTiming:
     cycles: int = 0
     """Control periods run (kept also when the statistics are off)."""
     link: LinkCounters = field(default_factory=LinkCounters)
+    loop_wall_s: float = 0.0
+    """Wall time of the control loop alone (s): from the start of the first control step
+    to the end of the last (no start-up, heartbeat wait or log writing)."""
     missed_ticks: list[int] = field(default_factory=list)
     """Real time: the ticks that had no fresh command (``[safety] missed_command`` applied)."""
 
@@ -411,6 +414,7 @@ class NodeTables:
             last_answered=int(plant.get("last_answered", -1)),
             dropped_on_purpose=int(plant.get("dropped_on_purpose", 0)),
             loop_cpu_s=float(plant.get("loop_cpu_s", 0.0)),
+            loop_wall_s=float(plant.get("loop_wall_s", 0.0)),
             cycles=int(plant.get("cycles", 0)),
             link=counters_from(plant.get("link")),
             missed_ticks=[int(k) for k in plant.get("missed_ticks", [])])
