@@ -17,7 +17,8 @@ Sections (all values SI unless the key carries a unit suffix)::
                  watchdog_ticks, max_latency_p99_us, max_period_error_p99_us,
                  max_deadline_miss_ratio, max_frames_lost, max_frames_corrupt
                  max_latency_p99_period_ratio, max_tracking_ratio, statistics, spin_us
-    [bus]        interface, channel, bitrate, fd, data_bitrate, node_id, use_python_can_config
+    [bus]        interface, channel, bitrate, fd, data_bitrate, node_id, use_python_can_config,
+                 timing = {...}, kwargs = {...}
     [faults]     drop_measurement_every, drop_command_every (fault injection for tests)
 
 An unknown key, a wrong type or a non-physical value raises :class:`ConfigError`
@@ -112,6 +113,12 @@ class BusSettings:
     data_bitrate: int | None = None
     node_id: int = 1
     use_python_can_config: bool = False
+    timing: tuple[tuple[str, int], ...] = ()
+    """python-can bit timing (``f_clock``, ``brp``, ``tseg1``, ... or ``nom_*``/``data_*``)."""
+    kwargs: tuple[tuple[str, str | int | float | bool], ...] = ()
+    """Further keyword arguments of the interface's bus class (``--bus-kwargs``)."""
+    given: tuple[str, ...] = ()
+    """The keys the config file set (the rest are defaults python-can's config may fill)."""
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -403,6 +410,15 @@ class _Parser:
         return timing
 
     def _bus(self, s: _Section) -> BusSettings:
+        given = tuple(sorted(s.data))
+        timing = s.data.pop("timing", {})
+        extra = s.data.pop("kwargs", {})
+        if not isinstance(timing, dict) or not all(
+                isinstance(v, int) and not isinstance(v, bool) for v in timing.values()):
+            raise s.error("timing", "expected a table of integers (f_clock, brp, tseg1, ...)")
+        if not isinstance(extra, dict) or not all(
+                isinstance(v, str | int | float | bool) for v in extra.values()):
+            raise s.error("kwargs", "expected a table of strings, numbers or booleans")
         bitrate = s.data.pop("bitrate", 1_000_000)
         if bitrate is not None and (isinstance(bitrate, bool) or not isinstance(bitrate, int)
                                     or bitrate <= 0):
@@ -421,6 +437,9 @@ class _Parser:
             data_bitrate=data_bitrate,
             node_id=s.integer("node_id", 1, lo=0, hi=63),
             use_python_can_config=s.boolean("use_python_can_config", False),
+            timing=tuple(sorted(timing.items())),
+            kwargs=tuple(sorted(extra.items())),
+            given=given,
         )
         s.done()
         return bus

@@ -10,15 +10,18 @@ from typing import Any
 
 from rich.table import Table
 
-from hil.cli.busargs import add_bus_options, bus_settings, check_armed
+from hil.cli.busargs import add_bus_options, bus_settings, refuse_in_process_bus
 from hil.cli.common import (
     add_config_argument,
+    add_log_options,
     check_realtime_config,
     load_config,
+    log_time_of,
     progress_bar,
     stderr_console,
 )
 from hil.config import BenchMode
+from hil.link.codec import Codec, check_sensors_fit
 from hil.report.metrics import compute_metrics
 from hil.report.outputs import prepare_out_dir, write_json, write_run
 from hil.runtime.bench import EXIT_INTERRUPTED, bus_summary, run_bench
@@ -35,7 +38,8 @@ examples:
 interface 'auto' (the default [bus]) uses SocketCAN vcan0 where the kernel has it, else an
 embedded python-can-remote hub on 127.0.0.1. Writes OUT/metrics.json (with "bus"),
 OUT/timing.json, OUT/trace.npz, OUT/samples.npz and the node logs in OUT/nodes/. --log
-records every frame (.blf, .asc, .log = candump, .csv, ... by python-can's can.Logger).
+records every frame with python-can's writers (.blf .asc .log=candump .csv .trc .db .mf4),
+stamped with simulated time in lockstep (--log-time wall for wall-clock time).
 Exit code 1 when a timing threshold of [timing] is violated (named in timing.json).
 """
 
@@ -55,8 +59,7 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
                         help="override [timing] mode (default: the config's)")
     parser.add_argument("--time-scale", type=float, default=None, metavar="X",
                         help="override [timing] time_scale (real time: wall period = T x X)")
-    parser.add_argument("--log", type=Path, default=None, metavar="FILE",
-                        help="record every frame (.blf/.asc/.log/.csv ...)")
+    add_log_options(parser)
     parser.add_argument("--dashboard", action="store_true",
                         help="show the live dashboard while it runs (q quits)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -101,9 +104,10 @@ def run(args: argparse.Namespace) -> int:
     config = load_config(args)
     mode = BenchMode(args.mode) if args.mode else config.timing.mode
     check_realtime_config(config, mode)
-    settings = bus_settings(config.bus, args)
-    if settings.interface != "auto":
-        check_armed(settings, args.arm, "the bench's nodes")
+    settings = bus_settings(config.bus, args, where=f"{args.config}: [bus]")
+    refuse_in_process_bus(settings, "hil bench (plant and firmware)")
+    check_sensors_fit(config, Codec(node_id=settings.node_id))
+    log_time = log_time_of(args, mode)
     out = prepare_out_dir(args.out)
     console = stderr_console()
     kwargs: dict[str, Any] = {}
@@ -113,7 +117,6 @@ def run(args: argparse.Namespace) -> int:
 
         from hil.dashboard.app import LiveDashboard  # noqa: PLC0415
         from hil.link.bus import is_virtual  # noqa: PLC0415
-        from hil.link.codec import Codec  # noqa: PLC0415
 
         virtual = settings.interface == "auto" or is_virtual(settings.interface,
                                                               settings.channel)
@@ -130,12 +133,14 @@ def run(args: argparse.Namespace) -> int:
         with dashboard:
             outcome = run_bench(config, Path(args.config), out, settings,
                                 overrides=_overrides(args, mode), log_file=args.log,
+                                log_time=log_time, armed=args.arm,
                                 verbose=args.verbose > 0, **kwargs)
     else:
         with progress_bar(f"bench {config.name} ({mode.value})",
                           not args.no_progress) as progress:
             outcome = run_bench(config, Path(args.config), out, settings,
                                 overrides=_overrides(args, mode), log_file=args.log,
+                                log_time=log_time, armed=args.arm,
                                 progress=progress, verbose=args.verbose > 0,
                                 on_started=lambda: console.print(
                                     f"bench: nodes running, {config.steps} steps"))

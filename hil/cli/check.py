@@ -11,7 +11,7 @@ from hil.cli.busargs import add_bus_options, bus_settings
 from hil.cli.common import load_config
 from hil.config import BenchMode
 from hil.link.budget import LinkCheck, background_traffic, check_link
-from hil.link.codec import GATE_COMMAND, MEASUREMENT, PWM_COMMAND, Codec
+from hil.link.codec import GATE_COMMAND, MEASUREMENT, PWM_COMMAND, Codec, check_sensors_fit
 from hil.runtime.firmware_node import TELEMETRY_PERIOD
 
 if TYPE_CHECKING:
@@ -152,10 +152,11 @@ def _render_budget(b: ControlBudget) -> list[str]:
 def run(args: argparse.Namespace) -> int:
     """Execute ``hil check``: 0 fits, 2 refused."""
     config = load_config(args)
-    settings = bus_settings(config.bus, args)
+    settings = bus_settings(config.bus, args, where=f"{args.config}: [bus]")
     mode = BenchMode(args.mode) if args.mode else config.timing.mode
     time_scale = args.time_scale if args.time_scale is not None else config.timing.time_scale
     codec = Codec(node_id=settings.node_id)
+    check_sensors_fit(config, codec)
     # the nodes send one telemetry / truth group per TELEMETRY_PERIOD of simulated time
     node_rate = 1.0 / (TELEMETRY_PERIOD * time_scale)
     kind = config.firmware.kind

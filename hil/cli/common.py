@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import signal
+from pathlib import Path
 from typing import TYPE_CHECKING
 
 from rich.console import Console
@@ -16,6 +17,7 @@ if TYPE_CHECKING:
     import argparse
     from collections.abc import Iterator
 
+    from hil.link.recording import LogTime
     from hil.runtime.offline import ProgressCallback
 
 
@@ -25,6 +27,28 @@ def add_config_argument(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--duration", type=float, default=None, metavar="S",
                         help="override [scenario] duration (s)")
     parser.add_argument("--seed", type=int, default=None, help="override [scenario] seed")
+
+
+def add_log_options(parser: argparse.ArgumentParser) -> None:
+    """``--log FILE`` and ``--log-time sim|wall`` (recordings by python-can's writers)."""
+    from hil.link.recording import FORMATS  # noqa: PLC0415
+
+    parser.add_argument("--log", type=Path, default=None, metavar="FILE",
+                        help=f"record every frame ({' '.join(FORMATS)}; by suffix)")
+    parser.add_argument("--log-time", choices=["sim", "wall"], default=None,
+                        help="timestamps of --log: simulated time (lockstep default) or wall "
+                        "clock (real-time default)")
+
+
+def log_time_of(args: argparse.Namespace, mode: BenchMode) -> LogTime:
+    """The ``--log-time`` to use (validates ``--log`` before anything starts)."""
+    from hil.link.recording import LogTime, check_log_path  # noqa: PLC0415
+
+    if getattr(args, "log", None) is not None:
+        check_log_path(args.log)
+    if getattr(args, "log_time", None):
+        return LogTime(args.log_time)
+    return LogTime.SIM if mode is BenchMode.LOCKSTEP else LogTime.WALL
 
 
 def load_config(args: argparse.Namespace) -> BenchConfig:

@@ -15,15 +15,17 @@ import can
 from hil.cli.busargs import (
     add_bus_options,
     bus_settings,
-    extra_bus_kwargs,
     open_settings_bus,
+    refuse_in_process_bus,
     require_standalone_bus,
 )
+from hil.cli.common import add_log_options, log_time_of
 from hil.config import BenchConfig, BenchMode, BusSettings
 from hil.dashboard.app import LiveDashboard
 from hil.errors import ConfigError, TransportError
 from hil.link.bus import is_virtual
 from hil.link.codec import Codec
+from hil.link.recording import LogTime, Recording
 
 logger = logging.getLogger(__name__)
 
@@ -74,6 +76,7 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
                         help="on exit, save the last frame as plain text")
     parser.add_argument("--save-width", type=int, default=100, metavar="COLS",
                         help="columns of the saved frame (default: %(default)s)")
+    add_log_options(parser)
     add_bus_options(parser, arm=False)
     parser.set_defaults(func=run)
 
@@ -81,12 +84,15 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
 class _Feeder(can.Listener):
     """Notifier listener: hands each message to the dashboard, remembers a bus failure."""
 
-    def __init__(self, dashboard: LiveDashboard) -> None:
+    def __init__(self, dashboard: LiveDashboard, recording: Recording | None = None) -> None:
         self.feed = dashboard.feed
+        self.recording = recording
         self.error: Exception | None = None
         self.failed = threading.Event()
 
     def on_message_received(self, msg: can.Message) -> None:
+        if self.recording is not None:
+            self.recording.write(msg)
         self.feed(msg)
 
     def on_error(self, exc: Exception) -> None:
@@ -105,7 +111,9 @@ def run(args: argparse.Namespace) -> int:
             os.nice(args.nice)
     config = BenchConfig.from_toml(args.config) if args.config else None
     base = config.bus if config is not None else BusSettings()
-    settings = require_standalone_bus(bus_settings(base, args))
+    settings = bus_settings(base, args, where=f"{args.config or 'default'}: [bus]")
+    refuse_in_process_bus(settings, "hil dashboard (it listens to other processes)")
+    settings = require_standalone_bus(settings)
     virtual = is_virtual(settings.interface, settings.channel)
     title = config.name if config is not None else f"{settings.interface} {settings.channel}"
     control_period = config.control_period if config is not None else None
@@ -113,7 +121,15 @@ def run(args: argparse.Namespace) -> int:
     if config is not None and config.timing.mode is BenchMode.REALTIME:
         nominal = config.control_period * config.timing.time_scale
     codec = Codec(node_id=settings.node_id)
-    bus = open_settings_bus(settings, **extra_bus_kwargs(args))
+    mode = config.timing.mode if config is not None else BenchMode.REALTIME
+    log_time = log_time_of(args, mode)
+    if args.log is not None and log_time is LogTime.SIM and config is None:
+        raise ConfigError("--log-time sim needs CONFIG (its control period is the time step)")
+    bus = open_settings_bus(settings)
+    recording = None if args.log is None else Recording(
+        args.log, time_mode=log_time,
+        period=config.control_period if config is not None else 0.0,
+        measurement_id=codec.frame_ids["Measurement"])
     code = 0
     try:
         with LiveDashboard(codec, title=title, refresh_hz=args.refresh,
@@ -122,7 +138,7 @@ def run(args: argparse.Namespace) -> int:
                            control_period=control_period, nominal_period=nominal,
                            stale_after=args.stale_after,
                            keys=False if args.no_keys else None) as dash:
-            feeder = _Feeder(dash)
+            feeder = _Feeder(dash, recording)
             notifier = can.Notifier(bus, [feeder], timeout=0.05)
             try:
                 end = None if args.duration is None else time.monotonic() + args.duration
@@ -139,5 +155,7 @@ def run(args: argparse.Namespace) -> int:
             raise TransportError(f"bus {settings.interface} {settings.channel} failed: "
                                  f"{feeder.error}")
     finally:
+        if recording is not None:
+            recording.close()
         bus.shutdown()
     return code

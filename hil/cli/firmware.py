@@ -7,7 +7,12 @@ import logging
 
 from hil.cli.common import ignore_further_interrupts
 from hil.cli.main import EXIT_INTERRUPTED
-from hil.cli.node_setup import add_bus_options, add_node_arguments, setup_node
+from hil.cli.node_setup import (
+    add_bus_options,
+    add_node_arguments,
+    print_summary,
+    setup_node,
+)
 from hil.runtime.firmware_node import FirmwareNode
 from hil.runtime.records import save_firmware_record, save_link_counters
 
@@ -21,7 +26,9 @@ examples:
   hil firmware bench_configs/paper_foc.toml -i kvaser -c 0 -b 1000000 --arm --out runs/fw
 
 answers every Measurement frame with one command frame until BenchControl STOP, then writes
-OUT/firmware_record.npz (its own log: references, estimates, cost, step times).
+OUT/firmware_record.npz (its own log: references, estimates, cost, step times) and
+OUT/firmware_bus.json (what the opened bus reports); --log records every frame it sends and
+receives.
 """
 
 
@@ -45,19 +52,38 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
 
 def run(args: argparse.Namespace) -> int:
     """Execute ``hil firmware``."""
-    node_setup = setup_node(args, "gate vectors (they would switch a real inverter)")
+    node_setup = setup_node(args, "gate vectors (they would switch a real inverter)",
+                            role="firmware")
     out, bus = node_setup.out, node_setup.bus
-    node = FirmwareNode(node_setup.config, bus, node_setup.codec, peer_timeout=args.peer_timeout,
-                        measurement_timeout=args.measurement_timeout)
+    try:
+        node = FirmwareNode(node_setup.config, bus, node_setup.codec,
+                            peer_timeout=args.peer_timeout,
+                            measurement_timeout=args.measurement_timeout)
+    except BaseException:
+        node_setup.close()
+        raise
+    node_setup.attach(node.link)
     code = 0
+    ended = "completed"
     try:
         node.run()
     except KeyboardInterrupt:
         ignore_further_interrupts()
         code = EXIT_INTERRUPTED
+        ended = "interrupted"
+    except BaseException as exc:
+        ended = f"error ({type(exc).__name__})"
+        raise
     finally:
-        save_firmware_record(out / "firmware_record.npz", node.record)
-        save_link_counters(out / "firmware_link.npz", node.counters, node.dropped_on_purpose)
-        bus.shutdown()
+        try:
+            save_firmware_record(out / "firmware_record.npz", node.record)
+            save_link_counters(out / "firmware_link.npz", node.counters,
+                               node.dropped_on_purpose)
+        finally:
+            node_setup.close()
+            if ended == "completed":
+                ended = f"stopped by {node.stopped_by or '-'}"
+            print_summary("firmware", steps=len(node.record), link=node.link, ended=ended,
+                          recording=node_setup.recording)
     logger.info("firmware: %d steps, stopped by %s", len(node.record), node.stopped_by or "-")
     return code

@@ -1,21 +1,31 @@
-"""What `hil plant` and `hil firmware` share: options, checks and opening the node's bus."""
+"""What `hil plant` and `hil firmware` share: options, checks, opening the node's bus, its
+recording and the one-line summary it prints when it ends."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import json
+import sys
+from dataclasses import asdict, dataclass, replace
 from typing import TYPE_CHECKING
 
 from hil.cli.busargs import (
     add_bus_options,
     bus_settings,
     check_armed,
-    extra_bus_kwargs,
     open_settings_bus,
+    refuse_in_process_bus,
     require_standalone_bus,
 )
-from hil.cli.common import add_config_argument, check_realtime_config, load_config
+from hil.cli.common import (
+    add_config_argument,
+    add_log_options,
+    check_realtime_config,
+    load_config,
+    log_time_of,
+)
 from hil.config import BenchMode
-from hil.link.codec import Codec
+from hil.link.codec import Codec, check_sensors_fit
+from hil.link.recording import Recording
 from hil.report.outputs import prepare_out_dir
 
 if TYPE_CHECKING:
@@ -25,22 +35,26 @@ if TYPE_CHECKING:
     import can
 
     from hil.config import BenchConfig, BusSettings
+    from hil.runtime.node import NodeLink
 
 
 def add_node_arguments(parser: argparse.ArgumentParser, *, out_help: str,
                        mode_help: str) -> None:
-    """CONFIG, --out, --time-scale, --mode and the bus options of a node command."""
+    """CONFIG, --out, --time-scale, --mode, --log/--log-time (the bus options come from
+    :func:`add_bus_options`)."""
     add_config_argument(parser)
     parser.add_argument("--out", required=True, metavar="DIR", help=out_help)
     parser.add_argument("--time-scale", type=float, default=None, metavar="X",
                         help="override [timing] time_scale")
     parser.add_argument("--mode", choices=[m.value for m in BenchMode], default=None,
                         help=mode_help)
+    add_log_options(parser)
 
 
 @dataclass(frozen=True, slots=True)
 class NodeSetup:
-    """A node's validated config, mode, bus settings, output directory, codec and open bus."""
+    """A node's validated config (its ``bus`` = the merged settings), mode, bus settings,
+    output directory, codec, open bus and recording (None without ``--log``)."""
 
     config: BenchConfig
     mode: BenchMode
@@ -48,19 +62,70 @@ class NodeSetup:
     out: Path
     codec: Codec
     bus: can.BusABC
+    recording: Recording | None
+
+    def attach(self, link: NodeLink) -> None:
+        """Let the recording see every frame the node sends and receives."""
+        if self.recording is not None:
+            link.tap = self.recording.write
+
+    def close(self) -> None:
+        """Finalise the recording and shut the bus down (each once)."""
+        try:
+            if self.recording is not None:
+                self.recording.close()
+        finally:
+            self.bus.shutdown()
 
 
-def setup_node(args: argparse.Namespace, energises: str) -> NodeSetup:
-    """Load and check everything a node needs, then open its bus (arming checked first)."""
+def bus_state(bus: can.BusABC, settings: BusSettings) -> dict[str, object]:
+    """What the opened bus says about itself, next to the settings it was opened with."""
+    protocol = getattr(bus, "protocol", None)
+    return {
+        "class": type(bus).__name__,
+        "channel_info": str(bus.channel_info),
+        "protocol": getattr(protocol, "name", str(protocol)),
+        "settings": asdict(settings),
+    }
+
+
+def setup_node(args: argparse.Namespace, energises: str, *, role: str) -> NodeSetup:
+    """Load and check everything a node needs, open its bus, check arming (by what the bus
+    says it is) before anything is sent, and open its recording."""
     config = load_config(args)
     mode = BenchMode(args.mode) if args.mode else config.timing.mode
     check_realtime_config(config, mode)
-    settings = require_standalone_bus(bus_settings(config.bus, args))
-    check_armed(settings, args.arm, energises)
-    out = prepare_out_dir(args.out)
+    settings = bus_settings(config.bus, args, where=f"{args.config}: [bus]")
+    refuse_in_process_bus(settings, f"hil {role} (its peer is another process)")
+    settings = require_standalone_bus(settings)
+    log_time = log_time_of(args, mode)
     codec = Codec(node_id=settings.node_id)
-    bus = open_settings_bus(settings, **extra_bus_kwargs(args))
-    return NodeSetup(config=config, mode=mode, settings=settings, out=out, codec=codec, bus=bus)
+    check_sensors_fit(config, codec)
+    out = prepare_out_dir(args.out)
+    bus = open_settings_bus(settings)
+    try:
+        check_armed(settings, bus, args.arm, energises)
+        (out / f"{role}_bus.json").write_text(json.dumps(bus_state(bus, settings), indent=2),
+                                              encoding="utf-8")
+        recording = None if args.log is None else Recording(
+            args.log, time_mode=log_time, period=config.control_period,
+            measurement_id=codec.frame_ids["Measurement"])
+    except BaseException:
+        bus.shutdown()
+        raise
+    return NodeSetup(config=replace(config, bus=settings), mode=mode, settings=settings,
+                     out=out, codec=codec, bus=bus, recording=recording)
 
 
-__all__ = ["NodeSetup", "add_bus_options", "add_node_arguments", "setup_node"]
+def print_summary(role: str, *, steps: int, link: NodeLink, ended: str,
+                  recording: Recording | None) -> None:
+    """The one line a node prints when it ends (stderr: stdout stays for results)."""
+    stats = link.receiver.stats
+    bad = stats.corrupt + stats.lost + stats.duplicate + stats.out_of_order
+    rec = "" if recording is None else f", {recording.frames} frames recorded to {recording.path}"
+    print(f"{role}: {steps} steps, {link.sent} frames sent, {link.received} received "
+          f"({bad} bad), faults {link.faults.name or 'NONE'}, ended: {ended}{rec}",
+          file=sys.stderr)
+
+
+__all__ = ["NodeSetup", "add_bus_options", "add_node_arguments", "print_summary", "setup_node"]

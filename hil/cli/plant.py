@@ -8,7 +8,12 @@ import sys
 
 from hil.cli.common import ignore_further_interrupts
 from hil.cli.main import EXIT_INTERRUPTED
-from hil.cli.node_setup import add_bus_options, add_node_arguments, setup_node
+from hil.cli.node_setup import (
+    add_bus_options,
+    add_node_arguments,
+    print_summary,
+    setup_node,
+)
 from hil.config import BenchMode
 from hil.runtime.plant_node import PlantNode
 from hil.runtime.records import save_plant_log, save_plant_timing
@@ -24,7 +29,9 @@ examples:
   hil plant bench_configs/paper_foc.toml -i pcan -c PCAN_USBBUS1 -b 1000000 --arm --out runs/p
 
 waits for the firmware's heartbeat, runs the scenario in lockstep (one control period per
-command frame), sends BenchControl STOP, and writes OUT/plant_log.npz.
+command frame), sends BenchControl STOP, and writes OUT/plant_log.npz and
+OUT/plant_bus.json (what the opened bus reports); --log records every frame it sends and
+receives.
 """
 
 
@@ -48,12 +55,19 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
 
 def run(args: argparse.Namespace) -> int:
     """Execute ``hil plant``."""
-    node_setup = setup_node(args, "measurements (the plant would answer a real controller)")
+    node_setup = setup_node(args, "measurements (the plant would answer a real controller)",
+                            role="plant")
     config, out, bus = node_setup.config, node_setup.out, node_setup.bus
     realtime = node_setup.mode is BenchMode.REALTIME
-    node = PlantNode(config, bus, node_setup.codec, realtime=realtime,
-                     peer_timeout=args.peer_timeout, command_timeout=args.command_timeout)
+    try:
+        node = PlantNode(config, bus, node_setup.codec, realtime=realtime,
+                         peer_timeout=args.peer_timeout, command_timeout=args.command_timeout)
+    except BaseException:
+        node_setup.close()
+        raise
+    node_setup.attach(node.link)
     code = 0
+    ended = "completed"
     try:
         node.wait_for_firmware()
         if realtime:
@@ -63,11 +77,21 @@ def run(args: argparse.Namespace) -> int:
     except KeyboardInterrupt:
         ignore_further_interrupts()
         code = EXIT_INTERRUPTED
+        ended = "interrupted"
+    except BaseException as exc:
+        ended = f"error ({type(exc).__name__})"
+        raise
     finally:
-        save_plant_log(out / "plant_log.npz", node.emulator.log, node.emulator.plant.samples)
-        save_plant_timing(out / "plant_timing.npz", node.timing)
-        bus.shutdown()
-    t = node.timing
+        try:
+            save_plant_log(out / "plant_log.npz", node.emulator.log, node.emulator.plant.samples)
+            save_plant_timing(out / "plant_timing.npz", node.timing)
+        finally:
+            node_setup.close()
+            t = node.timing
+            if ended == "completed" and t.watchdog_tick >= 0:
+                ended = f"watchdog at tick {t.watchdog_tick}"
+            print_summary("plant", steps=node.steps_done, link=node.link, ended=ended,
+                          recording=node_setup.recording)
     logger.info("plant: %d steps, %d deadline misses, watchdog tick %d", node.steps_done,
                 t.deadline_misses, t.watchdog_tick)
     if code == 0 and t.watchdog_tick >= 0:

@@ -8,7 +8,13 @@ from pathlib import Path
 
 from rich.table import Table
 
-from hil.cli.busargs import add_bus_options, bus_settings, open_settings_bus
+from hil.cli.busargs import (
+    add_bus_options,
+    bus_settings,
+    check_armed,
+    open_settings_bus,
+    refuse_in_process_bus,
+)
 from hil.cli.common import stderr_console
 from hil.config import BenchConfig, BusSettings
 from hil.link.codec import Codec
@@ -20,6 +26,7 @@ examples:
   hil probe                                   # auto: vcan0 or an embedded hub
   hil probe bench_configs/paper_mpc_realtime.toml --count 5000 --out runs/probe.json
   hil probe -i remote -c ws://127.0.0.1:47000/ --interval-us 500
+  hil probe -i pcan -c PCAN_USBBUS1 -b 1000000 --arm   # sends measurement/gate frames!
 
 starts an echo node (a child `hil probe --echo`) that answers every Measurement frame
 with a GateCommand, and prints min/p50/p99/max of the round trip in wall µs.
@@ -42,22 +49,25 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
     parser.add_argument("--out", type=Path, default=None, metavar="FILE",
                         help="also write the result as JSON")
     parser.add_argument("--echo", action="store_true", help="run as the echo node")
-    add_bus_options(parser, arm=False)
+    add_bus_options(parser)
     parser.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     """Execute ``hil probe``."""
     base = BenchConfig.from_toml(args.config).bus if args.config else BusSettings()
-    settings = bus_settings(base, args)
+    settings = bus_settings(base, args, where=f"{args.config or 'default'}: [bus]")
+    refuse_in_process_bus(settings, "hil probe (its echo node)")
     if args.echo:
         bus = open_settings_bus(settings)
         try:
+            check_armed(settings, bus, args.arm, "the echo's gate frames")
             run_echo(bus, Codec(node_id=settings.node_id))
         finally:
             bus.shutdown()
         return 0
-    result = probe(settings, count=args.count, interval=args.interval_us * 1e-6)
+    result = probe(settings, count=args.count, interval=args.interval_us * 1e-6,
+                   armed=args.arm)
     table = Table(title=f"echo round trip on {result['interface']} {result['channel']}")
     for col in ("pings", "lost", "min µs", "p50 µs", "p99 µs", "max µs"):
         table.add_column(col, justify="right")

@@ -12,7 +12,10 @@ see :func:`resolve_auto` and :func:`transport`.
 from __future__ import annotations
 
 import contextlib
+import difflib
 import enum
+import importlib
+import inspect
 import logging
 import socket
 from dataclasses import dataclass
@@ -22,7 +25,8 @@ from urllib.parse import urlparse
 
 import can
 
-from hil.errors import TransportError
+from hil.errors import ConfigError, TransportError
+from hil.link.netlink import link_kind
 
 if TYPE_CHECKING:
     from collections.abc import Iterator
@@ -48,11 +52,10 @@ def socketcan_available(channel: str = VCAN_CHANNEL) -> bool:
 
 
 def is_virtual(interface: str, channel: str | None) -> bool:
-    """True for buses that cannot reach hardware: ``virtual``, ``socketcan`` on ``vcan*``,
-    and ``remote`` on a hub at localhost (the embedded hub serves a ``virtual`` channel).
-
-    Everything else (including ``udp_multicast``, which leaves the machine) counts as
-    physical and needs ``--arm`` before anything is energised.
+    """True for bus *names* that look virtual: ``virtual``, ``socketcan`` on ``vcan*``,
+    ``remote`` on localhost. For displays and bit-rate budgets only: arming never goes by
+    names (a server on 127.0.0.1 can front a real adapter, a ``vcan5`` can be anything);
+    it asks the bus what it is, see :func:`identify_bus` and :func:`require_armed`.
 
     Example
     -------
@@ -108,6 +111,9 @@ def resolve_auto(interface: str = AUTO, channel: str | None = None) -> ResolvedB
         return ResolvedBus(
             interface=interface, channel=channel, kind=TransportKind.EXPLICIT, reason="configured"
         )
+    if channel is not None and "://" in channel:
+        return ResolvedBus(interface="remote", channel=channel, kind=TransportKind.EXPLICIT,
+                           reason="auto: a ws:// channel is a python-can-remote server")
     if socketcan_available(channel or VCAN_CHANNEL):
         return ResolvedBus(
             interface="socketcan",
@@ -115,6 +121,11 @@ def resolve_auto(interface: str = AUTO, channel: str | None = None) -> ResolvedB
             kind=TransportKind.SOCKETCAN_VCAN,
             reason=f"kernel SocketCAN with {channel or VCAN_CHANNEL}",
         )
+    if channel is not None:
+        raise ConfigError(
+            f"interface 'auto' with channel {channel!r}: this kernel has no SocketCAN "
+            f"interface {channel!r}; name the interface too (-i socketcan/pcan/...), or drop "
+            "the channel to run on an embedded hub")
     return ResolvedBus(
         interface="remote",
         channel=None,
@@ -171,6 +182,7 @@ def open_bus(
     bitrate: int | None = None,
     fd: bool = False,
     data_bitrate: int | None = None,
+    timing: can.BitTiming | can.BitTimingFd | None = None,
     use_python_can_config: bool = False,
     **kwargs: Any,
 ) -> can.BusABC:
@@ -183,8 +195,9 @@ def open_bus(
         or ``auto`` (only resolvable here to vcan0; with a hub use :func:`transport`).
     channel : str or None
         Interface channel (``ws://127.0.0.1:PORT/`` for the hub, ``vcan0``, ...).
-    bitrate, fd, data_bitrate :
-        Passed on when set (bit/s); ``data_bitrate`` only with ``fd``.
+    bitrate, fd, data_bitrate, timing :
+        Passed on when set (bit/s, a python-can bit timing); ``data_bitrate`` only with
+        ``fd``.
     use_python_can_config : bool
         Let python-can merge its config files and ``CAN_*`` variables (default: ignore them).
     **kwargs :
@@ -217,6 +230,9 @@ def open_bus(
             options["data_bitrate"] = data_bitrate
     elif data_bitrate is not None:
         raise TransportError("data_bitrate is set but fd is false")
+    if timing is not None:
+        # python-can-remote sends its options as JSON: the server rebuilds the timing
+        options["timing"] = dict(timing) if interface == "remote" else timing
     try:
         bus = can.Bus(
             channel=channel,
@@ -224,7 +240,7 @@ def open_bus(
             ignore_config=not use_python_can_config,
             **options,
         )
-    except (can.CanError, OSError, ValueError, ImportError, TypeError, NotImplementedError) as exc:
+    except Exception as exc:
         raise TransportError(
             f"cannot open CAN bus interface={interface!r} channel={channel!r}: "
             f"{exc}{_hint(interface, channel, exc)}"
@@ -242,3 +258,190 @@ def make_message(frame_id: int, data: bytes, *, fd: bool = False) -> can.Message
         is_fd=fd,
         bitrate_switch=fd,
     )
+
+
+# --------------------------------------------------------------------------- names
+def interface_names() -> list[str]:
+    """Interface names a user may type: python-can's ``VALID_INTERFACES`` plus ``auto``."""
+    return sorted({*can.VALID_INTERFACES, AUTO})
+
+
+def check_interface_name(name: str, where: str) -> str:
+    """``name`` if python-can knows it (or ``auto``); else a ConfigError with a did-you-mean.
+
+    Example
+    -------
+    >>> check_interface_name("socketcan", "[bus] interface")
+    'socketcan'
+    """
+    names = interface_names()
+    if name in names:
+        return name
+    close = difflib.get_close_matches(name.lower(), names, n=1, cutoff=0.6)
+    hint = f"; did you mean {close[0]!r}?" if close else ""
+    raise ConfigError(f"{where}: unknown CAN interface {name!r}{hint} "
+                      f"(python-can knows: {', '.join(names)})")
+
+
+def bus_class(interface: str) -> type[can.BusABC] | None:
+    """The python-can bus class of ``interface`` (None when its module cannot be imported)."""
+    backend = can.interfaces.BACKENDS.get(interface)
+    if backend is None:
+        return None
+    module_name, class_name = backend
+    try:
+        module = importlib.import_module(module_name)
+    except Exception:
+        return None
+    cls = getattr(module, class_name, None)
+    return cls if isinstance(cls, type) else None
+
+
+GENERIC_OPTIONS = frozenset({"bitrate", "fd", "data_bitrate", "timing", "can_filters"})
+"""Options ``hil`` itself passes to every bus (from ``-b``/``--fd``/... and ``[bus]``)."""
+
+
+def accepted_kwargs(cls: type[Any]) -> frozenset[str] | None:
+    """Keyword names ``cls.__init__`` names explicitly (None when it names none to check)."""
+    try:
+        sig = inspect.signature(cls.__init__)
+    except (TypeError, ValueError):
+        return None
+    names = {p.name for p in sig.parameters.values()
+             if p.kind in {p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY}} - {"self", "channel"}
+    return frozenset(names)
+
+
+def check_bus_kwargs(interface: str, kwargs: dict[str, Any], *,
+                     server_class: type[Any] | None = None) -> None:
+    """Refuse ``--bus-kwargs`` the interface's bus class does not name (python-can's
+    classes swallow unknown keywords in ``**kwargs``: ``bogus=1`` would do nothing).
+
+    For ``remote`` the options go to the server's bus; ``server_class`` is that class when
+    known (the embedded hub's), otherwise the server itself decides.
+
+    Raises
+    ------
+    ConfigError
+        A keyword the bus class does not take, naming those it does.
+    """
+    if not kwargs:
+        return
+    cls = server_class if interface == "remote" and server_class is not None else (
+        bus_class(interface) if interface != "remote" else None)
+    if cls is None:
+        return
+    names = accepted_kwargs(cls)
+    if names is None:
+        return
+    unknown = sorted(set(kwargs) - names - GENERIC_OPTIONS)
+    if unknown:
+        raise ConfigError(
+            f"--bus-kwargs / [bus] kwargs: {', '.join(unknown)} not taken by {cls.__name__} "
+            f"(interface {interface!r}); it takes: {', '.join(sorted(names)) or 'none'}")
+
+
+def make_timing(values: dict[str, int]) -> can.BitTiming | can.BitTimingFd:
+    """A python-can bit timing from ``f_clock=... brp=...`` (classic) or ``nom_*``/``data_*``
+    (FD) values, as ``--timing`` takes them.
+
+    Raises
+    ------
+    ConfigError
+        Missing or inconsistent timing values.
+    """
+    try:
+        if any(k.startswith(("nom_", "data_")) for k in values):
+            return can.BitTimingFd(**values)  # type: ignore[arg-type]
+        return can.BitTiming(**values)  # type: ignore[arg-type]
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f"bus timing {values}: {exc}") from exc
+
+
+# --------------------------------------------------------------------------- arming
+HUB_IDENTITY = "hil embedded hub"
+"""Start of the ``channel_info`` the embedded hub's server-side bus reports."""
+
+
+class BusKind(enum.Enum):
+    """What a bus is, by its own account (not by its name)."""
+
+    VIRTUAL = "virtual"
+    """python-can's in-process ``virtual`` bus."""
+    EMBEDDED_HUB = "embedded-hub"
+    """A python-can-remote server whose bus says it is the bench's embedded (virtual) hub."""
+    VCAN = "vcan"
+    """SocketCAN on a link the kernel calls ``vcan``."""
+    PHYSICAL = "physical"
+    """Anything else: it may reach a real drive."""
+
+
+@dataclass(frozen=True, slots=True)
+class BusIdentity:
+    """A bus's kind and the evidence for it (shown when arming is refused)."""
+
+    kind: BusKind
+    evidence: str
+
+    @property
+    def virtual(self) -> bool:
+        """True when nothing sent on this bus can reach hardware."""
+        return self.kind is not BusKind.PHYSICAL
+
+
+def identify_bus(interface: str, channel: str | None,
+                 bus: can.BusABC | None = None) -> BusIdentity:
+    """Ask the bus what it is.
+
+    ``remote``: the server's reported ``channel_info`` (read from ``bus``, an open
+    ``RemoteBus``): only the embedded hub's identity counts as virtual. ``socketcan``: the
+    kernel's link kind of ``channel`` (only ``vcan`` is virtual). ``virtual``: virtual.
+    Everything else is physical.
+
+    Example
+    -------
+    >>> identify_bus("virtual", "x").virtual, identify_bus("pcan", "PCAN_USBBUS1").kind.value
+    (True, 'physical')
+    """
+    if interface == "virtual":
+        return BusIdentity(BusKind.VIRTUAL, "python-can virtual bus (one process)")
+    if interface == "remote":
+        info = str(getattr(bus, "channel_info", "")) if bus is not None else ""
+        if not info:
+            return BusIdentity(BusKind.PHYSICAL, "remote server not asked (bus not open)")
+        if info.startswith(HUB_IDENTITY):
+            return BusIdentity(BusKind.EMBEDDED_HUB, f"server reports {info!r}")
+        return BusIdentity(BusKind.PHYSICAL, f"server reports {info!r}, not the embedded hub")
+    if interface == "socketcan" and channel:
+        kind = link_kind(str(channel))
+        if kind == "vcan":
+            return BusIdentity(BusKind.VCAN, f"kernel link kind of {channel} is 'vcan'")
+        if kind is None:
+            return BusIdentity(BusKind.PHYSICAL, f"kernel has no link {channel}")
+        return BusIdentity(BusKind.PHYSICAL,
+                           f"kernel link kind of {channel} is {kind or 'none'!r}, not 'vcan'")
+    return BusIdentity(BusKind.PHYSICAL, f"interface {interface!r} drives an adapter")
+
+
+def require_armed(interface: str, channel: str | None, bus: can.BusABC | None, *,
+                  armed: bool, what: str) -> BusIdentity:
+    """The one interlock of every command that sends: refuse (ConfigError, exit 2) to send
+    ``what`` on a bus that is not virtual by its own account unless ``armed``.
+
+    Call it after opening the bus (``remote`` needs the server's answer) and before the
+    first frame. ``hil bench``, ``hil plant``, ``hil firmware``, ``hil probe`` use it, and so
+    must anything new that puts frames on a bus (replay to a bus, ``hil move``).
+
+    Raises
+    ------
+    ConfigError
+        Not armed on a physical bus; the message says what the bus reported.
+    """
+    identity = identify_bus(interface, channel, bus)
+    if not identity.virtual and not armed:
+        raise ConfigError(
+            f"{interface} {channel or ''} is not a virtual bus ({identity.evidence}): {what} "
+            "would reach real hardware. Re-run with --arm once the drive is safe to energise.")
+    logger.info("bus %s %s: %s (%s)%s", interface, channel, identity.kind.value,
+                identity.evidence, ", armed" if armed and not identity.virtual else "")
+    return identity

@@ -50,6 +50,8 @@ from hil.link.frames import (
 if TYPE_CHECKING:
     from collections.abc import Callable, Mapping
 
+    from hil.config import BenchConfig
+
 DBC_NODE_ID = 1
 """The node id the DBC file itself is written for."""
 NODE_ID_SHIFT = 5
@@ -69,7 +71,6 @@ TELEMETRY_STEP = "FirmwareTelemetryStep"
 TRUTH_POSITION = "PlantTruthPosition"
 TRUTH_CURRENT = "PlantTruthCurrent"
 
-_ADC_MIN, _ADC_MAX = -2048, 2047
 _NOT_AVAILABLE_16 = -32768
 
 Frame = tuple[int, bytes]
@@ -135,6 +136,55 @@ def _scaled(msg: Any, name: str, *, reserve_min: bool = False) -> _Scaled:
         )
     )
     return _Scaled(float(sig.scale), lo + 1 if reserve_min else lo, hi)
+
+
+@dataclass(frozen=True, slots=True)
+class SensorLayout:
+    """The sensor codes the DBC's Measurement carries (the single source of truth).
+
+    ============== ==== ==============================================
+    adc_bits       -    width of the signed ADC code (``I_a``, ``I_b``)
+    adc_lsb        A    current per ADC code (the signals' scale)
+    adc_code_min   -    lowest code (-2**(adc_bits-1))
+    adc_code_max   -    highest code (2**(adc_bits-1) - 1)
+    encoder_counts -    encoder counts per turn (2**width of ``Encoder``)
+    ============== ==== ==============================================
+    """
+
+    adc_bits: int
+    adc_lsb: float
+    adc_code_min: int
+    adc_code_max: int
+    encoder_counts: int
+
+
+def check_sensors_fit(config: BenchConfig, codec: Codec) -> None:
+    """Refuse (ConfigError, exit 2) a ``[sensors]`` model the DBC's Measurement cannot carry.
+
+    The offline twin would quantise with the config's ADC and encoder while the bus carries
+    the DBC's codes: the two must be the same model, so a mismatch is an error naming both.
+
+    Example
+    -------
+    >>> from hil.config import BenchConfig
+    >>> check_sensors_fit(BenchConfig.from_toml("bench_configs/paper_foc.toml"), Codec())
+    """
+    s, d = config.sensors, codec.sensor_layout
+    where = f"{config.path or config.name}: [sensors]"
+    dbc = f"the DBC {codec.dbc_path.name}"
+    problems = []
+    if s.adc_bits != d.adc_bits:
+        problems.append(f"adc_bits = {s.adc_bits}, but {dbc} has Measurement.I_a/I_b as "
+                        f"{d.adc_bits}-bit codes")
+    if not math.isclose(s.adc_lsb, d.adc_lsb, rel_tol=1e-9, abs_tol=0.0):
+        problems.append(f"adc_lsb = {s.adc_lsb!r} A, but {dbc} scales Measurement.I_a/I_b by "
+                        f"{d.adc_lsb!r} A per code")
+    if s.encoder_counts != d.encoder_counts:
+        problems.append(f"encoder_counts = {s.encoder_counts}, but {dbc} has Measurement."
+                        f"Encoder for {d.encoder_counts} counts per turn")
+    if problems:
+        raise ConfigError(f"{where} does not fit the bus: " + "; ".join(problems)
+                          + " (change the config, or the DBC and every node with it)")
 
 
 def _saturating(value: float, s: _Scaled) -> int:
@@ -228,6 +278,16 @@ class Codec:
         self._p_gate = self.e2e[GATE_COMMAND]
         self._p_ctrl = self.e2e[BENCH_CONTROL]
         self._p_pwm = self.e2e[PWM_COMMAND]
+        adc = _scaled(self._m_meas, "I_a")
+        if _scaled(self._m_meas, "I_b") != adc:
+            raise ConfigError(f"{self.dbc_path}: Measurement.I_a and I_b differ in layout")
+        enc = self._m_meas.get_signal_by_name("Encoder")
+        self.sensor_layout = SensorLayout(
+            adc_bits=int(self._m_meas.get_signal_by_name("I_a").length), adc_lsb=adc.scale,
+            adc_code_min=adc.raw_min, adc_code_max=adc.raw_max,
+            encoder_counts=1 << int(enc.length))
+        self._adc_min, self._adc_max = adc.raw_min, adc.raw_max
+        self._encoder_max = self.sensor_layout.encoder_counts - 1
         self._s_omega = _scaled(self._m_tspd, "OmegaRef")
         self._s_tload_hat = _scaled(self._m_tspd, "TLoadHat", reserve_min=True)
         self._s_alpha = _scaled(self._m_tspd, "AlphaRef")
@@ -262,13 +322,15 @@ class Codec:
         Raises
         ------
         ValueError
-            A code outside its field (counter 0..255, ADC -2048..2047, encoder 0..65535).
+            A code outside its field (counter 0..255, ADC and encoder codes as the DBC's
+            ``I_a``/``I_b``/``Encoder`` signals hold them: -2048..2047 and 0..65535 as shipped).
         """
+        lo, hi = self._adc_min, self._adc_max
         if not (
             0 <= m.counter <= 255
-            and _ADC_MIN <= m.i_a_code <= _ADC_MAX
-            and _ADC_MIN <= m.i_b_code <= _ADC_MAX
-            and 0 <= m.encoder_count <= 0xFFFF
+            and lo <= m.i_a_code <= hi
+            and lo <= m.i_b_code <= hi
+            and 0 <= m.encoder_count <= self._encoder_max
         ):
             raise ValueError(f"measurement out of range: {m!r}")
         raw = self._m_meas.encode(

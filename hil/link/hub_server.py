@@ -16,13 +16,78 @@ import os
 import signal
 import sys
 import threading
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
+
+import can.interfaces
+from can.bus import CanProtocol
+from can.interfaces.virtual import VirtualBus
+
+from hil.link.bus import HUB_IDENTITY
 
 if TYPE_CHECKING:
     from collections.abc import Sequence
     from types import FrameType
 
 READY_TOKEN = "HUB-READY"
+HUB_INTERFACE = "hil_hub"
+"""python-can interface name of :class:`HubBus`, registered in the server process only."""
+
+
+class HubBus(VirtualBus):
+    """The server side of each hub client: python-can's ``virtual`` bus that says what it is.
+
+    Every client of a python-can-remote server gets a bus built from the client's own options
+    (``bitrate``, ``fd``, ``data_bitrate``, ``timing``, ``--bus-kwargs``). This one keeps
+    them and reports them in ``channel_info``, which the client reads back: it starts with
+    :data:`hil.link.bus.HUB_IDENTITY`, so the arming check can tell the bench's own hub from a
+    server fronting a real adapter. Unknown keywords raise (python-can's ``VirtualBus`` would
+    swallow them).
+    """
+
+    def __init__(
+        self,
+        channel: str = "hil",
+        *,
+        receive_own_messages: bool = False,
+        rx_queue_size: int = 0,
+        preserve_timestamps: bool = False,
+        bitrate: int | None = None,
+        fd: bool = False,
+        data_bitrate: int | None = None,
+        timing: dict[str, int] | None = None,
+        can_filters: Any = None,
+    ) -> None:
+        super().__init__(channel, receive_own_messages=receive_own_messages,
+                         rx_queue_size=rx_queue_size, preserve_timestamps=preserve_timestamps,
+                         protocol=CanProtocol.CAN_FD if fd else CanProtocol.CAN_20,
+                         can_filters=can_filters)
+        self.hub_options = {"bitrate": bitrate, "fd": fd, "data_bitrate": data_bitrate,
+                            "timing": timing, "receive_own_messages": receive_own_messages,
+                            "rx_queue_size": rx_queue_size,
+                            "preserve_timestamps": preserve_timestamps}
+        shown = ", ".join(f"{k}={v}" for k, v in self.hub_options.items()
+                          if v not in (None, False, 0))
+        self.channel_info = (f"{HUB_IDENTITY} (virtual channel {channel}, "
+                             f"{self.protocol.name}{', ' + shown if shown else ''})")
+
+
+def hub_options(channel_info: str) -> dict[str, str]:
+    """The options a hub client's server-side bus reports in its ``channel_info``.
+
+    Example
+    -------
+    >>> hub_options("hil embedded hub (virtual channel hil, CAN_FD, fd=True) on ws://x/")
+    {'protocol': 'CAN_FD', 'fd': 'True'}
+    """
+    if not channel_info.startswith(HUB_IDENTITY) or "(" not in channel_info:
+        return {}
+    inner = channel_info.split("(", 1)[1].rsplit(")", 1)[0]
+    parts = [p.strip() for p in inner.split(", ")]
+    out = {"protocol": parts[1]} if len(parts) > 1 else {}
+    for part in parts[2:]:
+        key, _, value = part.partition("=")
+        out[key] = value
+    return out
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -38,9 +103,12 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     from can_remote import RemoteServer  # noqa: PLC0415  (after logging is set up)
 
+    can.interfaces.BACKENDS[HUB_INTERFACE] = (__name__ if __name__ != "__main__"
+                                              else "hil.link.hub_server", "HubBus")
     try:
         server = RemoteServer(
-            args.host, args.port, interface="virtual", channel=args.channel, ignore_config=True
+            args.host, args.port, interface=HUB_INTERFACE, channel=args.channel,
+            ignore_config=True
         )
     except OSError as exc:
         sys.stderr.write(f"cannot listen on {args.host}:{args.port}: {exc}\n")

@@ -16,10 +16,11 @@ from typing import TYPE_CHECKING, Any
 import can
 
 from hil.errors import TransportError
-from hil.link.bus import transport
+from hil.link.bus import require_armed, transport
 from hil.link.codec import Codec
 from hil.link.receiver import FrameReceiver
-from hil.runtime.connect import open_settings_bus
+from hil.link.recording import LogTime, Recording
+from hil.runtime.connect import open_settings_bus, settings_argument
 from hil.runtime.records import (
     LinkCounters,
     PlantTiming,
@@ -62,6 +63,8 @@ class BenchOutcome:
     firmware_link: LinkCounters = field(default_factory=LinkCounters)
     interrupted: bool = False
     messages: list[str] = field(default_factory=list)
+    recorded_frames: int | None = None
+    """Frames written to ``--log`` (None without one)."""
 
 
 def _child_command(sub: str, config_path: Path, out: Path, bus_args: list[str],
@@ -117,22 +120,22 @@ def _tail(path: Path, lines: int = 8) -> str:
 
 
 @contextlib.contextmanager
-def _monitor(interface: str, channel: str, settings: BusSettings,
-             log_file: Path | None) -> Iterator[tuple[can.BufferedReader, can.BusABC]]:
-    bus = open_settings_bus(replace(settings, interface=interface, channel=channel))
+def _monitor(settings: BusSettings, *, armed: bool,
+             ) -> Iterator[tuple[can.BufferedReader, can.BusABC]]:
+    bus = open_settings_bus(settings)
+    try:
+        # the one interlock, before any node starts (the nodes check again themselves)
+        require_armed(settings.interface, settings.channel, bus, armed=armed,
+                      what="the bench's nodes")
+    except BaseException:
+        bus.shutdown()
+        raise
     reader = can.BufferedReader()
-    listeners: list[can.Listener] = [reader]
-    logger_listener = None
-    if log_file is not None:
-        logger_listener = can.Logger(str(log_file))
-        listeners.append(logger_listener)
-    notifier = can.Notifier(bus, listeners, timeout=0.05)
+    notifier = can.Notifier(bus, [reader], timeout=0.05)
     try:
         yield reader, bus
     finally:
         notifier.stop()
-        if logger_listener is not None:
-            logger_listener.stop()
         bus.shutdown()
 
 
@@ -144,6 +147,8 @@ def run_bench(
     *,
     overrides: list[str],
     log_file: Path | None = None,
+    log_time: LogTime = LogTime.SIM,
+    armed: bool = False,
     progress: Callable[[int, int], None] | None = None,
     verbose: bool = False,
     startup_timeout: float = 120.0,
@@ -156,6 +161,9 @@ def run_bench(
     ``on_message`` sees every frame the monitor drains (a dashboard's feed);
     ``should_stop`` is polled by the loop, True stops the run as Ctrl-C does;
     ``on_started`` is called once, when the first measurement is on the bus.
+    ``log_file`` records every frame the monitor sees (python-can's writer for its suffix,
+    timestamps per ``log_time``); it is finalised whatever ends the run. The children get
+    ``settings`` (with ``auto`` resolved) unchanged, as one ``--bus-settings`` argument.
     """
     work = out / "nodes"
     work.mkdir(parents=True, exist_ok=True)
@@ -167,61 +175,71 @@ def run_bench(
     monitor_rx = FrameReceiver(codec)
     children = _Children()
     interrupted = False
-    with transport(settings.interface, settings.channel) as resolved:
+    recording: Recording | None = None
+    with contextlib.ExitStack() as stack:
+        resolved = stack.enter_context(transport(settings.interface, settings.channel))
         channel = str(resolved.channel)
         logger.info("bench bus: %s %s (%s)", resolved.interface, channel, resolved.reason)
-        with _monitor(resolved.interface, channel, settings, log_file) as (reader, _bus):
-            bus_args = ["-i", resolved.interface, "-c", channel,
-                        "--node-id", str(settings.node_id)]
-            for name in ("firmware", "plant"):
-                cmd = _child_command(name, config_path, work, bus_args, overrides,
-                                     verbose=verbose)
-                children.start(name, cmd, work / f"{name}.log")
-            start = time.perf_counter()
-            plant = children.procs["plant"]
-            firmware = children.procs["firmware"]
-            meas_id = codec.frame_ids["Measurement"]
-            seen = 0
-            try:
-                while plant.poll() is None:
-                    msg = reader.get_message(0.1)
-                    while msg is not None:
-                        monitor_rx.handle_message(msg)
-                        if on_message is not None:
-                            on_message(msg)
-                        if msg.arbitration_id == meas_id:
-                            if seen == 0 and on_started is not None:
-                                on_started()
-                            seen += 1
-                        msg = reader.get_message(0.0)
-                    if progress is not None:
-                        progress(min(seen, steps), steps)
-                    if should_stop is not None and should_stop():
-                        interrupted = True
-                        children.interrupt()
-                        break
-                    if firmware.poll() is not None and firmware.returncode != 0:
-                        children.interrupt()
-                        break
-                    if seen == 0 and time.perf_counter() - start > startup_timeout:
-                        children.interrupt()
-                        raise TransportError(
-                            f"no measurement on the bus within {startup_timeout:.0f} s")
-            except KeyboardInterrupt:
-                interrupted = True
-                # a terminal's Ctrl-C has reached the nodes too: give them a moment to
-                # write their logs before forwarding one (for a SIGINT sent to us alone)
-                signal.signal(signal.SIGINT, signal.SIG_IGN)
-                children.wait_all(2.0)
-                children.interrupt()
-            finally:
-                children.stop(timeout=15.0)
-            wall = time.perf_counter() - start
-            time.sleep(0.05)
+        node_settings = replace(settings, interface=resolved.interface, channel=channel)
+        reader, _bus = stack.enter_context(_monitor(node_settings, armed=armed))
+        if log_file is not None:
+            recording = stack.enter_context(Recording(
+                log_file, time_mode=log_time, period=config.control_period,
+                measurement_id=codec.frame_ids["Measurement"]))
+        bus_args = settings_argument(node_settings)
+        for name in ("firmware", "plant"):
+            cmd = _child_command(name, config_path, work, bus_args, overrides,
+                                 verbose=verbose)
+            children.start(name, cmd, work / f"{name}.log")
+        start = time.perf_counter()
+        plant = children.procs["plant"]
+        firmware = children.procs["firmware"]
+        meas_id = codec.frame_ids["Measurement"]
+        seen = 0
+        try:
+            while plant.poll() is None:
+                msg = reader.get_message(0.1)
+                while msg is not None:
+                    monitor_rx.handle_message(msg)
+                    if recording is not None:
+                        recording.write(msg)
+                    if on_message is not None:
+                        on_message(msg)
+                    if msg.arbitration_id == meas_id:
+                        if seen == 0 and on_started is not None:
+                            on_started()
+                        seen += 1
+                    msg = reader.get_message(0.0)
+                if progress is not None:
+                    progress(min(seen, steps), steps)
+                if should_stop is not None and should_stop():
+                    interrupted = True
+                    children.interrupt()
+                    break
+                if firmware.poll() is not None and firmware.returncode != 0:
+                    children.interrupt()
+                    break
+                if seen == 0 and time.perf_counter() - start > startup_timeout:
+                    children.interrupt()
+                    raise TransportError(
+                        f"no measurement on the bus within {startup_timeout:.0f} s")
+        except KeyboardInterrupt:
+            interrupted = True
+            # a terminal's Ctrl-C has reached the nodes too: give them a moment to
+            # write their logs before forwarding one (for a SIGINT sent to us alone)
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
+            children.wait_all(2.0)
+            children.interrupt()
+        finally:
+            children.stop(timeout=15.0)
+        wall = time.perf_counter() - start
+        time.sleep(0.05)
+        msg = reader.get_message(0.0)
+        while msg is not None:
+            monitor_rx.handle_message(msg)
+            if recording is not None:
+                recording.write(msg)
             msg = reader.get_message(0.0)
-            while msg is not None:
-                monitor_rx.handle_message(msg)
-                msg = reader.get_message(0.0)
     plant_rc = children.procs["plant"].returncode
     fw_rc = children.procs["firmware"].returncode
     messages = []
@@ -249,7 +267,8 @@ def run_bench(
         interface=resolved.interface, channel=channel, transport_reason=resolved.reason,
         plant=plant_log, samples=samples, firmware=record, monitor=monitor_rx.stats,
         loop_wall_s=wall, plant_exit=plant_rc, firmware_exit=fw_rc, plant_timing=plant_timing,
-        firmware_link=fw_link, interrupted=interrupted, messages=messages)
+        firmware_link=fw_link, interrupted=interrupted, messages=messages,
+        recorded_frames=None if recording is None else recording.frames)
 
 
 def bus_summary(outcome: BenchOutcome) -> dict[str, Any]:

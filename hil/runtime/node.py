@@ -52,11 +52,17 @@ class NodeLink:
         self._next_beat = self._started
         self._beat_counter = 0
         self.sent = 0
+        self.received = 0
+        self.tap: Callable[[can.Message], None] | None = None
+        """Sees every frame sent and received (a recording's ``write``)."""
 
     def send(self, frame: tuple[int, bytes]) -> None:
         """Send one encoded frame."""
-        self.bus.send(make_message(frame[0], frame[1], fd=self.fd))
+        msg = make_message(frame[0], frame[1], fd=self.fd)
+        self.bus.send(msg)
         self.sent += 1
+        if self.tap is not None:
+            self.tap(msg)
 
     def beat(self, now: float | None = None, *, force: bool = False) -> None:
         """Send a heartbeat if its period has passed (or at once with ``force``)."""
@@ -75,6 +81,9 @@ class NodeLink:
         msg = self.bus.recv(timeout)
         if msg is None:
             return None
+        self.received += 1
+        if self.tap is not None:
+            self.tap(msg)
         return self.receiver.handle_message(msg)
 
     def peer_heartbeat_ok(self, frame: DecodedFrame, peer: NodeRole) -> bool:

@@ -16,10 +16,10 @@ from typing import TYPE_CHECKING, Any
 
 from firmware_model.signals import GateCommand, Measurement
 from hil.errors import TransportError
-from hil.link.bus import transport
+from hil.link.bus import require_armed, transport
 from hil.link.codec import Codec
 from hil.link.frames import BenchCommand, BenchControl, Heartbeat, NodeRole, NodeState
-from hil.runtime.connect import open_settings_bus
+from hil.runtime.connect import open_settings_bus, settings_argument
 from hil.runtime.node import NodeLink
 from hil.timing.stats import histogram_us, summary_us
 
@@ -88,17 +88,27 @@ def ping(bus: can.BusABC, codec: Codec, *, count: int, interval: float,
             "rtt_us": summary_us(rtt_us), "histogram_us": histogram_us(rtt_us)}
 
 
-def probe(settings: BusSettings, *, count: int = 2000, interval: float = 1e-3) -> dict[str, Any]:
-    """Start an echo node in a child process on the configured bus and ping it."""
+def probe(settings: BusSettings, *, count: int = 2000, interval: float = 1e-3,
+          armed: bool = False) -> dict[str, Any]:
+    """Start an echo node in a child process on the configured bus and ping it.
+
+    Both send measurement and gate frames: the bus must be virtual by its own account
+    (:func:`hil.link.bus.require_armed`) or ``armed``; checked before the echo starts.
+    """
     codec = Codec(node_id=settings.node_id)
     with transport(settings.interface, settings.channel) as resolved:
         bus_settings = replace(settings, interface=resolved.interface,
                                channel=str(resolved.channel))
-        cmd = [sys.executable, "-m", "hil.cli.main", "probe", "--echo",
-               "-i", resolved.interface, "-c", str(resolved.channel),
-               "--node-id", str(settings.node_id)]
-        echo = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL)
         bus = open_settings_bus(bus_settings)
+        try:
+            require_armed(bus_settings.interface, bus_settings.channel, bus, armed=armed,
+                          what="probe's measurement and gate frames")
+        except BaseException:
+            bus.shutdown()
+            raise
+        cmd = [sys.executable, "-m", "hil.cli.main", "probe", "--echo",
+               *settings_argument(bus_settings), *(["--arm"] if armed else [])]
+        echo = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL)
         try:
             result = ping(bus, codec, count=count, interval=interval)
         finally:
