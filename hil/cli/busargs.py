@@ -25,6 +25,7 @@ from hil.link.bus import (
 )
 from hil.runtime.connect import (
     SETTINGS_OPTION,
+    open_armed_bus,
     open_settings_bus,
     settings_argument,
     settings_from_json,
@@ -35,6 +36,7 @@ __all__ = [
     "add_bus_options",
     "bus_settings",
     "check_armed",
+    "open_armed_bus",
     "open_settings_bus",
     "refuse_in_process_bus",
     "require_standalone_bus",

@@ -11,8 +11,7 @@ from typing import TYPE_CHECKING
 from hil.cli.busargs import (
     add_bus_options,
     bus_settings,
-    check_armed,
-    open_settings_bus,
+    open_armed_bus,
     refuse_in_process_bus,
     require_standalone_bus,
 )
@@ -102,9 +101,8 @@ def setup_node(args: argparse.Namespace, energises: str, *, role: str) -> NodeSe
     codec = Codec(node_id=settings.node_id)
     check_sensors_fit(config, codec)
     out = prepare_out_dir(args.out)
-    bus = open_settings_bus(settings)
+    bus = open_armed_bus(settings, armed=args.arm, what=energises)
     try:
-        check_armed(settings, bus, args.arm, energises)
         (out / f"{role}_bus.json").write_text(json.dumps(bus_state(bus, settings), indent=2),
                                               encoding="utf-8")
         recording = None if args.log is None else Recording(

@@ -11,8 +11,7 @@ from rich.table import Table
 from hil.cli.busargs import (
     add_bus_options,
     bus_settings,
-    check_armed,
-    open_settings_bus,
+    open_armed_bus,
     refuse_in_process_bus,
 )
 from hil.cli.common import stderr_console
@@ -59,9 +58,8 @@ def run(args: argparse.Namespace) -> int:
     settings = bus_settings(base, args, where=f"{args.config or 'default'}: [bus]")
     refuse_in_process_bus(settings, "hil probe (its echo node)")
     if args.echo:
-        bus = open_settings_bus(settings)
+        bus = open_armed_bus(settings, armed=args.arm, what="the echo's gate frames")
         try:
-            check_armed(settings, bus, args.arm, "the echo's gate frames")
             run_echo(bus, Codec(node_id=settings.node_id))
         finally:
             bus.shutdown()

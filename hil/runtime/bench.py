@@ -16,11 +16,11 @@ from typing import TYPE_CHECKING, Any
 import can
 
 from hil.errors import TransportError
-from hil.link.bus import require_armed, transport
+from hil.link.bus import transport
 from hil.link.codec import Codec
 from hil.link.receiver import FrameReceiver
 from hil.link.recording import LogTime, Recording
-from hil.runtime.connect import open_settings_bus, settings_argument
+from hil.runtime.connect import open_armed_bus, settings_argument
 from hil.runtime.records import (
     LinkCounters,
     PlantTiming,
@@ -122,14 +122,8 @@ def _tail(path: Path, lines: int = 8) -> str:
 @contextlib.contextmanager
 def _monitor(settings: BusSettings, *, armed: bool,
              ) -> Iterator[tuple[can.BufferedReader, can.BusABC]]:
-    bus = open_settings_bus(settings)
-    try:
-        # the one interlock, before any node starts (the nodes check again themselves)
-        require_armed(settings.interface, settings.channel, bus, armed=armed,
-                      what="the bench's nodes")
-    except BaseException:
-        bus.shutdown()
-        raise
+    # the one interlock, before any node starts (the nodes check again themselves)
+    bus = open_armed_bus(settings, armed=armed, what="the bench's nodes")
     reader = can.BufferedReader()
     notifier = can.Notifier(bus, [reader], timeout=0.05)
     try:

@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING, Any
 
 from hil.config import BusSettings
 from hil.errors import ConfigError
-from hil.link.bus import make_timing, open_bus
+from hil.link.bus import make_timing, open_bus, require_armed
 
 if TYPE_CHECKING:
     import can
@@ -59,3 +59,28 @@ def settings_from_json(text: str) -> BusSettings:
 def settings_argument(settings: BusSettings) -> list[str]:
     """Command-line arguments that give a child process exactly ``settings``."""
     return [SETTINGS_OPTION, settings_to_json(settings)]
+
+
+def open_armed_bus(settings: BusSettings, *, armed: bool, what: str) -> can.BusABC:
+    """Open the bus of ``settings`` for a command that sends ``what``, through the one
+    interlock (:func:`hil.link.bus.require_armed`): SocketCAN and adapters are judged before
+    opening (the kernel's link kind, the interface), ``remote`` right after connecting (the
+    server's own account), and nothing has been sent when it refuses. Every sending command
+    (bench, plant, firmware, probe, and a future replay to a bus or ``hil move``) opens its
+    bus here.
+
+    Raises
+    ------
+    ConfigError
+        Not armed on a bus that is not virtual by its own account (exit 2).
+    """
+    if settings.interface != "remote":
+        require_armed(settings.interface, settings.channel, None, armed=armed, what=what)
+    bus = open_settings_bus(settings)
+    if settings.interface == "remote":
+        try:
+            require_armed(settings.interface, settings.channel, bus, armed=armed, what=what)
+        except BaseException:
+            bus.shutdown()
+            raise
+    return bus

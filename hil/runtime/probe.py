@@ -16,10 +16,10 @@ from typing import TYPE_CHECKING, Any
 
 from firmware_model.signals import GateCommand, Measurement
 from hil.errors import TransportError
-from hil.link.bus import require_armed, transport
+from hil.link.bus import transport
 from hil.link.codec import Codec
 from hil.link.frames import BenchCommand, BenchControl, Heartbeat, NodeRole, NodeState
-from hil.runtime.connect import open_settings_bus, settings_argument
+from hil.runtime.connect import open_armed_bus, settings_argument
 from hil.runtime.node import NodeLink
 from hil.timing.stats import histogram_us, summary_us
 
@@ -99,13 +99,8 @@ def probe(settings: BusSettings, *, count: int = 2000, interval: float = 1e-3,
     with transport(settings.interface, settings.channel) as resolved:
         bus_settings = replace(settings, interface=resolved.interface,
                                channel=str(resolved.channel))
-        bus = open_settings_bus(bus_settings)
-        try:
-            require_armed(bus_settings.interface, bus_settings.channel, bus, armed=armed,
-                          what="probe's measurement and gate frames")
-        except BaseException:
-            bus.shutdown()
-            raise
+        bus = open_armed_bus(bus_settings, armed=armed,
+                             what="probe's measurement and gate frames")
         cmd = [sys.executable, "-m", "hil.cli.main", "probe", "--echo",
                *settings_argument(bus_settings), *(["--arm"] if armed else [])]
         echo = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL)
