@@ -162,6 +162,8 @@ def bus_settings(base: BusSettings, args: argparse.Namespace, *,
         settings.interface, "-i/--interface" if "interface" in changes else f"{where} interface"))
     if settings.use_python_can_config:
         settings = _with_python_can_config(settings, explicit)
+    if settings.interface == AUTO and settings.channel is not None:
+        resolve_auto(AUTO, settings.channel)  # a channel auto cannot find: refused here
     if settings.data_bitrate is not None and not settings.fd:
         raise ConfigError(f"data bit rate {settings.data_bitrate} bit/s given without CAN FD "
                           "(--fd or [bus] fd = true)")
