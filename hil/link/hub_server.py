@@ -65,8 +65,9 @@ class HubBus(VirtualBus):
                             "timing": timing, "receive_own_messages": receive_own_messages,
                             "rx_queue_size": rx_queue_size,
                             "preserve_timestamps": preserve_timestamps}
-        shown = ", ".join(f"{k}={v}" for k, v in self.hub_options.items()
-                          if v not in (None, False, 0))
+        shown = ", ".join(
+            f"{k}={'/'.join(f'{a}:{b}' for a, b in dict(v).items()) if k == 'timing' else v}"
+            for k, v in self.hub_options.items() if v not in (None, False, 0))
         self.channel_info = (f"{HUB_IDENTITY} (virtual channel {channel}, "
                              f"{self.protocol.name}{', ' + shown if shown else ''})")
 

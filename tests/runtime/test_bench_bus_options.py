@@ -19,6 +19,9 @@ HIL = [sys.executable, "-m", "hil.cli.main"]
 ROOT = Path(__file__).resolve().parents[2]
 FOC = ROOT / "bench_configs" / "paper_foc.toml"
 
+TIMING = ("f_clock=80000000", "nom_brp=1", "nom_tseg1=119", "nom_tseg2=40", "nom_sjw=40",
+          "data_brp=1", "data_tseg1=29", "data_tseg2=10", "data_sjw=10")
+"""python-can's own --timing example: 500 kbit/s nominal, 2 Mbit/s data at 80 MHz."""
 PLANT_SENDS = {"Measurement", "PlantHeartbeat", "PlantTruthPosition", "PlantTruthCurrent"}
 FIRMWARE_SENDS = {"PwmCommand", "FirmwareHeartbeat", "FirmwareTelemetryPosition",
                   "FirmwareTelemetrySpeed", "FirmwareTelemetryStep"}
@@ -35,7 +38,8 @@ def test_fd_bitrates_and_kwargs_take_effect_in_both_nodes(tmp_path: Path) -> Non
     out, log = tmp_path / "run", tmp_path / "bus.blf"
     proc = _hil("bench", str(FOC), "--duration", "0.004", "--out", str(out), "--no-progress",
                 "--log", str(log), "--fd", "-b", "500000", "--data-bitrate", "2000000",
-                "--bus-kwargs", "rx_queue_size=100000", "preserve_timestamps=True")
+                "--bus-kwargs", "rx_queue_size=100000", "preserve_timestamps=True",
+                "--timing", *TIMING)
     assert proc.returncode == 0, proc.stderr
     codec = Codec(node_id=1)
     seen = set()
@@ -56,6 +60,7 @@ def test_fd_bitrates_and_kwargs_take_effect_in_both_nodes(tmp_path: Path) -> Non
         assert opened["data_bitrate"] == "2000000", node
         assert opened["rx_queue_size"] == "100000", node
         assert opened["preserve_timestamps"] == "True", node
+        assert opened["timing"] == "/".join(t.replace("=", ":") for t in TIMING), node
 
 
 @pytest.mark.parametrize(("args", "message"), [
@@ -64,7 +69,7 @@ def test_fd_bitrates_and_kwargs_take_effect_in_both_nodes(tmp_path: Path) -> Non
     (["-i", "Socketcan"], "did you mean 'socketcan'?"),
     (["-i", "auto", "-c", "can0"], "interface 'auto' with channel 'can0'"),
     (["--data-bitrate", "2000000"], "without CAN FD"),
-    (["--timing", "f_clock=8000000", "brp=1", "tseg1=5", "tseg2=2", "sjw=1",
+    (["--timing", "f_clock=8000000", "brp=1", "tseg1=5", "tseg2=2", "sjw=1", "nof_samples=1",
       "--bus-kwargs", "x=1"], "x not taken by HubBus"),
 ])
 def test_bad_bus_options_are_refused_at_once(args: list[str], message: str,
