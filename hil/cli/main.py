@@ -80,6 +80,11 @@ def _configure_logging(verbose: int, quiet: bool) -> None:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the ``hil`` command line and return its exit code."""
+    args_seen = sys.argv[1:] if argv is None else list(argv)
+    if not any(str(a).lower().endswith(".mf4") for a in args_seen):
+        # python-can's can.io imports asammdf (and pandas) whenever it is installed, +0.3 s
+        # CPU in every node (10x that in the CI VM): only a command naming an .mf4 loads it
+        sys.modules.setdefault("asammdf", None)  # type: ignore[arg-type]
     parser = build_parser()
     args = parser.parse_args(argv)
     _configure_logging(args.verbose, args.quiet)

@@ -61,13 +61,13 @@ class HubBus(VirtualBus):
                          rx_queue_size=rx_queue_size, preserve_timestamps=preserve_timestamps,
                          protocol=CanProtocol.CAN_FD if fd else CanProtocol.CAN_20,
                          can_filters=can_filters)
-        self.hub_options = {"bitrate": bitrate, "fd": fd, "data_bitrate": data_bitrate,
-                            "timing": timing, "receive_own_messages": receive_own_messages,
-                            "rx_queue_size": rx_queue_size,
-                            "preserve_timestamps": preserve_timestamps}
-        shown = ", ".join(
-            f"{k}={'/'.join(f'{a}:{b}' for a, b in dict(v).items()) if k == 'timing' else v}"
-            for k, v in self.hub_options.items() if v not in (None, False, 0))
+        timing_text = "/".join(f"{a}:{b}" for a, b in dict(timing or {}).items())
+        self.hub_options: dict[str, object] = {
+            "bitrate": bitrate, "fd": fd, "data_bitrate": data_bitrate,
+            "timing": timing_text or None, "receive_own_messages": receive_own_messages,
+            "rx_queue_size": rx_queue_size, "preserve_timestamps": preserve_timestamps}
+        shown = ", ".join(f"{k}={v}" for k, v in self.hub_options.items()
+                          if v not in (None, False, 0))
         self.channel_info = (f"{HUB_IDENTITY} (virtual channel {channel}, "
                              f"{self.protocol.name}{', ' + shown if shown else ''})")
 
