@@ -51,8 +51,13 @@ def test_fd_bitrates_and_kwargs_take_effect_in_both_nodes(tmp_path: Path) -> Non
         assert msg.bitrate_switch, name
     assert PLANT_SENDS <= seen
     assert FIRMWARE_SENDS <= seen
-    for node in ("plant", "firmware"):
-        state = json.loads((out / "nodes" / f"{node}_bus.json").read_text())
+    states = {node: json.loads((out / "nodes" / f"{node}_bus.json").read_text())
+              for node in ("plant", "firmware")}
+    # both children got the parent's merged settings, unchanged
+    assert states["plant"]["settings"] == states["firmware"]["settings"]
+    assert states["plant"]["settings"]["kwargs"] == [["preserve_timestamps", True],
+                                                     ["rx_queue_size", 100000]]
+    for node, state in states.items():
         # what the hub's bus object opened for this node reports about itself
         opened = hub_options(state["channel_info"])
         assert opened["protocol"] == "CAN_FD", node
