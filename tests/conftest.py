@@ -2,8 +2,16 @@
 
 from __future__ import annotations
 
+import os
 import socket
+import sys
 from typing import TYPE_CHECKING
+
+if os.environ.get("HIL_IN_VM"):
+    # python-can's can.io imports asammdf (and pandas) whenever it is installed: seconds in the
+    # emulated CI VM, where no test writes .mf4 (hil's own entry point does the same unless a
+    # command names an .mf4)
+    sys.modules.setdefault("asammdf", None)  # type: ignore[arg-type]
 
 import can.interfaces.virtual
 import pytest
