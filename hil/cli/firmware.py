@@ -13,8 +13,10 @@ from hil.cli.node_setup import (
     print_summary,
     setup_node,
 )
+from hil.config import BenchMode
 from hil.runtime.firmware_node import FirmwareNode
 from hil.runtime.records import save_firmware_record, save_link_counters
+from hil.runtime.rt import GcPause, apply_rt, node_settings, write_report
 
 logger = logging.getLogger(__name__)
 
@@ -64,8 +66,14 @@ def run(args: argparse.Namespace) -> int:
         raise
     node_setup.attach(node.link)
     code = 0
+    realtime = node_setup.mode is BenchMode.REALTIME
+    gc_pause = GcPause(realtime)
     ended = "completed"
     try:
+        if realtime:
+            write_report(out, "firmware", apply_rt(node_settings(node_setup.config.timing,
+                                                                  "firmware")))
+        gc_pause.start()
         node.run()
     except KeyboardInterrupt:
         ignore_further_interrupts()
@@ -75,6 +83,7 @@ def run(args: argparse.Namespace) -> int:
         ended = f"error ({type(exc).__name__})"
         raise
     finally:
+        gc_pause.stop()
         try:
             save_firmware_record(out / "firmware_record.npz", node.record)
             save_link_counters(out / "firmware_link.npz", node.counters,

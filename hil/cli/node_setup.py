@@ -18,6 +18,7 @@ from hil.cli.busargs import (
 from hil.cli.common import (
     add_config_argument,
     add_log_options,
+    add_rt_priority_argument,
     check_realtime_config,
     load_config,
     log_time_of,
@@ -45,6 +46,7 @@ def add_node_arguments(parser: argparse.ArgumentParser, *, out_help: str,
     parser.add_argument("--out", required=True, metavar="DIR", help=out_help)
     parser.add_argument("--time-scale", type=float, default=None, metavar="X",
                         help="override [timing] time_scale")
+    add_rt_priority_argument(parser)
     parser.add_argument("--mode", choices=[m.value for m in BenchMode], default=None,
                         help=mode_help)
     add_log_options(parser)
