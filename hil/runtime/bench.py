@@ -9,6 +9,7 @@ import logging
 import signal
 import subprocess
 import sys
+import threading
 import time
 from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING, Any
@@ -111,6 +112,34 @@ class _Children:
                 proc.wait()
 
 
+class _DeferredInterrupt:
+    """SIGINT sets a flag that :meth:`check` turns into KeyboardInterrupt (main thread only;
+    elsewhere, and after :meth:`restore`, SIGINT acts as before)."""
+
+    def __init__(self) -> None:
+        self.requested = False
+        self._previous: Any = None
+        if threading.current_thread() is threading.main_thread():
+            self._previous = signal.signal(signal.SIGINT, self._handle)
+
+    def _handle(self, _signum: int, _frame: object) -> None:
+        self.requested = True
+
+    def check(self) -> None:
+        """Raise the deferred Ctrl-C, if any."""
+        if self.requested:
+            self.requested = False
+            self.restore()
+            raise KeyboardInterrupt
+
+    def restore(self) -> None:
+        """Put the previous SIGINT handler back (once)."""
+        if self._previous is not None:
+            if signal.getsignal(signal.SIGINT) == self._handle:
+                signal.signal(signal.SIGINT, self._previous)
+            self._previous = None
+
+
 def _tail(path: Path, lines: int = 8) -> str:
     try:
         text = path.read_text(encoding="utf-8", errors="replace").strip().splitlines()
@@ -190,8 +219,13 @@ def run_bench(
         firmware = children.procs["firmware"]
         meas_id = codec.frame_ids["Measurement"]
         seen = 0
+        # Ctrl-C is taken between two frames, never inside one: the monitor's counts and
+        # the recording stay equal frame for frame (the loop raises it at its next turn)
+        sigint = _DeferredInterrupt()
+        stack.callback(sigint.restore)
         try:
             while plant.poll() is None:
+                sigint.check()
                 msg = reader.get_message(0.1)
                 while msg is not None:
                     monitor_rx.handle_message(msg)
@@ -203,7 +237,7 @@ def run_bench(
                         if seen == 0 and on_started is not None:
                             on_started()
                         seen += 1
-                    msg = reader.get_message(0.0)
+                    msg = None if sigint.requested else reader.get_message(0.0)
                 if progress is not None:
                     progress(min(seen, steps), steps)
                 if should_stop is not None and should_stop():
