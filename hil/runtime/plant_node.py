@@ -62,6 +62,7 @@ if TYPE_CHECKING:
     from hil.config import BenchConfig
     from hil.link.codec import Codec
     from hil.link.frames import DecodedFrame
+    from hil.plant.faults import PlantFaultSchedule
 
 logger = logging.getLogger(__name__)
 
@@ -86,6 +87,8 @@ class PlantNode:
         Seconds to wait for the firmware's first heartbeat.
     command_timeout : float
         Lockstep watchdog: seconds without the awaited command.
+    faults : PlantFaultSchedule, optional
+        Physical faults (:mod:`hil.plant.faults`), applied exactly as offline.
     """
 
     def __init__(
@@ -98,6 +101,7 @@ class PlantNode:
         peer_timeout: float = 30.0,
         command_timeout: float = 5.0,
         clock: Callable[[], float] = time.perf_counter,
+        faults: PlantFaultSchedule | None = None,
     ) -> None:
         self.config = config
         self.realtime = realtime
@@ -105,7 +109,7 @@ class PlantNode:
         if realtime:
             # the loop below implements the one-step actuation delay itself
             config = replace(config, timing=replace(config.timing, actuation_delay_steps=0))
-        self.emulator = build_plant(config)
+        self.emulator = build_plant(config, faults)
         self.peer_timeout = peer_timeout
         self.command_timeout = command_timeout
         self.clock = clock
@@ -148,7 +152,7 @@ class PlantNode:
     def _send_truth(self, meas: Measurement, command: Command) -> None:
         p = self.emulator.plant
         vector = command.vector if isinstance(command, GateCommand) else None
-        truth = PlantTruth(theta=p._theta, omega=p._omega, t_load=p.load.at(p._t),
+        truth = PlantTruth(theta=p._theta, omega=p._omega, t_load=p.state.t_load,
                            i_d=p._i_d, i_q=p._i_q, meas_counter=meas.counter, vector=vector)
         for frame in self.link.codec.encode_truth(truth):
             self.link.send(frame)
@@ -282,6 +286,7 @@ class PlantNode:
         missed_policy = self.config.safety.missed_command
         hold_ticks = round(self.config.safety.safe_hold_s / self.config.control_period)
         stop_at = steps
+        answered_at_trip: int | None = None
         commands: dict[int, Command] = {}
         last_sent = -1
 
@@ -331,11 +336,13 @@ class PlantNode:
                     if k - 1 - newest >= watchdog_ticks:
                         self._trip(k)
                         stop_at = k + hold_ticks  # the safe state's decay, then the end
+                        answered_at_trip = newest
                 safe_tick = False
                 if newest >= 0 and newest in commands:
                     applied = commands.pop(newest)
                     commands.clear()
                 elif k > 0:  # no fresh command for this tick
+                    timing.missed_ticks.append(k)
                     if missed_policy is MissedCommand.ZERO:
                         applied = idle
                     elif missed_policy is MissedCommand.SAFE:
@@ -354,7 +361,9 @@ class PlantNode:
         finally:
             gc_pause.stop()
             timing.loop_cpu_s = time.process_time() - cpu0
-            timing.last_answered = state["newest"]
+            # the newest command answered when the watchdog tripped (or at the end)
+            timing.last_answered = (state["newest"] if answered_at_trip is None
+                                    else answered_at_trip)
             self._finish()
 
     # ------------------------------------------------------------------- end
