@@ -67,6 +67,27 @@ from hil.plant.params import (
     SensorParams,
 )
 
+MAX_STEPS = 4_000_000
+"""Most control steps a run may have (100 s of the paper's 25 µs cycle).
+
+Memory does not grow with the run (traces are streamed to disk in chunks), but the node
+files do: about 430 bytes per MPC step (rows, 5 µs samples, firmware record, timing),
+so the limit is ~1.7 GB of node files plus the outputs."""
+
+MAX_CONFIG_BYTES = 1 << 20
+"""Largest config file read (1 MiB): a bigger one is not a bench config."""
+
+MAGNITUDE_LIMIT = 1e12
+"""Every number of a config is finite with ``|x| <= MAGNITUDE_LIMIT`` and, if not 0,
+``|x| >= 1 / MAGNITUDE_LIMIT ** 2`` (1e-24): keys without a physical range of their own
+still cannot carry 1e300 or 1e-300. Physical parameters have tighter ranges (below)."""
+
+INT_LIMIT = 2**53
+"""Largest integer a config key takes without a range of its own."""
+
+SEED_MAX = 2**32 - 1
+"""Seeds are 32-bit: the BenchControl frame carries them."""
+
 
 class BenchMode(enum.Enum):
     """How the plant is paced on the bus."""
@@ -201,9 +222,20 @@ class BenchConfig:
         """
         path = Path(path)
         try:
-            text = path.read_text(encoding="utf-8")
+            with path.open("rb") as handle:
+                raw = handle.read(MAX_CONFIG_BYTES + 1)
         except OSError as exc:
             raise ConfigError(f"{path}: cannot read config: {exc.strerror or exc}") from exc
+        if len(raw) > MAX_CONFIG_BYTES:
+            raise ConfigError(f"{path}: larger than {MAX_CONFIG_BYTES} bytes: not a bench config")
+        try:
+            text = raw.decode("utf-8")
+        except UnicodeDecodeError as exc:
+            raise ConfigError(
+                f"{path}: not UTF-8 text (byte {raw[exc.start]:#04x} at offset {exc.start}): "
+                "a config is a TOML text file") from None
+        if "\x00" in text:
+            raise ConfigError(f"{path}: contains NUL bytes: a binary file, not a TOML config")
         try:
             data = tomllib.loads(text)
         except tomllib.TOMLDecodeError as exc:
@@ -228,16 +260,21 @@ class BenchConfig:
         return round(self.scenario.duration / self.control_period)
 
     def with_duration(self, duration: float) -> BenchConfig:
-        """The same config with a shorter or longer scenario."""
-        if not duration > 0.0:
-            raise ConfigError(f"duration must be > 0, got {duration!r}")
-        return replace(self, scenario=replace(self.scenario, duration=duration))
+        """The same config with a shorter or longer scenario (``--duration``).
+
+        Raises
+        ------
+        ConfigError
+            If the duration is not finite, under one control period or over
+            :data:`MAX_STEPS` steps.
+        """
+        check_duration("--duration", duration, self.control_period)
+        return replace(self, scenario=replace(self.scenario, duration=float(duration)))
 
     def with_time_scale(self, time_scale: float) -> BenchConfig:
         """The same config with another real-time scale (wall period = T * time_scale)."""
-        if not time_scale > 0.0:
-            raise ConfigError(f"time_scale must be > 0, got {time_scale!r}")
-        return replace(self, timing=replace(self.timing, time_scale=time_scale))
+        check_range("--time-scale", time_scale, TIME_SCALE_RANGE)
+        return replace(self, timing=replace(self.timing, time_scale=float(time_scale)))
 
     def with_rt_priority(self, priority: int) -> BenchConfig:
         """The same config with another real-time priority of the node loops (0-99)."""
@@ -246,12 +283,61 @@ class BenchConfig:
                               f"got {priority!r}")
         return replace(self, timing=replace(self.timing, rt_priority=priority))
 
-    def with_seed(self, seed: int) -> BenchConfig:
-        """The same config with another noise seed."""
+    def with_seed(self, seed: object) -> BenchConfig:
+        """The same config with another noise seed (0 .. 2**32 - 1)."""
+        if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed <= SEED_MAX:
+            raise ConfigError(f"--seed: must be an integer in 0..{SEED_MAX}, got {seed!r}")
         return replace(self, scenario=replace(self.scenario, seed=seed))
 
 
 _MISSING = object()
+
+TIME_SCALE_RANGE = (1e-3, 1e5)
+TORQUE_LIMIT = 1e4
+"""Largest load torque (N*m) a scenario may name."""
+"""Real-time scale (wall period / control period): 1e5 makes one 25 µs step 2.5 s."""
+
+
+def check_range(name: str, value: float, bounds: tuple[float, float]) -> float:
+    """``value`` if it is a finite number within ``bounds`` (inclusive), else ConfigError."""
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise ConfigError(f"{name}: expected a number, got {value!r}")
+    lo, hi = bounds
+    if not math.isfinite(value):
+        raise ConfigError(f"{name}: must be finite, got {value!r}")
+    if not lo <= value <= hi:
+        raise ConfigError(f"{name}: must be in {lo:g}..{hi:g}, got {value!r}")
+    return float(value)
+
+
+def check_duration(name: str, duration: float, control_period: float) -> int:
+    """The number of control steps of ``duration`` (s); ConfigError unless 1..MAX_STEPS.
+
+    Checked before anything is allocated for the run.
+    """
+    if isinstance(duration, bool) or not isinstance(duration, int | float):
+        raise ConfigError(f"{name}: expected a number of seconds, got {duration!r}")
+    if not math.isfinite(duration) or duration <= 0.0:
+        raise ConfigError(f"{name}: must be a finite duration > 0 s, got {duration!r}")
+    steps = duration / control_period
+    if round(steps) < 1:
+        raise ConfigError(
+            f"{name}: {duration!r} s is less than one control period "
+            f"({control_period * 1e6:g} µs)")
+    if steps > MAX_STEPS:
+        raise ConfigError(
+            f"{name}: {duration!r} s needs {steps:.3g} control steps of "
+            f"{control_period * 1e6:g} µs, more than the limit of {MAX_STEPS} "
+            f"({MAX_STEPS * control_period:g} s; node files ~430 bytes per step)")
+    return round(steps)
+
+
+def _fmt(bound: float | None) -> str:
+    if bound is None:
+        return ""
+    if isinstance(bound, float):
+        return f"{bound:g}"
+    return str(bound)
 
 
 class _Section:
@@ -278,21 +364,44 @@ class _Section:
         positive: bool = False,
         nonnegative: bool = False,
         optional: bool = False,
+        lo: float | None = None,
+        hi: float | None = None,
     ) -> Any:
+        """A finite float; ``lo``/``hi`` give its physical range (inclusive).
+
+        Every number also obeys :data:`MAGNITUDE_LIMIT` (no 1e300, no 1e-300).
+        """
         value = self.data.pop(key, default)
         if value is _MISSING:
             raise self.error(key, "missing (required)")
         if value is None and optional:
             return None
+        return self.check_number(key, value, positive=positive, nonnegative=nonnegative,
+                                 lo=lo, hi=hi)
+
+    def check_number(self, key: str, value: object, *, positive: bool = False,
+                     nonnegative: bool = False, lo: float | None = None,
+                     hi: float | None = None) -> float:
+        """Validate one number (type, finiteness, magnitude, sign, range) of ``key``."""
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise self.error(key, f"expected a number, got {value!r}")
-        value = float(value)
+        try:
+            value = float(value)
+        except OverflowError:
+            raise self.error(key, f"must be finite, got {value!r}") from None
         if not math.isfinite(value):
             raise self.error(key, f"must be finite, got {value!r}")
         if positive and not value > 0.0:
             raise self.error(key, f"must be > 0, got {value!r}")
         if nonnegative and value < 0.0:
             raise self.error(key, f"must be >= 0, got {value!r}")
+        if (lo is not None and value < lo) or (hi is not None and value > hi):
+            raise self.error(key, f"must be in {_fmt(lo)}..{_fmt(hi)}, got {value!r}")
+        size = abs(value)
+        if size > MAGNITUDE_LIMIT or (0.0 < size < 1.0 / MAGNITUDE_LIMIT**2):
+            raise self.error(key, f"{value!r} is outside the range any bench quantity has "
+                             f"(|x| <= {MAGNITUDE_LIMIT:g} and 0 or >= "
+                             f"{1.0 / MAGNITUDE_LIMIT**2:g})")
         return value
 
     def integer(self, key: str, default: object = _MISSING, *, lo: int | None = None,
@@ -302,8 +411,10 @@ class _Section:
             raise self.error(key, "missing (required)")
         if isinstance(value, bool) or not isinstance(value, int):
             raise self.error(key, f"expected an integer, got {value!r}")
+        if hi is None and abs(value) > INT_LIMIT:
+            raise self.error(key, f"must be at most {INT_LIMIT} in size, got {value!r}")
         if (lo is not None and value < lo) or (hi is not None and value > hi):
-            raise self.error(key, f"must be in {lo}..{hi}, got {value!r}")
+            raise self.error(key, f"must be in {_fmt(lo)}..{_fmt(hi)}, got {value!r}")
         return value
 
     def string(self, key: str, default: object = _MISSING, *,
@@ -352,7 +463,8 @@ class _Parser:
         name = root.string("name", path.stem if path is not None else "bench")
         motor = self._motor(_Section(self.source, "motor", root.raw("motor")))
         inverter_s = _Section(self.source, "inverter", root.raw("inverter", {}))
-        inverter = InverterParams(u_dc=inverter_s.number("u_dc", 48.0, positive=True))
+        inverter = InverterParams(
+            u_dc=inverter_s.number("u_dc", 48.0, positive=True, lo=0.1, hi=1e4))
         inverter_s.done()
         sensors = self._sensors(_Section(self.source, "sensors", root.raw("sensors", {})))
         scenario = self._scenario(_Section(self.source, "scenario", root.raw("scenario")))
@@ -389,27 +501,29 @@ class _Parser:
         if root.data:
             unknown = ", ".join(sorted(root.data))
             raise ConfigError(f"{self.source}: unknown top-level key(s)/section(s): {unknown}")
+        check_duration(f"{self.source}: scenario.duration", scenario.duration,
+                       firmware.control_period)
         return BenchConfig(path=path, name=name, motor=motor, inverter=inverter,
                            sensors=sensors, scenario=scenario, firmware=firmware,
                            timing=timing, bus=bus, faults=faults, safety=safety, link=link)
 
     def _motor(self, s: _Section) -> PmsmParams:
         p = s.integer("p", lo=1, hi=100)
-        psi_p = s.number("psi_p", None, positive=True, optional=True)
-        k_t = s.number("k_t", None, positive=True, optional=True)
+        psi_p = s.number("psi_p", None, optional=True, positive=True, lo=1e-6, hi=10.0)
+        k_t = s.number("k_t", None, optional=True, positive=True, lo=1e-5, hi=1e3)
         if (psi_p is None) == (k_t is None):
             raise s.error("psi_p", "give exactly one of psi_p (Wb) and k_t (N*m/A)")
         if psi_p is None:
             psi_p = k_t / (1.5 * p)
-        l_d = s.number("l_d", positive=True)
+        l_d = s.number("l_d", positive=True, lo=1e-8, hi=10.0)
         motor = PmsmParams(
-            r_s=s.number("r_s", positive=True),
+            r_s=s.number("r_s", positive=True, lo=1e-6, hi=1e3),
             l_d=l_d,
-            l_q=s.number("l_q", l_d, positive=True),
+            l_q=s.number("l_q", l_d, positive=True, lo=1e-8, hi=10.0),
             psi_p=psi_p,
             p=p,
-            j_rotor=s.number("j_rotor", positive=True),
-            b_visc=s.number("b_visc", 0.0, nonnegative=True),
+            j_rotor=s.number("j_rotor", positive=True, lo=1e-9, hi=1e3),
+            b_visc=s.number("b_visc", 0.0, lo=0.0, hi=1e3),
         )
         s.done()
         return motor
@@ -440,27 +554,29 @@ class _Parser:
         m = s.sub("motor")
         s.done()
         p = m.integer("p", truth.p, lo=1, hi=100)
-        psi_p = m.number("psi_p", None, positive=True, optional=True)
-        k_t = m.number("k_t", None, positive=True, optional=True)
+        psi_p = m.number("psi_p", None, positive=True, optional=True, lo=1e-6, hi=10.0)
+        k_t = m.number("k_t", None, positive=True, optional=True, lo=1e-5, hi=1e3)
         if psi_p is not None and k_t is not None:
             raise m.error("psi_p", "give at most one of psi_p (Wb) and k_t (N*m/A)")
         if psi_p is None:
             psi_p = k_t / (1.5 * p) if k_t is not None else truth.psi_p
         l_d_given = "l_d" in m.data  # as in [motor]: l_q defaults to l_d when l_d is given
-        l_d = m.number("l_d", truth.l_d, positive=True)
+        l_d = m.number("l_d", truth.l_d, positive=True, lo=1e-8, hi=10.0)
         model = MotorModel(
-            r_s=m.number("r_s", truth.r_s, positive=True), l_d=l_d,
-            l_q=m.number("l_q", l_d if l_d_given else truth.l_q, positive=True),
-            psi_p=psi_p, p=p, j_rotor=m.number("j_rotor", truth.j_rotor, positive=True),
-            b_visc=m.number("b_visc", truth.b_visc, nonnegative=True))
+            r_s=m.number("r_s", truth.r_s, positive=True, lo=1e-6, hi=1e3), l_d=l_d,
+            l_q=m.number("l_q", l_d if l_d_given else truth.l_q, positive=True, lo=1e-8,
+                         hi=10.0),
+            psi_p=psi_p, p=p, j_rotor=m.number("j_rotor", truth.j_rotor, positive=True, lo=1e-9,
+                                           hi=1e3),
+            b_visc=m.number("b_visc", truth.b_visc, lo=0.0, hi=1e3))
         offset_el_deg = m.number("encoder_offset_el_deg", 0.0)
         m.done()
         return model, math.radians(offset_el_deg) / p
 
     def _sensors(self, s: _Section) -> SensorParams:
         sensors = SensorParams(
-            current_noise_std=s.number("current_noise_std", 0.05, nonnegative=True),
-            adc_lsb=s.number("adc_lsb", 1.0 / 32.0, positive=True),
+            current_noise_std=s.number("current_noise_std", 0.05, lo=0.0, hi=1e3),
+            adc_lsb=s.number("adc_lsb", 1.0 / 32.0, positive=True, lo=1e-6, hi=100.0),
             adc_bits=s.integer("adc_bits", 12, lo=2, hi=16),
             encoder_counts=s.integer("encoder_counts", 65536, lo=4, hi=65536),
         )
@@ -469,8 +585,8 @@ class _Parser:
 
     def _scenario(self, s: _Section) -> ScenarioConfig:
         duration = s.number("duration", positive=True)
-        seed = s.integer("seed", 1, lo=0)
-        t0 = s.number("t_load_initial", 0.0)
+        seed = s.integer("seed", 1, lo=0, hi=SEED_MAX)
+        t0 = s.number("t_load_initial", 0.0, lo=-TORQUE_LIMIT, hi=TORQUE_LIMIT)
         steps_raw = s.raw("load_steps", [])
         if not isinstance(steps_raw, list):
             raise s.error("load_steps", "expected a list of [time_s, torque_nm] pairs")
@@ -480,7 +596,9 @@ class _Parser:
                   and all(isinstance(v, int | float) and not isinstance(v, bool) for v in pair))
             if not ok:
                 raise s.error(f"load_steps[{i}]", f"expected [time_s, torque_nm], got {pair!r}")
-            steps.append((float(pair[0]), float(pair[1])))
+            steps.append((s.check_number(f"load_steps[{i}][0]", pair[0], lo=0.0, hi=1e6),
+                          s.check_number(f"load_steps[{i}][1]", pair[1], lo=-TORQUE_LIMIT,
+                                         hi=TORQUE_LIMIT)))
         try:
             load = LoadProfile(t_load_initial=t0, steps=tuple(steps))
         except ValueError as exc:
@@ -492,9 +610,9 @@ class _Parser:
         for i, item in enumerate(moves_raw):
             m = _Section(self.source, f"scenario.moves[{i}]", item)
             try:
-                moves.append(Move(start=m.number("start", nonnegative=True),
-                                  omega_target=m.number("omega_target"),
-                                  alpha=m.number("alpha", positive=True)))
+                moves.append(Move(start=m.number("start", lo=0.0, hi=1e6),
+                                  omega_target=m.number("omega_target", lo=-1e5, hi=1e5),
+                                  alpha=m.number("alpha", positive=True, hi=1e9)))
             except ValueError as exc:
                 raise ConfigError(f"{self.source}: scenario.moves[{i}]: {exc}") from exc
             m.done()
@@ -508,10 +626,10 @@ class _Parser:
         mode = s.string("mode", "lockstep", choices=tuple(m.value for m in BenchMode))
         timing = TimingConfig(
             mode=BenchMode(mode),
-            time_scale=s.number("time_scale", 1.0, positive=True),
+            time_scale=s.number("time_scale", 1.0, lo=TIME_SCALE_RANGE[0], hi=TIME_SCALE_RANGE[1]),
             actuation_delay_steps=s.integer("actuation_delay_steps", 0, lo=0, hi=1),
-            extra_compute_delay_us=s.number("extra_compute_delay_us", 0.0, nonnegative=True),
-            watchdog_ticks=s.integer("watchdog_ticks", 50, lo=1),
+            extra_compute_delay_us=s.number("extra_compute_delay_us", 0.0, lo=0.0, hi=1e6),
+            watchdog_ticks=s.integer("watchdog_ticks", 50, lo=1, hi=1_000_000),
             max_latency_p99_us=s.number("max_latency_p99_us", None, positive=True,
                                         optional=True),
             max_period_error_p99_us=s.number("max_period_error_p99_us", None, positive=True,
@@ -525,7 +643,7 @@ class _Parser:
             max_tracking_ratio=s.number("max_tracking_ratio", None, positive=True,
                                         optional=True),
             statistics=s.boolean("statistics", True),
-            spin_us=s.number("spin_us", 300.0, nonnegative=True),
+            spin_us=s.number("spin_us", 300.0, lo=0.0, hi=1e6),
             adaptive_spin=s.boolean("adaptive_spin", False),
             rt_priority=s.integer("rt_priority", 0, lo=0, hi=99),
             rt_policy=s.string("rt_policy", "fifo", choices=("fifo", "rr")),
@@ -577,9 +695,9 @@ class _Parser:
             timing: TimingConfig, encoder_offset: float) -> FirmwareConfig:
         kind_name = s.string("kind", choices=tuple(k.value for k in ControllerKind))
         kind = ControllerKind(kind_name)
-        t_s = s.number("t_s", 25e-6, positive=True)
-        i_max = s.number("i_max", 40.0, positive=True)
-        position_kp = s.number("position_kp", 100.0, nonnegative=True)
+        t_s = s.number("t_s", 25e-6, positive=True, lo=1e-7, hi=1.0)
+        i_max = s.number("i_max", 40.0, positive=True, lo=1e-3, hi=1e5)
+        position_kp = s.number("position_kp", 100.0, lo=0.0, hi=1e7)
         mpc = s.sub("mpc")
         weights: MpcWeights | None = None
         if kind is not ControllerKind.FOC:
@@ -605,7 +723,7 @@ class _Parser:
         ekf_s.done()
         foc_s = s.sub("foc")
         gains_how = foc_s.string("gains", "designed", choices=("designed", "custom"))
-        pwm_frequency = foc_s.number("pwm_frequency", 10_000.0, positive=True)
+        pwm_frequency = foc_s.number("pwm_frequency", 10_000.0, positive=True, lo=10.0, hi=1e6)
         fdef = (design.design_foc(model, pwm_frequency) if gains_how == "designed"
                 else FocTuning(pwm_frequency=pwm_frequency))
         foc = FocTuning(pwm_frequency=pwm_frequency, **{  # explicit gains override

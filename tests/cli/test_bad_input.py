@@ -1,0 +1,134 @@
+"""Bad input through the real `hil` command: exit 2, one line naming the file and key,
+no traceback, nothing run (each case answers within seconds: nothing is allocated for a
+duration before it is validated)."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+BASE = ROOT / "bench_configs" / "paper_mpc_position_designed.toml"
+HIL = [sys.executable, "-m", "hil.cli.main"]
+
+
+def _edit(text: str, old: str, new: str) -> str:
+    assert old in text, old
+    return text.replace(old, new, 1)
+
+
+# (id, TOML edit (old, new) or raw bytes or None, command line after CONFIG, expected text)
+EDITS: list[tuple[str, tuple[str, str] | bytes | None, list[str], str]] = [
+    ("non_utf8", b"[motor]\nr_s = 0.12 # \xff\xfe caf\xe9\n", [], "not UTF-8"),
+    ("binary", b"\x89PNG\r\n\x1a\n\x00\x00\x00\rIHDR", [], "not UTF-8"),
+    ("nul_bytes", b"[motor]\x00\nr_s = 1\n", [], "NUL"),
+    ("toml_syntax", ("[motor]", "[motor"), [], "not valid TOML"),
+    ("duration_1e9", ("duration = 0.35", "duration = 1e9"), [], "scenario.duration"),
+    ("duration_zero", ("duration = 0.35", "duration = 0.0"), [], "scenario.duration"),
+    ("duration_string", ("duration = 0.35", 'duration = "10"'), [], "scenario.duration"),
+    ("cli_duration_inf", None, ["--duration", "inf"], "--duration"),
+    ("cli_duration_tiny", None, ["--duration", "1e-9"], "--duration"),
+    ("cli_duration_nan", None, ["--duration", "nan"], "--duration"),
+    ("cli_duration_negative", None, ["--duration", "-1"], "--duration"),
+    ("cli_duration_huge", None, ["--duration", "1e7"], "limit"),
+    ("cli_seed_negative", None, ["--seed", "-1"], "--seed"),
+    ("cli_seed_huge", None, ["--seed", str(2**40)], "--seed"),
+    ("nan_load_torque", ("load_steps = [[0.15, 0.4], [0.30, 0.2]]",
+                         "load_steps = [[0.15, nan], [0.30, 0.2]]"), [], "load_steps[0][1]"),
+    ("inf_load_time", ("load_steps = [[0.15, 0.4], [0.30, 0.2]]",
+                       "load_steps = [[inf, 0.4]]"), [], "load_steps[0][0]"),
+    ("nan_initial_load", ("t_load_initial = 0.0", "t_load_initial = nan"), [],
+     "scenario.t_load_initial"),
+    ("j_rotor_tiny", ("j_rotor = 5.88e-4", "j_rotor = 1e-300"), [], "motor.j_rotor"),
+    ("u_dc_huge", ("u_dc = 48.0", "u_dc = 1e300"), [], "inverter.u_dc"),
+    ("r_s_negative", ("r_s = 0.12", "r_s = -0.12"), [], "motor.r_s"),
+    ("l_d_zero", ("l_d = 0.33e-3", "l_d = 0.0"), [], "motor.l_d"),
+    ("poles_zero", ("p = 5", "p = 0"), [], "motor.p"),
+    ("poles_float", ("p = 5", "p = 5.5"), [], "motor.p"),
+    ("adc_bits_40", ("adc_bits = 12", "adc_bits = 40"), [], "sensors.adc_bits"),
+    ("t_s_string", ("t_s = 25e-6", 't_s = "fast"'), [], "controller.t_s"),
+    ("i_max_inf", ("i_max = 40.0", "i_max = inf"), [], "controller.i_max"),
+    ("unknown_key", ("r_s = 0.12", "r_s = 0.12\nresistance = 3"), [], "motor.resistance"),
+    ("unknown_controller", ('kind = "mpc_position"', 'kind = "pid"'), [], "controller.kind"),
+    ("seed_negative_toml", ("seed = 1", "seed = -5"), [], "scenario.seed"),
+    ("alpha_zero", ("alpha = 4500.0", "alpha = 0.0"), [], "alpha"),
+    ("omega_n_nan", ("omega_n = 350.0", "omega_n = nan"), [], "controller.mpc.omega_n"),
+    ("ekf_tiny", ("[controller.mpc]", "[controller.ekf]\nq_i = 1e-300\n\n[controller.mpc]"), [],
+     "controller.ekf.q_i"),
+]
+
+
+def _config_text() -> str:
+    return BASE.read_text(encoding="utf-8")
+
+
+def _run(args: list[str], cwd: Path) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([*HIL, *args], capture_output=True, text=True, timeout=120,
+                          check=False, cwd=cwd)
+
+
+def _check(case: str, proc: subprocess.CompletedProcess[str], expected: str) -> None:
+    err = proc.stderr
+    assert proc.returncode == 2, (case, proc.returncode, err)
+    assert "Traceback" not in err, (case, err)
+    lines = [line for line in err.strip().splitlines() if line.strip()]
+    errors = [line for line in lines if line.startswith(("error:", "hil ")) or ": error:" in line]
+    assert errors, (case, err)
+    assert expected in err, (case, expected, err)
+
+
+@pytest.mark.timeout(900)
+def test_bad_config_and_options_exit_2_with_one_line(tmp_path: Path) -> None:
+    text = _config_text()
+    jobs: list[tuple[str, list[str], str, bool]] = []
+    for case, edit, extra, expected in EDITS:
+        path = tmp_path / f"{case}.toml"
+        if isinstance(edit, bytes):
+            path.write_bytes(edit)
+        elif edit is None:
+            path.write_text(text, encoding="utf-8")
+        else:
+            path.write_text(_edit(text, *edit), encoding="utf-8")
+        jobs.append((case, ["simulate", str(path), "--out", str(tmp_path / f"out_{case}"),
+                            "--no-progress", *extra], expected, True))
+    good = tmp_path / "good.toml"
+    good.write_text(text, encoding="utf-8")
+    a_file = tmp_path / "a_file"
+    a_file.write_text("x", encoding="utf-8")
+    big = tmp_path / "big.toml"
+    big.write_text(text + "# " + "x" * (2 << 20) + "\n", encoding="utf-8")
+    jobs += [
+        ("missing_config", ["simulate", str(tmp_path / "nope.toml"), "--out",
+                            str(tmp_path / "o1")], "nope.toml", True),
+        ("config_is_dir", ["simulate", str(tmp_path), "--out", str(tmp_path / "o2")],
+         str(tmp_path), True),
+        ("config_too_big", ["simulate", str(big), "--out", str(tmp_path / "o3")],
+         "larger than", True),
+        ("bench_time_scale_inf", ["bench", str(good), "--out", str(tmp_path / "o4"),
+                                  "--mode", "realtime", "--time-scale", "inf"], "--time-scale",
+         True),
+        ("bench_time_scale_zero", ["bench", str(good), "--out", str(tmp_path / "o5"),
+                                   "--time-scale", "0"], "--time-scale", True),
+        ("bench_node_id", ["bench", str(good), "--out", str(tmp_path / "o7"),
+                           "--node-id", "99"], "--node-id", True),
+    ]
+    assert len(jobs) >= 30
+
+    def one(job: tuple[str, list[str], str, bool]) -> tuple[str, subprocess.CompletedProcess[
+            str], str, bool]:
+        case, args, expected, single = job
+        return case, _run(args, tmp_path), expected, single
+
+    with ThreadPoolExecutor(max_workers=3) as pool:
+        results = list(pool.map(one, jobs))
+    for case, proc, expected, single in results:
+        _check(case, proc, expected)
+        if single:  # our own messages are one line; argparse adds its usage line
+            lines = [line for line in proc.stderr.strip().splitlines() if line.strip()]
+            assert len(lines) == 1, (case, proc.stderr)
+        # nothing ran: no outputs written
+        assert not list(tmp_path.glob(f"out_{case}/*.npz")), case
