@@ -18,7 +18,10 @@ Sections (all values SI unless the key carries a unit suffix)::
                  max_deadline_miss_ratio, max_frames_lost, max_frames_corrupt
                  max_latency_p99_period_ratio, max_tracking_ratio, statistics, spin_us
     [bus]        interface, channel, bitrate, fd, data_bitrate, node_id, use_python_can_config
-    [faults]     drop_measurement_every, drop_command_every (fault injection for tests)
+    [[scenario.faults]] kind, start_s, duration_s, parameters (see hil.faults.schedule)
+
+The old ``[faults]`` table (``drop_measurement_every``, ``drop_command_every``) is
+replaced by the fault schedule; its keys are errors naming the new form.
 
 An unknown key, a wrong type or a non-physical value raises :class:`ConfigError`
 naming the file, the key and what is wrong.
@@ -45,6 +48,7 @@ from firmware_model.config import (
     SensorModel,
 )
 from hil.errors import ConfigError
+from hil.faults.schedule import FaultEntry, FaultSchedule, parse_entries
 from hil.plant.params import InverterParams, LoadProfile, PmsmParams, SensorParams
 
 
@@ -65,6 +69,8 @@ class ScenarioConfig:
     seed: int
     load: LoadProfile
     moves: tuple[Move, ...]
+    faults: FaultSchedule = field(default_factory=FaultSchedule)
+    """``[[scenario.faults]]``: the scenario's own fault schedule."""
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -89,16 +95,6 @@ class TimingConfig:
     """Keep the per-cycle timing statistics (off only to measure their cost)."""
     spin_us: float = 300.0
     """Busy-wait margin before each real-time tick, wall µs."""
-
-
-@dataclass(frozen=True, slots=True, kw_only=True)
-class FaultConfig:
-    """Fault injection for testing the checks (0 = off)."""
-
-    drop_measurement_every: int = 0
-    """The plant does not send every N-th measurement."""
-    drop_command_every: int = 0
-    """The firmware does not send every N-th command."""
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -127,7 +123,9 @@ class BenchConfig:
     firmware: FirmwareConfig
     timing: TimingConfig
     bus: BusSettings = field(default_factory=BusSettings)
-    faults: FaultConfig = field(default_factory=FaultConfig)
+    faults: FaultSchedule = field(default_factory=FaultSchedule)
+    """The whole fault schedule: ``[[scenario.faults]]``, then ``--faults FILE``, then
+    ``--fault`` (:meth:`with_faults` appends)."""
 
     @classmethod
     def from_toml(cls, path: str | Path) -> BenchConfig:
@@ -178,6 +176,10 @@ class BenchConfig:
         if not time_scale > 0.0:
             raise ConfigError(f"time_scale must be > 0, got {time_scale!r}")
         return replace(self, timing=replace(self.timing, time_scale=time_scale))
+
+    def with_faults(self, more: tuple[FaultEntry, ...] | list[FaultEntry]) -> BenchConfig:
+        """The same config with ``more`` faults appended to its schedule."""
+        return replace(self, faults=self.faults.plus(more))
 
     def with_seed(self, seed: int) -> BenchConfig:
         """The same config with another noise seed."""
@@ -291,12 +293,14 @@ class _Parser:
         scenario = self._scenario(_Section(self.source, "scenario", root.raw("scenario")))
         timing = self._timing(_Section(self.source, "timing", root.raw("timing", {})))
         bus = self._bus(_Section(self.source, "bus", root.raw("bus", {})))
-        faults_s = _Section(self.source, "faults", root.raw("faults", {}))
-        faults = FaultConfig(
-            drop_measurement_every=faults_s.integer("drop_measurement_every", 0, lo=0),
-            drop_command_every=faults_s.integer("drop_command_every", 0, lo=0),
-        )
-        faults_s.done()
+        old = root.raw("faults", None)
+        if old is not None:
+            keys = ", ".join(sorted(old)) if isinstance(old, dict) else "faults"
+            raise ConfigError(
+                f"{self.source}: [faults] ({keys}) is replaced by the fault schedule: write "
+                '[[scenario.faults]] kind = "drop", start_s = 0.0, every = 25, '
+                'target = "measurement" (or "command"), or pass --fault '
+                "drop@0:every=25,target=measurement / --faults FILE")
         firmware = self._controller(
             _Section(self.source, "controller", root.raw("controller")),
             motor, inverter, sensors, scenario, timing,
@@ -306,7 +310,7 @@ class _Parser:
             raise ConfigError(f"{self.source}: unknown top-level key(s)/section(s): {unknown}")
         return BenchConfig(path=path, name=name, motor=motor, inverter=inverter,
                            sensors=sensors, scenario=scenario, firmware=firmware,
-                           timing=timing, bus=bus, faults=faults)
+                           timing=timing, bus=bus, faults=scenario.faults)
 
     def _motor(self, s: _Section) -> PmsmParams:
         p = s.integer("p", lo=1, hi=100)
@@ -373,8 +377,11 @@ class _Parser:
         starts = [m.start for m in moves]
         if starts != sorted(starts):
             raise s.error("moves", "moves must be in increasing start order")
+        faults = FaultSchedule(parse_entries(s.raw("faults", []),
+                                             f"{self.source}: scenario.faults"))
         s.done()
-        return ScenarioConfig(duration=duration, seed=seed, load=load, moves=tuple(moves))
+        return ScenarioConfig(duration=duration, seed=seed, load=load, moves=tuple(moves),
+                              faults=faults)
 
     def _timing(self, s: _Section) -> TimingConfig:
         mode = s.string("mode", "lockstep", choices=tuple(m.value for m in BenchMode))

@@ -18,10 +18,18 @@ from hil.cli.common import (
     progress_bar,
     stderr_console,
 )
+from hil.cli.faults_common import fault_latch_exit, watchdog_latch
 from hil.config import BenchMode
+from hil.faults.report import (
+    fault_section,
+    latch_caused_by_fault,
+    latch_met_bounds,
+    sum_injected,
+)
+from hil.faults.schedule import Mode as FaultMode
 from hil.report.metrics import compute_metrics
 from hil.report.outputs import prepare_out_dir, write_json, write_run
-from hil.runtime.bench import EXIT_INTERRUPTED, bus_summary, run_bench
+from hil.runtime.bench import EXIT_INTERRUPTED, bus_summary, node_fault_records, run_bench
 from hil.runtime.offline import simulate
 from hil.timing.report import timing_report, tracking_violations
 
@@ -31,12 +39,18 @@ examples:
   hil bench bench_configs/paper_mpc_realtime.toml --mode realtime --out runs/rt
   hil bench bench_configs/paper_foc.toml --out runs/foc --log runs/foc/bus.blf
   hil bench bench_configs/paper_mpc_speed_p.toml -i socketcan -c vcan0 --out runs/vcan
+  hil bench bench_configs/paper_mpc_position_designed.toml --out runs/drop \
+      --fault drop@0:every=25,target=measurement
 
 interface 'auto' (the default [bus]) uses SocketCAN vcan0 where the kernel has it, else an
 embedded python-can-remote hub on 127.0.0.1. Writes OUT/metrics.json (with "bus"),
 OUT/timing.json, OUT/trace.npz, OUT/samples.npz and the node logs in OUT/nodes/. --log
 records every frame (.blf, .asc, .log = candump, .csv, ... by python-can's can.Logger).
 Exit code 1 when a timing threshold of [timing] is violated (named in timing.json).
+Fault schedule (--fault, --faults FILE, [[scenario.faults]]): timing.json splits lost,
+duplicate, out-of-order and corrupt frames into injected and unexplained (thresholds apply
+to the unexplained ones) and reports each fault; a run ending in a latch caused by a
+scheduled fault has ended_by = "fault_latch" and exits 0 when the reaction met its bound.
 """
 
 
@@ -91,6 +105,10 @@ def _overrides(args: argparse.Namespace, mode: BenchMode) -> list[str]:
         overrides += ["--seed", str(args.seed)]
     if args.time_scale is not None:
         overrides += ["--time-scale", repr(args.time_scale)]
+    if args.faults is not None:
+        overrides += ["--faults", str(args.faults)]
+    for text in args.fault:
+        overrides += ["--fault", text]
     if args.arm:
         overrides.append("--arm")
     return overrides
@@ -101,6 +119,7 @@ def run(args: argparse.Namespace) -> int:
     config = load_config(args)
     mode = BenchMode(args.mode) if args.mode else config.timing.mode
     check_realtime_config(config, mode)
+    config.faults.check_mode(FaultMode(mode.value))
     settings = bus_settings(config.bus, args)
     if settings.interface != "auto":
         check_armed(settings, args.arm, "the bench's nodes")
@@ -152,9 +171,29 @@ def run(args: argparse.Namespace) -> int:
         metrics["offline_twin"] = {k: twin_metrics[k] for k in (
             "position_error_rms_rad", "speed_error_rms_rad_s", "position_error_max_rad")}
         extra = tracking_violations(metrics, twin_metrics, config.timing.max_tracking_ratio)
+    nodes = node_fault_records(out) if config.faults else {}
+    if outcome.babble is not None:
+        nodes["bench"] = outcome.babble
+    injected = sum_injected(*nodes.values())
     timing = timing_report(config, mode, outcome.plant_timing, outcome.firmware,
                            outcome.firmware_link, frames_per_id=dict(outcome.monitor.frames),
-                           wall_s=outcome.loop_wall_s, extra_violations=extra)
+                           wall_s=outcome.loop_wall_s, extra_violations=extra,
+                           injected=injected)
+    watchdog = outcome.plant_timing.watchdog_tick
+    section: list[dict[str, Any]] = []
+    if config.faults:
+        latch = watchdog_latch(config, watchdog) if watchdog >= 0 else None
+        section = fault_section(config.faults, nodes, run_end_s=metrics["sim_time_s"],
+                                latch=latch)
+        metrics["fault_schedule"] = config.faults.as_list()
+        metrics["faults"] = section
+        timing["faults"] = section
+        if latch is not None and latch_caused_by_fault(section):
+            timing["ended_by"] = "fault_latch"
+            # the latch is the reaction under test, not a failed timing check
+            timing["violations"] = [v for v in timing["violations"]
+                                    if not v.startswith("plant watchdog tripped")]
+            timing["passed"] = not timing["violations"] and latch_met_bounds(section)
     write_run(out, config, metrics, outcome.plant, outcome.samples, outcome.firmware)
     write_json(out / "timing.json", timing)
     print(json.dumps(metrics, indent=2))
@@ -163,7 +202,13 @@ def run(args: argparse.Namespace) -> int:
         print(f"interrupted after {metrics['steps']} steps; outputs written to {out}",
               file=sys.stderr)
         return EXIT_INTERRUPTED
-    if outcome.plant_timing.watchdog_tick >= 0 or not timing["passed"]:
+    if watchdog >= 0 and config.faults and latch_caused_by_fault(section):
+        violations = timing["violations"]
+        if violations:
+            print("error: timing check failed: " + "; ".join(violations), file=sys.stderr)
+            return 1
+        return fault_latch_exit(section, watchdog)
+    if watchdog >= 0 or not timing["passed"]:
         print("error: timing check failed: " + "; ".join(timing["violations"]), file=sys.stderr)
         return 1
     return 0

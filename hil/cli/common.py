@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import signal
+from pathlib import Path
 from typing import TYPE_CHECKING
 
 from rich.console import Console
@@ -11,6 +12,14 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, Ti
 
 from hil.config import BenchConfig, BenchMode
 from hil.errors import ConfigError
+from hil.faults.files import load_fault_file
+from hil.faults.schedule import (
+    COMMAND_TARGET,
+    MEASUREMENT_TARGET,
+    FaultEntry,
+    make_entry,
+    parse_cli_fault,
+)
 
 if TYPE_CHECKING:
     import argparse
@@ -25,6 +34,12 @@ def add_config_argument(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--duration", type=float, default=None, metavar="S",
                         help="override [scenario] duration (s)")
     parser.add_argument("--seed", type=int, default=None, help="override [scenario] seed")
+    parser.add_argument("--faults", type=Path, default=None, metavar="FILE",
+                        help="a fault file of [[faults]] tables (bench_configs/faults/), "
+                        "appended to the scenario's [[scenario.faults]]")
+    parser.add_argument("--fault", action="append", default=[], metavar="KIND@T[+D][:k=v,...]",
+                        help="schedule one fault (repeatable; simulated seconds), e.g. "
+                        "drop@0:every=25,target=measurement or open_phase@0.1+0.05:phase=a")
 
 
 def load_config(args: argparse.Namespace) -> BenchConfig:
@@ -36,7 +51,35 @@ def load_config(args: argparse.Namespace) -> BenchConfig:
         config = config.with_seed(args.seed)
     if getattr(args, "time_scale", None) is not None:
         config = config.with_time_scale(args.time_scale)
+    return with_cli_faults(config, args)
+
+
+def with_cli_faults(config: BenchConfig, args: argparse.Namespace) -> BenchConfig:
+    """Append ``--faults FILE`` and then every ``--fault`` to the config's schedule and check
+    the link targets against the DBC's message names."""
+    more: list[FaultEntry] = []
+    if getattr(args, "faults", None) is not None:
+        more.extend(load_fault_file(args.faults))
+    for text in getattr(args, "fault", None) or []:
+        more.append(parse_cli_fault(text))
+    if more:
+        config = config.with_faults(more)
+    check_fault_targets(config)
     return config
+
+
+def check_fault_targets(config: BenchConfig) -> None:
+    """Link fault targets must be measurement, command or a DBC message name."""
+    named = [e for e in config.faults.link
+             if e.target not in (MEASUREMENT_TARGET, COMMAND_TARGET)]
+    if not named:
+        return
+    from hil.link.codec import Codec  # noqa: PLC0415  (only when a message is named)
+
+    names = tuple(Codec(node_id=config.bus.node_id).frame_ids)
+    for e in named:
+        make_entry({"kind": e.kind.value, "start_s": e.start_s, "duration_s": e.duration_s,
+                    **dict(e.params)}, e.source, message_names=names)
 
 
 def check_realtime_config(config: BenchConfig, mode: BenchMode) -> None:

@@ -8,6 +8,7 @@ import logging
 from hil.cli.common import ignore_further_interrupts
 from hil.cli.main import EXIT_INTERRUPTED
 from hil.cli.node_setup import add_bus_options, add_node_arguments, setup_node
+from hil.report.outputs import write_json
 from hil.runtime.firmware_node import FirmwareNode
 from hil.runtime.records import save_firmware_record, save_link_counters
 
@@ -58,6 +59,8 @@ def run(args: argparse.Namespace) -> int:
     finally:
         save_firmware_record(out / "firmware_record.npz", node.record)
         save_link_counters(out / "firmware_link.npz", node.counters, node.dropped_on_purpose)
+        if node_setup.config.faults:
+            write_json(out / "firmware_faults.json", node.faults_json())
         bus.shutdown()
     logger.info("firmware: %d steps, stopped by %s", len(node.record), node.stopped_by or "-")
     return code

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -15,6 +16,8 @@ from hil.cli.busargs import (
 )
 from hil.cli.common import add_config_argument, check_realtime_config, load_config
 from hil.config import BenchMode
+from hil.faults.schedule import FaultKind
+from hil.faults.schedule import Mode as FaultMode
 from hil.link.codec import Codec
 from hil.report.outputs import prepare_out_dir
 
@@ -25,6 +28,8 @@ if TYPE_CHECKING:
     import can
 
     from hil.config import BenchConfig, BusSettings
+
+logger = logging.getLogger(__name__)
 
 
 def add_node_arguments(parser: argparse.ArgumentParser, *, out_help: str,
@@ -55,6 +60,10 @@ def setup_node(args: argparse.Namespace, energises: str) -> NodeSetup:
     config = load_config(args)
     mode = BenchMode(args.mode) if args.mode else config.timing.mode
     check_realtime_config(config, mode)
+    config.faults.check_mode(FaultMode(mode.value))
+    if any(e.kind is FaultKind.BABBLE for e in config.faults.entries):
+        logger.warning("babble faults are sent by `hil bench`'s flood node; this node alone "
+                       "does not send them")
     settings = require_standalone_bus(bus_settings(config.bus, args))
     check_armed(settings, args.arm, energises)
     out = prepare_out_dir(args.out)

@@ -10,6 +10,7 @@ from hil.cli.common import ignore_further_interrupts
 from hil.cli.main import EXIT_INTERRUPTED
 from hil.cli.node_setup import add_bus_options, add_node_arguments, setup_node
 from hil.config import BenchMode
+from hil.report.outputs import write_json
 from hil.runtime.plant_node import PlantNode
 from hil.runtime.records import save_plant_log, save_plant_timing
 
@@ -66,6 +67,8 @@ def run(args: argparse.Namespace) -> int:
     finally:
         save_plant_log(out / "plant_log.npz", node.emulator.log, node.emulator.plant.samples)
         save_plant_timing(out / "plant_timing.npz", node.timing)
+        if config.faults:
+            write_json(out / "plant_faults.json", node.faults_json())
         bus.shutdown()
     t = node.timing
     logger.info("plant: %d steps, %d deadline misses, watchdog tick %d", node.steps_done,

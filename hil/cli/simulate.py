@@ -6,6 +6,7 @@ import argparse
 import json
 import sys
 import time
+from typing import Any
 
 from hil.cli.common import (
     add_config_argument,
@@ -13,7 +14,10 @@ from hil.cli.common import (
     load_config,
     progress_bar,
 )
+from hil.cli.faults_common import fault_latch_exit, watchdog_latch
 from hil.cli.main import EXIT_INTERRUPTED
+from hil.faults.report import fault_section, latch_caused_by_fault
+from hil.faults.schedule import Mode
 from hil.report.metrics import compute_metrics
 from hil.report.outputs import prepare_out_dir, write_run
 from hil.runtime.offline import simulate
@@ -23,9 +27,15 @@ examples:
   hil simulate bench_configs/paper_mpc_position_designed.toml --out runs/designed
   hil simulate bench_configs/paper_foc.toml --out runs/foc --duration 0.2 --seed 7
   hil simulate bench_configs/paper_mpc_speed_p.toml --out runs/p --no-progress
+  hil simulate bench_configs/paper_mpc_position_designed.toml --out runs/drop \
+      --fault drop@0:every=25,target=measurement
+  hil simulate bench_configs/paper_foc.toml --out runs/f \
+      --faults bench_configs/faults/drop_1_in_25.toml
 
 writes OUT/metrics.json, OUT/trace.npz (one row per control step) and OUT/samples.npz
-(true plant states every 5 µs); prints the metrics.
+(true plant states every 5 µs); prints the metrics. With a fault schedule metrics.json
+echoes it (fault_schedule) and reports each fault (faults); a run that ends in a latch
+caused by a scheduled fault exits 0 when the reaction met its bound, 1 when not.
 """
 
 
@@ -47,6 +57,7 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
 def run(args: argparse.Namespace) -> int:
     """Execute ``hil simulate``."""
     config = load_config(args)
+    config.faults.check_mode(Mode.OFFLINE)
     out = prepare_out_dir(args.out)
     with progress_bar(f"simulate {config.name}", not args.no_progress) as progress:
         result = simulate(config, progress)
@@ -55,6 +66,17 @@ def run(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     metrics = compute_metrics(config, result.plant, result.samples, result.firmware,
                               result.loop_wall_s)
+    section: list[dict[str, Any]] = []
+    if config.faults:
+        latch = None
+        if result.watchdog_step >= 0:
+            latch = watchdog_latch(config, result.watchdog_step)
+        section = fault_section(config.faults, result.link_faults or {},
+                                run_end_s=metrics["sim_time_s"], latch=latch)
+        metrics["fault_schedule"] = config.faults.as_list()
+        metrics["faults"] = section
+        if latch is not None:
+            metrics["ended_by"] = "fault_latch" if latch_caused_by_fault(section) else "watchdog"
     write_run(out, config, metrics, result.plant, result.samples, result.firmware)
     print(json.dumps(metrics, indent=2))
     print(f"start-up {result.startup_s:.2f} s (building plant and firmware, loading or "
@@ -65,4 +87,6 @@ def run(args: argparse.Namespace) -> int:
     if result.interrupted:
         print(f"interrupted after {metrics['steps']} steps; outputs written", file=sys.stderr)
         return EXIT_INTERRUPTED
+    if result.watchdog_step >= 0:
+        return fault_latch_exit(section, result.watchdog_step)
     return 0

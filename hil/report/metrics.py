@@ -101,6 +101,7 @@ def compute_metrics(
             load_err = max(errors)
 
     step_us = np.asarray(firmware.step_ns, dtype=np.float64) / 1e3
+    step_us = step_us[step_us >= 0.0]  # padded rows (steps without a measurement) are -1
     return {
         "controller": config.firmware.kind.value,
         "sim_time_s": duration,

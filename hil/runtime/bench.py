@@ -5,6 +5,7 @@ into the same metrics.json / trace.npz as the offline twin."""
 from __future__ import annotations
 
 import contextlib
+import json
 import logging
 import signal
 import subprocess
@@ -16,9 +17,11 @@ from typing import TYPE_CHECKING, Any
 import can
 
 from hil.errors import TransportError
+from hil.faults.schedule import FaultKind
 from hil.link.bus import transport
 from hil.link.codec import Codec
 from hil.link.receiver import FrameReceiver
+from hil.runtime.babble import BabbleNode
 from hil.runtime.connect import open_settings_bus
 from hil.runtime.records import (
     LinkCounters,
@@ -62,6 +65,8 @@ class BenchOutcome:
     firmware_link: LinkCounters = field(default_factory=LinkCounters)
     interrupted: bool = False
     messages: list[str] = field(default_factory=list)
+    babble: dict[str, Any] | None = None
+    """What the flood node sent (real-time ``babble`` faults), as ``*_faults.json``."""
 
 
 def _child_command(sub: str, config_path: Path, out: Path, bus_args: list[str],
@@ -160,7 +165,7 @@ def run_bench(
     work = out / "nodes"
     work.mkdir(parents=True, exist_ok=True)
     for stale in ("plant_log.npz", "firmware_record.npz", "plant_timing.npz",
-                  "firmware_link.npz"):
+                  "firmware_link.npz", "plant_faults.json", "firmware_faults.json"):
         (work / stale).unlink(missing_ok=True)
     steps = config.steps
     codec = Codec(node_id=settings.node_id)
@@ -182,6 +187,12 @@ def run_bench(
             firmware = children.procs["firmware"]
             meas_id = codec.frame_ids["Measurement"]
             seen = 0
+            babble_bus = None
+            babble = None
+            if any(e.kind is FaultKind.BABBLE for e in config.faults.entries):
+                babble_bus = open_settings_bus(replace(settings, interface=resolved.interface,
+                                                       channel=channel))
+                babble = BabbleNode(config, babble_bus, Codec(node_id=settings.node_id))
             try:
                 while plant.poll() is None:
                     msg = reader.get_message(0.1)
@@ -190,8 +201,11 @@ def run_bench(
                         if on_message is not None:
                             on_message(msg)
                         if msg.arbitration_id == meas_id:
-                            if seen == 0 and on_started is not None:
-                                on_started()
+                            if seen == 0:
+                                if on_started is not None:
+                                    on_started()
+                                if babble is not None:
+                                    babble.start()
                             seen += 1
                         msg = reader.get_message(0.0)
                     if progress is not None:
@@ -215,6 +229,10 @@ def run_bench(
                 children.wait_all(2.0)
                 children.interrupt()
             finally:
+                if babble is not None:
+                    babble.stop()
+                if babble_bus is not None:
+                    babble_bus.shutdown()
                 children.stop(timeout=15.0)
             wall = time.perf_counter() - start
             time.sleep(0.05)
@@ -239,6 +257,7 @@ def run_bench(
         raise TransportError(f"bench run failed:\n{detail}")
     plant_log, samples = load_plant_log(plant_path)
     record = load_firmware_record(fw_path)
+    record.pad_to(len(plant_log.t))  # steps whose measurement the firmware never got
     plant_timing = (load_plant_timing(work / "plant_timing.npz")
                     if (work / "plant_timing.npz").exists() else PlantTiming())
     fw_link = (load_link_counters(work / "firmware_link.npz")[0]
@@ -249,7 +268,18 @@ def run_bench(
         interface=resolved.interface, channel=channel, transport_reason=resolved.reason,
         plant=plant_log, samples=samples, firmware=record, monitor=monitor_rx.stats,
         loop_wall_s=wall, plant_exit=plant_rc, firmware_exit=fw_rc, plant_timing=plant_timing,
-        firmware_link=fw_link, interrupted=interrupted, messages=messages)
+        firmware_link=fw_link, interrupted=interrupted, messages=messages,
+        babble=babble.as_dict() if babble is not None else None)
+
+
+def node_fault_records(out: Path) -> dict[str, Any]:
+    """What the nodes wrote about their link faults (``nodes/*_faults.json``)."""
+    nodes: dict[str, Any] = {}
+    for name in ("plant", "firmware"):
+        path = out / "nodes" / f"{name}_faults.json"
+        if path.exists():
+            nodes[name] = json.loads(path.read_text(encoding="utf-8"))
+    return nodes
 
 
 def bus_summary(outcome: BenchOutcome) -> dict[str, Any]:

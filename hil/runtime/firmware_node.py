@@ -10,11 +10,13 @@ from __future__ import annotations
 
 import logging
 import time
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
+from firmware_model.config import ControllerKind
 from firmware_model.firmware import build_firmware
 from firmware_model.signals import GateCommand, Measurement
 from hil.errors import TransportError
+from hil.link.faults import Detector, node_injectors, unexplained
 from hil.link.frames import (
     BenchCommand,
     BenchControl,
@@ -23,6 +25,7 @@ from hil.link.frames import (
     NodeRole,
     NodeState,
 )
+from hil.runtime.link_twin import FirmwareEdge
 from hil.runtime.node import NodeLink
 from hil.runtime.records import FirmwareRecord, LinkCounters
 
@@ -75,7 +78,27 @@ class FirmwareNode:
         self.telemetry_every = max(1, round(TELEMETRY_PERIOD / config.control_period))
         self.stopped_by = ""
         self.dropped_on_purpose = 0
-        self._drop_every = config.faults.drop_command_every
+        pwm = config.firmware.kind is ControllerKind.FOC
+        self._link_faults = bool(config.faults.link)
+        injectors = None
+        if self._link_faults:
+            self.link.period = config.control_period
+            self.link.rx_step_offset = 1
+            self.link.tx_step = -1
+            self.link.detector = Detector(codec)
+            injectors = node_injectors(config.faults, codec, "firmware", pwm=pwm,
+                                       period=config.control_period, seed=config.scenario.seed)
+            self.link.injectors = injectors if injectors else None
+        self.edge = FirmwareEdge(self.firmware, codec, self.record, self.link.injectors)
+
+    def faults_json(self) -> dict[str, Any]:
+        """What this node's edge injected and detected (``firmware_faults.json``)."""
+        link = self.link
+        period = self.config.control_period
+        injected = (link.injectors.as_dict(period) if link.injectors is not None
+                    else {"entries": [], "injected": unexplained({}, {})})
+        return {**injected,
+                "detected": link.detector.as_list() if link.detector is not None else []}
 
     def _send_telemetry(self, vector: int | None, compute_ns: int, counter: int) -> None:
         log = self.firmware.log
@@ -90,17 +113,14 @@ class FirmwareNode:
         """Serve measurements until STOP (or a watchdog / peer timeout)."""
         link = self.link
         link.state = NodeState.READY
-        step = self.firmware.step
+        step = self.edge.step
         encode = link.codec.encode_command
         send = link.send
-        record = self.record
-        clock_ns = time.perf_counter_ns
         started = False
         last_meas = self.clock()
         wait_start = last_meas
         n = 0
         telemetry_every = self.telemetry_every
-        drop_every = self._drop_every
         while True:
             frame = link.receive(0.05)
             now = self.clock()
@@ -124,18 +144,13 @@ class FirmwareNode:
                     started = True
                     link.state = NodeState.RUNNING
                     logger.info("firmware: first measurement, running")
-                t0 = clock_ns()
-                command = step(payload)
-                t1 = clock_ns()
-                if drop_every and n % drop_every == drop_every - 1:
-                    self.dropped_on_purpose += 1
-                else:
-                    send(encode(command))
-                record.append(self.firmware.log, t1 - t0)
+                j, command, compute_ns = step(payload)
+                link.tx_step = j
+                send(encode(command))
                 last_meas = now
                 if n % telemetry_every == 0:
                     vector = command.vector if isinstance(command, GateCommand) else None
-                    self._send_telemetry(vector, t1 - t0, payload.counter)
+                    self._send_telemetry(vector, compute_ns, payload.counter)
                 n += 1
             elif isinstance(payload, BenchControl) and payload.command in (
                     BenchCommand.STOP, BenchCommand.EMERGENCY_STOP):

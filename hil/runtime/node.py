@@ -17,6 +17,7 @@ if TYPE_CHECKING:
     import can
 
     from hil.link.codec import Codec
+    from hil.link.faults import Detector, NodeInjectors
     from hil.link.frames import DecodedFrame
 
 logger = logging.getLogger(__name__)
@@ -52,11 +53,33 @@ class NodeLink:
         self._next_beat = self._started
         self._beat_counter = 0
         self.sent = 0
+        self.injectors: NodeInjectors | None = None
+        """Link faults at this sender's edge (None: every frame goes out as encoded)."""
+        self.tx_step = 0
+        """The node's step (simulated time / period) the link faults are scheduled by."""
+        self.last_sent: list[tuple[int, bytes]] = []
+        """What the last :meth:`send` put on the bus (link faults may change it)."""
+        self.detector: Detector | None = None
+        """Records the first anomalies this node's receiver saw (fault runs)."""
+        self.period = 0.0
+        """Simulated seconds per :attr:`tx_step` (the detector's time stamps)."""
+        self.rx_step_offset = 0
+        """A frame received after step ``tx_step`` is stamped ``tx_step + offset`` (1 for the
+        firmware: it receives measurement j + 1 after answering j)."""
 
     def send(self, frame: tuple[int, bytes]) -> None:
-        """Send one encoded frame."""
-        self.bus.send(make_message(frame[0], frame[1], fd=self.fd))
-        self.sent += 1
+        """Send one encoded frame (through this node's link faults, when it has some)."""
+        injectors = self.injectors
+        if injectors is None:
+            self.bus.send(make_message(frame[0], frame[1], fd=self.fd))
+            self.sent += 1
+            return
+        name = self.codec.names.get(frame[0], "")
+        frames = injectors.emit(name, self.tx_step, frame)
+        for fid, data in frames:
+            self.bus.send(make_message(fid, data, fd=self.fd))
+        self.sent += len(frames)
+        self.last_sent = frames
 
     def beat(self, now: float | None = None, *, force: bool = False) -> None:
         """Send a heartbeat if its period has passed (or at once with ``force``)."""
@@ -75,7 +98,25 @@ class NodeLink:
         msg = self.bus.recv(timeout)
         if msg is None:
             return None
-        return self.receiver.handle_message(msg)
+        frame = self.receiver.handle_message(msg)
+        detector = self.detector
+        if detector is not None:
+            detector.observe(msg.arbitration_id, None if frame is None else frame.counter,
+                             frame is None, (self.tx_step + self.rx_step_offset) * self.period)
+        return frame
+
+    def receive_message(self, timeout: float) -> tuple[can.Message | None,
+                                                       DecodedFrame | None]:
+        """Like :meth:`receive`, with the raw message (None, None after ``timeout`` s)."""
+        msg = self.bus.recv(timeout)
+        if msg is None:
+            return None, None
+        frame = self.receiver.handle_message(msg)
+        detector = self.detector
+        if detector is not None:
+            detector.observe(msg.arbitration_id, None if frame is None else frame.counter,
+                             frame is None, (self.tx_step + self.rx_step_offset) * self.period)
+        return msg, frame
 
     def peer_heartbeat_ok(self, frame: DecodedFrame, peer: NodeRole) -> bool:
         """True for a heartbeat of ``peer`` with our DBC layout; faults when it differs."""

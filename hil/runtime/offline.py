@@ -16,7 +16,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -62,6 +62,10 @@ class RunResult:
     startup_s: float = 0.0
     interrupted: bool = False
     """Ctrl-C stopped the loop; everything holds the steps completed before it."""
+    link_faults: dict[str, Any] | None = None
+    """With link faults: what each node's edge injected and detected (faults report)."""
+    watchdog_step: int = -1
+    """With link faults: the step the plant's watchdog latched at (-1: never)."""
 
 
 def build_plant(config: BenchConfig) -> PlantEmulator:
@@ -135,6 +139,8 @@ def _kernel_state(firmware: Firmware) -> tuple[FloatBuffer, IntBuffer, bool]:
 
 def simulate(config: BenchConfig, progress: ProgressCallback | None = None) -> RunResult:
     """Run the scenario of ``config`` offline and return what it produced."""
+    if config.faults.link:
+        return _simulate_link_faults(config, progress)
     t_build = time.perf_counter()
     plant = build_plant(config)
     firmware = build_firmware(config.firmware)
@@ -175,3 +181,25 @@ def simulate(config: BenchConfig, progress: ProgressCallback | None = None) -> R
         progress(steps, steps)
     return RunResult(config=config, plant=plant_log, samples=samples, firmware=fw_record,
                      loop_wall_s=wall, startup_s=startup, interrupted=interrupted)
+
+
+def _simulate_link_faults(config: BenchConfig, progress: ProgressCallback | None) -> RunResult:
+    """The twin of a lockstep run with link faults: frames through both nodes' edges."""
+    from hil.runtime.link_twin import run_twin  # noqa: PLC0415  (needs the DBC codec)
+
+    t_build = time.perf_counter()
+    plant = build_plant(config)
+    steps = config.steps
+    startup = time.perf_counter() - t_build
+    start = time.perf_counter()
+    plant.start()
+    plant.reserve(steps)
+    record, twin, interrupted = run_twin(config, plant, steps, progress)
+    wall = time.perf_counter() - start
+    if progress is not None and not interrupted:
+        progress(steps, steps)
+    return RunResult(config=config, plant=plant.log, samples=plant.plant.samples,
+                     firmware=record, loop_wall_s=wall, startup_s=startup,
+                     interrupted=interrupted,
+                     link_faults=twin.faults_json(config.control_period),
+                     watchdog_step=twin.watchdog_step)

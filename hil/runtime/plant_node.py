@@ -21,10 +21,12 @@ from __future__ import annotations
 import logging
 import time
 from dataclasses import replace
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
-from firmware_model.signals import GateCommand, PwmCommand
+from firmware_model.signals import GateCommand, Measurement, PwmCommand
 from hil.errors import TransportError
+from hil.link.codec import GATE_COMMAND, PWM_COMMAND, Codec
+from hil.link.faults import Detector, node_injectors, unexplained
 from hil.link.frames import (
     BenchCommand,
     BenchControl,
@@ -35,6 +37,8 @@ from hil.link.frames import (
     PlantTruth,
     RunMode,
 )
+from hil.link.receiver import FrameReceiver
+from hil.runtime.link_twin import CounterClock, echo_index, placeholder_command
 from hil.runtime.node import NodeLink
 from hil.runtime.offline import build_plant
 from hil.runtime.records import LinkCounters, PlantTiming
@@ -45,9 +49,8 @@ if TYPE_CHECKING:
 
     import can
 
-    from firmware_model.signals import Command, Measurement
+    from firmware_model.signals import Command
     from hil.config import BenchConfig
-    from hil.link.codec import Codec
     from hil.link.frames import DecodedFrame
 
 logger = logging.getLogger(__name__)
@@ -98,8 +101,24 @@ class PlantNode:
         self.clock = clock
         self.timing = PlantTiming()
         self.truth_every = max(1, round(TRUTH_PERIOD / config.control_period))
-        self._drop_every = config.faults.drop_measurement_every
         self._stats = config.timing.statistics
+        self._link_faults = bool(config.faults.link)
+        if self._link_faults:
+            self.link.period = config.control_period
+            self.link.detector = Detector(codec)
+            injectors = node_injectors(
+                config.faults, codec, "plant", pwm=self.emulator.pwm,
+                period=config.control_period, seed=config.scenario.seed)
+            self.link.injectors = injectors if injectors else None
+
+    def faults_json(self) -> dict[str, Any]:
+        """What this node's edge injected and detected (``plant_faults.json``)."""
+        link = self.link
+        period = self.config.control_period
+        injected = (link.injectors.as_dict(period) if link.injectors is not None
+                    else {"entries": [], "injected": unexplained({}, {})})
+        return {**injected,
+                "detected": link.detector.as_list() if link.detector is not None else []}
 
     # ------------------------------------------------------------------ common
     def wait_for_firmware(self) -> None:
@@ -122,12 +141,14 @@ class PlantNode:
                     return
 
     def _send_measurement(self, meas: Measurement, k: int) -> bool:
-        """Send measurement k unless fault injection drops it; True when sent."""
-        if self._drop_every and k % self._drop_every == self._drop_every - 1:
-            self.timing.dropped_on_purpose += 1
-            return False
-        self.link.send(self.link.codec.encode_measurement(meas))
-        return True
+        """Send measurement k (through the link faults, if any); True when it went out."""
+        link = self.link
+        link.tx_step = k
+        frame = link.codec.encode_measurement(meas)
+        link.send(frame)
+        if link.injectors is None:
+            return True
+        return frame in link.last_sent
 
     def _send_truth(self, meas: Measurement, command: Command) -> None:
         p = self.emulator.plant
@@ -172,6 +193,9 @@ class PlantNode:
 
     def run_lockstep(self, steps: int, progress: Callable[[int, int], None] | None = None) -> None:
         """Run ``steps`` control periods, one per command frame."""
+        if self._link_faults:
+            self._run_lockstep_faults(steps, progress)
+            return
         link = self.link
         emulator = self.emulator
         timing = self.timing
@@ -185,10 +209,7 @@ class PlantNode:
                 now = clock()
                 timing.tick.append(now)
                 timing.late_us.append(0.0)
-                if not self._send_measurement(meas, k):
-                    raise TransportError(
-                        "drop_measurement_every makes no sense in lockstep: the plant would "
-                        "wait for an answer to a frame it never sent")
+                self._send_measurement(meas, k)
                 command = self._await_command(meas.counter, now)
                 if k % truth_every == 0:
                     self._send_truth(meas, command)
@@ -197,6 +218,105 @@ class PlantNode:
                     progress(k, steps)
         finally:
             self._finish()
+
+    def _run_lockstep_faults(self, steps: int,
+                             progress: Callable[[int, int], None] | None) -> None:
+        """Lockstep with link faults: the twin of :func:`hil.runtime.link_twin.run_twin`.
+
+        The plant waits for exactly the command frames the firmware will send this step:
+        it knows which of its own frames the firmware accepts (a copy of the firmware's
+        receiver fed with what the plant sent) and what the firmware's sender-side faults
+        make of each answer (a copy of the firmware's injectors: the schedule is
+        deterministic). It then applies the newest command it accepted, else holds the
+        last one, as real time does.
+        """
+        link = self.link
+        emulator = self.emulator
+        timing = self.timing
+        cfg = self.config
+        pwm = emulator.pwm
+        node_id = link.codec.node_id
+        shadow_codec = Codec(node_id=node_id)
+        fw_view = FrameReceiver(shadow_codec)
+        fw_tx = node_injectors(cfg.faults, shadow_codec, "firmware", pwm=pwm,
+                               period=cfg.control_period, seed=cfg.scenario.seed)
+        fw_clock = CounterClock()
+        cmd_name = PWM_COMMAND if pwm else GATE_COMMAND
+        cmd_ids = {link.codec.frame_ids[GATE_COMMAND], link.codec.frame_ids[PWM_COMMAND]}
+        meas = emulator.start()
+        link.state = NodeState.RUNNING
+        link.beat(force=True)
+        applied: Command = emulator._idle_command()
+        newest = -1
+        clock = self.clock
+        try:
+            for k in range(steps):
+                now = clock()
+                timing.tick.append(now)
+                timing.late_us.append(0.0)
+                link.tx_step = k
+                frame = link.codec.encode_measurement(meas)
+                link.send(frame)
+                sent = link.last_sent if link.injectors is not None else [frame]
+                expect = 0
+                for fid, data in sent:
+                    d = fw_view.handle(fid, data, 0.0)
+                    if d is None or not isinstance(d.payload, Measurement):
+                        continue
+                    j = fw_clock.index(d.payload.counter)
+                    ph = shadow_codec.encode_command(placeholder_command(pwm, d.payload.counter))
+                    expect += len(fw_tx.emit(cmd_name, j, ph))
+                fresh, newest = self._await_frames(expect, cmd_ids, k, newest, now)
+                if fresh is not None:
+                    applied = fresh
+                if k - newest >= cfg.timing.watchdog_ticks:
+                    self._trip(k)
+                    break
+                if k % self.truth_every == 0:
+                    self._send_truth(meas, applied)
+                meas = emulator.step(applied)
+                if progress is not None and k % 1000 == 0:
+                    progress(k, steps)
+        finally:
+            self._finish()
+
+    def _await_frames(self, expect: int, cmd_ids: set[int], k: int, newest: int,
+                      sent_at: float) -> tuple[Command | None, int]:
+        """Receive ``expect`` command-ID frames; the newest accepted command (or None)."""
+        link = self.link
+        got = 0
+        fresh: Command | None = None
+        deadline = sent_at + self.command_timeout
+        while got < expect:
+            now = self.clock()
+            remaining = deadline - now
+            if remaining <= 0.0:
+                self._trip(self.emulator.steps)
+                raise TransportError(
+                    f"watchdog: {expect - got} of {expect} expected command frames for "
+                    f"measurement {k} missing after {self.command_timeout:.1f} s (firmware "
+                    "stopped or bus down); plant in safe state")
+            link.beat(now)
+            msg, frame = link.receive_message(remaining)
+            if msg is None:
+                continue
+            if msg.arbitration_id in cmd_ids:
+                got += 1
+                if frame is None:
+                    continue
+                payload = frame.payload
+                if isinstance(payload, GateCommand | PwmCommand):
+                    idx = echo_index(k, payload.counter)
+                    if idx > newest:
+                        newest = idx
+                        fresh = payload
+                        if idx == k and self._stats:
+                            self.timing.latency_us.append((self.clock() - sent_at) * 1e6)
+                    else:
+                        self.timing.stale_commands += 1
+            elif frame is not None:
+                self._check_peer(frame)
+        return fresh, newest
 
     # --------------------------------------------------------------- real time
     def run_realtime(self, steps: int) -> None:

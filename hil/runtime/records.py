@@ -41,6 +41,19 @@ class FirmwareRecord:
     def __len__(self) -> int:
         return len(self.theta_ref)
 
+    def pad_to(self, steps: int) -> None:
+        """Fill steps the firmware never handled (lost measurements) up to ``steps`` rows.
+
+        A padded row repeats the firmware's last log (what it last knew; NaN before its
+        first step) with ``step_ns = -1``, so the trace keeps one row per control step and
+        the compute-time statistics skip it.
+        """
+        while len(self.theta_ref) < steps:
+            for name in _FIRMWARE_FIELDS:
+                col: list[float] = getattr(self, name)
+                col.append(col[-1] if col else float("nan"))
+            self.step_ns.append(-1)
+
 
 _FIRMWARE_FIELDS = ("theta_ref", "omega_ref", "theta_hat", "omega_hat", "t_load_hat", "cost")
 _PLANT_FLOAT_FIELDS = ("t", "theta", "omega", "i_d", "i_q", "t_load", "i_a_meas", "i_b_meas",

@@ -8,6 +8,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from hil.config import BenchMode
+from hil.faults.report import accounting
 from hil.timing.stats import histogram_us, summary_us
 
 if TYPE_CHECKING:
@@ -38,8 +39,14 @@ def timing_report(
     frames_per_id: dict[str, int] | None = None,
     wall_s: float | None = None,
     extra_violations: list[str] | None = None,
+    injected: dict[str, int] | None = None,
 ) -> dict[str, Any]:
-    """Statistics of both nodes, the thresholds and the verdict."""
+    """Statistics of both nodes, the thresholds and the verdict.
+
+    ``injected`` are the frame counters the fault schedule alone causes (lost, duplicate,
+    out_of_order, corrupt); the report splits each total into ``injected`` and
+    ``unexplained`` and the thresholds apply to the unexplained ones.
+    """
     realtime = mode is BenchMode.REALTIME
     cycles = plant.cycles or len(plant.tick)
     wall_period_us = config.control_period * config.timing.time_scale * 1e6
@@ -47,6 +54,7 @@ def timing_report(
     period = np.diff(ticks) * 1e6 if ticks.size > 1 else np.empty(0)
     latency = np.asarray(plant.latency_us, dtype=np.float64)
     compute = np.asarray(firmware.step_ns, dtype=np.float64) / 1e3
+    compute = compute[compute >= 0.0]  # padded rows: steps the firmware never handled
     plant_link = plant.link
     lost = plant_link.lost + firmware_link.lost
     corrupt = plant_link.corrupt + firmware_link.corrupt
@@ -76,6 +84,9 @@ def timing_report(
                           if frames_per_id and wall_s else {}),
         "thresholds": _thresholds(config),
     }
+    counted = {"lost": report["frames_lost"], "duplicate": report["frames_duplicate"],
+               "out_of_order": report["frames_out_of_order"], "corrupt": corrupt}
+    report.update(accounting(counted, injected or {}))
     violations = check(report, config, realtime=realtime)
     violations += extra_violations or []
     report["passed"] = not violations
@@ -87,10 +98,14 @@ def check(report: dict[str, Any], config: BenchConfig, *, realtime: bool) -> lis
     """The thresholds a report violates, one readable line each."""
     t = config.timing
     out: list[str] = []
-    if report["frames_lost"] > t.max_frames_lost:
-        out.append(f"frames lost: {report['frames_lost']} > {t.max_frames_lost}")
-    if report["frames_corrupt"] > t.max_frames_corrupt:
-        out.append(f"frames corrupt: {report['frames_corrupt']} > {t.max_frames_corrupt}")
+    unexplained = report.get("unexplained") or {"lost": report["frames_lost"],
+                                                "corrupt": report["frames_corrupt"]}
+    what = " (unexplained: not injected by the fault schedule)" if report.get(
+        "injected") and any(report["injected"].values()) else ""
+    if unexplained["lost"] > t.max_frames_lost:
+        out.append(f"frames lost: {unexplained['lost']} > {t.max_frames_lost}{what}")
+    if unexplained["corrupt"] > t.max_frames_corrupt:
+        out.append(f"frames corrupt: {unexplained['corrupt']} > {t.max_frames_corrupt}{what}")
     if report["watchdog_tripped_at_cycle"] is not None:
         out.append(f"plant watchdog tripped at cycle {report['watchdog_tripped_at_cycle']} "
                    f"(no command for {t.watchdog_ticks} ticks)")

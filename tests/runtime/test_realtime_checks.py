@@ -29,7 +29,8 @@ SPEC5_TIMING_KEYS = {
 
 
 def _realtime_config(short_config, tmp_path: Path, *, timing: dict[str, str],
-                     faults: dict[str, int] | None = None, duration: float = 0.01) -> Path:
+                     faults: dict[str, int | float | str] | None = None,
+                     duration: float = 0.01) -> Path:
     path = short_config("paper_mpc_realtime", duration=duration, load_at=duration / 2)
     text = path.read_text(encoding="utf-8")
     for key, value in timing.items():
@@ -39,7 +40,9 @@ def _realtime_config(short_config, tmp_path: Path, *, timing: dict[str, str],
         else:
             text = text.replace("[timing]\n", f"[timing]\n{key} = {value}\n")
     if faults:
-        text += "\n[faults]\n" + "".join(f"{k} = {v}\n" for k, v in faults.items())
+        text += "\n[[scenario.faults]]\n" + "".join(
+            f"{k} = {v!r}\n" if not isinstance(v, str) else f'{k} = "{v}"\n'
+            for k, v in faults.items())
     path.write_text(text, encoding="utf-8")
     return path
 
@@ -87,21 +90,30 @@ def test_slow_firmware_misses_deadlines_and_fails_the_run(short_config, tmp_path
 
 
 @pytest.mark.timeout(300)
-def test_frames_dropped_at_the_sender_show_up_as_losses(short_config, tmp_path: Path) -> None:
+def test_frames_dropped_at_the_sender_show_up_as_injected_losses(
+        short_config, tmp_path: Path) -> None:
     path = _realtime_config(short_config, tmp_path, timing={
         "time_scale": "40.0", "max_deadline_miss_ratio": "1.0", "watchdog_ticks": "100000",
         "max_latency_p99_period_ratio": "1000.0", "max_tracking_ratio": "1000.0"},
-        faults={"drop_measurement_every": 25})
+        faults={"kind": "drop", "start_s": 0.0, "every": 25, "target": "measurement"})
     proc, timing = _bench(path, tmp_path / "out")
-    assert proc.returncode == 1, proc.stderr
     assert timing["cycles"] == 400
     # 16 frames never sent (k = 24, 49, ..., 399); the last one cannot be told from the
-    # end of the stream, the other 15 are counted exactly
+    # end of the stream, the other 15 are counted exactly -- and all of them are explained
+    # by the schedule, so the loss threshold (0) is not violated
     assert timing["frames_lost"] == 15
     assert timing["link"]["firmware_rx"]["lost"] == 15
-    assert any("frames lost" in v for v in timing["violations"])
+    assert timing["injected"]["lost"] == 15
+    assert timing["unexplained"]["lost"] == 0, timing["violations"]
+    assert not any("frames lost" in v for v in timing["violations"])
+    assert proc.returncode == 0, proc.stderr
     metrics = json.loads((tmp_path / "out" / "metrics.json").read_text())
     assert metrics["bus"]["frames"]["Measurement"] == 400 - 16
+    assert metrics["fault_schedule"][0]["kind"] == "drop"
+    assert metrics["faults"][0]["frames_affected"] == 16
+    assert metrics["faults"][0]["detected_by"] == "firmware E2E receiver: Measurement lost"
+    # the firmware's record keeps one row per control step (the lost ones padded)
+    assert metrics["steps"] == 400
 
 
 @pytest.mark.timeout(300)

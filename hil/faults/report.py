@@ -1,0 +1,198 @@
+"""The ``faults`` section of metrics.json and timing.json: each scheduled fault, when it was
+injected, when and by what it was detected (or ``"not detected"``), the reaction and the
+time to the safe state against its stated bound.
+
+Inputs are what the nodes wrote (``plant_faults.json``, ``firmware_faults.json``: per-entry
+injection records and the anomalies each receiver saw, with simulated times) and the
+plant's latch (watchdog tick or a safety latch). Offline, the twin's edges provide the same.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+from hil.faults.schedule import (
+    COMMAND_TARGET,
+    KINDS,
+    MEASUREMENT_TARGET,
+    FaultClass,
+    FaultEntry,
+    FaultKind,
+    FaultSchedule,
+)
+
+if TYPE_CHECKING:
+    from collections.abc import Mapping
+
+NOT_DETECTED = "not detected"
+
+_COMMAND_NAMES = ("GateCommand", "PwmCommand")
+_PLANT_SENDS = ("Measurement", "PlantHeartbeat", "PlantTruthPosition", "PlantTruthCurrent",
+                "BenchControl")
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class Latch:
+    """The plant's safe-state latch of a run (if any): when and why."""
+
+    t_s: float
+    cause: str
+    """e.g. "watchdog", "over-current trip", "disable request"."""
+    bound_s: float
+    """The stated bound of that reaction (time from fault to safe state), s."""
+
+
+def _messages(target: str) -> tuple[str, ...]:
+    if target == MEASUREMENT_TARGET:
+        return ("Measurement",)
+    if target == COMMAND_TARGET:
+        return _COMMAND_NAMES
+    return (target,)
+
+
+def _receiver(messages: tuple[str, ...]) -> str:
+    return "firmware" if messages[0] in _PLANT_SENDS else "plant"
+
+
+def link_reaction(entry: FaultEntry) -> str:
+    """What the drive (or the plant) does about a link fault on ``entry``'s target."""
+    target = entry.target
+    if entry.kind is FaultKind.DELAY:
+        if target == MEASUREMENT_TARGET:
+            return ("none by E2E (counters stay consecutive): the firmware acts on old "
+                    "measurements")
+        return "none by E2E: the plant applies late commands (newest held)"
+    if target == MEASUREMENT_TARGET:
+        return ("firmware drops the frame (E2E), keeps time by the counter gap; the plant "
+                "holds the last command")
+    if target == COMMAND_TARGET:
+        return "plant drops the frame (E2E) and holds the last command (missed command)"
+    return "receiver drops or ignores the frame"
+
+
+def _node_entry(nodes: Mapping[str, Any], node: str, index: int) -> dict[str, Any] | None:
+    for rec in nodes.get(node, {}).get("entries", []):
+        if rec.get("index") == index:
+            return dict(rec)
+    return None
+
+
+def fault_section(
+    schedule: FaultSchedule,
+    nodes: Mapping[str, Any],
+    *,
+    run_end_s: float,
+    latch: Latch | None = None,
+    physical: Mapping[int, Mapping[str, Any]] | None = None,
+) -> list[dict[str, Any]]:
+    """One report object per scheduled fault.
+
+    Parameters
+    ----------
+    schedule : FaultSchedule
+        The run's schedule.
+    nodes : mapping
+        ``{"plant": ..., "firmware": ...}`` as the nodes' ``*_faults.json`` hold them.
+    run_end_s : float
+        Simulated time the run reached, s.
+    latch : Latch, optional
+        The plant's safe-state latch, if one happened.
+    physical : mapping, optional
+        Per schedule index, what the plant reports about a physical fault
+        (``injected_at_s``, ``detected_at_s``, ``detected_by``, ``reaction``).
+    """
+    out: list[dict[str, Any]] = []
+    for index, entry in enumerate(schedule.entries):
+        item = entry.as_dict()
+        item["index"] = index
+        item["class"] = entry.kind.fault_class.value
+        item["modes"] = [m.value for m in KINDS[entry.kind].modes]
+        injected_at: float | None = None
+        detected_at: float | None = None
+        detected_by = NOT_DETECTED
+        reaction = "none"
+        if entry.kind.fault_class is FaultClass.LINK:
+            messages = _messages(entry.target)
+            sender = "plant" if _receiver(messages) == "firmware" else "firmware"
+            if entry.kind is FaultKind.SILENCE:
+                sender = "plant" if entry.target == MEASUREMENT_TARGET else "firmware"
+                messages = ("Measurement",) if sender == "plant" else _COMMAND_NAMES
+            rec = _node_entry(nodes, sender, index) or _node_entry(nodes, "bench", index)
+            if rec is not None:
+                injected_at = rec.get("first_injected_s")
+                item["frames_affected"] = rec.get("frames_affected", 0)
+            receiver = _receiver(messages)
+            if injected_at is not None:
+                for ev in nodes.get(receiver, {}).get("detected", []):
+                    if ev["t_s"] >= injected_at - 1e-12 and ev["message"] in messages:
+                        detected_at = ev["t_s"]
+                        detected_by = f"{receiver} E2E receiver: {ev['message']} {ev['event']}"
+                        break
+            reaction = link_reaction(entry) if detected_at is not None else "none"
+            if entry.kind is FaultKind.DELAY:
+                reaction = link_reaction(entry)
+        else:
+            info = dict((physical or {}).get(index, {}))
+            injected_at = info.get("injected_at_s",
+                                   entry.start_s if entry.start_s < run_end_s else None)
+            detected_at = info.get("detected_at_s")
+            detected_by = info.get("detected_by", NOT_DETECTED) or NOT_DETECTED
+            reaction = info.get("reaction", "none")
+        item["injected_at_s"] = injected_at
+        item["detected_at_s"] = detected_at
+        item["detected_by"] = detected_by
+        item["reaction"] = reaction
+        item["safe_state_at_s"] = None
+        item["time_to_safe_state_s"] = None
+        item["bound_s"] = None
+        item["met_bound"] = None
+        if (latch is not None and injected_at is not None and injected_at <= latch.t_s
+                and entry.start_s <= latch.t_s):
+            item["safe_state_at_s"] = latch.t_s
+            item["time_to_safe_state_s"] = latch.t_s - injected_at
+            item["bound_s"] = latch.bound_s
+            item["met_bound"] = latch.t_s - injected_at <= latch.bound_s + 1e-12
+            item["reaction"] = f"{reaction}; safe state by {latch.cause}"
+            if detected_at is None:
+                item["detected_at_s"] = latch.t_s
+                item["detected_by"] = latch.cause
+        out.append(item)
+    return out
+
+
+def latch_caused_by_fault(section: list[dict[str, Any]]) -> bool:
+    """True when a scheduled fault was injected before the latch (fault_latch ending)."""
+    return any(item["safe_state_at_s"] is not None for item in section)
+
+
+def latch_met_bounds(section: list[dict[str, Any]]) -> bool:
+    """True when the reaction met its bound for the fault that caused the latch.
+
+    The fault injected last before the latch is taken as its cause (the earlier ones were
+    survived).
+    """
+    causing = [i for i in section if i["safe_state_at_s"] is not None]
+    if not causing:
+        return True
+    last = max(causing, key=lambda i: i["injected_at_s"])
+    return bool(last["met_bound"])
+
+
+def accounting(counted: Mapping[str, int], injected: Mapping[str, int]) -> dict[str, Any]:
+    """``injected`` and ``unexplained`` frame counters of timing.json."""
+    keys = ("lost", "duplicate", "out_of_order", "corrupt")
+    inj = {k: int(injected.get(k, 0)) for k in keys}
+    return {
+        "injected": inj,
+        "unexplained": {k: max(0, int(counted.get(k, 0)) - inj[k]) for k in keys},
+    }
+
+
+def sum_injected(*parts: Mapping[str, Any]) -> dict[str, int]:
+    """Sum of the nodes' ``injected`` counters."""
+    total = dict.fromkeys(("lost", "duplicate", "out_of_order", "corrupt"), 0)
+    for part in parts:
+        for key, value in part.get("injected", {}).items():
+            total[key] = total.get(key, 0) + int(value)
+    return total

@@ -1,0 +1,182 @@
+"""The offline twin of a run with link faults: both nodes' edges without a bus.
+
+A lockstep bench with link faults puts frames on the bus that the sender's injector
+changed (:mod:`hil.link.faults`), and each receiver keeps or rejects them. Offline, the
+same happens here frame by frame: the plant's measurement frames (the DBC's quantised
+values, encoded by the same codec) go through the plant's injectors into the firmware's
+receiver; each accepted measurement is one firmware step, whose command frame goes
+through the firmware's injectors into the plant's receiver; the plant applies the newest
+command it accepted, else it holds the last one (as real time and lockstep do). When
+``watchdog_ticks`` steps pass without a fresh command the plant's watchdog latches the
+safe state and the run ends there. So a lockstep fault run equals this twin bit for bit.
+
+Only used when the schedule has link faults: without them the compiled loop of
+:mod:`hil.runtime.offline` runs (identical results, ~50x faster).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
+
+from firmware_model.config import ControllerKind
+from firmware_model.firmware import build_firmware
+from firmware_model.signals import GateCommand, Measurement, PwmCommand
+from hil.faults.schedule import Mode
+from hil.link.codec import GATE_COMMAND, MEASUREMENT, PWM_COMMAND, Codec
+from hil.link.faults import Detector, NodeInjectors, node_injectors
+from hil.link.receiver import FrameReceiver
+from hil.runtime.records import FirmwareRecord
+
+if TYPE_CHECKING:
+    from firmware_model.firmware import Firmware
+    from firmware_model.signals import Command
+    from hil.config import BenchConfig
+    from hil.runtime.offline import ProgressCallback
+
+PROGRESS_EVERY = 500
+
+
+class CounterClock:
+    """The firmware's step index from the 8-bit measurement counter (a gap of n = n steps).
+
+    Example
+    -------
+    >>> c = CounterClock()
+    >>> [c.index(v) for v in (0, 1, 3, 255, 2)]
+    [0, 1, 3, 255, 258]
+    """
+
+    def __init__(self) -> None:
+        self.j = -1
+        self._c = 0
+
+    def index(self, counter: int) -> int:
+        """Index of the measurement carrying ``counter`` (counters only move forward)."""
+        self.j = counter if self.j < 0 else self.j + ((counter - self._c) & 0xFF)
+        self._c = counter
+        return self.j
+
+
+def echo_index(newest_sent: int, echo: int) -> int:
+    """The measurement index an echoed 8-bit counter answers (the newest one it can)."""
+    return newest_sent - ((newest_sent - echo) & 0xFF)
+
+
+@dataclass(slots=True)
+class FirmwareEdge:
+    """The firmware's reaction to one accepted measurement, shared by node and twin."""
+
+    firmware: Firmware
+    codec: Codec
+    record: FirmwareRecord
+    injectors: NodeInjectors | None
+    clock: CounterClock = field(default_factory=CounterClock)
+
+    def step(self, meas: Measurement) -> tuple[int, Command, int]:
+        """Step the firmware on ``meas``: (its index j, the command, compute ns)."""
+        j = self.clock.index(meas.counter)
+        self.record.pad_to(j)
+        t0 = time.perf_counter_ns()
+        command = self.firmware.step(meas)
+        t1 = time.perf_counter_ns()
+        self.record.append(self.firmware.log, t1 - t0)
+        return j, command, t1 - t0
+
+
+@dataclass(slots=True)
+class TwinResult:
+    """What the twin's edges saw (for the faults report)."""
+
+    plant_injectors: NodeInjectors
+    firmware_injectors: NodeInjectors
+    plant_rx: FrameReceiver
+    firmware_rx: FrameReceiver
+    plant_detector: Detector
+    firmware_detector: Detector
+    watchdog_step: int = -1
+    """Step at which the plant's watchdog latched the safe state (-1: never)."""
+
+    def faults_json(self, period: float) -> dict[str, Any]:
+        """The per-node sections of the faults report (the nodes write the same)."""
+        return {
+            "plant": {**self.plant_injectors.as_dict(period),
+                      "detected": self.plant_detector.as_list()},
+            "firmware": {**self.firmware_injectors.as_dict(period),
+                         "detected": self.firmware_detector.as_list()},
+        }
+
+
+def placeholder_command(pwm: bool, counter: int) -> Command:
+    """A command echoing ``counter`` (its frame stands in for the firmware's in a shadow)."""
+    if pwm:
+        return PwmCommand(counter, 0, 0, 0)
+    return GateCommand(counter, 0)
+
+
+def run_twin(config: BenchConfig, plant: Any, steps: int,
+             progress: ProgressCallback | None = None) -> tuple[FirmwareRecord, TwinResult,
+                                                                bool]:
+    """Run ``steps`` steps of ``plant`` (a started :class:`PlantEmulator`) with link faults.
+
+    Returns the firmware record (one row per step), the edges' view and whether Ctrl-C
+    stopped it.
+    """
+    config.faults.check_mode(Mode.OFFLINE)
+    node_id = config.bus.node_id
+    pwm = config.firmware.kind is ControllerKind.FOC
+    period = config.control_period
+    seed = config.scenario.seed
+    codec_p, codec_f = Codec(node_id=node_id), Codec(node_id=node_id)
+    p_inj = node_injectors(config.faults, codec_p, "plant", pwm=pwm, period=period, seed=seed)
+    f_inj = node_injectors(config.faults, codec_f, "firmware", pwm=pwm, period=period,
+                           seed=seed)
+    rx_f, rx_p = FrameReceiver(codec_f), FrameReceiver(codec_p)
+    det_f, det_p = Detector(codec_f), Detector(codec_p)
+    record = FirmwareRecord()
+    edge = FirmwareEdge(build_firmware(config.firmware), codec_f, record, f_inj)
+    cmd_name = PWM_COMMAND if pwm else GATE_COMMAND
+    meas = plant.measurement
+    applied: Command = plant._idle_command()
+    newest = -1
+    watchdog_ticks = config.timing.watchdog_ticks
+    watchdog_step = -1
+    interrupted = False
+    k = 0
+    try:
+        for k in range(steps):
+            t = k * period
+            fresh: Command | None = None
+            for fid, data in p_inj.emit(MEASUREMENT, k, codec_p.encode_measurement(meas)):
+                d = rx_f.handle(fid, data, t)
+                t_f = (edge.clock.j + 1) * period  # the firmware's own time (see NodeLink)
+                det_f.observe(fid, d.counter if d is not None else None, d is None, t_f)
+                if d is None or not isinstance(d.payload, Measurement):
+                    continue
+                j, command, _ = edge.step(d.payload)
+                for gid, gdata in f_inj.emit(cmd_name, j, codec_f.encode_command(command)):
+                    e = rx_p.handle(gid, gdata, t)
+                    det_p.observe(gid, e.counter if e is not None else None, e is None, t)
+                    if e is None or not isinstance(e.payload, GateCommand | PwmCommand):
+                        continue
+                    idx = echo_index(k, e.payload.counter)
+                    if idx > newest:
+                        newest = idx
+                        fresh = e.payload
+            if fresh is not None:
+                applied = fresh
+            if k - newest >= watchdog_ticks:
+                watchdog_step = k
+                break
+            meas = plant.step(applied)
+            if progress is not None and k % PROGRESS_EVERY == 0:
+                progress(k, steps)
+    except KeyboardInterrupt:
+        interrupted = True
+    record.pad_to(plant.steps)
+    del record.theta_ref[plant.steps:]
+    for name in ("omega_ref", "theta_hat", "omega_hat", "t_load_hat", "cost", "step_ns"):
+        del getattr(record, name)[plant.steps:]
+    return record, TwinResult(p_inj, f_inj, rx_p, rx_f, det_p, det_f,
+                              watchdog_step), interrupted

@@ -1,0 +1,96 @@
+"""Fault tests: short configs, and a lockstep run of the real plant and firmware nodes on an
+in-process python-can ``virtual`` bus (two threads), to keep each run well under a second of
+set-up."""
+
+from __future__ import annotations
+
+import threading
+import uuid
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import can
+import pytest
+
+from hil.config import BenchConfig
+from hil.link.codec import Codec
+from hil.report.outputs import trace_arrays
+from hil.runtime.firmware_node import FirmwareNode
+from hil.runtime.plant_node import PlantNode
+
+if TYPE_CHECKING:
+    from collections.abc import Callable
+
+    import numpy as np
+
+ROOT = Path(__file__).resolve().parents[2]
+CONFIG_DIR = ROOT / "bench_configs"
+
+
+def short_text(name: str, *, duration: float = 0.012) -> str:
+    """A paper config cut to ``duration``: a 2 ms start to 60 rad/s, no load step."""
+    text = (CONFIG_DIR / f"{name}.toml").read_text(encoding="utf-8")
+    for old, new in {
+        "duration = 0.35": f"duration = {duration}",
+        "load_steps = [[0.15, 0.4], [0.30, 0.2]]": "load_steps = []",
+        "start = 0.005\nomega_target = 200.0": "start = 0.002\nomega_target = 60.0",
+        "start = 0.2\nomega_target = 0.0": f"start = {duration + 1.0}\nomega_target = 0.0",
+    }.items():
+        assert old in text, old
+        text = text.replace(old, new)
+    return text
+
+
+@pytest.fixture
+def short_path(tmp_path: Path) -> Callable[..., Path]:
+    """Factory: a shortened copy of a shipped config (plus extra TOML text) in tmp_path."""
+
+    def make(name: str = "paper_mpc_position_designed", extra: str = "",
+             duration: float = 0.012) -> Path:
+        path = tmp_path / f"{name}_{uuid.uuid4().hex[:6]}.toml"
+        path.write_text(short_text(name, duration=duration) + extra, encoding="utf-8")
+        return path
+
+    return make
+
+
+@dataclass
+class LockstepRun:
+    """What an in-process lockstep run left."""
+
+    plant: PlantNode
+    firmware: FirmwareNode
+    trace: dict[str, np.ndarray]  # type: ignore[type-arg]
+
+
+def run_lockstep(config: BenchConfig) -> LockstepRun:
+    """Plant and firmware nodes on one ``virtual`` channel, each in a thread, lockstep."""
+    channel = f"faults-{uuid.uuid4().hex}"
+    bus_p = can.Bus(interface="virtual", channel=channel, ignore_config=True)
+    bus_f = can.Bus(interface="virtual", channel=channel, ignore_config=True)
+    try:
+        plant = PlantNode(config, bus_p, Codec(), command_timeout=20.0)
+        firmware = FirmwareNode(config, bus_f, Codec())
+        errors: list[BaseException] = []
+
+        def serve() -> None:
+            try:
+                firmware.run()
+            except BaseException as exc:  # reported by the test
+                errors.append(exc)
+
+        thread = threading.Thread(target=serve, daemon=True)
+        thread.start()
+        plant.wait_for_firmware()
+        plant.run_lockstep(config.steps)
+        thread.join(30.0)
+        assert not thread.is_alive(), "firmware did not stop"
+        assert not errors, errors
+    finally:
+        bus_p.shutdown()
+        bus_f.shutdown()
+    record = firmware.record
+    record.pad_to(plant.emulator.steps)
+    trace = trace_arrays(config, plant.emulator.log, record)
+    return LockstepRun(plant=plant, firmware=firmware, trace=trace)

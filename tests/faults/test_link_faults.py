@@ -1,0 +1,116 @@
+"""Link faults in lockstep: each kind injected at the sender, its effect in the true plant
+states, the receiver's detection, and the lockstep run equal to its offline twin bit for bit.
+
+Runs are 12 ms of the paper's start (480 MPC steps) with the fault from 4 ms to 6 ms; the
+effect of a lost command shows within one control period (the plant holds the last vector).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from hil.config import BenchConfig
+from hil.faults.report import NOT_DETECTED, fault_section
+from hil.faults.schedule import parse_cli_fault
+from hil.report.outputs import trace_arrays
+from hil.runtime.offline import simulate
+
+from .conftest import run_lockstep
+
+TRUE_STATES = ("theta", "omega", "i_d", "i_q")
+T_S = 25e-6
+
+# (kind, target, parameters, what the drive does about it)
+CASES = [
+    ("drop", "measurement", "every=5", "held"),
+    ("drop", "command", "rate=0.2", "held"),
+    ("delay", "command", "periods=3", "late"),
+    ("duplicate", "measurement", "every=3", "none"),
+    ("duplicate", "command", "every=2", "none"),
+    ("reorder", "command", "every=4", "held"),
+    ("corrupt_crc", "measurement", "every=4", "held"),
+    ("stale_counter", "command", "every=4", "held"),
+    ("replay", "measurement", "every=4,age=10", "none"),
+    ("silence", "measurement", "", "held"),
+]
+
+
+def _config(short_path, fault: str) -> BenchConfig:
+    config = BenchConfig.from_toml(short_path())
+    return config.with_faults([parse_cli_fault(fault)])
+
+
+def _first_injected_step(report: dict) -> int:
+    return round(report["injected_at_s"] / T_S)
+
+
+@pytest.mark.timeout(300)
+@pytest.mark.parametrize(("kind", "target", "params", "effect"), CASES,
+                         ids=[f"{c[0]}-{c[1]}" for c in CASES])
+def test_link_fault_in_lockstep(short_path, kind: str, target: str, params: str,
+                                effect: str) -> None:
+    args = f"target={target}" + (f",{params}" if params else "")
+    # silence: 1 ms = 40 periods, shorter than the watchdog (50): survived, held vectors
+    window = "0.001" if kind == "silence" else "0.002"
+    config = _config(short_path, f"{kind}@0.004+{window}:{args}")
+    clean = dataclasses.replace(config, faults=dataclasses.replace(config.faults, entries=()))
+    ref = simulate(clean)
+    ref_trace = trace_arrays(clean, ref.plant, ref.firmware)
+
+    twin = simulate(config)
+    twin_trace = trace_arrays(config, twin.plant, twin.firmware)
+    run = run_lockstep(config)
+
+    # lockstep equals its offline twin bit for bit, frames and all
+    assert sorted(run.trace) == sorted(twin_trace)
+    for key, column in twin_trace.items():
+        assert np.array_equal(run.trace[key], column, equal_nan=True), key
+    end = config.steps * T_S
+    offline_report = fault_section(config.faults, twin.link_faults or {}, run_end_s=end)
+    nodes = {"plant": run.plant.faults_json(), "firmware": run.firmware.faults_json()}
+    lockstep_report = fault_section(config.faults, nodes, run_end_s=end)
+    assert lockstep_report == offline_report
+    report = offline_report[0]
+    assert report["frames_affected"] > 0
+    k0 = _first_injected_step(report)
+    assert 0.004 <= report["injected_at_s"] < 0.006
+
+    # nothing changes before the fault: the true states equal the fault-free run
+    for key in TRUE_STATES:
+        assert np.array_equal(twin_trace[key][: k0 + 1], ref_trace[key][: k0 + 1]), key
+    diff = np.flatnonzero(twin_trace["vector"] != ref_trace["vector"])
+    if effect == "none":
+        # the receiver rejects the extra frame; control and physics are untouched
+        for key in TRUE_STATES:
+            assert np.array_equal(twin_trace[key], ref_trace[key]), key
+        assert report["detected_by"].endswith("rejected")
+        return
+    # the fault changes the applied vectors from its first frame on, and so the true states
+    assert diff.size > 0 and diff[0] >= k0
+    assert not np.array_equal(twin_trace["i_q"], ref_trace["i_q"])
+    if effect == "held":
+        # every step whose command the fault took away: the plant held the vector it
+        # applied the step before
+        nodes_off = twin.link_faults or {}
+        hit = [k for node in nodes_off.values() for e in node["entries"] for k in e["steps"]]
+        assert hit
+        for k in hit:
+            assert twin_trace["vector"][k] == twin_trace["vector"][k - 1], k
+        assert report["detected_by"].startswith(("firmware E2E", "plant E2E"))
+        assert report["detected_at_s"] >= report["injected_at_s"]
+    else:  # late commands: consecutive counters, nothing for E2E to see
+        assert report["detected_by"] == NOT_DETECTED
+
+
+@pytest.mark.timeout(300)
+def test_offline_run_with_an_inert_fault_equals_the_compiled_loop(short_path) -> None:
+    # the frame-level twin and the compiled loop are the same physics, bit for bit
+    config = _config(short_path, "drop@0.011:every=100000")
+    clean = dataclasses.replace(config, faults=dataclasses.replace(config.faults, entries=()))
+    a, b = simulate(config), simulate(clean)
+    ta, tb = trace_arrays(config, a.plant, a.firmware), trace_arrays(clean, b.plant, b.firmware)
+    for key, column in tb.items():
+        assert np.array_equal(ta[key], column, equal_nan=True), key
