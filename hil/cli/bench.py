@@ -19,7 +19,7 @@ from hil.cli.common import (
     stderr_console,
 )
 from hil.cli.faults_common import fault_latch_exit, watchdog_latch
-from hil.config import BenchMode
+from hil.config import BenchConfig, BenchMode
 from hil.faults.report import (
     fault_section,
     latch_caused_by_fault,
@@ -114,6 +114,14 @@ def _overrides(args: argparse.Namespace, mode: BenchMode) -> list[str]:
     return overrides
 
 
+def _latency_s(timing: dict[str, Any], config: BenchConfig, mode: BenchMode) -> float:
+    """Real time: the largest measurement -> command latency in simulated seconds."""
+    worst = timing["latency_us"]["max"]
+    if mode is not BenchMode.REALTIME or worst is None:
+        return 0.0
+    return float(worst) * 1e-6 / config.timing.time_scale
+
+
 def run(args: argparse.Namespace) -> int:
     """Execute ``hil bench``."""
     config = load_config(args)
@@ -184,7 +192,8 @@ def run(args: argparse.Namespace) -> int:
     if config.faults:
         latch = watchdog_latch(config, watchdog) if watchdog >= 0 else None
         section = fault_section(config.faults, nodes, run_end_s=metrics["sim_time_s"],
-                                latch=latch)
+                                latch=latch, period_s=config.control_period,
+                                latency_s=_latency_s(timing, config, mode))
         metrics["fault_schedule"] = config.faults.as_list()
         metrics["faults"] = section
         timing["faults"] = section

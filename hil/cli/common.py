@@ -13,6 +13,7 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, Ti
 from hil.config import BenchConfig, BenchMode
 from hil.errors import ConfigError
 from hil.faults.files import load_fault_file
+from hil.faults.physical import check_supported
 from hil.faults.schedule import (
     COMMAND_TARGET,
     MEASUREMENT_TARGET,
@@ -65,6 +66,7 @@ def with_cli_faults(config: BenchConfig, args: argparse.Namespace) -> BenchConfi
     if more:
         config = config.with_faults(more)
     check_fault_targets(config)
+    check_supported(config.faults)
     return config
 
 

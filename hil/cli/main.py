@@ -33,6 +33,7 @@ SUBCOMMANDS: tuple[str, ...] = (
     "probe",
     "dashboard",
     "sweep",
+    "faults",
 )
 """Subcommand modules under ``hil.cli``, in the order ``--help`` lists them."""
 

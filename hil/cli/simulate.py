@@ -72,7 +72,8 @@ def run(args: argparse.Namespace) -> int:
         if result.watchdog_step >= 0:
             latch = watchdog_latch(config, result.watchdog_step)
         section = fault_section(config.faults, result.link_faults or {},
-                                run_end_s=metrics["sim_time_s"], latch=latch)
+                                run_end_s=metrics["sim_time_s"], latch=latch,
+                                period_s=config.control_period)
         metrics["fault_schedule"] = config.faults.as_list()
         metrics["faults"] = section
         if latch is not None:

@@ -27,6 +27,10 @@ if TYPE_CHECKING:
 
 NOT_DETECTED = "not detected"
 
+DETECT_SLACK_PERIODS = 3
+"""A loss is seen at the next frame; a reordered frame one frame later; 3 periods cover
+both plus the firmware's one-period offset in time stamps."""
+
 _COMMAND_NAMES = ("GateCommand", "PwmCommand")
 _PLANT_SENDS = ("Measurement", "PlantHeartbeat", "PlantTruthPosition", "PlantTruthCurrent",
                 "BenchControl")
@@ -85,6 +89,8 @@ def fault_section(
     run_end_s: float,
     latch: Latch | None = None,
     physical: Mapping[int, Mapping[str, Any]] | None = None,
+    period_s: float = 25e-6,
+    latency_s: float = 0.0,
 ) -> list[dict[str, Any]]:
     """One report object per scheduled fault.
 
@@ -101,7 +107,15 @@ def fault_section(
     physical : mapping, optional
         Per schedule index, what the plant reports about a physical fault
         (``injected_at_s``, ``detected_at_s``, ``detected_by``, ``reaction``).
+    period_s : float
+        Control period, s. A receiver event counts as detecting a link fault from its first
+        affected frame until :data:`DETECT_SLACK_PERIODS` periods after its last one (a
+        loss shows when the next frame arrives).
+    latency_s : float
+        Real time: the link's largest latency in simulated seconds (wall latency /
+        time_scale), added to that window (the next frame arrives that much later).
     """
+    detect_slack_s = DETECT_SLACK_PERIODS * period_s + latency_s
     out: list[dict[str, Any]] = []
     for index, entry in enumerate(schedule.entries):
         item = entry.as_dict()
@@ -119,13 +133,17 @@ def fault_section(
                 sender = "plant" if entry.target == MEASUREMENT_TARGET else "firmware"
                 messages = ("Measurement",) if sender == "plant" else _COMMAND_NAMES
             rec = _node_entry(nodes, sender, index) or _node_entry(nodes, "bench", index)
+            last_at: float | None = None
             if rec is not None:
                 injected_at = rec.get("first_injected_s")
+                last_at = rec.get("last_injected_s")
                 item["frames_affected"] = rec.get("frames_affected", 0)
             receiver = _receiver(messages)
             if injected_at is not None:
+                until = (last_at if last_at is not None else injected_at) + detect_slack_s
                 for ev in nodes.get(receiver, {}).get("detected", []):
-                    if ev["t_s"] >= injected_at - 1e-12 and ev["message"] in messages:
+                    if (injected_at - 1e-12 <= ev["t_s"] <= until + 1e-12
+                            and ev["message"] in messages):
                         detected_at = ev["t_s"]
                         detected_by = f"{receiver} E2E receiver: {ev['message']} {ev['event']}"
                         break

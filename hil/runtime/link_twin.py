@@ -23,7 +23,6 @@ from typing import TYPE_CHECKING, Any
 from firmware_model.config import ControllerKind
 from firmware_model.firmware import build_firmware
 from firmware_model.signals import GateCommand, Measurement, PwmCommand
-from hil.faults.schedule import Mode
 from hil.link.codec import GATE_COMMAND, MEASUREMENT, PWM_COMMAND, Codec
 from hil.link.faults import Detector, NodeInjectors, node_injectors
 from hil.link.receiver import FrameReceiver
@@ -123,7 +122,8 @@ def run_twin(config: BenchConfig, plant: Any, steps: int,
     Returns the firmware record (one row per step), the edges' view and whether Ctrl-C
     stopped it.
     """
-    config.faults.check_mode(Mode.OFFLINE)
+    # real-time-only kinds (babble: a third node) have no sender here: the twin of a real-time
+    # run with them leaves them out (`hil simulate` refuses them up front)
     node_id = config.bus.node_id
     pwm = config.firmware.kind is ControllerKind.FOC
     period = config.control_period

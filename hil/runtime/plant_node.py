@@ -55,6 +55,8 @@ if TYPE_CHECKING:
 
 logger = logging.getLogger(__name__)
 
+ANSWERED_KEPT = 1_000_000
+"""Ticks whose applied command's index a real-time fault run keeps (8 MB at most)."""
 TRUTH_PERIOD = 1e-3
 """Simulated seconds between ground-truth frames (~1 kHz in real time)."""
 
@@ -102,6 +104,9 @@ class PlantNode:
         self.timing = PlantTiming()
         self.truth_every = max(1, round(TRUTH_PERIOD / config.control_period))
         self._stats = config.timing.statistics
+        self.answered: list[int] = []
+        """Real time with link faults: per tick, the measurement index the applied command
+        answered (-1: none yet), for the faults report and its tests."""
         self._link_faults = bool(config.faults.link)
         if self._link_faults:
             self.link.period = config.control_period
@@ -118,7 +123,8 @@ class PlantNode:
         injected = (link.injectors.as_dict(period) if link.injectors is not None
                     else {"entries": [], "injected": unexplained({}, {})})
         return {**injected,
-                "detected": link.detector.as_list() if link.detector is not None else []}
+                "detected": link.detector.as_list() if link.detector is not None else [],
+                "applied_answer": self.answered}
 
     # ------------------------------------------------------------------ common
     def wait_for_firmware(self) -> None:
@@ -358,6 +364,8 @@ class PlantNode:
             else:
                 self._check_peer(frame)
 
+        applied_index = -1
+        answered = self.answered if self._link_faults else None
         meas = emulator.start()
         link.state = NodeState.RUNNING
         link.beat(force=True)
@@ -383,6 +391,9 @@ class PlantNode:
                 if newest >= 0 and newest in commands:
                     applied = commands.pop(newest)
                     commands.clear()
+                    applied_index = newest
+                if answered is not None and len(answered) < ANSWERED_KEPT:
+                    answered.append(applied_index)
                 if k % truth_every == 0:
                     self._send_truth(meas, applied)
                 meas = emulator.step(applied)

@@ -13,7 +13,6 @@ from typing import TYPE_CHECKING
 import can
 import pytest
 
-from hil.config import BenchConfig
 from hil.link.codec import Codec
 from hil.report.outputs import trace_arrays
 from hil.runtime.firmware_node import FirmwareNode
@@ -23,6 +22,8 @@ if TYPE_CHECKING:
     from collections.abc import Callable
 
     import numpy as np
+
+    from hil.config import BenchConfig
 
 ROOT = Path(__file__).resolve().parents[2]
 CONFIG_DIR = ROOT / "bench_configs"

@@ -69,9 +69,10 @@ def test_link_fault_in_lockstep(short_path, kind: str, target: str, params: str,
     for key, column in twin_trace.items():
         assert np.array_equal(run.trace[key], column, equal_nan=True), key
     end = config.steps * T_S
-    offline_report = fault_section(config.faults, twin.link_faults or {}, run_end_s=end)
+    offline_report = fault_section(config.faults, twin.link_faults or {}, run_end_s=end,
+                                   period_s=T_S)
     nodes = {"plant": run.plant.faults_json(), "firmware": run.firmware.faults_json()}
-    lockstep_report = fault_section(config.faults, nodes, run_end_s=end)
+    lockstep_report = fault_section(config.faults, nodes, run_end_s=end, period_s=T_S)
     assert lockstep_report == offline_report
     report = offline_report[0]
     assert report["frames_affected"] > 0
@@ -89,7 +90,8 @@ def test_link_fault_in_lockstep(short_path, kind: str, target: str, params: str,
         assert report["detected_by"].endswith("rejected")
         return
     # the fault changes the applied vectors from its first frame on, and so the true states
-    assert diff.size > 0 and diff[0] >= k0
+    assert diff.size > 0
+    assert diff[0] >= k0
     assert not np.array_equal(twin_trace["i_q"], ref_trace["i_q"])
     if effect == "held":
         # every step whose command the fault took away: the plant held the vector it

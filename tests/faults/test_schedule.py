@@ -53,7 +53,8 @@ def test_three_sources_are_concatenated_and_echoed_in_metrics(short_path, tmp_pa
     schedule = metrics["fault_schedule"]
     assert [e["kind"] for e in schedule] == ["corrupt_crc", "duplicate", "drop"]
     assert schedule[0]["source"].endswith("scenario.faults[0]")
-    assert schedule[1]["source"].endswith("faults[0]") and "f.toml" in schedule[1]["source"]
+    assert schedule[1]["source"].endswith("faults[0]")
+    assert "f.toml" in schedule[1]["source"]
     assert schedule[2]["source"].startswith("--fault")
     assert schedule[1]["duration_s"] is None  # absent = to the end
     assert schedule[2] == {"kind": "drop", "start_s": 0.001, "duration_s": 0.002,
@@ -88,7 +89,8 @@ def test_bad_fault_exits_2_with_one_line(argv_tail: list[str], needle: str, tmp_
     err = capsys.readouterr().err
     assert code == 2
     assert needle in err, err
-    assert err.startswith("error: ") and err.count("\n") == 1
+    assert err.startswith("error: ")
+    assert err.count("\n") == 1
     assert not (tmp_path / "o" / "metrics.json").exists()
 
 
@@ -108,7 +110,8 @@ def test_bad_fault_files_exit_2(tmp_path: Path, capsys: pytest.CaptureFixture[st
                      "--faults", str(path)])
         err = capsys.readouterr().err
         assert code == 2, name
-        assert needles[name] in err and str(path) in err, err
+        assert needles[name] in err, err
+        assert str(path) in err, err
     code = main(["simulate", "bench_configs/paper_foc.toml", "--out", str(tmp_path / "o"),
                  "--faults", str(tmp_path / "missing.toml")])
     assert code == 2
@@ -123,8 +126,9 @@ def test_old_faults_table_exits_2_naming_the_new_form(old: str, short_path, tmp_
     code = main(["simulate", str(path), "--out", str(tmp_path / "o")])
     err = capsys.readouterr().err
     assert code == 2
-    assert "[[scenario.faults]]" in err and "--fault drop@0:every=25" in err
-    assert old.split(" =")[0] in err
+    assert "[[scenario.faults]]" in err
+    assert "--fault drop@0:every=25" in err
+    assert old.split(" =", maxsplit=1)[0] in err
 
 
 def test_bench_refuses_babble_in_lockstep(tmp_path: Path,
@@ -147,7 +151,9 @@ def test_cli_form_round_trips_every_kind() -> None:
         entry = parse_cli_fault(text)
         assert entry.kind is kind
         assert (entry.start_s, entry.duration_s) == (0.1, 0.2)
-        assert entry.active(0.15) and not entry.active(0.31) and not entry.active(0.05)
+        assert entry.active(0.15)
+        assert not entry.active(0.31)
+        assert not entry.active(0.05)
         assert parse_cli_fault(entry.label()) == entry.__class__(
             kind=entry.kind, start_s=entry.start_s, duration_s=entry.duration_s,
             params=entry.params, source=f"--fault {entry.label()!r}")

@@ -1,0 +1,154 @@
+"""Soak: 10 minutes of real time at the shipped time scale on the embedded hub with a fault
+schedule running. Passes when the receivers counted nothing the schedule did not inject
+(zero unexplained lost/duplicate/out-of-order/corrupt frames), no deadline miss, and the
+resident memory of every process (bench, plant, firmware, hub) at the end is at most 10 %
+above what it was after 30 s.
+
+    .venv/bin/python benchmarks/bench_soak.py                        # 10 min, soak.toml
+    .venv/bin/python benchmarks/bench_soak.py --minutes 2 --out runs/soak
+
+Prints one line per process (RSS after 30 s, at the end, growth) and the frame accounting;
+exit 0 when every check passes, 1 otherwise. Wall-clock figures depend on the machine's load.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+CONFIG = ROOT / "bench_configs" / "paper_mpc_realtime.toml"
+FAULTS = ROOT / "bench_configs" / "faults" / "soak.toml"
+HIL = [sys.executable, "-m", "hil.cli.main"]
+FIRST_SAMPLE_S = 30.0
+SAMPLE_EVERY_S = 5.0
+MAX_GROWTH = 0.10
+
+
+def _children(pid: int) -> list[int]:
+    out: list[int] = []
+    try:
+        tasks = Path(f"/proc/{pid}/task").iterdir()
+        for task in tasks:
+            text = (task / "children").read_text()
+            out.extend(int(c) for c in text.split())
+    except OSError:
+        pass
+    return out
+
+
+def _tree(pid: int) -> list[int]:
+    pids, todo = [], [pid]
+    while todo:
+        p = todo.pop()
+        pids.append(p)
+        todo.extend(_children(p))
+    return pids
+
+
+def _rss_kib(pid: int) -> tuple[str, int] | None:
+    try:
+        status = Path(f"/proc/{pid}/status").read_text()
+        cmdline = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
+    except OSError:
+        return None
+    rss = next((int(line.split()[1]) for line in status.splitlines()
+                if line.startswith("VmRSS:")), None)
+    if rss is None:
+        return None
+    args = [a.decode(errors="replace") for a in cmdline if a]
+    name = "bench"
+    for role in ("plant", "firmware", "can_remote", "hub"):
+        if role in args or any(role in a for a in args[1:3]):
+            name = "hub" if role in ("can_remote", "hub") else role
+            break
+    return name, rss
+
+
+def _sample(pid: int) -> dict[str, int]:
+    out: dict[str, int] = {}
+    for p in _tree(pid):
+        got = _rss_kib(p)
+        if got is not None:
+            name, rss = got
+            key = name if name not in out else f"{name}:{p}"
+            out[key] = rss
+    return out
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--minutes", type=float, default=10.0)
+    parser.add_argument("--config", type=Path, default=CONFIG)
+    parser.add_argument("--faults", type=Path, default=FAULTS)
+    parser.add_argument("--out", type=Path, default=None)
+    args = parser.parse_args()
+    text = args.config.read_text(encoding="utf-8")
+    scale = next(float(line.split("=")[1]) for line in text.splitlines()
+                 if line.startswith("time_scale"))
+    period = 25e-6
+    duration = args.minutes * 60.0 / scale
+    out = args.out or Path(tempfile.mkdtemp(prefix="soak-"))
+    cmd = [*HIL, "bench", str(args.config), "--mode", "realtime", "--duration", repr(duration),
+           "--faults", str(args.faults), "--out", str(out), "--no-progress"]
+    print(f"soak: {args.minutes:g} min real time at time_scale {scale:g} "
+          f"({duration:.3f} s simulated, {round(duration / period)} cycles), faults "
+          f"{args.faults.name}, out {out}", flush=True)
+    t0 = time.monotonic()
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    first: dict[str, int] | None = None
+    last: dict[str, int] = {}
+    while proc.poll() is None:
+        time.sleep(1.0)
+        elapsed = time.monotonic() - t0
+        if first is None and elapsed >= FIRST_SAMPLE_S:
+            first = _sample(proc.pid)
+            print(f"  t = {elapsed:.0f} s: RSS {first} KiB", flush=True)
+        elif first is not None and int(elapsed) % int(SAMPLE_EVERY_S) == 0:
+            sample = _sample(proc.pid)
+            if len(sample) >= len(first) - 1:  # at the end the nodes exit one by one
+                last = sample
+    err = proc.stderr.read() if proc.stderr else ""
+    wall = time.monotonic() - t0
+    print(f"  bench exited {proc.returncode} after {wall:.0f} s")
+    ok = proc.returncode == 0
+    if proc.returncode != 0:
+        print("  " + "\n  ".join(err.strip().splitlines()[-5:]))
+    if first is None:
+        print("  run ended before the first RSS sample")
+        return 1
+    print(f"  end: RSS {last} KiB")
+    for name, rss0 in first.items():
+        rss1 = last.get(name)
+        if rss1 is None:
+            print(f"  {name:10s} {rss0 / 1024:7.1f} MiB -> (gone before the last sample)")
+            continue
+        growth = (rss1 - rss0) / rss0
+        verdict = "ok" if growth <= MAX_GROWTH else "FAIL"
+        ok = ok and growth <= MAX_GROWTH
+        print(f"  {name:10s} {rss0 / 1024:7.1f} MiB -> {rss1 / 1024:7.1f} MiB "
+              f"({growth:+.1%}) {verdict}")
+    timing_path = out / "timing.json"
+    if not timing_path.exists():
+        print("  no timing.json")
+        return 1
+    timing = json.loads(timing_path.read_text())
+    unexplained = timing.get("unexplained", {})
+    misses = timing["deadline_misses"]
+    print(f"  cycles {timing['cycles']}, deadline misses {misses}, latency p50/p99/max "
+          f"{timing['latency_us']['p50']:.0f}/{timing['latency_us']['p99']:.0f}/"
+          f"{timing['latency_us']['max']:.0f} µs")
+    print(f"  frames injected {timing.get('injected')}, unexplained {unexplained}")
+    ok = ok and misses == 0 and not any(unexplained.values())
+    print("soak: " + ("PASS" if ok else "FAIL"))
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
