@@ -124,7 +124,8 @@ def _latency_s(timing: dict[str, Any], config: BenchConfig, mode: BenchMode) -> 
     worst = timing["latency_us"]["max"]
     if mode is not BenchMode.REALTIME or worst is None:
         return 0.0
-    return float(worst) * 1e-6 / config.timing.time_scale
+    late = timing["period_error_us"]["max"] or 0.0  # a late plant tick stamps later too
+    return (float(worst) + float(late)) * 1e-6 / config.timing.time_scale
 
 
 def run(args: argparse.Namespace) -> int:

@@ -44,6 +44,13 @@ DETECTED_BY = {
 }
 
 
+def _events(out: Path, item: dict) -> list[dict]:  # type: ignore[type-arg]
+    nodes = [json.loads((out / "nodes" / f"{n}_faults.json").read_text())
+             for n in ("plant", "firmware")]
+    lo, hi = item["start_s"] - 0.001, item["start_s"] + 0.003
+    return [e for node in nodes for e in node["detected"] if lo <= e["t_s"] <= hi]
+
+
 @pytest.mark.timeout(400)
 def test_every_link_kind_in_real_time(short_path, tmp_path: Path) -> None:
     config = short_path("paper_mpc_realtime", duration=0.03)
@@ -77,7 +84,8 @@ def test_every_link_kind_in_real_time(short_path, tmp_path: Path) -> None:
     for index, expected in DETECTED_BY.items():
         item = faults[index]
         assert item["frames_affected"] > 0, item
-        assert item["detected_by"] == expected, item
+        assert item["detected_by"] == expected, (item, timing["latency_us"],
+                                                 _events(out, item))
         start, end = item["start_s"], item["start_s"] + item["duration_s"]
         assert start <= item["injected_at_s"] < end, item
         if item["detected_at_s"] is not None:
