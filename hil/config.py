@@ -25,6 +25,8 @@ Sections (all values SI unless the key carries a unit suffix)::
                  max_latency_p99_period_ratio, max_tracking_ratio, statistics, spin_us
     [bus]        interface, channel, bitrate, fd, data_bitrate, node_id, use_python_can_config
     [[scenario.faults]] kind, start_s, duration_s, parameters (see hil.faults.schedule)
+    [safety]     safe_state = "asc" | "freewheel", i_trip, omega_trip,
+                 missed_command = "hold" | "zero" | "safe", safe_hold_s
 
 The old ``[faults]`` table (``drop_measurement_every``, ``drop_command_every``) is
 replaced by the fault schedule; its keys are errors naming the new form.
@@ -57,7 +59,15 @@ from firmware_model.config import (
 )
 from hil.errors import ConfigError
 from hil.faults.schedule import FaultEntry, FaultSchedule, parse_entries
-from hil.plant.params import InverterParams, LoadProfile, PmsmParams, SensorParams
+from hil.plant.params import (
+    InverterParams,
+    LoadProfile,
+    MissedCommand,
+    PmsmParams,
+    SafeState,
+    SafetyParams,
+    SensorParams,
+)
 
 
 class BenchMode(enum.Enum):
@@ -147,6 +157,8 @@ class BenchConfig:
     faults: FaultSchedule = field(default_factory=FaultSchedule)
     """The whole fault schedule: ``[[scenario.faults]]``, then ``--faults FILE``, then
     ``--fault`` (:meth:`with_faults` appends)."""
+    safety: SafetyParams = field(default_factory=SafetyParams)
+    """Safe state and trips of the emulated power stage (``[safety]``)."""
 
     @classmethod
     def from_toml(cls, path: str | Path) -> BenchConfig:
@@ -329,6 +341,8 @@ class _Parser:
                 '[[scenario.faults]] kind = "drop", start_s = 0.0, every = 25, '
                 'target = "measurement" (or "command"), or pass --fault '
                 "drop@0:every=25,target=measurement / --faults FILE")
+        safety = self._safety(_Section(self.source, "safety", root.raw("safety", {})),
+                              motor, inverter, sensors)
         believed, encoder_offset = self._firmware_motor(
             _Section(self.source, "firmware", root.raw("firmware", {})), motor)
         firmware = self._controller(
@@ -340,7 +354,7 @@ class _Parser:
             raise ConfigError(f"{self.source}: unknown top-level key(s)/section(s): {unknown}")
         return BenchConfig(path=path, name=name, motor=motor, inverter=inverter,
                            sensors=sensors, scenario=scenario, firmware=firmware,
-                           timing=timing, bus=bus, faults=scenario.faults)
+                           timing=timing, bus=bus, faults=scenario.faults, safety=safety)
 
     def _motor(self, s: _Section) -> PmsmParams:
         p = s.integer("p", lo=1, hi=100)
@@ -362,6 +376,24 @@ class _Parser:
         )
         s.done()
         return motor
+
+    def _safety(self, s: _Section, motor: PmsmParams, inverter: InverterParams,
+                sensors: SensorParams) -> SafetyParams:
+        """``[safety]``; defaults: trip at 90 % of the ADC's full scale and at the speed whose
+        line back-EMF amplitude equals u_dc (see :class:`SafetyParams`)."""
+        i_full_scale = sensors.adc_lsb * (1 << (sensors.adc_bits - 1))
+        omega_emf = inverter.u_dc / (math.sqrt(3.0) * motor.p * motor.psi_p)
+        safety = SafetyParams(
+            safe_state=SafeState(s.string("safe_state", "asc",
+                                          choices=tuple(m.value for m in SafeState))),
+            i_trip=s.number("i_trip", 0.9 * i_full_scale, positive=True),
+            omega_trip=s.number("omega_trip", omega_emf, positive=True),
+            missed_command=MissedCommand(s.string(
+                "missed_command", "zero", choices=tuple(m.value for m in MissedCommand))),
+            safe_hold_s=s.number("safe_hold_s", 0.005, nonnegative=True),
+        )
+        s.done()
+        return safety
 
     def _firmware_motor(self, s: _Section, truth: PmsmParams) -> tuple[MotorModel, float]:
         """``[firmware.motor]``: what the firmware believes (default: the plant's truth).

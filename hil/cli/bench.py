@@ -199,7 +199,8 @@ def run(args: argparse.Namespace) -> int:
         latch = watchdog_latch(config, watchdog) if watchdog >= 0 else None
         section = fault_section(config.faults, nodes, run_end_s=metrics["sim_time_s"],
                                 latch=latch, period_s=config.control_period,
-                                latency_s=_latency_s(timing, config, mode))
+                                latency_s=_latency_s(timing, config, mode),
+                                missed_command=config.safety.missed_command.value)
         metrics["fault_schedule"] = config.faults.as_list()
         metrics["faults"] = section
         timing["faults"] = section

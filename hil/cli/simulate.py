@@ -73,7 +73,8 @@ def run(args: argparse.Namespace) -> int:
             latch = watchdog_latch(config, result.watchdog_step)
         section = fault_section(config.faults, result.link_faults or {},
                                 run_end_s=metrics["sim_time_s"], latch=latch,
-                                period_s=config.control_period)
+                                period_s=config.control_period,
+                                missed_command=config.safety.missed_command.value)
         metrics["fault_schedule"] = config.faults.as_list()
         metrics["faults"] = section
         if latch is not None:

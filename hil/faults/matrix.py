@@ -105,6 +105,7 @@ def matrix_rows(config: BenchConfig, *, simulate: Callable[[BenchConfig], Any],
         section = fault_section(run_config.faults, result.link_faults or {},
                                 run_end_s=steps * run_config.control_period, latch=latch,
                                 period_s=run_config.control_period,
+                                missed_command=run_config.safety.missed_command.value,
                                 physical=getattr(result, "physical_faults", None))
         item = section[0]
         rows.append(MatrixRow(

@@ -59,19 +59,24 @@ def _receiver(messages: tuple[str, ...]) -> str:
     return "firmware" if messages[0] in _PLANT_SENDS else "plant"
 
 
-def link_reaction(entry: FaultEntry) -> str:
+_MISSED = {"hold": "holds the last command", "zero": "applies zero voltage (missed_command "
+           "= zero)", "safe": "applies the safe state for that period (missed_command = safe)"}
+
+
+def link_reaction(entry: FaultEntry, missed_command: str = "hold") -> str:
     """What the drive (or the plant) does about a link fault on ``entry``'s target."""
     target = entry.target
+    missed = _MISSED.get(missed_command, missed_command)
     if entry.kind is FaultKind.DELAY:
         if target == MEASUREMENT_TARGET:
             return ("none by E2E (counters stay consecutive): the firmware acts on old "
                     "measurements")
-        return "none by E2E: the plant applies late commands (newest held)"
+        return "none by E2E: the plant applies late commands (the newest it holds)"
     if target == MEASUREMENT_TARGET:
         return ("firmware drops the frame (E2E), keeps time by the counter gap; the plant "
-                "holds the last command")
+                f"{missed}")
     if target == COMMAND_TARGET:
-        return "plant drops the frame (E2E) and holds the last command (missed command)"
+        return f"plant drops the frame (E2E) and {missed}"
     return "receiver drops or ignores the frame"
 
 
@@ -91,6 +96,7 @@ def fault_section(
     physical: Mapping[int, Mapping[str, Any]] | None = None,
     period_s: float = 25e-6,
     latency_s: float = 0.0,
+    missed_command: str = "hold",
 ) -> list[dict[str, Any]]:
     """One report object per scheduled fault.
 
@@ -111,6 +117,8 @@ def fault_section(
         Control period, s. A receiver event counts as detecting a link fault from its first
         affected frame until :data:`DETECT_SLACK_PERIODS` periods after its last one (a
         loss shows when the next frame arrives).
+    missed_command : str
+        ``[safety] missed_command`` of the run (what the plant applies without a command).
     latency_s : float
         Real time: the link's largest latency in simulated seconds (wall latency /
         time_scale), added to that window (the next frame arrives that much later).
@@ -147,9 +155,10 @@ def fault_section(
                         detected_at = ev["t_s"]
                         detected_by = f"{receiver} E2E receiver: {ev['message']} {ev['event']}"
                         break
-            reaction = link_reaction(entry) if detected_at is not None else "none"
+            reaction = (link_reaction(entry, missed_command) if detected_at is not None
+                        else "none")
             if entry.kind is FaultKind.DELAY:
-                reaction = link_reaction(entry)
+                reaction = link_reaction(entry, missed_command)
         else:
             info = dict((physical or {}).get(index, {}))
             injected_at = info.get("injected_at_s",

@@ -403,7 +403,21 @@ class Detector:
     codec: Codec
     events: list[tuple[float, str, str]] = field(default_factory=list)
     limit: int = 1000
+    period: float = 0.0
+    """Control period, s (:meth:`command_time`)."""
     _last: dict[int, int] = field(default_factory=dict)
+    _last_echo: int = -1
+
+    def command_time(self, k: int, echo: int | None) -> float:
+        """The plant's time stamp of a received command frame: the simulated time of the
+        measurement it answers (``echo``, the 8-bit counter it echoes; newest sent: ``k``),
+        or for a rejected frame, of the one after the last good answer. Unlike the plant's
+        tick, this does not drift when an overloaded plant falls behind the wall clock."""
+        if echo is not None:
+            idx = k - ((k - echo) & 0xFF)
+            self._last_echo = max(self._last_echo, idx)
+            return idx * self.period
+        return (self._last_echo + 1) * self.period
 
     def observe(self, frame_id: int, accepted_counter: int | None, rejected: bool,
                 t: float) -> None:

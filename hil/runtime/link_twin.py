@@ -6,9 +6,10 @@ same happens here frame by frame: the plant's measurement frames (the DBC's quan
 values, encoded by the same codec) go through the plant's injectors into the firmware's
 receiver; each accepted measurement is one firmware step, whose command frame goes
 through the firmware's injectors into the plant's receiver; the plant applies the newest
-command it accepted, else it holds the last one (as real time and lockstep do). When
+command it accepted, else what ``[safety] missed_command`` says (as real time does). When
 ``watchdog_ticks`` steps pass without a fresh command the plant's watchdog latches the
-safe state and the run ends there. So a lockstep fault run equals this twin bit for bit.
+safe state (its physics, :mod:`hil.plant`) and the run ends ``safe_hold_s`` later. So a
+lockstep fault run equals this twin bit for bit.
 
 Only used when the schedule has link faults: without them the compiled loop of
 :mod:`hil.runtime.offline` runs (identical results, ~50x faster).
@@ -26,6 +27,7 @@ from firmware_model.signals import GateCommand, Measurement, PwmCommand
 from hil.link.codec import GATE_COMMAND, MEASUREMENT, PWM_COMMAND, Codec
 from hil.link.faults import Detector, NodeInjectors, node_injectors
 from hil.link.receiver import FrameReceiver
+from hil.plant.params import LatchCause, MissedCommand
 from hil.runtime.records import FirmwareRecord
 
 if TYPE_CHECKING:
@@ -107,6 +109,54 @@ class TwinResult:
         }
 
 
+class MissedPolicy:
+    """What the plant applies each step of a fault run: the newest command it accepted, else
+    ``[safety] missed_command`` (hold, zero or the safe state for that step); after
+    ``watchdog_ticks`` steps without a fresh command the watchdog latches the safe state and
+    the run ends ``safe_hold`` steps later (so the trace shows the decay). Shared by the
+    lockstep plant and the offline twin, so both apply the same command every step.
+    """
+
+    def __init__(self, idle: Command, missed: MissedCommand, watchdog_ticks: int,
+                 safe_hold: int, steps: int) -> None:
+        self.idle = idle
+        self.applied: Command = idle
+        self.missed = missed
+        self.watchdog_ticks = watchdog_ticks
+        self.safe_hold = safe_hold
+        self.stop_at = steps
+        self.newest = -1
+        self._fresh: Command | None = None
+        self.watchdog_step = -1
+        self.tripped_now = False
+
+    def offer(self, index: int, command: Command) -> bool:
+        """An accepted command answering measurement ``index``; True when it is the newest."""
+        if index > self.newest:
+            self.newest = index
+            self._fresh = command
+            return True
+        return False
+
+    def command(self, k: int) -> tuple[Command, bool]:
+        """The command for step ``k`` and whether the step is a safe-state tick."""
+        self.tripped_now = False
+        fresh, self._fresh = self._fresh, None
+        safe_tick = False
+        if fresh is not None:
+            self.applied = fresh
+        elif k > 0:
+            if self.missed is MissedCommand.ZERO:
+                self.applied = self.idle
+            elif self.missed is MissedCommand.SAFE:
+                safe_tick = True
+        if (self.watchdog_step < 0 and k - self.newest >= self.watchdog_ticks):
+            self.watchdog_step = k
+            self.tripped_now = True
+            self.stop_at = k + self.safe_hold
+        return self.applied, safe_tick
+
+
 def placeholder_command(pwm: bool, counter: int) -> Command:
     """A command echoing ``counter`` (its frame stands in for the firmware's in a shadow)."""
     if pwm:
@@ -133,21 +183,20 @@ def run_twin(config: BenchConfig, plant: Any, steps: int,
     f_inj = node_injectors(config.faults, codec_f, "firmware", pwm=pwm, period=period,
                            seed=seed)
     rx_f, rx_p = FrameReceiver(codec_f), FrameReceiver(codec_p)
-    det_f, det_p = Detector(codec_f), Detector(codec_p)
+    det_f, det_p = Detector(codec_f), Detector(codec_p, period=period)
     record = FirmwareRecord()
     edge = FirmwareEdge(build_firmware(config.firmware), codec_f, record, f_inj)
     cmd_name = PWM_COMMAND if pwm else GATE_COMMAND
     meas = plant.measurement
-    applied: Command = plant._idle_command()
-    newest = -1
-    watchdog_ticks = config.timing.watchdog_ticks
-    watchdog_step = -1
+    policy = MissedPolicy(plant._idle_command(), config.safety.missed_command,
+                          config.timing.watchdog_ticks,
+                          round(config.safety.safe_hold_s / period), steps)
     interrupted = False
-    k = 0
     try:
         for k in range(steps):
+            if k >= policy.stop_at:
+                break
             t = k * period
-            fresh: Command | None = None
             for fid, data in p_inj.emit(MEASUREMENT, k, codec_p.encode_measurement(meas)):
                 d = rx_f.handle(fid, data, t)
                 t_f = (edge.clock.j + 1) * period  # the firmware's own time (see NodeLink)
@@ -157,23 +206,23 @@ def run_twin(config: BenchConfig, plant: Any, steps: int,
                 j, command, _ = edge.step(d.payload)
                 for gid, gdata in f_inj.emit(cmd_name, j, codec_f.encode_command(command)):
                     e = rx_p.handle(gid, gdata, t)
-                    det_p.observe(gid, e.counter if e is not None else None, e is None, t)
+                    echo = (e.payload.counter
+                            if e is not None and isinstance(e.payload, GateCommand | PwmCommand)
+                            else None)
+                    det_p.observe(gid, e.counter if e is not None else None, e is None,
+                                  det_p.command_time(k, echo))
                     if e is None or not isinstance(e.payload, GateCommand | PwmCommand):
                         continue
-                    idx = echo_index(k, e.payload.counter)
-                    if idx > newest:
-                        newest = idx
-                        fresh = e.payload
-            if fresh is not None:
-                applied = fresh
-            if k - newest >= watchdog_ticks:
-                watchdog_step = k
-                break
-            meas = plant.step(applied)
+                    policy.offer(echo_index(k, e.payload.counter), e.payload)
+            applied, safe_tick = policy.command(k)
+            if policy.tripped_now:
+                plant.latch(LatchCause.WATCHDOG)
+            meas = plant.step(applied, safe_tick=safe_tick)
             if progress is not None and k % PROGRESS_EVERY == 0:
                 progress(k, steps)
     except KeyboardInterrupt:
         interrupted = True
+    watchdog_step = policy.watchdog_step
     record.pad_to(plant.steps)
     del record.theta_ref[plant.steps:]
     for name in ("omega_ref", "theta_hat", "omega_hat", "t_load_hat", "cost", "step_ns"):

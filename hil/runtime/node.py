@@ -7,7 +7,9 @@ import logging
 import time
 from typing import TYPE_CHECKING
 
+from firmware_model.signals import GateCommand, PwmCommand
 from hil.link.bus import make_message
+from hil.link.codec import GATE_COMMAND, PWM_COMMAND
 from hil.link.frames import Fault, Heartbeat, NodeRole, NodeState
 from hil.link.receiver import FrameReceiver
 
@@ -63,6 +65,9 @@ class NodeLink:
         """Records the first anomalies this node's receiver saw (fault runs)."""
         self.period = 0.0
         """Simulated seconds per :attr:`tx_step` (the detector's time stamps)."""
+        self._command_ids = (frozenset((codec.frame_ids[GATE_COMMAND],
+                                        codec.frame_ids[PWM_COMMAND]))
+                             if role is NodeRole.PLANT else frozenset())
         self.rx_step_offset = 0
         """A frame received after step ``tx_step`` is stamped ``tx_step + offset`` (1 for the
         firmware: it receives measurement j + 1 after answering j)."""
@@ -99,11 +104,20 @@ class NodeLink:
         if msg is None:
             return None
         frame = self.receiver.handle_message(msg)
-        detector = self.detector
-        if detector is not None:
-            detector.observe(msg.arbitration_id, None if frame is None else frame.counter,
-                             frame is None, (self.tx_step + self.rx_step_offset) * self.period)
+        if self.detector is not None:
+            self._detect(msg.arbitration_id, frame)
         return frame
+
+    def _detect(self, frame_id: int, frame: DecodedFrame | None) -> None:
+        detector = self.detector
+        assert detector is not None
+        if frame_id in self._command_ids:
+            payload = None if frame is None else frame.payload
+            echo = payload.counter if isinstance(payload, GateCommand | PwmCommand) else None
+            t = detector.command_time(self.tx_step, echo)
+        else:
+            t = (self.tx_step + self.rx_step_offset) * self.period
+        detector.observe(frame_id, None if frame is None else frame.counter, frame is None, t)
 
     def receive_message(self, timeout: float) -> tuple[can.Message | None,
                                                        DecodedFrame | None]:
@@ -112,10 +126,8 @@ class NodeLink:
         if msg is None:
             return None, None
         frame = self.receiver.handle_message(msg)
-        detector = self.detector
-        if detector is not None:
-            detector.observe(msg.arbitration_id, None if frame is None else frame.counter,
-                             frame is None, (self.tx_step + self.rx_step_offset) * self.period)
+        if self.detector is not None:
+            self._detect(msg.arbitration_id, frame)
         return msg, frame
 
     def peer_heartbeat_ok(self, frame: DecodedFrame, peer: NodeRole) -> bool:

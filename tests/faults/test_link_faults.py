@@ -15,6 +15,7 @@ import pytest
 from hil.config import BenchConfig
 from hil.faults.report import NOT_DETECTED, fault_section
 from hil.faults.schedule import parse_cli_fault
+from hil.plant.params import MissedCommand
 from hil.report.outputs import trace_arrays
 from hil.runtime.offline import simulate
 
@@ -94,13 +95,15 @@ def test_link_fault_in_lockstep(short_path, kind: str, target: str, params: str,
     assert diff[0] >= k0
     assert not np.array_equal(twin_trace["i_q"], ref_trace["i_q"])
     if effect == "held":
-        # every step whose command the fault took away: the plant held the vector it
-        # applied the step before
+        # every step whose command the fault took away: the plant applied what
+        # [safety] missed_command says (zero: vector 000; hold: the vector of the step before)
         nodes_off = twin.link_faults or {}
         hit = [k for node in nodes_off.values() for e in node["entries"] for k in e["steps"]]
         assert hit
+        zero = config.safety.missed_command is MissedCommand.ZERO
         for k in hit:
-            assert twin_trace["vector"][k] == twin_trace["vector"][k - 1], k
+            expected = 0 if zero else twin_trace["vector"][k - 1]
+            assert twin_trace["vector"][k] == expected, k
         assert report["detected_by"].startswith(("firmware E2E", "plant E2E"))
         assert report["detected_at_s"] >= report["injected_at_s"]
     else:  # late commands: consecutive counters, nothing for E2E to see

@@ -53,7 +53,8 @@ def _events(out: Path, item: dict) -> list[dict]:  # type: ignore[type-arg]
 
 @pytest.mark.timeout(400)
 def test_every_link_kind_in_real_time(short_path, tmp_path: Path) -> None:
-    config = short_path("paper_mpc_realtime", duration=0.03)
+    config = short_path("paper_mpc_realtime", duration=0.03,
+                        extra='\n[safety]\nmissed_command = "zero"\n')
     text = config.read_text(encoding="utf-8")
     for key, value in {"time_scale": "40.0", "max_deadline_miss_ratio": "1.0",
                        "watchdog_ticks": "1000", "max_latency_p99_period_ratio": "1000.0",
@@ -93,8 +94,8 @@ def test_every_link_kind_in_real_time(short_path, tmp_path: Path) -> None:
     # the babble flood: 400 frames per wall second for 4 ms x 40 = 0.16 s
     assert 0.5 * 64 <= faults[9]["frames_affected"] <= 1.5 * 64
     # physical effect: a measurement the plant did not send has no answer, so no tick ever
-    # applies a command answering it, and the tick after it (actuation delay 1) holds the
-    # command of the tick before: the same vector drives the motor over both periods
+    # applies a command answering it, and the tick after it (actuation delay 1) gets no fresh
+    # command: the plant applies [safety] missed_command (default zero: vector 000)
     plant_faults = json.loads((out / "nodes" / "plant_faults.json").read_text())
     dropped = next(e for e in plant_faults["entries"] if e["index"] == 0)["steps"]
     assert len(dropped) == 40 // 5
@@ -105,5 +106,5 @@ def test_every_link_kind_in_real_time(short_path, tmp_path: Path) -> None:
     for k in dropped:
         assert k not in answered
         assert answered[k + 1] <= k - 1  # held (or an older one, if late)
-        if answered[k + 1] == answered[k]:
-            assert vector[k + 1] == vector[k], k
+        if answered[k + 1] == answered[k]:  # nothing newer arrived by then
+            assert vector[k + 1] == 0, k
