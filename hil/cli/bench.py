@@ -19,8 +19,8 @@ from hil.cli.common import (
     progress_bar,
     stderr_console,
 )
-from hil.cli.faults_common import fault_latch_exit, watchdog_latch
-from hil.config import BenchConfig, BenchMode
+from hil.cli.faults_common import fault_latch_exit, run_latch, section_latch_s
+from hil.config import BenchMode
 from hil.faults.report import (
     fault_section,
     latch_caused_by_fault,
@@ -119,15 +119,6 @@ def _overrides(args: argparse.Namespace, mode: BenchMode) -> list[str]:
     return overrides
 
 
-def _latency_s(timing: dict[str, Any], config: BenchConfig, mode: BenchMode) -> float:
-    """Real time: the largest measurement -> command latency in simulated seconds."""
-    worst = timing["latency_us"]["max"]
-    if mode is not BenchMode.REALTIME or worst is None:
-        return 0.0
-    late = timing["period_error_us"]["max"] or 0.0  # a late plant tick stamps later too
-    return (float(worst) + float(late)) * 1e-6 / config.timing.time_scale
-
-
 def run(args: argparse.Namespace) -> int:
     """Execute ``hil bench``."""
     config = load_config(args)
@@ -196,10 +187,11 @@ def run(args: argparse.Namespace) -> int:
     watchdog = outcome.plant_timing.watchdog_tick
     section: list[dict[str, Any]] = []
     if config.faults:
-        latch = watchdog_latch(config, watchdog) if watchdog >= 0 else None
+        latch = run_latch(config, outcome.plant.latch, watchdog)
+        physical = {int(i): v for i, v in nodes.get("plant", {}).get("physical", {}).items()}
         section = fault_section(config.faults, nodes, run_end_s=metrics["sim_time_s"],
+                                physical=physical,
                                 latch=latch, period_s=config.control_period,
-                                latency_s=_latency_s(timing, config, mode),
                                 missed_command=config.safety.missed_command.value)
         metrics["fault_schedule"] = config.faults.as_list()
         metrics["faults"] = section
@@ -219,12 +211,12 @@ def run(args: argparse.Namespace) -> int:
         print(f"interrupted after {metrics['steps']} steps; outputs written to {out}",
               file=sys.stderr)
         return EXIT_INTERRUPTED
-    if watchdog >= 0 and config.faults and latch_caused_by_fault(section):
+    if config.faults and latch_caused_by_fault(section):
         violations = timing["violations"]
         if violations:
             print("error: timing check failed: " + "; ".join(violations), file=sys.stderr)
             return 1
-        return fault_latch_exit(section, watchdog)
+        return fault_latch_exit(section, round(section_latch_s(section) / config.control_period))
     if watchdog >= 0 or not timing["passed"]:
         print("error: timing check failed: " + "; ".join(timing["violations"]), file=sys.stderr)
         return 1

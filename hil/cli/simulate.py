@@ -14,7 +14,7 @@ from hil.cli.common import (
     load_config,
     progress_bar,
 )
-from hil.cli.faults_common import fault_latch_exit, watchdog_latch
+from hil.cli.faults_common import fault_latch_exit, run_latch
 from hil.cli.main import EXIT_INTERRUPTED
 from hil.faults.report import fault_section, latch_caused_by_fault
 from hil.faults.schedule import Mode
@@ -67,14 +67,14 @@ def run(args: argparse.Namespace) -> int:
     metrics = compute_metrics(config, result.plant, result.samples, result.firmware,
                               result.loop_wall_s)
     section: list[dict[str, Any]] = []
+    latch = None
     if config.faults:
-        latch = None
-        if result.watchdog_step >= 0:
-            latch = watchdog_latch(config, result.watchdog_step)
+        latch = run_latch(config, result.plant.latch, result.watchdog_step)
         section = fault_section(config.faults, result.link_faults or {},
                                 run_end_s=metrics["sim_time_s"], latch=latch,
                                 period_s=config.control_period,
-                                missed_command=config.safety.missed_command.value)
+                                missed_command=config.safety.missed_command.value,
+                                physical=result.physical_faults)
         metrics["fault_schedule"] = config.faults.as_list()
         metrics["faults"] = section
         if latch is not None:
@@ -89,6 +89,6 @@ def run(args: argparse.Namespace) -> int:
     if result.interrupted:
         print(f"interrupted after {metrics['steps']} steps; outputs written", file=sys.stderr)
         return EXIT_INTERRUPTED
-    if result.watchdog_step >= 0:
-        return fault_latch_exit(section, result.watchdog_step)
+    if latch is not None and (result.watchdog_step >= 0 or latch_caused_by_fault(section)):
+        return fault_latch_exit(section, round(latch.t_s / config.control_period))
     return 0

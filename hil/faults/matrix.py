@@ -91,7 +91,7 @@ def matrix_rows(config: BenchConfig, *, simulate: Callable[[BenchConfig], Any],
                                   "real time only: `hil bench --mode realtime`"))
             continue
         if supported is not None and not supported(entry.kind):
-            rows.append(MatrixRow(label, modes, "-", "-", "-", "not injectable yet"))
+            rows.append(MatrixRow(label, modes, "-", "-", "-", "not modelled yet: exits 2"))
             continue
         run_config = base.with_faults([entry])
         result = simulate(run_config)

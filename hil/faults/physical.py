@@ -9,9 +9,7 @@ from __future__ import annotations
 
 from hil.errors import ConfigError
 from hil.faults.schedule import FaultClass, FaultKind, FaultSchedule
-
-AVAILABLE: frozenset[FaultKind] = frozenset()
-"""Physical kinds the plant implements (link kinds are always available)."""
+from hil.plant.faults import AVAILABLE
 
 
 def supported(kind: FaultKind) -> bool:

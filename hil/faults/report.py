@@ -9,6 +9,7 @@ plant's latch (watchdog tick or a safety latch). Offline, the twin's edges provi
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -178,8 +179,9 @@ def fault_section(
                 and entry.start_s <= latch.t_s):
             item["safe_state_at_s"] = latch.t_s
             item["time_to_safe_state_s"] = latch.t_s - injected_at
-            item["bound_s"] = latch.bound_s
-            item["met_bound"] = latch.t_s - injected_at <= latch.bound_s + 1e-12
+            item["bound_s"] = latch.bound_s if math.isfinite(latch.bound_s) else None
+            item["met_bound"] = (latch.t_s - injected_at <= latch.bound_s + 1e-12
+                                 if math.isfinite(latch.bound_s) else None)
             item["reaction"] = f"{reaction}; safe state by {latch.cause}"
             if detected_at is None:
                 item["detected_at_s"] = latch.t_s
@@ -203,7 +205,7 @@ def latch_met_bounds(section: list[dict[str, Any]]) -> bool:
     if not causing:
         return True
     last = max(causing, key=lambda i: i["injected_at_s"])
-    return bool(last["met_bound"])
+    return last["met_bound"] is not False  # None: a trip with no bound of its own
 
 
 def accounting(counted: Mapping[str, int], injected: Mapping[str, int]) -> dict[str, Any]:

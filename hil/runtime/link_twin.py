@@ -27,6 +27,7 @@ from firmware_model.signals import GateCommand, Measurement, PwmCommand
 from hil.link.codec import GATE_COMMAND, MEASUREMENT, PWM_COMMAND, Codec
 from hil.link.faults import Detector, NodeInjectors, node_injectors
 from hil.link.receiver import FrameReceiver
+from hil.plant.faults import PlantFaults
 from hil.plant.params import LatchCause, MissedCommand
 from hil.runtime.records import FirmwareRecord
 
@@ -98,6 +99,8 @@ class TwinResult:
     firmware_detector: Detector
     watchdog_step: int = -1
     """Step at which the plant's watchdog latched the safe state (-1: never)."""
+    physical: dict[int, dict[str, Any]] = field(default_factory=dict)
+    """Sensor / power-stage faults: when each acted."""
 
     def faults_json(self, period: float) -> dict[str, Any]:
         """The per-node sections of the faults report (the nodes write the same)."""
@@ -187,7 +190,8 @@ def run_twin(config: BenchConfig, plant: Any, steps: int,
     record = FirmwareRecord()
     edge = FirmwareEdge(build_firmware(config.firmware), codec_f, record, f_inj)
     cmd_name = PWM_COMMAND if pwm else GATE_COMMAND
-    meas = plant.measurement
+    phys = PlantFaults.build(config.faults, period=period, seed=seed, u_dc=config.inverter.u_dc)
+    meas = phys.after_step(0, plant, plant.measurement)
     policy = MissedPolicy(plant._idle_command(), config.safety.missed_command,
                           config.timing.watchdog_ticks,
                           round(config.safety.safe_hold_s / period), steps)
@@ -217,7 +221,8 @@ def run_twin(config: BenchConfig, plant: Any, steps: int,
             applied, safe_tick = policy.command(k)
             if policy.tripped_now:
                 plant.latch(LatchCause.WATCHDOG)
-            meas = plant.step(applied, safe_tick=safe_tick)
+            phys.before_step(k, plant)
+            meas = phys.after_step(k + 1, plant, plant.step(applied, safe_tick=safe_tick))
             if progress is not None and k % PROGRESS_EVERY == 0:
                 progress(k, steps)
     except KeyboardInterrupt:
@@ -228,4 +233,4 @@ def run_twin(config: BenchConfig, plant: Any, steps: int,
     for name in ("omega_ref", "theta_hat", "omega_hat", "t_load_hat", "cost", "step_ns"):
         del getattr(record, name)[plant.steps:]
     return record, TwinResult(p_inj, f_inj, rx_p, rx_f, det_p, det_f,
-                              watchdog_step), interrupted
+                              watchdog_step, phys.report()), interrupted

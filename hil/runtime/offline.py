@@ -27,6 +27,7 @@ from firmware_model.foc import FocFirmware, foc_step
 from firmware_model.jit import JIT, as_array, float_buffer, int_buffer, kernel, monotonic_ns
 from hil.plant import layout as lay
 from hil.plant.emulator import PlantEmulator, PlantLog, emulator_step
+from hil.plant.faults import PlantFaults, with_load_impulses
 from hil.runtime.records import FirmwareRecord
 
 if TYPE_CHECKING:
@@ -66,6 +67,19 @@ class RunResult:
     """With link faults: what each node's edge injected and detected (faults report)."""
     watchdog_step: int = -1
     """With link faults: the step the plant's watchdog latched at (-1: never)."""
+    physical_faults: dict[int, dict[str, Any]] | None = None
+    """With sensor / power-stage faults: when each acted (faults report)."""
+
+
+def plant_faults(config: BenchConfig) -> PlantFaults:
+    """The driver of the schedule's sensor and power-stage faults (empty without them)."""
+    return PlantFaults.build(config.faults, period=config.control_period,
+                             seed=config.scenario.seed, u_dc=config.inverter.u_dc)
+
+
+def needs_twin(config: BenchConfig) -> bool:
+    """True when a run needs the per-step loop (link, sensor or power-stage faults)."""
+    return bool(config.faults.link) or bool(plant_faults(config))
 
 
 def build_plant(config: BenchConfig) -> PlantEmulator:
@@ -74,7 +88,7 @@ def build_plant(config: BenchConfig) -> PlantEmulator:
         config.motor,
         config.inverter,
         config.sensors,
-        config.scenario.load,
+        with_load_impulses(config.scenario.load, config.faults, config.scenario.duration),
         control_period=config.control_period,
         pwm=config.firmware.kind is ControllerKind.FOC,
         actuation_delay_steps=config.timing.actuation_delay_steps,
@@ -140,7 +154,7 @@ def _kernel_state(firmware: Firmware) -> tuple[FloatBuffer, IntBuffer, bool]:
 
 def simulate(config: BenchConfig, progress: ProgressCallback | None = None) -> RunResult:
     """Run the scenario of ``config`` offline and return what it produced."""
-    if config.faults.link:
+    if needs_twin(config):
         return _simulate_link_faults(config, progress)
     t_build = time.perf_counter()
     plant = build_plant(config)
@@ -203,4 +217,4 @@ def _simulate_link_faults(config: BenchConfig, progress: ProgressCallback | None
                      firmware=record, loop_wall_s=wall, startup_s=startup,
                      interrupted=interrupted,
                      link_faults=twin.faults_json(config.control_period),
-                     watchdog_step=twin.watchdog_step)
+                     watchdog_step=twin.watchdog_step, physical_faults=twin.physical)

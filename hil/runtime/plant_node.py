@@ -52,7 +52,7 @@ from hil.link.receiver import FrameReceiver
 from hil.plant.params import LatchCause, MissedCommand
 from hil.runtime.link_twin import CounterClock, MissedPolicy, echo_index, placeholder_command
 from hil.runtime.node import NodeLink
-from hil.runtime.offline import build_plant
+from hil.runtime.offline import build_plant, plant_faults
 from hil.runtime.records import LinkCounters, PlantTiming
 from hil.runtime.rt import GcPause, RtReport, apply_rt, node_settings
 from hil.timing.pacer import Pacer
@@ -124,6 +124,9 @@ class PlantNode:
         answered (-1: none yet), for the faults report and its tests."""
         self._shown_latch = LatchCause.NONE
         self._link_faults = bool(config.faults.link)
+        self.phys = plant_faults(config)
+        """Sensor and power-stage faults of the schedule (empty without them)."""
+        self._fault_loop = self._link_faults or bool(self.phys)
         if self._link_faults:
             self.link.period = config.control_period
             self.link.detector = Detector(codec, period=config.control_period)
@@ -140,7 +143,8 @@ class PlantNode:
                     else {"entries": [], "injected": unexplained({}, {})})
         return {**injected,
                 "detected": link.detector.as_list() if link.detector is not None else [],
-                "applied_answer": self.answered}
+                "applied_answer": self.answered,
+                "physical": {str(i): v for i, v in self.phys.report().items()}}
 
     # ------------------------------------------------------------------ common
     def wait_for_firmware(self) -> None:
@@ -258,7 +262,7 @@ class PlantNode:
 
     def run_lockstep(self, steps: int, progress: Callable[[int, int], None] | None = None) -> None:
         """Run ``steps`` control periods, one per command frame."""
-        if self._link_faults:
+        if self._fault_loop:
             self._run_lockstep_faults(steps, progress)
             return
         link = self.link
@@ -310,7 +314,8 @@ class PlantNode:
         fw_clock = CounterClock()
         cmd_name = PWM_COMMAND if pwm else GATE_COMMAND
         cmd_ids = {link.codec.frame_ids[GATE_COMMAND], link.codec.frame_ids[PWM_COMMAND]}
-        meas = emulator.start()
+        phys = self.phys
+        meas = phys.after_step(0, emulator, emulator.start())
         link.state = NodeState.RUNNING
         link.beat(force=True)
         policy = MissedPolicy(emulator._idle_command(), cfg.safety.missed_command,
@@ -342,7 +347,9 @@ class PlantNode:
                     self._trip(k)
                 if k % self.truth_every == 0:
                     self._send_truth(meas, applied)
-                meas = emulator.step(applied, safe_tick=safe_tick)
+                phys.before_step(k, emulator)
+                meas = phys.after_step(k + 1, emulator,
+                                       emulator.step(applied, safe_tick=safe_tick))
                 if emulator.latch_cause != self._shown_latch:
                     self._show_latch()
                 if progress is not None and k % 1000 == 0:
@@ -432,7 +439,9 @@ class PlantNode:
 
         applied_index = -1
         answered = self.answered if self._link_faults else None
-        meas = emulator.start()
+        phys = self.phys
+        phys_rt = bool(phys)
+        meas = phys.after_step(0, emulator, emulator.start())
         link.state = NodeState.RUNNING
         link.beat(force=True)
         gc_pause = GcPause()
@@ -472,7 +481,12 @@ class PlantNode:
                     answered.append(applied_index)
                 if k % truth_every == 0:
                     self._send_truth(meas, applied)
-                meas = emulator.step(applied, safe_tick=safe_tick)
+                if phys_rt:
+                    phys.before_step(k, emulator)
+                    meas = phys.after_step(k + 1, emulator,
+                                           emulator.step(applied, safe_tick=safe_tick))
+                else:
+                    meas = emulator.step(applied, safe_tick=safe_tick)
                 if emulator.latch_cause != self._shown_latch:
                     self._show_latch()
                 link.beat(t_tick)
