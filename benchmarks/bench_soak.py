@@ -89,10 +89,11 @@ def main() -> int:
     parser.add_argument("--faults", type=Path, default=FAULTS)
     parser.add_argument("--out", type=Path, default=None)
     args = parser.parse_args()
-    text = args.config.read_text(encoding="utf-8")
-    scale = next(float(line.split("=")[1]) for line in text.splitlines()
-                 if line.startswith("time_scale"))
-    period = 25e-6
+    from hil.config import BenchConfig
+
+    config = BenchConfig.from_toml(args.config)
+    scale = config.timing.time_scale
+    period = config.control_period
     duration = args.minutes * 60.0 / scale
     out = args.out or Path(tempfile.mkdtemp(prefix="soak-"))
     cmd = [*HIL, "bench", str(args.config), "--mode", "realtime", "--duration", repr(duration),

@@ -176,7 +176,7 @@ def fault_section(
         item["bound_s"] = None
         item["met_bound"] = None
         if (latch is not None and injected_at is not None and injected_at <= latch.t_s
-                and entry.start_s <= latch.t_s):
+                and entry.start_s <= latch.t_s and can_cause(entry, latch)):
             item["safe_state_at_s"] = latch.t_s
             item["time_to_safe_state_s"] = latch.t_s - injected_at
             item["bound_s"] = latch.bound_s if math.isfinite(latch.bound_s) else None
@@ -188,6 +188,31 @@ def fault_section(
                 item["detected_by"] = latch.cause
         out.append(item)
     return out
+
+
+def can_cause(entry: FaultEntry, latch: Latch) -> bool:
+    """Whether ``entry`` can explain ``latch``.
+
+    A watchdog latch needs every command of its window withheld: a fault that takes away
+    every frame of its stream (silence; drop ``every = 1`` or ``rate`` >= 0.5;
+    corrupt_crc / stale_counter ``every = 1``) active from the start of that window. A trip
+    (over-current, over-speed, over-voltage) can follow any physical fault active before it.
+    """
+    if not latch.cause.startswith("plant watchdog"):
+        return entry.kind.fault_class is not FaultClass.LINK and entry.start_s <= latch.t_s
+    if entry.kind.fault_class is not FaultClass.LINK:
+        return entry.kind is FaultKind.STALL or entry.kind is FaultKind.OPEN_PHASE
+    if entry.start_s > latch.t_s or entry.end_s < latch.t_s - 1e-12:
+        return False
+    kind = entry.kind
+    if kind is FaultKind.SILENCE:
+        return True
+    if kind is FaultKind.DROP:
+        rate = entry.param("rate")
+        return (rate is not None and rate >= 0.5) or entry.param("every") == 1
+    if kind in (FaultKind.CORRUPT_CRC, FaultKind.STALE_COUNTER):
+        return bool(entry.param("every") == 1)
+    return False
 
 
 def latch_caused_by_fault(section: list[dict[str, Any]]) -> bool:

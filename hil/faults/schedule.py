@@ -183,8 +183,10 @@ KINDS: dict[FaultKind, KindSpec] = {
                                          doc="A, extra Gaussian noise (seeded)")},
         _ALL_MODES, "extra current sensor noise"),
     FaultKind.CURRENT_STUCK: KindSpec(
-        FaultClass.SENSOR, {"phase": Param(str, "a", choices=("a", "b"))},
-        _ALL_MODES, "the phase current reading freezes at its value at start_s"),
+        FaultClass.SENSOR, {"phase": Param(str, "a", choices=("a", "b")),
+                            "value": Param(float, None, lo=-64.0, hi=64.0,
+                                           doc="A it reads (default: its last reading)")},
+        _ALL_MODES, "the phase current reading freezes"),
     FaultKind.ENCODER_GLITCH: KindSpec(
         FaultClass.SENSOR, {"counts": Param(int, None, lo=-32768, hi=32767, required=True,
                                             doc="jump of the encoder reading, counts")},
@@ -192,19 +194,22 @@ KINDS: dict[FaultKind, KindSpec] = {
     FaultKind.ENCODER_FREEZE: KindSpec(
         FaultClass.SENSOR, {}, _ALL_MODES, "the encoder reading freezes"),
     FaultKind.ENCODER_NOISE: KindSpec(
-        FaultClass.SENSOR, {"std": Param(float, None, lo=0.0, hi=10000.0, required=True,
-                                         doc="counts, Gaussian noise on the reading (seeded)")},
+        FaultClass.SENSOR, {"std_counts": Param(float, None, lo=0.0, hi=10000.0,
+                                                required=True,
+                                                doc="counts, Gaussian noise on the reading "
+                                                    "(seeded)")},
         _ALL_MODES, "encoder reading noise"),
     FaultKind.OPEN_PHASE: KindSpec(
         FaultClass.POWER_STAGE, {"phase": Param(str, "a", choices=PHASES)},
         _ALL_MODES, "one inverter leg disconnected: its current exactly zero"),
     FaultKind.GATE_STUCK: KindSpec(
         FaultClass.POWER_STAGE, {"phase": Param(str, "a", choices=PHASES),
-                                 "level": Param(str, "low", choices=("low", "high"),
-                                                doc="the leg's stuck switch: lower or upper")},
-        _ALL_MODES, "one leg's switch stuck on"),
+                                 "state": Param(str, "high", choices=("high", "low", "off"),
+                                                doc="upper switch on, lower on, or both off")},
+        _ALL_MODES, "one leg ignores its gate command"),
     FaultKind.DC_LINK_SAG: KindSpec(
-        FaultClass.POWER_STAGE, {"u_dc": Param(float, None, lo=0.0, hi=10000.0, required=True,
+        FaultClass.POWER_STAGE, {"u_dc": Param(float, None, lo=0.001, hi=10000.0,
+                                               required=True,
                                                doc="V, the DC-link voltage during the sag"),
                                  "ramp_s": Param(float, 0.0, lo=0.0, hi=10.0,
                                                  doc="s, linear ramp from the nominal value")},

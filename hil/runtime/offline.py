@@ -25,15 +25,16 @@ from firmware_model.config import ControllerKind
 from firmware_model.firmware import MpcFirmware, build_firmware, mpc_step
 from firmware_model.foc import FocFirmware, foc_step
 from firmware_model.jit import JIT, as_array, float_buffer, int_buffer, kernel, monotonic_ns
+from hil.faults.physical import plant_schedule
 from hil.plant import layout as lay
 from hil.plant.emulator import PlantEmulator, PlantLog, emulator_step
-from hil.plant.faults import PlantFaults, with_load_impulses
 from hil.runtime.records import FirmwareRecord
 
 if TYPE_CHECKING:
     from firmware_model.firmware import Firmware
     from firmware_model.jit import FloatBuffer, IntBuffer
     from hil.config import BenchConfig
+    from hil.plant.faults import PlantFaultSchedule
     from hil.plant.pmsm import SampleLog
 
 ProgressCallback = Callable[[int, int], None]
@@ -71,29 +72,26 @@ class RunResult:
     """With sensor / power-stage faults: when each acted (faults report)."""
 
 
-def plant_faults(config: BenchConfig) -> PlantFaults:
-    """The driver of the schedule's sensor and power-stage faults (empty without them)."""
-    return PlantFaults.build(config.faults, period=config.control_period,
-                             seed=config.scenario.seed, u_dc=config.inverter.u_dc)
+def plant_faults(config: BenchConfig) -> PlantFaultSchedule:
+    """The sensor, power-stage and mechanical faults of the config's schedule, for the plant
+    (:mod:`hil.plant.faults`; noise faults seeded by the scenario seed and their index)."""
+    return plant_schedule(config.faults, seed=config.scenario.seed)
 
 
-def needs_twin(config: BenchConfig) -> bool:
-    """True when a run needs the per-step loop (link, sensor or power-stage faults)."""
-    return bool(config.faults.link) or bool(plant_faults(config))
-
-
-def build_plant(config: BenchConfig) -> PlantEmulator:
-    """The plant emulator of a config, with its noise generator seeded from the scenario."""
+def build_plant(config: BenchConfig, faults: PlantFaultSchedule | None = None) -> PlantEmulator:
+    """The plant emulator of a config, with its noise generator seeded from the scenario
+    and the physical ``faults`` (:mod:`hil.plant.faults`) it is to suffer."""
     return PlantEmulator(
         config.motor,
         config.inverter,
         config.sensors,
-        with_load_impulses(config.scenario.load, config.faults, config.scenario.duration),
+        config.scenario.load,
         control_period=config.control_period,
         pwm=config.firmware.kind is ControllerKind.FOC,
         actuation_delay_steps=config.timing.actuation_delay_steps,
         rng=np.random.default_rng(config.scenario.seed),
         safety=config.safety,
+        faults=plant_faults(config) if faults is None else faults,
     )
 
 
@@ -152,12 +150,15 @@ def _kernel_state(firmware: Firmware) -> tuple[FloatBuffer, IntBuffer, bool]:
     raise TypeError(f"no step kernel for {type(firmware).__name__}")
 
 
-def simulate(config: BenchConfig, progress: ProgressCallback | None = None) -> RunResult:
-    """Run the scenario of ``config`` offline and return what it produced."""
-    if needs_twin(config):
+def simulate(config: BenchConfig, progress: ProgressCallback | None = None, *,
+             faults: PlantFaultSchedule | None = None) -> RunResult:
+    """Run the scenario of ``config`` offline (with the physical ``faults``; default: those
+    of the config's fault schedule) and return what it produced. With link faults it runs
+    the frame-level twin (:mod:`hil.runtime.link_twin`)."""
+    if config.faults.link:
         return _simulate_link_faults(config, progress)
     t_build = time.perf_counter()
-    plant = build_plant(config)
+    plant = build_plant(config, faults)
     firmware = build_firmware(config.firmware)
     steps = config.steps
     ws, iw, foc = _kernel_state(firmware)
@@ -179,7 +180,8 @@ def simulate(config: BenchConfig, progress: ProgressCallback | None = None) -> R
     interrupted = False
     try:
         while k < steps:
-            k1 = min(steps, k + chunk)
+            plant.apply_faults()  # the same buffer writes at the same steps as step() does
+            k1 = int(min(steps, k + chunk, max(k + 1, plant.next_fault_step())))
             run_steps(buf.f, buf.n, buf.samples, buf.rows, ws, iw, record, step_ns, clock, foc,
                       extra_ns, k, k1)
             plant.advanced(k1 - k)

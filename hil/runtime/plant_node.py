@@ -52,7 +52,7 @@ from hil.link.receiver import FrameReceiver
 from hil.plant.params import LatchCause, MissedCommand
 from hil.runtime.link_twin import CounterClock, MissedPolicy, echo_index, placeholder_command
 from hil.runtime.node import NodeLink
-from hil.runtime.offline import build_plant, plant_faults
+from hil.runtime.offline import build_plant
 from hil.runtime.records import LinkCounters, PlantTiming
 from hil.runtime.rt import GcPause, RtReport, apply_rt, node_settings
 from hil.timing.pacer import Pacer
@@ -65,6 +65,7 @@ if TYPE_CHECKING:
     from firmware_model.signals import Command
     from hil.config import BenchConfig
     from hil.link.frames import DecodedFrame
+    from hil.plant.faults import PlantFaultSchedule
 
 logger = logging.getLogger(__name__)
 
@@ -91,6 +92,8 @@ class PlantNode:
         Seconds to wait for the firmware's first heartbeat.
     command_timeout : float
         Lockstep watchdog: seconds without the awaited command.
+    faults : PlantFaultSchedule, optional
+        Physical faults (:mod:`hil.plant.faults`), applied exactly as offline.
     """
 
     def __init__(
@@ -103,6 +106,7 @@ class PlantNode:
         peer_timeout: float = 30.0,
         command_timeout: float = 5.0,
         clock: Callable[[], float] = time.perf_counter,
+        faults: PlantFaultSchedule | None = None,
     ) -> None:
         self.config = config
         self.realtime = realtime
@@ -110,7 +114,7 @@ class PlantNode:
         if realtime:
             # the loop below implements the one-step actuation delay itself
             config = replace(config, timing=replace(config.timing, actuation_delay_steps=0))
-        self.emulator = build_plant(config)
+        self.emulator = build_plant(config, faults)
         self.peer_timeout = peer_timeout
         self.command_timeout = command_timeout
         self.clock = clock
@@ -124,9 +128,7 @@ class PlantNode:
         answered (-1: none yet), for the faults report and its tests."""
         self._shown_latch = LatchCause.NONE
         self._link_faults = bool(config.faults.link)
-        self.phys = plant_faults(config)
-        """Sensor and power-stage faults of the schedule (empty without them)."""
-        self._fault_loop = self._link_faults or bool(self.phys)
+        self._fault_loop = self._link_faults
         if self._link_faults:
             self.link.period = config.control_period
             self.link.detector = Detector(codec, period=config.control_period)
@@ -143,8 +145,7 @@ class PlantNode:
                     else {"entries": [], "injected": unexplained({}, {})})
         return {**injected,
                 "detected": link.detector.as_list() if link.detector is not None else [],
-                "applied_answer": self.answered,
-                "physical": {str(i): v for i, v in self.phys.report().items()}}
+                "applied_answer": self.answered}
 
     # ------------------------------------------------------------------ common
     def wait_for_firmware(self) -> None:
@@ -179,7 +180,7 @@ class PlantNode:
     def _send_truth(self, meas: Measurement, command: Command) -> None:
         p = self.emulator.plant
         vector = command.vector if isinstance(command, GateCommand) else None
-        truth = PlantTruth(theta=p._theta, omega=p._omega, t_load=p.load.at(p._t),
+        truth = PlantTruth(theta=p._theta, omega=p._omega, t_load=p.state.t_load,
                            i_d=p._i_d, i_q=p._i_q, meas_counter=meas.counter, vector=vector)
         for frame in self.link.codec.encode_truth(truth):
             self.link.send(frame)
@@ -314,8 +315,7 @@ class PlantNode:
         fw_clock = CounterClock()
         cmd_name = PWM_COMMAND if pwm else GATE_COMMAND
         cmd_ids = {link.codec.frame_ids[GATE_COMMAND], link.codec.frame_ids[PWM_COMMAND]}
-        phys = self.phys
-        meas = phys.after_step(0, emulator, emulator.start())
+        meas = emulator.start()
         link.state = NodeState.RUNNING
         link.beat(force=True)
         policy = MissedPolicy(emulator._idle_command(), cfg.safety.missed_command,
@@ -347,9 +347,7 @@ class PlantNode:
                     self._trip(k)
                 if k % self.truth_every == 0:
                     self._send_truth(meas, applied)
-                phys.before_step(k, emulator)
-                meas = phys.after_step(k + 1, emulator,
-                                       emulator.step(applied, safe_tick=safe_tick))
+                meas = emulator.step(applied, safe_tick=safe_tick)
                 if emulator.latch_cause != self._shown_latch:
                     self._show_latch()
                 if progress is not None and k % 1000 == 0:
@@ -414,6 +412,7 @@ class PlantNode:
         missed_policy = self.config.safety.missed_command
         hold_ticks = round(self.config.safety.safe_hold_s / self.config.control_period)
         stop_at = steps
+        answered_at_trip: int | None = None
         commands: dict[int, Command] = {}
         last_sent = -1
 
@@ -439,9 +438,7 @@ class PlantNode:
 
         applied_index = -1
         answered = self.answered if self._link_faults else None
-        phys = self.phys
-        phys_rt = bool(phys)
-        meas = phys.after_step(0, emulator, emulator.start())
+        meas = emulator.start()
         link.state = NodeState.RUNNING
         link.beat(force=True)
         gc_pause = GcPause()
@@ -467,12 +464,14 @@ class PlantNode:
                     if k - 1 - newest >= watchdog_ticks:
                         self._trip(k)
                         stop_at = k + hold_ticks  # the safe state's decay, then the end
+                        answered_at_trip = newest
                 safe_tick = False
                 if newest >= 0 and newest in commands:
                     applied = commands.pop(newest)
                     commands.clear()
                     applied_index = newest
                 elif k > 0:  # no fresh command for this tick
+                    timing.missed_ticks.append(k)
                     if missed_policy is MissedCommand.ZERO:
                         applied = idle
                     elif missed_policy is MissedCommand.SAFE:
@@ -481,12 +480,7 @@ class PlantNode:
                     answered.append(applied_index)
                 if k % truth_every == 0:
                     self._send_truth(meas, applied)
-                if phys_rt:
-                    phys.before_step(k, emulator)
-                    meas = phys.after_step(k + 1, emulator,
-                                           emulator.step(applied, safe_tick=safe_tick))
-                else:
-                    meas = emulator.step(applied, safe_tick=safe_tick)
+                meas = emulator.step(applied, safe_tick=safe_tick)
                 if emulator.latch_cause != self._shown_latch:
                     self._show_latch()
                 link.beat(t_tick)
@@ -498,7 +492,9 @@ class PlantNode:
         finally:
             gc_pause.stop()
             timing.loop_cpu_s = time.process_time() - cpu0
-            timing.last_answered = state["newest"]
+            # the newest command answered when the watchdog tripped (or at the end)
+            timing.last_answered = (state["newest"] if answered_at_trip is None
+                                    else answered_at_trip)
             self._finish()
 
     # ------------------------------------------------------------------- end

@@ -83,7 +83,7 @@ def test_encoder_glitch_freeze_and_noise(short_path) -> None:
     tr, _, _ = _runs(short_path, "encoder_freeze@0.004")
     assert np.all(tr["encoder"][K0:] == tr["encoder"][K0])
     assert tr["theta"][-1] - tr["theta"][K0] > 0.05  # the rotor turns on
-    tr, _, _ = _runs(short_path, "encoder_noise@0.004:std=20")
+    tr, _, _ = _runs(short_path, "encoder_noise@0.004:std_counts=20")
     true = np.floor(tr["theta"] / (2 * np.pi) * counts).astype(np.int64) % counts
     err = ((tr["encoder"][K0:] - true[K0:] + counts // 2) % counts) - counts // 2
     assert 15 < float(np.std(err)) < 25
@@ -101,7 +101,7 @@ def test_open_phase_keeps_that_current_exactly_zero(short_path) -> None:
 
 @pytest.mark.timeout(300)
 def test_gate_stuck_high_forces_the_leg(short_path) -> None:
-    tr, ref, _ = _runs(short_path, "gate_stuck@0.004:phase=a,level=high")
+    tr, ref, _ = _runs(short_path, "gate_stuck@0.004:phase=a,state=high")
     # the leg is forced on: the currents leave the fault-free run's
     assert not np.allclose(tr["i_a"][K0 + 1:], ref["i_a"][K0 + 1:], atol=0.5)
 

@@ -143,7 +143,7 @@ def test_cli_form_round_trips_every_kind() -> None:
     samples = {
         FaultKind.DROP: "every=3", FaultKind.CURRENT_OFFSET: "offset=1.5",
         FaultKind.CURRENT_GAIN: "gain=1.1", FaultKind.CURRENT_NOISE: "std=0.5",
-        FaultKind.ENCODER_GLITCH: "counts=100", FaultKind.ENCODER_NOISE: "std=3",
+        FaultKind.ENCODER_GLITCH: "counts=100", FaultKind.ENCODER_NOISE: "std_counts=3",
         FaultKind.DC_LINK_SAG: "u_dc=24", FaultKind.LOAD_IMPULSE: "torque=0.5",
     }
     for kind in FaultKind:
