@@ -209,7 +209,7 @@ def can_cause(entry: FaultEntry, latch: Latch) -> bool:
         return True
     if kind is FaultKind.DROP:
         rate = entry.param("rate")
-        return (rate is not None and rate >= 0.5) or entry.param("every") == 1
+        return bool((rate is not None and rate >= 0.5) or entry.param("every") == 1)
     if kind in (FaultKind.CORRUPT_CRC, FaultKind.STALE_COUNTER):
         return bool(entry.param("every") == 1)
     return False
