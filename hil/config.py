@@ -25,6 +25,7 @@ Sections (all values SI unless the key carries a unit suffix)::
                  max_latency_p99_period_ratio, max_tracking_ratio, statistics, spin_us
     [bus]        interface, channel, bitrate, fd, data_bitrate, node_id, use_python_can_config
     [[scenario.faults]] kind, start_s, duration_s, parameters (see hil.faults.schedule)
+    [link]       e2e_max_delta_counter, e2e_min_ok_to_valid, max_invalid_measurements
     [safety]     safe_state = "asc" | "freewheel", i_trip, omega_trip,
                  missed_command = "hold" | "zero" | "safe", safe_hold_s
 
@@ -59,6 +60,7 @@ from firmware_model.config import (
 )
 from hil.errors import ConfigError
 from hil.faults.schedule import FaultEntry, FaultSchedule, parse_entries
+from hil.link.sequence import DEFAULT_MAX_DELTA, DEFAULT_MIN_OK, MAX_DELTA_LIMIT
 from hil.plant.params import (
     InverterParams,
     LoadProfile,
@@ -128,6 +130,30 @@ class TimingConfig:
     """Real time: CPU affinity of the firmware process (empty = unchanged)."""
 
 
+DEFAULT_MAX_INVALID_MEASUREMENTS = 10
+"""Default ``[link] max_invalid_measurements``: 10 control periods (0.25 ms at 25 µs)."""
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class LinkConfig:
+    """E2E receiving of every node (``[link]``; see ``hil.link.sequence``).
+
+    ============================  =====  ==============================================
+    ``e2e_max_delta_counter``     1      largest counter jump taken as loss (1..7); the
+                                         largest gap the firmware's time base bridges
+    ``e2e_min_ok_to_valid``       1      frames in a row of a new counter sequence
+                                         before the receiver adopts it (>= 1)
+    ``max_invalid_measurements``  1      consecutive invalid measurement frames after
+                                         which the firmware requests the safe state
+                                         (``enable = 0``) and stops commanding (>= 1)
+    ============================  =====  ==============================================
+    """
+
+    e2e_max_delta_counter: int = DEFAULT_MAX_DELTA
+    e2e_min_ok_to_valid: int = DEFAULT_MIN_OK
+    max_invalid_measurements: int = DEFAULT_MAX_INVALID_MEASUREMENTS
+
+
 @dataclass(frozen=True, slots=True, kw_only=True)
 class BusSettings:
     """Where the bench's CAN traffic goes (python-can names and options)."""
@@ -157,6 +183,7 @@ class BenchConfig:
     faults: FaultSchedule = field(default_factory=FaultSchedule)
     """The whole fault schedule: ``[[scenario.faults]]``, then ``--faults FILE``, then
     ``--fault`` (:meth:`with_faults` appends)."""
+    link: LinkConfig = field(default_factory=LinkConfig)
     safety: SafetyParams = field(default_factory=SafetyParams)
     """Safe state and trips of the emulated power stage (``[safety]``)."""
 
@@ -341,6 +368,17 @@ class _Parser:
                 '[[scenario.faults]] kind = "drop", start_s = 0.0, every = 25, '
                 'target = "measurement" (or "command"), or pass --fault '
                 "drop@0:every=25,target=measurement / --faults FILE")
+        link_s = _Section(self.source, "link", root.raw("link", {}))
+        link = LinkConfig(
+            e2e_max_delta_counter=link_s.integer("e2e_max_delta_counter", DEFAULT_MAX_DELTA,
+                                                 lo=1, hi=MAX_DELTA_LIMIT),
+            e2e_min_ok_to_valid=link_s.integer("e2e_min_ok_to_valid", DEFAULT_MIN_OK,
+                                               lo=1, hi=255),
+            max_invalid_measurements=link_s.integer(
+                "max_invalid_measurements", DEFAULT_MAX_INVALID_MEASUREMENTS, lo=1,
+                hi=1_000_000),
+        )
+        link_s.done()
         safety = self._safety(_Section(self.source, "safety", root.raw("safety", {})),
                               motor, inverter, sensors)
         believed, encoder_offset = self._firmware_motor(
@@ -349,12 +387,16 @@ class _Parser:
             _Section(self.source, "controller", root.raw("controller")),
             believed, inverter, sensors, scenario, timing, encoder_offset,
         )
+        # the drive's own power stage: what it applies when no fresh command came
+        firmware = replace(firmware,
+                           missed_holds=safety.missed_command is MissedCommand.HOLD)
         if root.data:
             unknown = ", ".join(sorted(root.data))
             raise ConfigError(f"{self.source}: unknown top-level key(s)/section(s): {unknown}")
         return BenchConfig(path=path, name=name, motor=motor, inverter=inverter,
                            sensors=sensors, scenario=scenario, firmware=firmware,
-                           timing=timing, bus=bus, faults=scenario.faults, safety=safety)
+                           timing=timing, bus=bus, faults=scenario.faults, safety=safety,
+                           link=link)
 
     def _motor(self, s: _Section) -> PmsmParams:
         p = s.integer("p", lo=1, hi=100)

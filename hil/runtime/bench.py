@@ -170,7 +170,8 @@ def run_bench(
         (work / stale).unlink(missing_ok=True)
     steps = config.steps
     codec = Codec(node_id=settings.node_id)
-    monitor_rx = FrameReceiver(codec)
+    monitor_rx = FrameReceiver(codec, max_delta=config.link.e2e_max_delta_counter,
+                               min_ok=config.link.e2e_min_ok_to_valid)
     children = _Children()
     interrupted = False
     with transport(settings.interface, settings.channel) as resolved:
@@ -258,7 +259,10 @@ def run_bench(
         raise TransportError(f"bench run failed:\n{detail}")
     plant_log, samples = load_plant_log(plant_path)
     record = load_firmware_record(fw_path)
-    record.pad_to(len(plant_log.t))  # steps whose measurement the firmware never got
+    if not interrupted and 0 < len(record) < len(plant_log.t):
+        # periods after the firmware's last measurement (the last ones lost on the link,
+        # or it stopped commanding): its belief held, one row per control period
+        record.hold(len(plant_log.t) - len(record))
     plant_timing = (load_plant_timing(work / "plant_timing.npz")
                     if (work / "plant_timing.npz").exists() else PlantTiming())
     fw_link = (load_link_counters(work / "firmware_link.npz")[0]

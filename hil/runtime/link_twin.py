@@ -77,10 +77,12 @@ class FirmwareEdge:
 
     def step(self, meas: Measurement) -> tuple[int, Command, int]:
         """Step the firmware on ``meas``: (its index j, the command, compute ns)."""
+        prev = self.clock.j
         j = self.clock.index(meas.counter)
+        periods = 1 if prev < 0 else j - prev  # the counter time base (a gap of n = n)
         self.record.pad_to(j)
         t0 = time.perf_counter_ns()
-        command = self.firmware.step(meas)
+        command = self.firmware.step(meas, periods)
         t1 = time.perf_counter_ns()
         self.record.append(self.firmware.log, t1 - t0)
         return j, command, t1 - t0
