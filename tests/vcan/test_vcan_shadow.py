@@ -17,6 +17,7 @@ HIL = [sys.executable, "-m", "hil.cli.main"]
 DURATION = "0.01"  # s: 400 steps, a piece of the ramp (actuation delay 1)
 
 
+@pytest.mark.timeout(1800)  # inside the emulated VM: two interpreter start-ups at ~1 min each
 def test_shadow_on_vcan_agrees_with_the_same_config(tmp_path: Path, vcan_channel: str,
                                                     timing_slack: float) -> None:
     shadow = subprocess.Popen(
