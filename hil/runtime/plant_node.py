@@ -105,7 +105,8 @@ class PlantNode:
     ) -> None:
         self.config = config
         self.realtime = realtime
-        self.link = NodeLink(bus, codec, NodeRole.PLANT, fd=config.bus.fd, clock=clock)
+        self.link = NodeLink(bus, codec, NodeRole.PLANT, fd=config.bus.fd, clock=clock,
+                             link=config.link)
         if realtime:
             # the loop below implements the one-step actuation delay itself
             config = replace(config, timing=replace(config.timing, actuation_delay_steps=0))
@@ -243,24 +244,31 @@ class PlantNode:
         link.beat(force=True)
         truth_every = self.truth_every
         clock = self.clock
+        command: Command = emulator._idle_command()  # before the first command: 000 / 50 %
+        t_first = clock()
         try:
             for k in range(steps):
                 now = clock()
                 timing.tick.append(now)
                 timing.late_us.append(0.0)
-                if not self._send_measurement(meas, k):
-                    raise TransportError(
-                        "drop_measurement_every makes no sense in lockstep: the plant would "
-                        "wait for an answer to a frame it never sent")
-                command = self._await_command(meas.counter, now)
+                safe_tick = False
+                if self._send_measurement(meas, k):
+                    command = self._await_command(meas.counter, now)
+                else:  # lost on purpose: nothing will answer it; [safety] missed_command
+                    # decides, as in real time (and in the offline twin)
+                    missed = self.config.safety.missed_command
+                    if missed is MissedCommand.ZERO:
+                        command = emulator._idle_command()
+                    safe_tick = missed is MissedCommand.SAFE
                 if k % truth_every == 0:
                     self._send_truth(meas, command)
-                meas = emulator.step(command)
+                meas = emulator.step(command, safe_tick=safe_tick)
                 if emulator.latched:
                     self._show_latch()
                 if progress is not None and k % 1000 == 0:
                     progress(k, steps)
         finally:
+            timing.loop_wall_s = clock() - t_first
             self._finish()
 
     # --------------------------------------------------------------- real time
@@ -289,6 +297,7 @@ class PlantNode:
         answered_at_trip: int | None = None
         commands: dict[int, Command] = {}
         last_sent = -1
+        prev_sent = True
 
         def poll(timeout: float) -> None:
             frame = receive(timeout)
@@ -317,6 +326,7 @@ class PlantNode:
         gc_pause.start()
         pacer.start()
         cpu0 = time.process_time()
+        t_first = clock()
         try:
             for k in range(steps):
                 if k >= stop_at:
@@ -326,17 +336,21 @@ class PlantNode:
                 if stats:
                     timing.tick.append(t_tick)
                     timing.late_us.append(late * 1e6)
-                if self._send_measurement(meas, k):
+                sent = self._send_measurement(meas, k)
+                if sent:
                     sent_at[k] = clock()
                 last_sent = k
                 newest = state["newest"]
                 if k > 0 and newest < k - 1 and stop_at == steps:
-                    timing.deadline_misses += 1
-                    link.faults |= Fault.DEADLINE_MISS
+                    # a measurement dropped on purpose has no command that could be late
+                    if prev_sent or newest < k - 2:
+                        timing.deadline_misses += 1
+                        link.faults |= Fault.DEADLINE_MISS
                     if k - 1 - newest >= watchdog_ticks:
                         self._trip(k)
                         stop_at = k + hold_ticks  # the safe state's decay, then the end
                         answered_at_trip = newest
+                prev_sent = sent
                 safe_tick = False
                 if newest >= 0 and newest in commands:
                     applied = commands.pop(newest)
@@ -359,6 +373,7 @@ class PlantNode:
                     for old in [i for i in sent_at if i < k - 256]:
                         del sent_at[old]
         finally:
+            timing.loop_wall_s = clock() - t_first
             gc_pause.stop()
             timing.loop_cpu_s = time.process_time() - cpu0
             # the newest command answered when the watchdog tripped (or at the end)
@@ -383,7 +398,8 @@ class PlantNode:
         s = self.link.receiver.stats
         self.timing.link = LinkCounters(lost=s.lost, duplicate=s.duplicate,
                                         out_of_order=s.out_of_order, corrupt=s.corrupt,
-                                        unknown_id=s.unknown_id)
+                                        unknown_id=s.unknown_id, sync=s.sync,
+                                        resyncs=s.resyncs)
         self.stop_peers()
 
     def stop_peers(self) -> None:
