@@ -167,6 +167,9 @@ class PlantTiming:
     cycles: int = 0
     """Control periods run (kept also when the statistics are off)."""
     link: LinkCounters = field(default_factory=LinkCounters)
+    loop_wall_s: float = 0.0
+    """Wall time of the control loop alone (s): from the start of the first control step
+    to the end of the last (no start-up, heartbeat wait or log writing)."""
     missed_ticks: list[int] = field(default_factory=list)
     """Real time: the ticks that had no fresh command (``[safety] missed_command`` applied)."""
 
@@ -183,6 +186,7 @@ def save_plant_timing(path: Path, timing: PlantTiming) -> None:
                                 timing.last_answered, timing.cycles], dtype=np.int64),
         "link": timing.link.as_array(),
         "loop_cpu_s": np.asarray(timing.loop_cpu_s, dtype=np.float64),
+        "loop_wall_s": np.asarray(timing.loop_wall_s, dtype=np.float64),
         "missed_ticks": np.asarray(timing.missed_ticks, dtype=np.int64),
     })
 
@@ -200,6 +204,7 @@ def load_plant_timing(path: Path) -> PlantTiming:
             cycles=cycles,
             link=LinkCounters.from_array(data["link"]),
             loop_cpu_s=float(data["loop_cpu_s"]),
+            loop_wall_s=float(data["loop_wall_s"]) if "loop_wall_s" in data.files else 0.0,
             missed_ticks=(data["missed_ticks"].tolist() if "missed_ticks" in data.files
                           else []))
 
