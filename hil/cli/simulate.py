@@ -18,6 +18,8 @@ from hil.cli.faults_common import fault_latch_exit, run_latch
 from hil.cli.main import EXIT_INTERRUPTED
 from hil.faults.report import fault_section, latch_caused_by_fault
 from hil.faults.schedule import Mode
+from hil.feasibility import cycle_feasibility, warn_if_infeasible
+from hil.report.design import describe_design
 from hil.report.metrics import compute_metrics
 from hil.report.outputs import prepare_out_dir, write_run
 from hil.runtime.offline import simulate
@@ -31,6 +33,7 @@ examples:
       --fault drop@0:every=25,target=measurement
   hil simulate bench_configs/paper_foc.toml --out runs/f \
       --faults bench_configs/faults/drop_1_in_25.toml
+  hil simulate bench_configs/small_24v_4pp.toml --out runs/small --explain
 
 writes OUT/metrics.json, OUT/trace.npz (one row per control step) and OUT/samples.npz
 (true plant states every 5 µs); prints the metrics. With a fault schedule metrics.json
@@ -51,6 +54,10 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
     parser.add_argument("--out", required=True, metavar="DIR",
                         help="output directory (created if needed; files overwritten)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument("--explain", action="store_true",
+                        help="first print the design: the FOC gains or MPC weights with the "
+                        "linearised loop's omega_n and zeta, the EKF covariances and the "
+                        "cycle's peak current and voltage")
     parser.set_defaults(func=run)
 
 
@@ -58,6 +65,10 @@ def run(args: argparse.Namespace) -> int:
     """Execute ``hil simulate``."""
     config = load_config(args)
     config.faults.check_mode(Mode.OFFLINE)
+    if args.explain:
+        print("\n".join([*describe_design(config), *cycle_feasibility(config).describe()]))
+    else:
+        warn_if_infeasible(config)
     out = prepare_out_dir(args.out)
     with progress_bar(f"simulate {config.name}", not args.no_progress) as progress:
         result = simulate(config, progress)

@@ -276,6 +276,7 @@ class PlantNode:
         truth_every = self.truth_every
         clock = self.clock
         command: Command = emulator._idle_command()  # before the first command: 000 / 50 %
+        t_first = clock()
         try:
             for k in range(steps):
                 now = clock()
@@ -292,6 +293,7 @@ class PlantNode:
                 if progress is not None and k % 1000 == 0:
                     progress(k, steps)
         finally:
+            timing.loop_wall_s = clock() - t_first
             self._finish()
 
     def _run_lockstep_faults(self, steps: int,
@@ -449,6 +451,7 @@ class PlantNode:
         gc_pause.start()
         pacer.start()
         cpu0 = time.process_time()
+        t_first = clock()
         try:
             for k in range(steps):
                 if k >= stop_at:
@@ -498,6 +501,7 @@ class PlantNode:
                     for old in [i for i in sent_at if i < k - 256]:
                         del sent_at[old]
         finally:
+            timing.loop_wall_s = clock() - t_first
             gc_pause.stop()
             timing.loop_cpu_s = time.process_time() - cpu0
             # the newest command answered when the watchdog tripped (or at the end)
