@@ -36,6 +36,7 @@ SUBCOMMANDS: tuple[str, ...] = (
     "replay",
     "shadow",
     "report",
+    "faults",
 )
 """Subcommand modules under ``hil.cli``, in the order ``--help`` lists them."""
 

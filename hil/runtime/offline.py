@@ -16,7 +16,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -26,6 +26,7 @@ from firmware_model.firmware import MpcFirmware, build_firmware, mpc_step
 from firmware_model.foc import FocFirmware, foc_step
 from firmware_model.jit import JIT, as_array, float_buffer, int_buffer, kernel, monotonic_ns
 from firmware_model.signals import DUTY_CODE_MAX
+from hil.faults.physical import plant_schedule
 from hil.plant import layout as lay
 from hil.plant.emulator import ENABLED, SAFE_TICK, PlantEmulator, PlantLog, emulator_step
 from hil.plant.params import MissedCommand
@@ -70,6 +71,18 @@ class RunResult:
     startup_s: float = 0.0
     interrupted: bool = False
     """Ctrl-C stopped the loop; everything holds the steps completed before it."""
+    link_faults: dict[str, Any] | None = None
+    """With link faults: what each node's edge injected and detected (faults report)."""
+    watchdog_step: int = -1
+    """With link faults: the step the plant's watchdog latched at (-1: never)."""
+    physical_faults: dict[int, dict[str, Any]] | None = None
+    """With sensor / power-stage faults: when each acted (faults report)."""
+
+
+def plant_faults(config: BenchConfig) -> PlantFaultSchedule:
+    """The sensor, power-stage and mechanical faults of the config's schedule, for the plant
+    (:mod:`hil.plant.faults`; noise faults seeded by the scenario seed and their index)."""
+    return plant_schedule(config.faults, seed=config.scenario.seed)
 
 
 def build_plant(config: BenchConfig, faults: PlantFaultSchedule | None = None) -> PlantEmulator:
@@ -85,7 +98,7 @@ def build_plant(config: BenchConfig, faults: PlantFaultSchedule | None = None) -
         actuation_delay_steps=config.timing.actuation_delay_steps,
         rng=np.random.default_rng(config.scenario.seed),
         safety=config.safety,
-        faults=faults,
+        faults=plant_faults(config) if faults is None else faults,
     )
 
 
@@ -171,8 +184,11 @@ def _kernel_state(firmware: Firmware) -> tuple[FloatBuffer, IntBuffer, bool]:
 
 def simulate(config: BenchConfig, progress: ProgressCallback | None = None, *,
              faults: PlantFaultSchedule | None = None) -> RunResult:
-    """Run the scenario of ``config`` offline (with the physical ``faults``) and return what
-    it produced."""
+    """Run the scenario of ``config`` offline (with the physical ``faults``; default: those
+    of the config's fault schedule) and return what it produced. With link faults it runs
+    the frame-level twin (:mod:`hil.runtime.link_twin`)."""
+    if config.faults.link:
+        return _simulate_link_faults(config, progress)
     t_build = time.perf_counter()
     plant = build_plant(config, faults)
     firmware = build_firmware(config.firmware)
@@ -182,7 +198,7 @@ def simulate(config: BenchConfig, progress: ProgressCallback | None = None, *,
     step_ns = int_buffer(steps)
     clock = int_buffer(2)
     extra_ns = round(config.firmware.extra_compute_delay * 1e9)
-    drop_every = config.faults.drop_measurement_every
+    drop_every = 0  # the fault schedule's drops run through the frame-level twin
     missed = _MISSED[config.safety.missed_command]
     idle_duty = (DUTY_CODE_MAX + 1) // 2
     if JIT:  # compile (or load) the loop before timing it: zero steps
@@ -217,3 +233,25 @@ def simulate(config: BenchConfig, progress: ProgressCallback | None = None, *,
         progress(steps, steps)
     return RunResult(config=config, plant=plant_log, samples=samples, firmware=fw_record,
                      loop_wall_s=wall, startup_s=startup, interrupted=interrupted)
+
+
+def _simulate_link_faults(config: BenchConfig, progress: ProgressCallback | None) -> RunResult:
+    """The twin of a lockstep run with link faults: frames through both nodes' edges."""
+    from hil.runtime.link_twin import run_twin  # noqa: PLC0415  (needs the DBC codec)
+
+    t_build = time.perf_counter()
+    plant = build_plant(config)
+    steps = config.steps
+    startup = time.perf_counter() - t_build
+    start = time.perf_counter()
+    plant.start()
+    plant.reserve(steps)
+    record, twin, interrupted = run_twin(config, plant, steps, progress)
+    wall = time.perf_counter() - start
+    if progress is not None and not interrupted:
+        progress(steps, steps)
+    return RunResult(config=config, plant=plant.log, samples=plant.plant.samples,
+                     firmware=record, loop_wall_s=wall, startup_s=startup,
+                     interrupted=interrupted,
+                     link_faults=twin.faults_json(config.control_period),
+                     watchdog_step=twin.watchdog_step, physical_faults=twin.physical)
