@@ -14,6 +14,7 @@ from hil.cli.node_setup import (
     setup_node,
 )
 from hil.config import BenchMode
+from hil.report.outputs import write_json
 from hil.runtime.firmware_node import FirmwareNode
 from hil.runtime.records import save_firmware_record, save_link_counters
 from hil.runtime.rt import GcPause, apply_rt, node_settings, write_report
@@ -88,6 +89,8 @@ def run(args: argparse.Namespace) -> int:
             save_firmware_record(out / "firmware_record.npz", node.record)
             save_link_counters(out / "firmware_link.npz", node.counters,
                                node.dropped_on_purpose)
+            if node_setup.config.faults:
+                write_json(out / "firmware_faults.json", node.faults_json())
         finally:
             node_setup.close()
             if ended == "completed":

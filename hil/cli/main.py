@@ -37,6 +37,7 @@ SUBCOMMANDS: tuple[str, ...] = (
     "shadow",
     "report",
     "dbc",
+    "faults",
 )
 """Subcommand modules under ``hil.cli``, in the order ``--help`` lists them."""
 

@@ -4,6 +4,7 @@ recording and the one-line summary it prints when it ends."""
 from __future__ import annotations
 
 import json
+import logging
 import sys
 from dataclasses import asdict, dataclass, replace
 from typing import TYPE_CHECKING
@@ -24,6 +25,8 @@ from hil.cli.common import (
     log_time_of,
 )
 from hil.config import BenchMode
+from hil.faults.schedule import FaultKind
+from hil.faults.schedule import Mode as FaultMode
 from hil.link.codec import Codec, check_sensors_fit
 from hil.link.recording import Recording
 from hil.report.outputs import prepare_out_dir
@@ -36,6 +39,8 @@ if TYPE_CHECKING:
 
     from hil.config import BenchConfig, BusSettings
     from hil.runtime.node import NodeLink
+
+logger = logging.getLogger(__name__)
 
 
 def add_node_arguments(parser: argparse.ArgumentParser, *, out_help: str,
@@ -96,6 +101,10 @@ def setup_node(args: argparse.Namespace, energises: str, *, role: str) -> NodeSe
     config = load_config(args)
     mode = BenchMode(args.mode) if args.mode else config.timing.mode
     check_realtime_config(config, mode)
+    config.faults.check_mode(FaultMode(mode.value))
+    if any(e.kind is FaultKind.BABBLE for e in config.faults.entries):
+        logger.warning("babble faults are sent by `hil bench`'s flood node; this node alone "
+                       "does not send them")
     settings = bus_settings(config.bus, args, where=f"{args.config}: [bus]")
     refuse_in_process_bus(settings, f"hil {role} (its peer is another process)")
     settings = require_standalone_bus(settings)

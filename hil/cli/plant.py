@@ -15,6 +15,7 @@ from hil.cli.node_setup import (
     setup_node,
 )
 from hil.config import BenchMode
+from hil.report.outputs import write_json
 from hil.runtime.plant_node import PlantNode
 from hil.runtime.records import save_plant_log, save_plant_timing
 from hil.runtime.rt import write_report
@@ -88,6 +89,8 @@ def run(args: argparse.Namespace) -> int:
                 write_report(out, "plant", node.rt_report)
             save_plant_log(out / "plant_log.npz", node.emulator.log, node.emulator.plant.samples)
             save_plant_timing(out / "plant_timing.npz", node.timing)
+            if config.faults:
+                write_json(out / "plant_faults.json", node.faults_json())
         finally:
             node_setup.close()
             t = node.timing
@@ -95,6 +98,7 @@ def run(args: argparse.Namespace) -> int:
                 ended = f"watchdog at tick {t.watchdog_tick}"
             print_summary("plant", steps=node.steps_done, link=node.link, ended=ended,
                           recording=node_setup.recording)
+    t = node.timing
     logger.info("plant: %d steps, %d deadline misses, watchdog tick %d", node.steps_done,
                 t.deadline_misses, t.watchdog_tick)
     if code == 0 and t.watchdog_tick >= 0:

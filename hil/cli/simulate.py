@@ -6,6 +6,7 @@ import argparse
 import json
 import sys
 import time
+from typing import Any
 
 from hil.cli.common import (
     add_config_argument,
@@ -13,7 +14,12 @@ from hil.cli.common import (
     load_config,
     progress_bar,
 )
+from hil.cli.faults_common import fault_latch_exit, run_latch
 from hil.cli.main import EXIT_INTERRUPTED
+from hil.faults.report import fault_section, latch_caused_by_fault
+from hil.faults.schedule import Mode
+from hil.feasibility import cycle_feasibility, warn_if_infeasible
+from hil.report.design import describe_design
 from hil.report.metrics import compute_metrics
 from hil.report.outputs import prepare_out_dir, write_run
 from hil.runtime.offline import simulate
@@ -23,9 +29,16 @@ examples:
   hil simulate bench_configs/paper_mpc_position_designed.toml --out runs/designed
   hil simulate bench_configs/paper_foc.toml --out runs/foc --duration 0.2 --seed 7
   hil simulate bench_configs/paper_mpc_speed_p.toml --out runs/p --no-progress
+  hil simulate bench_configs/paper_mpc_position_designed.toml --out runs/drop \
+      --fault drop@0:every=25,target=measurement
+  hil simulate bench_configs/paper_foc.toml --out runs/f \
+      --faults bench_configs/faults/drop_1_in_25.toml
+  hil simulate bench_configs/small_24v_4pp.toml --out runs/small --explain
 
 writes OUT/metrics.json, OUT/trace.npz (one row per control step) and OUT/samples.npz
-(true plant states every 5 µs); prints the metrics.
+(true plant states every 5 µs); prints the metrics. With a fault schedule metrics.json
+echoes it (fault_schedule) and reports each fault (faults); a run that ends in a latch
+caused by a scheduled fault exits 0 when the reaction met its bound, 1 when not.
 """
 
 
@@ -41,12 +54,21 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
     parser.add_argument("--out", required=True, metavar="DIR",
                         help="output directory (created if needed; files overwritten)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument("--explain", action="store_true",
+                        help="first print the design: the FOC gains or MPC weights with the "
+                        "linearised loop's omega_n and zeta, the EKF covariances and the "
+                        "cycle's peak current and voltage")
     parser.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     """Execute ``hil simulate``."""
     config = load_config(args)
+    config.faults.check_mode(Mode.OFFLINE)
+    if args.explain:
+        print("\n".join([*describe_design(config), *cycle_feasibility(config).describe()]))
+    else:
+        warn_if_infeasible(config)
     out = prepare_out_dir(args.out)
     with progress_bar(f"simulate {config.name}", not args.no_progress) as progress:
         result = simulate(config, progress)
@@ -55,6 +77,19 @@ def run(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     metrics = compute_metrics(config, result.plant, result.samples, result.firmware,
                               result.loop_wall_s)
+    section: list[dict[str, Any]] = []
+    latch = None
+    if config.faults:
+        latch = run_latch(config, result.plant.latch, result.watchdog_step)
+        section = fault_section(config.faults, result.link_faults or {},
+                                run_end_s=metrics["sim_time_s"], latch=latch,
+                                period_s=config.control_period,
+                                missed_command=config.safety.missed_command.value,
+                                physical=result.physical_faults)
+        metrics["fault_schedule"] = config.faults.as_list()
+        metrics["faults"] = section
+        if latch is not None:
+            metrics["ended_by"] = "fault_latch" if latch_caused_by_fault(section) else "watchdog"
     write_run(out, config, metrics, result.plant, result.samples, result.firmware)
     print(json.dumps(metrics, indent=2))
     print(f"start-up {result.startup_s:.2f} s (building plant and firmware, loading or "
@@ -65,4 +100,6 @@ def run(args: argparse.Namespace) -> int:
     if result.interrupted:
         print(f"interrupted after {metrics['steps']} steps; outputs written", file=sys.stderr)
         return EXIT_INTERRUPTED
+    if latch is not None and (result.watchdog_step >= 0 or latch_caused_by_fault(section)):
+        return fault_latch_exit(section, round(latch.t_s / config.control_period))
     return 0

@@ -5,6 +5,7 @@ into the same metrics.json / trace.npz as the offline twin."""
 from __future__ import annotations
 
 import contextlib
+import json
 import logging
 import signal
 import subprocess
@@ -17,10 +18,12 @@ from typing import TYPE_CHECKING, Any
 import can
 
 from hil.errors import TransportError
+from hil.faults.schedule import FaultKind
 from hil.link.bus import transport
 from hil.link.codec import Codec
 from hil.link.receiver import FrameReceiver
 from hil.link.recording import LogTime, Recording
+from hil.runtime.babble import BabbleNode
 from hil.runtime.connect import open_armed_bus, settings_argument
 from hil.runtime.records import (
     LinkCounters,
@@ -66,6 +69,8 @@ class BenchOutcome:
     messages: list[str] = field(default_factory=list)
     recorded_frames: int | None = None
     """Frames written to ``--log`` (None without one)."""
+    babble: dict[str, Any] | None = None
+    """What the flood node sent (real-time ``babble`` faults), as ``*_faults.json``."""
 
 
 def _child_command(sub: str, config_path: Path, out: Path, bus_args: list[str],
@@ -191,7 +196,8 @@ def run_bench(
     work = out / "nodes"
     work.mkdir(parents=True, exist_ok=True)
     for stale in ("plant_log.npz", "firmware_record.npz", "plant_timing.npz",
-                  "firmware_link.npz", "rt_plant.json", "rt_firmware.json"):
+                  "firmware_link.npz", "plant_faults.json", "firmware_faults.json",
+                  "rt_plant.json", "rt_firmware.json"):
         (work / stale).unlink(missing_ok=True)
     steps = config.steps
     codec = Codec(node_id=settings.node_id)
@@ -220,6 +226,13 @@ def run_bench(
         firmware = children.procs["firmware"]
         meas_id = codec.frame_ids["Measurement"]
         seen = 0
+        babble: BabbleNode | None = None
+        if any(e.kind is FaultKind.BABBLE for e in config.faults.entries):
+            babble_bus = open_armed_bus(node_settings, armed=armed,
+                                        what="babble frames (a fault flood)")
+            stack.callback(babble_bus.shutdown)
+            babble = BabbleNode(config, babble_bus, Codec(node_id=settings.node_id))
+            stack.callback(babble.stop)
         # Ctrl-C is taken between two frames, never inside one: the monitor's counts and
         # the recording stay equal frame for frame (the loop raises it at its next turn)
         sigint = _DeferredInterrupt()
@@ -235,8 +248,11 @@ def run_bench(
                     if on_message is not None:
                         on_message(msg)
                     if msg.arbitration_id == meas_id:
-                        if seen == 0 and on_started is not None:
-                            on_started()
+                        if seen == 0:
+                            if on_started is not None:
+                                on_started()
+                            if babble is not None:
+                                babble.start()
                         seen += 1
                     msg = None if sigint.requested else reader.get_message(0.0)
                 if progress is not None:
@@ -260,6 +276,8 @@ def run_bench(
             children.wait_all(2.0)
             children.interrupt()
         finally:
+            if babble is not None:
+                babble.stop()
             children.stop(timeout=15.0)
         wall = time.perf_counter() - start
         time.sleep(0.05)
@@ -299,9 +317,23 @@ def run_bench(
     return BenchOutcome(
         interface=resolved.interface, channel=channel, transport_reason=resolved.reason,
         plant=plant_log, samples=samples, firmware=record, monitor=monitor_rx.stats,
-        loop_wall_s=wall, plant_exit=plant_rc, firmware_exit=fw_rc, plant_timing=plant_timing,
+        # SPEC §5: the loop alone, as the plant timed it (first to last control step);
+        # the orchestrator's own span (children's start-up, logs) only if it is missing
+        loop_wall_s=plant_timing.loop_wall_s if plant_timing.loop_wall_s > 0.0 else wall,
+        plant_exit=plant_rc, firmware_exit=fw_rc, plant_timing=plant_timing,
         firmware_link=fw_link, interrupted=interrupted, messages=messages,
-        recorded_frames=None if recording is None else recording.frames)
+        recorded_frames=None if recording is None else recording.frames,
+        babble=babble.as_dict() if babble is not None else None)
+
+
+def node_fault_records(out: Path) -> dict[str, Any]:
+    """What the nodes wrote about their link faults (``nodes/*_faults.json``)."""
+    nodes: dict[str, Any] = {}
+    for name in ("plant", "firmware"):
+        path = out / "nodes" / f"{name}_faults.json"
+        if path.exists():
+            nodes[name] = json.loads(path.read_text(encoding="utf-8"))
+    return nodes
 
 
 def bus_summary(outcome: BenchOutcome) -> dict[str, Any]:

@@ -6,7 +6,7 @@ real-time config the position error RMS went from 9.7e-4 rad to 0.43 rad (440x).
 gap of n advances the firmware n periods, the lost one bridged open loop with the vector
 the power stage held.
 
-The loss is the plant's ``[faults] drop_measurement_every`` (the plant does not send
+The loss is the plant's ``[[scenario.faults]]`` drop (``every``) (the plant does not send
 measurement k when ``k % N == N - 1``): :func:`_with_drop` is the one place that writes
 it (a fault schedule replaces it with ``--fault drop@0:every=N,target=measurement``).
 
@@ -56,7 +56,8 @@ def _with_drop(tmp_path: Path, every: int, *, duration: float, hold: bool = True
     if hold:
         text += '\n[safety]\nmissed_command = "hold"\n'
     if every:
-        text += f"\n[faults]\ndrop_measurement_every = {every}\n"
+        text += ("\n[[scenario.faults]]\nkind = \"drop\"\nstart_s = 0.0\n"
+                 f"every = {every}\ntarget = \"measurement\"\n")
     path = tmp_path / f"realtime_drop{every}{'_hold' if hold else ''}.toml"
     path.write_text(text, encoding="utf-8")
     return path
