@@ -39,7 +39,9 @@ DETECTED_BY = {
     5: "firmware E2E receiver: Measurement rejected",
     6: "plant E2E receiver: GateCommand rejected",
     7: "firmware E2E receiver: Measurement rejected",
-    8: "firmware E2E receiver: Measurement lost",
+    # 0.5 ms of silence = 20 measurements: a jump beyond e2e_max_delta_counter (4) is a
+    # wrong sequence (AUTOSAR), the stream resynchronised after e2e_min_ok_to_valid frames
+    8: "firmware E2E receiver: Measurement rejected",
     9: "firmware E2E receiver: Measurement rejected",
 }
 

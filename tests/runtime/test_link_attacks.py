@@ -201,10 +201,10 @@ def test_link_keys_set_the_firmware_receiver(short_config, max_delta: int, min_o
     gaps, periods = node.firmware.gaps
     if max_delta > 1:
         assert (gaps, periods) == (1, 1)  # 0 -> 2: one period bridged
-    else:  # adopted at 5: the span of the new sequence (2..5) is what is known
+    else:  # adopted at 5: the counter clock unwraps 0 -> 5, so 4 periods are bridged exactly
         assert node.counters.resyncs == 1
         assert node.counters.sync == min_ok - 1
-        assert (gaps, periods) == (1, 3)
+        assert (gaps, periods) == (1, 4)
 
 
 @pytest.mark.timeout(600)

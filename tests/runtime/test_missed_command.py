@@ -1,6 +1,7 @@
 """``[safety] missed_command``: what a real-time tick without a fresh command applies.
 
-The firmware drops every 10th command on purpose (``[faults] drop_command_every``), so
+The firmware drops every 10th command on purpose (a scheduled ``drop`` fault on the
+command stream), so
 the tick after each dropped one has no fresh command; on a loaded machine a late command
 adds more such ticks. The plant lists them all (``PlantTiming.missed_ticks``); at each one
 the trace must show the policy.
@@ -38,8 +39,9 @@ def test_tick_without_a_fresh_command_applies_the_policy(
             text = text.replace(lines[0], f"{key} = {value}")
         else:
             text = text.replace("[timing]\n", f"[timing]\n{key} = {value}\n")
-    text += (f"\n[faults]\ndrop_command_every = {DROP_EVERY}\n"
-             f'\n[safety]\nmissed_command = "{policy}"\n')
+    text += (f'\n[safety]\nmissed_command = "{policy}"\n'
+             f'\n[[scenario.faults]]\nkind = "drop"\nstart_s = 0.0\nevery = {DROP_EVERY}\n'
+             'target = "command"\n')
     path.write_text(text, encoding="utf-8")
     out = tmp_path / "out"
     proc = subprocess.run([*HIL, "bench", str(path), "--out", str(out), "--no-progress"],
