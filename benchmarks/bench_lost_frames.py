@@ -1,7 +1,7 @@
 """Lost measurements against the firmware's counter time base: position error RMS ratios.
 
 Runs the shipped ``bench_configs/paper_mpc_realtime.toml`` (seed 1, the paper cycle) with
-1 in N measurements lost at the plant (``[faults] drop_measurement_every = N``) and
+1 in N measurements lost at the plant (a scheduled ``drop`` fault, ``every = N``) and
 without loss, in each mode asked for, and prints full MPC's position error RMS and its
 ratio to the run without loss (issue bounds: 2x for 1 in 25, 1.2x for 1 in 100), plus the
 gaps the firmware bridged and the deadline misses of real-time runs.
@@ -34,7 +34,8 @@ def _config(tmp: Path, every: int, missed: str | None) -> Path:
     if missed is not None:
         text += f'\n[safety]\nmissed_command = "{missed}"\n'
     if every:
-        text += f"\n[faults]\ndrop_measurement_every = {every}\n"
+        text += ("\n[[scenario.faults]]\nkind = \"drop\"\nstart_s = 0.0\n"
+                 f"every = {every}\ntarget = \"measurement\"\n")
     path = tmp / f"drop{every}.toml"
     path.write_text(text, encoding="utf-8")
     return path

@@ -23,11 +23,15 @@ Sections (all values SI unless the key carries a unit suffix)::
                  watchdog_ticks, max_latency_p99_us, max_period_error_p99_us,
                  max_deadline_miss_ratio, max_frames_lost, max_frames_corrupt
                  max_latency_p99_period_ratio, max_tracking_ratio, statistics, spin_us
-    [bus]        interface, channel, bitrate, fd, data_bitrate, node_id, use_python_can_config
-    [faults]     drop_measurement_every, drop_command_every (fault injection for tests)
+    [bus]        interface, channel, bitrate, fd, data_bitrate, node_id, use_python_can_config,
+                 timing = {...}, kwargs = {...}
+    [[scenario.faults]] kind, start_s, duration_s, parameters (see hil.faults.schedule)
     [link]       e2e_max_delta_counter, e2e_min_ok_to_valid, max_invalid_measurements
     [safety]     safe_state = "asc" | "freewheel", i_trip, omega_trip,
                  missed_command = "hold" | "zero" | "safe", safe_hold_s
+
+The old ``[faults]`` table (``drop_measurement_every``, ``drop_command_every``) is
+replaced by the fault schedule; its keys are errors naming the new form.
 
 An unknown key, a wrong type or a non-physical value raises :class:`ConfigError`
 naming the file, the key and what is wrong.
@@ -56,6 +60,7 @@ from firmware_model.config import (
     SensorModel,
 )
 from hil.errors import ConfigError
+from hil.faults.schedule import FaultEntry, FaultSchedule, parse_entries
 from hil.link.sequence import DEFAULT_MAX_DELTA, DEFAULT_MIN_OK, MAX_DELTA_LIMIT
 from hil.plant.params import (
     InverterParams,
@@ -106,6 +111,8 @@ class ScenarioConfig:
     seed: int
     load: LoadProfile
     moves: tuple[Move, ...]
+    faults: FaultSchedule = field(default_factory=FaultSchedule)
+    """``[[scenario.faults]]``: the scenario's own fault schedule."""
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -145,16 +152,6 @@ class TimingConfig:
     """Real time: CPU affinity of the firmware process (empty = unchanged)."""
 
 
-@dataclass(frozen=True, slots=True, kw_only=True)
-class FaultConfig:
-    """Fault injection for testing the checks (0 = off)."""
-
-    drop_measurement_every: int = 0
-    """The plant does not send every N-th measurement."""
-    drop_command_every: int = 0
-    """The firmware does not send every N-th command."""
-
-
 DEFAULT_MAX_INVALID_MEASUREMENTS = 10
 """Default ``[link] max_invalid_measurements``: 10 control periods (0.25 ms at 25 µs)."""
 
@@ -190,6 +187,12 @@ class BusSettings:
     data_bitrate: int | None = None
     node_id: int = 1
     use_python_can_config: bool = False
+    timing: tuple[tuple[str, int], ...] = ()
+    """python-can bit timing (``f_clock``, ``brp``, ``tseg1``, ... or ``nom_*``/``data_*``)."""
+    kwargs: tuple[tuple[str, str | int | float | bool], ...] = ()
+    """Further keyword arguments of the interface's bus class (``--bus-kwargs``)."""
+    given: tuple[str, ...] = ()
+    """The keys the config file set (the rest are defaults python-can's config may fill)."""
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -205,7 +208,9 @@ class BenchConfig:
     firmware: FirmwareConfig
     timing: TimingConfig
     bus: BusSettings = field(default_factory=BusSettings)
-    faults: FaultConfig = field(default_factory=FaultConfig)
+    faults: FaultSchedule = field(default_factory=FaultSchedule)
+    """The whole fault schedule: ``[[scenario.faults]]``, then ``--faults FILE``, then
+    ``--fault`` (:meth:`with_faults` appends)."""
     link: LinkConfig = field(default_factory=LinkConfig)
     safety: SafetyParams = field(default_factory=SafetyParams)
     """Safe state and trips of the emulated power stage (``[safety]``)."""
@@ -275,6 +280,10 @@ class BenchConfig:
         """The same config with another real-time scale (wall period = T * time_scale)."""
         check_range("--time-scale", time_scale, TIME_SCALE_RANGE)
         return replace(self, timing=replace(self.timing, time_scale=float(time_scale)))
+
+    def with_faults(self, more: tuple[FaultEntry, ...] | list[FaultEntry]) -> BenchConfig:
+        """The same config with ``more`` faults appended to its schedule."""
+        return replace(self, faults=self.faults.plus(more))
 
     def with_rt_priority(self, priority: int) -> BenchConfig:
         """The same config with another real-time priority of the node loops (0-99)."""
@@ -470,12 +479,14 @@ class _Parser:
         scenario = self._scenario(_Section(self.source, "scenario", root.raw("scenario")))
         timing = self._timing(_Section(self.source, "timing", root.raw("timing", {})))
         bus = self._bus(_Section(self.source, "bus", root.raw("bus", {})))
-        faults_s = _Section(self.source, "faults", root.raw("faults", {}))
-        faults = FaultConfig(
-            drop_measurement_every=faults_s.integer("drop_measurement_every", 0, lo=0),
-            drop_command_every=faults_s.integer("drop_command_every", 0, lo=0),
-        )
-        faults_s.done()
+        old = root.raw("faults", None)
+        if old is not None:
+            keys = ", ".join(sorted(old)) if isinstance(old, dict) else "faults"
+            raise ConfigError(
+                f"{self.source}: [faults] ({keys}) is replaced by the fault schedule: write "
+                '[[scenario.faults]] kind = "drop", start_s = 0.0, every = 25, '
+                'target = "measurement" (or "command"), or pass --fault '
+                "drop@0:every=25,target=measurement / --faults FILE")
         link_s = _Section(self.source, "link", root.raw("link", {}))
         link = LinkConfig(
             e2e_max_delta_counter=link_s.integer("e2e_max_delta_counter", DEFAULT_MAX_DELTA,
@@ -505,7 +516,8 @@ class _Parser:
                        firmware.control_period)
         return BenchConfig(path=path, name=name, motor=motor, inverter=inverter,
                            sensors=sensors, scenario=scenario, firmware=firmware,
-                           timing=timing, bus=bus, faults=faults, safety=safety, link=link)
+                           timing=timing, bus=bus, faults=scenario.faults, safety=safety,
+                           link=link)
 
     def _motor(self, s: _Section) -> PmsmParams:
         p = s.integer("p", lo=1, hi=100)
@@ -619,8 +631,11 @@ class _Parser:
         starts = [m.start for m in moves]
         if starts != sorted(starts):
             raise s.error("moves", "moves must be in increasing start order")
+        faults = FaultSchedule(parse_entries(s.raw("faults", []),
+                                             f"{self.source}: scenario.faults"))
         s.done()
-        return ScenarioConfig(duration=duration, seed=seed, load=load, moves=tuple(moves))
+        return ScenarioConfig(duration=duration, seed=seed, load=load, moves=tuple(moves),
+                              faults=faults)
 
     def _timing(self, s: _Section) -> TimingConfig:
         mode = s.string("mode", "lockstep", choices=tuple(m.value for m in BenchMode))
@@ -667,6 +682,15 @@ class _Parser:
         return tuple(raw)
 
     def _bus(self, s: _Section) -> BusSettings:
+        given = tuple(sorted(s.data))
+        timing = s.data.pop("timing", {})
+        extra = s.data.pop("kwargs", {})
+        if not isinstance(timing, dict) or not all(
+                isinstance(v, int) and not isinstance(v, bool) for v in timing.values()):
+            raise s.error("timing", "expected a table of integers (f_clock, brp, tseg1, ...)")
+        if not isinstance(extra, dict) or not all(
+                isinstance(v, str | int | float | bool) for v in extra.values()):
+            raise s.error("kwargs", "expected a table of strings, numbers or booleans")
         bitrate = s.data.pop("bitrate", 1_000_000)
         if bitrate is not None and (isinstance(bitrate, bool) or not isinstance(bitrate, int)
                                     or bitrate <= 0):
@@ -685,6 +709,9 @@ class _Parser:
             data_bitrate=data_bitrate,
             node_id=s.integer("node_id", 1, lo=0, hi=63),
             use_python_can_config=s.boolean("use_python_can_config", False),
+            timing=tuple(sorted(timing.items())),
+            kwargs=tuple(sorted(extra.items())),
+            given=given,
         )
         s.done()
         return bus

@@ -13,25 +13,37 @@ import numpy as np
 from rich.console import Console
 from rich.table import Table
 
-from hil.cli.busargs import add_bus_options, bus_settings, check_armed
+from hil.cli.busargs import add_bus_options, bus_settings, refuse_in_process_bus
 from hil.cli.common import (
     add_config_argument,
+    add_log_options,
     add_rt_priority_argument,
     check_realtime_config,
     load_config,
+    log_time_of,
     progress_bar,
     stderr_console,
 )
+from hil.cli.faults_common import fault_latch_exit, run_latch, section_latch_s
 from hil.cli.run_folder import RunFolder, report_ending, run_folder
 from hil.config import BenchMode
 from hil.ending import EndReason, exit_code
+from hil.faults.report import (
+    fault_section,
+    latch_caused_by_fault,
+    latch_met_bounds,
+    sum_injected,
+)
+from hil.faults.schedule import Mode as FaultMode
 from hil.feasibility import warn_if_infeasible
+from hil.link.codec import Codec, check_sensors_fit
+from hil.plant import layout as lay
 from hil.plant.layout import SAMPLE_FIELDS
 from hil.report.metrics import table_metrics
 from hil.report.outputs import check_output_file, write_json, write_run_tables
-from hil.runtime.bench import bus_summary, run_bench
+from hil.runtime.bench import bus_summary, node_fault_records, run_bench
 from hil.runtime.offline import FileSink, simulate
-from hil.runtime.records import FirmwareRecord, NodeTables, peak_rss_mib
+from hil.runtime.records import FirmwareRecord, NodeTables, column, peak_rss_mib
 from hil.runtime.rt import read_reports
 from hil.timing.report import timing_report, tracking_violations
 
@@ -47,12 +59,15 @@ examples:
   hil bench bench_configs/paper_mpc_realtime.toml --mode realtime --out runs/rt
   hil bench bench_configs/paper_foc.toml --out runs/foc --log runs/foc/bus.blf
   hil bench bench_configs/paper_mpc_speed_p.toml -i socketcan -c vcan0 --out runs/vcan
+  hil bench bench_configs/paper_mpc_position_designed.toml --out runs/drop \
+      --fault drop@0:every=25,target=measurement
 
 interface 'auto' (the default [bus]) uses SocketCAN vcan0 where the kernel has it, else an
 embedded python-can-remote hub on 127.0.0.1. Writes OUT/metrics.json (with "bus"),
 OUT/timing.json (with "ended_by"), OUT/trace.npz, OUT/samples.npz, OUT/manifest.json and the
-nodes' streamed tables and logs in OUT/nodes/. --log records every frame (.blf, .asc,
-.log = candump, .csv, ... by python-can's can.Logger), finalised however the run ends.
+nodes' streamed tables and logs in OUT/nodes/. --log records every frame with python-can's
+writers (.blf .asc .log=candump .csv .trc .db .mf4), stamped with simulated time in
+lockstep (--log-time wall for wall-clock time), finalised however the run ends.
 Whatever ends the run, the outputs hold the steps completed. Exit codes: 0 passed, 1 a
 timing threshold of [timing] violated (named in timing.json), 2 bad input or OUT in use
 by another run, 3 a node, the hub or the bus lost, or the disk full, 130 SIGINT,
@@ -60,6 +75,10 @@ by another run, 3 a node, the hub or the bus lost, or the disk full, 130 SIGINT,
 Prints a summary table (metrics with units, timing, pass/fail) and writes the paper-style
 figures of the run (Figs. 3-7: i_d, i_q, speed, position, position error) into OUT unless
 --no-plots.
+Fault schedule (--fault, --faults FILE, [[scenario.faults]]): timing.json splits lost,
+duplicate, out-of-order and corrupt frames into injected and unexplained (thresholds apply
+to the unexplained ones) and reports each fault; a run ending in a latch caused by a
+scheduled fault has ended_by = "fault_latch" and exits 0 when the reaction met its bound.
 """
 
 
@@ -79,8 +98,7 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
     parser.add_argument("--time-scale", type=float, default=None, metavar="X",
                         help="override [timing] time_scale (real time: wall period = T x X)")
     add_rt_priority_argument(parser)
-    parser.add_argument("--log", type=Path, default=None, metavar="FILE",
-                        help="record every frame (.blf/.asc/.log/.csv ...)")
+    add_log_options(parser)
     parser.add_argument("--dashboard", action="store_true",
                         help="show the live dashboard while it runs (q quits)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -150,6 +168,10 @@ def _overrides(args: argparse.Namespace, mode: BenchMode) -> list[str]:
         overrides += ["--seed", str(args.seed)]
     if args.time_scale is not None:
         overrides += ["--time-scale", repr(args.time_scale)]
+    if args.faults is not None:
+        overrides += ["--faults", str(args.faults)]
+    for text in args.fault:
+        overrides += ["--fault", text]
     if args.rt_priority is not None:
         overrides += ["--rt-priority", str(args.rt_priority)]
     if args.arm:
@@ -163,9 +185,10 @@ def run(args: argparse.Namespace) -> int:
     warn_if_infeasible(config)
     mode = BenchMode(args.mode) if args.mode else config.timing.mode
     check_realtime_config(config, mode)
-    settings = bus_settings(config.bus, args)
-    if settings.interface != "auto":
-        check_armed(settings, args.arm, "the bench's nodes")
+    config.faults.check_mode(FaultMode(mode.value))
+    settings = bus_settings(config.bus, args, where=f"{args.config}: [bus]")
+    refuse_in_process_bus(settings, "hil bench (plant and firmware)")
+    check_sensors_fit(config, Codec(node_id=settings.node_id))
     check_output_file(args.log, "--log")
     with run_folder(args, config, "bench") as folder:
         return _run_in(folder, args, config, mode, settings)
@@ -174,13 +197,13 @@ def run(args: argparse.Namespace) -> int:
 def _run_in(folder: RunFolder, args: argparse.Namespace, config: BenchConfig,
             mode: BenchMode, settings: BusSettings) -> int:
     out = folder.out
+    log_time = log_time_of(args, mode)
     console = stderr_console()
     kwargs: dict[str, Any] = {}
     dashboard = None
     if args.dashboard:
         from hil.dashboard.app import LiveDashboard  # noqa: PLC0415
         from hil.link.bus import is_virtual  # noqa: PLC0415
-        from hil.link.codec import Codec  # noqa: PLC0415
 
         virtual = settings.interface == "auto" or is_virtual(settings.interface,
                                                               settings.channel)
@@ -197,12 +220,14 @@ def _run_in(folder: RunFolder, args: argparse.Namespace, config: BenchConfig,
         with dashboard:
             outcome = run_bench(config, Path(args.config), out, settings,
                                 overrides=_overrides(args, mode), log_file=args.log,
+                                log_time=log_time, armed=args.arm,
                                 verbose=args.verbose > 0, **kwargs)
     else:
         with progress_bar(f"bench {config.name} ({mode.value})",
                           not args.no_progress) as progress:
             outcome = run_bench(config, Path(args.config), out, settings,
                                 overrides=_overrides(args, mode), log_file=args.log,
+                                log_time=log_time, armed=args.arm,
                                 progress=progress, verbose=args.verbose > 0,
                                 on_started=lambda: console.print(
                                     f"bench: nodes running, {config.steps} steps"))
@@ -221,10 +246,33 @@ def _run_in(folder: RunFolder, args: argparse.Namespace, config: BenchConfig,
     if (mode is BenchMode.REALTIME and config.timing.max_tracking_ratio is not None
             and ended_by is EndReason.COMPLETED and metrics["steps"] == config.steps):
         metrics["offline_twin"], extra = _twin_check(config, metrics, out)
+    node_faults = node_fault_records(out) if config.faults else {}
+    if outcome.babble is not None:
+        node_faults["bench"] = outcome.babble
+    injected = sum_injected(*node_faults.values())
     timing = timing_report(config, mode, nodes.plant_timing, FirmwareRecord(),
                            nodes.firmware_link, frames_per_id=dict(outcome.monitor.frames),
                            wall_s=loop_wall_s, extra_violations=extra,
-                           columns=nodes.timing_column)
+                           columns=nodes.timing_column, injected=injected)
+    watchdog = nodes.plant_timing.watchdog_tick
+    section: list[dict[str, Any]] = []
+    if config.faults:
+        latch = run_latch(config, column(nodes.rows, lay.ROW_FIELDS.index("latch")), watchdog)
+        physical = {int(i): v
+                    for i, v in node_faults.get("plant", {}).get("physical", {}).items()}
+        section = fault_section(config.faults, node_faults, run_end_s=metrics["sim_time_s"],
+                                physical=physical,
+                                latch=latch, period_s=config.control_period,
+                                missed_command=config.safety.missed_command.value)
+        metrics["fault_schedule"] = config.faults.as_list()
+        metrics["faults"] = section
+        timing["faults"] = section
+        if latch is not None and latch_caused_by_fault(section) and not outcome.interrupted:
+            ended_by = EndReason.FAULT_LATCH
+            # the latch is the reaction under test, not a failed timing check
+            timing["violations"] = [v for v in timing["violations"]
+                                    if not v.startswith("plant watchdog tripped")]
+            timing["passed"] = not timing["violations"] and latch_met_bounds(section)
     timing["rt"] = read_reports(out / "nodes")
     timing["ended_by"] = ended_by.value
     timing["peak_rss_mib"] = {"bench": peak_rss_mib(),
@@ -257,7 +305,13 @@ def _run_in(folder: RunFolder, args: argparse.Namespace, config: BenchConfig,
                       f"outputs of the steps completed written to {out}")
         logger.debug("node messages:\n%s", "\n".join(outcome.messages))
         return exit_code(ended_by)
-    if nodes.plant_timing.watchdog_tick >= 0 or not timing["passed"]:
+    if ended_by is EndReason.FAULT_LATCH:
+        violations = timing["violations"]
+        if violations:
+            report_ending("error: timing check failed: " + "; ".join(violations))
+            return 1
+        return fault_latch_exit(section, round(section_latch_s(section) / config.control_period))
+    if watchdog >= 0 or not timing["passed"]:
         report_ending("error: timing check failed: " + "; ".join(timing["violations"]))
         return 1
     return 0

@@ -9,11 +9,13 @@ from hil.cli.common import positive_seconds
 from hil.cli.node_setup import (
     add_bus_options,
     add_node_arguments,
+    print_summary,
     run_node_lifecycle,
     setup_node,
 )
 from hil.config import BenchMode
 from hil.ending import exit_code
+from hil.report.outputs import write_json
 from hil.runtime.firmware_node import FirmwareNode
 from hil.runtime.rt import GcPause, apply_rt, node_settings, write_report
 
@@ -28,7 +30,9 @@ examples:
 
 answers every Measurement frame with one command frame until BenchControl STOP; streams its
 own log (references, estimates, cost, step times) into OUT/firmware_record.f64 and
-OUT/firmware_status.json while it runs.
+OUT/firmware_status.json while it runs, and writes OUT/firmware_bus.json (what the opened
+bus reports) and, with a fault schedule, OUT/firmware_faults.json; --log records every
+frame it sends and receives.
 """
 
 
@@ -52,10 +56,17 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
 
 def run(args: argparse.Namespace) -> int:
     """Execute ``hil firmware``."""
-    node_setup = setup_node(args, "gate vectors (they would switch a real inverter)")
+    node_setup = setup_node(args, "gate vectors (they would switch a real inverter)",
+                            role="firmware")
     out, bus = node_setup.out, node_setup.bus
-    node = FirmwareNode(node_setup.config, bus, node_setup.codec, peer_timeout=args.peer_timeout,
-                        measurement_timeout=args.measurement_timeout, out=out)
+    try:
+        node = FirmwareNode(node_setup.config, bus, node_setup.codec,
+                            peer_timeout=args.peer_timeout,
+                            measurement_timeout=args.measurement_timeout, out=out)
+    except BaseException:
+        node_setup.close()
+        raise
+    node_setup.attach(node.link)
     realtime = node_setup.mode is BenchMode.REALTIME
     gc_pause = GcPause(realtime)
     if realtime:
@@ -69,8 +80,20 @@ def run(args: argparse.Namespace) -> int:
         finally:
             gc_pause.stop()
 
-    reason, _error = run_node_lifecycle("firmware", body, node.flush, node.close, bus,
-                                        debug=args.debug)
+    def close() -> None:
+        try:
+            node.close()
+            if node_setup.config.faults:
+                write_json(out / "firmware_faults.json", node.faults_json())
+        finally:
+            node_setup.close()
+
+    reason, error = run_node_lifecycle("firmware", body, node.flush, close, bus,
+                                       debug=args.debug)
+    ended = f"stopped by {node.stopped_by or '-'}" if error is None else (
+        f"{reason.value} ({error})")
+    print_summary("firmware", steps=node.steps, link=node.link, ended=ended,
+                  recording=node_setup.recording)
     logger.info("firmware: %d steps, stopped by %s (%s)", node.steps, node.stopped_by or "-",
                 reason.value)
     return exit_code(reason)

@@ -10,11 +10,13 @@ from hil.cli.common import positive_seconds
 from hil.cli.node_setup import (
     add_bus_options,
     add_node_arguments,
+    print_summary,
     run_node_lifecycle,
     setup_node,
 )
 from hil.config import BenchMode
 from hil.ending import EndReason, exit_code
+from hil.report.outputs import write_json
 from hil.runtime.plant_node import PlantNode
 from hil.runtime.rt import write_report
 
@@ -30,7 +32,9 @@ examples:
 
 waits for the firmware's heartbeat, runs the scenario in lockstep (one control period per
 command frame), sends BenchControl STOP. Streams its records into OUT while it runs
-(plant_rows.f64, plant_samples.f64, plant_*.f64 timing samples, plant_status.json).
+(plant_rows.f64, plant_samples.f64, plant_*.f64 timing samples, plant_status.json) and
+writes OUT/plant_bus.json (what the opened bus reports) and, with a fault schedule,
+OUT/plant_faults.json; --log records every frame it sends and receives.
 """
 
 
@@ -54,12 +58,18 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
 
 def run(args: argparse.Namespace) -> int:
     """Execute ``hil plant``."""
-    node_setup = setup_node(args, "measurements (the plant would answer a real controller)")
+    node_setup = setup_node(args, "measurements (the plant would answer a real controller)",
+                            role="plant")
     config, out, bus = node_setup.config, node_setup.out, node_setup.bus
     realtime = node_setup.mode is BenchMode.REALTIME
-    node = PlantNode(config, bus, node_setup.codec, realtime=realtime,
-                     peer_timeout=args.peer_timeout, command_timeout=args.command_timeout,
-                     out=out)
+    try:
+        node = PlantNode(config, bus, node_setup.codec, realtime=realtime,
+                         peer_timeout=args.peer_timeout, command_timeout=args.command_timeout,
+                         out=out)
+    except BaseException:
+        node_setup.close()
+        raise
+    node_setup.attach(node.link)
 
     def body() -> None:
         node.wait_for_firmware()
@@ -69,13 +79,23 @@ def run(args: argparse.Namespace) -> int:
             node.run_lockstep(config.steps)
 
     def close() -> None:
-        assert node.stream is not None
-        node.stream.close()
-        if node.rt_report is not None:
-            write_report(out, "plant", node.rt_report)
+        try:
+            assert node.stream is not None
+            node.stream.close()
+            if node.rt_report is not None:
+                write_report(out, "plant", node.rt_report)
+            if config.faults:
+                write_json(out / "plant_faults.json", node.faults_json())
+        finally:
+            node_setup.close()
 
     reason, error = run_node_lifecycle("plant", body, node.flush, close, bus, debug=args.debug)
     t = node.timing
+    ended = reason.value if error is None else f"{reason.value} ({error})"
+    if reason is EndReason.COMPLETED and t.watchdog_tick >= 0:
+        ended = f"watchdog at tick {t.watchdog_tick}"
+    print_summary("plant", steps=node.steps_done, link=node.link, ended=ended,
+                  recording=node_setup.recording)
     logger.info("plant: %d steps, %d deadline misses, watchdog tick %d (%s)", node.steps_done,
                 t.deadline_misses, t.watchdog_tick, reason.value)
     if error is None and reason is EndReason.COMPLETED and t.watchdog_tick >= 0:

@@ -8,7 +8,12 @@ from pathlib import Path
 
 from rich.table import Table
 
-from hil.cli.busargs import add_bus_options, bus_settings, open_settings_bus
+from hil.cli.busargs import (
+    add_bus_options,
+    bus_settings,
+    open_armed_bus,
+    refuse_in_process_bus,
+)
 from hil.cli.common import stderr_console
 from hil.config import BenchConfig, BusSettings
 from hil.errors import ConfigError
@@ -22,6 +27,7 @@ examples:
   hil probe                                   # auto: vcan0 or an embedded hub
   hil probe bench_configs/paper_mpc_realtime.toml --count 5000 --out runs/probe.json
   hil probe -i remote -c ws://127.0.0.1:47000/ --interval-us 500
+  hil probe -i pcan -c PCAN_USBBUS1 -b 1000000 --arm   # sends measurement/gate frames!
   hil probe bench_configs/paper_mpc_realtime.toml --suggest   # smallest time_scale estimate
 
 starts an echo node (a child `hil probe --echo`) that answers every Measurement frame
@@ -51,7 +57,7 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
                         help="with --suggest: bench latency / echo latency "
                         "(default: %(default)s)")
     parser.add_argument("--echo", action="store_true", help="run as the echo node")
-    add_bus_options(parser, arm=False)
+    add_bus_options(parser)
     parser.set_defaults(func=run)
 
 
@@ -65,15 +71,17 @@ def run(args: argparse.Namespace) -> int:
     if not args.count > 0 or not args.interval_us > 0 or not args.overhead > 0:
         raise ConfigError("--count, --interval-us and --overhead must be > 0")
     base = config.bus if config is not None else BusSettings()
-    settings = bus_settings(base, args)
+    settings = bus_settings(base, args, where=f"{args.config or 'default'}: [bus]")
+    refuse_in_process_bus(settings, "hil probe (its echo node)")
     if args.echo:
-        bus = open_settings_bus(settings)
+        bus = open_armed_bus(settings, armed=args.arm, what="the echo's gate frames")
         try:
             run_echo(bus, Codec(node_id=settings.node_id))
         finally:
             bus.shutdown()
         return 0
-    result = probe(settings, count=args.count, interval=args.interval_us * 1e-6)
+    result = probe(settings, count=args.count, interval=args.interval_us * 1e-6,
+                   armed=args.arm)
     table = Table(title=f"echo round trip on {result['interface']} {result['channel']}")
     for col in ("pings", "lost", "min µs", "p50 µs", "p99 µs", "max µs"):
         table.add_column(col, justify="right")

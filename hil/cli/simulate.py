@@ -6,21 +6,31 @@ import argparse
 import json
 import shutil
 import time
+from typing import Any
 
 from hil.cli.common import add_config_argument, load_config, progress_bar
+from hil.cli.faults_common import fault_latch_exit, run_latch
 from hil.cli.run_folder import report_ending, run_folder
-from hil.ending import exit_code, ignore_signals
+from hil.ending import EndReason, exit_code, ignore_signals
+from hil.faults.report import fault_section, latch_caused_by_fault
+from hil.faults.schedule import Mode
 from hil.feasibility import cycle_feasibility, warn_if_infeasible
+from hil.plant import layout as lay
 from hil.report.design import describe_design
 from hil.report.metrics import table_metrics
 from hil.report.outputs import write_run_tables
 from hil.runtime.offline import FileSink, simulate
+from hil.runtime.records import column
 
 EPILOG = """\
 examples:
   hil simulate bench_configs/paper_mpc_position_designed.toml --out runs/designed
   hil simulate bench_configs/paper_foc.toml --out runs/foc --duration 0.2 --seed 7
   hil simulate bench_configs/paper_mpc_speed_p.toml --out runs/p --no-progress
+  hil simulate bench_configs/paper_mpc_position_designed.toml --out runs/drop \
+      --fault drop@0:every=25,target=measurement
+  hil simulate bench_configs/paper_foc.toml --out runs/f \
+      --faults bench_configs/faults/drop_1_in_25.toml
   hil simulate bench_configs/small_24v_4pp.toml --out runs/small --explain
 
 writes OUT/metrics.json, OUT/trace.npz (one row per control step), OUT/samples.npz
@@ -28,6 +38,9 @@ writes OUT/metrics.json, OUT/trace.npz (one row per control step), OUT/samples.n
 hash, code version, seed, ended_by); prints the metrics. The run streams to disk in chunks:
 memory does not grow with --duration. Ctrl-C / SIGTERM / SIGHUP keep the steps completed
 (exit 130 / 143 / 129); a second run on the same OUT is refused while one holds it (exit 2).
+With a fault schedule metrics.json echoes it (fault_schedule) and reports each fault
+(faults); a run that ends in a latch caused by a scheduled fault exits 0 when the reaction
+met its bound, 1 when not.
 """
 
 
@@ -53,6 +66,7 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
 def run(args: argparse.Namespace) -> int:
     """Execute ``hil simulate``."""
     config = load_config(args)
+    config.faults.check_mode(Mode.OFFLINE)
     if args.explain:
         print("\n".join([*describe_design(config), *cycle_feasibility(config).describe()]))
     else:
@@ -69,12 +83,29 @@ def run(args: argparse.Namespace) -> int:
         ignore_signals()  # the outputs of what ran are written whole
         folder.release_reserve()
         t0 = time.perf_counter()
+        section: list[dict[str, Any]] = []
+        latch = None
+        ended_by = result.ended_by
         try:
             rows, samples, record = sink.tables()
             metrics = table_metrics(config, rows, samples, record, sink.leg_transitions,
                                     result.loop_wall_s)
+            if config.faults:
+                latch = run_latch(config, column(rows, lay.ROW_FIELDS.index("latch")),
+                                  result.watchdog_step)
+                section = fault_section(config.faults, result.link_faults or {},
+                                        run_end_s=metrics["sim_time_s"], latch=latch,
+                                        period_s=config.control_period,
+                                        missed_command=config.safety.missed_command.value,
+                                        physical=result.physical_faults)
+                metrics["fault_schedule"] = config.faults.as_list()
+                metrics["faults"] = section
+                if latch is not None and not result.interrupted:
+                    ended_by = (EndReason.FAULT_LATCH if latch_caused_by_fault(section)
+                                else EndReason.WATCHDOG)
+                    metrics["ended_by"] = ended_by.value
             write_run_tables(out, config, metrics, rows, samples, record)
-            folder.manifest.finish(result.ended_by, metrics["steps"])
+            folder.manifest.finish(ended_by, metrics["steps"])
         finally:
             shutil.rmtree(work, ignore_errors=True)
     print(json.dumps(metrics, indent=2))
@@ -87,4 +118,7 @@ def run(args: argparse.Namespace) -> int:
     if result.interrupted:
         report_ending(f"interrupted after {metrics['steps']} steps ({result.ended_by.value}); "
                       f"outputs written to {out}")
+        return exit_code(result.ended_by)
+    if latch is not None and (result.watchdog_step >= 0 or latch_caused_by_fault(section)):
+        return fault_latch_exit(section, round(latch.t_s / config.control_period))
     return exit_code(result.ended_by)

@@ -58,7 +58,7 @@ def _finite_or_none(value: float) -> float | None:
     return value if math.isfinite(value) else None
 
 
-BLOCK_ROWS = 65536
+BLOCK_ROWS = 8192
 """Rows per block when metrics stream over a table: blocks start at multiples of this
 row index whatever the table is (on disk or in memory), so both give the same bits."""
 

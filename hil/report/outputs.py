@@ -35,7 +35,7 @@ if TYPE_CHECKING:
     from hil.plant.emulator import PlantLog
     from hil.runtime.records import FirmwareRecord, Table
 
-BLOCK_ROWS = 65536
+BLOCK_ROWS = 8192
 """Rows per block when streaming a table into an .npz."""
 
 

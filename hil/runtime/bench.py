@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import collections
 import contextlib
+import json
 import logging
 import os
 import shutil
@@ -15,7 +16,7 @@ import sys
 import threading
 import time
 from dataclasses import dataclass, field, replace
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import can
 
@@ -23,14 +24,17 @@ from hil.ending import (
     EXIT_SIGINT,
     EXIT_TRANSPORT,
     EndReason,
+    RunInterrupted,
     ignore_signals,
     interrupt_reason,
 )
-from hil.errors import ConfigError
+from hil.faults.schedule import FaultKind
 from hil.link.bus import shutdown_quietly, transport
 from hil.link.codec import Codec
 from hil.link.receiver import FrameReceiver
-from hil.runtime.connect import open_settings_bus
+from hil.link.recording import LogTime, Recording
+from hil.runtime.babble import BabbleNode
+from hil.runtime.connect import open_armed_bus, settings_argument
 from hil.runtime.records import NODE_FILES, PLANT_STATUS, hold_record_tail, read_status
 
 if TYPE_CHECKING:
@@ -60,6 +64,10 @@ class BenchOutcome:
     ended_by: EndReason = EndReason.COMPLETED
     messages: list[str] = field(default_factory=list)
     seen_measurements: int = 0
+    recorded_frames: int | None = None
+    """Frames written to ``--log`` (None without one)."""
+    babble: dict[str, Any] | None = None
+    """What the flood node sent (real-time ``babble`` faults), as ``*_faults.json``."""
 
     @property
     def interrupted(self) -> bool:
@@ -84,7 +92,7 @@ class _Children:
         self.stopped: set[str] = set()
         """Children this orchestrator interrupted or killed (their exit code is ours)."""
         self.tails: dict[str, collections.deque[str]] = {}
-        self.readers: list[threading.Thread] = []
+        self.readers: dict[str, threading.Thread] = {}
 
     def start(self, name: str, cmd: list[str], log: Path) -> None:
         """Start a node; its output goes to ``log`` through this process, which keeps the
@@ -97,7 +105,7 @@ class _Children:
         reader = threading.Thread(target=self._pump, args=(proc, log, self.tails[name]),
                                   name=f"{name}-log", daemon=True)
         reader.start()
-        self.readers.append(reader)
+        self.readers[name] = reader
 
     @staticmethod
     def _pump(proc: subprocess.Popen[bytes], log: Path,
@@ -119,8 +127,10 @@ class _Children:
                 handle.close()
 
     def tail(self, name: str, lines: int = 8) -> str:
-        """The last lines a node wrote."""
-        for reader in self.readers:
+        """The last lines a node wrote (all of them once it has ended; a node still
+        running is not waited for)."""
+        reader, proc = self.readers.get(name), self.procs.get(name)
+        if reader is not None and proc is not None and proc.poll() is not None:
             reader.join(timeout=0.5)
         return "\n".join(list(self.tails.get(name, ()))[-lines:])
 
@@ -152,6 +162,42 @@ class _Children:
                 proc.wait()
 
 
+class _DeferredSignals:
+    """SIGINT, SIGTERM and SIGHUP set a flag that :meth:`check` turns into
+    :class:`~hil.ending.RunInterrupted` (main thread only; elsewhere, and after
+    :meth:`restore`, the signals act as before): the monitor takes a signal between two
+    frames, never inside one, so its counts and the recording stay equal frame for frame."""
+
+    SIGNALS: ClassVar[dict[int, EndReason]] = {
+        signal.SIGINT: EndReason.SIGINT, signal.SIGTERM: EndReason.SIGTERM,
+        signal.SIGHUP: EndReason.SIGHUP}
+
+    def __init__(self) -> None:
+        self.requested: EndReason | None = None
+        self._previous: dict[int, Any] = {}
+        if threading.current_thread() is threading.main_thread():
+            for signum in self.SIGNALS:
+                self._previous[signum] = signal.signal(signum, self._handle)
+
+    def _handle(self, signum: int, _frame: object) -> None:
+        if self.requested is None:
+            self.requested = self.SIGNALS.get(signum, EndReason.SIGTERM)
+
+    def check(self) -> None:
+        """Raise the deferred signal, if any."""
+        if self.requested is not None:
+            reason, self.requested = self.requested, None
+            self.restore()
+            raise RunInterrupted(reason)
+
+    def restore(self) -> None:
+        """Put the previous handlers back (once)."""
+        for signum, previous in self._previous.items():
+            if signal.getsignal(signum) == self._handle:
+                signal.signal(signum, previous)
+        self._previous = {}
+
+
 def _tail(path: Path, lines: int = 8) -> str:
     try:
         text = path.read_text(encoding="utf-8", errors="replace").strip().splitlines()
@@ -176,38 +222,20 @@ class _ErrorListener(can.Listener):
 
 
 @contextlib.contextmanager
-def _monitor(interface: str, channel: str, settings: BusSettings,
-             log_file: Path | None) -> Iterator[tuple[can.BufferedReader, _ErrorListener]]:
-    bus = open_settings_bus(replace(settings, interface=interface, channel=channel))
+def _monitor(settings: BusSettings, *, armed: bool,
+             ) -> Iterator[tuple[can.BufferedReader, _ErrorListener]]:
+    # the one interlock, before any node starts (the nodes check again themselves)
+    bus = open_armed_bus(settings, armed=armed, what="the bench's nodes")
     reader = can.BufferedReader()
     errors = _ErrorListener()
-    listeners: list[can.Listener] = [reader, errors]
-    logger_listener = None
     try:
-        if log_file is not None:
-            try:
-                logger_listener = can.Logger(str(log_file))
-            except (ValueError, ImportError) as exc:
-                raise ConfigError(f"--log {log_file}: {exc}") from exc
-            listeners.append(logger_listener)
-        notifier = can.Notifier(bus, listeners, timeout=0.05)
+        notifier = can.Notifier(bus, [reader, errors], timeout=0.05)
         try:
             yield reader, errors
         finally:
-            # stops every listener too: the recording is finalised on every ending
-            try:
-                notifier.stop()
-            except (OSError, ValueError) as exc:
-                logger.error("could not finalise the recording %s: %s", log_file, exc)
-            logger_listener = None
+            notifier.stop()
     finally:
-        try:
-            if logger_listener is not None:  # the notifier never started
-                logger_listener.stop()
-        except (OSError, ValueError) as exc:
-            logger.error("could not finalise the recording %s: %s", log_file, exc)
-        finally:
-            shutdown_quietly(bus)
+        shutdown_quietly(bus)
 
 
 def _alive(pid: int | None) -> bool:
@@ -243,6 +271,8 @@ def run_bench(
     *,
     overrides: list[str],
     log_file: Path | None = None,
+    log_time: LogTime = LogTime.SIM,
+    armed: bool = False,
     progress: Callable[[int, int], None] | None = None,
     verbose: bool = False,
     startup_timeout: float = 120.0,
@@ -261,11 +291,15 @@ def run_bench(
     ``on_message`` sees every frame the monitor drains (a dashboard's feed);
     ``should_stop`` is polled by the loop, True stops the run as Ctrl-C does;
     ``on_started`` is called once, when the first measurement is on the bus.
+    ``log_file`` records every frame the monitor sees (python-can's writer for its suffix,
+    timestamps per ``log_time``); it is finalised whatever ends the run. The children get
+    ``settings`` (with ``auto`` resolved) unchanged, as one ``--bus-settings`` argument.
     """
     work = out / "nodes"
     work.mkdir(parents=True, exist_ok=True)
     for stale in (*NODE_FILES, "plant_log.npz", "firmware_record.npz", "plant_timing.npz",
-                  "firmware_link.npz", "rt_plant.json", "rt_firmware.json"):
+                  "firmware_link.npz", "plant_faults.json", "firmware_faults.json",
+                  "rt_plant.json", "rt_firmware.json"):
         (work / stale).unlink(missing_ok=True)
     steps = config.steps
     codec = Codec(node_id=settings.node_id)
@@ -280,68 +314,96 @@ def run_bench(
     # safe state (the physics under test) before stopping it
     watchdog_wall = (config.timing.watchdog_ticks * config.control_period
                      * config.timing.time_scale)
-    with transport(settings.interface, settings.channel) as resolved:
+    recording: Recording | None = None
+    babble: BabbleNode | None = None
+    with contextlib.ExitStack() as stack:
+        resolved = stack.enter_context(transport(settings.interface, settings.channel))
         channel = str(resolved.channel)
         logger.info("bench bus: %s %s (%s)", resolved.interface, channel, resolved.reason)
-        with _monitor(resolved.interface, channel, settings, log_file) as (reader, errors):
-            bus_args = ["-i", resolved.interface, "-c", channel,
-                        "--node-id", str(settings.node_id)]
-            start = time.perf_counter()
-            try:
-                for name in ("firmware", "plant"):
-                    cmd = _child_command(name, config_path, work, bus_args, overrides,
-                                         verbose=verbose)
-                    children.start(name, cmd, work / f"{name}.log")
-                plant = children.procs["plant"]
-                firmware = children.procs["firmware"]
-                meas_id = codec.frame_ids["Measurement"]
-                while plant.poll() is None:
-                    msg = reader.get_message(0.1)
-                    while msg is not None:
-                        monitor_rx.handle_message(msg)
-                        if on_message is not None:
-                            on_message(msg)
-                        if msg.arbitration_id == meas_id:
-                            if seen == 0 and on_started is not None:
+        node_settings = replace(settings, interface=resolved.interface, channel=channel)
+        reader, errors = stack.enter_context(_monitor(node_settings, armed=armed))
+        if log_file is not None:
+            # finalised by the stack whatever ends the run
+            recording = stack.enter_context(Recording(
+                log_file, time_mode=log_time, period=config.control_period,
+                measurement_id=codec.frame_ids["Measurement"]))
+        bus_args = settings_argument(node_settings)
+        if any(e.kind is FaultKind.BABBLE for e in config.faults.entries):
+            babble_bus = open_armed_bus(node_settings, armed=armed,
+                                        what="babble frames (a fault flood)")
+            stack.callback(shutdown_quietly, babble_bus)
+            babble = BabbleNode(config, babble_bus, Codec(node_id=settings.node_id))
+            stack.callback(babble.stop)
+        signals = _DeferredSignals()
+        stack.callback(signals.restore)
+        start = time.perf_counter()
+        try:
+            for name in ("firmware", "plant"):
+                cmd = _child_command(name, config_path, work, bus_args, overrides,
+                                     verbose=verbose)
+                children.start(name, cmd, work / f"{name}.log")
+            plant = children.procs["plant"]
+            firmware = children.procs["firmware"]
+            meas_id = codec.frame_ids["Measurement"]
+            while plant.poll() is None:
+                signals.check()
+                msg = reader.get_message(0.1)
+                while msg is not None:
+                    monitor_rx.handle_message(msg)
+                    if recording is not None:
+                        recording.write(msg)
+                    if on_message is not None:
+                        on_message(msg)
+                    if msg.arbitration_id == meas_id:
+                        if seen == 0:
+                            if on_started is not None:
                                 on_started()
-                            seen += 1
-                        msg = reader.get_message(0.0)
-                    if progress is not None:
-                        progress(min(seen, steps), steps)
-                    if should_stop is not None and should_stop():
-                        reason = EndReason.QUIT
-                        break
-                    if not _alive(resolved.hub_pid) or errors.error is not None:
-                        reason = EndReason.TRANSPORT_ERROR
-                        messages.append("the CAN hub is gone" if not _alive(resolved.hub_pid)
-                                        else f"bus lost: {errors.error}")
-                        break
-                    if firmware.poll() is not None and firmware.returncode != 0:
-                        reason = _node_reason(children.tail("firmware"), work)
-                        messages.append(f"firmware ended with exit code {firmware.returncode}:"
-                                        f" {children.tail('firmware', 1)}")
-                        if realtime and reason is EndReason.PEER_LOST:
-                            with contextlib.suppress(subprocess.TimeoutExpired):
-                                plant.wait(min(WATCHDOG_WAIT_MAX_S, watchdog_wall + 0.3))
-                        break
-                    if seen == 0 and time.perf_counter() - start > startup_timeout:
-                        reason = EndReason.TRANSPORT_ERROR
-                        messages.append(f"no measurement on the bus within "
-                                        f"{startup_timeout:.0f} s")
-                        break
-            except KeyboardInterrupt as exc:
-                reason = interrupt_reason(exc)
-            finally:
-                ignore_signals()  # from here on the run is being wound up and written
-                if reason is None and children.procs["plant"].returncode in (0, 1):
-                    children.wait_all(stop_grace)  # the firmware follows the plant's STOP
-                children.stop(stop_grace)
-            wall = time.perf_counter() - start
-            time.sleep(0.05)
+                            if babble is not None:
+                                babble.start()
+                        seen += 1
+                    msg = None if signals.requested else reader.get_message(0.0)
+                if progress is not None:
+                    progress(min(seen, steps), steps)
+                if should_stop is not None and should_stop():
+                    reason = EndReason.QUIT
+                    break
+                if not _alive(resolved.hub_pid) or errors.error is not None:
+                    reason = EndReason.TRANSPORT_ERROR
+                    messages.append("the CAN hub is gone" if not _alive(resolved.hub_pid)
+                                    else f"bus lost: {errors.error}")
+                    break
+                if firmware.poll() is not None and firmware.returncode != 0:
+                    reason = _node_reason(children.tail("firmware"), work)
+                    messages.append(f"firmware ended with exit code {firmware.returncode}:"
+                                    f" {children.tail('firmware', 1)}")
+                    if realtime and reason is EndReason.PEER_LOST:
+                        with contextlib.suppress(subprocess.TimeoutExpired):
+                            plant.wait(min(WATCHDOG_WAIT_MAX_S, watchdog_wall + 0.3))
+                    break
+                if seen == 0 and time.perf_counter() - start > startup_timeout:
+                    reason = EndReason.TRANSPORT_ERROR
+                    messages.append(f"no measurement on the bus within "
+                                    f"{startup_timeout:.0f} s")
+                    break
+        except KeyboardInterrupt as exc:
+            reason = interrupt_reason(exc)
+        finally:
+            signals.restore()
+            ignore_signals()  # from here on the run is being wound up and written
+            if babble is not None:
+                babble.stop()
+            if reason is None and "plant" in children.procs and \
+                    children.procs["plant"].returncode in (0, 1):
+                children.wait_all(stop_grace)  # the firmware follows the plant's STOP
+            children.stop(stop_grace)
+        wall = time.perf_counter() - start
+        time.sleep(0.05)
+        msg = reader.get_message(0.0)
+        while msg is not None:
+            monitor_rx.handle_message(msg)
+            if recording is not None:
+                recording.write(msg)
             msg = reader.get_message(0.0)
-            while msg is not None:
-                monitor_rx.handle_message(msg)
-                msg = reader.get_message(0.0)
     plant_rc = children.procs["plant"].returncode if "plant" in children.procs else None
     fw_rc = children.procs["firmware"].returncode if "firmware" in children.procs else None
     # a child this orchestrator stopped ends with 130, by SIGINT itself (-2: it was
@@ -362,7 +424,9 @@ def run_bench(
     return BenchOutcome(
         interface=resolved.interface, channel=channel, transport_reason=resolved.reason,
         work=work, monitor=monitor_rx.stats, loop_wall_s=wall, plant_exit=plant_rc,
-        firmware_exit=fw_rc, ended_by=reason, messages=messages, seen_measurements=seen)
+        firmware_exit=fw_rc, ended_by=reason, messages=messages, seen_measurements=seen,
+        recorded_frames=None if recording is None else recording.frames,
+        babble=babble.as_dict() if babble is not None else None)
 
 
 def _node_reason(tail: str, work: Path) -> EndReason:
@@ -394,6 +458,16 @@ def _reason_from_nodes(work: Path, children: _Children, plant_rc: int | None,
     if plant_rc == 1:
         return EndReason.WATCHDOG
     return EndReason.COMPLETED
+
+
+def node_fault_records(out: Path) -> dict[str, Any]:
+    """What the nodes wrote about their link faults (``nodes/*_faults.json``)."""
+    nodes: dict[str, Any] = {}
+    for name in ("plant", "firmware"):
+        path = out / "nodes" / f"{name}_faults.json"
+        if path.exists():
+            nodes[name] = json.loads(path.read_text(encoding="utf-8"))
+    return nodes
 
 
 def bus_summary(outcome: BenchOutcome) -> dict[str, Any]:

@@ -7,9 +7,11 @@ import logging
 import time
 from typing import TYPE_CHECKING
 
+from firmware_model.signals import GateCommand, PwmCommand
 from hil.config import LinkConfig
 from hil.errors import TransportError
 from hil.link.bus import make_message
+from hil.link.codec import GATE_COMMAND, PWM_COMMAND
 from hil.link.frames import Fault, Heartbeat, NodeRole, NodeState
 from hil.link.receiver import FrameReceiver
 
@@ -19,6 +21,7 @@ if TYPE_CHECKING:
     import can
 
     from hil.link.codec import Codec
+    from hil.link.faults import Detector, NodeInjectors
     from hil.link.frames import DecodedFrame
 
 logger = logging.getLogger(__name__)
@@ -58,14 +61,50 @@ class NodeLink:
         self._next_beat = self._started
         self._beat_counter = 0
         self.sent = 0
+        self.received = 0
+        self.tap: Callable[[can.Message], None] | None = None
+        """Sees every frame sent and received (a recording's ``write``)."""
+        self.injectors: NodeInjectors | None = None
+        """Link faults at this sender's edge (None: every frame goes out as encoded)."""
+        self.tx_step = 0
+        """The node's step (simulated time / period) the link faults are scheduled by."""
+        self.last_sent: list[tuple[int, bytes]] = []
+        """What the last :meth:`send` put on the bus (link faults may change it)."""
+        self.detector: Detector | None = None
+        """Records the first anomalies this node's receiver saw (fault runs)."""
+        self.period = 0.0
+        """Simulated seconds per :attr:`tx_step` (the detector's time stamps)."""
+        self._command_ids = (frozenset((codec.frame_ids[GATE_COMMAND],
+                                        codec.frame_ids[PWM_COMMAND]))
+                             if role is NodeRole.PLANT else frozenset())
+        self.rx_step_offset = 0
+        """A frame received after step ``tx_step`` is stamped ``tx_step + offset`` (1 for the
+        firmware: it receives measurement j + 1 after answering j)."""
 
     def send(self, frame: tuple[int, bytes]) -> None:
-        """Send one encoded frame (TransportError when the bus is lost)."""
+        """Send one encoded frame (through this node's link faults, when it has some);
+        TransportError when the bus is lost."""
+        injectors = self.injectors
+        tap = self.tap
         try:
-            self.bus.send(make_message(frame[0], frame[1], fd=self.fd))
+            if injectors is None:
+                msg = make_message(frame[0], frame[1], fd=self.fd)
+                self.bus.send(msg)
+                self.sent += 1
+                if tap is not None:
+                    tap(msg)
+                return
+            name = self.codec.names.get(frame[0], "")
+            frames = injectors.emit(name, self.tx_step, frame)
+            for fid, data in frames:
+                msg = make_message(fid, data, fd=self.fd)
+                self.bus.send(msg)
+                if tap is not None:
+                    tap(msg)
         except Exception as exc:  # python-can and its plug-ins raise their own types
             raise TransportError(f"bus lost while sending: {type(exc).__name__}: {exc}") from exc
-        self.sent += 1
+        self.sent += len(frames)
+        self.last_sent = frames
 
     def beat(self, now: float | None = None, *, force: bool = False) -> None:
         """Send a heartbeat if its period has passed (or at once with ``force``)."""
@@ -91,7 +130,42 @@ class NodeLink:
                 f"bus lost while receiving: {type(exc).__name__}: {exc}") from exc
         if msg is None:
             return None
-        return self.receiver.handle_message(msg)
+        self.received += 1
+        if self.tap is not None:
+            self.tap(msg)
+        frame = self.receiver.handle_message(msg)
+        if self.detector is not None:
+            self._detect(msg.arbitration_id, frame)
+        return frame
+
+    def _detect(self, frame_id: int, frame: DecodedFrame | None) -> None:
+        detector = self.detector
+        assert detector is not None
+        if frame_id in self._command_ids:
+            payload = None if frame is None else frame.payload
+            echo = payload.counter if isinstance(payload, GateCommand | PwmCommand) else None
+            t = detector.command_time(self.tx_step, echo)
+        else:
+            t = (self.tx_step + self.rx_step_offset) * self.period
+        detector.observe(frame_id, None if frame is None else frame.counter, frame is None, t)
+
+    def receive_message(self, timeout: float) -> tuple[can.Message | None,
+                                                       DecodedFrame | None]:
+        """Like :meth:`receive`, with the raw message (None, None after ``timeout`` s)."""
+        try:
+            msg = self.bus.recv(timeout)
+        except Exception as exc:  # python-can and its plug-ins raise their own types
+            raise TransportError(
+                f"bus lost while receiving: {type(exc).__name__}: {exc}") from exc
+        if msg is None:
+            return None, None
+        self.received += 1
+        if self.tap is not None:
+            self.tap(msg)
+        frame = self.receiver.handle_message(msg)
+        if self.detector is not None:
+            self._detect(msg.arbitration_id, frame)
+        return msg, frame
 
     def peer_heartbeat_ok(self, frame: DecodedFrame, peer: NodeRole) -> bool:
         """True for a heartbeat of ``peer`` with our DBC layout; faults when it differs."""

@@ -27,6 +27,7 @@ from firmware_model.foc import FocFirmware, foc_step
 from firmware_model.jit import JIT, as_array, float_buffer, int_buffer, kernel, monotonic_ns
 from firmware_model.signals import DUTY_CODE_MAX
 from hil.ending import EndReason, interrupt_reason
+from hil.faults.physical import plant_schedule
 from hil.plant import layout as lay
 from hil.plant.emulator import ENABLED, SAFE_TICK, PlantEmulator, PlantLog, emulator_step
 from hil.plant.params import MissedCommand
@@ -87,6 +88,18 @@ class RunResult:
     """Control steps completed."""
     ended_by: EndReason = EndReason.COMPLETED
     """How the loop ended (a signal or completion)."""
+    link_faults: dict[str, Any] | None = None
+    """With link faults: what each node's edge injected and detected (faults report)."""
+    watchdog_step: int = -1
+    """With link faults: the step the plant's watchdog latched at (-1: never)."""
+    physical_faults: dict[int, dict[str, Any]] | None = None
+    """With sensor / power-stage faults: when each acted (faults report)."""
+
+
+def plant_faults(config: BenchConfig) -> PlantFaultSchedule:
+    """The sensor, power-stage and mechanical faults of the config's schedule, for the plant
+    (:mod:`hil.plant.faults`; noise faults seeded by the scenario seed and their index)."""
+    return plant_schedule(config.faults, seed=config.scenario.seed)
 
 
 def build_plant(config: BenchConfig, faults: PlantFaultSchedule | None = None) -> PlantEmulator:
@@ -102,7 +115,7 @@ def build_plant(config: BenchConfig, faults: PlantFaultSchedule | None = None) -
         actuation_delay_steps=config.timing.actuation_delay_steps,
         rng=np.random.default_rng(config.scenario.seed),
         safety=config.safety,
-        faults=faults,
+        faults=plant_faults(config) if faults is None else faults,
     )
 
 
@@ -236,14 +249,17 @@ def _kernel_state(firmware: Firmware) -> tuple[FloatBuffer, IntBuffer, bool]:
 def simulate(config: BenchConfig, progress: ProgressCallback | None = None,
              sink: RunSink | None = None, *,
              faults: PlantFaultSchedule | None = None) -> RunResult:
-    """Run the scenario of ``config`` offline (with the physical ``faults``) and return what
-    it produced.
+    """Run the scenario of ``config`` offline (with the physical ``faults``; default: those
+    of the config's fault schedule) and return what it produced.
 
     The loop runs in chunks of :data:`CHUNK_STEPS`; after each the plant's rows and
     samples and the firmware's record go to ``sink`` and the buffers start over, so
     memory does not grow with the duration. Without a sink they are kept in memory
     and returned in the :class:`RunResult`; with one, the result's logs are empty.
+    With link faults it runs the frame-level twin (:mod:`hil.runtime.link_twin`).
     """
+    if config.faults.link:
+        return _simulate_link_faults(config, progress, sink)
     t_build = time.perf_counter()
     plant = build_plant(config, faults)
     firmware = build_firmware(config.firmware)
@@ -254,7 +270,7 @@ def simulate(config: BenchConfig, progress: ProgressCallback | None = None,
     step_ns = int_buffer(chunk)
     clock = int_buffer(2)
     extra_ns = round(config.firmware.extra_compute_delay * 1e9)
-    drop_every = config.faults.drop_measurement_every
+    drop_every = 0  # the fault schedule's drops run through the frame-level twin
     missed = _MISSED[config.safety.missed_command]
     idle_duty = (DUTY_CODE_MAX + 1) // 2
     if JIT:  # compile (or load) the loop before timing it: zero steps
@@ -332,3 +348,37 @@ class FileSink:
         return (FileTable(self.folder / PLANT_ROWS, lay.ROW_WIDTH),
                 FileTable(self.folder / PLANT_SAMPLES, lay.SAMPLE_WIDTH),
                 FileTable(self.folder / FIRMWARE_RECORD, len(RECORD_COLUMNS)))
+
+
+def _simulate_link_faults(config: BenchConfig, progress: ProgressCallback | None,
+                          sink: RunSink | None) -> RunResult:
+    """The twin of a lockstep run with link faults: frames through both nodes' edges.
+
+    It keeps the run in memory (link-fault runs are test-length); with a ``sink`` the
+    whole run goes to it as one chunk at the end, steps completed before a Ctrl-C included.
+    """
+    from hil.runtime.link_twin import run_twin  # noqa: PLC0415  (needs the DBC codec)
+
+    t_build = time.perf_counter()
+    plant = build_plant(config)
+    steps = config.steps
+    startup = time.perf_counter() - t_build
+    start = time.perf_counter()
+    plant.start()
+    plant.reserve(steps)
+    record, twin, interrupted = run_twin(config, plant, steps, progress)
+    wall = time.perf_counter() - start
+    if progress is not None and not interrupted:
+        progress(steps, steps)
+    done = len(record)
+    faults_json = twin.faults_json(config.control_period)
+    if sink is not None:
+        rows, samples = plant.drain()
+        sink.write_chunk(rows, samples, record.take_rows(), plant.leg_transitions)
+        plant_log, samples_log, fw_record = PlantLog(), SampleLog(), FirmwareRecord()
+    else:
+        plant_log, samples_log, fw_record = plant.log, plant.plant.samples, record
+    return RunResult(config=config, plant=plant_log, samples=samples_log, firmware=fw_record,
+                     loop_wall_s=wall, startup_s=startup, interrupted=interrupted,
+                     steps_done=done, ended_by=twin.ended_by, link_faults=faults_json,
+                     watchdog_step=twin.watchdog_step, physical_faults=twin.physical)

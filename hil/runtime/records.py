@@ -42,6 +42,8 @@ class FirmwareRecord:
     step_ns: list[int] = field(default_factory=list)
     last: tuple[float, ...] = ()
     """The newest entry (kept across :meth:`take_rows`, for :meth:`hold`)."""
+    taken: int = 0
+    """Entries already handed out by :meth:`take_rows` (streamed to disk)."""
 
     def hold(self, periods: int) -> None:
         """Repeat the last entry for ``periods`` control periods without a measurement
@@ -74,7 +76,25 @@ class FirmwareRecord:
         for i, name in enumerate(RECORD_COLUMNS):
             table[:, i] = getattr(self, name)
             getattr(self, name).clear()
+        self.taken += table.shape[0]
         return table
+
+    def pad_to(self, steps: int) -> None:
+        """Fill steps the firmware never handled (lost measurements) up to ``steps`` rows
+        in all (those already taken by :meth:`take_rows` included).
+
+        A padded row repeats the firmware's last log (what it last knew; NaN before its
+        first step) with ``step_ns = -1``, so the trace keeps one row per control step and
+        the compute-time statistics skip it.
+        """
+        missing = steps - self.taken - len(self.theta_ref)
+        if missing <= 0:
+            return
+        last = self.last or (float("nan"),) * (len(RECORD_COLUMNS) - 1)
+        for name, value in zip(RECORD_COLUMNS[:-1], last, strict=True):
+            column: list[float] = getattr(self, name)
+            column.extend([value] * missing)
+        self.step_ns.extend([-1] * missing)
 
 
 RECORD_COLUMNS = ("theta_ref", "omega_ref", "theta_hat", "omega_hat", "t_load_hat", "cost",
@@ -260,7 +280,7 @@ def read_padded(table: Table, start: int, stop: int) -> NDArray[np.float64]:
 
 
 def column(table: Table, index: int, stop: int | None = None,
-           block: int = 65536) -> NDArray[np.float64]:
+           block: int = 8192) -> NDArray[np.float64]:
     """One column of the first ``stop`` rows (all by default), read block by block."""
     stop = table.rows if stop is None else min(stop, table.rows)
     out = np.empty(max(stop, 0))
