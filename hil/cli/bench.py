@@ -49,6 +49,7 @@ from hil.timing.report import timing_report, tracking_violations
 
 if TYPE_CHECKING:
     from hil.config import BenchConfig, BusSettings
+    from hil.link.recording import LogTime
     from hil.runtime.records import Table as RecordTable
 
 logger = logging.getLogger(__name__)
@@ -189,15 +190,15 @@ def run(args: argparse.Namespace) -> int:
     settings = bus_settings(config.bus, args, where=f"{args.config}: [bus]")
     refuse_in_process_bus(settings, "hil bench (plant and firmware)")
     check_sensors_fit(config, Codec(node_id=settings.node_id))
+    log_time = log_time_of(args, mode)  # checks --log's format, makes its folder
     check_output_file(args.log, "--log")
     with run_folder(args, config, "bench") as folder:
-        return _run_in(folder, args, config, mode, settings)
+        return _run_in(folder, args, config, mode, settings, log_time)
 
 
-def _run_in(folder: RunFolder, args: argparse.Namespace, config: BenchConfig,
-            mode: BenchMode, settings: BusSettings) -> int:
+def _run_in(folder: RunFolder, args: argparse.Namespace, config: BenchConfig,  # noqa: PLR0917
+            mode: BenchMode, settings: BusSettings, log_time: LogTime) -> int:
     out = folder.out
-    log_time = log_time_of(args, mode)
     console = stderr_console()
     kwargs: dict[str, Any] = {}
     dashboard = None
