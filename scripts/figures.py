@@ -144,6 +144,35 @@ def mismatch_table() -> str:
     return "\n".join(rows)
 
 
+def quantisation_table() -> str:
+    """The load estimate at standstill against the encoder's resolution (designed MPC).
+
+    The EKF design scales r_theta (one count^2 / 12) and with it q_omega, q_theta and
+    q_t_load with the count, so the observer's poles are the same in every row: only the
+    rounding of the angle changes.
+    """
+    rows = ["| motor (config) | encoder counts / rev | T̂_l std at standstill, from 10 ms "
+            "after step 2 (N·m) | largest \\|0.5 ms mean − T_l\\| there (N·m) | ±5 % of "
+            "step 2 (N·m) | T̂_l settled after step 1 / 2 (ms) |", "|---|---|---|---|---|---|"]
+    for motor in MOTORS:
+        for counts in (16384, 32768, 65536):
+            doc = _doc(motor)
+            doc["sensors"]["encoder_counts"] = counts
+            result, _m = _run(doc)
+            t = np.asarray(result.plant.t)
+            est = np.asarray(result.firmware.t_load_hat)
+            true = np.asarray(result.plant.t_load)
+            steps = doc["scenario"]["load_steps"]
+            band = 0.05 * abs(steps[1][1] - steps[0][1])
+            width = round(0.5e-3 / float(t[1] - t[0]))
+            mean = np.convolve(est, np.ones(width) / width)[:est.size]  # trailing
+            sel = t >= steps[1][0] + 0.01
+            rows.append(f"| {motor} | {counts} | {est[sel].std():.4f} | "
+                        f"{np.abs(mean - true)[sel].max():.4f} | {band:.4f} | "
+                        f"{' / '.join(_ms(s) for s in _settling(result))} |")
+    return "\n".join(rows)
+
+
 def feasibility_table() -> str:
     rows = ["| config | peak \\|i_q\\| needed / i_max (A) | peak \\|u_dq\\| needed / U_dc/√3 (V) "
             "| hil check |", "|---|---|---|---|"]
@@ -165,7 +194,8 @@ def feasibility_table() -> str:
 
 
 TABLES = {"paper": paper_table, "motors": motors_table, "ekf": ekf_table,
-          "mismatch": mismatch_table, "feasibility": feasibility_table}
+          "mismatch": mismatch_table, "feasibility": feasibility_table,
+          "quantisation": quantisation_table}
 
 
 def main() -> int:

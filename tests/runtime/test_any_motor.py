@@ -55,11 +55,79 @@ def test_designed_defaults_track_on_another_motor(motor: str, kind: str) -> None
         assert at_speed.settle_s <= 3e-3, at_speed
 
 
-def test_model_mismatch_costs_at_most_twice_the_error() -> None:
-    """Plant J +20 %, R +30 %, and a 2 deg (electrical) encoder misalignment the firmware
-    does not know, on the paper motor with full MPC (i_max 52 A: the heavier rotor needs
-    45 A for the ramp, which the paper's 40 A cannot give)."""
+_STANDSTILL_SHORTFALL = (
+    "issue 12, not met: at standstill the rotor hunts over 1-3 encoder counts and the "
+    "0.5 ms mean of T_l_hat leaves +-5 % of the step (quantisation, see "
+    "test_standstill_load_noise_is_encoder_quantisation and README 'Any motor')")
+
+
+def _settling(doc: dict[str, Any]) -> list[Any]:
+    result, _m = _run(doc)
+    return load_step_settling(np.asarray(result.plant.t),
+                              np.asarray(result.firmware.t_load_hat),
+                              np.asarray(result.plant.t_load))
+
+
+@pytest.mark.xfail(strict=True, reason=_STANDSTILL_SHORTFALL)
+@pytest.mark.parametrize("kind", ["mpc_position", "mpc_speed_p"])
+@pytest.mark.parametrize("motor", MOTORS)
+def test_load_estimate_settles_within_3_ms_at_standstill(motor: str, kind: str) -> None:
+    """The issue's bound for the second load step (at standstill), seed 1 (strict xfail:
+    it turns red the day a design meets it, so the README can be updated)."""
+    doc = tomllib.loads((CONFIGS / f"{motor}.toml").read_text(encoding="utf-8"))
+    doc["controller"]["kind"] = kind
+    at_standstill = _settling(doc)[1]
+    assert at_standstill.settle_s is not None
+    assert at_standstill.settle_s <= 3e-3, at_standstill
+
+
+@pytest.mark.xfail(strict=True, reason="issue 12, not met: 3.15 ms; the estimate's noise "
+                   "at 150 rad/s (39.06 counts per step: the rounding error beats with a "
+                   "0.42 ms period) grows with J (3.4x here)")
+def test_heavy_drive_p_plus_mpc_settles_within_3_ms_at_speed() -> None:
+    doc = tomllib.loads((CONFIGS / "servo_heavy_regen.toml").read_text(encoding="utf-8"))
+    doc["controller"]["kind"] = "mpc_speed_p"
+    at_speed = _settling(doc)[0]
+    assert at_speed.settle_s is not None
+    assert at_speed.settle_s <= 3e-3, at_speed
+
+
+def _standstill_noise(counts: int) -> float:
     doc = tomllib.loads((CONFIGS / "paper_mpc_position_designed.toml").read_text("utf-8"))
+    doc["sensors"]["encoder_counts"] = counts
+    result, _m = _run(doc)
+    t = np.asarray(result.plant.t)
+    return float(np.std(np.asarray(result.firmware.t_load_hat)[t >= 0.31]))
+
+
+def test_standstill_load_noise_is_encoder_quantisation() -> None:
+    """Why the standstill bound is missed: the design keeps the observer's poles for any
+    encoder (r_theta and the q's scale with one count^2), so halving the resolution
+    changes only the angle's rounding, and the estimate's noise at standstill follows it
+    (measured 0.047 -> 0.116 N*m, x2.5). The bound 1.6x leaves room for what does not
+    scale with the count (current noise: k_t sigma = 0.0035 N*m)."""
+    fine, coarse = _standstill_noise(65536), _standstill_noise(32768)
+    assert coarse >= 1.6 * fine, (fine, coarse)
+
+
+MISMATCH_CONFIGS = (
+    "paper_mpc_position_designed",
+    pytest.param("paper_mpc_speed_p", marks=pytest.mark.xfail(
+        strict=True, reason="issue 12, not met: 2.15x (the J error read as load steps at "
+        "the ramp's corners)")),
+    pytest.param("paper_foc", marks=pytest.mark.xfail(
+        strict=True, reason="issue 12, not met: 2.44x (the speed PI's integral absorbs the "
+        "J error)")),
+)
+
+
+@pytest.mark.parametrize("name", MISMATCH_CONFIGS)
+def test_model_mismatch_costs_at_most_twice_the_error(name: str) -> None:
+    """Plant J +20 %, R +30 %, and a 2 deg (electrical) encoder misalignment the firmware
+    does not know, on the paper motor (i_max 52 A: the heavier rotor needs 45 A for the
+    ramp, which the paper's 40 A cannot give). 2x is the issue's bound; the ratio is
+    above 1 (the mismatch costs something)."""
+    doc = tomllib.loads((CONFIGS / f"{name}.toml").read_text("utf-8"))
     doc["controller"]["i_max"] = 52.0
     _, matched = _run(doc)
     m = doc["motor"]

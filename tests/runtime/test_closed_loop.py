@@ -83,6 +83,19 @@ def test_load_estimate_settles_within_3_ms_of_the_step_at_speed(runs, name: str)
     assert metrics["load_torque_estimate_error_nm"] < 0.01
 
 
+@pytest.mark.xfail(strict=True, reason="issue 12, not met: at standstill the rotor hunts over "
+                   "1-3 encoder counts; the 0.5 ms mean of T_l_hat leaves +-5 % of the 0.2 N*m "
+                   "step (quantisation: tests/runtime/test_any_motor.py)")
+@pytest.mark.parametrize("name", ["paper_mpc_position_designed", "paper_mpc_speed_p"])
+def test_load_estimate_settles_within_3_ms_of_the_step_at_standstill(runs, name: str) -> None:  # type: ignore[no-untyped-def]
+    result, _metrics = runs[name]
+    at_standstill = load_step_settling(np.asarray(result.plant.t),
+                                       np.asarray(result.firmware.t_load_hat),
+                                       np.asarray(result.plant.t_load))[1]
+    assert at_standstill.settle_s is not None
+    assert at_standstill.settle_s <= 3e-3, at_standstill
+
+
 def test_speed_dip_at_the_load_step_of_designed_mpc(runs) -> None:  # type: ignore[no-untyped-def]
     result, _metrics = runs["paper_mpc_position_designed"]
     dip = speed_dip(np.asarray(result.plant.t), np.asarray(result.firmware.omega_ref),
