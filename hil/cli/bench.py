@@ -230,7 +230,7 @@ def run(args: argparse.Namespace) -> int:
     watchdog = outcome.plant_timing.watchdog_tick
     section: list[dict[str, Any]] = []
     if config.faults:
-        latch = run_latch(config, outcome.plant.latch, watchdog)
+        latch = run_latch(config, outcome.plant, watchdog, outcome.samples)
         physical = {int(i): v for i, v in nodes.get("plant", {}).get("physical", {}).items()}
         section = fault_section(config.faults, nodes, run_end_s=metrics["sim_time_s"],
                                 physical=physical,

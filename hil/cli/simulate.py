@@ -80,7 +80,7 @@ def run(args: argparse.Namespace) -> int:
     section: list[dict[str, Any]] = []
     latch = None
     if config.faults:
-        latch = run_latch(config, result.plant.latch, result.watchdog_step)
+        latch = run_latch(config, result.plant, result.watchdog_step, result.samples)
         section = fault_section(config.faults, result.link_faults or {},
                                 run_end_s=metrics["sim_time_s"], latch=latch,
                                 period_s=config.control_period,
@@ -88,8 +88,10 @@ def run(args: argparse.Namespace) -> int:
                                 physical=result.physical_faults)
         metrics["fault_schedule"] = config.faults.as_list()
         metrics["faults"] = section
-        if latch is not None:
-            metrics["ended_by"] = "fault_latch" if latch_caused_by_fault(section) else "watchdog"
+        if latch is not None and latch_caused_by_fault(section):
+            metrics["ended_by"] = "fault_latch"
+        elif result.watchdog_step >= 0:
+            metrics["ended_by"] = "watchdog"
     write_run(out, config, metrics, result.plant, result.samples, result.firmware)
     print(json.dumps(metrics, indent=2))
     print(f"start-up {result.startup_s:.2f} s (building plant and firmware, loading or "

@@ -12,6 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING, Any
 
+from hil.faults.latch import run_latch
 from hil.faults.report import NOT_DETECTED, fault_section
 from hil.faults.schedule import KINDS, FaultKind, FaultSchedule, Mode, parse_cli_fault
 
@@ -95,12 +96,8 @@ def matrix_rows(config: BenchConfig, *, simulate: Callable[[BenchConfig], Any],
             continue
         run_config = base.with_faults([entry])
         result = simulate(run_config)
-        latch = None
-        step = getattr(result, "watchdog_step", -1)
-        if step >= 0:
-            from hil.cli.faults_common import watchdog_latch  # noqa: PLC0415
-
-            latch = watchdog_latch(run_config, step)
+        latch = run_latch(run_config, result.plant, getattr(result, "watchdog_step", -1),
+                          result.samples)
         steps = len(result.plant.t)
         section = fault_section(run_config.faults, result.link_faults or {},
                                 run_end_s=steps * run_config.control_period, latch=latch,

@@ -46,6 +46,10 @@ class Latch:
     """e.g. "watchdog", "over-current trip", "disable request"."""
     bound_s: float
     """The stated bound of that reaction (time from fault to safe state), s."""
+    deadline_s: float | None = None
+    """A trip's bound as a time: the true state's crossing of its limit plus the trip's
+    reaction time (:mod:`hil.faults.latch`); each fault's bound is then ``deadline_s``
+    minus its injection. ``-inf``: the true states never crossed (the bound is missed)."""
 
 
 def _messages(target: str) -> tuple[str, ...]:
@@ -179,9 +183,13 @@ def fault_section(
                 and entry.start_s <= latch.t_s and can_cause(entry, latch)):
             item["safe_state_at_s"] = latch.t_s
             item["time_to_safe_state_s"] = latch.t_s - injected_at
-            item["bound_s"] = latch.bound_s if math.isfinite(latch.bound_s) else None
-            item["met_bound"] = (latch.t_s - injected_at <= latch.bound_s + 1e-12
-                                 if math.isfinite(latch.bound_s) else None)
+            bound = latch.bound_s
+            if latch.deadline_s is not None:
+                bound = latch.deadline_s - injected_at
+            item["bound_s"] = bound if math.isfinite(bound) else None
+            item["met_bound"] = (latch.t_s - injected_at <= bound + 1e-12
+                                 if math.isfinite(bound) else
+                                 (False if latch.deadline_s is not None else None))
             item["reaction"] = f"{reaction}; safe state by {latch.cause}"
             if detected_at is None:
                 item["detected_at_s"] = latch.t_s
@@ -197,7 +205,13 @@ def can_cause(entry: FaultEntry, latch: Latch) -> bool:
     every frame of its stream (silence; drop ``every = 1`` or ``rate`` >= 0.5;
     corrupt_crc / stale_counter ``every = 1``) active from the start of that window. A trip
     (over-current, over-speed, over-voltage) can follow any physical fault active before it.
+    The firmware's safe-state request follows invalid measurement frames: a link fault on
+    the measurements active when the latch came.
     """
+    if latch.cause.startswith("firmware safe-state request"):
+        return (entry.kind.fault_class is FaultClass.LINK
+                and entry.target == MEASUREMENT_TARGET and entry.kind is not FaultKind.DELAY
+                and entry.start_s <= latch.t_s <= entry.end_s + 1e-12)
     if not latch.cause.startswith("plant watchdog"):
         return entry.kind.fault_class is not FaultClass.LINK and entry.start_s <= latch.t_s
     if entry.kind.fault_class is not FaultClass.LINK:

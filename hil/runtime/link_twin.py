@@ -8,8 +8,12 @@ receiver; each accepted measurement is one firmware step, whose command frame go
 through the firmware's injectors into the plant's receiver; the plant applies the newest
 command it accepted, else what ``[safety] missed_command`` says (as real time does). When
 ``watchdog_ticks`` steps pass without a fresh command the plant's watchdog latches the
-safe state (its physics, :mod:`hil.plant`) and the run ends ``safe_hold_s`` later. So a
-lockstep fault run equals this twin bit for bit.
+safe state (its physics, :mod:`hil.plant`) and the run ends ``safe_hold_s`` later. The
+firmware's own reaction is mirrored too: after ``[link] max_invalid_measurements``
+consecutive measurement frames its E2E receiver rejected it sends one command with
+``enable = 0`` (echoing the counter it expected next; the plant latches the safe state on
+it) and stops commanding (:class:`SafeRequest`). So a lockstep fault run equals this twin
+bit for bit.
 
 Only used when the schedule has link faults: without them the compiled loop of
 :mod:`hil.runtime.offline` runs (identical results, ~50x faster).
@@ -161,6 +165,59 @@ class MissedPolicy:
         return self.applied, safe_tick
 
 
+class SafeRequest:
+    """The firmware's safe-state request (``hil.runtime.firmware_node``), as a shadow.
+
+    After ``max_invalid`` consecutive measurement frames the firmware's receiver rejected,
+    the firmware sends one command with ``enable = 0`` echoing :attr:`expected` (the counter
+    after the last measurement it stepped on) and answers no measurement after it.
+
+    Example
+    -------
+    >>> from hil.link.codec import Codec
+    >>> rx = FrameReceiver(Codec())
+    >>> r = SafeRequest(3)
+    >>> r.stepped(7); r.expected
+    8
+    >>> r.due(rx)  # nothing invalid yet
+    False
+    """
+
+    __slots__ = ("expected", "max_invalid", "requested")
+
+    def __init__(self, max_invalid: int) -> None:
+        self.max_invalid = max_invalid
+        self.requested = False
+        self.expected = 0
+
+    def stepped(self, counter: int) -> None:
+        """The firmware stepped on the measurement carrying ``counter``."""
+        self.expected = (counter + 1) & 0xFF
+
+    def due(self, rx: FrameReceiver) -> bool:
+        """True once: when ``rx`` (the firmware's receiver) has just reached the limit."""
+        if (not self.requested
+                and rx.sequences[MEASUREMENT].consecutive_invalid >= self.max_invalid):
+            self.requested = True
+            return True
+        return False
+
+
+def safe_request_command(pwm: bool, echo: int) -> Command:
+    """The firmware's safe-state request: ``enable = 0``, echoing ``echo`` (FOC: 50 % duties,
+    no voltage even if a stage ignored Enable)."""
+    if pwm:
+        half = 1 << 11
+        return PwmCommand(echo, half, half, half, False)
+    return GateCommand(echo, 0, False)
+
+
+def firmware_receiver(config: BenchConfig, codec: Codec) -> FrameReceiver:
+    """A receiver set as the firmware node's (``[link]`` E2E keys)."""
+    return FrameReceiver(codec, max_delta=config.link.e2e_max_delta_counter,
+                         min_ok=config.link.e2e_min_ok_to_valid)
+
+
 def placeholder_command(pwm: bool, counter: int) -> Command:
     """A command echoing ``counter`` (its frame stands in for the firmware's in a shadow)."""
     if pwm:
@@ -186,7 +243,8 @@ def run_twin(config: BenchConfig, plant: Any, steps: int,
     p_inj = node_injectors(config.faults, codec_p, "plant", pwm=pwm, period=period, seed=seed)
     f_inj = node_injectors(config.faults, codec_f, "firmware", pwm=pwm, period=period,
                            seed=seed)
-    rx_f, rx_p = FrameReceiver(codec_f), FrameReceiver(codec_p)
+    rx_f, rx_p = firmware_receiver(config, codec_f), firmware_receiver(config, codec_p)
+    request = SafeRequest(config.link.max_invalid_measurements)
     det_f, det_p = Detector(codec_f), Detector(codec_p, period=period)
     record = FirmwareRecord()
     edge = FirmwareEdge(build_firmware(config.firmware), codec_f, record, f_inj)
@@ -205,10 +263,16 @@ def run_twin(config: BenchConfig, plant: Any, steps: int,
                 d = rx_f.handle(fid, data, t)
                 t_f = (edge.clock.j + 1) * period  # the firmware's own time (see NodeLink)
                 det_f.observe(fid, d.counter if d is not None else None, d is None, t_f)
-                if d is None or not isinstance(d.payload, Measurement):
-                    continue
-                j, command, _ = edge.step(d.payload)
-                for gid, gdata in f_inj.emit(cmd_name, j, codec_f.encode_command(command)):
+                answers: list[tuple[int, bytes]] = []
+                if request.due(rx_f):
+                    answers = f_inj.emit(cmd_name, edge.clock.j, codec_f.encode_command(
+                        safe_request_command(pwm, request.expected)))
+                elif (d is not None and isinstance(d.payload, Measurement)
+                      and not request.requested):
+                    j, command, _ = edge.step(d.payload)
+                    request.stepped(d.payload.counter)
+                    answers = f_inj.emit(cmd_name, j, codec_f.encode_command(command))
+                for gid, gdata in answers:
                     e = rx_p.handle(gid, gdata, t)
                     echo = (e.payload.counter
                             if e is not None and isinstance(e.payload, GateCommand | PwmCommand)

@@ -48,9 +48,16 @@ from hil.link.frames import (
     PlantTruth,
     RunMode,
 )
-from hil.link.receiver import FrameReceiver
 from hil.plant.params import LatchCause, MissedCommand
-from hil.runtime.link_twin import CounterClock, MissedPolicy, echo_index, placeholder_command
+from hil.runtime.link_twin import (
+    CounterClock,
+    MissedPolicy,
+    SafeRequest,
+    echo_index,
+    firmware_receiver,
+    placeholder_command,
+    safe_request_command,
+)
 from hil.runtime.node import NodeLink
 from hil.runtime.offline import build_plant
 from hil.runtime.records import LinkCounters, PlantTiming
@@ -304,8 +311,10 @@ class PlantNode:
         it knows which of its own frames the firmware accepts (a copy of the firmware's
         receiver fed with what the plant sent) and what the firmware's sender-side faults
         make of each answer (a copy of the firmware's injectors: the schedule is
-        deterministic). It then applies the newest command it accepted, else holds the
-        last one, as real time does.
+        deterministic), including the firmware's safe-state request after ``[link]
+        max_invalid_measurements`` invalid measurements in a row and its silence after it.
+        It then applies the newest command it accepted, else what ``[safety]
+        missed_command`` says, as real time does.
         """
         link = self.link
         emulator = self.emulator
@@ -314,7 +323,8 @@ class PlantNode:
         pwm = emulator.pwm
         node_id = link.codec.node_id
         shadow_codec = Codec(node_id=node_id)
-        fw_view = FrameReceiver(shadow_codec)
+        fw_view = firmware_receiver(cfg, shadow_codec)
+        fw_request = SafeRequest(cfg.link.max_invalid_measurements)
         fw_tx = node_injectors(cfg.faults, shadow_codec, "firmware", pwm=pwm,
                                period=cfg.control_period, seed=cfg.scenario.seed)
         fw_clock = CounterClock()
@@ -341,9 +351,16 @@ class PlantNode:
                 expect = 0
                 for fid, data in sent:
                     d = fw_view.handle(fid, data, 0.0)
-                    if d is None or not isinstance(d.payload, Measurement):
+                    if fw_request.due(fw_view):  # the firmware's enable = 0, then silence
+                        ph = shadow_codec.encode_command(
+                            safe_request_command(pwm, fw_request.expected))
+                        expect += len(fw_tx.emit(cmd_name, fw_clock.j, ph))
+                        continue
+                    if (d is None or not isinstance(d.payload, Measurement)
+                            or fw_request.requested):
                         continue
                     j = fw_clock.index(d.payload.counter)
+                    fw_request.stepped(d.payload.counter)
                     ph = shadow_codec.encode_command(placeholder_command(pwm, d.payload.counter))
                     expect += len(fw_tx.emit(cmd_name, j, ph))
                 self._await_frames(expect, cmd_ids, k, policy, now)
