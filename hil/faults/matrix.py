@@ -38,7 +38,7 @@ MATRIX_FAULTS: tuple[str, ...] = (
     "babble@{t}:rate_hz=2000,target=Measurement",
     "silence@{t}:target=command",
     "current_offset@{t}:phase=a,offset=2.0",
-    "current_gain@{t}:phase=a,gain=1.2",
+    "current_gain@{t}:phase=a,gain=0.3",
     "current_noise@{t}:phase=a,std=0.5",
     "current_stuck@{t}:phase=a",
     "encoder_glitch@{t}:counts=500",
@@ -108,7 +108,9 @@ def matrix_rows(config: BenchConfig, *, simulate: Callable[[BenchConfig], Any],
         rows.append(MatrixRow(
             label, modes, item["detected_by"] or NOT_DETECTED, item["reaction"],
             _fmt_s(item["time_to_safe_state_s"])
-            + (f" (bound {_fmt_s(item['bound_s'])})" if item["bound_s"] is not None else "")))
+            + (f" (bound {_fmt_s(item['bound_s'])}, "
+               f"{'met' if item['met_bound'] else 'missed'})"
+               if item["bound_s"] is not None else "")))
     return rows
 
 

@@ -190,7 +190,8 @@ def fault_section(
             item["met_bound"] = (latch.t_s - injected_at <= bound + 1e-12
                                  if math.isfinite(bound) else
                                  (False if latch.deadline_s is not None else None))
-            item["reaction"] = f"{reaction}; safe state by {latch.cause}"
+            item["reaction"] = (f"{reaction}; safe state by {latch.cause}" if reaction != "none"
+                                else f"safe state by {latch.cause}")
             if detected_at is None:
                 item["detected_at_s"] = latch.t_s
                 item["detected_by"] = latch.cause
