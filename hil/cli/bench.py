@@ -43,7 +43,7 @@ from hil.report.metrics import table_metrics
 from hil.report.outputs import check_output_file, write_json, write_run_tables
 from hil.runtime.bench import bus_summary, node_fault_records, run_bench
 from hil.runtime.offline import FileSink, simulate
-from hil.runtime.records import FirmwareRecord, NodeTables, column, peak_rss_mib
+from hil.runtime.records import FirmwareRecord, NodeTables, TableColumns, peak_rss_mib
 from hil.runtime.rt import read_reports
 from hil.timing.report import timing_report, tracking_violations
 
@@ -258,7 +258,8 @@ def _run_in(folder: RunFolder, args: argparse.Namespace, config: BenchConfig,  #
     watchdog = nodes.plant_timing.watchdog_tick
     section: list[dict[str, Any]] = []
     if config.faults:
-        latch = run_latch(config, column(nodes.rows, lay.ROW_FIELDS.index("latch")), watchdog)
+        latch = run_latch(config, TableColumns(nodes.rows, lay.ROW_FIELDS), watchdog,
+                          TableColumns(nodes.samples, SAMPLE_FIELDS))
         physical = {int(i): v
                     for i, v in node_faults.get("plant", {}).get("physical", {}).items()}
         section = fault_section(config.faults, node_faults, run_end_s=metrics["sim_time_s"],

@@ -20,7 +20,7 @@ from hil.report.design import describe_design
 from hil.report.metrics import table_metrics
 from hil.report.outputs import write_run_tables
 from hil.runtime.offline import FileSink, simulate
-from hil.runtime.records import column
+from hil.runtime.records import TableColumns
 
 EPILOG = """\
 examples:
@@ -91,8 +91,8 @@ def run(args: argparse.Namespace) -> int:
             metrics = table_metrics(config, rows, samples, record, sink.leg_transitions,
                                     result.loop_wall_s)
             if config.faults:
-                latch = run_latch(config, column(rows, lay.ROW_FIELDS.index("latch")),
-                                  result.watchdog_step)
+                latch = run_latch(config, TableColumns(rows, lay.ROW_FIELDS),
+                                  result.watchdog_step, TableColumns(samples, lay.SAMPLE_FIELDS))
                 section = fault_section(config.faults, result.link_faults or {},
                                         run_end_s=metrics["sim_time_s"], latch=latch,
                                         period_s=config.control_period,
@@ -100,9 +100,12 @@ def run(args: argparse.Namespace) -> int:
                                         physical=result.physical_faults)
                 metrics["fault_schedule"] = config.faults.as_list()
                 metrics["faults"] = section
-                if latch is not None and not result.interrupted:
-                    ended_by = (EndReason.FAULT_LATCH if latch_caused_by_fault(section)
-                                else EndReason.WATCHDOG)
+                if latch is not None and not result.interrupted and \
+                        latch_caused_by_fault(section):
+                    ended_by = EndReason.FAULT_LATCH
+                    metrics["ended_by"] = ended_by.value
+                elif result.watchdog_step >= 0 and not result.interrupted:
+                    ended_by = EndReason.WATCHDOG
                     metrics["ended_by"] = ended_by.value
             write_run_tables(out, config, metrics, rows, samples, record)
             folder.manifest.finish(ended_by, metrics["steps"])

@@ -451,3 +451,24 @@ class NodeTables:
         if name == "step_ns":
             return column(self.record, len(RECORD_COLUMNS) - 1)
         return column(FileTable(self.work / f"plant_{name}.f64", 1), 0)
+
+
+class TableColumns:
+    """Named columns of a table, each read (block by block) the first time it is asked for:
+    ``TableColumns(rows, ROW_FIELDS).latch`` is the trace's latch column as an array."""
+
+    def __init__(self, table: Table, fields: tuple[str, ...]) -> None:
+        self._table = table
+        self._fields = fields
+        self._cache: dict[str, NDArray[np.float64]] = {}
+
+    def __getattr__(self, name: str) -> NDArray[np.float64]:
+        if name.startswith("_"):
+            raise AttributeError(name)
+        try:
+            index = self._fields.index(name)
+        except ValueError:
+            raise AttributeError(name) from None
+        if name not in self._cache:
+            self._cache[name] = column(self._table, index)
+        return self._cache[name]
