@@ -416,9 +416,10 @@ def run_bench(
             messages.append(f"{name} exited with {rc}:\n{children.tail(name)}")
     if reason is None:
         reason = _reason_from_nodes(work, children, codes["plant"], codes["firmware"])
-    if reason is EndReason.COMPLETED:
+    if reason in (EndReason.COMPLETED, EndReason.WATCHDOG) and codes["firmware"] == 0:
         # the periods after the firmware's last measurement (the last ones lost on the
-        # link): its belief held, one row per control period, as offline
+        # link, or it stopped commanding after its safe-state request): a firmware that
+        # ended normally held its belief, one row per control period, as offline
         plant_rows = int(read_status(work / PLANT_STATUS).get("steps", 0))
         hold_record_tail(work, plant_rows)
     return BenchOutcome(
