@@ -121,6 +121,11 @@ class EkfTuning:
     paper motor, kept for direct use of the filter. The variances are per MPC step
     ``t_s``; FOC's filter, stepped at the PWM period, scales ``q_*`` by
     ``(T_pwm / t_s)^2`` (the gains depend on ``q / (r dt^2)``: same observer in seconds).
+
+    ``j_uncertainty`` (-, relative): how far the firmware's J may be off. Where the
+    reference's acceleration steps by ``d_alpha`` the load variance grows by
+    ``(j_uncertainty J d_alpha)^2`` (the J error then shows as a load step); 0 (the
+    default here) = J known exactly.
     """
 
     q_i: float = 1e-2
@@ -129,6 +134,7 @@ class EkfTuning:
     q_t_load: float = 1e-3
     r_i: float = 2.5e-3
     r_theta: float = 1e-7
+    j_uncertainty: float = 0.0
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)

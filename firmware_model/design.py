@@ -29,8 +29,10 @@ and encoder::
 ``KAPPA`` = 4.55 was calibrated once, on the paper motor's 0.4 N*m step at 200 rad/s
 (``omega_o`` = 2275 rad/s at 2 ms). Measured with the default 1.5 ms (``omega_o`` = 3033
 rad/s), the 0.5 ms trailing mean of the estimate enters and stays within +-5 % of the step
-1.8 ms after it on the paper motor (the trailing mean itself adds ~0.25 ms), 2.6 ms on a
-3.4x heavier drive, 1.6 ms on a small 24 V motor (``scripts/figures.py``). The frequency
+1.8-2.9 ms after it on the paper motor (seeds 1-5; the trailing mean itself adds
+~0.25 ms) and 1.6-2.9 ms on a small 24 V motor; on a 3.4x heavier drive 2.5 ms on seeds
+1, 2, 4 but ~19 ms on seeds 3 and 5, whose noise leaves the band (``scripts/figures.py``,
+README "Any motor"). The frequency
 ratios (0.35 on speed, 2 on angle) keep the speed random walk small against the load
 random walk, so a load step is read as a load step, and let the angle follow the
 encoder's one-count steps. Why 1.5 ms: faster settling buys a smaller speed dip but a
@@ -71,6 +73,15 @@ SPEED_RATIO = 0.35
 """``omega_w / omega_o``: speed random-walk frequency against the load's."""
 ANGLE_RATIO = 2.0
 """``omega_th / omega_o``: angle random-walk frequency against the load's."""
+J_UNCERTAINTY = 0.25
+"""Relative uncertainty of the firmware's J (motor + load) the designed EKF allows for: at
+each step ``d_alpha`` of the reference's acceleration the load variance grows by
+``(J_UNCERTAINTY J d_alpha)^2``, so a J error (the acceleration feed-forward short by it)
+is taken up by the load state at once instead of at the random walk's pace. Motor
+inertias are known from data sheets; the load's often to +-20-30 % only. Measured
+(``scripts/figures.py --only mismatch``): with the plant's J +20 %, R +30 % and a 2 deg
+encoder offset the position error grows 1.98x -> 1.65x (full MPC), 2.15x -> 1.95x
+(P+MPC); matched runs unchanged within the seeds' spread."""
 VOLTAGE_ERROR_RATIO = 0.0275
 """Voltage the current model does not know, as a fraction of U_dc (dead time, device
 drops and the Taylor model's error of a real inverter; 1.32 V at 48 V)."""
@@ -158,7 +169,7 @@ def angle_measurement_variance(sensors: SensorModel) -> float:
 
 def design_ekf(
     motor: MotorModel, t_s: float, sensors: SensorModel, *, u_dc: float,
-    load_settling_s: float = LOAD_SETTLING_S,
+    load_settling_s: float = LOAD_SETTLING_S, j_uncertainty: float = J_UNCERTAINTY,
 ) -> EkfTuning:
     """EKF covariances per step ``t_s`` from the sensors and a load settling time.
 
@@ -174,6 +185,8 @@ def design_ekf(
         DC link, V (scales the current model's voltage uncertainty).
     load_settling_s : float
         Settling time of the load estimate (5 % band), s.
+    j_uncertainty : float
+        Relative uncertainty of ``J`` (:data:`J_UNCERTAINTY`).
 
     Raises
     ------
@@ -194,6 +207,7 @@ def design_ekf(
         q_t_load=motor.j_rotor ** 2 * base * omega_o ** 6,
         r_i=r_i,
         r_theta=r_theta,
+        j_uncertainty=j_uncertainty,
     )
 
 

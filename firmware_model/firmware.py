@@ -137,15 +137,17 @@ def mpc_step(ws: FloatBuffer, iw: IntBuffer, i_a_code: int, i_b_code: int,  # no
     # --- EKF correction at t_k
     x_c, P_c = _ekf.correct(x, P, y, (ws[_w.R], ws[_w.R + 1]))
     nseg = iw[_w.NSEG]
+    t_b = k * dt if delay == 0 else (k + 1) * dt
+    # the period the command acts over: the load state's variance grows by the J error
+    # a step of the reference's acceleration there can reveal
+    q = (q[0], q[1], q[2], _w.load_variance(ws, nseg, t_b, dt))
     if delay == 0:
         base = x_c
-        t_b = k * dt
     else:
         u_a = ws[_UAB + 2 * prev]
         u_b = ws[_UAB + 2 * prev + 1]
         base, F = _ekf.predict_with_jacobian(x_c, u_a, u_b, mp)
         _w.write_cov(ws, _w.P, _ekf.propagate_covariance(P_c, F, q))
-        t_b = (k + 1) * dt
     # --- FCS-MPC over [t_b, t_b + T] against references at t_b + T
     theta_ref, omega_ref, alpha_ref = evaluate_ramp(ws, _w.SEG, nseg, t_b + dt)
     i_max = ws[_w.I_MAX]
@@ -222,6 +224,7 @@ class MpcFirmware:
         values[_w.LSB] = cfg.sensors.adc_lsb
         values[_w.RAD] = EncoderUnwrapper(cfg.sensors.encoder_counts).radians_per_count
         values[_w.ENC_OFF] = cfg.encoder_offset
+        values[_w.J_EPS] = t.j_uncertainty * cfg.motor.j_rotor
         values[_w.U_DC] = cfg.u_dc
         values[_w.I_MAX] = cfg.i_max
         values[_W:_W + 4] = (w.w1, w.w2, w.w3, w.w4)

@@ -23,7 +23,10 @@ measured currents as a torque feed-forward, so its speed estimate has no lag dur
 the 4500 rad/s^2 ramps, the FOC and MPC see the speed through the same filter
 (a fair comparison), and its load estimate is there for diagnostics
 (:attr:`FocFirmware.state_estimate`; the log's ``t_load_hat`` is NaN as SPEC §5
-wants for FOC).
+wants for FOC). Not fed forward: tried, it cut FOC's error after the load steps
+(4.3e-4 -> 1.0e-4 rad over 0.15-0.2 s) and the cost of a 20 % J error (2.4x -> 1.7x),
+but its noise, clipped at i_max during the current-limited ramp, costs more there
+(seed 1 of the paper cycle 8.6e-4 -> 1.0e-3 rad).
 
 With ``actuation_delay_steps = 1`` the controller runs on the EKF's prediction at
 ``t_{k+1}`` (made with the duties already applied), the usual delay compensation.
@@ -125,6 +128,7 @@ def foc_step(ws: FloatBuffer, iw: IntBuffer, i_a_code: int, i_b_code: int,  # no
     i_d, i_q, w, th, _tl = base
     _r, l_d, l_q, psi, p, j, b, k_t, _dt = mp
     theta_ref, omega_ref, alpha_ref = evaluate_ramp(ws, _w.SEG, iw[_w.NSEG], t_b)
+    q = (q[0], q[1], q[2], _w.load_variance(ws, iw[_w.NSEG], t_b, dt))
     # position P with speed feed-forward
     omega_cmd = omega_ref + ws[_POS_KP] * (theta_ref - th)
     # speed PI with acceleration + friction feed-forward, limit +-i_max
@@ -221,6 +225,7 @@ class FocFirmware:
         values[_w.LSB] = cfg.sensors.adc_lsb
         values[_w.RAD] = EncoderUnwrapper(cfg.sensors.encoder_counts).radians_per_count
         values[_w.ENC_OFF] = cfg.encoder_offset
+        values[_w.J_EPS] = t.j_uncertainty * cfg.motor.j_rotor
         values[_w.U_DC] = cfg.u_dc
         values[_w.I_MAX] = cfg.i_max
         g = cfg.foc

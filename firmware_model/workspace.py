@@ -22,6 +22,9 @@ float offset   size   meaning
 ``ENC_OFF``    1      encoder offset the firmware believes, mechanical rad: added to
                       the decoded angle and to the ramp's positions, so it shifts only
                       the electrical (Park) angle, not the position loop
+``J_EPS``      1      ``j_uncertainty * J``, kg*m^2: the load-torque error an
+                      acceleration step of the reference can reveal per rad/s^2
+                      (:func:`load_variance`)
 =============  =====  ==========================================================
 
 Variant fields follow (:mod:`firmware_model.firmware`, :mod:`firmware_model.foc`),
@@ -63,8 +66,8 @@ if TYPE_CHECKING:
 _SQRT3 = math.sqrt(3.0)
 
 MP, X, P, XC, PC, LOG, Q, R = 0, 9, 14, 29, 34, 49, 58, 62
-LSB, RAD, U_DC, I_MAX, ENC_OFF = 64, 65, 66, 67, 68
-COMMON_END = 69
+LSB, RAD, U_DC, I_MAX, ENC_OFF, J_EPS = 64, 65, 66, 67, 68, 69
+COMMON_END = 70
 SEG = 96
 """First float of the ramp segments (room for the variant fields before it)."""
 
@@ -147,6 +150,23 @@ def measured_outputs(
     c = math.cos(ang)
     s = math.sin(ang)
     return i_a * c + i_beta * s, -i_a * s + i_beta * c, theta_m
+
+
+@kernel
+def load_variance(ws: FloatBuffer, nseg: int, t: float, dt: float) -> float:
+    """Process variance of ``t_load`` over ``[t, t + dt]``, (N*m)^2.
+
+    The random walk ``q_t_load`` plus ``(j_uncertainty J d_alpha)^2`` where the
+    reference's acceleration steps by ``d_alpha`` over the interval: a firmware whose J
+    is off by ``j_uncertainty`` (relative) sees that step as a load step of up to
+    ``j_uncertainty J d_alpha`` (the acceleration feed-forward is short by it), so the
+    load state is let loose at the ramp's corners instead of catching up at the
+    random walk's pace.
+    """
+    jump: float = ws[J_EPS] * (evaluate_ramp(ws, SEG, nseg, t + dt)[2]
+                               - evaluate_ramp(ws, SEG, nseg, t)[2])
+    q_t_load: float = ws[Q + 3]
+    return q_t_load + jump * jump
 
 
 def read_block(ws: FloatBuffer, start: int, size: int) -> tuple[float, ...]:

@@ -743,10 +743,12 @@ class _Parser:
                                          load_settling_s=load_settling_s)
         except ValueError as exc:
             raise ekf_s.error("load_settling_s", str(exc)) from exc
-        ekf = EkfTuning(**{  # absolute variances given in the file override the design
-            name: ekf_s.number(name, getattr(designed, name), positive=True)
-            for name in ("q_i", "q_omega", "q_theta", "q_t_load", "r_i", "r_theta")
-        })
+        ekf = EkfTuning(  # absolute variances given in the file override the design
+            **{name: ekf_s.number(name, getattr(designed, name), positive=True)
+               for name in ("q_i", "q_omega", "q_theta", "q_t_load", "r_i", "r_theta")},
+            j_uncertainty=ekf_s.number("j_uncertainty", designed.j_uncertainty,
+                                       nonnegative=True, hi=10.0),
+        )
         ekf_s.done()
         foc_s = s.sub("foc")
         gains_how = foc_s.string("gains", "designed", choices=("designed", "custom"))

@@ -33,8 +33,8 @@ PAPER = ("paper_mpc_position_si", "paper_mpc_position_el", "paper_mpc_position_d
 MOTORS = ("paper_mpc_position_designed", "servo_heavy_regen", "small_24v_4pp")
 KINDS = ("mpc_position", "mpc_speed_p", "foc")
 HAND_TUNED_EKF = {"q_i": 1e-2, "q_omega": 1e-4, "q_theta": 1e-8, "q_t_load": 1e-3,
-                  "r_i": 2.5e-3, "r_theta": 1e-7}
-"""The EKF's earlier absolute per-step variances (before load_settling_s)."""
+                  "r_i": 2.5e-3, "r_theta": 1e-7, "j_uncertainty": 0.0}
+"""The EKF's earlier absolute per-step variances (before load_settling_s and j_uncertainty)."""
 
 
 def _doc(name: str) -> dict[str, Any]:

@@ -68,5 +68,7 @@ def describe_design(config: BenchConfig) -> list[str]:
         f"  per {fw.t_s * 1e6:g} us: q_i {e.q_i:.3g} A^2, q_omega {e.q_omega:.3g} (rad/s)^2, "
         f"q_theta {e.q_theta:.3g} rad^2, q_t_load {e.q_t_load:.3g} (N*m)^2; r_i {e.r_i:.3g} A^2,"
         f" r_theta {e.r_theta:.3g} rad^2",
+        f"  j_uncertainty {e.j_uncertainty:g}: load variance + (j_uncertainty J d_alpha)^2 "
+        f"at the reference's acceleration steps",
     ]
     return lines

@@ -65,4 +65,12 @@ def test_simulate_explain_prints_the_design(tmp_path: Path) -> None:
     assert mpc.returncode == 0, mpc.stderr
     assert "linearised position loop: omega_n 350.0 rad/s, zeta 1.000" in mpc.stdout
     assert "EKF (designed for load_settling_s = 1.5 ms" in mpc.stdout
+    assert "j_uncertainty 0.25: load variance + (j_uncertainty J d_alpha)^2" in mpc.stdout
+    exact = tmp_path / "exact.toml"  # a user who knows J: the option reaches the firmware
+    exact.write_text(PAPER.read_text(encoding="utf-8")
+                     + "\n[controller.ekf]\nj_uncertainty = 0.0\n", encoding="utf-8")
+    plain = _hil("simulate", str(exact), "--out", str(tmp_path / "e"), "--duration", "0.005",
+                 "--no-progress", "--explain")
+    assert plain.returncode == 0, plain.stderr
+    assert "j_uncertainty 0: load variance" in plain.stdout
     assert "cycle needs |i_q| up to 37.8 A" in mpc.stdout  # J alpha / k_t at the ramp start

@@ -63,6 +63,16 @@ def test_load_settling_and_absolute_overrides() -> None:
         _load(doc)
 
 
+def test_j_uncertainty_designed_by_default_and_overridable() -> None:
+    assert _load(_doc(PAPER)).firmware.ekf.j_uncertainty == design.J_UNCERTAINTY
+    doc = _doc(PAPER)
+    doc["controller"]["ekf"] = {"j_uncertainty": 0.0}  # J known exactly: the plain filter
+    assert _load(doc).firmware.ekf.j_uncertainty == 0.0
+    doc["controller"]["ekf"] = {"j_uncertainty": -0.1}
+    with pytest.raises(ConfigError, match=r"controller\.ekf\.j_uncertainty: must be >= 0"):
+        _load(doc)
+
+
 def test_foc_gains_designed_by_default_and_explicit_gains_override() -> None:
     doc = _doc(FOC)
     assert doc["controller"]["foc"]["gains"] == "designed"

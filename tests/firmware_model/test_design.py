@@ -107,3 +107,39 @@ def test_load_observer_has_the_same_dynamics_on_any_motor_and_step(motor: MotorM
 def test_design_rejects_non_physical_input(motor: MotorModel) -> None:
     with pytest.raises(ValueError, match="load_settling_s"):
         design.design_ekf(motor, 25e-6, SensorModel(), u_dc=48.0, load_settling_s=0.0)
+
+
+def test_load_variance_opens_by_the_j_error_at_the_ramps_corner(motor: MotorModel) -> None:
+    """With ``j_uncertainty`` the predicted load variance grows, in the one step at which
+    the reference's acceleration steps (0 -> 4500 rad/s^2 at 5 ms), by exactly
+    ``(j_uncertainty J d_alpha)^2``; until then the filter is bit for bit the plain one."""
+    from firmware_model import workspace as w
+    from firmware_model.config import ControllerKind, FirmwareConfig
+    from firmware_model.firmware import MpcFirmware
+    from firmware_model.ramp import paper_moves
+    from firmware_model.signals import Measurement
+    from firmware_model.weights import WeightReading, paper_weights
+
+    def firmware(j_uncertainty: float) -> MpcFirmware:
+        return MpcFirmware(FirmwareConfig(
+            kind=ControllerKind.MPC_POSITION, motor=motor, moves=paper_moves(),
+            weights=paper_weights(WeightReading.ELECTRICAL, motor.p),
+            ekf=dataclasses.replace(EkfTuning(), j_uncertainty=j_uncertainty)))
+
+    plain, aware = firmware(0.0), firmware(0.25)
+    jumps = []
+    for k in range(240):
+        meas = Measurement(counter=k, i_a_code=0, i_b_code=0, encoder_count=0)
+        plain.step(meas)
+        aware.step(meas)
+        p44_plain = plain.kernel_state[0][w.P + 14]
+        p44_aware = aware.kernel_state[0][w.P + 14]
+        if p44_aware != p44_plain:
+            jumps.append((k, p44_aware - p44_plain))
+            break
+    assert len(jumps) == 1
+    k, jump = jumps[0]
+    # the step whose command is optimised against the references at 5 ms (delay 0: it
+    # acts over [4.975, 5.0] ms), the first to ask for the ramp's acceleration
+    assert round((k + 1) * 25e-6, 6) == 0.005
+    assert jump == pytest.approx((0.25 * motor.j_rotor * 4500.0) ** 2, rel=1e-9)
