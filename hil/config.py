@@ -29,6 +29,8 @@ Sections (all values SI unless the key carries a unit suffix)::
     [link]       e2e_max_delta_counter, e2e_min_ok_to_valid, max_invalid_measurements
     [safety]     safe_state = "asc" | "freewheel", i_trip, omega_trip,
                  missed_command = "hold" | "zero" | "safe", safe_hold_s
+    [dc_link]    the optional DC-link model (absent: an ideal source of u_dc):
+                 capacitance, r_source, rectifier, u_trip, u_chopper, r_chopper
 
 The old ``[faults]`` table (``drop_measurement_every``, ``drop_command_every``) is
 replaced by the fault schedule; its keys are errors naming the new form.
@@ -63,6 +65,7 @@ from hil.errors import ConfigError
 from hil.faults.schedule import FaultEntry, FaultSchedule, parse_entries
 from hil.link.sequence import DEFAULT_MAX_DELTA, DEFAULT_MIN_OK, MAX_DELTA_LIMIT
 from hil.plant.params import (
+    DcLinkParams,
     InverterParams,
     LoadProfile,
     MissedCommand,
@@ -214,6 +217,8 @@ class BenchConfig:
     link: LinkConfig = field(default_factory=LinkConfig)
     safety: SafetyParams = field(default_factory=SafetyParams)
     """Safe state and trips of the emulated power stage (``[safety]``)."""
+    dc_link: DcLinkParams | None = None
+    """The DC-link model (``[dc_link]``); None: an ideal source of ``inverter.u_dc``."""
 
     @classmethod
     def from_toml(cls, path: str | Path) -> BenchConfig:
@@ -500,6 +505,9 @@ class _Parser:
         link_s.done()
         safety = self._safety(_Section(self.source, "safety", root.raw("safety", {})),
                               motor, inverter, sensors)
+        dc_raw = root.raw("dc_link", None)
+        dc_link = (None if dc_raw is None
+                   else self._dc_link(_Section(self.source, "dc_link", dc_raw), inverter))
         believed, encoder_offset = self._firmware_motor(
             _Section(self.source, "firmware", root.raw("firmware", {})), motor)
         firmware = self._controller(
@@ -517,7 +525,7 @@ class _Parser:
         return BenchConfig(path=path, name=name, motor=motor, inverter=inverter,
                            sensors=sensors, scenario=scenario, firmware=firmware,
                            timing=timing, bus=bus, faults=scenario.faults, safety=safety,
-                           link=link)
+                           link=link, dc_link=dc_link)
 
     def _motor(self, s: _Section) -> PmsmParams:
         p = s.integer("p", lo=1, hi=100)
@@ -539,6 +547,38 @@ class _Parser:
         )
         s.done()
         return motor
+
+    def _dc_link(self, s: _Section, inverter: InverterParams) -> DcLinkParams:
+        """``[dc_link]`` (:class:`DcLinkParams`): trip and chopper above the supply
+        ``inverter.u_dc``; a chopper needs its resistor, and below the trip."""
+        u_s = inverter.u_dc
+        capacitance = s.number("capacitance", positive=True, lo=1e-9, hi=10.0)
+        r_source = s.number("r_source", positive=True, lo=1e-6, hi=1e6)
+        rectifier = s.boolean("rectifier", True)
+        u_trip = s.number("u_trip", None, optional=True, positive=True, hi=1e5)
+        u_chopper = s.number("u_chopper", None, optional=True, positive=True, hi=1e5)
+        r_chopper = s.number("r_chopper", None, optional=True, positive=True, lo=1e-6, hi=1e6)
+        if u_trip is not None and not u_trip > u_s:
+            raise s.error("u_trip", f"must be above the supply [inverter] u_dc = {u_s:g} V, "
+                          f"got {u_trip!r}")
+        if u_chopper is not None:
+            if not u_chopper > u_s:
+                raise s.error("u_chopper", f"must be above the supply [inverter] u_dc = "
+                              f"{u_s:g} V, got {u_chopper!r}")
+            if u_trip is not None and not u_chopper < u_trip:
+                raise s.error("u_chopper", f"must be below u_trip = {u_trip:g} V, got "
+                              f"{u_chopper!r}")
+            if r_chopper is None:
+                raise s.error("r_chopper", "missing: the brake chopper (u_chopper) needs its "
+                              "resistor")
+        elif r_chopper is not None:
+            raise s.error("r_chopper", "given without u_chopper (the chopper's threshold)")
+        s.done()
+        return DcLinkParams(
+            capacitance=capacitance, r_source=r_source, rectifier=rectifier,
+            u_trip=math.inf if u_trip is None else u_trip,
+            u_chopper=math.inf if u_chopper is None else u_chopper,
+            r_chopper=math.inf if r_chopper is None else r_chopper)
 
     def _safety(self, s: _Section, motor: PmsmParams, inverter: InverterParams,
                 sensors: SensorParams) -> SafetyParams:

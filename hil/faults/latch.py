@@ -91,8 +91,7 @@ def trip_crossing_s(config: BenchConfig, cause: LatchCause, samples: Any,
             hit = np.flatnonzero(np.abs(np.asarray(samples.omega)) > safety.omega_trip)
             if hit.size:
                 times.append(float(t[hit[0]]))
-    u_trip = getattr(config.dc_link, "u_trip", math.inf) if hasattr(config, "dc_link") else \
-        math.inf
+    u_trip = config.dc_link.u_trip if config.dc_link is not None else math.inf
     if cause & LatchCause.OVER_VOLTAGE and u_dc is not None and math.isfinite(u_trip):
         hit = np.flatnonzero(np.asarray(u_dc, dtype=np.float64) >= u_trip)
         if hit.size:

@@ -21,6 +21,7 @@ import numpy as np
 from firmware_model.jit import JIT, float_buffer, grown, kernel
 from firmware_model.signals import DUTY_CODE_MAX, GateCommand, Measurement, PwmCommand
 from hil.plant import layout as lay
+from hil.plant.dc_link import dc_link_update
 from hil.plant.faults import FaultRunner, PlantFaultSchedule
 from hil.plant.inverter import (
     SQRT3,
@@ -34,6 +35,7 @@ from hil.plant.params import LatchCause, SafeState, SafetyParams
 from hil.plant.pmsm import PmsmPlant, advance, latch, load_at, table_columns
 from hil.plant.sensors import adc_code, encoder_count
 from hil.plant.stage import (
+    LEG_HIGH,
     LEG_LOW,
     LEG_OFF,
     TOPO_THREE,
@@ -46,7 +48,13 @@ if TYPE_CHECKING:
 
     from firmware_model.jit import FloatBuffer, IntBuffer
     from firmware_model.signals import Command
-    from hil.plant.params import InverterParams, LoadProfile, PmsmParams, SensorParams
+    from hil.plant.params import (
+        DcLinkParams,
+        InverterParams,
+        LoadProfile,
+        PmsmParams,
+        SensorParams,
+    )
 
 NOISE_BLOCK = 8192
 """Sensor noise is drawn in blocks of this many values (reproducible from the seed)."""
@@ -56,6 +64,7 @@ ENABLED, DISABLE, SAFE_TICK = 1, 0, 2
 """``enable`` argument of :func:`emulator_step`: the command enables the stage; it asks for
 the safe state (latched); this one step applies the safe state without latching."""
 DISABLE_CAUSE = int(LatchCause.DISABLE)
+OVER_VOLTAGE_CAUSE = int(LatchCause.OVER_VOLTAGE)
 
 
 @dataclass(slots=True)
@@ -194,6 +203,58 @@ def leg_modes(n: IntBuffer, vector: int) -> tuple[int, int, int]:
 
 
 @kernel
+def leg_dc(mode: int, i: float) -> float:
+    """DC-link current (A, drawn from the link) of one leg in ``mode`` carrying phase
+    current ``i`` (into the motor): the upper switch passes it, the upper diode of a leg
+    that is off only while it flows out of the motor, a lower switch or an open leg none."""
+    if mode == LEG_HIGH:
+        return i
+    if mode == LEG_OFF:
+        return min(i, 0.0)
+    return 0.0
+
+
+@kernel
+def dc_current(  # noqa: PLR0917  (positional kernel)
+    f: FloatBuffer, n: IntBuffer, vector: int, duty_a: int, duty_b: int, duty_c: int,
+) -> float:
+    """The inverter's DC current now (A, drawn from the link) under the step's command
+    (``hil.plant.dc_link``): per leg its mode (the command, the safe state, a leg fault),
+    a PWM leg its duty times its phase current."""
+    i_a, i_b, i_c = phase_currents(f, n)
+    m_a, m_b, m_c = leg_modes(n, vector)
+    if n[lay.PWM] == 0 or n[lay.LATCH] != 0 or n[lay.SAFE_NOW] != 0:
+        return leg_dc(m_a, i_a) + leg_dc(m_b, i_b) + leg_dc(m_c, i_c)
+    total = 0.0
+    duties = (duty_a, duty_b, duty_c)
+    currents = (i_a, i_b, i_c)
+    modes = (m_a, m_b, m_c)
+    for x in range(3):
+        if n[lay.LEG_FAULT + x] != 0:
+            total += leg_dc(modes[x], currents[x])
+        else:
+            total += duties[x] / DUTY_CODE_MAX * currents[x]
+    return total
+
+
+@kernel
+def step_dc_link(  # noqa: PLR0917  (positional kernel)
+    f: FloatBuffer, n: IntBuffer, i_dc0: float, vector: int, duty_a: int, duty_b: int,
+    duty_c: int, t1: float,
+) -> None:
+    """Advance the DC-link model over the period that just ended (mean DC current: the
+    trapezoid of its two ends) and latch the over-voltage trip at ``t1`` if reached."""
+    i_dc1 = dc_current(f, n, vector, duty_a, duty_b, duty_c)
+    u, chop = dc_link_update(f[lay.U_DC], 0.5 * (i_dc0 + i_dc1), f[lay.PERIOD],
+                             f[lay.DC_SRC], f[lay.DC_C], f[lay.DC_RS], n[lay.DC_RECT],
+                             f[lay.DC_UCH], f[lay.DC_RCH])
+    f[lay.U_DC] = u
+    n[lay.DC_CHOP] = chop
+    if u >= f[lay.DC_UTRIP] and n[lay.LATCH] & OVER_VOLTAGE_CAUSE == 0:
+        latch(f, n, OVER_VOLTAGE_CAUSE, t1)
+
+
+@kernel
 def apply_vector(
     f: FloatBuffer, n: IntBuffer, samples: FloatBuffer, vector: int, t_end: float
 ) -> None:
@@ -244,6 +305,8 @@ def emulator_step(  # noqa: PLR0917  (positional kernel)
     n[lay.SAFE_NOW] = 1 if enable == SAFE_TICK else 0
     log_row(f, n, rows, vector, duty_a, duty_b, duty_c)
     u_dc = f[lay.U_DC]
+    dc_link = n[lay.DCL] != 0
+    i_dc0 = dc_current(f, n, vector, duty_a, duty_b, duty_c) if dc_link else 0.0
     plain = (n[lay.LATCH] == 0 and n[lay.SAFE_NOW] == 0 and n[lay.LEG_FAULT] == 0
              and n[lay.LEG_FAULT + 1] == 0 and n[lay.LEG_FAULT + 2] == 0
              and n[lay.STALL] == 0)
@@ -294,6 +357,8 @@ def emulator_step(  # noqa: PLR0917  (positional kernel)
                     break
             else:
                 apply_vector(f, n, samples, seg, t)
+    if dc_link:
+        step_dc_link(f, n, i_dc0, vector, duty_a, duty_b, duty_c, t1)
     n[lay.K] = k + 1
     return measure(f, n)
 
@@ -324,6 +389,9 @@ class PlantEmulator:
         Safe state and hardware trips (default: active short circuit, no trips).
     faults : PlantFaultSchedule, optional
         Physical faults over the run (:mod:`hil.plant.faults`).
+    dc_link : DcLinkParams, optional
+        The DC-link model (:mod:`hil.plant.dc_link`); None (default): an ideal source of
+        ``inverter.u_dc``. With it ``dc_link_sag`` lowers the supply behind the link.
     """
 
     def __init__(
@@ -340,6 +408,7 @@ class PlantEmulator:
         sample_dt: float = 5e-6,
         safety: SafetyParams | None = None,
         faults: PlantFaultSchedule | None = None,
+        dc_link: DcLinkParams | None = None,
     ) -> None:
         if not control_period > 0.0:
             raise ValueError(f"control_period must be > 0, got {control_period!r}")
@@ -372,6 +441,15 @@ class PlantEmulator:
         f[lay.I_TRIP] = self.safety.i_trip
         f[lay.OMEGA_TRIP] = self.safety.omega_trip
         n[lay.SAFE_MODE] = 1 if self.safety.safe_state is SafeState.FREEWHEEL else 0
+        self.dc_link = dc_link
+        if dc_link is not None:
+            n[lay.DCL] = 1
+            n[lay.DC_RECT] = 1 if dc_link.rectifier else 0
+            f[lay.DC_C] = dc_link.capacitance
+            f[lay.DC_RS] = dc_link.r_source
+            f[lay.DC_UTRIP] = dc_link.u_trip
+            f[lay.DC_UCH] = dc_link.u_chopper
+            f[lay.DC_RCH] = dc_link.r_chopper
         self._rows: FloatBuffer = float_buffer(0)
         self._room = 0
         self._started = False
@@ -488,14 +566,17 @@ class PlantEmulator:
             f[lay.FI_NOISE + j] = 0.0
             f[lay.FI_STUCK + j] = math.nan
         f[lay.T_EXTRA] = 0.0
-        f[lay.U_DC] = self.inverter.u_dc
+        f[lay.U_DC] = self.inverter.u_dc  # the link starts charged to the supply
+        f[lay.DC_SRC] = self.inverter.u_dc
+        n[lay.DC_CHOP] = 0
         for name in (lay.LEG_FAULT, lay.LEG_FAULT + 1, lay.LEG_FAULT + 2, lay.SENSOR_FAULT,
                      lay.ENC_FAULT, lay.ENC_OFFSET, lay.STALL):
             n[name] = 0
         self._fault_runner = None
         if self.faults:
-            self._fault_runner = FaultRunner(self.faults, self.control_period,
-                                             self.inverter.u_dc)
+            self._fault_runner = FaultRunner(
+                self.faults, self.control_period, self.inverter.u_dc,
+                supply=lay.DC_SRC if self.dc_link is not None else lay.U_DC)
             self._fault_runner.update(-1, f, n)  # the sensors of measurement 0
 
     def next_fault_step(self) -> float:

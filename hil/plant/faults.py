@@ -403,9 +403,14 @@ class FaultRunner:
         Control period (s).
     u_dc : float
         Nominal DC-link voltage (V).
+    supply : int
+        Where ``dc_link_sag`` writes the voltage: ``layout.U_DC`` (the ideal source, the
+        default) or ``layout.DC_SRC`` (the supply behind the DC-link model).
     """
 
-    def __init__(self, schedule: PlantFaultSchedule, period: float, u_dc: float) -> None:
+    def __init__(self, schedule: PlantFaultSchedule, period: float, u_dc: float, *,
+                 supply: int = lay.U_DC) -> None:
+        self.supply = supply
         self.windows = schedule.windows
         self.period = period
         self.u_dc = u_dc
@@ -453,7 +458,7 @@ class FaultRunner:
                 extra += fault.torque
         for x in range(3):
             n[lay.LEG_FAULT + x] = legs[x]
-        f[lay.U_DC] = u_dc
+        f[self.supply] = u_dc
         if stall and not n[lay.STALL]:
             f[lay.OMEGA] = 0.0  # the brake locks the rotor at once
         n[lay.STALL] = stall

@@ -26,6 +26,9 @@ float offset    meaning
 ``FI_NOISE``    extra noise sample of the i_a, i_b sensors this step, A
 ``FI_STUCK``    stuck reading of the i_a, i_b sensors, A (nan = not stuck)
 ``T_EXTRA``     extra load torque (``load_impulse``), N*m
+``DC_C`` ..     DC-link model (:mod:`hil.plant.dc_link`): capacitance F, source
+                resistance ohm, over-voltage trip V, chopper threshold V, chopper
+                resistance ohm (inf = off), supply voltage V (``dc_link_sag`` lowers it)
 ``LOAD``        load steps, ``(time s, torque N*m)`` pairs, ``n[N_LOADS]`` of them;
                 then the sensor noise buffer from ``n[NOISE_OFF]``
 ==============  ===================================================================
@@ -58,6 +61,9 @@ int offset    meaning
 ``SENSOR_FAULT`` 1: a current-sensor fault is active (``FI_*`` apply)
 ``ENC_FAULT`` 0 none, 1 offset (``ENC_OFFSET`` counts), 2 frozen at ``ENC_OFFSET``
 ``STALL``     1: rotor locked (omega = 0)
+``DCL``       1: the DC-link model is on (``U_DC`` is its state), 0: ideal source
+``DC_RECT``   1: the supply only sources current (diode front end)
+``DC_CHOP``   1: the brake chopper conducted over the last period
 ============  ======================================================================
 
 Row columns (:class:`~hil.plant.emulator.PlantLog` fields in order): t, theta, omega,
@@ -74,7 +80,8 @@ T_LOAD0, U_DC, PERIOD, LSB, SIGMA = 14, 15, 16, 17, 18
 I_TRIP, OMEGA_TRIP, PAIR_I, TRIP_T = 19, 20, 21, 22
 FI_GAIN, FI_OFFSET, FI_NOISE, FI_STUCK = 23, 25, 27, 29
 T_EXTRA = 31
-LOAD = 32
+DC_C, DC_RS, DC_UTRIP, DC_UCH, DC_RCH, DC_SRC = 32, 33, 34, 35, 36, 37
+LOAD = 38
 
 SAMPLES, N_LOADS, K, LEGS, LEG_TRANS = 0, 1, 2, 3, 4
 PEND = 5
@@ -87,7 +94,8 @@ DIR = 24
 LEG_FAULT = 27
 PEND_EN, TRIP_K, SAFE_NOW, STAGE = 30, 31, 32, 33
 SENSOR_FAULT, ENC_FAULT, ENC_OFFSET, STALL = 34, 35, 36, 37
-INT_SIZE = 38
+DCL, DC_RECT, DC_CHOP = 38, 39, 40
+INT_SIZE = 41
 
 SAMPLE_WIDTH = 6
 ROW_WIDTH = 18

@@ -75,6 +75,50 @@ class InverterParams:
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
+class DcLinkParams:
+    """The optional DC-link model (``[dc_link]``): a capacitor fed by the supply
+    (``InverterParams.u_dc``) through a source resistance, with an over-voltage trip and a
+    brake chopper. Without it the link is an ideal source (``u_dc`` whatever flows).
+
+    =================  ====  ==============================================================
+    field              unit  meaning
+    =================  ====  ==============================================================
+    ``capacitance``    F     DC-link capacitance
+    ``r_source``       ohm   resistance between the supply and the link
+    ``rectifier``      -     True: the supply only sources current (a diode front end):
+                             regenerated energy charges the capacitor; False: it also
+                             sinks current (through ``r_source``)
+    ``u_trip``         V     over-voltage trip: the safe state latches when the link
+                             reaches it (inf = no trip)
+    ``u_chopper``      V     the brake chopper switches ``r_chopper`` across the link for
+                             a control period when the link is at or above it at the
+                             period's start (inf = no chopper)
+    ``r_chopper``      ohm   brake resistor
+    =================  ====  ==============================================================
+
+    The link is stepped once per control period with the inverter's mean DC current over
+    it (the switched legs' phase currents, trapezoidal: ``hil.plant.dc_link``); the motor
+    sees the link voltage of the period's start.
+    """
+
+    capacitance: float
+    r_source: float
+    rectifier: bool = True
+    u_trip: float = math.inf
+    u_chopper: float = math.inf
+    r_chopper: float = math.inf
+
+    def __post_init__(self) -> None:
+        _positive(self, "capacitance", "r_source")
+        for name in ("u_trip", "u_chopper", "r_chopper"):
+            value = getattr(self, name)
+            if not (isinstance(value, int | float) and value > 0 and not math.isnan(value)):
+                raise ValueError(f"{name} must be > 0 (inf = off), got {value!r}")
+        if math.isfinite(self.u_chopper) and not math.isfinite(self.r_chopper):
+            raise ValueError("a brake chopper (u_chopper) needs r_chopper")
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
 class SensorParams:
     """Phase-current sensors (noise, then ADC) and incremental encoder.
 

@@ -298,6 +298,8 @@ class PmsmPlant:
         values[lay.I_TRIP] = math.inf
         values[lay.OMEGA_TRIP] = math.inf
         values[lay.TRIP_T] = math.nan
+        values[lay.DC_C] = values[lay.DC_RS] = 1.0  # no DC-link model: unused
+        values[lay.DC_UTRIP] = values[lay.DC_UCH] = values[lay.DC_RCH] = math.inf
         values[lay.FI_GAIN] = values[lay.FI_GAIN + 1] = 1.0
         values[lay.FI_STUCK] = values[lay.FI_STUCK + 1] = math.nan
         for i, (time_s, torque) in enumerate(load.steps):

@@ -99,6 +99,7 @@ def build_plant(config: BenchConfig, faults: PlantFaultSchedule | None = None) -
         rng=np.random.default_rng(config.scenario.seed),
         safety=config.safety,
         faults=plant_faults(config) if faults is None else faults,
+        dc_link=config.dc_link,
     )
 
 

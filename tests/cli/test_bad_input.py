@@ -59,6 +59,26 @@ EDITS: list[tuple[str, tuple[str, str] | bytes | None, list[str], str]] = [
     ("omega_n_nan", ("omega_n = 350.0", "omega_n = nan"), [], "controller.mpc.omega_n"),
     ("ekf_tiny", ("[controller.mpc]", "[controller.ekf]\nq_i = 1e-300\n\n[controller.mpc]"), [],
      "controller.ekf.q_i"),
+    # the DC-link model (issue 13): every key, and the thresholds' order against the supply
+    *[(f"dc_link_{case}", ("[controller]\n", f"[dc_link]\n{body}\n\n[controller]\n"), [], key)
+      for case, body, key in (
+          ("capacitance_missing", "r_source = 0.05", "dc_link.capacitance"),
+          ("capacitance_negative", "capacitance = -1e-3\nr_source = 0.05",
+           "dc_link.capacitance"),
+          ("r_source_nan", "capacitance = 1e-3\nr_source = nan", "dc_link.r_source"),
+          ("rectifier_string", 'capacitance = 1e-3\nr_source = 0.05\nrectifier = "yes"',
+           "dc_link.rectifier"),
+          ("u_trip_below_supply", "capacitance = 1e-3\nr_source = 0.05\nu_trip = 40.0",
+           "dc_link.u_trip"),
+          ("chopper_without_resistor",
+           "capacitance = 1e-3\nr_source = 0.05\nu_chopper = 60.0", "dc_link.r_chopper"),
+          ("resistor_without_chopper",
+           "capacitance = 1e-3\nr_source = 0.05\nr_chopper = 2.0", "dc_link.r_chopper"),
+          ("chopper_above_trip", "capacitance = 1e-3\nr_source = 0.05\nu_trip = 55.0\n"
+           "u_chopper = 60.0\nr_chopper = 2.0", "dc_link.u_chopper"),
+          ("unknown_key", "capacitance = 1e-3\nr_source = 0.05\nvoltage = 3",
+           "dc_link.voltage"),
+      )],
 ]
 
 

@@ -176,3 +176,42 @@ def test_trip_exit_codes_follow_the_bound(short_path, tmp_path: Path) -> None:
         assert item["bound_s"] == (pytest.approx(bound) if bound is not None else None)
         assert item["met_bound"] is False
         assert not latch_met_bounds([item])
+
+
+DC_LINK = """
+[dc_link]
+capacitance = 4.0e-4
+r_source = 0.05
+u_trip = 52.0
+"""
+
+
+@pytest.mark.timeout(300)
+def test_regeneration_into_the_dc_link_trips_over_voltage_within_its_bound(
+        short_path, tmp_path: Path) -> None:
+    # from 6 ms an overhauling load (-1 N*m at ~60 rad/s: ~60 W fed back) charges the
+    # 0.4 mF link (a diode front end) past its 52 V trip: the safe state latches at the end
+    # of the period in which the link crossed it
+    path = short_path(extra=DC_LINK)
+    fault = "load_impulse@0.006:torque=-1.0"
+    config = BenchConfig.from_toml(path).with_faults([parse_cli_fault(fault)])
+    trace, _, _ = _twin_and_lockstep(config)
+    latch, u_dc = trace["latch"], trace["u_dc"]
+    first = int(np.flatnonzero(latch)[0])
+    assert latch[first] == int(LatchCause.OVER_VOLTAGE)
+    assert u_dc[first] >= 52.0 > u_dc[first - 1]
+    assert np.all(u_dc[: round(0.006 / T_S)] < 52.0)
+    proc = subprocess.run([*HIL, "simulate", str(path), "--out", str(tmp_path / "s"),
+                           "--no-progress", "--fault", fault],
+                          capture_output=True, text=True, timeout=200, check=False)
+    assert proc.returncode == 0, proc.stderr
+    metrics = json.loads((tmp_path / "s" / "metrics.json").read_text())
+    assert metrics["ended_by"] == "fault_latch"
+    item = metrics["faults"][0]
+    assert item["detected_by"] == "plant over-voltage trip"
+    assert item["safe_state_at_s"] == pytest.approx(first * T_S)
+    # the link's state is known per period: the crossing lies in step first - 1, the trip
+    # latches at its end; bound = that step + one period from the injection
+    assert item["bound_s"] == pytest.approx(first * T_S - 0.006)
+    assert item["time_to_safe_state_s"] <= item["bound_s"] + 1e-12
+    assert item["met_bound"] is True

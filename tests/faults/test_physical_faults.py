@@ -122,3 +122,29 @@ def test_load_impulse_adds_torque_over_its_window(short_path) -> None:
     assert np.allclose(tr["t_load"][inside] - ref["t_load"][inside], 0.5)
     assert np.allclose(tr["t_load"][K0 + 81:], ref["t_load"][K0 + 81:])
     assert np.allclose(tr["t_load"][:K0], ref["t_load"][:K0])
+
+
+@pytest.mark.timeout(300)
+def test_dc_link_sag_lowers_the_supply_behind_the_dc_link_model(short_path) -> None:
+    # with [dc_link] the sag acts on the supply: the 4 mF link (0.05 ohm, tau = 0.2 ms)
+    # follows it through its RC dynamics instead of stepping
+    extra = "\n[dc_link]\ncapacitance = 4.0e-3\nr_source = 0.05\nrectifier = false\n"
+    path = short_path(extra=extra, duration=0.008)
+    config = BenchConfig.from_toml(path).with_faults(
+        [parse_cli_fault("dc_link_sag@0.004:u_dc=24")])
+    twin = simulate(config)
+    tr = trace_arrays(config, twin.plant, twin.firmware)
+    run = run_lockstep(config)
+    for key, column in tr.items():
+        assert np.array_equal(run.trace[key], column, equal_nan=True), key
+    u = tr["u_dc"]
+    clean = dataclasses.replace(config, faults=dataclasses.replace(config.faults, entries=()))
+    clean_run = simulate(clean)
+    ref = trace_arrays(clean, clean_run.plant, clean_run.firmware)
+    # the link as without the sag up to the fault (sagging by r_source times the current)
+    assert np.array_equal(u[: K0 + 1], ref["u_dc"][: K0 + 1])
+    assert 40.0 < u[K0 + 1] < 48.0  # one period (tau / 8) into the RC: not a step
+    # after 10 tau the link sits at the sagged supply, less r_source times the drawn current
+    i_peak = np.max(np.abs([tr["i_a"], tr["i_b"], tr["i_c"]]))
+    late = u[K0 + 80:]
+    assert np.all(np.abs(late - 24.0) <= 0.05 * i_peak + 0.5)

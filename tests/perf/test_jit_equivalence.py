@@ -32,6 +32,14 @@ VARIANTS = {
     "designed_trip_freewheel": ("paper_mpc_position_designed",
                                 {"safety.i_trip": 20.0, "safety.safe_state": "freewheel"}),
     "foc_trip_asc": ("paper_foc", {"safety.i_trip": 20.0}),
+    # the DC-link model: charged by the braking from 20 ms, held by the chopper / tripping
+    "designed_dc_link": ("paper_mpc_position_designed",
+                         {"dc_link.capacitance": 2e-4, "dc_link.r_source": 0.05,
+                          "dc_link.u_chopper": 48.5, "dc_link.r_chopper": 2.0}),
+    "foc_dc_link_trip": ("paper_foc",
+                         {"dc_link.capacitance": 1e-4, "dc_link.r_source": 0.1,
+                          "dc_link.rectifier": False, "dc_link.u_trip": 48.2,
+                          "safety.safe_state": "freewheel"}),
 }
 
 RUNNER = """
