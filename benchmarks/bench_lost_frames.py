@@ -31,8 +31,11 @@ HIL = [sys.executable, "-m", "hil.cli.main"]
 
 def _config(tmp: Path, every: int, missed: str | None) -> Path:
     text = CONFIG.read_text(encoding="utf-8")
-    if missed is not None:
-        text += f'\n[safety]\nmissed_command = "{missed}"\n'
+    if missed is not None:  # the shipped config's [safety] table says "hold"
+        old = 'missed_command = "hold"'
+        if old not in text:
+            raise SystemExit(f"{CONFIG}: no {old!r} line to replace")
+        text = text.replace(old, f'missed_command = "{missed}"', 1)
     if every:
         text += ("\n[[scenario.faults]]\nkind = \"drop\"\nstart_s = 0.0\n"
                  f"every = {every}\ntarget = \"measurement\"\n")

@@ -11,6 +11,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 import pytest
+from tomltext import set_keys
 
 if TYPE_CHECKING:
     from pathlib import Path
@@ -55,9 +56,9 @@ def _events(out: Path, item: dict) -> list[dict]:  # type: ignore[type-arg]
 
 @pytest.mark.timeout(400)
 def test_every_link_kind_in_real_time(short_path, tmp_path: Path) -> None:
-    config = short_path("paper_mpc_realtime", duration=0.03,
-                        extra='\n[safety]\nmissed_command = "zero"\n')
-    text = config.read_text(encoding="utf-8")
+    config = short_path("paper_mpc_realtime", duration=0.03)
+    text = set_keys(config.read_text(encoding="utf-8"), "safety",
+                    {"missed_command": '"zero"'})
     for key, value in {"time_scale": "40.0", "max_deadline_miss_ratio": "1.0",
                        "watchdog_ticks": "1000", "max_latency_p99_period_ratio": "1000.0",
                        "max_tracking_ratio": "1000.0"}.items():

@@ -15,6 +15,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 import pytest
+from tomltext import set_keys
 
 from hil.runtime.records import NodeTables
 
@@ -39,8 +40,8 @@ def test_tick_without_a_fresh_command_applies_the_policy(
             text = text.replace(lines[0], f"{key} = {value}")
         else:
             text = text.replace("[timing]\n", f"[timing]\n{key} = {value}\n")
-    text += (f'\n[safety]\nmissed_command = "{policy}"\n'
-             f'\n[[scenario.faults]]\nkind = "drop"\nstart_s = 0.0\nevery = {DROP_EVERY}\n'
+    text = set_keys(text, "safety", {"missed_command": f'"{policy}"'})
+    text += (f'\n[[scenario.faults]]\nkind = "drop"\nstart_s = 0.0\nevery = {DROP_EVERY}\n'
              'target = "command"\n')
     path.write_text(text, encoding="utf-8")
     out = tmp_path / "out"

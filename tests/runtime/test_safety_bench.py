@@ -11,6 +11,7 @@ from typing import TYPE_CHECKING
 import can
 import numpy as np
 import pytest
+from tomltext import set_keys
 
 from hil.config import BenchConfig
 from hil.link.codec import PLANT_HEARTBEAT, Codec
@@ -27,7 +28,7 @@ HIL = [sys.executable, "-m", "hil.cli.main"]
 
 def _with_safety(path: Path, **keys: str) -> Path:
     text = path.read_text(encoding="utf-8")
-    text += "\n[safety]\n" + "".join(f"{k} = {v}\n" for k, v in keys.items())
+    text = set_keys(text, "safety", keys)
     path.write_text(text, encoding="utf-8")
     return path
 

@@ -26,6 +26,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from tomltext import set_keys
 
 from hil.config import BenchConfig
 from hil.report.metrics import compute_metrics
@@ -53,8 +54,7 @@ def _with_drop(tmp_path: Path, every: int, *, duration: float, hold: bool = True
     text = REALTIME.read_text(encoding="utf-8")
     assert "duration = 0.35" in text
     text = text.replace("duration = 0.35", f"duration = {duration}")
-    if hold:
-        text += '\n[safety]\nmissed_command = "hold"\n'
+    text = set_keys(text, "safety", {"missed_command": '"hold"' if hold else '"zero"'})
     if every:
         text += ("\n[[scenario.faults]]\nkind = \"drop\"\nstart_s = 0.0\n"
                  f"every = {every}\ntarget = \"measurement\"\n")
