@@ -53,6 +53,7 @@ from hil.runtime.records import (
     peak_rss_mib,
     write_status,
 )
+from hil.timing.hops import FIRMWARE_COLUMNS, FIRMWARE_HOPS, HopTrace
 
 if TYPE_CHECKING:
     from collections.abc import Callable
@@ -185,6 +186,10 @@ class FirmwareNode:
         expected = 0  # the measurement counter expected next (echoed by a safe request)
         next_flush_t = self.clock() + FLUSH_PERIOD_S
         next_flush_n = FLUSH_STEPS
+        clock = self.clock
+        capacity = self.config.steps + 16 if self.config.timing.statistics else 0
+        hops = HopTrace(FIRMWARE_COLUMNS, capacity)
+        h_counter, h_stamp, h_rx, h_stepped, h_sent = hops.columns if capacity else ([],) * 5
         while True:
             frame = link.receive(0.05)
             now = self.clock()
@@ -221,8 +226,15 @@ class FirmwareNode:
                     logger.info("firmware: first measurement, running")
                 expected = (payload.counter + 1) & 0xFF
                 j, command, compute_ns = step(payload)
+                stepped = clock()
                 link.tx_step = j
                 send(encode(command))
+                if n < capacity:
+                    h_sent[n] = clock()
+                    h_stepped[n] = stepped
+                    h_rx[n] = now
+                    h_stamp[n] = frame.timestamp
+                    h_counter[n] = payload.counter
                 last_meas = now
                 if n % telemetry_every == 0:
                     vector = command.vector if isinstance(command, GateCommand) else None
@@ -233,6 +245,8 @@ class FirmwareNode:
                     BenchCommand.STOP, BenchCommand.EMERGENCY_STOP):
                 self.stopped_by = payload.command.name
                 break
+        if capacity and self.out is not None:
+            hops.save(self.out / FIRMWARE_HOPS, n)
         gaps, gap_periods = self.firmware.gaps
         if gaps:
             logger.info("firmware: %d measurement gaps bridged by the counter time base "

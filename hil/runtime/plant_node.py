@@ -78,6 +78,7 @@ from hil.runtime.records import (
     write_status,
 )
 from hil.runtime.rt import GcPause, RtReport, apply_rt, node_settings
+from hil.timing.hops import PLANT_COLUMNS, PLANT_HOPS, HopTrace
 from hil.timing.pacer import Pacer
 
 if TYPE_CHECKING:
@@ -485,6 +486,8 @@ class PlantNode:
         commands: dict[int, Command] = {}
         last_sent = -1
         prev_sent = True
+        hops = HopTrace(PLANT_COLUMNS, steps if stats else 0)
+        h_tick, h_sent, h_stamp, h_arrived = hops.columns if stats else ([], [], [], [])
 
         def poll(timeout: float) -> None:
             frame = receive(timeout)
@@ -503,6 +506,8 @@ class PlantNode:
                 sent = sent_at.pop(j, None)
                 if stats and sent is not None:
                     timing.latency_us.append((arrived - sent) * 1e6)
+                    h_arrived[j] = arrived
+                    h_stamp[j] = frame.timestamp
             else:
                 self._check_peer(frame)
 
@@ -527,7 +532,10 @@ class PlantNode:
                     timing.late_us.append(late * 1e6)
                 sent = self._send_measurement(meas, k)
                 if sent:
-                    sent_at[k] = clock()
+                    sent_at[k] = t_sent = clock()
+                    if stats:
+                        h_tick[k] = t_tick
+                        h_sent[k] = t_sent
                 last_sent = k
                 newest = state["newest"]
                 if k > 0 and newest < k - 1 and stop_at == steps:
@@ -574,6 +582,8 @@ class PlantNode:
             # the newest command answered when the watchdog tripped (or at the end)
             timing.last_answered = (state["newest"] if answered_at_trip is None
                                     else answered_at_trip)
+            if stats and self.stream is not None:
+                hops.save(self.stream.status_path.parent / PLANT_HOPS, self.emulator.steps)
             self._finish()
 
     # ------------------------------------------------------------------- end

@@ -60,7 +60,9 @@ def ping(bus: can.BusABC, codec: Codec, *, count: int, interval: float,
             raise TransportError(f"no echo node heard within {peer_timeout:.0f} s")
         link.beat()
         frame = link.receive(0.05)
-        if frame is not None and isinstance(frame.payload, Heartbeat):
+        # the echo's own heartbeat: on udp_multicast a node also hears its own frames
+        if (frame is not None and isinstance(frame.payload, Heartbeat)
+                and frame.payload.role is NodeRole.FIRMWARE):
             break
     rtt_us: list[float] = []
     lost = 0
