@@ -28,7 +28,8 @@ Sections (all values SI unless the key carries a unit suffix)::
     [[scenario.faults]] kind, start_s, duration_s, parameters (see hil.faults.schedule)
     [link]       e2e_max_delta_counter, e2e_min_ok_to_valid, max_invalid_measurements
     [safety]     safe_state = "asc" | "freewheel", i_trip, omega_trip,
-                 missed_command = "hold" | "zero" | "safe", safe_hold_s
+                 missed_command = "hold" | "zero" | "safe", safe_hold_s,
+                 hold_max_ticks
     [dc_link]    the optional DC-link model (absent: an ideal source of u_dc):
                  capacitance, r_source, rectifier, u_trip, u_chopper, r_chopper
 
@@ -594,6 +595,7 @@ class _Parser:
             missed_command=MissedCommand(s.string(
                 "missed_command", "zero", choices=tuple(m.value for m in MissedCommand))),
             safe_hold_s=s.number("safe_hold_s", 0.005, nonnegative=True),
+            hold_max_ticks=s.integer("hold_max_ticks", 1, lo=1, hi=1_000_000),
         )
         s.done()
         return safety

@@ -199,7 +199,8 @@ class MissedCommand(enum.Enum):
     """What a real-time tick without a fresh command applies (``[safety] missed_command``)."""
 
     HOLD = "hold"
-    """The previous command again (an FCS-MPC vector then acts for two periods)."""
+    """The previous command again (an FCS-MPC vector then acts for two periods), for at most
+    ``[safety] hold_max_ticks`` ticks in a row; zero voltage after that."""
     ZERO = "zero"
     """Zero voltage for that tick: vector 000, or equal duties (50 %) for PWM."""
     SAFE = "safe"
@@ -240,6 +241,9 @@ class SafetyParams:
                                u_dc, u_dc / (sqrt(3) p psi_p) (594 rad/s for the paper's
                                motor at 48 V): above it a disabled inverter rectifies
     ``missed_command``  -      what a real-time tick without a fresh command applies
+    ``hold_max_ticks``  -      ``"hold"``: ticks in a row a command is held, then zero
+                               voltage until a fresh one (a stalled controller never
+                               leaves an active vector on)
     ``safe_hold_s``     s      simulated time the plant keeps stepping in the safe state
                                after a watchdog trip before it ends the run (so the
                                trace shows the currents decaying)
@@ -255,6 +259,7 @@ class SafetyParams:
     omega_trip: float = math.inf
     missed_command: MissedCommand = MissedCommand.ZERO
     safe_hold_s: float = 0.005
+    hold_max_ticks: int = 1
 
     def __post_init__(self) -> None:
         for name in ("i_trip", "omega_trip"):
@@ -263,3 +268,6 @@ class SafetyParams:
                 raise ValueError(f"{name} must be > 0 (inf = off), got {value!r}")
         if not (math.isfinite(self.safe_hold_s) and self.safe_hold_s >= 0.0):
             raise ValueError(f"safe_hold_s must be finite and >= 0, got {self.safe_hold_s!r}")
+        if self.hold_max_ticks < 1:
+            raise ValueError(f"hold_max_ticks must be >= 1, got "
+                             f"{self.hold_max_ticks!r}")

@@ -128,9 +128,12 @@ class MissedPolicy:
     lockstep plant and the offline twin, so both apply the same command every step.
     """
 
-    def __init__(self, idle: Command, missed: MissedCommand, watchdog_ticks: int,
-                 safe_hold: int, steps: int) -> None:
+    def __init__(self, idle: Command, missed: MissedCommand, watchdog_ticks: int,  # noqa: PLR0917
+                 safe_hold: int, steps: int, hold_max: int = 1) -> None:
         self.idle = idle
+        self.hold_max = hold_max
+        """``"hold"``: ticks in a row the last command is held, then zero voltage."""
+        self.missed_run = 0
         self.applied: Command = idle
         self.missed = missed
         self.watchdog_ticks = watchdog_ticks
@@ -156,8 +159,11 @@ class MissedPolicy:
         safe_tick = False
         if fresh is not None:
             self.applied = fresh
+            self.missed_run = 0
         elif k > 0:
-            if self.missed is MissedCommand.ZERO:
+            self.missed_run += 1
+            if self.missed is MissedCommand.ZERO or (
+                    self.missed is MissedCommand.HOLD and self.missed_run > self.hold_max):
                 self.applied = self.idle
             elif self.missed is MissedCommand.SAFE:
                 safe_tick = True
@@ -255,7 +261,8 @@ def run_twin(config: BenchConfig, plant: Any, steps: int,
     meas = plant.measurement
     policy = MissedPolicy(plant._idle_command(), config.safety.missed_command,
                           config.timing.watchdog_ticks,
-                          round(config.safety.safe_hold_s / period), steps)
+                          round(config.safety.safe_hold_s / period), steps,
+                          config.safety.hold_max_ticks)
     interrupted = False
     reason = EndReason.COMPLETED
     try:

@@ -382,7 +382,8 @@ class PlantNode:
         link.beat(force=True)
         policy = MissedPolicy(emulator._idle_command(), cfg.safety.missed_command,
                               cfg.timing.watchdog_ticks,
-                              round(cfg.safety.safe_hold_s / cfg.control_period), steps)
+                              round(cfg.safety.safe_hold_s / cfg.control_period), steps,
+                              cfg.safety.hold_max_ticks)
         clock = self.clock
         try:
             for k in range(steps):
@@ -479,6 +480,8 @@ class PlantNode:
         idle: Command = emulator._idle_command()  # before the first command: 000 / 50 %
         applied = idle
         missed_policy = self.config.safety.missed_command
+        hold_max = self.config.safety.hold_max_ticks
+        missed_run = 0  # ticks in a row without a fresh command
         hold_ticks = round(self.config.safety.safe_hold_s / self.config.control_period)
         stop_at = steps
         answered_at_trip: int | None = None
@@ -545,9 +548,12 @@ class PlantNode:
                     applied = commands.pop(newest)
                     commands.clear()
                     applied_index = newest
+                    missed_run = 0
                 elif k > 0:  # no fresh command for this tick
                     timing.missed_ticks.append(k)
-                    if missed_policy is MissedCommand.ZERO:
+                    missed_run += 1
+                    if missed_policy is MissedCommand.ZERO or (
+                            missed_policy is MissedCommand.HOLD and missed_run > hold_max):
                         applied = idle
                     elif missed_policy is MissedCommand.SAFE:
                         safe_tick = True

@@ -69,6 +69,7 @@ def _mutated(old: str, new: str) -> str:
         ("[bus]", "[safety]\nmissed_command = \"skip\"\n[bus]",
          "safety.missed_command: must be one of"),
         ("[bus]", "[safety]\nsafe_hold_s = -1.0\n[bus]", "safety.safe_hold_s: must be >= 0"),
+        ("[bus]", "[safety]\nhold_max_ticks = 0\n[bus]", "safety.hold_max_ticks"),
         ("[bus]", "[safety]\ni_tirp = 30.0\n[bus]", "unknown key(s): safety.i_tirp"),
     ],
 )

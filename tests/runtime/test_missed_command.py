@@ -61,6 +61,29 @@ def test_tick_without_a_fresh_command_applies_the_policy(
     if policy == "zero":
         assert np.all(vector[missed] == 0)
     else:
-        assert np.all(vector[missed] == vector[missed - 1])
+        # [safety] hold_max_ticks = 1 (the default): the first tick of a run of misses holds
+        # the vector before it, a second one in a row (a late command on a loaded machine)
+        # applies zero voltage
+        first = missed[~np.isin(missed - 1, missed)]
+        later = missed[np.isin(missed - 1, missed)]
+        assert first.size >= (vector.size - 1) // DROP_EVERY // 2
+        assert np.all(vector[first] == vector[first - 1])
+        assert np.all(vector[later] == 0)
         # and an active vector is really held where one was applied before the miss
-        assert np.any(np.isin(missed - 1, active))
+        assert np.any(np.isin(first - 1, active))
+
+
+def test_hold_keeps_a_command_for_hold_max_ticks_then_applies_zero_voltage() -> None:
+    """The policy shared by the lockstep plant and the offline twin (the real-time plant
+    applies the same rule): fresh at step 0, then none for five steps."""
+    from firmware_model.signals import GateCommand
+    from hil.plant.params import MissedCommand
+    from hil.runtime.link_twin import MissedPolicy
+
+    idle, active = GateCommand(0, 0), GateCommand(0, 3)
+    for hold_max, expected in ((1, [3, 3, 0, 0, 0, 0]), (3, [3, 3, 3, 3, 0, 0])):
+        policy = MissedPolicy(idle, MissedCommand.HOLD, watchdog_ticks=100, safe_hold=0,
+                              steps=6, hold_max=hold_max)
+        policy.offer(0, active)
+        applied = [policy.command(k)[0].vector for k in range(6)]
+        assert applied == expected, hold_max
