@@ -16,16 +16,18 @@ firmware       ``counter`` (the measurement's 8-bit counter), ``meas_stamp``, ``
 =============  ======================================================================
 
 A frame's timestamp (``can.Message.timestamp``, ``time.time()`` seconds) is taken by the
-transport: on the embedded python-can-remote hub it is the instant the hub relayed the
-frame (its virtual bus stamps every frame it forwards); on ``udp_multicast`` and SocketCAN
-it is the kernel's receive time at the receiving socket. Each node records
-``time.time() - perf_counter()`` once, which puts the stamps on the ``perf_counter`` axis.
+transport: on the embedded python-can-remote hub it is the instant the hub took the frame
+in from its sender (its virtual bus stamps each frame before queueing it to the other
+clients), so a "pick-up" hop there includes the hub's relay out to the receiver; on
+``udp_multicast`` and SocketCAN it is the kernel's receive time at the receiving socket.
+Each node records ``time.time() - perf_counter()`` once, which puts the stamps on the
+``perf_counter`` axis.
 
 :func:`hop_budget` joins both nodes by measurement index and splits each round trip
 (measurement sent → command picked up, the plant's ``latency_us``) into hops that add up
 to it exactly:
 
-``meas_to_stamp``     plant send → transport stamp (the hub relaying it, or the wire)
+``meas_to_stamp``     plant send → transport stamp (the hub taking it in, or the wire)
 ``fw_pickup``         stamp → the firmware's loop has it
 ``fw_step``           the controller step
 ``fw_send``           encoding and sending the command
