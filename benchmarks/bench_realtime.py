@@ -52,7 +52,8 @@ def bench(scale: float, duration: float | None, config: Path, out: Path) -> dict
 
 
 def with_statistics(flag: bool, tmp: Path) -> Path:
-    text = CONFIG.read_text(encoding="utf-8").replace(
+    text = CONFIG.read_text(encoding="utf-8").replace(  # scenario file: absolute from tmp
+        'scenario = "scenarios/', f'scenario = "{CONFIG.parent.as_posix()}/scenarios/').replace(
         "[timing]\n", f"[timing]\nstatistics = {'true' if flag else 'false'}\nspin_us = 0.0\n")
     path = tmp / f"stats_{flag}.toml"
     path.write_text(text, encoding="utf-8")

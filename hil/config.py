@@ -5,8 +5,11 @@ Sections (all values SI unless the key carries a unit suffix)::
     [motor]      r_s, l_d, l_q, psi_p | k_t, p, j_rotor, b_visc
     [inverter]   u_dc
     [sensors]    current_noise_std, adc_lsb, adc_bits, encoder_counts
+    scenario = "scenarios/NAME.toml"   (a scenario file, relative to this config), or
     [scenario]   duration, seed, t_load_initial, load_steps = [[t, T], ...],
                  [[scenario.moves]] start, omega_target, alpha
+                 (a scenario file holds the same keys at its top level: duration, ...,
+                 [[moves]])
     [controller] kind, t_s, i_max, position_kp,
                  [controller.mpc] weights = "paper_si" | "paper_el" | "designed" | "custom",
                      w1..w4 (custom), omega_n, zeta (designed position), omega_c (designed speed)
@@ -59,12 +62,16 @@ class BenchMode(enum.Enum):
 
 @dataclass(frozen=True, slots=True, kw_only=True)
 class ScenarioConfig:
-    """The working cycle: duration (s), noise seed, load profile, ramp moves."""
+    """The working cycle: duration (s), noise seed, load profile, ramp moves.
+
+    ``source`` is the scenario file it came from (None for an inline ``[scenario]``).
+    """
 
     duration: float
     seed: int
     load: LoadProfile
     moves: tuple[Move, ...]
+    source: Path | None = None
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -187,6 +194,52 @@ class BenchConfig:
 _MISSING = object()
 
 
+def load_scenario_file(name: str, config_path: Path | None,
+                       source: str) -> tuple[Path, dict[str, Any]]:
+    """Read the scenario file a config names (``scenario = "scenarios/x.toml"``).
+
+    A relative name is resolved against the config file's folder (the working
+    directory for a config without a path). Returns the resolved path and its table.
+
+    Raises
+    ------
+    ConfigError
+        Naming the config and the key when the file is missing, unreadable or not TOML.
+    """
+    if not name.strip():
+        raise ConfigError(f"{source}: scenario: expected a scenario file name or a "
+                          "[scenario] table, got an empty string")
+    file = Path(name)
+    if not file.is_absolute() and config_path is not None:
+        file = config_path.parent / file
+    try:
+        text = file.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ConfigError(f"{source}: scenario: cannot read scenario file {file}: "
+                          f"{exc.strerror or exc}") from exc
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{source}: scenario: {file} is not UTF-8 text") from exc
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{file}: not valid TOML: {exc}") from exc
+    return file, data
+
+
+def inline_scenario(data: dict[str, Any], config_path: Path | None,
+                    source: str) -> dict[str, Any]:
+    """The same config document with a referenced scenario file inlined as ``[scenario]``.
+
+    For tools that edit the parsed document key by key (``hil sweep --grid
+    scenario.seed=...``); a document with an inline ``[scenario]`` is returned as is.
+    """
+    ref = data.get("scenario")
+    if not isinstance(ref, str):
+        return data
+    _file, table = load_scenario_file(ref, config_path, source)
+    return {**data, "scenario": table}
+
+
 class _Section:
     """Typed, validated access to one TOML table; leftover keys are errors."""
 
@@ -198,7 +251,7 @@ class _Section:
         self.data: dict[str, Any] = dict(data)
 
     def _key(self, key: str) -> str:
-        return f"{self.name}.{key}"
+        return f"{self.name}.{key}" if self.name else key
 
     def error(self, key: str, message: str) -> ConfigError:
         return ConfigError(f"{self.source}: {self._key(key)}: {message}")
@@ -288,7 +341,7 @@ class _Parser:
         inverter = InverterParams(u_dc=inverter_s.number("u_dc", 48.0, positive=True))
         inverter_s.done()
         sensors = self._sensors(_Section(self.source, "sensors", root.raw("sensors", {})))
-        scenario = self._scenario(_Section(self.source, "scenario", root.raw("scenario")))
+        scenario = self._scenario_entry(root.raw("scenario"), path)
         timing = self._timing(_Section(self.source, "timing", root.raw("timing", {})))
         bus = self._bus(_Section(self.source, "bus", root.raw("bus", {})))
         faults_s = _Section(self.source, "faults", root.raw("faults", {}))
@@ -339,6 +392,13 @@ class _Parser:
         s.done()
         return sensors
 
+    def _scenario_entry(self, raw: object, path: Path | None) -> ScenarioConfig:
+        """``scenario = "file.toml"`` (relative to the config) or an inline ``[scenario]``."""
+        if not isinstance(raw, str):
+            return self._scenario(_Section(self.source, "scenario", raw))
+        file, data = load_scenario_file(raw, path, self.source)
+        return replace(self._scenario(_Section(str(file), "", data)), source=file)
+
     def _scenario(self, s: _Section) -> ScenarioConfig:
         duration = s.number("duration", positive=True)
         seed = s.integer("seed", 1, lo=0)
@@ -359,16 +419,16 @@ class _Parser:
             raise s.error("load_steps", str(exc)) from exc
         moves_raw = s.raw("moves", [])
         if not isinstance(moves_raw, list):
-            raise s.error("moves", "expected an array of tables [[scenario.moves]]")
+            raise s.error("moves", f"expected an array of tables [[{s._key('moves')}]]")
         moves: list[Move] = []
         for i, item in enumerate(moves_raw):
-            m = _Section(self.source, f"scenario.moves[{i}]", item)
+            m = _Section(s.source, s._key(f"moves[{i}]"), item)
             try:
                 moves.append(Move(start=m.number("start", nonnegative=True),
                                   omega_target=m.number("omega_target"),
                                   alpha=m.number("alpha", positive=True)))
             except ValueError as exc:
-                raise ConfigError(f"{self.source}: scenario.moves[{i}]: {exc}") from exc
+                raise ConfigError(f"{s.source}: {m.name}: {exc}") from exc
             m.done()
         starts = [m.start for m in moves]
         if starts != sorted(starts):

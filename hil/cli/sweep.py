@@ -25,7 +25,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from hil.cli.common import progress_bar
-from hil.config import BenchConfig
+from hil.config import BenchConfig, inline_scenario
 from hil.errors import BenchError, CheckFailedError, ConfigError
 from hil.report.outputs import prepare_out_dir, write_json
 
@@ -206,6 +206,7 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(f"{path}: cannot read config: {exc.strerror or exc}") from exc
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{path}: not valid TOML: {exc}") from exc
+    base = inline_scenario(base, path, source)  # scenario.* keys then address the file's
     if not args.grid:
         raise ConfigError("give at least one --grid KEY=V1,V2,...")
     axes = [parse_assignment(g, multi=True) for g in args.grid]

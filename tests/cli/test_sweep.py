@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 from hil.cli.sweep import apply_key, grid_points, parse_assignment, parse_value
-from hil.config import BenchConfig
+from hil.config import BenchConfig, inline_scenario
 from hil.errors import ConfigError
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -48,7 +48,8 @@ def test_grid_is_the_cartesian_product_last_axis_fastest() -> None:
 
 
 def test_keys_go_into_existing_tables_and_array_elements() -> None:
-    data = tomllib.loads(CONFIG.read_text(encoding="utf-8"))
+    # the shipped config names its scenario file: scenario.* keys address that file's table
+    data = inline_scenario(tomllib.loads(CONFIG.read_text(encoding="utf-8")), CONFIG, "cfg")
     apply_key(data, "controller.mpc.zeta", 0.7, "cfg")
     apply_key(data, "scenario.moves.1.alpha", 3000.0, "cfg")
     assert data["controller"]["mpc"]["zeta"] == 0.7
@@ -86,7 +87,7 @@ def test_sweep_runs_every_point_and_tabulates_its_metrics(tmp_path: Path) -> Non
     from hil.report.metrics import compute_metrics
     from hil.runtime.offline import simulate
 
-    data = tomllib.loads(CONFIG.read_text(encoding="utf-8"))
+    data = inline_scenario(tomllib.loads(CONFIG.read_text(encoding="utf-8")), CONFIG, "cfg")
     data["controller"]["mpc"]["omega_n"] = 350
     data["scenario"]["seed"] = 2
     config = BenchConfig.from_dict(data, source=str(CONFIG), path=CONFIG).with_duration(0.012)

@@ -43,8 +43,20 @@ def _write(tmp_path: Path, text: str) -> Path:
     return path
 
 
-def _mutated(old: str, new: str) -> str:
+def inline_paper_text() -> str:
+    """The designed paper config with its scenario file pasted in as an inline [scenario]."""
     text = PAPER.read_text(encoding="utf-8")
+    ref = 'scenario = "scenarios/paper_cycle.toml"'
+    assert ref in text
+    head, _, rest = text.partition(ref)
+    rest = rest.partition("\n")[2]  # drop the rest of that line (its comment)
+    scenario = (PAPER.parent / "scenarios" / "paper_cycle.toml").read_text(encoding="utf-8")
+    return (head + rest + "\n[scenario]\n"
+            + scenario.replace("[[moves]]", "[[scenario.moves]]"))
+
+
+def _mutated(old: str, new: str) -> str:
+    text = inline_paper_text()
     assert old in text
     return text.replace(old, new, 1)
 

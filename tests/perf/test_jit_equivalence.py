@@ -47,11 +47,11 @@ numba = sorted(m for m in sys.modules if m.startswith("numba"))
 
 def variant_config(name: str):  # type: ignore[no-untyped-def]
     """A 25 ms cut of a paper config with a ramp, a load step at 15 ms and the overrides."""
-    from hil.config import BenchConfig
+    from hil.config import BenchConfig, inline_scenario
 
     base, overrides = VARIANTS[name]
     path = ROOT / "bench_configs" / f"{base}.toml"
-    data = tomllib.loads(path.read_text(encoding="utf-8"))
+    data = inline_scenario(tomllib.loads(path.read_text(encoding="utf-8")), path, str(path))
     data["scenario"]["duration"] = 0.025
     data["scenario"]["load_steps"] = [[0.015, 0.4]]
     data["scenario"]["moves"][0]["start"] = 0.002

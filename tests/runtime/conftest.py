@@ -10,6 +10,19 @@ ROOT = Path(__file__).resolve().parents[2]
 CONFIG_DIR = ROOT / "bench_configs"
 
 
+def inline_scenario_text(path: Path) -> str:
+    """A config's text with the scenario file it names pasted in as an inline [scenario]
+    (so a test can edit the cycle as text; the run is the same, test_scenario_file.py)."""
+    text = path.read_text(encoding="utf-8")
+    head, sep, rest = text.partition('scenario = "')
+    if not sep:
+        return text
+    name, _, rest = rest.partition('"')
+    rest = rest.partition("\n")[2]
+    scenario = (path.parent / name).read_text(encoding="utf-8")
+    return head + rest + "\n[scenario]\n" + scenario.replace("[[moves]]", "[[scenario.moves]]")
+
+
 def shortened(text: str, *, duration: float = 0.03, load_at: float = 0.018) -> str:
     """The paper cycle cut short: ramp 5..49 ms is replaced by a 2 ms start to 60 rad/s,
     a 0.4 N*m load step at ``load_at``, end at ``duration``."""
@@ -30,7 +43,7 @@ def short_config(tmp_path: Path):  # type: ignore[no-untyped-def]
     """Factory: ``short_config("paper_foc")`` -> path of a shortened copy in tmp_path."""
 
     def make(name: str, **kwargs: float) -> Path:
-        text = (CONFIG_DIR / f"{name}.toml").read_text(encoding="utf-8")
+        text = inline_scenario_text(CONFIG_DIR / f"{name}.toml")
         path = tmp_path / f"{name}.toml"
         path.write_text(shortened(text, **kwargs), encoding="utf-8")
         return path
