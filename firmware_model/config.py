@@ -82,6 +82,43 @@ class Move:
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
+class PositionMove:
+    """A point-to-point move of the reference (CiA 402 profile position, absolute target).
+
+    From ``start`` (s) the reference goes to ``theta_target`` (rad, multi-turn) on a
+    trapezoidal speed profile limited to ``omega_max`` (rad/s) and ``alpha`` (rad/s^2,
+    acceleration and deceleration), ending at standstill on the target. It takes over
+    from whatever position and speed the reference has at ``start``.
+    """
+
+    start: float
+    theta_target: float
+    omega_max: float
+    alpha: float
+
+    def __post_init__(self) -> None:
+        if self.start < 0.0:
+            raise ValueError(f"start must be >= 0, got {self.start!r}")
+        if not self.omega_max > 0.0:
+            raise ValueError(f"omega_max must be > 0, got {self.omega_max!r}")
+        if not self.alpha > 0.0:
+            raise ValueError(f"alpha must be > 0, got {self.alpha!r}")
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class ProfileReset:
+    """From ``start`` (s) the reference stands still at ``theta`` (rad): the drive's
+    "position demand = actual position" when it is (re-)enabled."""
+
+    start: float
+    theta: float
+
+
+ProfileEntry = Move | PositionMove | ProfileReset
+"""One entry of the reference generator's program."""
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
 class SensorModel:
     """How the firmware reads the raw codes.
 
@@ -164,7 +201,9 @@ class FirmwareConfig:
     ``position_kp``              1/s    P position gain (mpc_speed_p)
     ``actuation_delay_steps``    1      0: vector acts in the period it was computed
                                         for; 1: in the next (firmware compensates)
-    ``moves``                    -      ramp generator profile
+    ``moves``                    -      reference program known at build time
+                                        (a Drive starts empty and receives moves)
+    ``quick_stop_alpha``         rad/s² quick-stop deceleration
     ===========================  =====  ===========================================
     """
 
@@ -179,9 +218,11 @@ class FirmwareConfig:
     ekf: EkfTuning = field(default_factory=EkfTuning)
     foc: FocTuning = field(default_factory=FocTuning)
     actuation_delay_steps: int = 0
-    moves: tuple[Move, ...] = ()
+    moves: tuple[Move | PositionMove, ...] = ()
     extra_compute_delay: float = 0.0
     """Busy-wait added to each step, s (to test deadline-miss detection)."""
+    quick_stop_alpha: float = 4500.0
+    """Deceleration of a quick stop, rad/s^2 (the drive state machine, firmware_model.drive)."""
 
     def __post_init__(self) -> None:
         if not self.t_s > 0.0:

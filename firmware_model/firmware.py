@@ -59,6 +59,9 @@ from firmware_model.signals import Command, FirmwareLog, GateCommand, Measuremen
 from firmware_model.transforms import state_voltages
 
 if TYPE_CHECKING:
+    from collections.abc import Sequence
+
+    from firmware_model.config import ProfileEntry
     from firmware_model.jit import FloatBuffer, IntBuffer
 
 # MPC-specific float fields (after the common header of firmware_model.workspace)
@@ -85,6 +88,28 @@ class Firmware(Protocol):
         """Handle the measurement sampled at ``t_k``; return the command (counter echoed)."""
         ...
 
+    @property
+    def steps(self) -> int:
+        """Steps handled since the last reset (the time base: ``t_k = k * period``)."""
+        ...
+
+    def set_profile(self, program: Sequence[ProfileEntry]) -> None:
+        """Replace the reference program."""
+        ...
+
+    @property
+    def profile(self) -> tuple[tuple[float, float, float, float], ...]:
+        """The reference segments in use."""
+        ...
+
+    def idle(self, meas: Measurement) -> Command:
+        """A disabled step (no control; the disabled command)."""
+        ...
+
+    def restart(self, meas: Measurement) -> float:
+        """Restart the estimator at this step; the measured position, rad."""
+        ...
+
     def reset(self) -> None:
         """Back to the state before the first step (``k = 0``)."""
         ...
@@ -102,8 +127,9 @@ def mpc_step(ws: FloatBuffer, iw: IntBuffer, i_a_code: int, i_b_code: int,
     dt = mp[8]
     y = _w.measured_outputs(ws, iw, i_a_code, i_b_code, encoder_count)
     theta_m = y[2]
-    if k == 0:
+    if iw[_w.INIT] != 0:  # first step (or first after a restart): start from y
         x: State = (y[0], y[1], 0.0, theta_m, 0.0)
+        iw[_w.INIT] = 0
     else:
         x = _w.read_state(ws, _w.X)
     q = (ws[_w.Q], ws[_w.Q + 1], ws[_w.Q + 2], ws[_w.Q + 3])
@@ -189,7 +215,7 @@ class MpcFirmware:
         ramp = RampGenerator(cfg.moves)
         segments = ramp.segments
         w = cfg.weights
-        values = [0.0] * (_w.SEG + 4 * len(segments))
+        values = [0.0] * (_w.SEG + 4 * _w.MAX_SEGMENTS)
         values[_w.MP:_w.MP + 9] = model_params(cfg.motor, cfg.t_s)
         t = cfg.ekf
         values[_w.Q:_w.Q + 4] = (t.q_i, t.q_omega, t.q_theta, t.q_t_load)
@@ -201,14 +227,13 @@ class MpcFirmware:
         values[_W:_W + 4] = (w.w1, w.w2, w.w3, w.w4)
         values[_KP] = cfg.position_kp
         values[_UAB:_UAB + 16] = [v for pair in state_voltages(cfg.u_dc) for v in pair]
-        values[_w.SEG:] = [float(v) for seg in segments for v in seg]
         self._ws = float_buffer(values)
         ints = [0] * _w.INT_SIZE
         ints[_w.DELAY] = cfg.actuation_delay_steps
         ints[_w.POSITION] = 1 if cfg.kind is ControllerKind.MPC_POSITION else 0
         ints[_w.ENC_N] = cfg.sensors.encoder_counts
-        ints[_w.NSEG] = len(segments)
         self._iw = int_buffer(ints)
+        _w.write_profile(self._ws, self._iw, segments)
         if JIT:  # compile (or load) the step now, not at the first measurement
             mpc_step(float_buffer(self._ws), int_buffer(self._iw), 0, 0, 0)
         self.reset()
@@ -227,9 +252,15 @@ class MpcFirmware:
         """Back to the state before the first step."""
         ws, iw = self._ws, self._iw
         iw[_w.K] = 0
-        iw[_w.VEC] = 0
         iw[_w.ENC_LAST] = -1
         iw[_w.ENC_TOTAL] = 0
+        self._restart_estimator()
+        _w.store_log(ws, iw, 0.0, False)
+
+    def _restart_estimator(self) -> None:
+        ws, iw = self._ws, self._iw
+        iw[_w.VEC] = 0
+        iw[_w.INIT] = 1
         P0 = _ekf.initial_covariance(self._cfg.ekf)
         for i in range(5):
             ws[_w.X + i] = 0.0
@@ -238,7 +269,32 @@ class MpcFirmware:
             ws[_w.P + i] = P0[i]
             ws[_w.PC + i] = P0[i]
         ws[_w.LOG + 8] = math.nan
-        _w.store_log(ws, iw, 0.0, False)
+
+    def set_profile(self, program: Sequence[ProfileEntry]) -> None:
+        """Replace the reference program (a drive's moves; effective from the next step)."""
+        _w.write_profile(self._ws, self._iw, RampGenerator(program).segments)
+
+    @property
+    def profile(self) -> tuple[tuple[float, float, float, float], ...]:
+        """The reference segments ``(t s, theta rad, omega rad/s, alpha rad/s^2)`` in use."""
+        n = int(self._iw[_w.NSEG])
+        flat = _w.read_block(self._ws, _w.SEG, 4 * n)
+        return tuple((flat[4 * i], flat[4 * i + 1], flat[4 * i + 2], flat[4 * i + 3])
+                     for i in range(n))
+
+    def idle(self, meas: Measurement) -> GateCommand:
+        """A disabled step: no control, vector 000, time base and encoder kept."""
+        _w.idle_step(self._ws, self._iw, meas.i_a_code, meas.i_b_code, meas.encoder_count)
+        self._iw[_w.VEC] = 0
+        return GateCommand(meas.counter, 0)
+
+    def restart(self, meas: Measurement) -> float:
+        """Restart the estimator from ``meas`` at this step (time base kept); returns the
+        measured position, rad (the drive holds its reference there)."""
+        theta = _w.measured_outputs(self._ws, self._iw, meas.i_a_code, meas.i_b_code,
+                                    meas.encoder_count)[2]
+        self._restart_estimator()
+        return float(theta)
 
     @property
     def steps(self) -> int:

@@ -57,6 +57,9 @@ from firmware_model.signals import FirmwareLog, PwmCommand
 from firmware_model.svpwm import limit_voltage, mean_voltage, modulate
 
 if TYPE_CHECKING:
+    from collections.abc import Sequence
+
+    from firmware_model.config import ProfileEntry
     from firmware_model.jit import FloatBuffer, IntBuffer
     from firmware_model.signals import Measurement
 
@@ -86,8 +89,9 @@ def foc_step(ws: FloatBuffer, iw: IntBuffer, i_a_code: int, i_b_code: int,
     mp = _w.model_tuple(ws)
     dt = mp[8]
     y = _w.measured_outputs(ws, iw, i_a_code, i_b_code, encoder_count)
-    if k == 0:
+    if iw[_w.INIT] != 0:  # first step (or first after a restart): start from y
         x: State = (y[0], y[1], 0.0, y[2], 0.0)
+        iw[_w.INIT] = 0
     else:
         x = _w.read_state(ws, _w.X)
     q = (ws[_w.Q], ws[_w.Q + 1], ws[_w.Q + 2], ws[_w.Q + 3])
@@ -186,7 +190,7 @@ class FocFirmware:
         self._extra = cfg.extra_compute_delay
         dt = cfg.control_period
         segments = RampGenerator(cfg.moves).segments
-        values = [0.0] * (_w.SEG + 4 * len(segments))
+        values = [0.0] * (_w.SEG + 4 * _w.MAX_SEGMENTS)
         values[_w.MP:_w.MP + 9] = model_params(cfg.motor, dt)
         t = cfg.ekf
         scale = dt / cfg.t_s  # q_* are per MPC step t_s (random walk: var ~ time)
@@ -200,13 +204,12 @@ class FocFirmware:
         g = cfg.foc
         values[_POS_KP:_POS_KP + 5] = (g.position_kp, g.speed_kp, g.speed_ki, g.current_kp,
                                        g.current_ki)
-        values[_w.SEG:] = [float(v) for seg in segments for v in seg]
         self._ws = float_buffer(values)
         ints = [0] * _w.INT_SIZE
         ints[_w.DELAY] = cfg.actuation_delay_steps
         ints[_w.ENC_N] = cfg.sensors.encoder_counts
-        ints[_w.NSEG] = len(segments)
         self._iw = int_buffer(ints)
+        _w.write_profile(self._ws, self._iw, segments)
         if JIT:  # compile (or load) the step now, not at the first measurement
             foc_step(float_buffer(self._ws), int_buffer(self._iw), 0, 0, 0)
         self.reset()
@@ -227,6 +230,12 @@ class FocFirmware:
         iw[_w.K] = 0
         iw[_w.ENC_LAST] = -1
         iw[_w.ENC_TOTAL] = 0
+        self._restart_estimator()
+        _w.store_log(ws, iw, 0.0, True)
+
+    def _restart_estimator(self) -> None:
+        ws, iw = self._ws, self._iw
+        iw[_w.INIT] = 1
         codes = modulate(0.0, 0.0, self._cfg.u_dc)
         for i in range(3):
             iw[_w.CODES + i] = codes[i]
@@ -243,7 +252,41 @@ class FocFirmware:
             ws[_w.P + i] = P0[i]
             ws[_w.PC + i] = P0[i]
         ws[_w.LOG + 8] = math.nan
-        _w.store_log(ws, iw, 0.0, True)
+
+    @property
+    def steps(self) -> int:
+        """Steps handled since the last reset."""
+        return int(self._iw[_w.K])
+
+    def set_profile(self, program: Sequence[ProfileEntry]) -> None:
+        """Replace the reference program (a drive's moves; effective from the next step)."""
+        _w.write_profile(self._ws, self._iw, RampGenerator(program).segments)
+
+    @property
+    def profile(self) -> tuple[tuple[float, float, float, float], ...]:
+        """The reference segments ``(t s, theta rad, omega rad/s, alpha rad/s^2)`` in use."""
+        n = int(self._iw[_w.NSEG])
+        flat = _w.read_block(self._ws, _w.SEG, 4 * n)
+        return tuple((flat[4 * i], flat[4 * i + 1], flat[4 * i + 2], flat[4 * i + 3])
+                     for i in range(n))
+
+    def idle(self, meas: Measurement) -> PwmCommand:
+        """A disabled step: no control, 50 % duties (zero voltage), encoder followed."""
+        _w.idle_step(self._ws, self._iw, meas.i_a_code, meas.i_b_code, meas.encoder_count)
+        codes = modulate(0.0, 0.0, self._cfg.u_dc)
+        for i in range(3):
+            self._iw[_w.CODES + i] = codes[i]
+        self._ws[_UAB] = 0.0
+        self._ws[_UAB + 1] = 0.0
+        return PwmCommand(meas.counter, codes[0], codes[1], codes[2])
+
+    def restart(self, meas: Measurement) -> float:
+        """Restart estimator and integrators from ``meas`` at this step; the measured
+        position, rad."""
+        theta = _w.measured_outputs(self._ws, self._iw, meas.i_a_code, meas.i_b_code,
+                                    meas.encoder_count)[2]
+        self._restart_estimator()
+        return float(theta)
 
     @property
     def state_estimate(self) -> tuple[State, _ekf.Cov]:

@@ -7,7 +7,7 @@ integration error and a ramp ends exactly when the speed reaches its target
 
 Example
 -------
->>> from firmware_model.config import Move
+>>> from firmware_model.config import Move, PositionMove, ProfileReset
 >>> gen = RampGenerator((Move(start=0.005, omega_target=200.0, alpha=4500.0),))
 >>> theta, omega, alpha = gen.reference(0.005 + 200.0 / 4500.0)
 >>> round(omega, 9), alpha
@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from firmware_model.config import Move
+from firmware_model.config import Move, PositionMove, ProfileReset
 from firmware_model.jit import JIT, float_buffer, kernel
 
 if TYPE_CHECKING:
@@ -29,6 +29,7 @@ if TYPE_CHECKING:
 
     from numpy.typing import NDArray
 
+    from firmware_model.config import ProfileEntry
     from firmware_model.jit import FloatBuffer
 
 
@@ -58,11 +59,24 @@ class RampGenerator:
 
     __slots__ = ("_flat", "_segments")
 
-    def __init__(self, moves: Sequence[Move], *, theta0: float = 0.0, omega0: float = 0.0) -> None:
+    def __init__(self, moves: Sequence[ProfileEntry], *, theta0: float = 0.0,
+                 omega0: float = 0.0) -> None:
         segments: list[tuple[float, float, float, float]] = [(0.0, theta0, omega0, 0.0)]
         ordered = sorted(moves, key=lambda m: m.start)
         for i, move in enumerate(ordered):
+            next_start = ordered[i + 1].start if i + 1 < len(ordered) else math.inf
+            if isinstance(move, ProfileReset):
+                hold = (move.start, move.theta, 0.0, 0.0)
+                if move.start == 0.0 and len(segments) == 1:
+                    segments[0] = hold
+                else:
+                    segments.append(hold)
+                continue
             theta_s, omega_s, _ = _evaluate(segments[-1], move.start)
+            if isinstance(move, PositionMove):
+                segments.extend(seg for seg in position_segments(
+                    move.start, theta_s, omega_s, move) if seg[0] <= next_start)
+                continue
             delta = move.omega_target - omega_s
             if delta == 0.0:
                 segments.append((move.start, theta_s, omega_s, 0.0))
@@ -71,7 +85,6 @@ class RampGenerator:
             end = move.start + abs(delta) / move.alpha
             ramp = (move.start, theta_s, omega_s, alpha)
             segments.append(ramp)
-            next_start = ordered[i + 1].start if i + 1 < len(ordered) else math.inf
             if end <= next_start:
                 theta_e, _, _ = _evaluate(ramp, end)
                 segments.append((end, theta_e, move.omega_target, 0.0))
@@ -145,6 +158,53 @@ def segment_state(
 def _evaluate(seg: tuple[float, float, float, float], t: float) -> tuple[float, float, float]:
     t0, theta0, omega0, alpha = seg
     return segment_state(float(t0), float(theta0), float(omega0), float(alpha), float(t))
+
+
+def position_segments(t0: float, theta0: float, omega0: float,
+                      move: PositionMove) -> list[tuple[float, float, float, float]]:
+    """Segments ``(t, theta, omega, alpha)`` of a trapezoidal move from ``(theta0, omega0)``
+    at ``t0`` to standstill on ``move.theta_target``.
+
+    The direction is the one that does not overshoot (target beyond the stopping distance
+    of the initial speed); the peak speed is ``min(omega_max, sqrt(alpha*D + omega0^2/2))``
+    (triangle when the limit is not reached); an initial speed above ``omega_max`` is
+    first brought down to it. The last segment holds exactly on the target.
+    """
+    a, vmax, target = move.alpha, move.omega_max, move.theta_target
+    dist = target - theta0
+    stop = omega0 * abs(omega0) / (2.0 * a)
+    if dist == 0.0 and omega0 == 0.0:
+        return [(t0, target, 0.0, 0.0)]
+    d = 1.0 if dist - stop >= 0.0 else -1.0
+    dp = d * dist
+    u0 = d * omega0
+    vp = math.sqrt(max(0.0, a * dp + 0.5 * u0 * u0))
+    segs: list[tuple[float, float, float, float]] = []
+
+    def add(t: float, alpha: float) -> None:
+        if segs:
+            th, w, _ = segment_state(*segs[-1], t)
+        else:
+            th, w = theta0, omega0
+        segs.append((t, th, w, alpha))
+
+    if vp <= vmax:
+        t1 = t0 + max(0.0, (vp - u0) / a)
+        add(t0, d * a)
+        add(t1, -d * a)
+        t_end = t1 + vp / a
+    else:
+        a1 = a if u0 <= vmax else -a
+        t1 = t0 + abs(vmax - u0) / a
+        d1 = (vmax * vmax - u0 * u0) / (2.0 * a1)
+        dc = max(0.0, dp - d1 - vmax * vmax / (2.0 * a))
+        t2 = t1 + dc / vmax
+        add(t0, d * a1)
+        add(t1, 0.0)
+        add(t2, -d * a)
+        t_end = t2 + vmax / a
+    segs.append((t_end, target, 0.0, 0.0))
+    return segs
 
 
 def paper_moves() -> tuple[Move, ...]:

@@ -37,6 +37,8 @@ int offset    meaning
 ``ENC_N``     counts per revolution
 ``NSEG``      number of ramp segments
 ``CODES``     3 duty codes applied last (FOC)
+``INIT``      1: initialise the estimate from the next measurement (first step,
+              and after a restart of a drive being re-enabled)
 ============  ===============================================================
 """
 
@@ -63,7 +65,11 @@ SEG = 96
 """First float of the ramp segments (room for the variant fields before it)."""
 
 K, VEC, DELAY, POSITION, ENC_LAST, ENC_TOTAL, ENC_N, NSEG, CODES = 0, 1, 2, 3, 4, 5, 6, 7, 8
-INT_SIZE = 11
+INIT = 11
+INT_SIZE = 12
+
+MAX_SEGMENTS = 256
+"""Room for reference segments in ``ws`` (a drive's program is rebuilt into it)."""
 
 LOG_SIZE = 9
 
@@ -135,6 +141,47 @@ def measured_outputs(
     c = math.cos(ang)
     s = math.sin(ang)
     return i_a * c + i_beta * s, -i_a * s + i_beta * c, theta_m
+
+
+def write_profile(ws: FloatBuffer, iw: IntBuffer,
+                  segments: tuple[tuple[float, float, float, float], ...]) -> None:
+    """Store reference segments at ``ws[SEG:]`` and their number in ``iw[NSEG]``.
+
+    Raises
+    ------
+    ValueError
+        More than :data:`MAX_SEGMENTS` segments.
+    """
+    if len(segments) > MAX_SEGMENTS:
+        raise ValueError(f"reference program of {len(segments)} segments: at most "
+                         f"{MAX_SEGMENTS}")
+    j = SEG
+    for seg in segments:
+        for v in seg:
+            ws[j] = float(v)
+            j += 1
+    iw[NSEG] = len(segments)
+
+
+def idle_step(ws: FloatBuffer, iw: IntBuffer, i_a_code: int, i_b_code: int,
+              encoder_count: int) -> float:
+    """One step of a disabled drive: follow the encoder, keep the time base, log.
+
+    The log holds the references at ``t_k`` and the measured position as ``theta_hat``;
+    speed and load estimates are NaN (the estimator does not run). Returns the measured
+    position, rad.
+    """
+    k = iw[K]
+    dt = ws[8]
+    theta_m = measured_outputs(ws, iw, i_a_code, i_b_code, encoder_count)[2]
+    iw[K] = k + 1
+    theta_ref, omega_ref, alpha_ref = evaluate_ramp(ws, SEG, iw[NSEG], k * dt)
+    ws[LOG], ws[LOG + 1], ws[LOG + 2] = theta_ref, omega_ref, alpha_ref
+    ws[LOG + 3] = theta_m
+    ws[LOG + 4] = math.nan
+    ws[LOG + 5] = math.nan
+    ws[LOG + 8] = math.nan
+    return float(theta_m)
 
 
 def read_block(ws: FloatBuffer, start: int, size: int) -> tuple[float, ...]:
