@@ -23,6 +23,7 @@ import cantools
 import cantools.database
 import cantools.database.errors
 
+from firmware_model.drive import DriveState
 from firmware_model.signals import DUTY_CODE_MAX, Command, GateCommand, Measurement, PwmCommand
 from hil.errors import ConfigError
 from hil.link.e2e import E2eProfile2, E2eProfile5
@@ -46,9 +47,12 @@ from hil.link.frames import (
     TruthCurrent,
     TruthPosition,
 )
+from hil.link.motion import MotionCodec
 
 if TYPE_CHECKING:
     from collections.abc import Callable, Mapping
+
+    from hil.link.motion import MotionPayload
 
 DBC_NODE_ID = 1
 """The node id the DBC file itself is written for."""
@@ -203,6 +207,20 @@ class Codec:
         except KeyError as exc:
             raise ConfigError(f"{path}: missing message or signal {exc}") from exc
         self._tx_counter: dict[str, int] = dict.fromkeys(ids, 0)
+        try:
+            self.motion = MotionCodec(self._msgs, ids, self.next_counter, self.set_counter)
+        except KeyError as exc:
+            raise ConfigError(f"{path}: missing message or signal {exc}") from exc
+        for fid, dec in self.motion.decoders().items():
+            self._decoders[fid] = self._motion_decoder(dec)
+
+    def _motion_decoder(
+        self, dec: Callable[[int, bytes], tuple[str, int, MotionPayload]]
+    ) -> Callable[[int, bytes, float], DecodedFrame]:
+        def decode(frame_id: int, data: bytes, ts: float) -> DecodedFrame:
+            name, counter, payload = dec(frame_id, data)
+            return self._frame(self._msgs[name], frame_id, ts, counter, payload)
+        return decode
 
     # ------------------------------------------------------------------ setup
     def _init_hot_paths(self) -> None:
@@ -254,6 +272,10 @@ class Codec:
         value = self._tx_counter[name] % modulus
         self._tx_counter[name] = (value + 1) % modulus
         return value
+
+    def set_counter(self, name: str, value: int) -> None:
+        """Set the next transmit counter of message ``name``."""
+        self._tx_counter[name] = value
 
     # ------------------------------------------------------------------ encode
     def encode_measurement(self, m: Measurement) -> Frame:
@@ -372,7 +394,8 @@ class Codec:
             raise ValueError(f"no heartbeat frame for role {hb.role}")
         if not 0 <= hb.dbc_hash <= 0xFFFF:
             raise ValueError(f"dbc_hash must fit 16 bits, got {hb.dbc_hash!r}")
-        uptime_raw = max(0, round(hb.uptime / self._s_uptime.scale)) % (self._s_uptime.raw_max + 1)
+        up = _scaled(msg, "Uptime")
+        uptime_raw = max(0, round(hb.uptime / up.scale)) % (up.raw_max + 1)
         signals: dict[str, int] = {
             "Role": hb.role.value,
             "State": hb.state.value,
@@ -382,6 +405,9 @@ class Codec:
         }
         for name, bit in FAULT_SIGNALS:
             signals[name] = 1 if hb.faults & bit else 0
+        if hb.role is NodeRole.FIRMWARE:
+            state = hb.drive_state or DriveState.NOT_READY_TO_SWITCH_ON
+            signals["DriveState"] = state.value
         raw = msg.encode(signals, scaling=False, padding=False, strict=False)
         return self.frame_ids[msg.name], bytes(raw)
 
@@ -564,6 +590,7 @@ class Codec:
                 dbc_hash=r["DbcHash"],
                 counter=r["Counter"],
                 uptime=r["Uptime"] * self._s_uptime.scale,
+                drive_state=(DriveState(r["DriveState"]) if "DriveState" in r else None),
             )
         except ValueError as exc:
             raise SignalValueError(f"{msg.name}: {exc}", frame_id) from exc

@@ -13,7 +13,9 @@ import enum
 import math
 from dataclasses import dataclass
 
+from firmware_model.drive import DriveState, StateCommand
 from firmware_model.signals import GateCommand, Measurement, PwmCommand
+from hil.link.motion import MovePositionFrame, MoveStartFrame, MoveVelocityFrame
 
 
 class NodeRole(enum.Enum):
@@ -96,6 +98,8 @@ class Heartbeat:
     ``dbc_hash``  1      low 16 bits of the sender's DBC layout hash
     ``counter``   1      alive counter 0..255
     ``uptime``    s      since start, 10 ms resolution, wraps at 167772 s
+                         (firmware: 10485 s)
+    ``drive_state``  -   firmware only: CiA 402 drive state (None: plant)
     ============  =====  =============================================
     """
 
@@ -105,6 +109,7 @@ class Heartbeat:
     dbc_hash: int
     counter: int = 0
     uptime: float = 0.0
+    drive_state: DriveState | None = None
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -233,6 +238,10 @@ Payload = (
     | TelemetryStep
     | TruthPosition
     | TruthCurrent
+    | StateCommand
+    | MoveStartFrame
+    | MoveVelocityFrame
+    | MovePositionFrame
 )
 """Every payload type :meth:`Codec.decode` can return."""
 

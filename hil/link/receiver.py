@@ -21,6 +21,7 @@ from hil.link.codec import (
     PWM_COMMAND,
 )
 from hil.link.errors import CrcError, DlcError, FrameError, SignalValueError, UnknownIdError
+from hil.link.motion import DRIVE_CONTROL, MOVE_POSITION, MOVE_START, MOVE_VELOCITY
 from hil.link.sequence import SequenceChecker, SequenceStats
 
 if TYPE_CHECKING:
@@ -38,6 +39,10 @@ COUNTER_MODULI: Mapping[str, int] = {
     BENCH_CONTROL: 256,
     PLANT_HEARTBEAT: 256,
     FIRMWARE_HEARTBEAT: 256,
+    DRIVE_CONTROL: 256,
+    MOVE_START: 16,
+    MOVE_VELOCITY: 16,
+    MOVE_POSITION: 16,
 }
 """Streams whose counter is checked, and the counter range of each."""
 

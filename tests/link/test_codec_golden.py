@@ -11,6 +11,7 @@ import math
 import pytest
 from cantools.autosar.end_to_end import compute_profile2_crc, compute_profile5_crc
 
+from firmware_model.drive import DriveState
 from firmware_model.signals import GateCommand, Measurement, PwmCommand
 from hil.link.codec import Codec
 from hil.link.frames import (
@@ -94,9 +95,11 @@ def test_heartbeat_golden(codec: Codec) -> None:
         dbc_hash=0xABCD,
         counter=200,
         uptime=12.34,
+        drive_state=DriveState.OPERATION_ENABLED,
     )
     frame_id, data = codec.encode_heartbeat(hb)
-    assert (frame_id, data.hex()) == (0x029, "3142cdabc8d20400")
+    # Uptime 20 bits (raw 1234 = 0x004D2), DriveState 3 in bits 60-63
+    assert (frame_id, data.hex()) == (0x029, "3142cdabc8d20430")
     assert codec.decode(frame_id, data, 0.0).payload == hb
     plant = Heartbeat(
         role=NodeRole.PLANT, state=NodeState.IDLE, dbc_hash=0x048A, counter=1, uptime=0.5
@@ -106,7 +109,7 @@ def test_heartbeat_golden(codec: Codec) -> None:
 
 def test_layout_hash_is_pinned(codec: Codec) -> None:
     # Changing any frame layout must change this (and the heartbeats then disagree).
-    assert codec.layout_hash == 0x048A
+    assert codec.layout_hash == 0xA39C  # with the motion frames (cmd 4-7) and DriveState
 
 
 def test_telemetry_golden(codec: Codec) -> None:

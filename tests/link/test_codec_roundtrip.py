@@ -102,9 +102,11 @@ def test_heartbeat_roundtrip(
         dbc_hash,
         counter,
     )
-    # within scale/2, modulo the 24-bit wrap
-    err = abs(got.uptime - uptime) % 167772.16
-    assert min(err, 167772.16 - err) <= 0.005 + 1e-9
+    # within scale/2, modulo the wrap (24 bits for the plant, 20 for the firmware, whose
+    # heartbeat also carries the 4-bit drive state)
+    wrap = 167772.16 if role is NodeRole.PLANT else 10485.76
+    err = abs(got.uptime - uptime) % wrap
+    assert min(err, wrap - err) <= 0.005 + 1e-9
 
 
 def _within(got: float, want: float, scale: float, lo: float, hi: float) -> None:
