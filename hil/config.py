@@ -7,10 +7,13 @@ Sections (all values SI unless the key carries a unit suffix)::
     [sensors]    current_noise_std, adc_lsb, adc_bits, encoder_counts
     scenario = "scenarios/NAME.toml"   (a scenario file, relative to this config), or
     [scenario]   duration, seed, t_load_initial, load_steps = [[t, T], ...],
-                 [[scenario.moves]] start, omega_target, alpha
+                 [[scenario.moves]] start, omega_target, alpha (kind = "velocity", the
+                     default) | kind = "position", start, theta_target, omega_max, alpha
+                 [[scenario.commands]] at, command = "enable" | "disable" | "quick_stop" |
+                     "shutdown" | "fault_reset" (none: enabled at t = 0)
                  (a scenario file holds the same keys at its top level: duration, ...,
                  [[moves]])
-    [controller] kind, t_s, i_max, position_kp,
+    [controller] kind, t_s, i_max, position_kp, quick_stop_alpha,
                  [controller.mpc] weights = "paper_si" | "paper_el" | "designed" | "custom",
                      w1..w4 (custom), omega_n, zeta (designed position), omega_c (designed speed)
                  [controller.ekf] q_i, q_omega, q_theta, q_t_load, r_i, r_theta
@@ -45,8 +48,10 @@ from firmware_model.config import (
     MotorModel,
     Move,
     MpcWeights,
+    PositionMove,
     SensorModel,
 )
+from firmware_model.drive import DriveCommand
 from hil.errors import ConfigError
 from hil.plant.params import InverterParams, LoadProfile, PmsmParams, SensorParams
 
@@ -70,8 +75,18 @@ class ScenarioConfig:
     duration: float
     seed: int
     load: LoadProfile
-    moves: tuple[Move, ...]
+    moves: tuple[Move | PositionMove, ...]
+    commands: tuple[ScenarioCommand, ...] = ()
+    """Drive state commands in time order; empty = the drive is enabled at t = 0."""
     source: Path | None = None
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class ScenarioCommand:
+    """A drive state command of the scenario: ``command`` at ``at`` (s)."""
+
+    at: float
+    command: DriveCommand
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -185,6 +200,22 @@ class BenchConfig:
         if not time_scale > 0.0:
             raise ConfigError(f"time_scale must be > 0, got {time_scale!r}")
         return replace(self, timing=replace(self.timing, time_scale=time_scale))
+
+    def with_scenario(self, path: str | Path) -> BenchConfig:
+        """The same config running another scenario file (a path, e.g. from the command
+        line; relative to the working directory).
+
+        Raises
+        ------
+        ConfigError
+            The file is missing or invalid (naming it and the key).
+        """
+        file = Path(path)
+        parser = _Parser(str(self.path or self.name))
+        _file, data = load_scenario_file(str(file.resolve()), None, f"--scenario {file}")
+        scenario = replace(parser._scenario(_Section(str(file), "", data)), source=file)
+        return replace(self, scenario=scenario,
+                       firmware=replace(self.firmware, moves=scenario.moves))
 
     def with_seed(self, seed: int) -> BenchConfig:
         """The same config with another noise seed."""
@@ -420,21 +451,42 @@ class _Parser:
         moves_raw = s.raw("moves", [])
         if not isinstance(moves_raw, list):
             raise s.error("moves", f"expected an array of tables [[{s._key('moves')}]]")
-        moves: list[Move] = []
+        moves: list[Move | PositionMove] = []
         for i, item in enumerate(moves_raw):
             m = _Section(s.source, s._key(f"moves[{i}]"), item)
+            kind = m.string("kind", "velocity", choices=("velocity", "position"))
             try:
-                moves.append(Move(start=m.number("start", nonnegative=True),
-                                  omega_target=m.number("omega_target"),
-                                  alpha=m.number("alpha", positive=True)))
+                if kind == "velocity":
+                    moves.append(Move(start=m.number("start", nonnegative=True),
+                                      omega_target=m.number("omega_target"),
+                                      alpha=m.number("alpha", positive=True)))
+                else:
+                    moves.append(PositionMove(start=m.number("start", nonnegative=True),
+                                              theta_target=m.number("theta_target"),
+                                              omega_max=m.number("omega_max", positive=True),
+                                              alpha=m.number("alpha", positive=True)))
             except ValueError as exc:
                 raise ConfigError(f"{s.source}: {m.name}: {exc}") from exc
             m.done()
+        commands_raw = s.raw("commands", [])
+        if not isinstance(commands_raw, list):
+            raise s.error("commands", f"expected an array of tables [[{s._key('commands')}]]")
+        commands: list[ScenarioCommand] = []
+        names = {c.name.lower(): c for c in DriveCommand if c is not DriveCommand.NOP}
+        for i, item in enumerate(commands_raw):
+            c = _Section(s.source, s._key(f"commands[{i}]"), item)
+            commands.append(ScenarioCommand(
+                at=c.number("at", nonnegative=True),
+                command=names[c.string("command", choices=tuple(names))]))
+            c.done()
+        if [c.at for c in commands] != sorted(c.at for c in commands):
+            raise s.error("commands", "commands must be in increasing time order")
         starts = [m.start for m in moves]
         if starts != sorted(starts):
             raise s.error("moves", "moves must be in increasing start order")
         s.done()
-        return ScenarioConfig(duration=duration, seed=seed, load=load, moves=tuple(moves))
+        return ScenarioConfig(duration=duration, seed=seed, load=load, moves=tuple(moves),
+                              commands=tuple(commands))
 
     def _timing(self, s: _Section) -> TimingConfig:
         mode = s.string("mode", "lockstep", choices=tuple(m.value for m in BenchMode))
@@ -496,6 +548,7 @@ class _Parser:
         t_s = s.number("t_s", 25e-6, positive=True)
         i_max = s.number("i_max", 40.0, positive=True)
         position_kp = s.number("position_kp", 100.0, nonnegative=True)
+        quick_stop_alpha = s.number("quick_stop_alpha", 4500.0, positive=True)
         mpc = s.sub("mpc")
         weights: MpcWeights | None = None
         if kind is not ControllerKind.FOC:
@@ -527,6 +580,7 @@ class _Parser:
                 actuation_delay_steps=timing.actuation_delay_steps,
                 moves=scenario.moves,
                 extra_compute_delay=timing.extra_compute_delay_us * 1e-6,
+                quick_stop_alpha=quick_stop_alpha,
             )
         except ValueError as exc:
             raise ConfigError(f"{self.source}: controller: {exc}") from exc

@@ -85,6 +85,8 @@ def summary_table(timing: dict[str, Any]) -> Table:
 
 def _overrides(args: argparse.Namespace, mode: BenchMode) -> list[str]:
     overrides = ["--mode", mode.value]
+    if args.scenario is not None:
+        overrides += ["--scenario", str(Path(args.scenario).resolve())]
     if args.duration is not None:
         overrides += ["--duration", repr(args.duration)]
     if args.seed is not None:

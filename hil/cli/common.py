@@ -25,11 +25,16 @@ def add_config_argument(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--duration", type=float, default=None, metavar="S",
                         help="override [scenario] duration (s)")
     parser.add_argument("--seed", type=int, default=None, help="override [scenario] seed")
+    parser.add_argument("--scenario", default=None, metavar="FILE",
+                        help="run this scenario file instead of the config's (e.g. "
+                        "bench_configs/scenarios/position_move.toml)")
 
 
 def load_config(args: argparse.Namespace) -> BenchConfig:
     """Load ``args.config`` and apply the command-line overrides."""
     config = BenchConfig.from_toml(args.config)
+    if getattr(args, "scenario", None) is not None:
+        config = config.with_scenario(args.scenario)
     if getattr(args, "duration", None) is not None:
         config = config.with_duration(args.duration)
     if getattr(args, "seed", None) is not None:

@@ -56,6 +56,7 @@ def run(args: argparse.Namespace) -> int:
         ignore_further_interrupts()
         code = EXIT_INTERRUPTED
     finally:
+        node.finish_record()
         save_firmware_record(out / "firmware_record.npz", node.record)
         save_link_counters(out / "firmware_link.npz", node.counters, node.dropped_on_purpose)
         bus.shutdown()

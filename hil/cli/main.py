@@ -28,6 +28,7 @@ SUBCOMMANDS: tuple[str, ...] = (
     "bench",
     "plant",
     "firmware",
+    "move",
     "hub",
     "check",
     "probe",

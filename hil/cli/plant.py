@@ -42,6 +42,9 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
     parser.add_argument("--command-timeout", type=float, default=5.0, metavar="S",
                         help="lockstep watchdog: seconds without the awaited command "
                         "(default: %(default)s)")
+    parser.add_argument("--no-sequencer", action="store_true",
+                        help="do not send the scenario's moves and drive commands (another "
+                        "motion controller, e.g. `hil move` or a PLC, commands the drive)")
     add_bus_options(parser)
     parser.set_defaults(func=run)
 
@@ -52,7 +55,8 @@ def run(args: argparse.Namespace) -> int:
     config, out, bus = node_setup.config, node_setup.out, node_setup.bus
     realtime = node_setup.mode is BenchMode.REALTIME
     node = PlantNode(config, bus, node_setup.codec, realtime=realtime,
-                     peer_timeout=args.peer_timeout, command_timeout=args.command_timeout)
+                     peer_timeout=args.peer_timeout, command_timeout=args.command_timeout,
+                     sequencer=not args.no_sequencer)
     code = 0
     try:
         node.wait_for_firmware()

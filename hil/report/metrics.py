@@ -1,7 +1,8 @@
 """Tracking and quality metrics of a run (SPEC §5, keys frozen).
 
 Everything but the timing figures is computed from the true plant states sampled
-every 5 µs, against the ramp generator's exact reference at those instants.
+every 5 µs, against the exact reference the firmware executed (the profile of the moves it
+received, from its own log) at those instants.
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from firmware_model.config import ControllerKind
+from firmware_model.jit import float_buffer
 from firmware_model.ramp import RampGenerator
 
 if TYPE_CHECKING:
@@ -33,10 +35,26 @@ class MetricWindows:
     load_estimate: tuple[tuple[float, float], ...] = ((0.17, 0.20), (0.32, 0.35))
 
 
-def reference_at(config: BenchConfig, t: NDArray[np.float64]) -> tuple[
+def reference_at(config: BenchConfig, t: NDArray[np.float64],
+                 firmware: FirmwareRecord | None = None) -> tuple[
         NDArray[np.float64], NDArray[np.float64]]:
-    """Exact position and speed references (rad, rad/s) at the instants ``t``."""
+    """Exact position and speed references (rad, rad/s) at the instants ``t``.
+
+    The reference the firmware executed (its log's profile of the moves it received)
+    when the record has one; else the config's moves.
+    """
+    if firmware is not None and firmware.profile:
+        return ExecutedProfile(firmware.profile).references(t)
     return RampGenerator(config.firmware.moves).references(t)
+
+
+class ExecutedProfile(RampGenerator):
+    """A :class:`RampGenerator` over given segments (the firmware's executed profile)."""
+
+    def __init__(self, segments: list[tuple[float, float, float, float]]) -> None:
+        super().__init__(())
+        self._segments = tuple(segments)
+        self._flat = float_buffer(v for seg in self._segments for v in seg)
 
 
 def _moving_mean(x: NDArray[np.float64], width: int) -> NDArray[np.float64]:
@@ -76,7 +94,7 @@ def compute_metrics(
     i_q = np.asarray(samples.i_q, dtype=np.float64)[keep]
     omega = np.asarray(samples.omega, dtype=np.float64)[keep]
     theta = np.asarray(samples.theta, dtype=np.float64)[keep]
-    theta_ref, omega_ref = reference_at(config, t)
+    theta_ref, omega_ref = reference_at(config, t, firmware)
     e_theta = theta_ref - theta
     e_omega = omega_ref - omega
 

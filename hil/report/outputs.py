@@ -87,8 +87,11 @@ def write_run(  # noqa: PLR0917
     samples: SampleLog,
     firmware: FirmwareRecord,
 ) -> None:
-    """Write metrics.json, trace.npz and samples.npz (5 µs true states) into ``out``."""
+    """Write metrics.json, trace.npz, samples.npz (5 µs true states) and drive.json (the
+    drive's state transitions and the moves it executed) into ``out``."""
     write_json(out / "metrics.json", metrics)
+    if firmware.drive:
+        write_json(out / "drive.json", firmware.drive)
     np.savez_compressed(out / "trace.npz", allow_pickle=False,
                         **trace_arrays(config, plant, firmware))
     np.savez_compressed(

@@ -1,5 +1,11 @@
 """The firmware-model process: answers every measurement frame with one command frame.
 
+The firmware runs behind its drive state machine (:class:`~firmware_model.drive.Drive`):
+it starts SWITCH_ON_DISABLED, answering with the disabled command (vector 000 / 50 %
+duties) until a ``DriveControl`` Enable takes effect, and executes the moves it receives
+(``MoveStart`` + ``MoveVelocity`` / ``MovePosition``) from their start steps. Its heartbeat
+carries the drive state; a plant heartbeat in SAFE_STATE puts a running drive in FAULT.
+
 The firmware never paces itself: it reacts to measurements as a drive's
 controller board reacts to its ADC interrupt. It stops on ``BenchControl STOP``
 and, once a run has started, stops commanding (watchdog) when measurements stay
@@ -12,6 +18,7 @@ import logging
 import time
 from typing import TYPE_CHECKING
 
+from firmware_model.drive import Drive, StateCommand
 from firmware_model.firmware import build_firmware
 from firmware_model.signals import GateCommand, Measurement
 from hil.errors import TransportError
@@ -20,11 +27,14 @@ from hil.link.frames import (
     BenchControl,
     Fault,
     FirmwareTelemetry,
+    Heartbeat,
     NodeRole,
     NodeState,
 )
+from hil.link.motion import MoveAssembler, MovePositionFrame, MoveStartFrame, MoveVelocityFrame
 from hil.runtime.node import NodeLink
 from hil.runtime.records import FirmwareRecord, LinkCounters
+from hil.runtime.sequencer import drive_report
 
 if TYPE_CHECKING:
     from collections.abc import Callable
@@ -68,6 +78,10 @@ class FirmwareNode:
         self.config = config
         self.link = NodeLink(bus, codec, NodeRole.FIRMWARE, fd=config.bus.fd, clock=clock)
         self.firmware = build_firmware(config.firmware)
+        self.drive = Drive(self.firmware, quick_stop_alpha=config.firmware.quick_stop_alpha)
+        """The drive state machine around the firmware: it executes the moves and state
+        commands it receives (DriveControl, MoveStart + MoveVelocity/MovePosition)."""
+        self.moves = MoveAssembler()
         self.record = FirmwareRecord()
         self.peer_timeout = peer_timeout
         self.measurement_timeout = measurement_timeout
@@ -86,11 +100,35 @@ class FirmwareNode:
         for frame in self.link.codec.encode_telemetry(telemetry):
             self.link.send(frame)
 
+    def _beat(self, now: float, *, force: bool = False) -> None:
+        self.link.drive_state = self.drive.state
+        self.link.beat(now, force=force)
+
+    def _motion(self, payload: object) -> bool:
+        """Handle a drive-control or move frame; True if it was one."""
+        if isinstance(payload, StateCommand):
+            self.drive.command(payload)
+            return True
+        if isinstance(payload, MoveStartFrame | MoveVelocityFrame | MovePositionFrame):
+            move = self.moves.feed(payload)
+            if move is not None:
+                self.drive.submit(move)
+            return True
+        return False
+
+    def finish_record(self) -> None:
+        """Put the executed profile and the drive's report into the record."""
+        self.record.profile = list(self.firmware.profile)
+        report = drive_report(self.drive)
+        report["move_frames_mismatched"] = self.moves.mismatched
+        self.record.drive = report
+
     def run(self) -> None:
         """Serve measurements until STOP (or a watchdog / peer timeout)."""
         link = self.link
         link.state = NodeState.READY
-        step = self.firmware.step
+        drive = self.drive
+        step = drive.step
         encode = link.codec.encode_command
         send = link.send
         record = self.record
@@ -104,12 +142,13 @@ class FirmwareNode:
         while True:
             frame = link.receive(0.05)
             now = self.clock()
-            link.beat(now)
+            self._beat(now)
             if frame is None:
                 if started and now - last_meas > self.measurement_timeout:
                     link.state = NodeState.SAFE_STATE
                     link.faults |= Fault.NO_MEASUREMENT
-                    link.beat(force=True)
+                    drive.fault("no measurement (watchdog)")
+                    self._beat(now, force=True)
                     raise TransportError(
                         f"watchdog: no measurement for {self.measurement_timeout:.1f} s; "
                         "stopped commanding")
@@ -137,12 +176,17 @@ class FirmwareNode:
                     vector = command.vector if isinstance(command, GateCommand) else None
                     self._send_telemetry(vector, t1 - t0, payload.counter)
                 n += 1
+            elif self._motion(payload):
+                pass
+            elif (isinstance(payload, Heartbeat) and payload.role is NodeRole.PLANT
+                  and payload.state is NodeState.SAFE_STATE and drive.running):
+                drive.fault("power stage in its safe state (plant heartbeat)")
             elif isinstance(payload, BenchControl) and payload.command in (
                     BenchCommand.STOP, BenchCommand.EMERGENCY_STOP):
                 self.stopped_by = payload.command.name
                 break
         link.state = NodeState.STOPPED
-        link.beat(force=True)
+        self._beat(self.clock(), force=True)
 
     @property
     def counters(self) -> LinkCounters:

@@ -16,6 +16,7 @@ if TYPE_CHECKING:
 
     import can
 
+    from firmware_model.drive import DriveState
     from hil.link.codec import Codec
     from hil.link.frames import DecodedFrame
 
@@ -48,6 +49,8 @@ class NodeLink:
         self.receiver = FrameReceiver(codec)
         self.state = NodeState.INIT
         self.faults = Fault.NONE
+        self.drive_state: DriveState | None = None
+        """The firmware's drive state, carried by its heartbeat (None for the plant)."""
         self._started = clock()
         self._next_beat = self._started
         self._beat_counter = 0
@@ -66,7 +69,8 @@ class NodeLink:
         self._next_beat = now + HEARTBEAT_PERIOD
         hb = Heartbeat(role=self.role, state=self.state, faults=self.faults,
                        dbc_hash=self.codec.layout_hash & 0xFFFF,
-                       counter=self._beat_counter, uptime=now - self._started)
+                       counter=self._beat_counter, uptime=now - self._started,
+                       drive_state=self.drive_state)
         self._beat_counter = (self._beat_counter + 1) & 0xFF
         self.send(self.codec.encode_heartbeat(hb))
 

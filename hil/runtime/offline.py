@@ -22,12 +22,15 @@ import numpy as np
 
 from firmware_model import workspace as _w
 from firmware_model.config import ControllerKind
+from firmware_model.drive import Drive
 from firmware_model.firmware import MpcFirmware, build_firmware, mpc_step
 from firmware_model.foc import FocFirmware, foc_step
 from firmware_model.jit import JIT, as_array, float_buffer, int_buffer, kernel, monotonic_ns
+from hil.link.codec import Codec
 from hil.plant import layout as lay
 from hil.plant.emulator import PlantEmulator, PlantLog, emulator_step
 from hil.runtime.records import FirmwareRecord
+from hil.runtime.sequencer import deliver, drive_report, schedule
 
 if TYPE_CHECKING:
     from firmware_model.firmware import Firmware
@@ -134,10 +137,19 @@ def _kernel_state(firmware: Firmware) -> tuple[FloatBuffer, IntBuffer, bool]:
 
 
 def simulate(config: BenchConfig, progress: ProgressCallback | None = None) -> RunResult:
-    """Run the scenario of ``config`` offline and return what it produced."""
+    """Run the scenario of ``config`` offline and return what it produced.
+
+    The firmware runs behind its drive state machine (:class:`~firmware_model.drive.Drive`)
+    and receives the scenario's moves and commands from the sequencer at the very steps
+    a bus run sends them (:mod:`hil.runtime.sequencer`). Stretches in which the drive runs
+    go through the compiled loop in chunks cut at every such event; disabled steps are
+    handled one by one.
+    """
     t_build = time.perf_counter()
     plant = build_plant(config)
     firmware = build_firmware(config.firmware)
+    drive = Drive(firmware, quick_stop_alpha=config.firmware.quick_stop_alpha)
+    items = schedule(config, Codec())
     steps = config.steps
     ws, iw, foc = _kernel_state(firmware)
     record = float_buffer(steps * RECORD_WIDTH)
@@ -155,19 +167,41 @@ def simulate(config: BenchConfig, progress: ProgressCallback | None = None) -> R
     buf = plant.buffers
     chunk = CHUNK_STEPS  # also without a progress bar: Ctrl-C is seen between chunks
     k = 0
+    nxt = 0
+    reported = 0
     interrupted = False
     try:
         while k < steps:
-            k1 = min(steps, k + chunk)
-            run_steps(buf.f, buf.n, buf.samples, buf.rows, ws, iw, record, step_ns, clock, foc,
-                      extra_ns, k, k1)
-            plant.advanced(k1 - k)
+            while nxt < len(items) and items[nxt].send_step <= k:
+                deliver(drive, items[nxt].item)
+                nxt += 1
+            if drive.prepare(plant.measurement):
+                ends = [steps, k + chunk]
+                if nxt < len(items):
+                    ends.append(items[nxt].send_step)
+                event = drive.next_event()
+                if event is not None:
+                    ends.append(event)
+                k1 = max(k + 1, min(ends))
+                run_steps(buf.f, buf.n, buf.samples, buf.rows, ws, iw, record, step_ns, clock,
+                          foc, extra_ns, k, k1)
+                plant.advanced(k1 - k)
+            else:
+                t0 = time.perf_counter_ns()
+                command = drive.idle(plant.measurement)
+                step_ns[k] = time.perf_counter_ns() - t0
+                _record_log(record, k, firmware)
+                plant.step(command)
+                k1 = k + 1
             k = k1
-            if progress is not None:
+            if progress is not None and k - reported >= chunk:
+                reported = k
                 progress(k, steps)
     except KeyboardInterrupt:  # keep what is complete: the chunks before the interrupt
         interrupted = True
     fw_record = _firmware_record(record, step_ns, k)
+    fw_record.profile = list(firmware.profile)
+    fw_record.drive = drive_report(drive)
     plant_log = plant.log
     samples = plant.plant.samples
     wall = time.perf_counter() - start
@@ -175,3 +209,15 @@ def simulate(config: BenchConfig, progress: ProgressCallback | None = None) -> R
         progress(steps, steps)
     return RunResult(config=config, plant=plant_log, samples=samples, firmware=fw_record,
                      loop_wall_s=wall, startup_s=startup, interrupted=interrupted)
+
+
+def _record_log(record: FloatBuffer, k: int, firmware: Firmware) -> None:
+    """The firmware record row of step ``k`` from the firmware's log (as run_steps does)."""
+    log = firmware.log
+    j = k * RECORD_WIDTH
+    record[j] = log.theta_ref
+    record[j + 1] = log.omega_ref
+    record[j + 2] = log.theta_hat
+    record[j + 3] = log.omega_hat
+    record[j + 4] = log.t_load_hat
+    record[j + 5] = log.cost

@@ -13,7 +13,9 @@ at all for ``watchdog_ticks`` ticks trips the watchdog: the inverter goes to
 the safe state (all lower switches on, 000), latched, and the run ends.
 
 Either way the run starts when the firmware's heartbeat is heard and ends with
-a ``BenchControl STOP`` frame.
+a ``BenchControl STOP`` frame. The bench's sequencer runs here (the bench's side of the
+link): right before measurement k the plant sends the scenario's moves and drive commands
+due at k (:mod:`hil.runtime.sequencer`), so no extra node joins the bus.
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ import time
 from dataclasses import replace
 from typing import TYPE_CHECKING
 
+from firmware_model.drive import StateCommand
 from firmware_model.signals import GateCommand, PwmCommand
 from hil.errors import TransportError
 from hil.link.frames import (
@@ -38,6 +41,7 @@ from hil.link.frames import (
 from hil.runtime.node import NodeLink
 from hil.runtime.offline import build_plant
 from hil.runtime.records import LinkCounters, PlantTiming
+from hil.runtime.sequencer import schedule
 from hil.timing.pacer import Pacer
 
 if TYPE_CHECKING:
@@ -85,6 +89,7 @@ class PlantNode:
         peer_timeout: float = 30.0,
         command_timeout: float = 5.0,
         clock: Callable[[], float] = time.perf_counter,
+        sequencer: bool = True,
     ) -> None:
         self.config = config
         self.realtime = realtime
@@ -100,6 +105,26 @@ class PlantNode:
         self.truth_every = max(1, round(TRUTH_PERIOD / config.control_period))
         self._drop_every = config.faults.drop_measurement_every
         self._stats = config.timing.statistics
+        self.schedule = schedule(config, codec) if sequencer else []
+        """The scenario's moves and drive commands (the bench's sequencer)."""
+        self._next_item = 0
+        self.items_sent = 0
+
+    def _send_due(self, k: int) -> None:
+        """Send the sequencer's items due at step ``k`` (before measurement k)."""
+        items = self.schedule
+        i = self._next_item
+        codec = self.link.codec
+        while i < len(items) and items[i].send_step <= k:
+            item = items[i].item
+            if isinstance(item, StateCommand):
+                self.link.send(codec.motion.encode_state_command(item))
+            else:
+                for frame in codec.motion.encode_move(item):
+                    self.link.send(frame)
+            self.items_sent += 1
+            i += 1
+        self._next_item = i
 
     # ------------------------------------------------------------------ common
     def wait_for_firmware(self) -> None:
@@ -185,6 +210,7 @@ class PlantNode:
                 now = clock()
                 timing.tick.append(now)
                 timing.late_us.append(0.0)
+                self._send_due(k)
                 if not self._send_measurement(meas, k):
                     raise TransportError(
                         "drop_measurement_every makes no sense in lockstep: the plant would "
@@ -250,6 +276,7 @@ class PlantNode:
                 if stats:
                     timing.tick.append(t_tick)
                     timing.late_us.append(late * 1e6)
+                self._send_due(k)
                 if self._send_measurement(meas, k):
                     sent_at[k] = clock()
                 last_sent = k

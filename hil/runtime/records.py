@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
@@ -27,6 +28,11 @@ class FirmwareRecord:
     t_load_hat: list[float] = field(default_factory=list)
     cost: list[float] = field(default_factory=list)
     step_ns: list[int] = field(default_factory=list)
+    profile: list[tuple[float, float, float, float]] = field(default_factory=list)
+    """The reference segments the firmware executed (t s, theta rad, omega rad/s,
+    alpha rad/s^2): the reference tracking errors are computed against."""
+    drive: dict[str, Any] = field(default_factory=dict)
+    """The drive's report (:func:`hil.runtime.sequencer.drive_report`), drive.json."""
 
     def append(self, log: FirmwareLog, step_ns: int) -> None:
         """Add the log of one firmware step and its wall time (ns)."""
@@ -53,6 +59,8 @@ def save_firmware_record(path: Path, record: FirmwareRecord) -> None:
     arrays = {name: np.asarray(getattr(record, name), dtype=np.float64)
               for name in _FIRMWARE_FIELDS}
     arrays["step_ns"] = np.asarray(record.step_ns, dtype=np.int64)
+    arrays["profile"] = np.asarray(record.profile, dtype=np.float64).reshape(-1, 4)
+    arrays["drive_json"] = np.asarray(json.dumps(record.drive))
     _save(path, arrays)
 
 
@@ -61,6 +69,11 @@ def load_firmware_record(path: Path) -> FirmwareRecord:
     with np.load(path) as data:
         record = FirmwareRecord(**{name: data[name].tolist() for name in _FIRMWARE_FIELDS})
         record.step_ns = data["step_ns"].tolist()
+        if "profile" in data.files:
+            record.profile = [(float(a), float(b), float(c), float(d))
+                              for a, b, c, d in data["profile"].tolist()]
+        if "drive_json" in data.files:
+            record.drive = json.loads(str(data["drive_json"]))
     return record
 
 
