@@ -68,8 +68,17 @@ say "vcan test files: ${files[*]}"
 OUT="$(mktemp -d "${TMPDIR:-/tmp}/vm-stage.XXXXXX")"
 trap 'rm -rf "$OUT"' EXIT
 JUNIT="$OUT/junit.xml"
+JUNIT_ACC="$OUT/junit-acceptance.xml"
 pytest_cmd=(python -m pytest -m vcan -p no:cacheprovider -p no:hypothesispytest -rA --junitxml="$JUNIT"
             -o junit_family=xunit2 "${files[@]}")
+# The paper's acceptance tests (tests/runtime/test_closed_loop.py, written with the pytest
+# plugin) in lockstep on vcan0 too: the FOC run of the full cycle only, to keep the stage
+# short (an MPC cycle costs ~1 min more under emulation; lockstep == offline bit for bit).
+acceptance_cmd=(python -m pytest tests/runtime/test_closed_loop.py -p no:cacheprovider
+                -p no:hypothesispytest -rA --junitxml="$JUNIT_ACC" -o junit_family=xunit2
+                --hil-mode lockstep --hil-interface socketcan --hil-channel "$CH" --hil-no-plots
+                -k "test_position_error_rms_within_target and paper_foc")
+both_cmd="$(printf '%q ' "${pytest_cmd[@]}"); rc1=\$?; $(printf '%q ' "${acceptance_cmd[@]}"); rc2=\$?; exit \$(( rc1 ? rc1 : rc2 ))"
 
 if [[ "$MODE" == host ]]; then
     if ! command -v candump >/dev/null; then
@@ -85,6 +94,9 @@ if [[ "$MODE" == host ]]; then
     set +e
     PATH="$VENV/bin:$PATH" VIRTUAL_ENV="$VENV" "${pytest_cmd[@]}"
     rc=$?
+    PATH="$VENV/bin:$PATH" VIRTUAL_ENV="$VENV" "${acceptance_cmd[@]}"
+    rc2=$?
+    [[ $rc -ne 0 ]] || rc=$rc2
     set -e
     where="host $CH"
 elif [[ "$MODE" == vm ]]; then
@@ -92,7 +104,7 @@ elif [[ "$MODE" == vm ]]; then
     export VCAN_VM_RWDIRS="${VCAN_VM_RWDIRS:-} $OUT"
     export VCAN_VM_TIMES_FILE="$OUT/times"
     set +e
-    bash scripts/vcan-vm.sh "${pytest_cmd[@]}"
+    bash scripts/vcan-vm.sh "$both_cmd"
     rc=$?
     set -e
     where="VM $CH"
@@ -102,10 +114,12 @@ fi
 elapsed=$(( $(date +%s) - t0 ))
 
 # Count from pytest's own report: a skipped vcan test is a failure here, and so is none at all.
-counts="$("$PY" - "$JUNIT" <<'EOF' 2>/dev/null || echo "missing"
+counts="$("$PY" - "$JUNIT" "$JUNIT_ACC" <<'EOF' 2>/dev/null || echo "missing"
 import sys, xml.etree.ElementTree as ET
-root = ET.parse(sys.argv[1]).getroot()
-suites = [root] if root.tag == "testsuite" else root.findall("testsuite")
+suites = []
+for path in sys.argv[1:]:
+    root = ET.parse(path).getroot()
+    suites += [root] if root.tag == "testsuite" else root.findall("testsuite")
 t = {k: sum(int(s.get(k, 0)) for s in suites) for k in ("tests", "failures", "errors", "skipped")}
 print(t["tests"], t["failures"], t["errors"], t["skipped"])
 EOF

@@ -26,6 +26,28 @@ if [[ $rc -eq 5 ]]; then
 elif [[ $rc -ne 0 ]]; then
     status=1
 fi
+step "examples/ with the pytest plugin: offline and lockstep, JUnit XML with artefact links"
+ex_tmp="$(mktemp -d "${TMPDIR:-/tmp}/hil-examples.XXXXXX")"
+for mode in offline lockstep; do
+    "$py" -m pytest examples -p no:cacheprovider -q --hil-mode "$mode" \
+        --junitxml="$ex_tmp/$mode.xml" --hil-artifacts "$ex_tmp/art-$mode" || status=1
+    # >= 3 test cases ran and passed, and each links its run's artefacts (record_property)
+    "$py" - "$ex_tmp/$mode.xml" "$mode" <<'EOF_JUNIT' || status=1
+import sys, xml.etree.ElementTree as ET
+from pathlib import Path
+root = ET.parse(sys.argv[1]).getroot()
+cases = list(root.iter("testcase"))
+ran = [c for c in cases if c.find("skipped") is None]
+bad = [c.get("name") for c in ran if c.find("failure") is not None or c.find("error") is not None]
+unlinked = [c.get("name") for c in ran
+            if not any(p.get("name", "").startswith("hil_artifacts_") and Path(p.get("value", "")).is_dir()
+                       for p in c.iter("property"))]
+print(f"examples ({sys.argv[2]}): {len(ran)} test cases ran, {len(bad)} failed, "
+      f"{len(ran) - len(unlinked)} with artefact links")
+sys.exit(0 if len(ran) >= 3 and not bad and not unlinked else 1)
+EOF_JUNIT
+done
+rm -rf "$ex_tmp"
 if [[ "${1:-}" != "--no-vcan" ]]; then
     step "vcan stage (SocketCAN vcan0)"
     if [[ -f .ci/vm-stage.sh ]]; then
