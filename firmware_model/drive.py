@@ -163,6 +163,7 @@ class Drive:
         self.quick_stop_alpha = quick_stop_alpha
         self.state = initial
         self.period = firmware.config.control_period
+        self._offset = firmware.config.encoder_offset
         self.program: list[Move | PositionMove | ProfileReset] = []
         self.moves: list[MotionMove] = []
         """Moves received, with resolved start steps, in arrival order."""
@@ -208,7 +209,9 @@ class Drive:
         else:
             resolved = PositionMoveCommand(start_step=start, theta_target=move.theta_target,
                                            omega_max=move.omega_max, alpha=move.alpha)
-            entry = PositionMove(start=start * self.period, theta_target=move.theta_target,
+            # targets are in the encoder's frame; the profile runs in the firmware's
+            entry = PositionMove(start=start * self.period,
+                                 theta_target=move.theta_target + self._offset,
                                  omega_max=move.omega_max, alpha=move.alpha)
         self.moves.append(resolved)
         self._add(entry)
@@ -254,6 +257,13 @@ class Drive:
     def idle(self, meas: Measurement) -> Command:
         """The disabled answer to ``meas`` (time base and encoder kept)."""
         return self.firmware.idle(meas)
+
+    @property
+    def executed_profile(self) -> list[tuple[float, float, float, float]]:
+        """The reference segments executed, in the encoder's frame (what tracking errors
+        against the true plant position are computed from)."""
+        off = self._offset
+        return [(t, th - off if off else th, w, a) for t, th, w, a in self.firmware.profile]
 
     # --------------------------------------------------------------- internals
     def _add(self, entry: Move | PositionMove | ProfileReset) -> None:
@@ -302,7 +312,7 @@ class Drive:
         t = k * self.period
         from firmware_model.ramp import RampGenerator  # noqa: PLC0415  (cycle-free, rare)
 
-        omega = RampGenerator(tuple(self.program)).reference(t)[1]
+        omega = RampGenerator(tuple(self.program), theta0=self._offset).reference(t)[1]
         self._add(Move(start=t, omega_target=0.0, alpha=self.quick_stop_alpha))
         self._quick_stop_end = k + max(1, math.ceil(abs(omega) / self.quick_stop_alpha
                                                     / self.period - 1e-9))

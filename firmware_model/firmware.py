@@ -212,7 +212,7 @@ class MpcFirmware:
             raise ValueError("MpcFirmware needs an MPC config with weights")
         self._cfg = cfg
         self._extra = cfg.extra_compute_delay
-        ramp = RampGenerator(cfg.moves)
+        ramp = RampGenerator(cfg.moves, theta0=cfg.encoder_offset)
         segments = ramp.segments
         w = cfg.weights
         values = [0.0] * (_w.SEG + 4 * _w.MAX_SEGMENTS)
@@ -222,6 +222,7 @@ class MpcFirmware:
         values[_w.R:_w.R + 2] = (t.r_i, t.r_theta)
         values[_w.LSB] = cfg.sensors.adc_lsb
         values[_w.RAD] = EncoderUnwrapper(cfg.sensors.encoder_counts).radians_per_count
+        values[_w.ENC_OFF] = cfg.encoder_offset
         values[_w.U_DC] = cfg.u_dc
         values[_w.I_MAX] = cfg.i_max
         values[_W:_W + 4] = (w.w1, w.w2, w.w3, w.w4)
@@ -272,11 +273,13 @@ class MpcFirmware:
 
     def set_profile(self, program: Sequence[ProfileEntry]) -> None:
         """Replace the reference program (a drive's moves; effective from the next step)."""
-        _w.write_profile(self._ws, self._iw, RampGenerator(program).segments)
+        _w.write_profile(self._ws, self._iw,
+                         RampGenerator(program, theta0=self._cfg.encoder_offset).segments)
 
     @property
     def profile(self) -> tuple[tuple[float, float, float, float], ...]:
-        """The reference segments ``(t s, theta rad, omega rad/s, alpha rad/s^2)`` in use."""
+        """The reference segments ``(t s, theta rad, omega rad/s, alpha rad/s^2)`` in use,
+        in the firmware's frame (positions include its believed encoder offset)."""
         n = int(self._iw[_w.NSEG])
         flat = _w.read_block(self._ws, _w.SEG, 4 * n)
         return tuple((flat[4 * i], flat[4 * i + 1], flat[4 * i + 2], flat[4 * i + 3])

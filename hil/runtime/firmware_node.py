@@ -118,7 +118,7 @@ class FirmwareNode:
 
     def finish_record(self) -> None:
         """Put the executed profile and the drive's report into the record."""
-        self.record.profile = list(self.firmware.profile)
+        self.record.profile = self.drive.executed_profile
         report = drive_report(self.drive)
         report["move_frames_mismatched"] = self.moves.mismatched
         self.record.drive = report

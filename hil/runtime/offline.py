@@ -200,7 +200,7 @@ def simulate(config: BenchConfig, progress: ProgressCallback | None = None) -> R
     except KeyboardInterrupt:  # keep what is complete: the chunks before the interrupt
         interrupted = True
     fw_record = _firmware_record(record, step_ns, k)
-    fw_record.profile = list(firmware.profile)
+    fw_record.profile = drive.executed_profile
     fw_record.drive = drive_report(drive)
     plant_log = plant.log
     samples = plant.plant.samples

@@ -21,6 +21,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 import pytest
 
+from hil.report.metrics import load_step_settling, speed_dip
+
 if TYPE_CHECKING:
     from collections.abc import Callable
 
@@ -58,8 +60,8 @@ def test_position_error_rms_within_target(paper: Callable[[str], BenchRun], name
 
 
 def test_foc_has_the_lowest_q_current_ripple(paper: Callable[[str], BenchRun]) -> None:
-    names = ("paper_mpc_position_el", "paper_mpc_position_designed", "paper_mpc_speed_p",
-             "paper_foc")
+    names = ("paper_mpc_position_si", "paper_mpc_position_el", "paper_mpc_position_designed",
+             "paper_mpc_speed_p", "paper_foc")
     ripple = {name: paper(name).metrics["iq_ripple_a"] for name in names}
     assert min(ripple, key=ripple.__getitem__) == "paper_foc", ripple
 
@@ -87,21 +89,29 @@ def test_mpc_beats_foc_in_speed_tracking(paper: Callable[[str], BenchRun]) -> No
         assert paper(name).metrics["speed_error_rms_rad_s"] < foc, name
 
 
-# (paper_mpc_position_el, less damped, takes ~6 ms after the first step: its speed swings)
 @pytest.mark.parametrize("name", ["paper_mpc_position_designed", "paper_mpc_speed_p"])
-def test_load_estimate_settles_within_0_02_nm_in_under_5_ms(
+def test_load_estimate_settles_within_3_ms_of_the_step_at_speed(
         paper: Callable[[str], BenchRun], name: str) -> None:
     run = paper(name)
-    t = run.signal("t")
-    err = run.signal("load_estimate_error")
-    # the estimate's 1 ms moving mean (40 steps): at standstill one-count encoder steps make
-    # the raw estimate jitter by ~0.008 N*m rms, which is not the estimate being unsettled
-    mean = np.abs(np.convolve(err, np.ones(40) / 40, mode="same"))
-    # each step's response until the next disturbance (the braking ramp at 0.2 s, the end)
-    for step, until in ((0.15, 0.199), (0.30, 0.349)):
-        window = (t >= step) & (t < until)
-        late = t[window & (mean >= 0.02)]
-        settle = late.max() - step if late.size else 0.0
-        assert settle < 5e-3, (step, settle, run.artifacts)
-    run.metric_below("load_torque_estimate_error_nm", 0.02)
+    settling = load_step_settling(run.signal("t"), run.signal("t_load_hat"),
+                                  run.signal("t_load"))
+    assert [round(s.t_step, 6) for s in settling] == [0.15, 0.3]
+    # at 200 rad/s: the designed observer (load_settling_s = 1.5 ms; the trailing 0.5 ms
+    # mean adds ~0.25 ms) within the issue's 3 ms
+    at_speed = settling[0]
+    assert at_speed.settle_s is not None
+    assert at_speed.settle_s <= 3e-3, (at_speed, run.artifacts)
+    # at standstill the rotor hunts over 1-3 encoder counts: the estimate's mean error
+    # over 0.32-0.35 s stays small although its noise exceeds +-5 % of the 0.2 N*m step
+    run.metric_below("load_torque_estimate_error_nm", 0.01)
+
+
+def test_speed_dip_at_the_load_step_of_designed_mpc(paper: Callable[[str], BenchRun]) -> None:
+    run = paper("paper_mpc_position_designed")
+    dip = speed_dip(run.signal("t"), run.signal("omega_ref"), run.signal("omega"),
+                    (0.15, 0.17))
+    assert dip <= 0.6  # issue 12: 0.78 with the earlier hand-tuned EKF, 0.43 designed
+
+
+def test_foc_has_no_load_estimate_in_its_log(paper: Callable[[str], BenchRun]) -> None:
     assert paper("paper_foc").metrics["load_torque_estimate_error_nm"] is None
