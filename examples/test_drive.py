@@ -21,8 +21,8 @@ import pytest
 if TYPE_CHECKING:
     from hil.testing import HilBench
 
-DRIVE = "../bench_configs/paper_mpc_position_designed.toml"  # full FCS-MPC, designed weights
-REALTIME_DRIVE = "../bench_configs/paper_mpc_realtime.toml"  # the same with actuation delay 1
+DRIVE = "../bench_configs/paper_mpc_realtime.toml"  # full FCS-MPC, designed weights, actuation
+# delay 1 (each vector acts one period after its measurement, as a real drive): every mode
 COUNT = 9.587e-5  # rad, one encoder count (2*pi / 65536)
 
 
@@ -59,6 +59,6 @@ def test_disable_stops_driving_and_re_enable_holds(hil_bench: HilBench) -> None:
 @pytest.mark.hil_modes("realtime")
 def test_real_time_move_meets_its_deadlines(hil_bench: HilBench) -> None:
     # real time only: the plant ticks every T_s * time_scale on the wall clock
-    run = hil_bench.run(REALTIME_DRIVE, scenario="scenarios/short_move.toml")
+    run = hil_bench.run(DRIVE, scenario="scenarios/short_move.toml")
     run.no_deadline_misses()
     run.settles_within("theta", target=0.5, tol=2e-3, after=0.0278, within=0.005)
