@@ -4,7 +4,9 @@ The firmware runs behind its drive state machine (:class:`~firmware_model.drive.
 it starts SWITCH_ON_DISABLED, answering with the disabled command (vector 000 / 50 %
 duties) until a ``DriveControl`` Enable takes effect, and executes the moves it receives
 (``MoveStart`` + ``MoveVelocity`` / ``MovePosition``) from their start steps. Its heartbeat
-carries the drive state; a plant heartbeat in SAFE_STATE puts a running drive in FAULT.
+carries the drive state; its measurement watchdog puts the drive in FAULT. (A plant
+heartbeat in its safe state does not: heartbeats arrive at wall-clock times, and reacting
+to them would make the lockstep run differ from its offline twin.)
 
 The firmware never paces itself: it reacts to measurements as a drive's
 controller board reacts to its ADC interrupt. It stops on ``BenchControl STOP``
@@ -27,7 +29,6 @@ from hil.link.frames import (
     BenchControl,
     Fault,
     FirmwareTelemetry,
-    Heartbeat,
     NodeRole,
     NodeState,
 )
@@ -178,9 +179,6 @@ class FirmwareNode:
                 n += 1
             elif self._motion(payload):
                 pass
-            elif (isinstance(payload, Heartbeat) and payload.role is NodeRole.PLANT
-                  and payload.state is NodeState.SAFE_STATE and drive.running):
-                drive.fault("power stage in its safe state (plant heartbeat)")
             elif isinstance(payload, BenchControl) and payload.command in (
                     BenchCommand.STOP, BenchCommand.EMERGENCY_STOP):
                 self.stopped_by = payload.command.name
