@@ -11,7 +11,7 @@ import pytest
 
 from firmware_model import design
 from firmware_model.config import ControllerKind
-from hil.config import BenchConfig
+from hil.config import BenchConfig, inline_scenario
 from hil.errors import ConfigError
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -20,7 +20,8 @@ FOC = ROOT / "bench_configs" / "paper_foc.toml"
 
 
 def _doc(path: Path) -> dict[str, Any]:
-    return tomllib.loads(path.read_text(encoding="utf-8"))
+    # a referenced scenario file is inlined: from_dict below has no config path to resolve it
+    return inline_scenario(tomllib.loads(path.read_text(encoding="utf-8")), path, str(path))
 
 
 def _load(doc: dict[str, Any]) -> BenchConfig:

@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from hil.config import BenchConfig
+from hil.config import BenchConfig, inline_scenario
 from hil.report.metrics import compute_metrics, load_step_settling
 from hil.runtime.offline import simulate
 
@@ -59,7 +59,8 @@ def test_model_mismatch_costs_at_most_twice_the_error() -> None:
     """Plant J +20 %, R +30 %, and a 2 deg (electrical) encoder misalignment the firmware
     does not know, on the paper motor with full MPC (i_max 52 A: the heavier rotor needs
     45 A for the ramp, which the paper's 40 A cannot give)."""
-    doc = tomllib.loads((CONFIGS / "paper_mpc_position_designed.toml").read_text("utf-8"))
+    path = CONFIGS / "paper_mpc_position_designed.toml"
+    doc = inline_scenario(tomllib.loads(path.read_text("utf-8")), path, str(path))
     doc["controller"]["i_max"] = 52.0
     _, matched = _run(doc)
     m = doc["motor"]
