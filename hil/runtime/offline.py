@@ -36,6 +36,7 @@ if TYPE_CHECKING:
     from firmware_model.firmware import Firmware
     from firmware_model.jit import FloatBuffer, IntBuffer
     from hil.config import BenchConfig
+    from hil.plant.faults import PlantFaultSchedule
     from hil.plant.pmsm import SampleLog
 
 ProgressCallback = Callable[[int, int], None]
@@ -67,8 +68,9 @@ class RunResult:
     """Ctrl-C stopped the loop; everything holds the steps completed before it."""
 
 
-def build_plant(config: BenchConfig) -> PlantEmulator:
-    """The plant emulator of a config, with its noise generator seeded from the scenario."""
+def build_plant(config: BenchConfig, faults: PlantFaultSchedule | None = None) -> PlantEmulator:
+    """The plant emulator of a config, with its noise generator seeded from the scenario
+    and the physical ``faults`` (:mod:`hil.plant.faults`) it is to suffer."""
     return PlantEmulator(
         config.motor,
         config.inverter,
@@ -79,6 +81,7 @@ def build_plant(config: BenchConfig) -> PlantEmulator:
         actuation_delay_steps=config.timing.actuation_delay_steps,
         rng=np.random.default_rng(config.scenario.seed),
         safety=config.safety,
+        faults=faults,
     )
 
 
@@ -137,17 +140,19 @@ def _kernel_state(firmware: Firmware) -> tuple[FloatBuffer, IntBuffer, bool]:
     raise TypeError(f"no step kernel for {type(firmware).__name__}")
 
 
-def simulate(config: BenchConfig, progress: ProgressCallback | None = None) -> RunResult:
-    """Run the scenario of ``config`` offline and return what it produced.
+def simulate(config: BenchConfig, progress: ProgressCallback | None = None, *,
+             faults: PlantFaultSchedule | None = None) -> RunResult:
+    """Run the scenario of ``config`` offline (with the physical ``faults``) and return what
+    it produced.
 
     The firmware runs behind its drive state machine (:class:`~firmware_model.drive.Drive`)
     and receives the scenario's moves and commands from the sequencer at the very steps
     a bus run sends them (:mod:`hil.runtime.sequencer`). Stretches in which the drive runs
-    go through the compiled loop in chunks cut at every such event; disabled steps are
-    handled one by one.
+    go through the compiled loop in chunks cut at every such event (and fault step);
+    disabled steps are handled one by one.
     """
     t_build = time.perf_counter()
-    plant = build_plant(config)
+    plant = build_plant(config, faults)
     firmware = build_firmware(config.firmware)
     drive = Drive(firmware, quick_stop_alpha=config.firmware.quick_stop_alpha)
     items = schedule(config, Codec())
@@ -176,14 +181,15 @@ def simulate(config: BenchConfig, progress: ProgressCallback | None = None) -> R
             while nxt < len(items) and items[nxt].send_step <= k:
                 deliver(drive, items[nxt].item)
                 nxt += 1
+            plant.apply_faults()  # the same buffer writes at the same steps as step() does
             if drive.prepare(plant.measurement):
-                ends = [steps, k + chunk]
+                ends = [steps, k + chunk, max(k + 1, plant.next_fault_step())]
                 if nxt < len(items):
                     ends.append(items[nxt].send_step)
                 event = drive.next_event()
                 if event is not None:
                     ends.append(event)
-                k1 = max(k + 1, min(ends))
+                k1 = int(max(k + 1, min(ends)))
                 run_steps(buf.f, buf.n, buf.samples, buf.rows, ws, iw, record, step_ns, clock,
                           foc, extra_ns, k, k1)
                 plant.advanced(k1 - k)
