@@ -127,7 +127,7 @@ def test_safety_defaults_and_values() -> None:
     text = PAPER.read_text(encoding="utf-8").replace(
         "[bus]", '[safety]\nsafe_state = "freewheel"\ni_trip = 45.0\nomega_trip = 400.0\n'
         'missed_command = "hold"\nsafe_hold_s = 0.01\n[bus]', 1)
-    cfg = BenchConfig.from_dict(tomllib.loads(text))
+    cfg = BenchConfig.from_dict(tomllib.loads(text), path=PAPER)  # finds its scenario file
     assert (cfg.safety.safe_state, cfg.safety.i_trip, cfg.safety.omega_trip,
             cfg.safety.missed_command, cfg.safety.safe_hold_s) == (
         SafeState.FREEWHEEL, 45.0, 400.0, MissedCommand.HOLD, 0.01)

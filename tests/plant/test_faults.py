@@ -12,7 +12,7 @@ import pytest
 
 from firmware_model.firmware import build_firmware
 from firmware_model.signals import GateCommand
-from hil.config import BenchConfig
+from hil.config import BenchConfig, inline_scenario
 from hil.plant.emulator import PlantEmulator
 from hil.plant.faults import (
     CurrentGain,
@@ -166,7 +166,7 @@ def test_encoder_glitch_freeze_and_noise() -> None:
 # ----------------------------------------------------------------- power stage
 def _short_config(**safety: object) -> BenchConfig:
     path = ROOT / "bench_configs" / "paper_mpc_position_designed.toml"
-    data = tomllib.loads(path.read_text(encoding="utf-8"))
+    data = inline_scenario(tomllib.loads(path.read_text(encoding="utf-8")), path, str(path))
     data["scenario"]["duration"] = 0.02
     data["scenario"]["load_steps"] = [[0.012, 0.4]]
     data["scenario"]["moves"][0]["start"] = 0.001
