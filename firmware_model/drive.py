@@ -174,6 +174,8 @@ class Drive:
         self._quick_stop_end = -1
         self._ever_enabled = False
         self._profile_dirty = False
+        self._now = 0
+        """The step being handled (or the last one handled)."""
         firmware.set_profile(())
 
     # ------------------------------------------------------------------ inputs
@@ -220,7 +222,7 @@ class Drive:
         """Enter FAULT at once (a detected fault: the power stage tripped, ...)."""
         if self.state is not DriveState.FAULT:
             self.fault_cause = cause
-            self._go(DriveState.FAULT, cause)
+            self._go(DriveState.FAULT, cause, self.k)  # between steps: from the next one
 
     # -------------------------------------------------------------------- step
     def next_event(self) -> int | None:
@@ -231,14 +233,18 @@ class Drive:
             steps.append(self._quick_stop_end)
         return min(steps) if steps else None
 
-    def prepare(self, meas: Measurement) -> bool:
+    def prepare(self, meas: Measurement, periods: int = 1) -> bool:
         """Apply what is due at this step (before the firmware handles ``meas``).
 
-        Returns True when the controller runs this step. :meth:`step` calls it; a loop
-        that runs the firmware's kernel itself calls it, then the kernel, and
-        :meth:`idle` when it returns False.
+        ``periods`` = control periods since the previous measurement (the counter time
+        base: a gap of n lost measurements is n + 1); the step handled is then
+        :attr:`k` ``+ periods - 1`` and everything due until it applies now. Returns True
+        when the controller runs this step. :meth:`step` calls it; a loop that runs the
+        firmware's kernel itself calls it, then the kernel, and :meth:`idle` when it
+        returns False.
         """
-        k = self.k
+        k = self.k + periods - 1
+        self._now = k
         if self.state is DriveState.QUICK_STOP_ACTIVE and k >= self._quick_stop_end:
             self._go(DriveState.SWITCH_ON_DISABLED, "quick stop: standstill reached")
         while self._pending and self._pending[0].start_step <= k:
@@ -248,15 +254,16 @@ class Drive:
             self._profile_dirty = False
         return self.running
 
-    def step(self, meas: Measurement) -> Command:
-        """Handle one measurement: the controller's command, or the disabled one."""
-        if self.prepare(meas):
-            return self.firmware.step(meas)
-        return self.firmware.idle(meas)
+    def step(self, meas: Measurement, periods: int = 1) -> Command:
+        """Handle one measurement (``periods`` as :meth:`prepare`): the controller's
+        command, or the disabled one."""
+        if self.prepare(meas, periods):
+            return self.firmware.step(meas, periods)
+        return self.firmware.idle(meas, periods)
 
-    def idle(self, meas: Measurement) -> Command:
+    def idle(self, meas: Measurement, periods: int = 1) -> Command:
         """The disabled answer to ``meas`` (time base and encoder kept)."""
-        return self.firmware.idle(meas)
+        return self.firmware.idle(meas, periods)
 
     @property
     def executed_profile(self) -> list[tuple[float, float, float, float]]:
@@ -272,8 +279,9 @@ class Drive:
         self.program.sort(key=lambda e: (e.start, 0 if isinstance(e, ProfileReset) else 1))
         self._profile_dirty = True
 
-    def _go(self, new: DriveState, cause: str) -> None:
-        self.transitions.append(Transition(step=self.k, old=self.state, new=new, cause=cause))
+    def _go(self, new: DriveState, cause: str, step: int | None = None) -> None:
+        at = self._now if step is None else step
+        self.transitions.append(Transition(step=at, old=self.state, new=new, cause=cause))
         self.state = new
 
     def _apply(self, cmd: DriveCommand, meas: Measurement) -> None:
@@ -299,7 +307,7 @@ class Drive:
             self._quick_stop()
 
     def _enable(self, meas: Measurement) -> None:
-        k = self.k
+        k = self._now
         if self._ever_enabled or k > 0:
             # restart the estimator at this measurement and hold where the rotor is
             theta = self.firmware.restart(meas)
@@ -308,7 +316,7 @@ class Drive:
         self._go(DriveState.OPERATION_ENABLED, "enable")
 
     def _quick_stop(self) -> None:
-        k = self.k
+        k = self._now
         t = k * self.period
         from firmware_model.ramp import RampGenerator  # noqa: PLC0415  (cycle-free, rare)
 

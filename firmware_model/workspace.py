@@ -40,6 +40,9 @@ int offset    meaning
 ``ENC_N``     counts per revolution
 ``NSEG``      number of ramp segments
 ``CODES``     3 duty codes applied last (FOC)
+``GAPS``      measurement gaps bridged since reset (counter jumps > 1)
+``GAP_PERIODS`` control periods those gaps spanned without a measurement
+``MISSED_HOLDS`` 1: a period without a fresh command holds the last one; 0: no voltage
 ``INIT``      1: initialise the estimate from the next measurement (first step,
               and after a restart of a drive being re-enabled)
 ============  ===============================================================
@@ -68,8 +71,9 @@ SEG = 96
 """First float of the ramp segments (room for the variant fields before it)."""
 
 K, VEC, DELAY, POSITION, ENC_LAST, ENC_TOTAL, ENC_N, NSEG, CODES = 0, 1, 2, 3, 4, 5, 6, 7, 8
-INIT = 11
-INT_SIZE = 12
+GAPS, GAP_PERIODS, MISSED_HOLDS = 11, 12, 13
+INIT = 14
+INT_SIZE = 15
 
 MAX_SEGMENTS = 256
 """Room for reference segments in ``ws`` (a drive's program is rebuilt into it)."""
@@ -171,9 +175,12 @@ def write_profile(ws: FloatBuffer, iw: IntBuffer,
     iw[NSEG] = len(segments)
 
 
-def idle_step(ws: FloatBuffer, iw: IntBuffer, i_a_code: int, i_b_code: int,
-              encoder_count: int) -> float:
+def idle_step(ws: FloatBuffer, iw: IntBuffer, i_a_code: int, i_b_code: int,  # noqa: PLR0917
+              encoder_count: int, periods: int = 1) -> float:
     """One step of a disabled drive: follow the encoder, keep the time base, log.
+
+    ``periods`` = control periods since the previous measurement (the counter time base,
+    as the kernels): a gap advances the time base by it and is counted.
 
     The log holds the references at ``t_k`` and the measured position as ``theta_hat``
     (both in the encoder's frame, as :func:`store_log`); speed and load estimates are NaN
@@ -183,6 +190,10 @@ def idle_step(ws: FloatBuffer, iw: IntBuffer, i_a_code: int, i_b_code: int,
     k = iw[K]
     dt = ws[8]
     theta_m = measured_outputs(ws, iw, i_a_code, i_b_code, encoder_count)[2]
+    if periods > 1:
+        k += periods - 1
+        iw[GAPS] += 1
+        iw[GAP_PERIODS] += periods - 1
     iw[K] = k + 1
     theta_ref, omega_ref, alpha_ref = evaluate_ramp(ws, SEG, iw[NSEG], k * dt)
     ws[LOG], ws[LOG + 1], ws[LOG + 2] = theta_ref - ws[ENC_OFF], omega_ref, alpha_ref

@@ -3,26 +3,38 @@
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 from typing import Any
 
+from rich.console import Console
 from rich.table import Table
 
-from hil.cli.busargs import add_bus_options, bus_settings, check_armed
+from hil.cli.busargs import add_bus_options, bus_settings, refuse_in_process_bus
 from hil.cli.common import (
     add_config_argument,
+    add_log_options,
     add_rt_priority_argument,
     check_realtime_config,
     load_config,
+    log_time_of,
     progress_bar,
     stderr_console,
 )
+from hil.cli.faults_common import fault_latch_exit, run_latch, section_latch_s
 from hil.config import BenchMode
+from hil.faults.report import (
+    fault_section,
+    latch_caused_by_fault,
+    latch_met_bounds,
+    sum_injected,
+)
+from hil.faults.schedule import Mode as FaultMode
+from hil.feasibility import warn_if_infeasible
+from hil.link.codec import Codec, check_sensors_fit
 from hil.report.metrics import compute_metrics
 from hil.report.outputs import prepare_out_dir, write_json, write_run
-from hil.runtime.bench import EXIT_INTERRUPTED, bus_summary, run_bench
+from hil.runtime.bench import EXIT_INTERRUPTED, bus_summary, node_fault_records, run_bench
 from hil.runtime.offline import simulate
 from hil.runtime.rt import read_reports
 from hil.timing.report import timing_report, tracking_violations
@@ -33,12 +45,22 @@ examples:
   hil bench bench_configs/paper_mpc_realtime.toml --mode realtime --out runs/rt
   hil bench bench_configs/paper_foc.toml --out runs/foc --log runs/foc/bus.blf
   hil bench bench_configs/paper_mpc_speed_p.toml -i socketcan -c vcan0 --out runs/vcan
+  hil bench bench_configs/paper_mpc_position_designed.toml --out runs/drop \
+      --fault drop@0:every=25,target=measurement
 
 interface 'auto' (the default [bus]) uses SocketCAN vcan0 where the kernel has it, else an
 embedded python-can-remote hub on 127.0.0.1. Writes OUT/metrics.json (with "bus"),
 OUT/timing.json, OUT/trace.npz, OUT/samples.npz and the node logs in OUT/nodes/. --log
-records every frame (.blf, .asc, .log = candump, .csv, ... by python-can's can.Logger).
-Exit code 1 when a timing threshold of [timing] is violated (named in timing.json).
+records every frame with python-can's writers (.blf .asc .log=candump .csv .trc .db .mf4),
+stamped with simulated time in lockstep (--log-time wall for wall-clock time).
+Prints a summary table (metrics with units, timing, pass/fail) and writes the paper-style
+figures of the run (Figs. 3-7: i_d, i_q, speed, position, position error) into OUT unless
+--no-plots. Exit code 1 when a timing threshold of [timing] is violated (named in
+timing.json).
+Fault schedule (--fault, --faults FILE, [[scenario.faults]]): timing.json splits lost,
+duplicate, out-of-order and corrupt frames into injected and unexplained (thresholds apply
+to the unexplained ones) and reports each fault; a run ending in a latch caused by a
+scheduled fault has ended_by = "fault_latch" and exits 0 when the reaction met its bound.
 """
 
 
@@ -58,13 +80,47 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
     parser.add_argument("--time-scale", type=float, default=None, metavar="X",
                         help="override [timing] time_scale (real time: wall period = T x X)")
     add_rt_priority_argument(parser)
-    parser.add_argument("--log", type=Path, default=None, metavar="FILE",
-                        help="record every frame (.blf/.asc/.log/.csv ...)")
+    add_log_options(parser)
     parser.add_argument("--dashboard", action="store_true",
                         help="show the live dashboard while it runs (q quits)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument("--no-plots", action="store_true",
+                        help="do not write the paper-style figures (fig3_id.png ... "
+                        "fig7_position_error.png) into --out")
     add_bus_options(parser)
     parser.set_defaults(func=run)
+
+
+METRIC_ROWS: tuple[tuple[str, str, str, str], ...] = (
+    ("position_error_rms_rad", "position error RMS", "rad", ".3e"),
+    ("position_error_max_rad", "position error max", "rad", ".3e"),
+    ("speed_error_rms_rad_s", "speed error RMS", "rad/s", ".3f"),
+    ("speed_error_max_rad_s", "speed error max", "rad/s", ".3f"),
+    ("iq_ripple_a", "i_q ripple (0.10-0.15 s)", "A", ".3f"),
+    ("id_rms_a", "i_d RMS", "A", ".3f"),
+    ("current_peak_a", "|i_dq| peak", "A", ".1f"),
+    ("switching_frequency_hz", "switching frequency", "Hz", ".0f"),
+    ("load_torque_estimate_error_nm", "load estimate error", "N*m", ".4f"),
+    ("firmware_step_median_us", "firmware step, median in the loop", "µs", ".2f"),
+    ("loop_wall_s", "loop wall time (first to last step)", "s", ".3f"),
+)
+
+
+def metrics_table(metrics: dict[str, Any]) -> Table:
+    """The run's metrics.json as a table with units (None shown as n/a)."""
+    table = Table(title=f"{metrics['controller']}: {metrics['steps']} steps, "
+                  f"{metrics['sim_time_s']:.3f} s simulated")
+    table.add_column("metric")
+    table.add_column("value", justify="right")
+    table.add_column("unit")
+    for key, label, unit, fmt in METRIC_ROWS:
+        value = metrics.get(key)
+        table.add_row(label, "n/a" if value is None else format(value, fmt), unit)
+    frames = metrics.get("bus", {}).get("frames", {})
+    if frames:
+        table.caption = "frames on the bus: " + ", ".join(
+            f"{name} {count}" for name, count in sorted(frames.items()))
+    return table
 
 
 def summary_table(timing: dict[str, Any]) -> Table:
@@ -96,6 +152,10 @@ def _overrides(args: argparse.Namespace, mode: BenchMode) -> list[str]:
         overrides += ["--seed", str(args.seed)]
     if args.time_scale is not None:
         overrides += ["--time-scale", repr(args.time_scale)]
+    if args.faults is not None:
+        overrides += ["--faults", str(args.faults)]
+    for text in args.fault:
+        overrides += ["--fault", text]
     if args.rt_priority is not None:
         overrides += ["--rt-priority", str(args.rt_priority)]
     if args.arm:
@@ -106,21 +166,21 @@ def _overrides(args: argparse.Namespace, mode: BenchMode) -> list[str]:
 def run(args: argparse.Namespace) -> int:
     """Execute ``hil bench``."""
     config = load_config(args)
+    warn_if_infeasible(config)
     mode = BenchMode(args.mode) if args.mode else config.timing.mode
     check_realtime_config(config, mode)
-    settings = bus_settings(config.bus, args)
-    if settings.interface != "auto":
-        check_armed(settings, args.arm, "the bench's nodes")
+    config.faults.check_mode(FaultMode(mode.value))
+    settings = bus_settings(config.bus, args, where=f"{args.config}: [bus]")
+    refuse_in_process_bus(settings, "hil bench (plant and firmware)")
+    check_sensors_fit(config, Codec(node_id=settings.node_id))
+    log_time = log_time_of(args, mode)
     out = prepare_out_dir(args.out)
     console = stderr_console()
     kwargs: dict[str, Any] = {}
     dashboard = None
     if args.dashboard:
-        from rich.console import Console  # noqa: PLC0415
-
         from hil.dashboard.app import LiveDashboard  # noqa: PLC0415
         from hil.link.bus import is_virtual  # noqa: PLC0415
-        from hil.link.codec import Codec  # noqa: PLC0415
 
         virtual = settings.interface == "auto" or is_virtual(settings.interface,
                                                               settings.channel)
@@ -137,12 +197,14 @@ def run(args: argparse.Namespace) -> int:
         with dashboard:
             outcome = run_bench(config, Path(args.config), out, settings,
                                 overrides=_overrides(args, mode), log_file=args.log,
+                                log_time=log_time, armed=args.arm,
                                 verbose=args.verbose > 0, **kwargs)
     else:
         with progress_bar(f"bench {config.name} ({mode.value})",
                           not args.no_progress) as progress:
             outcome = run_bench(config, Path(args.config), out, settings,
                                 overrides=_overrides(args, mode), log_file=args.log,
+                                log_time=log_time, armed=args.arm,
                                 progress=progress, verbose=args.verbose > 0,
                                 on_started=lambda: console.print(
                                     f"bench: nodes running, {config.steps} steps"))
@@ -159,19 +221,58 @@ def run(args: argparse.Namespace) -> int:
         metrics["offline_twin"] = {k: twin_metrics[k] for k in (
             "position_error_rms_rad", "speed_error_rms_rad_s", "position_error_max_rad")}
         extra = tracking_violations(metrics, twin_metrics, config.timing.max_tracking_ratio)
+    nodes = node_fault_records(out) if config.faults else {}
+    if outcome.babble is not None:
+        nodes["bench"] = outcome.babble
+    injected = sum_injected(*nodes.values())
     timing = timing_report(config, mode, outcome.plant_timing, outcome.firmware,
                            outcome.firmware_link, frames_per_id=dict(outcome.monitor.frames),
-                           wall_s=outcome.loop_wall_s, extra_violations=extra)
+                           wall_s=outcome.loop_wall_s, extra_violations=extra,
+                           injected=injected)
+    watchdog = outcome.plant_timing.watchdog_tick
+    section: list[dict[str, Any]] = []
+    if config.faults:
+        latch = run_latch(config, outcome.plant.latch, watchdog)
+        physical = {int(i): v for i, v in nodes.get("plant", {}).get("physical", {}).items()}
+        section = fault_section(config.faults, nodes, run_end_s=metrics["sim_time_s"],
+                                physical=physical,
+                                latch=latch, period_s=config.control_period,
+                                missed_command=config.safety.missed_command.value)
+        metrics["fault_schedule"] = config.faults.as_list()
+        metrics["faults"] = section
+        timing["faults"] = section
+        if latch is not None and latch_caused_by_fault(section):
+            timing["ended_by"] = "fault_latch"
+            # the latch is the reaction under test, not a failed timing check
+            timing["violations"] = [v for v in timing["violations"]
+                                    if not v.startswith("plant watchdog tripped")]
+            timing["passed"] = not timing["violations"] and latch_met_bounds(section)
     timing["rt"] = read_reports(out / "nodes")
     write_run(out, config, metrics, outcome.plant, outcome.samples, outcome.firmware)
     write_json(out / "timing.json", timing)
-    print(json.dumps(metrics, indent=2))
-    console.print(summary_table(timing))
+    figures: list[Path] = []
+    if not args.no_plots and metrics["steps"] > 0:
+        from hil.report.plots import plot_comparison, run_series  # noqa: PLC0415 (matplotlib)
+
+        figures = plot_comparison([run_series(config, outcome.samples)], out)
+    stdout = Console()
+    stdout.print(metrics_table(metrics))
+    stdout.print(summary_table(timing))
+    stdout.print(f"timing checks: {'PASS' if timing['passed'] else 'FAIL'}"
+                 + ("" if timing["passed"] else " (" + "; ".join(timing["violations"]) + ")"))
+    stdout.print(f"wrote {out}/metrics.json, timing.json, trace.npz, samples.npz"
+                 + (f" and {len(figures)} figures" if figures else ""))
     if outcome.interrupted:
         print(f"interrupted after {metrics['steps']} steps; outputs written to {out}",
               file=sys.stderr)
         return EXIT_INTERRUPTED
-    if outcome.plant_timing.watchdog_tick >= 0 or not timing["passed"]:
+    if config.faults and latch_caused_by_fault(section):
+        violations = timing["violations"]
+        if violations:
+            print("error: timing check failed: " + "; ".join(violations), file=sys.stderr)
+            return 1
+        return fault_latch_exit(section, round(section_latch_s(section) / config.control_period))
+    if watchdog >= 0 or not timing["passed"]:
         print("error: timing check failed: " + "; ".join(timing["violations"]), file=sys.stderr)
         return 1
     return 0

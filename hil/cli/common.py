@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import signal
+from pathlib import Path
 from typing import TYPE_CHECKING
 
 from rich.console import Console
@@ -11,11 +12,21 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, Ti
 
 from hil.config import BenchConfig, BenchMode
 from hil.errors import ConfigError
+from hil.faults.files import load_fault_file
+from hil.faults.physical import check_supported
+from hil.faults.schedule import (
+    COMMAND_TARGET,
+    MEASUREMENT_TARGET,
+    FaultEntry,
+    make_entry,
+    parse_cli_fault,
+)
 
 if TYPE_CHECKING:
     import argparse
     from collections.abc import Iterator
 
+    from hil.link.recording import LogTime
     from hil.runtime.offline import ProgressCallback
 
 
@@ -28,6 +39,34 @@ def add_config_argument(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--scenario", default=None, metavar="FILE",
                         help="run this scenario file instead of the config's (e.g. "
                         "bench_configs/scenarios/position_move.toml)")
+    parser.add_argument("--faults", type=Path, default=None, metavar="FILE",
+                        help="a fault file of [[faults]] tables (bench_configs/faults/), "
+                        "appended to the scenario's [[scenario.faults]]")
+    parser.add_argument("--fault", action="append", default=[], metavar="KIND@T[+D][:k=v,...]",
+                        help="schedule one fault (repeatable; simulated seconds), e.g. "
+                        "drop@0:every=25,target=measurement or open_phase@0.1+0.05:phase=a")
+
+
+def add_log_options(parser: argparse.ArgumentParser) -> None:
+    """``--log FILE`` and ``--log-time sim|wall`` (recordings by python-can's writers)."""
+    from hil.link.recording import FORMATS  # noqa: PLC0415
+
+    parser.add_argument("--log", type=Path, default=None, metavar="FILE",
+                        help=f"record every frame ({' '.join(FORMATS)}; by suffix)")
+    parser.add_argument("--log-time", choices=["sim", "wall"], default=None,
+                        help="timestamps of --log: simulated time (lockstep default) or wall "
+                        "clock (real-time default)")
+
+
+def log_time_of(args: argparse.Namespace, mode: BenchMode) -> LogTime:
+    """The ``--log-time`` to use (validates ``--log`` before anything starts)."""
+    from hil.link.recording import LogTime, check_log_path  # noqa: PLC0415
+
+    if getattr(args, "log", None) is not None:
+        check_log_path(args.log)
+    if getattr(args, "log_time", None):
+        return LogTime(args.log_time)
+    return LogTime.SIM if mode is BenchMode.LOCKSTEP else LogTime.WALL
 
 
 def load_config(args: argparse.Namespace) -> BenchConfig:
@@ -43,7 +82,36 @@ def load_config(args: argparse.Namespace) -> BenchConfig:
         config = config.with_time_scale(args.time_scale)
     if getattr(args, "rt_priority", None) is not None:
         config = config.with_rt_priority(args.rt_priority)
+    return with_cli_faults(config, args)
+
+
+def with_cli_faults(config: BenchConfig, args: argparse.Namespace) -> BenchConfig:
+    """Append ``--faults FILE`` and then every ``--fault`` to the config's schedule and check
+    the link targets against the DBC's message names."""
+    more: list[FaultEntry] = []
+    if getattr(args, "faults", None) is not None:
+        more.extend(load_fault_file(args.faults))
+    for text in getattr(args, "fault", None) or []:
+        more.append(parse_cli_fault(text))
+    if more:
+        config = config.with_faults(more)
+    check_fault_targets(config)
+    check_supported(config.faults)
     return config
+
+
+def check_fault_targets(config: BenchConfig) -> None:
+    """Link fault targets must be measurement, command or a DBC message name."""
+    named = [e for e in config.faults.link
+             if e.target not in (MEASUREMENT_TARGET, COMMAND_TARGET)]
+    if not named:
+        return
+    from hil.link.codec import Codec  # noqa: PLC0415  (only when a message is named)
+
+    names = tuple(Codec(node_id=config.bus.node_id).frame_ids)
+    for e in named:
+        make_entry({"kind": e.kind.value, "start_s": e.start_s, "duration_s": e.duration_s,
+                    **dict(e.params)}, e.source, message_names=names)
 
 
 def add_rt_priority_argument(parser: argparse.ArgumentParser) -> None:

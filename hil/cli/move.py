@@ -27,9 +27,8 @@ from firmware_model.drive import (
 from hil.cli.busargs import (
     add_bus_options,
     bus_settings,
-    check_armed,
-    extra_bus_kwargs,
-    open_settings_bus,
+    open_armed_bus,
+    refuse_in_process_bus,
     require_standalone_bus,
 )
 from hil.config import BenchConfig, BusSettings
@@ -38,6 +37,7 @@ from hil.link.codec import Codec
 from hil.link.frames import Heartbeat, NodeRole, TelemetryPosition, TelemetrySpeed
 from hil.link.motion import MoveRangeError
 from hil.link.receiver import FrameReceiver
+from hil.link.sequence import DEFAULT_MIN_OK
 
 if TYPE_CHECKING:
     import can
@@ -79,7 +79,7 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
         "quick stop, fault reset), then at most one move.",
         epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("config", nargs="?", default=None, metavar="CONFIG",
-                        help="bench config whose [bus] to use (optional)")
+                        help="bench config whose [bus] and [link] to use (optional)")
     g = parser.add_argument_group("drive state commands (CiA 402)")
     for flag, help_text in (("--shutdown", "switch-on disabled -> ready to switch on"),
                             ("--enable", "-> operation enabled"),
@@ -150,22 +150,28 @@ def _drive_heartbeat(bus: can.BusABC, rx: FrameReceiver, timeout: float) -> Hear
 def run(args: argparse.Namespace) -> int:
     """Execute ``hil move``."""
     commands, move = _items(args)
-    base = BenchConfig.from_toml(args.config).bus if args.config else BusSettings()
-    settings = require_standalone_bus(bus_settings(base, args))
-    check_armed(settings, args.arm, "moves and drive commands (they would move a real axis)")
+    config = BenchConfig.from_toml(args.config) if args.config else None
+    base = config.bus if config is not None else BusSettings()
+    # the drive adopts a new sender's counters after this many frames in a row
+    min_ok = config.link.e2e_min_ok_to_valid if config is not None else DEFAULT_MIN_OK
+    settings = bus_settings(base, args, where=f"{args.config}: [bus]" if args.config else "[bus]")
+    refuse_in_process_bus(settings, "hil move (the drive is another process)")
+    settings = require_standalone_bus(settings)
     codec = Codec(node_id=settings.node_id)
     try:
         if move is not None:
             move = codec.motion.quantise(move)
     except MoveRangeError as exc:
         raise ConfigError(f"move: {exc}") from exc
-    bus = open_settings_bus(settings, **extra_bus_kwargs(args))
+    # the one interlock of every sender (by what the bus is, before the first frame)
+    bus = open_armed_bus(settings, armed=args.arm,
+                         what="moves and drive commands (they would move a real axis)")
     rx = FrameReceiver(codec)
     try:
         hb = _drive_heartbeat(bus, rx, args.timeout)
         print(f"drive node {settings.node_id}: {hb.drive_state.name if hb.drive_state else '?'}")
         # a new sender: bring the drive's E2E sequence checks of our streams in step first
-        for frame in codec.motion.sync_frames(secrets.randbelow(256)):
+        for frame in codec.motion.sync_frames(secrets.randbelow(256), min_ok):
             _send(bus, frame, settings.fd)
         for cmd in commands:
             _send(bus, codec.motion.encode_state_command(cmd), settings.fd)

@@ -8,9 +8,8 @@ import sys
 from hil.cli.busargs import (
     add_bus_options,
     bus_settings,
-    check_armed,
-    extra_bus_kwargs,
-    open_settings_bus,
+    open_armed_bus,
+    refuse_in_process_bus,
     require_standalone_bus,
 )
 from hil.cli.common import ignore_further_interrupts
@@ -94,11 +93,13 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _to_bus(args: argparse.Namespace, config: BenchConfig) -> int:
-    settings = require_standalone_bus(bus_settings(config.bus, args))
-    check_armed(settings, args.arm, "recorded measurements and gate vectors (they would "
-                "drive real hardware)")
+    settings = bus_settings(config.bus, args, where=f"{args.config}: [bus]")
+    refuse_in_process_bus(settings, "hil replay --to-bus (its listeners are other processes)")
+    settings = require_standalone_bus(settings)
     frames = read_recording(args.recording)
-    bus = open_settings_bus(settings, **extra_bus_kwargs(args))
+    # the one interlock of every sender (by what the bus is, before the first frame)
+    bus = open_armed_bus(settings, armed=args.arm, what="recorded measurements and gate "
+                         "vectors (they would drive real hardware)")
     sent = 0
 
     def count(n: int) -> None:

@@ -10,7 +10,6 @@ from typing import Any
 from hil.cli.busargs import (
     add_bus_options,
     bus_settings,
-    extra_bus_kwargs,
     open_settings_bus,
     require_standalone_bus,
 )
@@ -113,7 +112,7 @@ def run(args: argparse.Namespace) -> int:
         settings = require_standalone_bus(settings)
         source = {"bus": {"interface": settings.interface, "channel": settings.channel,
                           "node_id": settings.node_id}}
-        bus = open_settings_bus(settings, **extra_bus_kwargs(args))
+        bus = open_settings_bus(settings)
         print(f"shadow: listening on {settings.interface} {settings.channel or ''} "
               f"(node {settings.node_id}; passive, never sends)", file=sys.stderr, flush=True)
         ended_by = "sigint"

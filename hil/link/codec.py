@@ -52,6 +52,7 @@ from hil.link.motion import MotionCodec
 if TYPE_CHECKING:
     from collections.abc import Callable, Mapping
 
+    from hil.config import BenchConfig
     from hil.link.motion import MotionPayload
 
 DBC_NODE_ID = 1
@@ -73,7 +74,6 @@ TELEMETRY_STEP = "FirmwareTelemetryStep"
 TRUTH_POSITION = "PlantTruthPosition"
 TRUTH_CURRENT = "PlantTruthCurrent"
 
-_ADC_MIN, _ADC_MAX = -2048, 2047
 _NOT_AVAILABLE_16 = -32768
 
 Frame = tuple[int, bytes]
@@ -139,6 +139,55 @@ def _scaled(msg: Any, name: str, *, reserve_min: bool = False) -> _Scaled:
         )
     )
     return _Scaled(float(sig.scale), lo + 1 if reserve_min else lo, hi)
+
+
+@dataclass(frozen=True, slots=True)
+class SensorLayout:
+    """The sensor codes the DBC's Measurement carries (the single source of truth).
+
+    ============== ==== ==============================================
+    adc_bits       -    width of the signed ADC code (``I_a``, ``I_b``)
+    adc_lsb        A    current per ADC code (the signals' scale)
+    adc_code_min   -    lowest code (-2**(adc_bits-1))
+    adc_code_max   -    highest code (2**(adc_bits-1) - 1)
+    encoder_counts -    encoder counts per turn (2**width of ``Encoder``)
+    ============== ==== ==============================================
+    """
+
+    adc_bits: int
+    adc_lsb: float
+    adc_code_min: int
+    adc_code_max: int
+    encoder_counts: int
+
+
+def check_sensors_fit(config: BenchConfig, codec: Codec) -> None:
+    """Refuse (ConfigError, exit 2) a ``[sensors]`` model the DBC's Measurement cannot carry.
+
+    The offline twin would quantise with the config's ADC and encoder while the bus carries
+    the DBC's codes: the two must be the same model, so a mismatch is an error naming both.
+
+    Example
+    -------
+    >>> from hil.config import BenchConfig
+    >>> check_sensors_fit(BenchConfig.from_toml("bench_configs/paper_foc.toml"), Codec())
+    """
+    s, d = config.sensors, codec.sensor_layout
+    where = f"{config.path or config.name}: [sensors]"
+    dbc = f"the DBC {codec.dbc_path.name}"
+    problems = []
+    if s.adc_bits != d.adc_bits:
+        problems.append(f"adc_bits = {s.adc_bits}, but {dbc} has Measurement.I_a/I_b as "
+                        f"{d.adc_bits}-bit codes")
+    if not math.isclose(s.adc_lsb, d.adc_lsb, rel_tol=1e-9, abs_tol=0.0):
+        problems.append(f"adc_lsb = {s.adc_lsb!r} A, but {dbc} scales Measurement.I_a/I_b by "
+                        f"{d.adc_lsb!r} A per code")
+    if s.encoder_counts != d.encoder_counts:
+        problems.append(f"encoder_counts = {s.encoder_counts}, but {dbc} has Measurement."
+                        f"Encoder for {d.encoder_counts} counts per turn")
+    if problems:
+        raise ConfigError(f"{where} does not fit the bus: " + "; ".join(problems)
+                          + " (change the config, or the DBC and every node with it)")
 
 
 def _saturating(value: float, s: _Scaled) -> int:
@@ -240,19 +289,33 @@ class Codec:
             MEASUREMENT: E2eProfile5(ids[MEASUREMENT]),
             GATE_COMMAND: E2eProfile5(ids[GATE_COMMAND]),
             BENCH_CONTROL: E2eProfile5(ids[BENCH_CONTROL]),
+            PLANT_HEARTBEAT: E2eProfile5(ids[PLANT_HEARTBEAT]),
+            FIRMWARE_HEARTBEAT: E2eProfile5(ids[FIRMWARE_HEARTBEAT]),
             PWM_COMMAND: E2eProfile2(tuple((ids[PWM_COMMAND] + c) % 256 for c in range(16))),
         }
         self._p_meas = self.e2e[MEASUREMENT]
         self._p_gate = self.e2e[GATE_COMMAND]
         self._p_ctrl = self.e2e[BENCH_CONTROL]
         self._p_pwm = self.e2e[PWM_COMMAND]
+        adc = _scaled(self._m_meas, "I_a")
+        if _scaled(self._m_meas, "I_b") != adc:
+            raise ConfigError(f"{self.dbc_path}: Measurement.I_a and I_b differ in layout")
+        enc = self._m_meas.get_signal_by_name("Encoder")
+        self.sensor_layout = SensorLayout(
+            adc_bits=int(self._m_meas.get_signal_by_name("I_a").length), adc_lsb=adc.scale,
+            adc_code_min=adc.raw_min, adc_code_max=adc.raw_max,
+            encoder_counts=1 << int(enc.length))
+        self._adc_min, self._adc_max = adc.raw_min, adc.raw_max
+        self._encoder_max = self.sensor_layout.encoder_counts - 1
+        self._p_hb = {ids[PLANT_HEARTBEAT]: self.e2e[PLANT_HEARTBEAT],
+                      ids[FIRMWARE_HEARTBEAT]: self.e2e[FIRMWARE_HEARTBEAT]}
         self._s_omega = _scaled(self._m_tspd, "OmegaRef")
         self._s_tload_hat = _scaled(self._m_tspd, "TLoadHat", reserve_min=True)
         self._s_alpha = _scaled(self._m_tspd, "AlphaRef")
         self._s_compute = _scaled(self._m_tstep, "ComputeTime")
         self._s_tload = _scaled(self._m_xpos, "TLoad", reserve_min=True)
         self._s_idq = _scaled(self._m_xcur, "I_d")
-        self._s_uptime = _scaled(self._m_hb[NodeRole.PLANT], "Uptime")
+        self._s_uptime = {msg.name: _scaled(msg, "Uptime") for msg in self._m_hb.values()}
         self._decoders: dict[int, Callable[[int, bytes, float], DecodedFrame]] = {
             ids[MEASUREMENT]: self._dec_measurement,
             ids[GATE_COMMAND]: self._dec_gate,
@@ -284,13 +347,15 @@ class Codec:
         Raises
         ------
         ValueError
-            A code outside its field (counter 0..255, ADC -2048..2047, encoder 0..65535).
+            A code outside its field (counter 0..255, ADC and encoder codes as the DBC's
+            ``I_a``/``I_b``/``Encoder`` signals hold them: -2048..2047 and 0..65535 as shipped).
         """
+        lo, hi = self._adc_min, self._adc_max
         if not (
             0 <= m.counter <= 255
-            and _ADC_MIN <= m.i_a_code <= _ADC_MAX
-            and _ADC_MIN <= m.i_b_code <= _ADC_MAX
-            and 0 <= m.encoder_count <= 0xFFFF
+            and lo <= m.i_a_code <= hi
+            and lo <= m.i_b_code <= hi
+            and 0 <= m.encoder_count <= self._encoder_max
         ):
             raise ValueError(f"measurement out of range: {m!r}")
         raw = self._m_meas.encode(
@@ -335,6 +400,7 @@ class Codec:
                     "S_a": v >> 2,
                     "S_b": (v >> 1) & 1,
                     "S_c": v & 1,
+                    "Enable": 1 if cmd.enable else 0,
                 },
                 scaling=False,
                 padding=False,
@@ -353,6 +419,7 @@ class Codec:
             {
                 "CRC": 0,
                 "Counter": seq,
+                "Enable": 1 if cmd.enable else 0,
                 "MeasCounter": cmd.counter,
                 "Duty_a": cmd.duty_a_code,
                 "Duty_b": cmd.duty_b_code,
@@ -394,9 +461,12 @@ class Codec:
             raise ValueError(f"no heartbeat frame for role {hb.role}")
         if not 0 <= hb.dbc_hash <= 0xFFFF:
             raise ValueError(f"dbc_hash must fit 16 bits, got {hb.dbc_hash!r}")
-        up = _scaled(msg, "Uptime")
-        uptime_raw = max(0, round(hb.uptime / up.scale)) % (up.raw_max + 1)
+        # whole units of the Uptime signal (1 s), wrapping like the field (the firmware's
+        # Uptime is shorter: its DriveState shares the last byte)
+        up = self._s_uptime[msg.name]
+        uptime_raw = int(max(0.0, hb.uptime) // up.scale) % (up.raw_max + 1)
         signals: dict[str, int] = {
+            "CRC": 0,
             "Role": hb.role.value,
             "State": hb.state.value,
             "DbcHash": hb.dbc_hash,
@@ -409,7 +479,8 @@ class Codec:
             state = hb.drive_state or DriveState.NOT_READY_TO_SWITCH_ON
             signals["DriveState"] = state.value
         raw = msg.encode(signals, scaling=False, padding=False, strict=False)
-        return self.frame_ids[msg.name], bytes(raw)
+        frame_id = self.frame_ids[msg.name]
+        return frame_id, self._p_hb[frame_id].protect(raw)
 
     def encode_telemetry(self, t: FirmwareTelemetry) -> tuple[Frame, Frame, Frame]:
         """Encode firmware telemetry as its three frames (position, speed, step)."""
@@ -553,7 +624,8 @@ class Codec:
         r = self._protected(self._m_gate, self._p_gate, frame_id, data)
         vector = 4 * r["S_a"] + 2 * r["S_b"] + r["S_c"]
         return self._frame(
-            self._m_gate, frame_id, ts, r["Counter"], GateCommand(r["MeasCounter"], vector)
+            self._m_gate, frame_id, ts, r["Counter"],
+            GateCommand(r["MeasCounter"], vector, r["Enable"] == 1),
         )
 
     def _dec_pwm(self, frame_id: int, data: bytes, ts: float) -> DecodedFrame:
@@ -562,7 +634,8 @@ class Codec:
         if max(duties) > DUTY_CODE_MAX:
             raise SignalValueError(f"PwmCommand: duty code above {DUTY_CODE_MAX}", frame_id)
         return self._frame(
-            self._m_pwm, frame_id, ts, r["Counter"], PwmCommand(r["MeasCounter"], *duties)
+            self._m_pwm, frame_id, ts, r["Counter"],
+            PwmCommand(r["MeasCounter"], *duties, r["Enable"] == 1),
         )
 
     def _dec_control(self, frame_id: int, data: bytes, ts: float) -> DecodedFrame:
@@ -577,7 +650,7 @@ class Codec:
 
     def _dec_heartbeat(self, frame_id: int, data: bytes, ts: float) -> DecodedFrame:
         msg = self._msgs[self.names[frame_id]]
-        r = self._raw(msg, frame_id, data)
+        r = self._protected(msg, self._p_hb[frame_id], frame_id, data)
         faults = Fault.NONE
         for name, bit in FAULT_SIGNALS:
             if r[name]:
@@ -589,7 +662,7 @@ class Codec:
                 faults=faults,
                 dbc_hash=r["DbcHash"],
                 counter=r["Counter"],
-                uptime=r["Uptime"] * self._s_uptime.scale,
+                uptime=r["Uptime"] * self._s_uptime[msg.name].scale,
                 drive_state=(DriveState(r["DriveState"]) if "DriveState" in r else None),
             )
         except ValueError as exc:

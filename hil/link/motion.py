@@ -36,6 +36,7 @@ from firmware_model.drive import (
 )
 from hil.link.e2e import E2eProfile2, E2eProfile5
 from hil.link.errors import CrcError, DlcError, SignalValueError
+from hil.link.sequence import DEFAULT_MIN_OK
 
 if TYPE_CHECKING:
     from collections.abc import Callable, Mapping
@@ -184,30 +185,33 @@ class MotionCodec:
                                    theta_target=q("theta_target", move.theta_target),
                                    omega_max=q("omega_max", move.omega_max))
 
-    def sync_frames(self, first_counter: int) -> list[Frame]:
+    def sync_frames(self, first_counter: int, min_ok: int = DEFAULT_MIN_OK) -> list[Frame]:
         """Frames that bring a receiver's E2E sequence check in step with a new sender.
 
         A sender that starts afresh (``hil move``, once per invocation) cannot know the last
-        counter the drive accepted on each stream. Per stream it sends three frames that do
-        nothing (``DriveControl`` Nop; a ``MoveStart`` and second frames whose ``MoveId``
-        pairs with nothing, dropped by :class:`MoveAssembler`) with counters a third of the
-        counter range apart: whatever the receiver's last counter, one of them lies within
-        its accepted forward window, and the ones after it then do too. The drive counts
-        the skipped counters as lost frames of those streams.
+        counter the drive accepted on each stream. Per stream it sends ``min_ok + 1`` frames
+        that do nothing (``DriveControl`` Nop; a ``MoveStart`` and second frames whose
+        ``MoveId`` pairs with nothing, dropped by :class:`MoveAssembler`) with consecutive
+        counters from ``first_counter``: if the first lies within the receiver's forward
+        window it is taken and the rest follow in sequence; otherwise it opens a candidate
+        sequence that the receiver adopts at its ``min_ok``-th frame in a row
+        (:mod:`hil.link.sequence`, ``[link] e2e_min_ok_to_valid`` of the drive). Either way
+        the last one is taken and the sender's next frame is in sequence.
         """
+        if min_ok < 1:
+            raise ValueError(f"min_ok must be >= 1, got {min_ok!r}")
         frames: list[Frame] = []
         plan = ((DRIVE_CONTROL, 256, {"Command": 0, "StartStep": _IMMEDIATE_RAW}),
                 (MOVE_START, 16, {"MoveId": 15, "StartStep": _IMMEDIATE_RAW, "Alpha": 1}),
                 (MOVE_VELOCITY, 16, {"MoveId": 14, "OmegaTarget": 0}),
                 (MOVE_POSITION, 16, {"MoveId": 14, "ThetaTarget": 0, "OmegaMax": 1}))
         for name, modulus, signals in plan:
-            step = modulus // 3
-            for i in range(3):
-                counter = (first_counter + i * step) % modulus
+            for i in range(min_ok + 1):
+                counter = (first_counter + i) % modulus
                 raw = self._m[name].encode({"CRC": 0, "Counter": counter, **signals},
                                            scaling=False, padding=False, strict=False)
                 frames.append((self._ids[name], self.e2e[name].protect(raw)))
-            self._set_counter(name, (first_counter + 2 * step + 1) % modulus)
+            self._set_counter(name, (first_counter + min_ok + 1) % modulus)
         self._move_id = 0
         return frames
 

@@ -5,10 +5,12 @@ into the same metrics.json / trace.npz as the offline twin."""
 from __future__ import annotations
 
 import contextlib
+import json
 import logging
 import signal
 import subprocess
 import sys
+import threading
 import time
 from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING, Any
@@ -16,10 +18,13 @@ from typing import TYPE_CHECKING, Any
 import can
 
 from hil.errors import TransportError
+from hil.faults.schedule import FaultKind
 from hil.link.bus import transport
 from hil.link.codec import Codec
 from hil.link.receiver import FrameReceiver
-from hil.runtime.connect import open_settings_bus
+from hil.link.recording import LogTime, Recording
+from hil.runtime.babble import BabbleNode
+from hil.runtime.connect import open_armed_bus, settings_argument
 from hil.runtime.records import (
     LinkCounters,
     PlantTiming,
@@ -62,6 +67,10 @@ class BenchOutcome:
     firmware_link: LinkCounters = field(default_factory=LinkCounters)
     interrupted: bool = False
     messages: list[str] = field(default_factory=list)
+    recorded_frames: int | None = None
+    """Frames written to ``--log`` (None without one)."""
+    babble: dict[str, Any] | None = None
+    """What the flood node sent (real-time ``babble`` faults), as ``*_faults.json``."""
 
 
 def _child_command(sub: str, config_path: Path, out: Path, bus_args: list[str],
@@ -108,6 +117,34 @@ class _Children:
                 proc.wait()
 
 
+class _DeferredInterrupt:
+    """SIGINT sets a flag that :meth:`check` turns into KeyboardInterrupt (main thread only;
+    elsewhere, and after :meth:`restore`, SIGINT acts as before)."""
+
+    def __init__(self) -> None:
+        self.requested = False
+        self._previous: Any = None
+        if threading.current_thread() is threading.main_thread():
+            self._previous = signal.signal(signal.SIGINT, self._handle)
+
+    def _handle(self, _signum: int, _frame: object) -> None:
+        self.requested = True
+
+    def check(self) -> None:
+        """Raise the deferred Ctrl-C, if any."""
+        if self.requested:
+            self.requested = False
+            self.restore()
+            raise KeyboardInterrupt
+
+    def restore(self) -> None:
+        """Put the previous SIGINT handler back (once)."""
+        if self._previous is not None:
+            if signal.getsignal(signal.SIGINT) == self._handle:
+                signal.signal(signal.SIGINT, self._previous)
+            self._previous = None
+
+
 def _tail(path: Path, lines: int = 8) -> str:
     try:
         text = path.read_text(encoding="utf-8", errors="replace").strip().splitlines()
@@ -117,22 +154,16 @@ def _tail(path: Path, lines: int = 8) -> str:
 
 
 @contextlib.contextmanager
-def _monitor(interface: str, channel: str, settings: BusSettings,
-             log_file: Path | None) -> Iterator[tuple[can.BufferedReader, can.BusABC]]:
-    bus = open_settings_bus(replace(settings, interface=interface, channel=channel))
+def _monitor(settings: BusSettings, *, armed: bool,
+             ) -> Iterator[tuple[can.BufferedReader, can.BusABC]]:
+    # the one interlock, before any node starts (the nodes check again themselves)
+    bus = open_armed_bus(settings, armed=armed, what="the bench's nodes")
     reader = can.BufferedReader()
-    listeners: list[can.Listener] = [reader]
-    logger_listener = None
-    if log_file is not None:
-        logger_listener = can.Logger(str(log_file))
-        listeners.append(logger_listener)
-    notifier = can.Notifier(bus, listeners, timeout=0.05)
+    notifier = can.Notifier(bus, [reader], timeout=0.05)
     try:
         yield reader, bus
     finally:
         notifier.stop()
-        if logger_listener is not None:
-            logger_listener.stop()
         bus.shutdown()
 
 
@@ -144,6 +175,8 @@ def run_bench(
     *,
     overrides: list[str],
     log_file: Path | None = None,
+    log_time: LogTime = LogTime.SIM,
+    armed: bool = False,
     progress: Callable[[int, int], None] | None = None,
     verbose: bool = False,
     startup_timeout: float = 120.0,
@@ -156,72 +189,104 @@ def run_bench(
     ``on_message`` sees every frame the monitor drains (a dashboard's feed);
     ``should_stop`` is polled by the loop, True stops the run as Ctrl-C does;
     ``on_started`` is called once, when the first measurement is on the bus.
+    ``log_file`` records every frame the monitor sees (python-can's writer for its suffix,
+    timestamps per ``log_time``); it is finalised whatever ends the run. The children get
+    ``settings`` (with ``auto`` resolved) unchanged, as one ``--bus-settings`` argument.
     """
     work = out / "nodes"
     work.mkdir(parents=True, exist_ok=True)
     for stale in ("plant_log.npz", "firmware_record.npz", "plant_timing.npz",
-                  "firmware_link.npz", "rt_plant.json", "rt_firmware.json"):
+                  "firmware_link.npz", "plant_faults.json", "firmware_faults.json",
+                  "rt_plant.json", "rt_firmware.json"):
         (work / stale).unlink(missing_ok=True)
     steps = config.steps
     codec = Codec(node_id=settings.node_id)
-    monitor_rx = FrameReceiver(codec)
+    monitor_rx = FrameReceiver(codec, max_delta=config.link.e2e_max_delta_counter,
+                               min_ok=config.link.e2e_min_ok_to_valid)
     children = _Children()
     interrupted = False
-    with transport(settings.interface, settings.channel) as resolved:
+    recording: Recording | None = None
+    with contextlib.ExitStack() as stack:
+        resolved = stack.enter_context(transport(settings.interface, settings.channel))
         channel = str(resolved.channel)
         logger.info("bench bus: %s %s (%s)", resolved.interface, channel, resolved.reason)
-        with _monitor(resolved.interface, channel, settings, log_file) as (reader, _bus):
-            bus_args = ["-i", resolved.interface, "-c", channel,
-                        "--node-id", str(settings.node_id)]
-            for name in ("firmware", "plant"):
-                cmd = _child_command(name, config_path, work, bus_args, overrides,
-                                     verbose=verbose)
-                children.start(name, cmd, work / f"{name}.log")
-            start = time.perf_counter()
-            plant = children.procs["plant"]
-            firmware = children.procs["firmware"]
-            meas_id = codec.frame_ids["Measurement"]
-            seen = 0
-            try:
-                while plant.poll() is None:
-                    msg = reader.get_message(0.1)
-                    while msg is not None:
-                        monitor_rx.handle_message(msg)
-                        if on_message is not None:
-                            on_message(msg)
-                        if msg.arbitration_id == meas_id:
-                            if seen == 0 and on_started is not None:
+        node_settings = replace(settings, interface=resolved.interface, channel=channel)
+        reader, _bus = stack.enter_context(_monitor(node_settings, armed=armed))
+        if log_file is not None:
+            recording = stack.enter_context(Recording(
+                log_file, time_mode=log_time, period=config.control_period,
+                measurement_id=codec.frame_ids["Measurement"]))
+        bus_args = settings_argument(node_settings)
+        for name in ("firmware", "plant"):
+            cmd = _child_command(name, config_path, work, bus_args, overrides,
+                                 verbose=verbose)
+            children.start(name, cmd, work / f"{name}.log")
+        start = time.perf_counter()
+        plant = children.procs["plant"]
+        firmware = children.procs["firmware"]
+        meas_id = codec.frame_ids["Measurement"]
+        seen = 0
+        babble: BabbleNode | None = None
+        if any(e.kind is FaultKind.BABBLE for e in config.faults.entries):
+            babble_bus = open_armed_bus(node_settings, armed=armed,
+                                        what="babble frames (a fault flood)")
+            stack.callback(babble_bus.shutdown)
+            babble = BabbleNode(config, babble_bus, Codec(node_id=settings.node_id))
+            stack.callback(babble.stop)
+        # Ctrl-C is taken between two frames, never inside one: the monitor's counts and
+        # the recording stay equal frame for frame (the loop raises it at its next turn)
+        sigint = _DeferredInterrupt()
+        stack.callback(sigint.restore)
+        try:
+            while plant.poll() is None:
+                sigint.check()
+                msg = reader.get_message(0.1)
+                while msg is not None:
+                    monitor_rx.handle_message(msg)
+                    if recording is not None:
+                        recording.write(msg)
+                    if on_message is not None:
+                        on_message(msg)
+                    if msg.arbitration_id == meas_id:
+                        if seen == 0:
+                            if on_started is not None:
                                 on_started()
-                            seen += 1
-                        msg = reader.get_message(0.0)
-                    if progress is not None:
-                        progress(min(seen, steps), steps)
-                    if should_stop is not None and should_stop():
-                        interrupted = True
-                        children.interrupt()
-                        break
-                    if firmware.poll() is not None and firmware.returncode != 0:
-                        children.interrupt()
-                        break
-                    if seen == 0 and time.perf_counter() - start > startup_timeout:
-                        children.interrupt()
-                        raise TransportError(
-                            f"no measurement on the bus within {startup_timeout:.0f} s")
-            except KeyboardInterrupt:
-                interrupted = True
-                # a terminal's Ctrl-C has reached the nodes too: give them a moment to
-                # write their logs before forwarding one (for a SIGINT sent to us alone)
-                signal.signal(signal.SIGINT, signal.SIG_IGN)
-                children.wait_all(2.0)
-                children.interrupt()
-            finally:
-                children.stop(timeout=15.0)
-            wall = time.perf_counter() - start
-            time.sleep(0.05)
+                            if babble is not None:
+                                babble.start()
+                        seen += 1
+                    msg = None if sigint.requested else reader.get_message(0.0)
+                if progress is not None:
+                    progress(min(seen, steps), steps)
+                if should_stop is not None and should_stop():
+                    interrupted = True
+                    children.interrupt()
+                    break
+                if firmware.poll() is not None and firmware.returncode != 0:
+                    children.interrupt()
+                    break
+                if seen == 0 and time.perf_counter() - start > startup_timeout:
+                    children.interrupt()
+                    raise TransportError(
+                        f"no measurement on the bus within {startup_timeout:.0f} s")
+        except KeyboardInterrupt:
+            interrupted = True
+            # a terminal's Ctrl-C has reached the nodes too: give them a moment to
+            # write their logs before forwarding one (for a SIGINT sent to us alone)
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
+            children.wait_all(2.0)
+            children.interrupt()
+        finally:
+            if babble is not None:
+                babble.stop()
+            children.stop(timeout=15.0)
+        wall = time.perf_counter() - start
+        time.sleep(0.05)
+        msg = reader.get_message(0.0)
+        while msg is not None:
+            monitor_rx.handle_message(msg)
+            if recording is not None:
+                recording.write(msg)
             msg = reader.get_message(0.0)
-            while msg is not None:
-                monitor_rx.handle_message(msg)
-                msg = reader.get_message(0.0)
     plant_rc = children.procs["plant"].returncode
     fw_rc = children.procs["firmware"].returncode
     messages = []
@@ -239,6 +304,10 @@ def run_bench(
         raise TransportError(f"bench run failed:\n{detail}")
     plant_log, samples = load_plant_log(plant_path)
     record = load_firmware_record(fw_path)
+    if not interrupted and 0 < len(record) < len(plant_log.t):
+        # periods after the firmware's last measurement (the last ones lost on the link,
+        # or it stopped commanding): its belief held, one row per control period
+        record.hold(len(plant_log.t) - len(record))
     plant_timing = (load_plant_timing(work / "plant_timing.npz")
                     if (work / "plant_timing.npz").exists() else PlantTiming())
     fw_link = (load_link_counters(work / "firmware_link.npz")[0]
@@ -248,8 +317,23 @@ def run_bench(
     return BenchOutcome(
         interface=resolved.interface, channel=channel, transport_reason=resolved.reason,
         plant=plant_log, samples=samples, firmware=record, monitor=monitor_rx.stats,
-        loop_wall_s=wall, plant_exit=plant_rc, firmware_exit=fw_rc, plant_timing=plant_timing,
-        firmware_link=fw_link, interrupted=interrupted, messages=messages)
+        # SPEC §5: the loop alone, as the plant timed it (first to last control step);
+        # the orchestrator's own span (children's start-up, logs) only if it is missing
+        loop_wall_s=plant_timing.loop_wall_s if plant_timing.loop_wall_s > 0.0 else wall,
+        plant_exit=plant_rc, firmware_exit=fw_rc, plant_timing=plant_timing,
+        firmware_link=fw_link, interrupted=interrupted, messages=messages,
+        recorded_frames=None if recording is None else recording.frames,
+        babble=babble.as_dict() if babble is not None else None)
+
+
+def node_fault_records(out: Path) -> dict[str, Any]:
+    """What the nodes wrote about their link faults (``nodes/*_faults.json``)."""
+    nodes: dict[str, Any] = {}
+    for name in ("plant", "firmware"):
+        path = out / "nodes" / f"{name}_faults.json"
+        if path.exists():
+            nodes[name] = json.loads(path.read_text(encoding="utf-8"))
+    return nodes
 
 
 def bus_summary(outcome: BenchOutcome) -> dict[str, Any]:

@@ -12,18 +12,33 @@ The firmware never paces itself: it reacts to measurements as a drive's
 controller board reacts to its ADC interrupt. It stops on ``BenchControl STOP``
 and, once a run has started, stops commanding (watchdog) when measurements stay
 away for ``measurement_timeout`` seconds.
+
+Time base: the measurement counter. A measurement taken after a counter gap of ``n``
+(``n - 1`` measurements lost on the link) advances the firmware ``n`` control periods
+(:meth:`Firmware.step` with ``periods = n``), so its references never slip behind the
+plant; its record holds the last entry over the lost periods (one row per control
+period), and the gaps are counted (:class:`~hil.runtime.records.LinkCounters`).
+
+Invalid measurements: after ``[link] max_invalid_measurements`` consecutive measurement
+frames the E2E receiver rejected (corrupt, repeated, out of sequence, synchronising), the
+firmware requests the safe state once (a command with ``enable = 0``, echoing the counter
+it expected next), reports ``SAFE_STATE`` in its heartbeat and stops commanding (latched
+until the run ends).
 """
 
 from __future__ import annotations
 
 import logging
 import time
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
+from firmware_model.config import ControllerKind
 from firmware_model.drive import Drive, StateCommand
 from firmware_model.firmware import build_firmware
-from firmware_model.signals import GateCommand, Measurement
+from firmware_model.signals import GateCommand, Measurement, PwmCommand
 from hil.errors import TransportError
+from hil.link.codec import MEASUREMENT
+from hil.link.faults import Detector, node_injectors, unexplained
 from hil.link.frames import (
     BenchCommand,
     BenchControl,
@@ -33,6 +48,7 @@ from hil.link.frames import (
     NodeState,
 )
 from hil.link.motion import MoveAssembler, MovePositionFrame, MoveStartFrame, MoveVelocityFrame
+from hil.runtime.link_twin import FirmwareEdge
 from hil.runtime.node import NodeLink
 from hil.runtime.records import FirmwareRecord, LinkCounters
 from hil.runtime.sequencer import drive_report
@@ -77,7 +93,8 @@ class FirmwareNode:
         clock: Callable[[], float] = time.perf_counter,
     ) -> None:
         self.config = config
-        self.link = NodeLink(bus, codec, NodeRole.FIRMWARE, fd=config.bus.fd, clock=clock)
+        self.link = NodeLink(bus, codec, NodeRole.FIRMWARE, fd=config.bus.fd, clock=clock,
+                             link=config.link)
         self.firmware = build_firmware(config.firmware)
         self.drive = Drive(self.firmware, quick_stop_alpha=config.firmware.quick_stop_alpha)
         """The drive state machine around the firmware: it executes the moves and state
@@ -90,7 +107,50 @@ class FirmwareNode:
         self.telemetry_every = max(1, round(TELEMETRY_PERIOD / config.control_period))
         self.stopped_by = ""
         self.dropped_on_purpose = 0
-        self._drop_every = config.faults.drop_command_every
+        pwm = config.firmware.kind is ControllerKind.FOC
+        self._link_faults = bool(config.faults.link)
+        injectors = None
+        if self._link_faults:
+            self.link.period = config.control_period
+            self.link.rx_step_offset = 1
+            self.link.tx_step = -1
+            self.link.detector = Detector(codec)
+            injectors = node_injectors(config.faults, codec, "firmware", pwm=pwm,
+                                       period=config.control_period, seed=config.scenario.seed)
+            self.link.injectors = injectors if injectors else None
+        self.max_invalid = config.link.max_invalid_measurements
+        self.safe_state_requests = 0
+        self.safe_requested_at = -1
+        """Measurement counter the safe-state request echoed (-1: none)."""
+        self.edge = FirmwareEdge(self.firmware, codec, self.record, self.link.injectors,
+                                 drive=self.drive)
+
+    def faults_json(self) -> dict[str, Any]:
+        """What this node's edge injected and detected (``firmware_faults.json``)."""
+        link = self.link
+        period = self.config.control_period
+        injected = (link.injectors.as_dict(period) if link.injectors is not None
+                    else {"entries": [], "injected": unexplained({}, {})})
+        return {**injected,
+                "detected": link.detector.as_list() if link.detector is not None else []}
+
+    def _request_safe_state(self, echo: int) -> None:
+        """One command with ``enable = 0``; then the firmware stops commanding."""
+        link = self.link
+        command: GateCommand | PwmCommand
+        if self.config.firmware.kind is ControllerKind.FOC:
+            half = (1 << 11)  # 50 % duties: no voltage even if a stage ignored Enable
+            command = PwmCommand(echo, half, half, half, False)
+        else:
+            command = GateCommand(echo, 0, False)
+        link.send(link.codec.encode_command(command))
+        self.safe_state_requests += 1
+        self.safe_requested_at = echo
+        link.state = NodeState.SAFE_STATE
+        link.faults |= Fault.NO_MEASUREMENT | Fault.CORRUPT_FRAMES
+        self._beat(self.clock(), force=True)
+        logger.error("firmware: %d invalid measurements in a row; safe state requested "
+                     "(enable = 0), stopped commanding", self.max_invalid)
 
     def _send_telemetry(self, vector: int | None, compute_ns: int, counter: int) -> None:
         log = self.firmware.log
@@ -128,27 +188,30 @@ class FirmwareNode:
         """Serve measurements until STOP (or a watchdog / peer timeout)."""
         link = self.link
         link.state = NodeState.READY
-        drive = self.drive
-        step = drive.step
+        step = self.edge.step
         encode = link.codec.encode_command
         send = link.send
-        record = self.record
-        clock_ns = time.perf_counter_ns
         started = False
         last_meas = self.clock()
         wait_start = last_meas
         n = 0
         telemetry_every = self.telemetry_every
-        drop_every = self._drop_every
+        meas_seq = link.receiver.sequences[MEASUREMENT]
+        max_invalid = self.max_invalid
+        safe = False
+        expected = 0  # the measurement counter expected next (echoed by a safe request)
         while True:
             frame = link.receive(0.05)
             now = self.clock()
             self._beat(now)
+            if not safe and meas_seq.consecutive_invalid >= max_invalid:
+                safe = True
+                self._request_safe_state(expected)
             if frame is None:
                 if started and now - last_meas > self.measurement_timeout:
                     link.state = NodeState.SAFE_STATE
                     link.faults |= Fault.NO_MEASUREMENT
-                    drive.fault("no measurement (watchdog)")
+                    self.drive.fault("no measurement (watchdog)")
                     self._beat(now, force=True)
                     raise TransportError(
                         f"watchdog: no measurement for {self.measurement_timeout:.1f} s; "
@@ -160,22 +223,21 @@ class FirmwareNode:
                 continue
             payload = frame.payload
             if isinstance(payload, Measurement):
+                if safe:
+                    last_meas = now  # latched: no more commands, but the plant is alive
+                    continue
                 if not started:
                     started = True
                     link.state = NodeState.RUNNING
                     logger.info("firmware: first measurement, running")
-                t0 = clock_ns()
-                command = step(payload)
-                t1 = clock_ns()
-                if drop_every and n % drop_every == drop_every - 1:
-                    self.dropped_on_purpose += 1
-                else:
-                    send(encode(command))
-                record.append(self.firmware.log, t1 - t0)
+                expected = (payload.counter + 1) & 0xFF
+                j, command, compute_ns = step(payload)
+                link.tx_step = j
+                send(encode(command))
                 last_meas = now
                 if n % telemetry_every == 0:
                     vector = command.vector if isinstance(command, GateCommand) else None
-                    self._send_telemetry(vector, t1 - t0, payload.counter)
+                    self._send_telemetry(vector, compute_ns, payload.counter)
                 n += 1
             elif self._motion(payload):
                 pass
@@ -183,12 +245,20 @@ class FirmwareNode:
                     BenchCommand.STOP, BenchCommand.EMERGENCY_STOP):
                 self.stopped_by = payload.command.name
                 break
-        link.state = NodeState.STOPPED
+        gaps, gap_periods = self.firmware.gaps
+        if gaps:
+            logger.info("firmware: %d measurement gaps bridged by the counter time base "
+                        "(%d control periods without a measurement)", gaps, gap_periods)
+        if not safe:
+            link.state = NodeState.STOPPED
         self._beat(self.clock(), force=True)
 
     @property
     def counters(self) -> LinkCounters:
-        """Frame-integrity counters of the measurements this node received."""
+        """Frame-integrity counters of what this node received, and its time-base gaps."""
         s = self.link.receiver.stats
+        gaps, gap_periods = self.firmware.gaps
         return LinkCounters(lost=s.lost, duplicate=s.duplicate, out_of_order=s.out_of_order,
-                            corrupt=s.corrupt, unknown_id=s.unknown_id)
+                            corrupt=s.corrupt, unknown_id=s.unknown_id, sync=s.sync,
+                            resyncs=s.resyncs, gaps=gaps, gap_periods=gap_periods,
+                            safe_state_requests=self.safe_state_requests)

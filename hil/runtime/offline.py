@@ -16,7 +16,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -26,9 +26,12 @@ from firmware_model.drive import Drive
 from firmware_model.firmware import MpcFirmware, build_firmware, mpc_step
 from firmware_model.foc import FocFirmware, foc_step
 from firmware_model.jit import JIT, as_array, float_buffer, int_buffer, kernel, monotonic_ns
+from firmware_model.signals import DUTY_CODE_MAX
+from hil.faults.physical import plant_schedule
 from hil.link.codec import Codec
 from hil.plant import layout as lay
-from hil.plant.emulator import PlantEmulator, PlantLog, emulator_step
+from hil.plant.emulator import ENABLED, SAFE_TICK, PlantEmulator, PlantLog, emulator_step
+from hil.plant.params import MissedCommand
 from hil.runtime.records import FirmwareRecord
 from hil.runtime.sequencer import deliver, drive_report, schedule
 
@@ -45,6 +48,11 @@ ProgressCallback = Callable[[int, int], None]
 PROGRESS_EVERY = 500
 CHUNK_STEPS = 2000
 """Steps per call of the compiled loop (progress is reported between calls)."""
+
+MISSED_HOLD, MISSED_ZERO, MISSED_SAFE = 0, 1, 2
+"""``[safety] missed_command`` as the offline kernel takes it."""
+_MISSED = {MissedCommand.HOLD: MISSED_HOLD, MissedCommand.ZERO: MISSED_ZERO,
+           MissedCommand.SAFE: MISSED_SAFE}
 
 RECORD_WIDTH = 6
 """Firmware record row: theta_ref, omega_ref, theta_hat, omega_hat, t_load_hat, cost."""
@@ -66,6 +74,18 @@ class RunResult:
     startup_s: float = 0.0
     interrupted: bool = False
     """Ctrl-C stopped the loop; everything holds the steps completed before it."""
+    link_faults: dict[str, Any] | None = None
+    """With link faults: what each node's edge injected and detected (faults report)."""
+    watchdog_step: int = -1
+    """With link faults: the step the plant's watchdog latched at (-1: never)."""
+    physical_faults: dict[int, dict[str, Any]] | None = None
+    """With sensor / power-stage faults: when each acted (faults report)."""
+
+
+def plant_faults(config: BenchConfig) -> PlantFaultSchedule:
+    """The sensor, power-stage and mechanical faults of the config's schedule, for the plant
+    (:mod:`hil.plant.faults`; noise faults seeded by the scenario seed and their index)."""
+    return plant_schedule(config.faults, seed=config.scenario.seed)
 
 
 def build_plant(config: BenchConfig, faults: PlantFaultSchedule | None = None) -> PlantEmulator:
@@ -81,7 +101,7 @@ def build_plant(config: BenchConfig, faults: PlantFaultSchedule | None = None) -
         actuation_delay_steps=config.timing.actuation_delay_steps,
         rng=np.random.default_rng(config.scenario.seed),
         safety=config.safety,
-        faults=faults,
+        faults=plant_faults(config) if faults is None else faults,
     )
 
 
@@ -89,28 +109,53 @@ def build_plant(config: BenchConfig, faults: PlantFaultSchedule | None = None) -
 def run_steps(  # noqa: PLR0917  (positional kernel)
     f: FloatBuffer, n: IntBuffer, samples: FloatBuffer, rows: FloatBuffer,
     ws: FloatBuffer, iw: IntBuffer, record: FloatBuffer, step_ns: IntBuffer,
-    clock: IntBuffer, foc: bool, extra_ns: int, k0: int, k1: int,
+    clock: IntBuffer, foc: bool, extra_ns: int, k0: int, k1: int, drop_every: int,
+    missed: int, idle_duty: int,
 ) -> None:
     """Closed-loop steps ``k0..k1-1``: firmware step (timed), record, plant step.
 
     The firmware answers the plant's latest measurement (``n[MEAS:]``); its log row
     goes to ``record`` (``RECORD_WIDTH`` floats per step) and its wall time, ns, to
     ``step_ns``. ``extra_ns`` is the firmware's emulated extra compute time (busy wait).
+    ``drop_every`` > 0 loses measurement k when ``k % drop_every == drop_every - 1`` (the
+    bus runs' ``[faults] drop_measurement_every``): no firmware step, its record row holds
+    the last log (``step_ns`` -1), the plant applies what its ``[safety] missed_command``
+    says (``missed``: :data:`MISSED_HOLD` the last command, :data:`MISSED_ZERO` 000 / the
+    idle duty code ``idle_duty``, :data:`MISSED_SAFE` the safe state for that period), and
+    the next step bridges the gap (``periods`` = 2), as plant and firmware do on the bus.
     """
     meas = lay.MEAS
     for k in range(k0, k1):
         code_a, code_b, enc = n[meas], n[meas + 1], n[meas + 2]
-        t0 = monotonic_ns(clock)
         vector, duty_a, duty_b, duty_c = 0, 0, 0, 0
-        if foc:
-            duty_a, duty_b, duty_c = foc_step(ws, iw, code_a, code_b, enc)
+        enable = ENABLED
+        if drop_every > 0 and k % drop_every == drop_every - 1:
+            # no command will answer it: the plant's missed_command policy
+            if missed == MISSED_ZERO:
+                if foc:
+                    duty_a, duty_b, duty_c = idle_duty, idle_duty, idle_duty
+                # else vector 000
+            elif foc:
+                duty_a, duty_b, duty_c = iw[_w.CODES], iw[_w.CODES + 1], iw[_w.CODES + 2]
+            else:
+                vector = iw[_w.VEC]
+            if missed == MISSED_SAFE:
+                enable = SAFE_TICK
+            step_ns[k] = -1
         else:
-            vector = mpc_step(ws, iw, code_a, code_b, enc)
-        t1 = monotonic_ns(clock)
-        if extra_ns > 0:
-            while t1 - t0 < extra_ns:
-                t1 = monotonic_ns(clock)
-        step_ns[k] = t1 - t0
+            periods = 1
+            if drop_every > 1 and k > 0 and (k - 1) % drop_every == drop_every - 1:
+                periods = 2
+            t0 = monotonic_ns(clock)
+            if foc:
+                duty_a, duty_b, duty_c = foc_step(ws, iw, code_a, code_b, enc, periods)
+            else:
+                vector = mpc_step(ws, iw, code_a, code_b, enc, periods)
+            t1 = monotonic_ns(clock)
+            if extra_ns > 0:
+                while t1 - t0 < extra_ns:
+                    t1 = monotonic_ns(clock)
+            step_ns[k] = t1 - t0
         j = k * RECORD_WIDTH
         record[j] = ws[_w.LOG]
         record[j + 1] = ws[_w.LOG + 1]
@@ -118,7 +163,7 @@ def run_steps(  # noqa: PLR0917  (positional kernel)
         record[j + 3] = ws[_w.LOG + 4]
         record[j + 4] = ws[_w.LOG + 5]
         record[j + 5] = ws[_w.LOG + 8]
-        emulator_step(f, n, samples, rows, vector, duty_a, duty_b, duty_c, 1)
+        emulator_step(f, n, samples, rows, vector, duty_a, duty_b, duty_c, enable)
 
 
 def _firmware_record(record: FloatBuffer, step_ns: IntBuffer, steps: int) -> FirmwareRecord:
@@ -142,8 +187,9 @@ def _kernel_state(firmware: Firmware) -> tuple[FloatBuffer, IntBuffer, bool]:
 
 def simulate(config: BenchConfig, progress: ProgressCallback | None = None, *,
              faults: PlantFaultSchedule | None = None) -> RunResult:
-    """Run the scenario of ``config`` offline (with the physical ``faults``) and return what
-    it produced.
+    """Run the scenario of ``config`` offline (with the physical ``faults``; default: those
+    of the config's fault schedule) and return what it produced. With link faults it runs
+    the frame-level twin (:mod:`hil.runtime.link_twin`).
 
     The firmware runs behind its drive state machine (:class:`~firmware_model.drive.Drive`)
     and receives the scenario's moves and commands from the sequencer at the very steps
@@ -151,6 +197,8 @@ def simulate(config: BenchConfig, progress: ProgressCallback | None = None, *,
     go through the compiled loop in chunks cut at every such event (and fault step);
     disabled steps are handled one by one.
     """
+    if config.faults.link:
+        return _simulate_link_faults(config, progress)
     t_build = time.perf_counter()
     plant = build_plant(config, faults)
     firmware = build_firmware(config.firmware)
@@ -162,10 +210,13 @@ def simulate(config: BenchConfig, progress: ProgressCallback | None = None, *,
     step_ns = int_buffer(steps)
     clock = int_buffer(2)
     extra_ns = round(config.firmware.extra_compute_delay * 1e9)
+    drop_every = 0  # the fault schedule's drops run through the frame-level twin
+    missed = _MISSED[config.safety.missed_command]
+    idle_duty = (DUTY_CODE_MAX + 1) // 2
     if JIT:  # compile (or load) the loop before timing it: zero steps
         buf = plant.buffers
         run_steps(buf.f, buf.n, buf.samples, buf.rows, float_buffer(ws), int_buffer(iw),
-                  record, step_ns, clock, foc, extra_ns, 0, 0)
+                  record, step_ns, clock, foc, extra_ns, 0, 0, 0, MISSED_HOLD, 0)
     startup = time.perf_counter() - t_build
     start = time.perf_counter()
     plant.start()
@@ -191,7 +242,7 @@ def simulate(config: BenchConfig, progress: ProgressCallback | None = None, *,
                     ends.append(event)
                 k1 = int(max(k + 1, min(ends)))
                 run_steps(buf.f, buf.n, buf.samples, buf.rows, ws, iw, record, step_ns, clock,
-                          foc, extra_ns, k, k1)
+                          foc, extra_ns, k, k1, drop_every, missed, idle_duty)
                 plant.advanced(k1 - k)
             else:
                 t0 = time.perf_counter_ns()
@@ -228,3 +279,25 @@ def _record_log(record: FloatBuffer, k: int, firmware: Firmware) -> None:
     record[j + 3] = log.omega_hat
     record[j + 4] = log.t_load_hat
     record[j + 5] = log.cost
+
+
+def _simulate_link_faults(config: BenchConfig, progress: ProgressCallback | None) -> RunResult:
+    """The twin of a lockstep run with link faults: frames through both nodes' edges."""
+    from hil.runtime.link_twin import run_twin  # noqa: PLC0415  (needs the DBC codec)
+
+    t_build = time.perf_counter()
+    plant = build_plant(config)
+    steps = config.steps
+    startup = time.perf_counter() - t_build
+    start = time.perf_counter()
+    plant.start()
+    plant.reserve(steps)
+    record, twin, interrupted = run_twin(config, plant, steps, progress)
+    wall = time.perf_counter() - start
+    if progress is not None and not interrupted:
+        progress(steps, steps)
+    return RunResult(config=config, plant=plant.log, samples=plant.plant.samples,
+                     firmware=record, loop_wall_s=wall, startup_s=startup,
+                     interrupted=interrupted,
+                     link_faults=twin.faults_json(config.control_period),
+                     watchdog_step=twin.watchdog_step, physical_faults=twin.physical)

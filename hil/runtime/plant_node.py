@@ -34,11 +34,13 @@ from __future__ import annotations
 import logging
 import time
 from dataclasses import replace
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from firmware_model.drive import StateCommand
-from firmware_model.signals import GateCommand, PwmCommand
+from firmware_model.signals import GateCommand, Measurement, PwmCommand
 from hil.errors import TransportError
+from hil.link.codec import GATE_COMMAND, PWM_COMMAND, Codec
+from hil.link.faults import Detector, node_injectors, unexplained
 from hil.link.frames import (
     BenchCommand,
     BenchControl,
@@ -49,7 +51,9 @@ from hil.link.frames import (
     PlantTruth,
     RunMode,
 )
+from hil.link.receiver import FrameReceiver
 from hil.plant.params import LatchCause, MissedCommand
+from hil.runtime.link_twin import CounterClock, MissedPolicy, echo_index, placeholder_command
 from hil.runtime.node import NodeLink
 from hil.runtime.offline import build_plant
 from hil.runtime.records import LinkCounters, PlantTiming
@@ -62,14 +66,15 @@ if TYPE_CHECKING:
 
     import can
 
-    from firmware_model.signals import Command, Measurement
+    from firmware_model.signals import Command
     from hil.config import BenchConfig
-    from hil.link.codec import Codec
     from hil.link.frames import DecodedFrame
     from hil.plant.faults import PlantFaultSchedule
 
 logger = logging.getLogger(__name__)
 
+ANSWERED_KEPT = 1_000_000
+"""Ticks whose applied command's index a real-time fault run keeps (8 MB at most)."""
 TRUTH_PERIOD = 1e-3
 """Simulated seconds between ground-truth frames (~1 kHz in real time)."""
 
@@ -110,7 +115,8 @@ class PlantNode:
     ) -> None:
         self.config = config
         self.realtime = realtime
-        self.link = NodeLink(bus, codec, NodeRole.PLANT, fd=config.bus.fd, clock=clock)
+        self.link = NodeLink(bus, codec, NodeRole.PLANT, fd=config.bus.fd, clock=clock,
+                             link=config.link)
         if realtime:
             # the loop below implements the one-step actuation delay itself
             config = replace(config, timing=replace(config.timing, actuation_delay_steps=0))
@@ -122,13 +128,34 @@ class PlantNode:
         self.rt_report: RtReport | None = None
         """What the real-time hygiene did (set by :meth:`run_realtime`)."""
         self.truth_every = max(1, round(TRUTH_PERIOD / config.control_period))
-        self._drop_every = config.faults.drop_measurement_every
         self._stats = config.timing.statistics
+        self.answered: list[int] = []
+        """Real time with link faults: per tick, the measurement index the applied command
+        answered (-1: none yet), for the faults report and its tests."""
         self._shown_latch = LatchCause.NONE
+        self._link_faults = bool(config.faults.link)
+        self._fault_loop = self._link_faults
+        if self._link_faults:
+            self.link.period = config.control_period
+            self.link.detector = Detector(codec, period=config.control_period)
+            injectors = node_injectors(
+                config.faults, codec, "plant", pwm=self.emulator.pwm,
+                period=config.control_period, seed=config.scenario.seed)
+            self.link.injectors = injectors if injectors else None
         self.schedule = schedule(config, codec) if sequencer else []
         """The scenario's moves and drive commands (the bench's sequencer)."""
         self._next_item = 0
         self.items_sent = 0
+
+    def faults_json(self) -> dict[str, Any]:
+        """What this node's edge injected and detected (``plant_faults.json``)."""
+        link = self.link
+        period = self.config.control_period
+        injected = (link.injectors.as_dict(period) if link.injectors is not None
+                    else {"entries": [], "injected": unexplained({}, {})})
+        return {**injected,
+                "detected": link.detector.as_list() if link.detector is not None else [],
+                "applied_answer": self.answered}
 
     def _send_due(self, k: int) -> None:
         """Send the sequencer's items due at step ``k`` (before measurement k)."""
@@ -167,12 +194,14 @@ class PlantNode:
                     return
 
     def _send_measurement(self, meas: Measurement, k: int) -> bool:
-        """Send measurement k unless fault injection drops it; True when sent."""
-        if self._drop_every and k % self._drop_every == self._drop_every - 1:
-            self.timing.dropped_on_purpose += 1
-            return False
-        self.link.send(self.link.codec.encode_measurement(meas))
-        return True
+        """Send measurement k (through the link faults, if any); True when it went out."""
+        link = self.link
+        link.tx_step = k
+        frame = link.codec.encode_measurement(meas)
+        link.send(frame)
+        if link.injectors is None:
+            return True
+        return frame in link.last_sent
 
     def _send_truth(self, meas: Measurement, command: Command) -> None:
         p = self.emulator.plant
@@ -260,6 +289,9 @@ class PlantNode:
 
     def run_lockstep(self, steps: int, progress: Callable[[int, int], None] | None = None) -> None:
         """Run ``steps`` control periods, one per command frame."""
+        if self._fault_loop:
+            self._run_lockstep_faults(steps, progress)
+            return
         link = self.link
         emulator = self.emulator
         timing = self.timing
@@ -268,26 +300,126 @@ class PlantNode:
         link.beat(force=True)
         truth_every = self.truth_every
         clock = self.clock
+        command: Command = emulator._idle_command()  # before the first command: 000 / 50 %
+        t_first = clock()
         try:
             for k in range(steps):
                 now = clock()
                 timing.tick.append(now)
                 timing.late_us.append(0.0)
+                safe_tick = False
                 self._send_due(k)
-                if not self._send_measurement(meas, k):
-                    raise TransportError(
-                        "drop_measurement_every makes no sense in lockstep: the plant would "
-                        "wait for an answer to a frame it never sent")
+                self._send_measurement(meas, k)
                 command = self._await_command(meas.counter, now)
                 if k % truth_every == 0:
                     self._send_truth(meas, command)
-                meas = emulator.step(command)
+                meas = emulator.step(command, safe_tick=safe_tick)
                 if emulator.latched:
                     self._show_latch()
                 if progress is not None and k % 1000 == 0:
                     progress(k, steps)
         finally:
+            timing.loop_wall_s = clock() - t_first
             self._finish()
+
+    def _run_lockstep_faults(self, steps: int,
+                             progress: Callable[[int, int], None] | None) -> None:
+        """Lockstep with link faults: the twin of :func:`hil.runtime.link_twin.run_twin`.
+
+        The plant waits for exactly the command frames the firmware will send this step:
+        it knows which of its own frames the firmware accepts (a copy of the firmware's
+        receiver fed with what the plant sent) and what the firmware's sender-side faults
+        make of each answer (a copy of the firmware's injectors: the schedule is
+        deterministic). It then applies the newest command it accepted, else holds the
+        last one, as real time does.
+        """
+        link = self.link
+        emulator = self.emulator
+        timing = self.timing
+        cfg = self.config
+        pwm = emulator.pwm
+        node_id = link.codec.node_id
+        shadow_codec = Codec(node_id=node_id)
+        fw_view = FrameReceiver(shadow_codec)
+        fw_tx = node_injectors(cfg.faults, shadow_codec, "firmware", pwm=pwm,
+                               period=cfg.control_period, seed=cfg.scenario.seed)
+        fw_clock = CounterClock()
+        cmd_name = PWM_COMMAND if pwm else GATE_COMMAND
+        cmd_ids = {link.codec.frame_ids[GATE_COMMAND], link.codec.frame_ids[PWM_COMMAND]}
+        meas = emulator.start()
+        link.state = NodeState.RUNNING
+        link.beat(force=True)
+        policy = MissedPolicy(emulator._idle_command(), cfg.safety.missed_command,
+                              cfg.timing.watchdog_ticks,
+                              round(cfg.safety.safe_hold_s / cfg.control_period), steps)
+        clock = self.clock
+        try:
+            for k in range(steps):
+                if k >= policy.stop_at:
+                    break
+                now = clock()
+                timing.tick.append(now)
+                timing.late_us.append(0.0)
+                self._send_due(k)
+                link.tx_step = k
+                frame = link.codec.encode_measurement(meas)
+                link.send(frame)
+                sent = link.last_sent if link.injectors is not None else [frame]
+                expect = 0
+                for fid, data in sent:
+                    d = fw_view.handle(fid, data, 0.0)
+                    if d is None or not isinstance(d.payload, Measurement):
+                        continue
+                    j = fw_clock.index(d.payload.counter)
+                    ph = shadow_codec.encode_command(placeholder_command(pwm, d.payload.counter))
+                    expect += len(fw_tx.emit(cmd_name, j, ph))
+                self._await_frames(expect, cmd_ids, k, policy, now)
+                applied, safe_tick = policy.command(k)
+                if policy.tripped_now:
+                    self._trip(k)
+                if k % self.truth_every == 0:
+                    self._send_truth(meas, applied)
+                meas = emulator.step(applied, safe_tick=safe_tick)
+                if emulator.latch_cause != self._shown_latch:
+                    self._show_latch()
+                if progress is not None and k % 1000 == 0:
+                    progress(k, steps)
+        finally:
+            self._finish()
+
+    def _await_frames(self, expect: int, cmd_ids: set[int], k: int, policy: MissedPolicy,
+                      sent_at: float) -> None:
+        """Receive ``expect`` command-ID frames and offer the accepted ones to ``policy``."""
+        link = self.link
+        got = 0
+        deadline = sent_at + self.command_timeout
+        while got < expect:
+            now = self.clock()
+            remaining = deadline - now
+            if remaining <= 0.0:
+                self._trip(self.emulator.steps)
+                raise TransportError(
+                    f"watchdog: {expect - got} of {expect} expected command frames for "
+                    f"measurement {k} missing after {self.command_timeout:.1f} s (firmware "
+                    "stopped or bus down); plant in safe state")
+            link.beat(now)
+            msg, frame = link.receive_message(remaining)
+            if msg is None:
+                continue
+            if msg.arbitration_id in cmd_ids:
+                got += 1
+                if frame is None:
+                    continue
+                payload = frame.payload
+                if isinstance(payload, GateCommand | PwmCommand):
+                    idx = echo_index(k, payload.counter)
+                    if policy.offer(idx, payload):
+                        if idx == k and self._stats:
+                            self.timing.latency_us.append((self.clock() - sent_at) * 1e6)
+                    else:
+                        self.timing.stale_commands += 1
+            elif frame is not None:
+                self._check_peer(frame)
 
     # --------------------------------------------------------------- real time
     def run_realtime(self, steps: int) -> None:
@@ -315,6 +447,7 @@ class PlantNode:
         answered_at_trip: int | None = None
         commands: dict[int, Command] = {}
         last_sent = -1
+        prev_sent = True
 
         def poll(timeout: float) -> None:
             frame = receive(timeout)
@@ -336,6 +469,8 @@ class PlantNode:
             else:
                 self._check_peer(frame)
 
+        applied_index = -1
+        answered = self.answered if self._link_faults else None
         meas = emulator.start()
         link.state = NodeState.RUNNING
         link.beat(force=True)
@@ -343,6 +478,7 @@ class PlantNode:
         gc_pause.start()
         pacer.start()
         cpu0 = time.process_time()
+        t_first = clock()
         try:
             for k in range(steps):
                 if k >= stop_at:
@@ -353,27 +489,34 @@ class PlantNode:
                     timing.tick.append(t_tick)
                     timing.late_us.append(late * 1e6)
                 self._send_due(k)
-                if self._send_measurement(meas, k):
+                sent = self._send_measurement(meas, k)
+                if sent:
                     sent_at[k] = clock()
                 last_sent = k
                 newest = state["newest"]
                 if k > 0 and newest < k - 1 and stop_at == steps:
-                    timing.deadline_misses += 1
-                    link.faults |= Fault.DEADLINE_MISS
+                    # a measurement dropped on purpose has no command that could be late
+                    if prev_sent or newest < k - 2:
+                        timing.deadline_misses += 1
+                        link.faults |= Fault.DEADLINE_MISS
                     if k - 1 - newest >= watchdog_ticks:
                         self._trip(k)
                         stop_at = k + hold_ticks  # the safe state's decay, then the end
                         answered_at_trip = newest
+                prev_sent = sent
                 safe_tick = False
                 if newest >= 0 and newest in commands:
                     applied = commands.pop(newest)
                     commands.clear()
+                    applied_index = newest
                 elif k > 0:  # no fresh command for this tick
                     timing.missed_ticks.append(k)
                     if missed_policy is MissedCommand.ZERO:
                         applied = idle
                     elif missed_policy is MissedCommand.SAFE:
                         safe_tick = True
+                if answered is not None and len(answered) < ANSWERED_KEPT:
+                    answered.append(applied_index)
                 if k % truth_every == 0:
                     self._send_truth(meas, applied)
                 meas = emulator.step(applied, safe_tick=safe_tick)
@@ -386,6 +529,7 @@ class PlantNode:
                     for old in [i for i in sent_at if i < k - 256]:
                         del sent_at[old]
         finally:
+            timing.loop_wall_s = clock() - t_first
             gc_pause.stop()
             timing.loop_cpu_s = time.process_time() - cpu0
             # the newest command answered when the watchdog tripped (or at the end)
@@ -410,7 +554,8 @@ class PlantNode:
         s = self.link.receiver.stats
         self.timing.link = LinkCounters(lost=s.lost, duplicate=s.duplicate,
                                         out_of_order=s.out_of_order, corrupt=s.corrupt,
-                                        unknown_id=s.unknown_id)
+                                        unknown_id=s.unknown_id, sync=s.sync,
+                                        resyncs=s.resyncs)
         self.stop_peers()
 
     def stop_peers(self) -> None:

@@ -19,7 +19,7 @@ from hil.errors import TransportError
 from hil.link.bus import transport
 from hil.link.codec import Codec
 from hil.link.frames import BenchCommand, BenchControl, Heartbeat, NodeRole, NodeState
-from hil.runtime.connect import open_settings_bus
+from hil.runtime.connect import open_armed_bus, settings_argument
 from hil.runtime.node import NodeLink
 from hil.timing.stats import histogram_us, summary_us
 
@@ -89,17 +89,22 @@ def ping(bus: can.BusABC, codec: Codec, *, count: int, interval: float,
             "samples_us": rtt_us}
 
 
-def probe(settings: BusSettings, *, count: int = 2000, interval: float = 1e-3) -> dict[str, Any]:
-    """Start an echo node in a child process on the configured bus and ping it."""
+def probe(settings: BusSettings, *, count: int = 2000, interval: float = 1e-3,
+          armed: bool = False) -> dict[str, Any]:
+    """Start an echo node in a child process on the configured bus and ping it.
+
+    Both send measurement and gate frames: the bus must be virtual by its own account
+    (:func:`hil.link.bus.require_armed`) or ``armed``; checked before the echo starts.
+    """
     codec = Codec(node_id=settings.node_id)
     with transport(settings.interface, settings.channel) as resolved:
         bus_settings = replace(settings, interface=resolved.interface,
                                channel=str(resolved.channel))
+        bus = open_armed_bus(bus_settings, armed=armed,
+                             what="probe's measurement and gate frames")
         cmd = [sys.executable, "-m", "hil.cli.main", "probe", "--echo",
-               "-i", resolved.interface, "-c", str(resolved.channel),
-               "--node-id", str(settings.node_id)]
+               *settings_argument(bus_settings), *(["--arm"] if armed else [])]
         echo = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL)
-        bus = open_settings_bus(bus_settings)
         try:
             result = ping(bus, codec, count=count, interval=interval)
         finally:

@@ -12,6 +12,7 @@ import pytest
 from firmware_model.config import ControllerKind
 from hil.config import BenchConfig, BenchMode
 from hil.errors import ConfigError
+from tests.shipped import config_text
 
 ROOT = Path(__file__).resolve().parents[2]
 CONFIGS = sorted((ROOT / "bench_configs").glob("*.toml"))
@@ -47,14 +48,8 @@ def _write(tmp_path: Path, text: str) -> Path:
 
 def inline_paper_text() -> str:
     """The designed paper config with its scenario file pasted in as an inline [scenario]."""
-    text = PAPER.read_text(encoding="utf-8")
-    ref = 'scenario = "scenarios/paper_cycle.toml"'
-    assert ref in text
-    head, _, rest = text.partition(ref)
-    rest = rest.partition("\n")[2]  # drop the rest of that line (its comment)
-    scenario = (PAPER.parent / "scenarios" / "paper_cycle.toml").read_text(encoding="utf-8")
-    return (head + rest + "\n[scenario]\n"
-            + scenario.replace("[[moves]]", "[[scenario.moves]]"))
+    assert 'scenario = "scenarios/paper_cycle.toml"' in PAPER.read_text(encoding="utf-8")
+    return config_text(PAPER)
 
 
 def _mutated(old: str, new: str) -> str:

@@ -116,20 +116,28 @@ def test_the_firmware_heartbeat_carries_the_drive_state() -> None:
         got = codec.decode(*codec.encode_heartbeat(hb)).payload
         assert isinstance(got, Heartbeat)
         assert got.drive_state is state
-        assert got.uptime == pytest.approx(12.34)
+        assert got.uptime == 12.0  # whole seconds, 8 bits beside the drive state
+    firmware = Heartbeat(role=NodeRole.FIRMWARE, state=NodeState.RUNNING,
+                         dbc_hash=codec.layout_hash & 0xFFFF, uptime=300.0,
+                         drive_state=DriveState.FAULT)
+    got = codec.decode(*codec.encode_heartbeat(firmware)).payload
+    assert isinstance(got, Heartbeat)
+    assert (got.uptime, got.drive_state) == (300.0 - 256.0, DriveState.FAULT)  # wraps at 256 s
     plant = Heartbeat(role=NodeRole.PLANT, state=NodeState.RUNNING,
-                      dbc_hash=codec.layout_hash & 0xFFFF, uptime=100_000.0)
+                      dbc_hash=codec.layout_hash & 0xFFFF, uptime=300.0)
     got = codec.decode(*codec.encode_heartbeat(plant)).payload
     assert isinstance(got, Heartbeat)
     assert got.drive_state is None
-    assert got.uptime == pytest.approx(100_000.0)  # the plant keeps its 24-bit uptime
+    assert got.uptime == 300.0  # the plant keeps its 11-bit uptime (2048 s)
 
 
+@pytest.mark.parametrize("min_ok", [1, 2, 5])
 @pytest.mark.parametrize("last", [0, 5, 100, 128, 129, 200, 255])
-def test_a_new_sender_syncs_the_receivers_counters(last: int) -> None:
-    """Whatever counter the drive accepted last, a fresh sender's command gets through."""
+def test_a_new_sender_syncs_the_receivers_counters(last: int, min_ok: int) -> None:
+    """Whatever counter the drive accepted last, a fresh sender's command gets through
+    (``min_ok`` = the drive's ``[link] e2e_min_ok_to_valid``)."""
     codec = Codec()
-    rx = FrameReceiver(codec)
+    rx = FrameReceiver(codec, min_ok=min_ok)
     old = Codec()  # the previous sender: its last frames set the receiver's counters
     old.set_counter("DriveControl", last)
     old.set_counter("MoveStart", last % 16)
@@ -138,9 +146,9 @@ def test_a_new_sender_syncs_the_receivers_counters(last: int) -> None:
     for fid, data in old.motion.encode_move(PositionMoveCommand(
             start_step=1, theta_target=0.1, omega_max=1.0, alpha=1.0)):
         rx.handle(fid, data, 0.0)
-    for first in (0, 77, 200):
+    for first in (0, 77, 200, last, (last - 1) % 256, (last + 3) % 256, (last + 9) % 256):
         new = Codec()
-        for fid, data in new.motion.sync_frames(first):
+        for fid, data in new.motion.sync_frames(first, min_ok):
             rx.handle(fid, data, 0.0)
         got = rx.handle(*new.motion.encode_state_command(
             StateCommand(command=DriveCommand.ENABLE)), 0.0)

@@ -6,6 +6,8 @@ from pathlib import Path
 
 import pytest
 
+from tests.shipped import config_text
+
 ROOT = Path(__file__).resolve().parents[2]
 CONFIG_DIR = ROOT / "bench_configs"
 
@@ -13,14 +15,7 @@ CONFIG_DIR = ROOT / "bench_configs"
 def inline_scenario_text(path: Path) -> str:
     """A config's text with the scenario file it names pasted in as an inline [scenario]
     (so a test can edit the cycle as text; the run is the same, test_scenario_file.py)."""
-    text = path.read_text(encoding="utf-8")
-    head, sep, rest = text.partition('scenario = "')
-    if not sep:
-        return text
-    name, _, rest = rest.partition('"')
-    rest = rest.partition("\n")[2]
-    scenario = (path.parent / name).read_text(encoding="utf-8")
-    return head + rest + "\n[scenario]\n" + scenario.replace("[[moves]]", "[[scenario.moves]]")
+    return config_text(path)
 
 
 def shortened(text: str, *, duration: float = 0.03, load_at: float = 0.018) -> str:
