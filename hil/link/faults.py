@@ -301,6 +301,9 @@ class NodeInjectors:
     streams: dict[str, StreamInjector] = field(default_factory=dict)
     silence: StreamInjector | None = None
     """The node's own silence faults: applied to every frame it sends."""
+    others: FrameReceiver | None = None
+    """Shadow receiver of the node's other frames (heartbeats, motion frames) while it has
+    silence faults: the counter gaps a silence leaves in them are injected too."""
 
     def __bool__(self) -> bool:
         return bool(self.streams) or self.silence is not None
@@ -312,6 +315,8 @@ class NodeInjectors:
             return inj.emit(k, frame)
         if name != BENCH_CONTROL and self.silent(k):  # the bench's STOP still gets through
             return []
+        if self.others is not None:
+            self.others.handle(frame[0], frame[1], 0.0)
         return [frame]
 
     def silent(self, k: int) -> bool:
@@ -338,6 +343,10 @@ class NodeInjectors:
         for inj in self.streams.values():
             for key, value in inj.injected().items():
                 total[key] += value
+        if self.others is not None:
+            s = self.others.stats
+            total["lost"] += s.lost
+            total["out_of_order"] += s.out_of_order  # a silence longer than the E2E window
         return total
 
     def as_dict(self, period: float) -> dict[str, Any]:
@@ -382,6 +391,7 @@ def node_injectors(schedule: FaultSchedule, codec: Codec, node: str, *, pwm: boo
     if silence:
         out.silence = StreamInjector.build(silence, codec, set(), period, seed)
         out.silence.shadow = None
+        out.others = FrameReceiver(codec)
     return out
 
 

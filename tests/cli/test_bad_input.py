@@ -11,6 +11,8 @@ from pathlib import Path
 
 import pytest
 
+from tests.shipped import config_text
+
 ROOT = Path(__file__).resolve().parents[2]
 BASE = ROOT / "bench_configs" / "paper_mpc_position_designed.toml"
 HIL = [sys.executable, "-m", "hil.cli.main"]
@@ -59,11 +61,56 @@ EDITS: list[tuple[str, tuple[str, str] | bytes | None, list[str], str]] = [
     ("omega_n_nan", ("omega_n = 350.0", "omega_n = nan"), [], "controller.mpc.omega_n"),
     ("ekf_tiny", ("[controller.mpc]", "[controller.ekf]\nq_i = 1e-300\n\n[controller.mpc]"), [],
      "controller.ekf.q_i"),
+    # issue 14's keys: moves, drive commands, the quick stop
+    ("move_kind", ("[[scenario.moves]]\n", '[[scenario.moves]]\nkind = "jerk"\n'), [],
+     "scenario.moves[0].kind"),
+    ("position_target_nan", ("[[scenario.moves]]\nstart = 0.005\nomega_target = 200.0\n",
+                             '[[scenario.moves]]\nkind = "position"\nstart = 0.005\n'
+                             "theta_target = nan\nomega_max = 50.0\n"), [],
+     "scenario.moves[0].theta_target"),
+    ("position_omega_max_zero", ("[[scenario.moves]]\nstart = 0.005\nomega_target = 200.0\n",
+                                 '[[scenario.moves]]\nkind = "position"\nstart = 0.005\n'
+                                 "theta_target = 1.0\nomega_max = 0.0\n"), [],
+     "scenario.moves[0].omega_max"),
+    ("position_omega_max_beyond_dbc", ("[[scenario.moves]]\nstart = 0.005\nomega_target = 200.0\n",
+                                       '[[scenario.moves]]\nkind = "position"\nstart = 0.005\n'
+                                       "theta_target = 1.0\nomega_max = 5000.0\n"), [],
+     "moves[0]: omega_max"),
+    ("command_unknown", ("[[scenario.moves]]\n", '[[scenario.commands]]\nat = 0.0\n'
+                         'command = "engage"\n\n[[scenario.moves]]\n'), [],
+     "scenario.commands[0].command"),
+    ("command_at_negative", ("[[scenario.moves]]\n", '[[scenario.commands]]\nat = -1.0\n'
+                             'command = "enable"\n\n[[scenario.moves]]\n'), [],
+     "scenario.commands[0].at"),
+    ("command_unknown_key", ("[[scenario.moves]]\n", '[[scenario.commands]]\nat = 0.0\n'
+                             'command = "enable"\nwhen = 1\n\n[[scenario.moves]]\n'), [],
+     "scenario.commands[0].when"),
+    ("quick_stop_alpha_zero", ("i_max = 40.0", "i_max = 40.0\nquick_stop_alpha = 0.0"), [],
+     "controller.quick_stop_alpha"),
+]
+
+# a config naming a scenario file (scenario = "NAME.toml"): (id, the file's text or None for a
+# missing file, expected text: the scenario file and the key)
+SCENARIO_FILES: list[tuple[str, str | bytes | None, str]] = [
+    ("scenario_missing", None, "scenario: cannot read scenario file"),
+    ("scenario_not_utf8", b"duration = 0.01 # \xff\n", "is not UTF-8"),
+    ("scenario_syntax", "duration = \n", "not valid TOML"),
+    ("scenario_unknown_key", "duration = 0.01\nspeed = 3\n", "scenario_unknown_key.toml: "
+     "unknown key(s): speed"),
+    ("scenario_duration_inf", "duration = inf\n", "scenario_duration_inf.toml: duration"),
+    ("scenario_position_alpha", 'duration = 0.01\n[[moves]]\nkind = "position"\nstart = 0.0\n'
+     "theta_target = 1.0\nomega_max = 10.0\nalpha = -5.0\n",
+     "scenario_position_alpha.toml: moves[0].alpha"),
+    ("scenario_command_order", 'duration = 0.01\n[[commands]]\nat = 0.005\ncommand = "enable"'
+     '\n[[commands]]\nat = 0.001\ncommand = "disable"\n',
+     "scenario_command_order.toml: commands"),
+    ("scenario_fault_kind", 'duration = 0.01\n[[faults]]\nkind = "gremlin"\nstart_s = 0.0\n',
+     "scenario_fault_kind.toml: faults"),
 ]
 
 
 def _config_text() -> str:
-    return BASE.read_text(encoding="utf-8")
+    return config_text(BASE)  # the scenario file pasted in: the same run, editable as text
 
 
 def _run(args: list[str], cwd: Path) -> subprocess.CompletedProcess[str]:
@@ -95,6 +142,18 @@ def test_bad_config_and_options_exit_2_with_one_line(tmp_path: Path) -> None:
             path.write_text(_edit(text, *edit), encoding="utf-8")
         jobs.append((case, ["simulate", str(path), "--out", str(tmp_path / f"out_{case}"),
                             "--no-progress", *extra], expected, True))
+    shipped = BASE.read_text(encoding="utf-8")
+    ref = 'scenario = "scenarios/paper_cycle.toml"'
+    assert ref in shipped
+    for case, scenario, expected in SCENARIO_FILES:
+        if isinstance(scenario, bytes):
+            (tmp_path / f"{case}.toml").write_bytes(scenario)
+        elif scenario is not None:
+            (tmp_path / f"{case}.toml").write_text(scenario, encoding="utf-8")
+        config = tmp_path / f"cfg_{case}.toml"
+        config.write_text(shipped.replace(ref, f'scenario = "{case}.toml"'), encoding="utf-8")
+        jobs.append((case, ["simulate", str(config), "--out", str(tmp_path / f"out_{case}"),
+                            "--no-progress"], expected, True))
     good = tmp_path / "good.toml"
     good.write_text(text, encoding="utf-8")
     a_file = tmp_path / "a_file"
@@ -115,6 +174,12 @@ def test_bad_config_and_options_exit_2_with_one_line(tmp_path: Path) -> None:
                                    "--time-scale", "0"], "--time-scale", True),
         ("bench_node_id", ["bench", str(good), "--out", str(tmp_path / "o7"),
                            "--node-id", "99"], "--node-id", True),
+        ("cli_scenario_missing", ["simulate", str(good), "--out", str(tmp_path / "o8"),
+                                  "--scenario", str(tmp_path / "none.toml")], "--scenario",
+         True),
+        ("cli_scenario_bad_key", ["bench", str(good), "--out", str(tmp_path / "o9"),
+                                  "--scenario", str(tmp_path / "scenario_unknown_key.toml")],
+         "scenario_unknown_key.toml: unknown key(s): speed", True),
     ]
     assert len(jobs) >= 30
 

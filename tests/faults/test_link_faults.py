@@ -119,3 +119,26 @@ def test_offline_run_with_an_inert_fault_equals_the_compiled_loop(short_path) ->
     ta, tb = trace_arrays(config, a.plant, a.firmware), trace_arrays(clean, b.plant, b.firmware)
     for key, column in tb.items():
         assert np.array_equal(ta[key], column, equal_nan=True), key
+
+
+def test_a_silence_accounts_for_the_heartbeats_it_swallows() -> None:
+    """A node's silence also withholds its heartbeats (10 Hz, whenever one falls in the
+    window): the counter gap the peer then counts is injected, not unexplained."""
+    from hil.link.codec import Codec  # noqa: PLC0415
+    from hil.link.faults import node_injectors  # noqa: PLC0415
+    from hil.link.frames import Heartbeat, NodeRole, NodeState  # noqa: PLC0415
+    from hil.link.receiver import FrameReceiver  # noqa: PLC0415
+
+    schedule = BenchConfig.from_toml("bench_configs/paper_foc.toml").with_faults(
+        [parse_cli_fault("silence@0.001+0.001:target=measurement")]).faults
+    codec, peer = Codec(), FrameReceiver(Codec())
+    inj = node_injectors(schedule, codec, "plant", pwm=True, period=T_S, seed=1)
+    for i, k in enumerate(range(0, 200, 10)):  # a heartbeat every 10 steps, 8 in the window
+        hb = Heartbeat(role=NodeRole.PLANT, state=NodeState.RUNNING, counter=i,
+                       dbc_hash=codec.layout_hash & 0xFFFF)
+        for fid, data in inj.emit("PlantHeartbeat", k, codec.encode_heartbeat(hb)):
+            peer.handle(fid, data, k * T_S)
+    counted = peer.stats
+    assert counted.lost + counted.out_of_order > 0  # the peer saw the gap
+    injected = inj.injected()
+    assert (injected["lost"], injected["out_of_order"]) == (counted.lost, counted.out_of_order)
