@@ -51,7 +51,7 @@ def session_short_config(tmp_path_factory: pytest.TempPathFactory):  # type: ign
     """``short_config`` for module- or session-scoped fixtures (a fresh directory per call)."""
 
     def make(name: str, **kwargs: float) -> Path:
-        text = (CONFIG_DIR / f"{name}.toml").read_text(encoding="utf-8")
+        text = inline_scenario_text(CONFIG_DIR / f"{name}.toml")
         path = tmp_path_factory.mktemp("short") / f"{name}.toml"
         path.write_text(shortened(text, **kwargs), encoding="utf-8")
         return path
