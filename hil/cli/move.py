@@ -155,14 +155,14 @@ def run(args: argparse.Namespace) -> int:
     # the drive adopts a new sender's counters after this many frames in a row
     min_ok = config.link.e2e_min_ok_to_valid if config is not None else DEFAULT_MIN_OK
     settings = bus_settings(base, args, where=f"{args.config}: [bus]" if args.config else "[bus]")
-    refuse_in_process_bus(settings, "hil move (the drive is another process)")
-    settings = require_standalone_bus(settings)
     codec = Codec(node_id=settings.node_id)
     try:
         if move is not None:
             move = codec.motion.quantise(move)
     except MoveRangeError as exc:
         raise ConfigError(f"move: {exc}") from exc
+    refuse_in_process_bus(settings, "hil move (the drive is another process)")
+    settings = require_standalone_bus(settings)
     # the one interlock of every sender (by what the bus is, before the first frame)
     bus = open_armed_bus(settings, armed=args.arm,
                          what="moves and drive commands (they would move a real axis)")

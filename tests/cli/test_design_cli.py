@@ -8,6 +8,8 @@ from pathlib import Path
 
 import pytest
 
+from tests.shipped import config_text
+
 ROOT = Path(__file__).resolve().parents[2]
 CONFIGS = ROOT / "bench_configs"
 PAPER = CONFIGS / "paper_mpc_position_designed.toml"
@@ -20,7 +22,7 @@ def _hil(*args: str) -> subprocess.CompletedProcess[str]:
 
 
 def _variant(tmp_path: Path, old: str, new: str) -> Path:
-    text = PAPER.read_text(encoding="utf-8")
+    text = config_text(PAPER)
     assert old in text
     path = tmp_path / "variant.toml"
     path.write_text(text.replace(old, new, 1), encoding="utf-8")

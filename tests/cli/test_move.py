@@ -78,3 +78,6 @@ def test_hil_move_refuses_a_physical_bus_without_arm_and_nonsense() -> None:
     p = _move(["-i", "virtual", "-c", "x"], "--position", "1", "--omega-max", "5000")
     assert p.returncode == 2
     assert "omega_max" in p.stderr
+    p = _move(["-i", "virtual", "-c", "x"], "--enable")  # the drive is another process
+    assert p.returncode == 2
+    assert "connects buses inside one process only" in p.stderr

@@ -8,6 +8,7 @@ effect of a lost command shows within one control period (the plant holds the la
 from __future__ import annotations
 
 import dataclasses
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -15,12 +16,17 @@ import pytest
 from hil.config import BenchConfig
 from hil.faults.report import NOT_DETECTED, fault_section
 from hil.faults.schedule import parse_cli_fault
+from hil.link.codec import Codec
+from hil.link.faults import node_injectors
+from hil.link.frames import Heartbeat, NodeRole, NodeState
+from hil.link.receiver import FrameReceiver
 from hil.plant.params import MissedCommand
 from hil.report.outputs import trace_arrays
 from hil.runtime.offline import simulate
 
 from .conftest import run_lockstep
 
+FOC = Path(__file__).resolve().parents[2] / "bench_configs" / "paper_foc.toml"
 TRUE_STATES = ("theta", "omega", "i_d", "i_q")
 T_S = 25e-6
 
@@ -124,12 +130,7 @@ def test_offline_run_with_an_inert_fault_equals_the_compiled_loop(short_path) ->
 def test_a_silence_accounts_for_the_heartbeats_it_swallows() -> None:
     """A node's silence also withholds its heartbeats (10 Hz, whenever one falls in the
     window): the counter gap the peer then counts is injected, not unexplained."""
-    from hil.link.codec import Codec  # noqa: PLC0415
-    from hil.link.faults import node_injectors  # noqa: PLC0415
-    from hil.link.frames import Heartbeat, NodeRole, NodeState  # noqa: PLC0415
-    from hil.link.receiver import FrameReceiver  # noqa: PLC0415
-
-    schedule = BenchConfig.from_toml("bench_configs/paper_foc.toml").with_faults(
+    schedule = BenchConfig.from_toml(FOC).with_faults(
         [parse_cli_fault("silence@0.001+0.001:target=measurement")]).faults
     codec, peer = Codec(), FrameReceiver(Codec())
     inj = node_injectors(schedule, codec, "plant", pwm=True, period=T_S, seed=1)
