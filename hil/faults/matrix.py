@@ -12,6 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING, Any
 
+from hil.faults.latch import run_latch
 from hil.faults.report import NOT_DETECTED, fault_section
 from hil.faults.schedule import KINDS, FaultKind, FaultSchedule, Mode, parse_cli_fault
 
@@ -37,7 +38,7 @@ MATRIX_FAULTS: tuple[str, ...] = (
     "babble@{t}:rate_hz=2000,target=Measurement",
     "silence@{t}:target=command",
     "current_offset@{t}:phase=a,offset=2.0",
-    "current_gain@{t}:phase=a,gain=1.2",
+    "current_gain@{t}:phase=a,gain=0.3",
     "current_noise@{t}:phase=a,std=0.5",
     "current_stuck@{t}:phase=a",
     "encoder_glitch@{t}:counts=500",
@@ -95,12 +96,8 @@ def matrix_rows(config: BenchConfig, *, simulate: Callable[[BenchConfig], Any],
             continue
         run_config = base.with_faults([entry])
         result = simulate(run_config)
-        latch = None
-        step = getattr(result, "watchdog_step", -1)
-        if step >= 0:
-            from hil.cli.faults_common import watchdog_latch  # noqa: PLC0415
-
-            latch = watchdog_latch(run_config, step)
+        latch = run_latch(run_config, result.plant, getattr(result, "watchdog_step", -1),
+                          result.samples)
         steps = len(result.plant.t)
         section = fault_section(run_config.faults, result.link_faults or {},
                                 run_end_s=steps * run_config.control_period, latch=latch,
@@ -111,7 +108,9 @@ def matrix_rows(config: BenchConfig, *, simulate: Callable[[BenchConfig], Any],
         rows.append(MatrixRow(
             label, modes, item["detected_by"] or NOT_DETECTED, item["reaction"],
             _fmt_s(item["time_to_safe_state_s"])
-            + (f" (bound {_fmt_s(item['bound_s'])})" if item["bound_s"] is not None else "")))
+            + (f" (bound {_fmt_s(item['bound_s'])}, "
+               f"{'met' if item['met_bound'] else 'missed'})"
+               if item["bound_s"] is not None else "")))
     return rows
 
 
