@@ -69,7 +69,7 @@ def test_simulate_explain_prints_the_design(tmp_path: Path) -> None:
     assert "EKF (designed for load_settling_s = 1.5 ms" in mpc.stdout
     assert "j_uncertainty 0.25: load variance + (j_uncertainty J d_alpha)^2" in mpc.stdout
     exact = tmp_path / "exact.toml"  # a user who knows J: the option reaches the firmware
-    exact.write_text(PAPER.read_text(encoding="utf-8")
+    exact.write_text(config_text(PAPER)
                      + "\n[controller.ekf]\nj_uncertainty = 0.0\n", encoding="utf-8")
     plain = _hil("simulate", str(exact), "--out", str(tmp_path / "e"), "--duration", "0.005",
                  "--no-progress", "--explain")
