@@ -3,10 +3,13 @@
 from __future__ import annotations
 
 import argparse
-import sys
+import logging
+import shutil
 from pathlib import Path
-from typing import Any
+from types import SimpleNamespace
+from typing import TYPE_CHECKING, Any
 
+import numpy as np
 from rich.console import Console
 from rich.table import Table
 
@@ -22,7 +25,9 @@ from hil.cli.common import (
     stderr_console,
 )
 from hil.cli.faults_common import fault_latch_exit, run_latch, section_latch_s
+from hil.cli.run_folder import RunFolder, report_ending, run_folder
 from hil.config import BenchMode
+from hil.ending import EndReason, exit_code
 from hil.faults.report import (
     fault_section,
     latch_caused_by_fault,
@@ -32,12 +37,22 @@ from hil.faults.report import (
 from hil.faults.schedule import Mode as FaultMode
 from hil.feasibility import warn_if_infeasible
 from hil.link.codec import Codec, check_sensors_fit
-from hil.report.metrics import compute_metrics
-from hil.report.outputs import prepare_out_dir, write_json, write_run
-from hil.runtime.bench import EXIT_INTERRUPTED, bus_summary, node_fault_records, run_bench
-from hil.runtime.offline import simulate
+from hil.plant import layout as lay
+from hil.plant.layout import SAMPLE_FIELDS
+from hil.report.metrics import table_metrics
+from hil.report.outputs import check_output_file, write_json, write_run_tables
+from hil.runtime.bench import bus_summary, node_fault_records, run_bench
+from hil.runtime.offline import FileSink, simulate
+from hil.runtime.records import FirmwareRecord, NodeTables, TableColumns, peak_rss_mib
 from hil.runtime.rt import read_reports
 from hil.timing.report import timing_report, tracking_violations
+
+if TYPE_CHECKING:
+    from hil.config import BenchConfig, BusSettings
+    from hil.link.recording import LogTime
+    from hil.runtime.records import Table as RecordTable
+
+logger = logging.getLogger(__name__)
 
 EPILOG = """\
 examples:
@@ -50,13 +65,17 @@ examples:
 
 interface 'auto' (the default [bus]) uses SocketCAN vcan0 where the kernel has it, else an
 embedded python-can-remote hub on 127.0.0.1. Writes OUT/metrics.json (with "bus"),
-OUT/timing.json, OUT/trace.npz, OUT/samples.npz and the node logs in OUT/nodes/. --log
-records every frame with python-can's writers (.blf .asc .log=candump .csv .trc .db .mf4),
-stamped with simulated time in lockstep (--log-time wall for wall-clock time).
+OUT/timing.json (with "ended_by"), OUT/trace.npz, OUT/samples.npz, OUT/manifest.json and the
+nodes' streamed tables and logs in OUT/nodes/. --log records every frame with python-can's
+writers (.blf .asc .log=candump .csv .trc .db .mf4), stamped with simulated time in
+lockstep (--log-time wall for wall-clock time), finalised however the run ends.
+Whatever ends the run, the outputs hold the steps completed. Exit codes: 0 passed, 1 a
+timing threshold of [timing] violated (named in timing.json), 2 bad input or OUT in use
+by another run, 3 a node, the hub or the bus lost, or the disk full, 130 SIGINT,
+143 SIGTERM, 129 SIGHUP.
 Prints a summary table (metrics with units, timing, pass/fail) and writes the paper-style
 figures of the run (Figs. 3-7: i_d, i_q, speed, position, position error) into OUT unless
---no-plots. Exit code 1 when a timing threshold of [timing] is violated (named in
-timing.json).
+--no-plots.
 Fault schedule (--fault, --faults FILE, [[scenario.faults]]): timing.json splits lost,
 duplicate, out-of-order and corrupt frames into injected and unexplained (thresholds apply
 to the unexplained ones) and reports each fault; a run ending in a latch caused by a
@@ -173,8 +192,15 @@ def run(args: argparse.Namespace) -> int:
     settings = bus_settings(config.bus, args, where=f"{args.config}: [bus]")
     refuse_in_process_bus(settings, "hil bench (plant and firmware)")
     check_sensors_fit(config, Codec(node_id=settings.node_id))
-    log_time = log_time_of(args, mode)
-    out = prepare_out_dir(args.out)
+    log_time = log_time_of(args, mode)  # checks --log's format, makes its folder
+    check_output_file(args.log, "--log")
+    with run_folder(args, config, "bench") as folder:
+        return _run_in(folder, args, config, mode, settings, log_time)
+
+
+def _run_in(folder: RunFolder, args: argparse.Namespace, config: BenchConfig,  # noqa: PLR0917
+            mode: BenchMode, settings: BusSettings, log_time: LogTime) -> int:
+    out = folder.out
     console = stderr_console()
     kwargs: dict[str, Any] = {}
     dashboard = None
@@ -208,53 +234,68 @@ def run(args: argparse.Namespace) -> int:
                                 progress=progress, verbose=args.verbose > 0,
                                 on_started=lambda: console.print(
                                     f"bench: nodes running, {config.steps} steps"))
+    folder.release_reserve()
+    ended_by = outcome.ended_by
     console.print(f"bus: {outcome.interface} {outcome.channel} ({outcome.transport_reason})")
-    metrics = compute_metrics(config, outcome.plant, outcome.samples, outcome.firmware,
-                              outcome.loop_wall_s)
+    nodes = NodeTables.open(outcome.work)
+    # SPEC §5: the loop alone, as the plant timed it (first to last control step); the
+    # orchestrator's own span (children's start-up, logs) only if the plant did not say
+    loop_wall_s = (nodes.plant_timing.loop_wall_s if nodes.plant_timing.loop_wall_s > 0.0
+                   else outcome.loop_wall_s)
+    # the drive's report and the reference the firmware executed, from its status file
+    drive = nodes.firmware_status.get("drive") or {}
+    profile = nodes.firmware_status.get("profile") or []
+    metrics = table_metrics(config, nodes.rows, nodes.samples, nodes.record,
+                            nodes.leg_transitions, loop_wall_s, profile=profile)
     metrics["bus"] = bus_summary(outcome)
     extra: list[str] = []
     if (mode is BenchMode.REALTIME and config.timing.max_tracking_ratio is not None
-            and not outcome.interrupted and metrics["steps"] == config.steps):
-        twin = simulate(config)
-        twin_metrics = compute_metrics(config, twin.plant, twin.samples, twin.firmware,
-                                       twin.loop_wall_s)
-        metrics["offline_twin"] = {k: twin_metrics[k] for k in (
-            "position_error_rms_rad", "speed_error_rms_rad_s", "position_error_max_rad")}
-        extra = tracking_violations(metrics, twin_metrics, config.timing.max_tracking_ratio)
-    nodes = node_fault_records(out) if config.faults else {}
+            and ended_by is EndReason.COMPLETED and metrics["steps"] == config.steps):
+        metrics["offline_twin"], extra = _twin_check(config, metrics, out)
+    node_faults = node_fault_records(out) if config.faults else {}
     if outcome.babble is not None:
-        nodes["bench"] = outcome.babble
-    injected = sum_injected(*nodes.values())
-    timing = timing_report(config, mode, outcome.plant_timing, outcome.firmware,
-                           outcome.firmware_link, frames_per_id=dict(outcome.monitor.frames),
-                           wall_s=outcome.loop_wall_s, extra_violations=extra,
-                           injected=injected)
-    watchdog = outcome.plant_timing.watchdog_tick
+        node_faults["bench"] = outcome.babble
+    injected = sum_injected(*node_faults.values())
+    timing = timing_report(config, mode, nodes.plant_timing, FirmwareRecord(),
+                           nodes.firmware_link, frames_per_id=dict(outcome.monitor.frames),
+                           wall_s=loop_wall_s, extra_violations=extra,
+                           columns=nodes.timing_column, injected=injected)
+    watchdog = nodes.plant_timing.watchdog_tick
     section: list[dict[str, Any]] = []
     if config.faults:
-        latch = run_latch(config, outcome.plant, watchdog, outcome.samples)
-        physical = {int(i): v for i, v in nodes.get("plant", {}).get("physical", {}).items()}
-        section = fault_section(config.faults, nodes, run_end_s=metrics["sim_time_s"],
+        latch = run_latch(config, TableColumns(nodes.rows, lay.ROW_FIELDS), watchdog,
+                          TableColumns(nodes.samples, SAMPLE_FIELDS))
+        physical = {int(i): v
+                    for i, v in node_faults.get("plant", {}).get("physical", {}).items()}
+        section = fault_section(config.faults, node_faults, run_end_s=metrics["sim_time_s"],
                                 physical=physical,
                                 latch=latch, period_s=config.control_period,
                                 missed_command=config.safety.missed_command.value)
         metrics["fault_schedule"] = config.faults.as_list()
         metrics["faults"] = section
         timing["faults"] = section
-        if latch is not None and latch_caused_by_fault(section):
-            timing["ended_by"] = "fault_latch"
+        if latch is not None and latch_caused_by_fault(section) and not outcome.interrupted:
+            ended_by = EndReason.FAULT_LATCH
             # the latch is the reaction under test, not a failed timing check
             timing["violations"] = [v for v in timing["violations"]
                                     if not v.startswith("plant watchdog tripped")]
             timing["passed"] = not timing["violations"] and latch_met_bounds(section)
     timing["rt"] = read_reports(out / "nodes")
-    write_run(out, config, metrics, outcome.plant, outcome.samples, outcome.firmware)
+    timing["ended_by"] = ended_by.value
+    timing["peak_rss_mib"] = {"bench": peak_rss_mib(),
+                              "plant": nodes.plant_status.get("peak_rss_mib"),
+                              "firmware": nodes.firmware_status.get("peak_rss_mib")}
+    timing["exit_codes"] = {"plant": outcome.plant_exit, "firmware": outcome.firmware_exit}
+    write_run_tables(out, config, metrics, nodes.rows, nodes.samples, nodes.record,
+                     drive=drive)
     write_json(out / "timing.json", timing)
+    folder.manifest.finish(ended_by, metrics["steps"], messages=outcome.messages)
+    steps = metrics["steps"]
     figures: list[Path] = []
-    if not args.no_plots and metrics["steps"] > 0:
+    if not args.no_plots and steps > 0:
         from hil.report.plots import plot_comparison, run_series  # noqa: PLC0415 (matplotlib)
 
-        figures = plot_comparison([run_series(config, outcome.samples)], out)
+        figures = plot_comparison([run_series(config, _plot_samples(nodes.samples))], out)
     stdout = Console()
     stdout.print(metrics_table(metrics))
     stdout.print(summary_table(timing))
@@ -263,16 +304,56 @@ def run(args: argparse.Namespace) -> int:
     stdout.print(f"wrote {out}/metrics.json, timing.json, trace.npz, samples.npz"
                  + (f" and {len(figures)} figures" if figures else ""))
     if outcome.interrupted:
-        print(f"interrupted after {metrics['steps']} steps; outputs written to {out}",
-              file=sys.stderr)
-        return EXIT_INTERRUPTED
-    if config.faults and latch_caused_by_fault(section):
+        report_ending(f"interrupted after {steps} steps ({ended_by.value}); outputs written "
+                      f"to {out}")
+        return exit_code(ended_by)
+    if ended_by in (EndReason.PEER_LOST, EndReason.TRANSPORT_ERROR, EndReason.DISK_FULL):
+        detail = "; ".join(m.splitlines()[0] for m in outcome.messages) or ended_by.value
+        report_ending(f"error: run ended by {ended_by.value} after {steps} steps ({detail}); "
+                      f"outputs of the steps completed written to {out}")
+        logger.debug("node messages:\n%s", "\n".join(outcome.messages))
+        return exit_code(ended_by)
+    if ended_by is EndReason.FAULT_LATCH:
         violations = timing["violations"]
         if violations:
-            print("error: timing check failed: " + "; ".join(violations), file=sys.stderr)
+            report_ending("error: timing check failed: " + "; ".join(violations))
             return 1
         return fault_latch_exit(section, round(section_latch_s(section) / config.control_period))
     if watchdog >= 0 or not timing["passed"]:
-        print("error: timing check failed: " + "; ".join(timing["violations"]), file=sys.stderr)
+        report_ending("error: timing check failed: " + "; ".join(timing["violations"]))
         return 1
     return 0
+
+
+PLOT_POINTS = 200_000
+"""At most this many 5 µs samples go into the figures (longer runs are decimated)."""
+
+
+def _plot_samples(samples: RecordTable) -> SimpleNamespace:
+    """The true-state samples as plotting columns, decimated to :data:`PLOT_POINTS`
+    (read block by block: memory does not grow with the run)."""
+    stride = max(1, -(-samples.rows // PLOT_POINTS))
+    blocks = [samples.read(start, min(samples.rows, start + 65536))[::stride]
+              for start in range(0, samples.rows, 65536 - 65536 % stride)]
+    table = np.vstack(blocks) if blocks else np.empty((0, len(SAMPLE_FIELDS)))
+    return SimpleNamespace(**{name: table[:, i] for i, name in enumerate(SAMPLE_FIELDS)})
+
+
+def _twin_check(config: BenchConfig, metrics: dict[str, Any], out: Path) -> tuple[
+        dict[str, Any], list[str]]:
+    """The offline twin's tracking figures (streamed through a scratch folder)."""
+    work = out / ".twin"
+    sink = FileSink(work)
+    try:
+        twin = simulate(config, sink=sink)
+        sink.close()
+        rows, samples, record = sink.tables()
+        twin_metrics = table_metrics(config, rows, samples, record, sink.leg_transitions,
+                                     twin.loop_wall_s, profile=twin.profile)
+    finally:
+        sink.close()
+        shutil.rmtree(work, ignore_errors=True)
+    summary = {k: twin_metrics[k] for k in (
+        "position_error_rms_rad", "speed_error_rms_rad_s", "position_error_max_rad")}
+    return summary, tracking_violations(metrics, twin_metrics, config.timing.max_tracking_ratio
+                                        or 0.0)

@@ -5,18 +5,18 @@ from __future__ import annotations
 import argparse
 import logging
 
-from hil.cli.common import ignore_further_interrupts
-from hil.cli.main import EXIT_INTERRUPTED
+from hil.cli.common import positive_seconds
 from hil.cli.node_setup import (
     add_bus_options,
     add_node_arguments,
     print_summary,
+    run_node_lifecycle,
     setup_node,
 )
 from hil.config import BenchMode
+from hil.ending import exit_code
 from hil.report.outputs import write_json
 from hil.runtime.firmware_node import FirmwareNode
-from hil.runtime.records import save_firmware_record, save_link_counters
 from hil.runtime.rt import GcPause, apply_rt, node_settings, write_report
 
 logger = logging.getLogger(__name__)
@@ -28,10 +28,11 @@ examples:
   hil firmware bench_configs/paper_foc.toml -i socketcan -c vcan0 --out runs/fw
   hil firmware bench_configs/paper_foc.toml -i kvaser -c 0 -b 1000000 --arm --out runs/fw
 
-answers every Measurement frame with one command frame until BenchControl STOP, then writes
-OUT/firmware_record.npz (its own log: references, estimates, cost, step times) and
-OUT/firmware_bus.json (what the opened bus reports); --log records every frame it sends and
-receives.
+answers every Measurement frame with one command frame until BenchControl STOP; streams its
+own log (references, estimates, cost, step times) into OUT/firmware_record.f64 and
+OUT/firmware_status.json while it runs, and writes OUT/firmware_bus.json (what the opened
+bus reports) and, with a fault schedule, OUT/firmware_faults.json; --log records every
+frame it sends and receives.
 """
 
 
@@ -42,15 +43,15 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
         description="The firmware model (EKF + FCS-MPC or FOC) as a CAN node.",
         epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    add_node_arguments(parser, out_help="where firmware_record.npz goes",
+    add_node_arguments(parser, out_help="where the firmware streams its record",
                        mode_help="override [timing] mode (the firmware only reacts to "
                        "measurements; real time requires actuation_delay_steps = 1)")
-    parser.add_argument("--peer-timeout", type=float, default=60.0, metavar="S",
+    parser.add_argument("--peer-timeout", type=positive_seconds, default=60.0, metavar="S",
                         help="seconds to wait for the first measurement (default: %(default)s)")
-    parser.add_argument("--measurement-timeout", type=float, default=5.0, metavar="S",
+    parser.add_argument("--measurement-timeout", type=positive_seconds, default=5.0, metavar="S",
                         help="watchdog once running (default: %(default)s)")
     add_bus_options(parser)
-    parser.set_defaults(func=run)
+    parser.set_defaults(func=run, fast_exit=True)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -61,42 +62,38 @@ def run(args: argparse.Namespace) -> int:
     try:
         node = FirmwareNode(node_setup.config, bus, node_setup.codec,
                             peer_timeout=args.peer_timeout,
-                            measurement_timeout=args.measurement_timeout)
+                            measurement_timeout=args.measurement_timeout, out=out)
     except BaseException:
         node_setup.close()
         raise
     node_setup.attach(node.link)
-    code = 0
     realtime = node_setup.mode is BenchMode.REALTIME
     gc_pause = GcPause(realtime)
-    ended = "completed"
-    try:
-        if realtime:
-            write_report(out, "firmware", apply_rt(node_settings(node_setup.config.timing,
-                                                                  "firmware")))
+    if realtime:
+        write_report(out, "firmware", apply_rt(node_settings(node_setup.config.timing,
+                                                              "firmware")))
+
+    def body() -> None:
         gc_pause.start()
-        node.run()
-    except KeyboardInterrupt:
-        ignore_further_interrupts()
-        code = EXIT_INTERRUPTED
-        ended = "interrupted"
-    except BaseException as exc:
-        ended = f"error ({type(exc).__name__})"
-        raise
-    finally:
-        gc_pause.stop()
         try:
-            node.finish_record()
-            save_firmware_record(out / "firmware_record.npz", node.record)
-            save_link_counters(out / "firmware_link.npz", node.counters,
-                               node.dropped_on_purpose)
+            node.run()
+        finally:
+            gc_pause.stop()
+
+    def close() -> None:
+        try:
+            node.close()
             if node_setup.config.faults:
                 write_json(out / "firmware_faults.json", node.faults_json())
         finally:
             node_setup.close()
-            if ended == "completed":
-                ended = f"stopped by {node.stopped_by or '-'}"
-            print_summary("firmware", steps=len(node.record), link=node.link, ended=ended,
-                          recording=node_setup.recording)
-    logger.info("firmware: %d steps, stopped by %s", len(node.record), node.stopped_by or "-")
-    return code
+
+    reason, error = run_node_lifecycle("firmware", body, node.flush, close, bus,
+                                       debug=args.debug)
+    ended = f"stopped by {node.stopped_by or '-'}" if error is None else (
+        f"{reason.value} ({error})")
+    print_summary("firmware", steps=node.steps, link=node.link, ended=ended,
+                  recording=node_setup.recording)
+    logger.info("firmware: %d steps, stopped by %s (%s)", node.steps, node.stopped_by or "-",
+                reason.value)
+    return exit_code(reason)

@@ -25,14 +25,18 @@ from hil.cli.common import (
     log_time_of,
 )
 from hil.config import BenchMode
+from hil.ending import EndReason, ignore_signals, interrupt_reason
+from hil.errors import DiskFullError, TransportError
 from hil.faults.schedule import FaultKind
 from hil.faults.schedule import Mode as FaultMode
+from hil.link.bus import shutdown_quietly
 from hil.link.codec import Codec, check_sensors_fit
 from hil.link.recording import Recording
 from hil.report.outputs import prepare_out_dir
 
 if TYPE_CHECKING:
     import argparse
+    from collections.abc import Callable
     from pathlib import Path
 
     import can
@@ -81,7 +85,7 @@ class NodeSetup:
             if self.recording is not None:
                 self.recording.close()
         finally:
-            self.bus.shutdown()
+            shutdown_quietly(self.bus)
 
 
 def bus_state(bus: can.BusABC, settings: BusSettings) -> dict[str, object]:
@@ -120,10 +124,57 @@ def setup_node(args: argparse.Namespace, energises: str, *, role: str) -> NodeSe
             args.log, time_mode=log_time, period=config.control_period,
             measurement_id=codec.frame_ids["Measurement"])
     except BaseException:
-        bus.shutdown()
+        shutdown_quietly(bus)
         raise
     return NodeSetup(config=replace(config, bus=settings), mode=mode, settings=settings,
                      out=out, codec=codec, bus=bus, recording=recording)
+
+
+logger = logging.getLogger(__name__)
+
+
+def run_node_lifecycle(
+    name: str,
+    body: Callable[[], None],
+    flush: Callable[[EndReason | None, str | None], None],
+    close: Callable[[], None],
+    bus: can.BusABC,
+    *,
+    debug: bool = False,
+) -> tuple[EndReason, str | None]:
+    """Run a node's ``body`` and end it cleanly however it ends.
+
+    Signals (SIGINT, SIGTERM, SIGHUP), a lost bus or peer, a full disk: the node's
+    buffered records are flushed with the reason, its files closed, its bus shut
+    down; returns ``(reason, error message or None)``. No traceback unless ``debug``.
+    """
+    reason, error = EndReason.COMPLETED, None
+    try:
+        body()
+    except KeyboardInterrupt as exc:
+        ignore_signals()
+        reason = interrupt_reason(exc)
+    except DiskFullError as exc:
+        ignore_signals()
+        reason, error = EndReason.DISK_FULL, str(exc)
+    except TransportError as exc:
+        ignore_signals()
+        text = str(exc)
+        reason = EndReason.TRANSPORT_ERROR if "bus lost" in text else EndReason.PEER_LOST
+        error = text
+        if debug:
+            logger.exception("%s failed", name)
+    try:
+        flush(reason, error)
+    except DiskFullError as exc:
+        reason, error = EndReason.DISK_FULL, str(exc)
+    finally:
+        close()
+        shutdown_quietly(bus)
+    if error is not None:
+        print(f"error: {name}: {error}", file=sys.stderr)
+    return reason, error
+
 
 
 def print_summary(role: str, *, steps: int, link: NodeLink, ended: str,
@@ -137,4 +188,5 @@ def print_summary(role: str, *, steps: int, link: NodeLink, ended: str,
           file=sys.stderr)
 
 
-__all__ = ["NodeSetup", "add_bus_options", "add_node_arguments", "print_summary", "setup_node"]
+__all__ = ["NodeSetup", "add_bus_options", "add_node_arguments", "print_summary",
+           "run_node_lifecycle", "setup_node"]

@@ -11,6 +11,7 @@ listens. It exits on SIGTERM/SIGINT and when its stdin reaches EOF (the parent d
 from __future__ import annotations
 
 import argparse
+import contextlib
 import logging
 import os
 import signal
@@ -123,7 +124,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.watch_stdin:
 
         def _watch() -> None:
-            sys.stdin.buffer.read()  # returns at EOF
+            # the raw descriptor, not sys.stdin.buffer: a daemon thread blocked in the
+            # buffered reader holds its lock, and interpreter shutdown then waits 1 s for it
+            with contextlib.suppress(OSError):
+                while os.read(0, 4096):
+                    pass
             os.kill(os.getpid(), signal.SIGTERM)
 
         threading.Thread(target=_watch, name="hub-stdin-watch", daemon=True).start()

@@ -11,7 +11,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hil.runtime.records import load_firmware_record
+from hil.runtime.records import (
+    FIRMWARE_RECORD,
+    FIRMWARE_STATUS,
+    RECORD_COLUMNS,
+    FileTable,
+    column,
+    read_status,
+)
 
 ROOT = Path(__file__).resolve().parents[2]
 CONFIG = ROOT / "bench_configs" / "paper_foc.toml"
@@ -53,14 +60,15 @@ def test_hil_move_enables_the_drive_and_moves_it_to_a_position(fresh_hub: str,
                 proc.kill()
                 proc.wait()
     assert plant.returncode == 130, plant.stderr  # interrupted, outputs written
-    record = load_firmware_record(tmp_path / "fw" / "firmware_record.npz")
-    drive = record.drive
+    status = read_status(tmp_path / "fw" / FIRMWARE_STATUS)  # the firmware's last words
+    drive = status["drive"]
     assert [t["to"] for t in drive["transitions"]] == [
         "OPERATION_ENABLED", "SWITCH_ON_DISABLED"]
     assert [m["kind"] for m in drive["moves"]] == ["position"]
     assert drive["moves"][0]["theta_target_rad"] == pytest.approx(1.0, abs=1e-4)
     # the executed reference ends on the target; the rotor followed it (firmware's log)
-    theta_ref = np.asarray(record.theta_ref)
+    record = FileTable(tmp_path / "fw" / FIRMWARE_RECORD, len(RECORD_COLUMNS))
+    theta_ref = column(record, RECORD_COLUMNS.index("theta_ref"))
     assert np.any(np.abs(theta_ref - 1.0) < 1e-4)
     json.dumps(drive)  # drive.json material
 
