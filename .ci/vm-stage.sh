@@ -78,7 +78,14 @@ acceptance_cmd=(python -m pytest tests/runtime/test_closed_loop.py -p no:cachepr
                 -p no:hypothesispytest -rA --junitxml="$JUNIT_ACC" -o junit_family=xunit2
                 --hil-mode lockstep --hil-interface socketcan --hil-channel "$CH" --hil-no-plots
                 -k "test_position_error_rms_within_target and paper_foc")
-both_cmd="$(printf '%q ' "${pytest_cmd[@]}"); rc1=\$?; $(printf '%q ' "${acceptance_cmd[@]}"); rc2=\$?; exit \$(( rc1 ? rc1 : rc2 ))"
+# ... and the user-style suite of examples/ (short moves, a load step, enable/disable), as a
+# user would run it against vcan0
+JUNIT_EX="$OUT/junit-examples.xml"
+examples_cmd=(python -m pytest examples -p no:cacheprovider -p no:hypothesispytest -rA
+              --junitxml="$JUNIT_EX" -o junit_family=xunit2 --hil-mode lockstep
+              --hil-interface socketcan --hil-channel "$CH" --hil-no-plots
+              -k "not test_real_time")  # the real-time-only case: not in lockstep
+both_cmd="$(printf '%q ' "${pytest_cmd[@]}"); rc1=\$?; $(printf '%q ' "${acceptance_cmd[@]}"); rc2=\$?; $(printf '%q ' "${examples_cmd[@]}"); rc3=\$?; exit \$(( rc1 ? rc1 : rc2 ? rc2 : rc3 ))"
 
 if [[ "$MODE" == host ]]; then
     if ! command -v candump >/dev/null; then
@@ -96,7 +103,10 @@ if [[ "$MODE" == host ]]; then
     rc=$?
     PATH="$VENV/bin:$PATH" VIRTUAL_ENV="$VENV" "${acceptance_cmd[@]}"
     rc2=$?
+    PATH="$VENV/bin:$PATH" VIRTUAL_ENV="$VENV" "${examples_cmd[@]}"
+    rc3=$?
     [[ $rc -ne 0 ]] || rc=$rc2
+    [[ $rc -ne 0 ]] || rc=$rc3
     set -e
     where="host $CH"
 elif [[ "$MODE" == vm ]]; then
@@ -114,7 +124,7 @@ fi
 elapsed=$(( $(date +%s) - t0 ))
 
 # Count from pytest's own report: a skipped vcan test is a failure here, and so is none at all.
-counts="$("$PY" - "$JUNIT" "$JUNIT_ACC" <<'EOF' 2>/dev/null || echo "missing"
+counts="$("$PY" - "$JUNIT" "$JUNIT_ACC" "$JUNIT_EX" <<'EOF' 2>/dev/null || echo "missing"
 import sys, xml.etree.ElementTree as ET
 suites = []
 for path in sys.argv[1:]:
