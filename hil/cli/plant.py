@@ -6,18 +6,18 @@ import argparse
 import logging
 import sys
 
-from hil.cli.common import ignore_further_interrupts
-from hil.cli.main import EXIT_INTERRUPTED
+from hil.cli.common import positive_seconds
 from hil.cli.node_setup import (
     add_bus_options,
     add_node_arguments,
     print_summary,
+    run_node_lifecycle,
     setup_node,
 )
 from hil.config import BenchMode
+from hil.ending import EndReason, exit_code
 from hil.report.outputs import write_json
 from hil.runtime.plant_node import PlantNode
-from hil.runtime.records import save_plant_log, save_plant_timing
 from hil.runtime.rt import write_report
 
 logger = logging.getLogger(__name__)
@@ -31,9 +31,10 @@ examples:
   hil plant bench_configs/paper_foc.toml -i pcan -c PCAN_USBBUS1 -b 1000000 --arm --out runs/p
 
 waits for the firmware's heartbeat, runs the scenario in lockstep (one control period per
-command frame), sends BenchControl STOP, and writes OUT/plant_log.npz and
-OUT/plant_bus.json (what the opened bus reports); --log records every frame it sends and
-receives.
+command frame), sends BenchControl STOP. Streams its records into OUT while it runs
+(plant_rows.f64, plant_samples.f64, plant_*.f64 timing samples, plant_status.json) and
+writes OUT/plant_bus.json (what the opened bus reports) and, with a fault schedule,
+OUT/plant_faults.json; --log records every frame it sends and receives.
 """
 
 
@@ -44,15 +45,15 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
         description="The plant emulator (PMSM, inverter, sensors, load) as a CAN node.",
         epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    add_node_arguments(parser, out_help="where plant_log.npz and plant_timing.npz go",
+    add_node_arguments(parser, out_help="where the plant streams its records",
                        mode_help="override [timing] mode (lockstep or realtime)")
-    parser.add_argument("--peer-timeout", type=float, default=30.0, metavar="S",
+    parser.add_argument("--peer-timeout", type=positive_seconds, default=30.0, metavar="S",
                         help="seconds to wait for the firmware heartbeat (default: %(default)s)")
-    parser.add_argument("--command-timeout", type=float, default=5.0, metavar="S",
+    parser.add_argument("--command-timeout", type=positive_seconds, default=5.0, metavar="S",
                         help="lockstep watchdog: seconds without the awaited command "
                         "(default: %(default)s)")
     add_bus_options(parser)
-    parser.set_defaults(func=run)
+    parser.set_defaults(func=run, fast_exit=True)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -63,46 +64,42 @@ def run(args: argparse.Namespace) -> int:
     realtime = node_setup.mode is BenchMode.REALTIME
     try:
         node = PlantNode(config, bus, node_setup.codec, realtime=realtime,
-                         peer_timeout=args.peer_timeout, command_timeout=args.command_timeout)
+                         peer_timeout=args.peer_timeout, command_timeout=args.command_timeout,
+                         out=out)
     except BaseException:
         node_setup.close()
         raise
     node_setup.attach(node.link)
-    code = 0
-    ended = "completed"
-    try:
+
+    def body() -> None:
         node.wait_for_firmware()
         if realtime:
             node.run_realtime(config.steps)
         else:
             node.run_lockstep(config.steps)
-    except KeyboardInterrupt:
-        ignore_further_interrupts()
-        code = EXIT_INTERRUPTED
-        ended = "interrupted"
-    except BaseException as exc:
-        ended = f"error ({type(exc).__name__})"
-        raise
-    finally:
+
+    def close() -> None:
         try:
+            assert node.stream is not None
+            node.stream.close()
             if node.rt_report is not None:
                 write_report(out, "plant", node.rt_report)
-            save_plant_log(out / "plant_log.npz", node.emulator.log, node.emulator.plant.samples)
-            save_plant_timing(out / "plant_timing.npz", node.timing)
             if config.faults:
                 write_json(out / "plant_faults.json", node.faults_json())
         finally:
             node_setup.close()
-            t = node.timing
-            if ended == "completed" and t.watchdog_tick >= 0:
-                ended = f"watchdog at tick {t.watchdog_tick}"
-            print_summary("plant", steps=node.steps_done, link=node.link, ended=ended,
-                          recording=node_setup.recording)
+
+    reason, error = run_node_lifecycle("plant", body, node.flush, close, bus, debug=args.debug)
     t = node.timing
-    logger.info("plant: %d steps, %d deadline misses, watchdog tick %d", node.steps_done,
-                t.deadline_misses, t.watchdog_tick)
-    if code == 0 and t.watchdog_tick >= 0:
+    ended = reason.value if error is None else f"{reason.value} ({error})"
+    if reason is EndReason.COMPLETED and t.watchdog_tick >= 0:
+        ended = f"watchdog at tick {t.watchdog_tick}"
+    print_summary("plant", steps=node.steps_done, link=node.link, ended=ended,
+                  recording=node_setup.recording)
+    logger.info("plant: %d steps, %d deadline misses, watchdog tick %d (%s)", node.steps_done,
+                t.deadline_misses, t.watchdog_tick, reason.value)
+    if error is None and reason is EndReason.COMPLETED and t.watchdog_tick >= 0:
         print(f"error: watchdog tripped at tick {t.watchdog_tick}: no command for "
               f"{config.timing.watchdog_ticks} ticks; plant in safe state", file=sys.stderr)
         return 1
-    return code
+    return exit_code(reason)

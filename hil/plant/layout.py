@@ -58,6 +58,8 @@ int offset    meaning
 ``TRIP_K``    step in which the first latch happened (-1 before)
 ``SAFE_NOW``  1: this step applies the safe state without latching (missed command)
 ``STAGE``     leg modes applied last (4*m_a + ... packed base 4; diagnostics)
+``ROW_BASE``  rows drained out of the row table (table row = ``ROWS - ROW_BASE``)
+``SAMPLE_BASE`` samples drained out of the sample table (likewise)
 ``SENSOR_FAULT`` 1: a current-sensor fault is active (``FI_*`` apply)
 ``ENC_FAULT`` 0 none, 1 offset (``ENC_OFFSET`` counts), 2 frozen at ``ENC_OFFSET``
 ``STALL``     1: rotor locked (omega = 0)
@@ -93,9 +95,10 @@ LATCH, SAFE_MODE, TOPO = 21, 22, 23
 DIR = 24
 LEG_FAULT = 27
 PEND_EN, TRIP_K, SAFE_NOW, STAGE = 30, 31, 32, 33
-SENSOR_FAULT, ENC_FAULT, ENC_OFFSET, STALL = 34, 35, 36, 37
-DCL, DC_RECT, DC_CHOP = 38, 39, 40
-INT_SIZE = 41
+ROW_BASE, SAMPLE_BASE = 34, 35
+SENSOR_FAULT, ENC_FAULT, ENC_OFFSET, STALL = 36, 37, 38, 39
+DCL, DC_RECT, DC_CHOP = 40, 41, 42
+INT_SIZE = 43
 
 SAMPLE_WIDTH = 6
 ROW_WIDTH = 18

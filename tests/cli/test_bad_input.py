@@ -128,13 +128,22 @@ def test_bad_config_and_options_exit_2_with_one_line(tmp_path: Path) -> None:
          str(tmp_path), True),
         ("config_too_big", ["simulate", str(big), "--out", str(tmp_path / "o3")],
          "larger than", True),
+        ("out_is_file", ["simulate", str(good), "--out", str(a_file)], "not a directory", True),
+        ("out_below_file", ["simulate", str(good), "--out", str(a_file / "sub")], "--out", True),
         ("bench_time_scale_inf", ["bench", str(good), "--out", str(tmp_path / "o4"),
                                   "--mode", "realtime", "--time-scale", "inf"], "--time-scale",
          True),
         ("bench_time_scale_zero", ["bench", str(good), "--out", str(tmp_path / "o5"),
                                    "--time-scale", "0"], "--time-scale", True),
+        ("bench_log_below_a_file", ["bench", str(good), "--out", str(tmp_path / "o6"),
+                                    "--log", str(a_file / "bus.asc")], "--log", True),
         ("bench_node_id", ["bench", str(good), "--out", str(tmp_path / "o7"),
                            "--node-id", "99"], "--node-id", True),
+        ("plant_peer_timeout_inf", ["plant", str(good), "--out", str(tmp_path / "o8"),
+                                    "--peer-timeout", "inf"], "--peer-timeout", False),
+        ("firmware_timeout_negative", ["firmware", str(good), "--out", str(tmp_path / "o9"),
+                                       "--measurement-timeout", "-1"], "--measurement-timeout",
+         False),
     ]
     assert len(jobs) >= 30
 
