@@ -89,7 +89,7 @@ def run(args: argparse.Namespace) -> int:
         try:
             rows, samples, record = sink.tables()
             metrics = table_metrics(config, rows, samples, record, sink.leg_transitions,
-                                    result.loop_wall_s)
+                                    result.loop_wall_s, profile=result.profile)
             if config.faults:
                 latch = run_latch(config, TableColumns(rows, lay.ROW_FIELDS),
                                   result.watchdog_step, TableColumns(samples, lay.SAMPLE_FIELDS))
@@ -107,7 +107,7 @@ def run(args: argparse.Namespace) -> int:
                 elif result.watchdog_step >= 0 and not result.interrupted:
                     ended_by = EndReason.WATCHDOG
                     metrics["ended_by"] = ended_by.value
-            write_run_tables(out, config, metrics, rows, samples, record)
+            write_run_tables(out, config, metrics, rows, samples, record, drive=result.drive)
             folder.manifest.finish(ended_by, metrics["steps"])
         finally:
             shutil.rmtree(work, ignore_errors=True)

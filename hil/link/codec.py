@@ -23,6 +23,7 @@ import cantools
 import cantools.database
 import cantools.database.errors
 
+from firmware_model.drive import DriveState
 from firmware_model.signals import DUTY_CODE_MAX, Command, GateCommand, Measurement, PwmCommand
 from hil.errors import ConfigError
 from hil.link.e2e import E2eProfile2, E2eProfile5
@@ -46,11 +47,13 @@ from hil.link.frames import (
     TruthCurrent,
     TruthPosition,
 )
+from hil.link.motion import MotionCodec
 
 if TYPE_CHECKING:
     from collections.abc import Callable, Mapping
 
     from hil.config import BenchConfig
+    from hil.link.motion import MotionPayload
 
 DBC_NODE_ID = 1
 """The node id the DBC file itself is written for."""
@@ -253,6 +256,20 @@ class Codec:
         except KeyError as exc:
             raise ConfigError(f"{path}: missing message or signal {exc}") from exc
         self._tx_counter: dict[str, int] = dict.fromkeys(ids, 0)
+        try:
+            self.motion = MotionCodec(self._msgs, ids, self.next_counter, self.set_counter)
+        except KeyError as exc:
+            raise ConfigError(f"{path}: missing message or signal {exc}") from exc
+        for fid, dec in self.motion.decoders().items():
+            self._decoders[fid] = self._motion_decoder(dec)
+
+    def _motion_decoder(
+        self, dec: Callable[[int, bytes], tuple[str, int, MotionPayload]]
+    ) -> Callable[[int, bytes, float], DecodedFrame]:
+        def decode(frame_id: int, data: bytes, ts: float) -> DecodedFrame:
+            name, counter, payload = dec(frame_id, data)
+            return self._frame(self._msgs[name], frame_id, ts, counter, payload)
+        return decode
 
     # ------------------------------------------------------------------ setup
     def _init_hot_paths(self) -> None:
@@ -298,7 +315,7 @@ class Codec:
         self._s_compute = _scaled(self._m_tstep, "ComputeTime")
         self._s_tload = _scaled(self._m_xpos, "TLoad", reserve_min=True)
         self._s_idq = _scaled(self._m_xcur, "I_d")
-        self._s_uptime = _scaled(self._m_hb[NodeRole.PLANT], "Uptime")
+        self._s_uptime = {msg.name: _scaled(msg, "Uptime") for msg in self._m_hb.values()}
         self._decoders: dict[int, Callable[[int, bytes, float], DecodedFrame]] = {
             ids[MEASUREMENT]: self._dec_measurement,
             ids[GATE_COMMAND]: self._dec_gate,
@@ -318,6 +335,10 @@ class Codec:
         value = self._tx_counter[name] % modulus
         self._tx_counter[name] = (value + 1) % modulus
         return value
+
+    def set_counter(self, name: str, value: int) -> None:
+        """Set the next transmit counter of message ``name``."""
+        self._tx_counter[name] = value
 
     # ------------------------------------------------------------------ encode
     def encode_measurement(self, m: Measurement) -> Frame:
@@ -440,9 +461,10 @@ class Codec:
             raise ValueError(f"no heartbeat frame for role {hb.role}")
         if not 0 <= hb.dbc_hash <= 0xFFFF:
             raise ValueError(f"dbc_hash must fit 16 bits, got {hb.dbc_hash!r}")
-        # whole units of the Uptime signal (1 s), wrapping like the field
-        uptime_raw = int(max(0.0, hb.uptime) // self._s_uptime.scale) % (
-            self._s_uptime.raw_max + 1)
+        # whole units of the Uptime signal (1 s), wrapping like the field (the firmware's
+        # Uptime is shorter: its DriveState shares the last byte)
+        up = self._s_uptime[msg.name]
+        uptime_raw = int(max(0.0, hb.uptime) // up.scale) % (up.raw_max + 1)
         signals: dict[str, int] = {
             "CRC": 0,
             "Role": hb.role.value,
@@ -453,6 +475,9 @@ class Codec:
         }
         for name, bit in FAULT_SIGNALS:
             signals[name] = 1 if hb.faults & bit else 0
+        if hb.role is NodeRole.FIRMWARE:
+            state = hb.drive_state or DriveState.NOT_READY_TO_SWITCH_ON
+            signals["DriveState"] = state.value
         raw = msg.encode(signals, scaling=False, padding=False, strict=False)
         frame_id = self.frame_ids[msg.name]
         return frame_id, self._p_hb[frame_id].protect(raw)
@@ -637,7 +662,8 @@ class Codec:
                 faults=faults,
                 dbc_hash=r["DbcHash"],
                 counter=r["Counter"],
-                uptime=r["Uptime"] * self._s_uptime.scale,
+                uptime=r["Uptime"] * self._s_uptime[msg.name].scale,
+                drive_state=(DriveState(r["DriveState"]) if "DriveState" in r else None),
             )
         except ValueError as exc:
             raise SignalValueError(f"{msg.name}: {exc}", frame_id) from exc

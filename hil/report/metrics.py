@@ -1,7 +1,8 @@
 """Tracking and quality metrics of a run (SPEC §5, keys frozen).
 
 Everything but the timing figures is computed from the true plant states sampled
-every 5 µs, against the ramp generator's exact reference at those instants.
+every 5 µs, against the exact reference the firmware executed (the profile of the moves it
+received, from its own log) at those instants.
 """
 
 from __future__ import annotations
@@ -13,12 +14,13 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from firmware_model.config import ControllerKind
+from firmware_model.jit import float_buffer
 from firmware_model.ramp import RampGenerator
 from hil.plant.layout import ROW_FIELDS, SAMPLE_FIELDS
 from hil.runtime.records import RECORD_COLUMNS, ArrayTable, column, read_padded
 
 if TYPE_CHECKING:
-    from collections.abc import Iterator
+    from collections.abc import Iterator, Sequence
 
     from numpy.typing import NDArray
 
@@ -37,10 +39,26 @@ class MetricWindows:
     load_estimate: tuple[tuple[float, float], ...] = ((0.17, 0.20), (0.32, 0.35))
 
 
-def reference_at(config: BenchConfig, t: NDArray[np.float64]) -> tuple[
+def reference_at(config: BenchConfig, t: NDArray[np.float64],
+                 firmware: FirmwareRecord | None = None) -> tuple[
         NDArray[np.float64], NDArray[np.float64]]:
-    """Exact position and speed references (rad, rad/s) at the instants ``t``."""
+    """Exact position and speed references (rad, rad/s) at the instants ``t``.
+
+    The reference the firmware executed (its log's profile of the moves it received)
+    when the record has one; else the config's moves.
+    """
+    if firmware is not None and firmware.profile:
+        return ExecutedProfile(firmware.profile).references(t)
     return RampGenerator(config.firmware.moves).references(t)
+
+
+class ExecutedProfile(RampGenerator):
+    """A :class:`RampGenerator` over given segments (the firmware's executed profile)."""
+
+    def __init__(self, segments: list[tuple[float, float, float, float]]) -> None:
+        super().__init__(())
+        self._segments = tuple(segments)
+        self._flat = float_buffer(v for seg in self._segments for v in seg)
 
 
 def _moving_mean(x: NDArray[np.float64], width: int) -> NDArray[np.float64]:
@@ -74,7 +92,8 @@ def compute_metrics(
 ) -> dict[str, Any]:
     """The ``metrics.json`` dictionary of a run held in memory (see :func:`table_metrics`)."""
     tables = tables_of(plant, samples, firmware)
-    return table_metrics(config, *tables, plant.leg_transitions, loop_wall_s, windows=windows)
+    return table_metrics(config, *tables, plant.leg_transitions, loop_wall_s, windows=windows,
+                         profile=firmware.profile)
 
 
 def tables_of(plant: PlantLog, samples: SampleLog, firmware: FirmwareRecord) -> tuple[
@@ -107,8 +126,13 @@ def table_metrics(  # noqa: PLR0917
     loop_wall_s: float,
     *,
     windows: MetricWindows | None = None,
+    profile: Sequence[tuple[float, float, float, float]] = (),
 ) -> dict[str, Any]:
     """The ``metrics.json`` dictionary (SPEC §5 keys; NaN becomes null), streamed.
+
+    Tracking errors are against ``profile``, the reference segments the firmware executed
+    (its drive's moves, :attr:`Drive.executed_profile`), when given; else the config's
+    moves (the same for a drive enabled at 0 and never disabled: the paper runs).
 
     ``rows`` are the plant's per-step rows (``hil.plant.layout.ROW_FIELDS``), ``samples``
     its 5 µs true states (``SAMPLE_FIELDS``), ``record`` the firmware's per-step record
@@ -122,7 +146,8 @@ def table_metrics(  # noqa: PLR0917
     steps = rows.rows
     period = config.control_period
     duration = steps * period
-    refs = RampGenerator(config.firmware.moves)
+    refs = (ExecutedProfile([(a, b, c, d) for a, b, c, d in profile]) if profile
+            else RampGenerator(config.firmware.moves))
     n = 0
     sq_theta = sq_omega = sq_id = 0.0
     max_theta = max_omega = peak = -math.inf

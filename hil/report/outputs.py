@@ -283,8 +283,11 @@ def write_run_tables(  # noqa: PLR0917
     rows: Table,
     samples: Table,
     record: Table,
+    *,
+    drive: dict[str, Any] | None = None,
 ) -> None:
-    """Write metrics.json, trace.npz and samples.npz from (streamed) tables into ``out``.
+    """Write metrics.json, trace.npz and samples.npz from (streamed) tables into ``out``,
+    and ``drive.json`` (the drive's transitions and moves) when the run has its report.
 
     ``trace.npz`` holds one row per step the plant completed (``metrics["steps"]``); the
     firmware's columns are NaN for steps it has no record of (it died first);
@@ -292,6 +295,8 @@ def write_run_tables(  # noqa: PLR0917
     """
     steps = int(metrics["steps"])
     write_json(out / "metrics.json", metrics)
+    if drive:
+        write_json(out / "drive.json", drive)
     write_npz_streamed(out / "trace.npz", steps, _trace_columns(config, rows, record))
     duration = steps * config.control_period
     count = _samples_until(samples, duration)
@@ -327,7 +332,9 @@ def write_run(  # noqa: PLR0917
     samples: SampleLog,
     firmware: FirmwareRecord,
 ) -> None:
-    """Write metrics.json, trace.npz and samples.npz (5 µs true states) of in-memory logs."""
+    """Write metrics.json, trace.npz, samples.npz (5 µs true states) and drive.json (the
+    drive's state transitions and the moves it executed) of in-memory logs."""
     from hil.report.metrics import tables_of  # noqa: PLC0415  (metrics imports this module)
 
-    write_run_tables(out, config, metrics, *tables_of(plant, samples, firmware))
+    write_run_tables(out, config, metrics, *tables_of(plant, samples, firmware),
+                     drive=firmware.drive)

@@ -24,7 +24,9 @@ heartbeat (state SAFE_STATE, fault bits) and in the trace (``latch`` column) and
 holds until a ``BenchControl RESET`` frame.
 
 Either way the run starts when the firmware's heartbeat is heard and ends with
-a ``BenchControl STOP`` frame.
+a ``BenchControl STOP`` frame. The bench's sequencer runs here (the bench's side of the
+link): right before measurement k the plant sends the scenario's moves and drive commands
+due at k (:mod:`hil.runtime.sequencer`), so no extra node joins the bus.
 """
 
 from __future__ import annotations
@@ -36,6 +38,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from firmware_model.drive import StateCommand
 from firmware_model.signals import GateCommand, Measurement, PwmCommand
 from hil.errors import TransportError
 from hil.link.codec import GATE_COMMAND, PWM_COMMAND, Codec
@@ -78,6 +81,7 @@ from hil.runtime.records import (
     write_status,
 )
 from hil.runtime.rt import GcPause, RtReport, apply_rt, node_settings
+from hil.runtime.sequencer import schedule
 from hil.timing.hops import PLANT_COLUMNS, PLANT_HOPS, HopTrace
 from hil.timing.pacer import Pacer
 
@@ -157,6 +161,7 @@ class PlantNode:
         clock: Callable[[], float] = time.perf_counter,
         out: Path | None = None,
         faults: PlantFaultSchedule | None = None,
+        sequencer: bool = True,
     ) -> None:
         self.config = config
         self.stream = PlantStream(out) if out is not None else None
@@ -190,6 +195,10 @@ class PlantNode:
                 config.faults, codec, "plant", pwm=self.emulator.pwm,
                 period=config.control_period, seed=config.scenario.seed)
             self.link.injectors = injectors if injectors else None
+        self.schedule = schedule(config, codec) if sequencer else []
+        """The scenario's moves and drive commands (the bench's sequencer)."""
+        self._next_item = 0
+        self.items_sent = 0
 
     def faults_json(self) -> dict[str, Any]:
         """What this node's edge injected and detected (``plant_faults.json``)."""
@@ -200,6 +209,22 @@ class PlantNode:
         return {**injected,
                 "detected": link.detector.as_list() if link.detector is not None else [],
                 "applied_answer": self.answered}
+
+    def _send_due(self, k: int) -> None:
+        """Send the sequencer's items due at step ``k`` (before measurement k)."""
+        items = self.schedule
+        i = self._next_item
+        codec = self.link.codec
+        while i < len(items) and items[i].send_step <= k:
+            item = items[i].item
+            if isinstance(item, StateCommand):
+                self.link.send(codec.motion.encode_state_command(item))
+            else:
+                for frame in codec.motion.encode_move(item):
+                    self.link.send(frame)
+            self.items_sent += 1
+            i += 1
+        self._next_item = i
 
     # ------------------------------------------------------------------ common
     def wait_for_firmware(self) -> None:
@@ -336,6 +361,7 @@ class PlantNode:
                 timing.tick.append(now)
                 timing.late_us.append(0.0)
                 safe_tick = False
+                self._send_due(k)
                 self._send_measurement(meas, k)
                 command = self._await_command(meas.counter, now)
                 if k % truth_every == 0:
@@ -393,6 +419,7 @@ class PlantNode:
                 now = clock()
                 timing.tick.append(now)
                 timing.late_us.append(0.0)
+                self._send_due(k)
                 link.tx_step = k
                 frame = link.codec.encode_measurement(meas)
                 link.send(frame)
@@ -533,6 +560,7 @@ class PlantNode:
                 if stats:
                     timing.tick.append(t_tick)
                     timing.late_us.append(late * 1e6)
+                self._send_due(k)
                 sent = self._send_measurement(meas, k)
                 if sent:
                     sent_at[k] = t_sent = clock()

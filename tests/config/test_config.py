@@ -12,6 +12,7 @@ import pytest
 from firmware_model.config import ControllerKind
 from hil.config import BenchConfig, BenchMode
 from hil.errors import ConfigError
+from tests.shipped import config_text
 
 ROOT = Path(__file__).resolve().parents[2]
 CONFIGS = sorted((ROOT / "bench_configs").glob("*.toml"))
@@ -45,8 +46,14 @@ def _write(tmp_path: Path, text: str) -> Path:
     return path
 
 
+def inline_paper_text() -> str:
+    """The designed paper config with its scenario file pasted in as an inline [scenario]."""
+    assert 'scenario = "scenarios/paper_cycle.toml"' in PAPER.read_text(encoding="utf-8")
+    return config_text(PAPER)
+
+
 def _mutated(old: str, new: str) -> str:
-    text = PAPER.read_text(encoding="utf-8")
+    text = inline_paper_text()
     assert old in text
     return text.replace(old, new, 1)
 
@@ -116,7 +123,7 @@ def test_safety_defaults_and_values() -> None:
     text = PAPER.read_text(encoding="utf-8").replace(
         "[bus]", '[safety]\nsafe_state = "freewheel"\ni_trip = 45.0\nomega_trip = 400.0\n'
         'missed_command = "hold"\nsafe_hold_s = 0.01\n[bus]', 1)
-    cfg = BenchConfig.from_dict(tomllib.loads(text))
+    cfg = BenchConfig.from_dict(tomllib.loads(text), path=PAPER)  # finds its scenario file
     assert (cfg.safety.safe_state, cfg.safety.i_trip, cfg.safety.omega_trip,
             cfg.safety.missed_command, cfg.safety.safe_hold_s) == (
         SafeState.FREEWHEEL, 45.0, 400.0, MissedCommand.HOLD, 0.01)

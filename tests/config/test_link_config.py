@@ -10,13 +10,14 @@ import pytest
 
 from hil.config import BenchConfig, LinkConfig
 from hil.errors import ConfigError
+from tests.shipped import config_text
 
 PAPER = Path(__file__).resolve().parents[2] / "bench_configs" / "paper_mpc_position_designed.toml"
 
 
 def _with(tmp_path: Path, table: str) -> Path:
     path = tmp_path / "link.toml"
-    path.write_text(PAPER.read_text(encoding="utf-8") + "\n[link]\n" + table, encoding="utf-8")
+    path.write_text(config_text(PAPER) + "\n[link]\n" + table, encoding="utf-8")
     return path
 
 

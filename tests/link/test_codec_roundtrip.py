@@ -104,8 +104,10 @@ def test_heartbeat_roundtrip(
         dbc_hash,
         counter,
     )
-    # whole seconds (the signal's scale, truncated), modulo the 11-bit wrap at 2048 s
-    assert got.uptime == float(int(uptime) % 2048)
+    # whole seconds (the signal's scale, truncated), modulo the wrap: 11 bits (2048 s) for the
+    # plant, 8 bits (256 s) for the firmware, whose heartbeat also carries the drive state
+    wrap = 2048 if role is NodeRole.PLANT else 256
+    assert got.uptime == float(int(uptime) % wrap)
 
 
 def _within(got: float, want: float, scale: float, lo: float, hi: float) -> None:

@@ -31,6 +31,7 @@ from hypothesis import HealthCheck, settings
 from hypothesis import strategies as st
 from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, rule
 
+from firmware_model.drive import DriveCommand, PositionMoveCommand, StateCommand, VelocityMove
 from firmware_model.signals import GateCommand, Measurement, PwmCommand
 from hil.link.codec import (
     BENCH_CONTROL,
@@ -42,6 +43,7 @@ from hil.link.codec import (
     Codec,
 )
 from hil.link.frames import BenchCommand, BenchControl, Heartbeat, NodeRole, NodeState
+from hil.link.motion import DRIVE_CONTROL, MOVE_POSITION, MOVE_START, MOVE_VELOCITY
 from hil.link.receiver import COUNTER_MODULI, FrameReceiver
 from hil.link.sequence import E2eState
 
@@ -49,8 +51,9 @@ pytestmark = pytest.mark.timeout(300)
 
 CODEC = Codec()
 STREAMS = (MEASUREMENT, GATE_COMMAND, PWM_COMMAND, BENCH_CONTROL, PLANT_HEARTBEAT,
-           FIRMWARE_HEARTBEAT)
-P2 = {PWM_COMMAND}
+           FIRMWARE_HEARTBEAT, DRIVE_CONTROL, MOVE_START, MOVE_VELOCITY, MOVE_POSITION)
+P2 = {PWM_COMMAND, MOVE_START, MOVE_VELOCITY, MOVE_POSITION}
+E2E = {**CODEC.e2e, **CODEC.motion.e2e}
 
 
 def _legit(name: str, counter: int) -> bytes:
@@ -64,6 +67,16 @@ def _legit(name: str, counter: int) -> bytes:
         return c.encode_command(PwmCommand(counter & 0xFF, 100, 2048, 4000), counter=counter)[1]
     if name == BENCH_CONTROL:
         return c.encode_control(BenchControl(command=BenchCommand.NOP), counter=counter)[1]
+    if name in (DRIVE_CONTROL, MOVE_START, MOVE_VELOCITY, MOVE_POSITION):
+        c.set_counter(name, counter)
+        if name == DRIVE_CONTROL:
+            return c.motion.encode_state_command(StateCommand(command=DriveCommand.NOP))[1]
+        if name == MOVE_POSITION:
+            return c.motion.encode_move(PositionMoveCommand(
+                start_step=counter, theta_target=1.0, omega_max=10.0, alpha=100.0))[1][1]
+        pair = c.motion.encode_move(VelocityMove(start_step=counter, omega_target=5.0,
+                                                 alpha=100.0))
+        return pair[0][1] if name == MOVE_START else pair[1][1]
     role = NodeRole.PLANT if name == PLANT_HEARTBEAT else NodeRole.FIRMWARE
     return c.encode_heartbeat(Heartbeat(role=role, state=NodeState.RUNNING, counter=counter,
                                         dbc_hash=c.layout_hash & 0xFFFF))[1]
@@ -81,7 +94,7 @@ def _crc_ok(frame_id: int, data: bytes) -> bool:
 
 def _forge(name: str, data: bytes) -> bytes:
     """``data`` with a valid CRC for ``name`` (an attacker who knows the DataID)."""
-    return CODEC.e2e[name].protect(data)
+    return E2E[name].protect(data)
 
 
 class BusUnderAttack(RuleBasedStateMachine):

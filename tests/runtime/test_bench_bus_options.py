@@ -14,6 +14,7 @@ import pytest
 from hil.link.codec import Codec
 from hil.link.hub import EmbeddedHub
 from hil.link.hub_server import hub_options
+from tests.shipped import config_text
 
 HIL = [sys.executable, "-m", "hil.cli.main"]
 ROOT = Path(__file__).resolve().parents[2]
@@ -89,7 +90,7 @@ def test_bad_bus_options_are_refused_at_once(args: list[str], message: str,
 
 def test_a_misspelt_interface_in_the_config_names_the_file(tmp_path: Path) -> None:
     config = tmp_path / "c.toml"
-    config.write_text(FOC.read_text(encoding="utf-8").replace(
+    config.write_text(config_text(FOC).replace(
         'interface = "auto"', 'interface = "Socketcan"'), encoding="utf-8")
     proc = _hil("check", str(config), timeout=60)
     assert proc.returncode == 2

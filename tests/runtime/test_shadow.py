@@ -18,6 +18,7 @@ from hil.link.codec import Codec
 from hil.report.outputs import trace_arrays
 from hil.runtime.offline import simulate
 from hil.runtime.shadow import Shadow
+from tests.shipped import config_text
 
 HIL = [sys.executable, "-m", "hil.cli.main"]
 CONFIGS = Path(__file__).resolve().parents[2] / "bench_configs"
@@ -45,7 +46,7 @@ def _cli(capsys: pytest.CaptureFixture[str], *args: str) -> subprocess.Completed
 
 def weight_off(src: Path, dst: Path) -> Path:
     """``src`` with one weight 10 % off (w3 = 5.5e-6 instead of 5e-6)."""
-    text = src.read_text(encoding="utf-8")
+    text = config_text(src)
     assert text.count("\nw3 = 5e-6\n") == 1
     dst.write_text(text.replace("\nw3 = 5e-6\n", "\nw3 = 5.5e-6\n"), encoding="utf-8")
     return dst

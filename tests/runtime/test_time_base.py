@@ -31,6 +31,7 @@ from tomltext import set_keys
 from hil.config import BenchConfig
 from hil.report.metrics import compute_metrics
 from hil.runtime.offline import simulate
+from tests.shipped import config_text
 
 ROOT = Path(__file__).resolve().parents[2]
 REALTIME = ROOT / "bench_configs" / "paper_mpc_realtime.toml"
@@ -51,7 +52,7 @@ def _with_drop(tmp_path: Path, every: int, *, duration: float, hold: bool = True
     alone; the default ``"zero"`` adds a zero-voltage period per lost frame (physics of
     the power stage, not of the clock: 1.25x over 0.1 s at 1 in 100, see the README).
     """
-    text = REALTIME.read_text(encoding="utf-8")
+    text = config_text(REALTIME)
     assert "duration = 0.35" in text
     text = text.replace("duration = 0.35", f"duration = {duration}")
     text = set_keys(text, "safety", {"missed_command": '"hold"' if hold else '"zero"'})
