@@ -7,6 +7,7 @@ on its own. What is asserted is the accounting, never how fast this machine is.
 
 from __future__ import annotations
 
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -30,14 +31,17 @@ def test_counters_unwrap_across_the_8_bit_wrap() -> None:
 @pytest.mark.timeout(300)
 def test_slow_firmware_shows_in_the_step_hop(tmp_path: Path) -> None:
     text = (ROOT / "bench_configs" / "paper_mpc_realtime.toml").read_text(encoding="utf-8")
-    text = set_keys(text.replace("duration = 0.35", "duration = 0.005"), "timing",
+    text = set_keys(text, "timing",
                     {"extra_compute_delay_us": str(DELAY_US), "watchdog_ticks": "100000"})
+    # the config names its scenario file relative to itself
+    shutil.copytree(ROOT / "bench_configs" / "scenarios", tmp_path / "scenarios")
     path = tmp_path / "slow.toml"
     path.write_text(text, encoding="utf-8")
     out = tmp_path / "out"
     # 400 x 25 µs = a 10 ms wall period: the 3 ms step fits, nothing is lost
     proc = subprocess.run([*HIL, "bench", str(path), "--mode", "realtime", "--time-scale",
-                           "400", "--out", str(out), "--no-progress", "--no-plots"],
+                           "400", "--duration", "0.005", "--out", str(out), "--no-progress",
+                           "--no-plots"],
                           capture_output=True, text=True, timeout=240, check=False)
     nodes = out / "nodes"
     assert (nodes / hops.PLANT_HOPS).exists(), proc.stderr
