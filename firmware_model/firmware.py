@@ -321,11 +321,12 @@ class MpcFirmware:
                      for i in range(n))
 
     def idle(self, meas: Measurement, periods: int = 1) -> GateCommand:
-        """A disabled step: no control, vector 000, time base and encoder kept."""
+        """A disabled step: no control, vector 000 with ``enable`` = 0 (the power stage is
+        not to be driven: the plant applies its safe state), time base and encoder kept."""
         _w.idle_step(self._ws, self._iw, meas.i_a_code, meas.i_b_code, meas.encoder_count,
                      periods)
         self._iw[_w.VEC] = 0
-        return GateCommand(meas.counter, 0)
+        return GateCommand(meas.counter, 0, False)
 
     def restart(self, meas: Measurement) -> float:
         """Restart the estimator from ``meas`` at this step (time base kept); returns the

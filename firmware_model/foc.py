@@ -311,7 +311,9 @@ class FocFirmware:
                      for i in range(n))
 
     def idle(self, meas: Measurement, periods: int = 1) -> PwmCommand:
-        """A disabled step: no control, 50 % duties (zero voltage), encoder followed."""
+        """A disabled step: no control, 50 % duties (zero voltage) with ``enable`` = 0 (the
+        power stage is not to be driven: the plant applies its safe state), encoder
+        followed."""
         _w.idle_step(self._ws, self._iw, meas.i_a_code, meas.i_b_code, meas.encoder_count,
                      periods)
         codes = modulate(0.0, 0.0, self._cfg.u_dc)
@@ -319,7 +321,7 @@ class FocFirmware:
             self._iw[_w.CODES + i] = codes[i]
         self._ws[_UAB] = 0.0
         self._ws[_UAB + 1] = 0.0
-        return PwmCommand(meas.counter, codes[0], codes[1], codes[2])
+        return PwmCommand(meas.counter, codes[0], codes[1], codes[2], False)
 
     def restart(self, meas: Measurement) -> float:
         """Restart estimator and integrators from ``meas`` at this step; the measured

@@ -100,6 +100,20 @@ def trip_crossing_s(config: BenchConfig, cause: LatchCause, samples: Any,
     return min(times) if times else None
 
 
+def first_kept_latch(column: Any) -> int:
+    """The first step latched for good (-1: none). A stretch latched for nothing but a
+    disable that ends before the run does is a disabled drive the bench enabled again
+    (:meth:`~hil.plant.emulator.PlantEmulator.arm_release`), not a trip: skipped."""
+    column = np.asarray(column, dtype=np.int64)
+    on = column != 0
+    starts = np.flatnonzero(on & ~np.r_[False, on[:-1]])
+    ends = np.flatnonzero(on & ~np.r_[on[1:], False])  # last step of each latched stretch
+    for s, e in zip(starts, ends, strict=True):
+        if e + 1 >= column.size or np.any(column[s:e + 1] != int(LatchCause.DISABLE)):
+            return int(s)
+    return -1
+
+
 def run_latch(config: BenchConfig, plant: Any, watchdog_step: int,
               samples: Any = None) -> Latch | None:
     """The first latch of a run (``plant``: the trace's columns, ``latch`` and ``u_dc``)
@@ -107,8 +121,7 @@ def run_latch(config: BenchConfig, plant: Any, watchdog_step: int,
     request, or a protection trip of the plant."""
     period = config.control_period
     column = np.asarray(plant.latch, dtype=np.int64)
-    hit = np.flatnonzero(column != 0)
-    first = int(hit[0]) if hit.size else -1
+    first = first_kept_latch(column)
     if watchdog_step >= 0 and (first < 0 or first >= watchdog_step):
         return watchdog_latch(config, watchdog_step)
     if first < 0:

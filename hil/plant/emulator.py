@@ -302,6 +302,12 @@ def emulator_step(  # noqa: PLR0917  (positional kernel)
     t1 = (k + 1) * period
     if enable == DISABLE:
         latch(f, n, DISABLE_CAUSE, t0)
+    elif enable == ENABLED and n[lay.REARM] != 0:
+        n[lay.REARM] = 0
+        if n[lay.LATCH] == DISABLE_CAUSE:  # the drive was disabled, nothing tripped, and the
+            n[lay.LATCH] = 0               # bench enabled it again (CiA 402 enable operation)
+            n[lay.TRIP_K] = -1
+            f[lay.TRIP_T] = math.nan
     n[lay.SAFE_NOW] = 1 if enable == SAFE_TICK else 0
     log_row(f, n, rows, vector, duty_a, duty_b, duty_c)
     u_dc = f[lay.U_DC]
@@ -537,6 +543,7 @@ class PlantEmulator:
         n[lay.LATCH] = 0
         n[lay.TRIP_K] = -1
         n[lay.SAFE_NOW] = 0
+        n[lay.REARM] = 0
         n[lay.PEND_EN] = ENABLED
         plant.f[lay.TRIP_T] = math.nan
         plant.f[lay.PAIR_I] = 0.0
@@ -641,6 +648,14 @@ class PlantEmulator:
     def latch(self, cause: LatchCause) -> None:
         """Latch the safe state now (before the next step), e.g. on a watchdog trip."""
         latch(self.plant.f, self.plant.n, int(cause), self.plant.t)
+
+    def arm_release(self) -> None:
+        """The bench enables the drive (its ``DriveControl`` Enable takes effect now): the
+        next applied command with ``enable`` = 1 releases a latch caused by nothing but the
+        drive's disable (``enable`` = 0, :data:`LatchCause.DISABLE`). Trips (over-current,
+        over-speed, watchdog, faults) stay latched until ``BenchControl RESET``, and a
+        firmware alone never releases anything."""
+        self.plant.n[lay.REARM] = 1
 
     def reset_latch(self) -> None:
         """Clear the latch (``BenchControl RESET``): the next step obeys its command."""

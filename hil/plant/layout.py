@@ -66,6 +66,8 @@ int offset    meaning
 ``DCL``       1: the DC-link model is on (``U_DC`` is its state), 0: ideal source
 ``DC_RECT``   1: the supply only sources current (diode front end)
 ``DC_CHOP``   1: the brake chopper conducted over the last period
+``REARM``     1: the bench enabled the drive; the next applied command with enable = 1
+              releases a latch whose only cause is a disable (``LatchCause.DISABLE``)
 ============  ======================================================================
 
 Row columns (:class:`~hil.plant.emulator.PlantLog` fields in order): t, theta, omega,
@@ -98,7 +100,8 @@ PEND_EN, TRIP_K, SAFE_NOW, STAGE = 30, 31, 32, 33
 ROW_BASE, SAMPLE_BASE = 34, 35
 SENSOR_FAULT, ENC_FAULT, ENC_OFFSET, STALL = 36, 37, 38, 39
 DCL, DC_RECT, DC_CHOP = 40, 41, 42
-INT_SIZE = 43
+REARM = 43
+INT_SIZE = 44
 
 SAMPLE_WIDTH = 6
 ROW_WIDTH = 18

@@ -35,7 +35,7 @@ from hil.link.faults import Detector, NodeInjectors, node_injectors
 from hil.link.receiver import FrameReceiver
 from hil.plant.params import LatchCause, MissedCommand
 from hil.runtime.records import FirmwareRecord
-from hil.runtime.sequencer import deliver, drive_report, schedule
+from hil.runtime.sequencer import deliver, drive_report, enable_steps, schedule
 
 if TYPE_CHECKING:
     from firmware_model.firmware import Firmware
@@ -264,7 +264,8 @@ def run_twin(config: BenchConfig, plant: Any, steps: int,
     firmware = build_firmware(config.firmware)
     drive = Drive(firmware, quick_stop_alpha=config.firmware.quick_stop_alpha)
     items = schedule(config, codec_p)  # the plant process's sequencer
-    nxt = 0
+    arms = enable_steps(items)
+    nxt = na = 0
     edge = FirmwareEdge(firmware, codec_f, record, f_inj, drive=drive)
     cmd_name = PWM_COMMAND if pwm else GATE_COMMAND
     meas = plant.measurement
@@ -282,6 +283,9 @@ def run_twin(config: BenchConfig, plant: Any, steps: int,
             while nxt < len(items) and items[nxt].send_step <= k:
                 deliver(drive, items[nxt].item)  # sent right before measurement k
                 nxt += 1
+            while na < len(arms) and arms[na] <= k:  # the bench enables the drive
+                plant.arm_release()
+                na += 1
             for fid, data in p_inj.emit(MEASUREMENT, k, codec_p.encode_measurement(meas)):
                 d = rx_f.handle(fid, data, t)
                 t_f = (edge.clock.j + 1) * period  # the firmware's own time (see NodeLink)

@@ -43,7 +43,7 @@ from hil.runtime.records import (
     FirmwareRecord,
     TableWriter,
 )
-from hil.runtime.sequencer import deliver, drive_report, schedule
+from hil.runtime.sequencer import deliver, drive_report, enable_steps, schedule
 
 if TYPE_CHECKING:
     from pathlib import Path
@@ -279,6 +279,8 @@ def simulate(config: BenchConfig, progress: ProgressCallback | None = None,
     firmware = build_firmware(config.firmware)
     drive = Drive(firmware, quick_stop_alpha=config.firmware.quick_stop_alpha)
     items = schedule(config, Codec())
+    arms = enable_steps(items)
+    na = 0
     steps = config.steps
     ws, iw, foc = _kernel_state(firmware)
     chunk = CHUNK_STEPS  # also without a progress bar: Ctrl-C is seen between chunks
@@ -307,11 +309,16 @@ def simulate(config: BenchConfig, progress: ProgressCallback | None = None,
             while nxt < len(items) and items[nxt].send_step <= k:
                 deliver(drive, items[nxt].item)
                 nxt += 1
+            while na < len(arms) and arms[na] <= k:  # the bench enables the drive
+                plant.arm_release()
+                na += 1
             plant.apply_faults()  # the same buffer writes at the same steps as step() does
             if drive.prepare(plant.measurement):
                 ends = [steps, k + chunk, max(k + 1, plant.next_fault_step())]
                 if nxt < len(items):
                     ends.append(items[nxt].send_step)
+                if na < len(arms):
+                    ends.append(arms[na])
                 event = drive.next_event()
                 if event is not None:
                     ends.append(event)

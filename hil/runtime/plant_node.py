@@ -31,6 +31,7 @@ due at k (:mod:`hil.runtime.sequencer`), so no extra node joins the bus.
 
 from __future__ import annotations
 
+import bisect
 import logging
 import time
 from dataclasses import replace
@@ -38,7 +39,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from firmware_model.drive import StateCommand
+from firmware_model.drive import IMMEDIATE, DriveCommand, StateCommand
 from firmware_model.signals import GateCommand, Measurement, PwmCommand
 from hil.errors import TransportError
 from hil.link.codec import GATE_COMMAND, PWM_COMMAND, Codec
@@ -81,7 +82,7 @@ from hil.runtime.records import (
     write_status,
 )
 from hil.runtime.rt import GcPause, RtReport, apply_rt, node_settings
-from hil.runtime.sequencer import schedule
+from hil.runtime.sequencer import enable_steps, schedule
 from hil.timing.pacer import Pacer
 
 if TYPE_CHECKING:
@@ -198,6 +199,10 @@ class PlantNode:
         """The scenario's moves and drive commands (the bench's sequencer)."""
         self._next_item = 0
         self.items_sent = 0
+        self._arms = enable_steps(self.schedule)
+        """Steps at which the bench enables the drive (its own sequencer's, and Enables it
+        sees from another bench sender such as ``hil move``): the plant's disable latch is
+        released by the next enabled command after each (:meth:`PlantEmulator.arm_release`)."""
 
     def faults_json(self) -> dict[str, Any]:
         """What this node's edge injected and detected (``plant_faults.json``)."""
@@ -208,6 +213,13 @@ class PlantNode:
         return {**injected,
                 "detected": link.detector.as_list() if link.detector is not None else [],
                 "applied_answer": self.answered}
+
+    def _arm_due(self, k: int) -> None:
+        """Arm the disable latch's release for the bench's Enables due at step ``k``."""
+        arms = self._arms
+        while arms and arms[0] <= k:
+            arms.pop(0)
+            self.emulator.arm_release()
 
     def _send_due(self, k: int) -> None:
         """Send the sequencer's items due at step ``k`` (before measurement k)."""
@@ -270,6 +282,10 @@ class PlantNode:
             raise TransportError("firmware reports FAULT")
         if isinstance(payload, BenchControl) and payload.command is BenchCommand.RESET:
             self.reset_latch()
+        if isinstance(payload, StateCommand) and payload.command is DriveCommand.ENABLE:
+            # another bench sender (`hil move`) enables the drive
+            at = self.emulator.steps if payload.start_step == IMMEDIATE else payload.start_step
+            bisect.insort(self._arms, at)
 
     def reset_latch(self) -> None:
         """``BenchControl RESET``: clear the latched safe state and its fault bits."""
@@ -287,15 +303,21 @@ class PlantNode:
         if cause == self._shown_latch:
             return
         self._shown_latch = cause
-        if cause == LatchCause.NONE:
-            return
         link = self.link
+        if cause == LatchCause.NONE:  # a disable latch released: the drive was enabled again
+            if link.state is NodeState.SAFE_STATE:
+                link.state = NodeState.RUNNING
+            return
         link.state = NodeState.SAFE_STATE
         if cause & LatchCause.OVER_CURRENT:
             link.faults |= Fault.OVER_CURRENT
         if cause & LatchCause.WATCHDOG:
             link.faults |= Fault.NO_COMMAND
-        if cause & ~LatchCause.WATCHDOG:
+        if cause == LatchCause.DISABLE:
+            logger.info("enable = 0 (a disabled drive or its safe-state request) at t = %.6f "
+                        "s; plant in safe state (%s)", self.emulator.latch_time or 0.0,
+                        self.config.safety.safe_state.value)
+        elif cause & ~LatchCause.WATCHDOG:
             logger.error("protection latched (%s) at t = %.6f s; plant in safe state (%s)",
                          cause, self.emulator.latch_time or 0.0,
                          self.config.safety.safe_state.value)
@@ -365,6 +387,7 @@ class PlantNode:
                 command = self._await_command(meas.counter, now)
                 if k % truth_every == 0:
                     self._send_truth(meas, command)
+                self._arm_due(k)
                 meas = emulator.step(command, safe_tick=safe_tick)
                 if emulator.latched:
                     self._show_latch()
@@ -444,6 +467,7 @@ class PlantNode:
                     self._trip(k)
                 if k % self.truth_every == 0:
                     self._send_truth(meas, applied)
+                self._arm_due(k)
                 meas = emulator.step(applied, safe_tick=safe_tick)
                 if emulator.latch_cause != self._shown_latch:
                     self._show_latch()
@@ -589,6 +613,7 @@ class PlantNode:
                     answered.append(applied_index)
                 if k % truth_every == 0:
                     self._send_truth(meas, applied)
+                self._arm_due(k)
                 meas = emulator.step(applied, safe_tick=safe_tick)
                 if emulator.latch_cause != self._shown_latch:
                     self._show_latch()

@@ -81,6 +81,15 @@ def schedule(config: BenchConfig, codec: Codec) -> list[Scheduled]:
             for step, _kind, item in entries]
 
 
+def enable_steps(items: list[Scheduled]) -> list[int]:
+    """Start steps of the scenario's Enable commands, in order. At each, the bench's side
+    arms the plant's release of a disable latch (:meth:`~hil.plant.emulator.PlantEmulator.
+    arm_release`): a disabled drive commands ``enable`` = 0 and the plant latches its safe
+    state; the bench enabling the drive again lets its next enabled command through."""
+    return sorted(s.item.start_step for s in items if isinstance(s.item, StateCommand)
+                  and s.item.command is DriveCommand.ENABLE)
+
+
 def deliver(drive: Drive, item: MotionMove | StateCommand) -> None:
     """Hand one received item to the drive."""
     if isinstance(item, StateCommand):

@@ -57,6 +57,9 @@ def test_states_follow_the_commands_at_their_steps(mpc_config: FirmwareConfig) -
     for _ in range(8):
         cmd = drive.step(meas)
         seen.append((drive.state, cmd.vector if isinstance(cmd, GateCommand) else None))
+        # the power stage is driven (enable = 1) in Operation Enabled only; otherwise the
+        # firmware asks for the plant's safe state (enable = 0)
+        assert cmd.enable is (drive.state is DriveState.OPERATION_ENABLED)
     states = [s for s, _ in seen]
     assert states == [DriveState.SWITCH_ON_DISABLED] * 2 + [DriveState.READY_TO_SWITCH_ON] * 2 \
         + [DriveState.OPERATION_ENABLED] * 2 + [DriveState.SWITCH_ON_DISABLED] * 2

@@ -223,6 +223,32 @@ def test_disable_request_latches_and_reset_clears_it() -> None:
     assert emu.log.latch.tolist() == [0] * 8 + [int(LatchCause.DISABLE)] * 5 + [0]
 
 
+def test_a_bench_enable_releases_a_disable_latch_but_never_a_trip() -> None:
+    """A disabled drive sends enable = 0 (latched as DISABLE); once the bench enables it
+    (arm_release) its first enabled command releases that latch, and nothing else does."""
+    emu = _emulator(SafeState.ASC, i_trip=math.inf)
+    emu.start()
+    for _ in range(4):
+        emu.step(GateCommand(counter=0, vector=4))
+    emu.step(GateCommand(counter=0, vector=4, enable=False))
+    assert emu.latch_cause == LatchCause.DISABLE
+    emu.arm_release()
+    emu.step(GateCommand(counter=0, vector=4, enable=False))  # still disabled: stays latched
+    assert emu.latch_cause == LatchCause.DISABLE
+    emu.step(GateCommand(counter=0, vector=4))  # the re-enabled drive's first command
+    assert not emu.latched
+    assert emu.latch_time is None
+    emu.step(GateCommand(counter=0, vector=4, enable=False))  # disabled again: latched, and
+    for _ in range(3):  # without another bench enable the drive alone cannot release it
+        emu.step(GateCommand(counter=0, vector=4))
+    assert emu.latch_cause == LatchCause.DISABLE
+    emu.latch(LatchCause.WATCHDOG)  # a trip on top: an enable never releases it
+    emu.arm_release()
+    emu.step(GateCommand(counter=0, vector=4))
+    assert emu.latch_cause == LatchCause.DISABLE | LatchCause.WATCHDOG
+    assert emu.log.latch.tolist()[:7] == [0] * 4 + [int(LatchCause.DISABLE)] * 2 + [0]
+
+
 def test_over_speed_trips_within_one_period() -> None:
     """An active load of -2 N*m accelerates the rotor at 3401 rad/s^2 (no current under
     the short circuit... until it spins): the trip at 5 rad/s latches within one period."""

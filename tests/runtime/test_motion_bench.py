@@ -11,6 +11,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from hil.config import BenchConfig
+from hil.plant.params import LatchCause
+
 ROOT = Path(__file__).resolve().parents[2]
 SCENARIO = ROOT / "tests" / "data" / "position_short.toml"
 HIL = [sys.executable, "-m", "hil.cli.main"]
@@ -57,6 +60,13 @@ def test_position_move_and_state_commands_lockstep_equal_offline(name: str,
         (0.0, "OPERATION_ENABLED"), (pytest.approx(0.023), "SWITCH_ON_DISABLED"),
         (pytest.approx(0.024), "OPERATION_ENABLED")]
     assert d_bus["moves"][0]["start_step"] == round(0.002 / period)
+    # while disabled the firmware sends enable = 0: the plant applies its safe state (latch
+    # cause DISABLE) from the first disabled command it applies to the last; the bench's
+    # enable at 24 ms releases it with the first enabled command (actuation delay d)
+    d = BenchConfig.from_toml(config).timing.actuation_delay_steps
+    off_at, on_at = round(0.023 / period), round(0.024 / period)
+    assert np.array_equal(np.flatnonzero(t_bus["latch"]), np.arange(off_at + d, on_at + d))
+    assert set(t_bus["latch"][off_at + d:on_at + d].tolist()) == {int(LatchCause.DISABLE)}
     assert d_bus["late_moves"] == 0
     frames = m_bus["bus"]["frames"]  # type: ignore[index]
     assert (frames["DriveControl"], frames["MoveStart"], frames["MovePosition"]) == (3, 1, 1)
