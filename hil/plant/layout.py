@@ -29,15 +29,16 @@ float offset    meaning
 ``DC_C`` ..     DC-link model (:mod:`hil.plant.dc_link`): capacitance F, source
                 resistance ohm, over-voltage trip V, chopper threshold V, chopper
                 resistance ohm (inf = off), supply voltage V (``dc_link_sag`` lowers it)
-``LOAD``        load steps, ``(time s, torque N*m)`` pairs, ``n[N_LOADS]`` of them;
-                then the sensor noise buffer from ``n[NOISE_OFF]``
+``LOAD``        load profile, ``(time s, torque N*m, slope N*m/s)`` triples
+                (``LoadProfile.breakpoints``), ``n[N_LOADS]`` of them; then the sensor
+                noise buffer from ``n[NOISE_OFF]``
 ==============  ===================================================================
 
 ============  ======================================================================
 int offset    meaning
 ============  ======================================================================
 ``SAMPLES``   samples recorded (the next one is due at ``SAMPLES * sample_dt``)
-``N_LOADS``   number of load steps
+``N_LOADS``   number of load breakpoints
 ``K``         control periods simulated
 ``LEGS``      switching state the inverter holds
 ``LEG_TRANS`` leg transitions so far
@@ -64,6 +65,7 @@ int offset    meaning
 ``DCL``       1: the DC-link model is on (``U_DC`` is its state), 0: ideal source
 ``DC_RECT``   1: the supply only sources current (diode front end)
 ``DC_CHOP``   1: the brake chopper conducted over the last period
+``LOAD_RAMPS`` 1: the load profile has ramps (the load is evaluated per sub-step)
 ============  ======================================================================
 
 Row columns (:class:`~hil.plant.emulator.PlantLog` fields in order): t, theta, omega,
@@ -94,8 +96,8 @@ DIR = 24
 LEG_FAULT = 27
 PEND_EN, TRIP_K, SAFE_NOW, STAGE = 30, 31, 32, 33
 SENSOR_FAULT, ENC_FAULT, ENC_OFFSET, STALL = 34, 35, 36, 37
-DCL, DC_RECT, DC_CHOP = 38, 39, 40
-INT_SIZE = 41
+DCL, DC_RECT, DC_CHOP, LOAD_RAMPS = 38, 39, 40, 41
+INT_SIZE = 42
 
 SAMPLE_WIDTH = 6
 ROW_WIDTH = 18

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import enum
+import itertools
 import math
 from dataclasses import dataclass
 
@@ -157,33 +158,104 @@ class SensorParams:
 
 @dataclass(frozen=True, slots=True, kw_only=True)
 class LoadProfile:
-    """Active (gravity-like) load torque as a step function of time.
+    """Active (gravity-like) load torque: steps and linear ramps over time.
 
     ``t_load_initial`` (N*m) holds from t = 0; each ``(time_s, t_load_nm)`` pair of
-    ``steps`` sets the torque from that time on.
+    ``steps`` sets the torque from that time on; each ``(start_s, end_s, t_load_nm)`` of
+    ``ramps`` moves it linearly from its value at ``start_s`` to ``t_load_nm`` at ``end_s``
+    (held after). A step may not fall inside a ramp, nor two ramps overlap. A table of
+    points is steps and ramps (:func:`table_profile`).
+
+    ==================  =====  ===========================================================
+    field               unit   meaning
+    ==================  =====  ===========================================================
+    ``t_load_initial``  N*m    torque from t = 0
+    ``steps``           s, N*m ``(time, torque)``: the torque from that time on
+    ``ramps``           s, N*m ``(start, end, torque)``: linear to ``torque`` at ``end``
+    ==================  =====  ===========================================================
+
+    Example
+    -------
+    >>> load = LoadProfile(steps=((0.1, 0.4),), ramps=((0.2, 0.3, -0.2),))
+    >>> [round(load.at(t), 6) for t in (0.05, 0.15, 0.25, 0.35)]
+    [0.0, 0.4, 0.1, -0.2]
     """
 
     t_load_initial: float = 0.0
     steps: tuple[tuple[float, float], ...] = ()
+    ramps: tuple[tuple[float, float, float], ...] = ()
 
     def __post_init__(self) -> None:
         times = [t for t, _ in self.steps]
         if any(t < 0.0 for t in times) or times != sorted(times):
             raise ValueError(f"load steps must have increasing times >= 0, got {self.steps!r}")
+        windows = sorted((a, b) for a, b, _ in self.ramps)
+        for a, b in windows:
+            if not (math.isfinite(a) and math.isfinite(b) and 0.0 <= a < b):
+                raise ValueError(f"a load ramp needs 0 <= start < end, got [{a!r}, {b!r}]")
+        for (_, b0), (a1, _) in itertools.pairwise(windows):
+            if a1 < b0:
+                raise ValueError(f"load ramps overlap: one ends at {b0!r} s, the next starts "
+                                 f"at {a1!r} s")
+        for t in times:
+            for a, b in windows:
+                if a < t < b:
+                    raise ValueError(f"a load step at {t!r} s falls inside the ramp "
+                                     f"[{a!r}, {b!r}] s")
+
+    def breakpoints(self) -> tuple[tuple[float, float, float], ...]:
+        """``(time s, torque N*m, slope N*m/s)`` from each change on, in time order: the
+        torque after ``time`` is ``torque + slope * (t - time)`` until the next one (at
+        equal times the later entry holds: a step at a ramp's end replaces its value)."""
+        events = sorted([(t, 0, t, torque) for t, torque in self.steps]
+                        + [(a, 1, b, torque) for a, b, torque in self.ramps],
+                        key=lambda e: (e[0], e[1]))  # a step first, a ramp from its value
+        out: list[tuple[float, float, float]] = []
+        value = self.t_load_initial
+        for t, kind, end, torque in events:
+            if kind == 0:
+                out.append((t, torque, 0.0))
+            else:
+                out.append((t, value, (torque - value) / (end - t)))
+                out.append((end, torque, 0.0))
+            value = torque
+        out.sort(key=lambda e: e[0])  # stable: entries at equal times keep their order
+        return tuple(out)
 
     def at(self, t: float) -> float:
         """Load torque at time ``t`` (N*m)."""
         value = self.t_load_initial
-        for time, torque in self.steps:
+        for time, torque, slope in self.breakpoints():
             if t >= time:
-                value = torque
+                value = torque + slope * (t - time)
             else:
                 break
         return value
 
     def change_times(self) -> tuple[float, ...]:
-        """Times at which the torque changes (s)."""
-        return tuple(t for t, _ in self.steps)
+        """Times at which the torque changes or starts or stops ramping (s)."""
+        return tuple(t for t, _, _ in self.breakpoints())
+
+
+def table_profile(t_load_initial: float,
+                  points: tuple[tuple[float, float], ...]) -> LoadProfile:
+    """A load table: linear between consecutive ``(time s, torque N*m)`` points (times
+    strictly increasing), a step to the first point's torque at its time, held after the
+    last.
+
+    Example
+    -------
+    >>> load = table_profile(0.0, ((0.1, 0.2), (0.2, 0.4)))
+    >>> [round(load.at(t), 6) for t in (0.05, 0.1, 0.15, 0.3)]
+    [0.0, 0.2, 0.3, 0.4]
+    """
+    if not points:
+        return LoadProfile(t_load_initial=t_load_initial)
+    times = [t for t, _ in points]
+    if any(b <= a for a, b in itertools.pairwise(times)):
+        raise ValueError(f"load table times must increase strictly, got {times!r}")
+    ramps = tuple((a, b, torque) for (a, _), (b, torque) in itertools.pairwise(points))
+    return LoadProfile(t_load_initial=t_load_initial, steps=(points[0],), ramps=ramps)
 
 
 class SafeState(enum.Enum):

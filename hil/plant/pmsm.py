@@ -76,12 +76,16 @@ def table_columns(buffer: FloatBuffer, rows: int, width: int) -> NDArray[np.floa
 
 
 @kernel
-def load_at(f: FloatBuffer, n: IntBuffer, t: float) -> float:
-    """Load torque at ``t`` (N*m): :meth:`LoadProfile.at` over the flat buffer."""
+def load_between(f: FloatBuffer, n: IntBuffer, t: float, tau: float) -> float:
+    """Load torque (N*m) at ``tau`` on the profile's piece that holds at ``t``
+    (:meth:`LoadProfile.breakpoints` over the flat buffer: ``(time, torque, slope)``
+    triples); ``tau = t`` is :meth:`LoadProfile.at`."""
     value: float = f[lay.T_LOAD0]
     for i in range(n[lay.N_LOADS]):
-        if t >= f[lay.LOAD + 2 * i]:
-            value = f[lay.LOAD + 2 * i + 1]
+        j = lay.LOAD + 3 * i
+        start: float = f[j]
+        if t >= start:
+            value = f[j + 1] + f[j + 2] * (tau - start)
         else:
             break
     extra: float = f[lay.T_EXTRA]
@@ -91,10 +95,16 @@ def load_at(f: FloatBuffer, n: IntBuffer, t: float) -> float:
 
 
 @kernel
+def load_at(f: FloatBuffer, n: IntBuffer, t: float) -> float:
+    """Load torque at ``t`` (N*m): :meth:`LoadProfile.at` over the flat buffer."""
+    return load_between(f, n, t, t)
+
+
+@kernel
 def next_load_change(f: FloatBuffer, n: IntBuffer, t: float) -> float:
-    """First load-step time after ``t`` (s), +inf if none."""
+    """First load breakpoint (a step, a ramp's start or end) after ``t`` (s), +inf if none."""
     for i in range(n[lay.N_LOADS]):
-        change: float = f[lay.LOAD + 2 * i]
+        change: float = f[lay.LOAD + 3 * i]
         if change > t + _EPS_T:
             return change
     return math.inf
@@ -186,6 +196,7 @@ def advance(  # noqa: PLR0917  (positional kernel)
     next_sample_t = n[lay.SAMPLES] * sample_dt
     next_change = next_load_change(f, n, t)
     t_load = load_at(f, n, t)
+    ramping = n[lay.LOAD_RAMPS] != 0
     cos, sin = math.cos, math.sin
     latched = n[lay.LATCH] != 0
     i_trip2 = math.inf if latched else f[lay.I_TRIP] * f[lay.I_TRIP]
@@ -207,6 +218,8 @@ def advance(  # noqa: PLR0917  (positional kernel)
     while t < t_end - _EPS_T:
         t_next = min(t_end, next_sample_t, next_change, t + h_max)
         h = t_next - t
+        if ramping:  # a ramp: its value at the sub-step's midpoint (exact for a line)
+            t_load = load_between(f, n, t, t + 0.5 * h)
         a1, b1, c1 = deriv(i_d, i_q, w, th, t_load)
         h2 = 0.5 * h
         a2, b2, c2 = deriv(i_d + h2 * a1, i_q + h2 * b1, w + h2 * c1, th + h2 * w, t_load)
@@ -289,7 +302,8 @@ class PmsmPlant:
         self.sample_dt = sample_dt
         self.h_max = h_max
         m = motor
-        values = [0.0] * (lay.LOAD + 2 * len(load.steps))
+        breakpoints = load.breakpoints()
+        values = [0.0] * (lay.LOAD + 3 * len(breakpoints))
         values[lay.R_S:lay.B_VISC + 1] = (m.r_s, m.l_d, m.l_q, m.psi_p, float(m.p), m.j_rotor,
                                       m.b_visc)
         values[lay.H_MAX] = h_max
@@ -302,13 +316,13 @@ class PmsmPlant:
         values[lay.DC_UTRIP] = values[lay.DC_UCH] = values[lay.DC_RCH] = math.inf
         values[lay.FI_GAIN] = values[lay.FI_GAIN + 1] = 1.0
         values[lay.FI_STUCK] = values[lay.FI_STUCK + 1] = math.nan
-        for i, (time_s, torque) in enumerate(load.steps):
-            values[lay.LOAD + 2 * i] = time_s
-            values[lay.LOAD + 2 * i + 1] = torque
+        for i, (time_s, torque, slope) in enumerate(breakpoints):
+            values[lay.LOAD + 3 * i: lay.LOAD + 3 * i + 3] = (time_s, torque, slope)
         self.f: FloatBuffer = float_buffer(values)
         """Float state (:mod:`hil.plant.layout`); may be replaced by a larger buffer."""
         ints = [0] * lay.INT_SIZE
-        ints[lay.N_LOADS] = len(load.steps)
+        ints[lay.N_LOADS] = len(breakpoints)
+        ints[lay.LOAD_RAMPS] = 1 if any(slope != 0.0 for _, _, slope in breakpoints) else 0
         ints[lay.TOPO] = 3  # three phases conduct (hil.plant.stage.TOPO_THREE)
         ints[lay.TRIP_K] = -1
         ints[lay.NOISE_OFF] = ints[lay.NOISE_POS] = ints[lay.NOISE_END] = len(values)

@@ -57,7 +57,14 @@ from typing import TYPE_CHECKING
 
 from firmware_model.jit import kernel
 from hil.plant import layout as lay
-from hil.plant.pmsm import load_at, next_load_change, phase_currents_dq, record_sample, trip_check
+from hil.plant.pmsm import (
+    load_at,
+    load_between,
+    next_load_change,
+    phase_currents_dq,
+    record_sample,
+    trip_check,
+)
 
 if TYPE_CHECKING:
     from firmware_model.jit import FloatBuffer, IntBuffer
@@ -515,9 +522,12 @@ def advance_stage(  # noqa: PLR0917  (positional kernel)
                                              t_load, _TOL_V)
     events = 0
     tripped = False
+    ramping = n[lay.LOAD_RAMPS] != 0
     while t < t_end - _EPS_T:
         t_next = min(t_end, next_sample_t, next_change, t + h_max)
         h = t_next - t
+        if ramping:  # a ramp: its value at the sub-step's midpoint
+            t_load = load_between(f, n, t, t + 0.5 * h)
         s1 = rk4(f, topo, modes, d, u_dc, i_d, i_q, ip, w, th, t_load, h, free)
         first_kind = -1
         if events < _MAX_EVENTS:

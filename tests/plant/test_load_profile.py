@@ -1,0 +1,89 @@
+"""Load profiles with ramps and tables (``LoadProfile.ramps``, ``table_profile``): the
+profile's own values, the plant's evaluation of it (per step and per 5 µs sample), and the
+mechanics under a ramp against the analytic solution."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from firmware_model.signals import GateCommand
+from hil.plant.emulator import PlantEmulator
+from hil.plant.params import (
+    InverterParams,
+    LoadProfile,
+    PmsmParams,
+    SafeState,
+    SafetyParams,
+    SensorParams,
+    table_profile,
+)
+
+MOTOR = PmsmParams(r_s=0.12, l_d=0.33e-3, l_q=0.33e-3, psi_p=0.07 / 7.5, p=5,
+                   j_rotor=5.88e-4, b_visc=0.0)
+T_S = 25e-6
+
+
+def test_profile_values_of_steps_ramps_and_tables() -> None:
+    load = LoadProfile(t_load_initial=0.1, steps=((0.001, 0.4), (0.004, -0.2)),
+                       ramps=((0.002, 0.003, 0.0), (0.003, 0.004, 0.6)))
+    # 0.1 until 1 ms, 0.4 until 2 ms, linear to 0 at 3 ms, linear to 0.6 at 4 ms, where a
+    # step sets -0.2 (a step at a ramp's end replaces its final value)
+    expect = {0.0: 0.1, 0.0015: 0.4, 0.0025: 0.2, 0.003: 0.0, 0.0035: 0.3, 0.004: -0.2,
+              0.01: -0.2}
+    for t, value in expect.items():
+        assert load.at(t) == pytest.approx(value, abs=1e-12), t
+    table = table_profile(0.0, ((0.001, 0.2), (0.002, 0.4), (0.003, 0.4), (0.004, 0.0)))
+    for t, value in {0.0005: 0.0, 0.001: 0.2, 0.0015: 0.3, 0.0025: 0.4, 0.0035: 0.2,
+                     0.005: 0.0}.items():
+        assert table.at(t) == pytest.approx(value, abs=1e-12), t
+    for bad in (dict(ramps=((0.002, 0.001, 0.0),)),  # end before start
+                dict(ramps=((0.001, 0.003, 0.0), (0.002, 0.004, 0.0))),  # overlap
+                dict(steps=((0.002, 0.1),), ramps=((0.001, 0.003, 0.0),))):  # step inside
+        with pytest.raises(ValueError, match="ramp"):
+            LoadProfile(**bad)  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="increase"):
+        table_profile(0.0, ((0.002, 0.1), (0.001, 0.2)))
+
+
+def _run(load: LoadProfile, steps: int, *, freewheel: bool) -> PlantEmulator:
+    safety = SafetyParams(safe_state=SafeState.FREEWHEEL) if freewheel else None
+    emu = PlantEmulator(MOTOR, InverterParams(u_dc=48.0), SensorParams(current_noise_std=0.0),
+                        load, control_period=T_S, pwm=False, actuation_delay_steps=0,
+                        rng=np.random.default_rng(1), safety=safety)
+    emu.start()
+    for _ in range(steps):
+        emu.step(GateCommand(counter=0, vector=0, enable=not freewheel))
+    return emu
+
+
+@pytest.mark.parametrize("freewheel", [False, True])
+def test_the_plant_evaluates_the_profile_exactly(freewheel: bool) -> None:
+    load = table_profile(0.05, ((0.0005, 0.2), (0.0015, -0.1), (0.002, 0.3)))
+    emu = _run(load, 100, freewheel=freewheel)
+    log, samples = emu.log, emu.plant.samples
+    for t, value in zip(log.t, log.t_load, strict=True):
+        assert value == pytest.approx(load.at(float(t)), abs=1e-15)
+    for t, value in zip(samples.t, samples.t_load, strict=True):
+        assert value == pytest.approx(load.at(float(t)), abs=1e-15)
+
+
+def test_a_ramped_load_turns_a_free_rotor_as_the_analytic_solution() -> None:
+    # inverter off (freewheel), no current (the back-EMF stays far below u_dc), no friction:
+    # J omega' = -T_l(t) with T_l = s t from 0, so omega = -s t^2 / (2 J) and
+    # theta = -s t^3 / (6 J); the midpoint load of every sub-step makes omega exact
+    slope = 100.0  # N*m/s: 0.25 N*m after 2.5 ms
+    end = 0.0025
+    load = LoadProfile(ramps=((0.0, end, slope * end),))
+    emu = _run(load, 100, freewheel=True)
+    samples = emu.plant.samples
+    t = np.asarray(samples.t)
+    j = MOTOR.j_rotor
+    assert np.max(np.abs(np.asarray(samples.i_q))) == 0.0
+    assert np.allclose(samples.omega, -slope * t**2 / (2 * j), rtol=1e-12, atol=1e-12)
+    # theta: RK4 on omega's quadratic within a 5 µs sub-step (error ~ s h^3 / J per step)
+    assert np.allclose(samples.theta, -slope * t**3 / (6 * j), rtol=0.0,
+                       atol=100 * slope * 5e-6**3 / j)
+    assert math.isclose(float(samples.omega[-1]), -slope * end**2 / (2 * j), rel_tol=1e-12)
