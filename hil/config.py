@@ -6,6 +6,7 @@ Sections (all values SI unless the key carries a unit suffix)::
     [inverter]   u_dc
     [sensors]    current_noise_std, adc_lsb, adc_bits, encoder_counts
     [scenario]   duration, seed, t_load_initial, load_steps = [[t, T], ...],
+                 load_ramps = [[start, end, T], ...], load_table = [[t, T], ...],
                  [[scenario.moves]] start, omega_target, alpha
     [controller] kind, t_s, i_max, position_kp,
                  [controller.mpc] weights = "designed" (default) | "paper_si" | "paper_el" |
@@ -73,6 +74,7 @@ from hil.plant.params import (
     SafeState,
     SafetyParams,
     SensorParams,
+    table_profile,
 )
 
 MAX_STEPS = 4_000_000
@@ -467,6 +469,26 @@ class _Section:
             raise ConfigError(f"{self.source}: unknown key(s): {unknown}")
 
 
+def _load_rows(s: _Section, key: str, columns: tuple[str, ...]) -> list[tuple[float, ...]]:
+    """A list of ``[time_s, ..., torque_nm]`` rows of the load profile: each a number in its
+    range (times 0..1e6 s, torques within :data:`TORQUE_LIMIT`)."""
+    raw = s.raw(key, [])
+    shape = "[" + ", ".join(columns) + "]"
+    if not isinstance(raw, list):
+        raise s.error(key, f"expected a list of {shape} rows")
+    rows: list[tuple[float, ...]] = []
+    for i, row in enumerate(raw):
+        ok = (isinstance(row, list) and len(row) == len(columns)
+              and all(isinstance(v, int | float) and not isinstance(v, bool) for v in row))
+        if not ok:
+            raise s.error(f"{key}[{i}]", f"expected {shape}, got {row!r}")
+        rows.append(tuple(
+            s.check_number(f"{key}[{i}][{j}]", v, lo=0.0, hi=1e6) if name.endswith("_s")
+            else s.check_number(f"{key}[{i}][{j}]", v, lo=-TORQUE_LIMIT, hi=TORQUE_LIMIT)
+            for j, (name, v) in enumerate(zip(columns, row, strict=True))))
+    return rows
+
+
 class _Parser:
     def __init__(self, source: str) -> None:
         self.source = source
@@ -639,22 +661,20 @@ class _Parser:
         duration = s.number("duration", positive=True)
         seed = s.integer("seed", 1, lo=0, hi=SEED_MAX)
         t0 = s.number("t_load_initial", 0.0, lo=-TORQUE_LIMIT, hi=TORQUE_LIMIT)
-        steps_raw = s.raw("load_steps", [])
-        if not isinstance(steps_raw, list):
-            raise s.error("load_steps", "expected a list of [time_s, torque_nm] pairs")
-        steps: list[tuple[float, float]] = []
-        for i, pair in enumerate(steps_raw):
-            ok = (isinstance(pair, list) and len(pair) == 2
-                  and all(isinstance(v, int | float) and not isinstance(v, bool) for v in pair))
-            if not ok:
-                raise s.error(f"load_steps[{i}]", f"expected [time_s, torque_nm], got {pair!r}")
-            steps.append((s.check_number(f"load_steps[{i}][0]", pair[0], lo=0.0, hi=1e6),
-                          s.check_number(f"load_steps[{i}][1]", pair[1], lo=-TORQUE_LIMIT,
-                                         hi=TORQUE_LIMIT)))
+        has_table = "load_table" in s.data
+        steps = [(a, b) for a, b in _load_rows(s, "load_steps", ("time_s", "torque_nm"))]
+        ramps = [(a, b, c) for a, b, c in _load_rows(s, "load_ramps",
+                                                     ("start_s", "end_s", "torque_nm"))]
+        table = [(a, b) for a, b in _load_rows(s, "load_table", ("time_s", "torque_nm"))]
+        key = "load_table" if has_table else ("load_ramps" if ramps else "load_steps")
+        if has_table and (steps or ramps):
+            raise s.error("load_table", "a table is the whole profile: give load_table, or "
+                          "load_steps / load_ramps, not both")
         try:
-            load = LoadProfile(t_load_initial=t0, steps=tuple(steps))
+            load = (table_profile(t0, tuple(table)) if has_table
+                    else LoadProfile(t_load_initial=t0, steps=tuple(steps), ramps=tuple(ramps)))
         except ValueError as exc:
-            raise s.error("load_steps", str(exc)) from exc
+            raise s.error(key, str(exc)) from exc
         moves_raw = s.raw("moves", [])
         if not isinstance(moves_raw, list):
             raise s.error("moves", "expected an array of tables [[scenario.moves]]")

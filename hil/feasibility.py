@@ -94,7 +94,7 @@ def _instants(config: BenchConfig) -> np.ndarray:
     end = config.scenario.duration
     grid = np.arange(0.0, end, 1e-4)
     corners = [seg[0] for seg in RampGenerator(config.firmware.moves).segments]
-    corners += [t for t, _ in config.scenario.load.steps]
+    corners += list(config.scenario.load.change_times())
     eps = 1e-9
     extra = [c + d for c in corners for d in (-eps, eps) if 0.0 <= c + d <= end]
     return np.unique(np.concatenate((grid, np.asarray(extra, dtype=np.float64), [end])))
@@ -102,8 +102,9 @@ def _instants(config: BenchConfig) -> np.ndarray:
 
 def _load_at(config: BenchConfig, t: np.ndarray) -> np.ndarray:
     load = np.full(t.shape, config.scenario.load.t_load_initial)
-    for t_step, torque in sorted(config.scenario.load.steps):
-        load[t >= t_step] = torque
+    for start, torque, slope in config.scenario.load.breakpoints():  # steps and ramps
+        after = t >= start
+        load[after] = torque + slope * (t[after] - start)
     return load
 
 

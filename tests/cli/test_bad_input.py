@@ -59,6 +59,22 @@ EDITS: list[tuple[str, tuple[str, str] | bytes | None, list[str], str]] = [
     ("omega_n_nan", ("omega_n = 350.0", "omega_n = nan"), [], "controller.mpc.omega_n"),
     ("ekf_tiny", ("[controller.mpc]", "[controller.ekf]\nq_i = 1e-300\n\n[controller.mpc]"), [],
      "controller.ekf.q_i"),
+    # load ramps and tables of the scenario (issue 13)
+    *[(f"load_{case}", ("load_steps = [[0.15, 0.4], [0.30, 0.2]]", text), [], key)
+      for case, text, key in (
+          ("ramp_short", "load_ramps = [[0.1, 0.2]]", "scenario.load_ramps[0]"),
+          ("ramp_backwards", "load_ramps = [[0.2, 0.1, 0.4]]", "scenario.load_ramps"),
+          ("ramp_torque_nan", "load_ramps = [[0.1, 0.2, nan]]", "scenario.load_ramps[0][2]"),
+          ("ramps_overlap", "load_ramps = [[0.1, 0.3, 0.4], [0.2, 0.4, 0.0]]",
+           "scenario.load_ramps"),
+          ("step_inside_ramp", "load_steps = [[0.15, 0.4]]\nload_ramps = [[0.1, 0.2, 0.0]]",
+           "scenario.load_ramps"),
+          ("table_not_increasing", "load_table = [[0.2, 0.1], [0.1, 0.2]]",
+           "scenario.load_table"),
+          ("table_and_steps", "load_steps = [[0.15, 0.4]]\nload_table = [[0.1, 0.2]]",
+           "scenario.load_table"),
+          ("table_string", 'load_table = "ramp"', "scenario.load_table"),
+      )],
     # the DC-link model (issue 13): every key, and the thresholds' order against the supply
     *[(f"dc_link_{case}", ("[controller]\n", f"[dc_link]\n{body}\n\n[controller]\n"), [], key)
       for case, body, key in (

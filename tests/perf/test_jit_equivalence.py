@@ -32,6 +32,15 @@ VARIANTS = {
     "designed_trip_freewheel": ("paper_mpc_position_designed",
                                 {"safety.i_trip": 20.0, "safety.safe_state": "freewheel"}),
     "foc_trip_asc": ("paper_foc", {"safety.i_trip": 20.0}),
+    # a load ramp and a table (the load per sub-step), the second under the diodes
+    "designed_load_ramp": ("paper_mpc_position_designed",
+                           {"scenario.load_steps": [],
+                            "scenario.load_ramps": [[0.005, 0.012, 0.3], [0.015, 0.02, -0.1]]}),
+    "foc_load_table_freewheel": ("paper_foc",
+                                 {"scenario.load_steps": [],
+                                  "scenario.load_table": [[0.004, 0.0], [0.01, 0.3],
+                                                          [0.016, -0.2]],
+                                  "safety.i_trip": 20.0, "safety.safe_state": "freewheel"}),
     # the DC-link model: charged by the braking from 20 ms, held by the chopper / tripping
     "designed_dc_link": ("paper_mpc_position_designed",
                          {"dc_link.capacitance": 2e-4, "dc_link.r_source": 0.05,

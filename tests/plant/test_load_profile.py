@@ -39,9 +39,9 @@ def test_profile_values_of_steps_ramps_and_tables() -> None:
     for t, value in {0.0005: 0.0, 0.001: 0.2, 0.0015: 0.3, 0.0025: 0.4, 0.0035: 0.2,
                      0.005: 0.0}.items():
         assert table.at(t) == pytest.approx(value, abs=1e-12), t
-    for bad in (dict(ramps=((0.002, 0.001, 0.0),)),  # end before start
-                dict(ramps=((0.001, 0.003, 0.0), (0.002, 0.004, 0.0))),  # overlap
-                dict(steps=((0.002, 0.1),), ramps=((0.001, 0.003, 0.0),))):  # step inside
+    for bad in ({"ramps": ((0.002, 0.001, 0.0),)},  # end before start
+                {"ramps": ((0.001, 0.003, 0.0), (0.002, 0.004, 0.0))},  # overlap
+                {"steps": ((0.002, 0.1),), "ramps": ((0.001, 0.003, 0.0),)}):  # step inside
         with pytest.raises(ValueError, match="ramp"):
             LoadProfile(**bad)  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="increase"):
@@ -87,3 +87,51 @@ def test_a_ramped_load_turns_a_free_rotor_as_the_analytic_solution() -> None:
     assert np.allclose(samples.theta, -slope * t**3 / (6 * j), rtol=0.0,
                        atol=100 * slope * 5e-6**3 / j)
     assert math.isclose(float(samples.omega[-1]), -slope * end**2 / (2 * j), rel_tol=1e-12)
+
+
+@pytest.mark.timeout(300)
+def test_scenario_load_ramps_and_tables_drive_the_run(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    # [scenario] load_ramps / load_table through the config: the run's true load column is
+    # the profile, offline and in a lockstep bench alike (the plant node runs the same
+    # kernels), and the ramp loads the drive gradually where a step loads it at once
+    from hil.config import BenchConfig
+    from hil.report.outputs import trace_arrays
+    from hil.runtime.offline import simulate
+    from tests.faults.conftest import run_lockstep, short_text
+
+    base = short_text("paper_mpc_position_designed", duration=0.012)
+    assert "load_steps = []" in base
+    variants = {
+        "ramp": "load_steps = []\nload_ramps = [[0.004, 0.008, 0.4]]",
+        "table": "load_table = [[0.004, 0.0], [0.006, 0.4], [0.008, 0.1]]",
+        "step": "load_steps = [[0.004, 0.4]]",
+        "none": "load_steps = []",
+    }
+    traces = {}
+    for name, text in variants.items():
+        path = tmp_path / f"{name}.toml"
+        path.write_text(base.replace("load_steps = []", text), encoding="utf-8")
+        config = BenchConfig.from_toml(path)
+        run = simulate(config)
+        trace = trace_arrays(config, run.plant, run.firmware)
+        for t, value in zip(trace["t"], trace["t_load"], strict=True):
+            assert value == pytest.approx(config.scenario.load.at(float(t)), abs=1e-15)
+        traces[name] = trace
+        if name == "ramp":
+            lock = run_lockstep(config)
+            for key, column in trace.items():
+                assert np.array_equal(lock.trace[key], column, equal_nan=True), key
+    k = round(0.006 / T_S)
+    assert traces["ramp"]["t_load"][k] == pytest.approx(0.2)
+    assert traces["table"]["t_load"][k] == pytest.approx(0.4)
+    # the short run accelerates at the current limit (i_q ~ 39 A throughout), so the load
+    # costs speed by its integral: omega_none - omega = (1/J) int T_l dt, at 6 ms 0.4 * 2 ms
+    # for the step and 0.4 * (2 ms)^2 / (2 * 4 ms) for the ramp (10 %: the controller's
+    # current differs by ~0.1 A of 39 between the runs)
+    j = config.motor.j_rotor
+    lost = {name: traces["none"]["omega"][k] - tr["omega"][k] for name, tr in traces.items()}
+    assert lost["step"] == pytest.approx(0.4 * 0.002 / j, rel=0.1)
+    assert lost["ramp"] == pytest.approx(0.4 * 0.002**2 / (2 * 0.004) / j, rel=0.1)
+    # the table: a ramp 0 -> 0.4 N*m over 4-6 ms (the same integral as the ramp's 4-8 ms
+    # ramp up to 6 ms, times two: 0.4 * 2 ms / 2)
+    assert lost["table"] == pytest.approx(0.4 * 0.002 / 2 / j, rel=0.1)
