@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import argparse
 import contextlib
+import math
 import signal
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -23,7 +25,6 @@ from hil.faults.schedule import (
 )
 
 if TYPE_CHECKING:
-    import argparse
     from collections.abc import Iterator
 
     from hil.link.recording import LogTime
@@ -64,6 +65,17 @@ def log_time_of(args: argparse.Namespace, mode: BenchMode) -> LogTime:
     if getattr(args, "log_time", None):
         return LogTime(args.log_time)
     return LogTime.SIM if mode is BenchMode.LOCKSTEP else LogTime.WALL
+
+
+def positive_seconds(text: str) -> float:
+    """argparse type: a finite number of seconds > 0 (at most a day)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected seconds, got {text!r}") from None
+    if not math.isfinite(value) or not 0.0 < value <= 86400.0:
+        raise argparse.ArgumentTypeError(f"must be finite, > 0 and <= 86400 s, got {text!r}")
+    return value
 
 
 def load_config(args: argparse.Namespace) -> BenchConfig:

@@ -9,13 +9,23 @@ the exit code (SPEC §5: 0 ok, 1 check failed, 2 bad usage/config/input,
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
 import logging
+import os
 import sys
 from typing import TYPE_CHECKING
 
 from hil import __version__
-from hil.errors import BenchError
+from hil.ending import (
+    EXIT_SIGINT,
+    exit_code,
+    ignore_signals,
+    install_signal_handlers,
+    interrupt_reason,
+)
+from hil.errors import BenchError, ConfigError, TransportError
+from hil.report.outputs import DISK_FULL_ERRNOS
 
 if TYPE_CHECKING:
     from collections.abc import Sequence
@@ -41,7 +51,7 @@ SUBCOMMANDS: tuple[str, ...] = (
 )
 """Subcommand modules under ``hil.cli``, in the order ``--help`` lists them."""
 
-EXIT_INTERRUPTED = 130
+EXIT_INTERRUPTED = EXIT_SIGINT
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -84,6 +94,7 @@ def _configure_logging(verbose: int, quiet: bool) -> None:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the ``hil`` command line and return its exit code."""
+    install_signal_handlers()  # SIGINT even when inherited ignored; SIGTERM, SIGHUP
     args_seen = sys.argv[1:] if argv is None else list(argv)
     if not any(str(a).lower().endswith(".mf4") for a in args_seen):
         # python-can's can.io imports asammdf (and pandas) whenever it is installed, +0.3 s
@@ -95,16 +106,55 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.command is None:
         parser.print_help()
         return 2
+    code = _dispatch(args)
+    if getattr(args, "fast_exit", False):
+        _fast_exit(code)
+    return code
+
+
+def _fast_exit(code: int) -> None:
+    """End a node process at once: its records are flushed and its files closed, and
+    tearing the interpreter down (numba, numpy) would take most of a second here, which
+    counts against the bench's 2 s to stop every process."""
+    logging.shutdown()
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(Exception):
+            stream.flush()
+    os._exit(code)
+
+
+def _dispatch(args: argparse.Namespace) -> int:
+    """Run the subcommand; every failure becomes one line and an exit code (SPEC §5)."""
     try:
         code: int = args.func(args)
-    except KeyboardInterrupt:
-        print("interrupted", file=sys.stderr)
-        return EXIT_INTERRUPTED
-    except BenchError as exc:
+    except KeyboardInterrupt as exc:
+        ignore_signals()
+        reason = interrupt_reason(exc)
         if args.debug:
-            logger.exception("%s failed", args.command)
-        print(f"error: {exc}", file=sys.stderr)
-        return exc.exit_code
+            logger.exception("%s interrupted", args.command)
+        print(f"interrupted ({reason.value}) before any step ran; nothing written",
+              file=sys.stderr)
+        return exit_code(reason)
+    except BenchError as exc:
+        return _fail(args, exc, exc.exit_code)
+    except OSError as exc:  # a file or the disk, named by the error itself
+        wrapped: BenchError = (TransportError(f"disk full: {exc}") if exc.errno in
+                               DISK_FULL_ERRNOS else ConfigError(str(exc)))
+        return _fail(args, wrapped, wrapped.exit_code, exc)
+    except Exception as exc:
+        return _fail(args, exc, 1)
+    return code
+
+
+def _fail(args: argparse.Namespace, exc: Exception, code: int,
+          cause: Exception | None = None) -> int:
+    """One line on stderr (the traceback only with --debug); returns the exit code."""
+    if args.debug:
+        logger.error("%s failed", args.command, exc_info=cause or exc)
+    text = str(exc) if isinstance(exc, BenchError) else f"{type(exc).__name__}: {exc}"
+    text = text if "\n" in text else text.strip()
+    hint = "" if args.debug or isinstance(exc, BenchError) else " (--debug shows the traceback)"
+    print(f"error: {text}{hint}", file=sys.stderr)
     return code
 
 

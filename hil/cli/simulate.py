@@ -4,25 +4,23 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
+import shutil
 import time
 from typing import Any
 
-from hil.cli.common import (
-    add_config_argument,
-    ignore_further_interrupts,
-    load_config,
-    progress_bar,
-)
+from hil.cli.common import add_config_argument, load_config, progress_bar
 from hil.cli.faults_common import fault_latch_exit, run_latch
-from hil.cli.main import EXIT_INTERRUPTED
+from hil.cli.run_folder import report_ending, run_folder
+from hil.ending import EndReason, exit_code, ignore_signals
 from hil.faults.report import fault_section, latch_caused_by_fault
 from hil.faults.schedule import Mode
 from hil.feasibility import cycle_feasibility, warn_if_infeasible
+from hil.plant import layout as lay
 from hil.report.design import describe_design
-from hil.report.metrics import compute_metrics
-from hil.report.outputs import prepare_out_dir, write_run
-from hil.runtime.offline import simulate
+from hil.report.metrics import table_metrics
+from hil.report.outputs import write_run_tables
+from hil.runtime.offline import FileSink, simulate
+from hil.runtime.records import TableColumns
 
 EPILOG = """\
 examples:
@@ -35,10 +33,14 @@ examples:
       --faults bench_configs/faults/drop_1_in_25.toml
   hil simulate bench_configs/small_24v_4pp.toml --out runs/small --explain
 
-writes OUT/metrics.json, OUT/trace.npz (one row per control step) and OUT/samples.npz
-(true plant states every 5 µs); prints the metrics. With a fault schedule metrics.json
-echoes it (fault_schedule) and reports each fault (faults); a run that ends in a latch
-caused by a scheduled fault exits 0 when the reaction met its bound, 1 when not.
+writes OUT/metrics.json, OUT/trace.npz (one row per control step), OUT/samples.npz
+(true plant states every 5 µs) and OUT/manifest.json (effective config, command line, DBC
+hash, code version, seed, ended_by); prints the metrics. The run streams to disk in chunks:
+memory does not grow with --duration. Ctrl-C / SIGTERM / SIGHUP keep the steps completed
+(exit 130 / 143 / 129); a second run on the same OUT is refused while one holds it (exit 2).
+With a fault schedule metrics.json echoes it (fault_schedule) and reports each fault
+(faults); a run that ends in a latch caused by a scheduled fault exits 0 when the reaction
+met its bound, 1 when not.
 """
 
 
@@ -69,39 +71,57 @@ def run(args: argparse.Namespace) -> int:
         print("\n".join([*describe_design(config), *cycle_feasibility(config).describe()]))
     else:
         warn_if_infeasible(config)
-    out = prepare_out_dir(args.out)
-    with progress_bar(f"simulate {config.name}", not args.no_progress) as progress:
-        result = simulate(config, progress)
-    if result.interrupted:
-        ignore_further_interrupts()
-    t0 = time.perf_counter()
-    metrics = compute_metrics(config, result.plant, result.samples, result.firmware,
-                              result.loop_wall_s)
-    section: list[dict[str, Any]] = []
-    latch = None
-    if config.faults:
-        latch = run_latch(config, result.plant, result.watchdog_step, result.samples)
-        section = fault_section(config.faults, result.link_faults or {},
-                                run_end_s=metrics["sim_time_s"], latch=latch,
-                                period_s=config.control_period,
-                                missed_command=config.safety.missed_command.value,
-                                physical=result.physical_faults)
-        metrics["fault_schedule"] = config.faults.as_list()
-        metrics["faults"] = section
-        if latch is not None and latch_caused_by_fault(section):
-            metrics["ended_by"] = "fault_latch"
-        elif result.watchdog_step >= 0:
-            metrics["ended_by"] = "watchdog"
-    write_run(out, config, metrics, result.plant, result.samples, result.firmware)
+    with run_folder(args, config, "simulate") as folder:
+        out = folder.out
+        work = out / ".simulate"
+        sink = FileSink(work)
+        try:
+            with progress_bar(f"simulate {config.name}", not args.no_progress) as progress:
+                result = simulate(config, progress, sink=sink)
+        finally:
+            sink.close()
+        ignore_signals()  # the outputs of what ran are written whole
+        folder.release_reserve()
+        t0 = time.perf_counter()
+        section: list[dict[str, Any]] = []
+        latch = None
+        ended_by = result.ended_by
+        try:
+            rows, samples, record = sink.tables()
+            metrics = table_metrics(config, rows, samples, record, sink.leg_transitions,
+                                    result.loop_wall_s)
+            if config.faults:
+                latch = run_latch(config, TableColumns(rows, lay.ROW_FIELDS),
+                                  result.watchdog_step, TableColumns(samples, lay.SAMPLE_FIELDS))
+                section = fault_section(config.faults, result.link_faults or {},
+                                        run_end_s=metrics["sim_time_s"], latch=latch,
+                                        period_s=config.control_period,
+                                        missed_command=config.safety.missed_command.value,
+                                        physical=result.physical_faults)
+                metrics["fault_schedule"] = config.faults.as_list()
+                metrics["faults"] = section
+                if latch is not None and not result.interrupted and \
+                        latch_caused_by_fault(section):
+                    ended_by = EndReason.FAULT_LATCH
+                    metrics["ended_by"] = ended_by.value
+                elif result.watchdog_step >= 0 and not result.interrupted:
+                    ended_by = EndReason.WATCHDOG
+                    metrics["ended_by"] = ended_by.value
+            write_run_tables(out, config, metrics, rows, samples, record)
+            folder.manifest.finish(ended_by, metrics["steps"])
+        finally:
+            shutil.rmtree(work, ignore_errors=True)
     print(json.dumps(metrics, indent=2))
     print(f"start-up {result.startup_s:.2f} s (building plant and firmware, loading or "
           f"compiling kernels), loop {result.loop_wall_s * 1e3:.1f} ms for "
           f"{metrics['sim_time_s']:.3f} s simulated (real-time factor "
           f"{metrics['sim_time_s'] / max(result.loop_wall_s, 1e-9):.1f}); wrote {out}/"
-          f"metrics.json, trace.npz, samples.npz in {time.perf_counter() - t0:.2f} s")
+          f"metrics.json, trace.npz, samples.npz, manifest.json in "
+          f"{time.perf_counter() - t0:.2f} s")
     if result.interrupted:
-        print(f"interrupted after {metrics['steps']} steps; outputs written", file=sys.stderr)
-        return EXIT_INTERRUPTED
+        report_ending(f"interrupted after {metrics['steps']} steps ({result.ended_by.value}); "
+                      f"outputs written to {out}")
+        return exit_code(result.ended_by)
     if latch is not None and (result.watchdog_step >= 0 or latch_caused_by_fault(section)):
         return fault_latch_exit(section, round(latch.t_s / config.control_period))
-    return 0
+    return exit_code(result.ended_by)

@@ -4,35 +4,38 @@ into the same metrics.json / trace.npz as the offline twin."""
 
 from __future__ import annotations
 
+import collections
 import contextlib
 import json
 import logging
+import os
+import shutil
 import signal
 import subprocess
 import sys
 import threading
 import time
 from dataclasses import dataclass, field, replace
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import can
 
-from hil.errors import TransportError
+from hil.ending import (
+    EXIT_SIGINT,
+    EXIT_TRANSPORT,
+    EndReason,
+    RunInterrupted,
+    ignore_signals,
+    interrupt_reason,
+)
 from hil.faults.schedule import FaultKind
-from hil.link.bus import transport
+from hil.link.bus import shutdown_quietly, transport
 from hil.link.codec import Codec
 from hil.link.receiver import FrameReceiver
 from hil.link.recording import LogTime, Recording
 from hil.runtime.babble import BabbleNode
 from hil.runtime.connect import open_armed_bus, settings_argument
-from hil.runtime.records import (
-    LinkCounters,
-    PlantTiming,
-    load_firmware_record,
-    load_link_counters,
-    load_plant_log,
-    load_plant_timing,
-)
+from hil.runtime.records import NODE_FILES, PLANT_STATUS, hold_record_tail, read_status
 
 if TYPE_CHECKING:
     from collections.abc import Callable, Iterator
@@ -40,37 +43,37 @@ if TYPE_CHECKING:
 
     from hil.config import BenchConfig, BusSettings
     from hil.link.receiver import LinkStats
-    from hil.plant.emulator import PlantLog
-    from hil.plant.pmsm import SampleLog
-    from hil.runtime.records import FirmwareRecord
 
 logger = logging.getLogger(__name__)
 
-EXIT_INTERRUPTED = 130
+EXIT_INTERRUPTED = EXIT_SIGINT
 
 
 @dataclass(slots=True)
 class BenchOutcome:
-    """What a bench run left: both logs, the monitor's view of the bus, exit codes."""
+    """What a bench run left: the node tables, the monitor's view of the bus, how it ended."""
 
     interface: str
     channel: str
     transport_reason: str
-    plant: PlantLog
-    samples: SampleLog
-    firmware: FirmwareRecord
+    work: Path
     monitor: LinkStats
     loop_wall_s: float
-    plant_exit: int
-    firmware_exit: int
-    plant_timing: PlantTiming = field(default_factory=PlantTiming)
-    firmware_link: LinkCounters = field(default_factory=LinkCounters)
-    interrupted: bool = False
+    plant_exit: int | None
+    firmware_exit: int | None
+    ended_by: EndReason = EndReason.COMPLETED
     messages: list[str] = field(default_factory=list)
+    seen_measurements: int = 0
     recorded_frames: int | None = None
     """Frames written to ``--log`` (None without one)."""
     babble: dict[str, Any] | None = None
     """What the flood node sent (real-time ``babble`` faults), as ``*_faults.json``."""
+
+    @property
+    def interrupted(self) -> bool:
+        """A signal or the dashboard's quit key ended the run."""
+        return self.ended_by in (EndReason.SIGINT, EndReason.SIGTERM, EndReason.SIGHUP,
+                                 EndReason.QUIT)
 
 
 def _child_command(sub: str, config_path: Path, out: Path, bus_args: list[str],
@@ -82,67 +85,117 @@ def _child_command(sub: str, config_path: Path, out: Path, bus_args: list[str],
 
 
 class _Children:
-    """Both node processes; terminated together on error or interrupt."""
+    """Both node processes; stopped together (SIGINT, then SIGKILL after a grace time)."""
 
     def __init__(self) -> None:
         self.procs: dict[str, subprocess.Popen[bytes]] = {}
+        self.stopped: set[str] = set()
+        """Children this orchestrator interrupted or killed (their exit code is ours)."""
+        self.tails: dict[str, collections.deque[str]] = {}
+        self.readers: dict[str, threading.Thread] = {}
 
     def start(self, name: str, cmd: list[str], log: Path) -> None:
+        """Start a node; its output goes to ``log`` through this process, which keeps the
+        last lines too (a node on a full disk cannot write its own log)."""
         logger.debug("starting %s: %s", name, " ".join(cmd))
-        handle = log.open("wb")
-        self.procs[name] = subprocess.Popen(
-            cmd, stdout=handle, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
-        handle.close()
+        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                stdin=subprocess.DEVNULL)
+        self.procs[name] = proc
+        self.tails[name] = collections.deque(maxlen=40)
+        reader = threading.Thread(target=self._pump, args=(proc, log, self.tails[name]),
+                                  name=f"{name}-log", daemon=True)
+        reader.start()
+        self.readers[name] = reader
+
+    @staticmethod
+    def _pump(proc: subprocess.Popen[bytes], log: Path,
+              tail: collections.deque[str]) -> None:
+        assert proc.stdout is not None
+        handle = None
+        with contextlib.suppress(OSError):
+            handle = log.open("wb")
+        for line in proc.stdout:
+            tail.append(line.decode("utf-8", errors="replace").rstrip())
+            if handle is not None:
+                try:
+                    handle.write(line)
+                    handle.flush()
+                except OSError:  # the disk is full: the tail in memory still has it
+                    handle = None
+        if handle is not None:
+            with contextlib.suppress(OSError):
+                handle.close()
+
+    def tail(self, name: str, lines: int = 8) -> str:
+        """The last lines a node wrote (all of them once it has ended; a node still
+        running is not waited for)."""
+        reader, proc = self.readers.get(name), self.procs.get(name)
+        if reader is not None and proc is not None and proc.poll() is not None:
+            reader.join(timeout=0.5)
+        return "\n".join(list(self.tails.get(name, ()))[-lines:])
 
     def interrupt(self) -> None:
-        for proc in self.procs.values():
+        for name, proc in self.procs.items():
             if proc.poll() is None:
+                self.stopped.add(name)
                 with contextlib.suppress(ProcessLookupError):
                     proc.send_signal(signal.SIGINT)
 
-    def wait_all(self, timeout: float) -> None:
+    def wait_all(self, timeout: float) -> bool:
+        """Wait up to ``timeout`` s for every child; True when all have ended."""
         deadline = time.monotonic() + timeout
         for proc in self.procs.values():
             with contextlib.suppress(subprocess.TimeoutExpired):
                 proc.wait(max(0.0, deadline - time.monotonic()))
+        return all(proc.poll() is not None for proc in self.procs.values())
 
-    def stop(self, timeout: float = 10.0) -> None:
-        deadline = time.monotonic() + timeout
-        for proc in self.procs.values():
-            with contextlib.suppress(subprocess.TimeoutExpired):
-                proc.wait(max(0.1, deadline - time.monotonic()))
-        for proc in self.procs.values():
+    def stop(self, grace: float) -> None:
+        """SIGINT to the children still running, SIGKILL to those still there after ``grace``."""
+        self.interrupt()
+        if self.wait_all(grace):
+            return
+        for name, proc in self.procs.items():
             if proc.poll() is None:
+                logger.warning("%s did not stop within %.1f s: killed", name, grace)
+                self.stopped.add(name)
                 proc.kill()
                 proc.wait()
 
 
-class _DeferredInterrupt:
-    """SIGINT sets a flag that :meth:`check` turns into KeyboardInterrupt (main thread only;
-    elsewhere, and after :meth:`restore`, SIGINT acts as before)."""
+class _DeferredSignals:
+    """SIGINT, SIGTERM and SIGHUP set a flag that :meth:`check` turns into
+    :class:`~hil.ending.RunInterrupted` (main thread only; elsewhere, and after
+    :meth:`restore`, the signals act as before): the monitor takes a signal between two
+    frames, never inside one, so its counts and the recording stay equal frame for frame."""
+
+    SIGNALS: ClassVar[dict[int, EndReason]] = {
+        signal.SIGINT: EndReason.SIGINT, signal.SIGTERM: EndReason.SIGTERM,
+        signal.SIGHUP: EndReason.SIGHUP}
 
     def __init__(self) -> None:
-        self.requested = False
-        self._previous: Any = None
+        self.requested: EndReason | None = None
+        self._previous: dict[int, Any] = {}
         if threading.current_thread() is threading.main_thread():
-            self._previous = signal.signal(signal.SIGINT, self._handle)
+            for signum in self.SIGNALS:
+                self._previous[signum] = signal.signal(signum, self._handle)
 
-    def _handle(self, _signum: int, _frame: object) -> None:
-        self.requested = True
+    def _handle(self, signum: int, _frame: object) -> None:
+        if self.requested is None:
+            self.requested = self.SIGNALS.get(signum, EndReason.SIGTERM)
 
     def check(self) -> None:
-        """Raise the deferred Ctrl-C, if any."""
-        if self.requested:
-            self.requested = False
+        """Raise the deferred signal, if any."""
+        if self.requested is not None:
+            reason, self.requested = self.requested, None
             self.restore()
-            raise KeyboardInterrupt
+            raise RunInterrupted(reason)
 
     def restore(self) -> None:
-        """Put the previous SIGINT handler back (once)."""
-        if self._previous is not None:
-            if signal.getsignal(signal.SIGINT) == self._handle:
-                signal.signal(signal.SIGINT, self._previous)
-            self._previous = None
+        """Put the previous handlers back (once)."""
+        for signum, previous in self._previous.items():
+            if signal.getsignal(signum) == self._handle:
+                signal.signal(signum, previous)
+        self._previous = {}
 
 
 def _tail(path: Path, lines: int = 8) -> str:
@@ -153,18 +206,61 @@ def _tail(path: Path, lines: int = 8) -> str:
     return "\n".join(text[-lines:])
 
 
+class _ErrorListener(can.Listener):
+    """Notes the first error of the monitor's receive thread (a lost hub), quietly."""
+
+    def __init__(self) -> None:
+        self.error: Exception | None = None
+
+    def on_message_received(self, msg: can.Message) -> None:
+        pass
+
+    def on_error(self, exc: Exception) -> None:
+        if self.error is None:
+            self.error = exc
+        time.sleep(0.05)  # the notifier retries at once: do not spin
+
+
 @contextlib.contextmanager
 def _monitor(settings: BusSettings, *, armed: bool,
-             ) -> Iterator[tuple[can.BufferedReader, can.BusABC]]:
+             ) -> Iterator[tuple[can.BufferedReader, _ErrorListener]]:
     # the one interlock, before any node starts (the nodes check again themselves)
     bus = open_armed_bus(settings, armed=armed, what="the bench's nodes")
     reader = can.BufferedReader()
-    notifier = can.Notifier(bus, [reader], timeout=0.05)
+    errors = _ErrorListener()
     try:
-        yield reader, bus
+        notifier = can.Notifier(bus, [reader, errors], timeout=0.05)
+        try:
+            yield reader, errors
+        finally:
+            notifier.stop()
     finally:
-        notifier.stop()
-        bus.shutdown()
+        shutdown_quietly(bus)
+
+
+def _alive(pid: int | None) -> bool:
+    if pid is None:
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    # a zombie (killed, not yet reaped by its parent, this process) counts as gone
+    try:
+        with open(f"/proc/{pid}/stat", encoding="ascii") as handle:
+            return handle.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return True
+
+
+WATCHDOG_WAIT_MAX_S = 0.8
+"""Real time, firmware dead: the longest the plant's own watchdog is waited for (then the
+plant is stopped, within ``stop_grace``: 0.1 s to notice + 0.8 + 1.0 < 2 s in all)."""
+
+DISK_FULL_HINTS = ("No space left", "File too large", "Disk quota")
+"""What a node's error line says when it stopped on a full disk (its exit code is 3)."""
 
 
 def run_bench(
@@ -183,8 +279,14 @@ def run_bench(
     on_message: Callable[[can.Message], None] | None = None,
     should_stop: Callable[[], bool] | None = None,
     on_started: Callable[[], None] | None = None,
+    stop_grace: float = 1.0,
 ) -> BenchOutcome:
-    """Run plant and firmware as two processes on the configured bus and collect both logs.
+    """Run plant and firmware as two processes on the configured bus until either ends.
+
+    However the run ends (completed, a node or the hub lost, a signal, a full disk),
+    every process is stopped within ``stop_grace`` s of it, the recording is closed,
+    and the outcome names the :class:`~hil.ending.EndReason`; the nodes' streamed
+    tables in ``out/nodes`` hold the steps completed.
 
     ``on_message`` sees every frame the monitor drains (a dashboard's feed);
     ``should_stop`` is polled by the loop, True stops the run as Ctrl-C does;
@@ -195,7 +297,7 @@ def run_bench(
     """
     work = out / "nodes"
     work.mkdir(parents=True, exist_ok=True)
-    for stale in ("plant_log.npz", "firmware_record.npz", "plant_timing.npz",
+    for stale in (*NODE_FILES, "plant_log.npz", "firmware_record.npz", "plant_timing.npz",
                   "firmware_link.npz", "plant_faults.json", "firmware_faults.json",
                   "rt_plant.json", "rt_firmware.json"):
         (work / stale).unlink(missing_ok=True)
@@ -204,42 +306,47 @@ def run_bench(
     monitor_rx = FrameReceiver(codec, max_delta=config.link.e2e_max_delta_counter,
                                min_ok=config.link.e2e_min_ok_to_valid)
     children = _Children()
-    interrupted = False
+    reason: EndReason | None = None
+    messages: list[str] = []
+    seen = 0
+    realtime = "realtime" in overrides
+    # real time: after the firmware dies, give the plant's watchdog time to latch the
+    # safe state (the physics under test) before stopping it
+    watchdog_wall = (config.timing.watchdog_ticks * config.control_period
+                     * config.timing.time_scale)
     recording: Recording | None = None
+    babble: BabbleNode | None = None
     with contextlib.ExitStack() as stack:
         resolved = stack.enter_context(transport(settings.interface, settings.channel))
         channel = str(resolved.channel)
         logger.info("bench bus: %s %s (%s)", resolved.interface, channel, resolved.reason)
         node_settings = replace(settings, interface=resolved.interface, channel=channel)
-        reader, _bus = stack.enter_context(_monitor(node_settings, armed=armed))
+        reader, errors = stack.enter_context(_monitor(node_settings, armed=armed))
         if log_file is not None:
+            # finalised by the stack whatever ends the run
             recording = stack.enter_context(Recording(
                 log_file, time_mode=log_time, period=config.control_period,
                 measurement_id=codec.frame_ids["Measurement"]))
         bus_args = settings_argument(node_settings)
-        for name in ("firmware", "plant"):
-            cmd = _child_command(name, config_path, work, bus_args, overrides,
-                                 verbose=verbose)
-            children.start(name, cmd, work / f"{name}.log")
-        start = time.perf_counter()
-        plant = children.procs["plant"]
-        firmware = children.procs["firmware"]
-        meas_id = codec.frame_ids["Measurement"]
-        seen = 0
-        babble: BabbleNode | None = None
         if any(e.kind is FaultKind.BABBLE for e in config.faults.entries):
             babble_bus = open_armed_bus(node_settings, armed=armed,
                                         what="babble frames (a fault flood)")
-            stack.callback(babble_bus.shutdown)
+            stack.callback(shutdown_quietly, babble_bus)
             babble = BabbleNode(config, babble_bus, Codec(node_id=settings.node_id))
             stack.callback(babble.stop)
-        # Ctrl-C is taken between two frames, never inside one: the monitor's counts and
-        # the recording stay equal frame for frame (the loop raises it at its next turn)
-        sigint = _DeferredInterrupt()
-        stack.callback(sigint.restore)
+        signals = _DeferredSignals()
+        stack.callback(signals.restore)
+        start = time.perf_counter()
         try:
+            for name in ("firmware", "plant"):
+                cmd = _child_command(name, config_path, work, bus_args, overrides,
+                                     verbose=verbose)
+                children.start(name, cmd, work / f"{name}.log")
+            plant = children.procs["plant"]
+            firmware = children.procs["firmware"]
+            meas_id = codec.frame_ids["Measurement"]
             while plant.poll() is None:
-                sigint.check()
+                signals.check()
                 msg = reader.get_message(0.1)
                 while msg is not None:
                     monitor_rx.handle_message(msg)
@@ -254,31 +361,41 @@ def run_bench(
                             if babble is not None:
                                 babble.start()
                         seen += 1
-                    msg = None if sigint.requested else reader.get_message(0.0)
+                    msg = None if signals.requested else reader.get_message(0.0)
                 if progress is not None:
                     progress(min(seen, steps), steps)
                 if should_stop is not None and should_stop():
-                    interrupted = True
-                    children.interrupt()
+                    reason = EndReason.QUIT
+                    break
+                if not _alive(resolved.hub_pid) or errors.error is not None:
+                    reason = EndReason.TRANSPORT_ERROR
+                    messages.append("the CAN hub is gone" if not _alive(resolved.hub_pid)
+                                    else f"bus lost: {errors.error}")
                     break
                 if firmware.poll() is not None and firmware.returncode != 0:
-                    children.interrupt()
+                    reason = _node_reason(children.tail("firmware"), work)
+                    messages.append(f"firmware ended with exit code {firmware.returncode}:"
+                                    f" {children.tail('firmware', 1)}")
+                    if realtime and reason is EndReason.PEER_LOST:
+                        with contextlib.suppress(subprocess.TimeoutExpired):
+                            plant.wait(min(WATCHDOG_WAIT_MAX_S, watchdog_wall + 0.3))
                     break
                 if seen == 0 and time.perf_counter() - start > startup_timeout:
-                    children.interrupt()
-                    raise TransportError(
-                        f"no measurement on the bus within {startup_timeout:.0f} s")
-        except KeyboardInterrupt:
-            interrupted = True
-            # a terminal's Ctrl-C has reached the nodes too: give them a moment to
-            # write their logs before forwarding one (for a SIGINT sent to us alone)
-            signal.signal(signal.SIGINT, signal.SIG_IGN)
-            children.wait_all(2.0)
-            children.interrupt()
+                    reason = EndReason.TRANSPORT_ERROR
+                    messages.append(f"no measurement on the bus within "
+                                    f"{startup_timeout:.0f} s")
+                    break
+        except KeyboardInterrupt as exc:
+            reason = interrupt_reason(exc)
         finally:
+            signals.restore()
+            ignore_signals()  # from here on the run is being wound up and written
             if babble is not None:
                 babble.stop()
-            children.stop(timeout=15.0)
+            if reason is None and "plant" in children.procs and \
+                    children.procs["plant"].returncode in (0, 1):
+                children.wait_all(stop_grace)  # the firmware follows the plant's STOP
+            children.stop(stop_grace)
         wall = time.perf_counter() - start
         time.sleep(0.05)
         msg = reader.get_message(0.0)
@@ -287,43 +404,61 @@ def run_bench(
             if recording is not None:
                 recording.write(msg)
             msg = reader.get_message(0.0)
-    plant_rc = children.procs["plant"].returncode
-    fw_rc = children.procs["firmware"].returncode
-    messages = []
-    # the plant exits 1 when its watchdog trips: a failed check, reported by timing.json
-    plant_ok = (0, 1)
-    for name, rc in (("plant", plant_rc), ("firmware", fw_rc)):
-        ok = plant_ok if name == "plant" else (0,)
-        if rc not in ok and not (interrupted and rc == EXIT_INTERRUPTED):
-            messages.append(f"{name} exited with {rc}:\n{_tail(work / f'{name}.log')}")
-    plant_path, fw_path = work / "plant_log.npz", work / "firmware_record.npz"
-    if interrupted and seen == 0:
-        raise KeyboardInterrupt  # before the run started: nothing to write
-    if not plant_path.exists() or not fw_path.exists():
-        detail = "\n".join(messages) or "a node wrote no log"
-        raise TransportError(f"bench run failed:\n{detail}")
-    plant_log, samples = load_plant_log(plant_path)
-    record = load_firmware_record(fw_path)
-    if not interrupted and 0 < len(record) < len(plant_log.t):
-        # periods after the firmware's last measurement (the last ones lost on the link,
-        # or it stopped commanding): its belief held, one row per control period
-        record.hold(len(plant_log.t) - len(record))
-    plant_timing = (load_plant_timing(work / "plant_timing.npz")
-                    if (work / "plant_timing.npz").exists() else PlantTiming())
-    fw_link = (load_link_counters(work / "firmware_link.npz")[0]
-               if (work / "firmware_link.npz").exists() else LinkCounters())
-    if messages and not interrupted:
-        raise TransportError("bench run failed:\n" + "\n".join(messages))
+    plant_rc = children.procs["plant"].returncode if "plant" in children.procs else None
+    fw_rc = children.procs["firmware"].returncode if "firmware" in children.procs else None
+    # a child this orchestrator stopped ends with 130, by SIGINT itself (-2: it was
+    # finishing and Python had restored the default handler) or SIGKILL after the grace
+    by_us = (EXIT_SIGINT, -signal.SIGINT, -signal.SIGKILL)
+    codes = {name: (None if name in children.stopped and rc in by_us else rc)
+             for name, rc in (("plant", plant_rc), ("firmware", fw_rc))}
+    for name, rc in codes.items():
+        if rc not in (0, None) and not (name == "plant" and rc == 1):
+            messages.append(f"{name} exited with {rc}:\n{children.tail(name)}")
+    if reason is None:
+        reason = _reason_from_nodes(work, children, codes["plant"], codes["firmware"])
+    if reason in (EndReason.COMPLETED, EndReason.WATCHDOG) and codes["firmware"] == 0:
+        # the periods after the firmware's last measurement (the last ones lost on the
+        # link, or it stopped commanding after its safe-state request): a firmware that
+        # ended normally held its belief, one row per control period, as offline
+        plant_rows = int(read_status(work / PLANT_STATUS).get("steps", 0))
+        hold_record_tail(work, plant_rows)
     return BenchOutcome(
         interface=resolved.interface, channel=channel, transport_reason=resolved.reason,
-        plant=plant_log, samples=samples, firmware=record, monitor=monitor_rx.stats,
-        # SPEC §5: the loop alone, as the plant timed it (first to last control step);
-        # the orchestrator's own span (children's start-up, logs) only if it is missing
-        loop_wall_s=plant_timing.loop_wall_s if plant_timing.loop_wall_s > 0.0 else wall,
-        plant_exit=plant_rc, firmware_exit=fw_rc, plant_timing=plant_timing,
-        firmware_link=fw_link, interrupted=interrupted, messages=messages,
+        work=work, monitor=monitor_rx.stats, loop_wall_s=wall, plant_exit=plant_rc,
+        firmware_exit=fw_rc, ended_by=reason, messages=messages, seen_measurements=seen,
         recorded_frames=None if recording is None else recording.frames,
         babble=babble.as_dict() if babble is not None else None)
+
+
+def _node_reason(tail: str, work: Path) -> EndReason:
+    """Why a node that exited with an error did: its last words (or a full disk)."""
+    if any(hint in tail for hint in DISK_FULL_HINTS) or _disk_nearly_full(work):
+        return EndReason.DISK_FULL
+    if "bus lost" in tail:
+        return EndReason.TRANSPORT_ERROR
+    return EndReason.PEER_LOST
+
+
+def _disk_nearly_full(work: Path) -> bool:
+    try:
+        return shutil.disk_usage(work).free < 64 * 1024
+    except OSError:
+        return False
+
+
+def _reason_from_nodes(work: Path, children: _Children, plant_rc: int | None,
+                       fw_rc: int | None) -> EndReason:
+    """How a run ended that the orchestrator did not end itself: from the nodes' exits."""
+    for name, rc in (("plant", plant_rc), ("firmware", fw_rc)):
+        if rc == EXIT_TRANSPORT:
+            return _node_reason(children.tail(name), work)
+    if plant_rc is not None and plant_rc not in (0, 1):
+        return EndReason.PEER_LOST
+    if fw_rc not in (0, None):
+        return EndReason.PEER_LOST
+    if plant_rc == 1:
+        return EndReason.WATCHDOG
+    return EndReason.COMPLETED
 
 
 def node_fault_records(out: Path) -> dict[str, Any]:

@@ -28,6 +28,7 @@ from typing import TYPE_CHECKING, Any
 from firmware_model.config import ControllerKind
 from firmware_model.firmware import build_firmware
 from firmware_model.signals import GateCommand, Measurement, PwmCommand
+from hil.ending import EndReason, interrupt_reason
 from hil.link.codec import GATE_COMMAND, MEASUREMENT, PWM_COMMAND, Codec
 from hil.link.faults import Detector, NodeInjectors, node_injectors
 from hil.link.receiver import FrameReceiver
@@ -106,6 +107,8 @@ class TwinResult:
     """Step at which the plant's watchdog latched the safe state (-1: never)."""
     physical: dict[int, dict[str, Any]] = field(default_factory=dict)
     """Sensor / power-stage faults: when each acted."""
+    ended_by: EndReason = EndReason.COMPLETED
+    """How the twin's loop ended (completion or the signal that stopped it)."""
 
     def faults_json(self, period: float) -> dict[str, Any]:
         """The per-node sections of the faults report (the nodes write the same)."""
@@ -254,6 +257,7 @@ def run_twin(config: BenchConfig, plant: Any, steps: int,
                           config.timing.watchdog_ticks,
                           round(config.safety.safe_hold_s / period), steps)
     interrupted = False
+    reason = EndReason.COMPLETED
     try:
         for k in range(steps):
             if k >= policy.stop_at:
@@ -288,12 +292,13 @@ def run_twin(config: BenchConfig, plant: Any, steps: int,
             meas = plant.step(applied, safe_tick=safe_tick)
             if progress is not None and k % PROGRESS_EVERY == 0:
                 progress(k, steps)
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:  # Ctrl-C, SIGTERM, SIGHUP: keep the steps completed
         interrupted = True
+        reason = interrupt_reason(exc)
     watchdog_step = policy.watchdog_step
     record.pad_to(plant.steps)
     del record.theta_ref[plant.steps:]
     for name in ("omega_ref", "theta_hat", "omega_hat", "t_load_hat", "cost", "step_ns"):
         del getattr(record, name)[plant.steps:]
     return record, TwinResult(p_inj, f_inj, rx_p, rx_f, det_p, det_f,
-                              watchdog_step), interrupted
+                              watchdog_step, ended_by=reason), interrupted

@@ -9,6 +9,7 @@ from typing import TYPE_CHECKING
 
 from firmware_model.signals import GateCommand, PwmCommand
 from hil.config import LinkConfig
+from hil.errors import TransportError
 from hil.link.bus import make_message
 from hil.link.codec import GATE_COMMAND, PWM_COMMAND
 from hil.link.frames import Fault, Heartbeat, NodeRole, NodeState
@@ -81,23 +82,27 @@ class NodeLink:
         firmware: it receives measurement j + 1 after answering j)."""
 
     def send(self, frame: tuple[int, bytes]) -> None:
-        """Send one encoded frame (through this node's link faults, when it has some)."""
+        """Send one encoded frame (through this node's link faults, when it has some);
+        TransportError when the bus is lost."""
         injectors = self.injectors
         tap = self.tap
-        if injectors is None:
-            msg = make_message(frame[0], frame[1], fd=self.fd)
-            self.bus.send(msg)
-            self.sent += 1
-            if tap is not None:
-                tap(msg)
-            return
-        name = self.codec.names.get(frame[0], "")
-        frames = injectors.emit(name, self.tx_step, frame)
-        for fid, data in frames:
-            msg = make_message(fid, data, fd=self.fd)
-            self.bus.send(msg)
-            if tap is not None:
-                tap(msg)
+        try:
+            if injectors is None:
+                msg = make_message(frame[0], frame[1], fd=self.fd)
+                self.bus.send(msg)
+                self.sent += 1
+                if tap is not None:
+                    tap(msg)
+                return
+            name = self.codec.names.get(frame[0], "")
+            frames = injectors.emit(name, self.tx_step, frame)
+            for fid, data in frames:
+                msg = make_message(fid, data, fd=self.fd)
+                self.bus.send(msg)
+                if tap is not None:
+                    tap(msg)
+        except Exception as exc:  # python-can and its plug-ins raise their own types
+            raise TransportError(f"bus lost while sending: {type(exc).__name__}: {exc}") from exc
         self.sent += len(frames)
         self.last_sent = frames
 
@@ -114,8 +119,15 @@ class NodeLink:
         self.send(self.codec.encode_heartbeat(hb))
 
     def receive(self, timeout: float) -> DecodedFrame | None:
-        """Next good frame addressed to this node id, or None after ``timeout`` s."""
-        msg = self.bus.recv(timeout)
+        """Next good frame addressed to this node id, or None after ``timeout`` s.
+
+        Raises TransportError when the bus is lost (a killed hub, a removed adapter).
+        """
+        try:
+            msg = self.bus.recv(timeout)
+        except Exception as exc:  # python-can and its plug-ins raise their own types
+            raise TransportError(
+                f"bus lost while receiving: {type(exc).__name__}: {exc}") from exc
         if msg is None:
             return None
         self.received += 1
@@ -140,7 +152,11 @@ class NodeLink:
     def receive_message(self, timeout: float) -> tuple[can.Message | None,
                                                        DecodedFrame | None]:
         """Like :meth:`receive`, with the raw message (None, None after ``timeout`` s)."""
-        msg = self.bus.recv(timeout)
+        try:
+            msg = self.bus.recv(timeout)
+        except Exception as exc:  # python-can and its plug-ins raise their own types
+            raise TransportError(
+                f"bus lost while receiving: {type(exc).__name__}: {exc}") from exc
         if msg is None:
             return None, None
         self.received += 1

@@ -15,8 +15,9 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 import pytest
+from tomltext import set_keys
 
-from hil.runtime.records import load_plant_timing
+from hil.runtime.records import NodeTables
 
 if TYPE_CHECKING:
     from pathlib import Path
@@ -39,8 +40,8 @@ def test_tick_without_a_fresh_command_applies_the_policy(
             text = text.replace(lines[0], f"{key} = {value}")
         else:
             text = text.replace("[timing]\n", f"[timing]\n{key} = {value}\n")
-    text += (f'\n[safety]\nmissed_command = "{policy}"\n'
-             f'\n[[scenario.faults]]\nkind = "drop"\nstart_s = 0.0\nevery = {DROP_EVERY}\n'
+    text = set_keys(text, "safety", {"missed_command": f'"{policy}"'})
+    text += (f'\n[[scenario.faults]]\nkind = "drop"\nstart_s = 0.0\nevery = {DROP_EVERY}\n'
              'target = "command"\n')
     path.write_text(text, encoding="utf-8")
     out = tmp_path / "out"
@@ -53,7 +54,7 @@ def test_tick_without_a_fresh_command_applies_the_policy(
     # the ticks the plant found without a fresh command: at least the 19 injected ones
     # (the command answering measurement k = 9, 19, ... is never sent), though with late
     # commands on a loaded machine not necessarily at those ticks
-    missed = np.asarray(load_plant_timing(out / "nodes" / "plant_timing.npz").missed_ticks)
+    missed = np.asarray(NodeTables.open(out / "nodes").plant_timing.missed_ticks)
     assert missed.size >= (vector.size - 1) // DROP_EVERY
     active = np.flatnonzero((vector != 0) & (vector != 7))
     assert active.size > 20  # the ramp: MPC applies active vectors most of the time
