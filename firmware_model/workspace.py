@@ -46,6 +46,8 @@ int offset    meaning
 ``GAPS``      measurement gaps bridged since reset (counter jumps > 1)
 ``GAP_PERIODS`` control periods those gaps spanned without a measurement
 ``MISSED_HOLDS`` 1: a period without a fresh command holds the last one; 0: no voltage
+``INIT``      1: initialise the estimate from the next measurement (first step,
+              and after a restart of a drive being re-enabled)
 ============  ===============================================================
 """
 
@@ -73,7 +75,11 @@ SEG = 96
 
 K, VEC, DELAY, POSITION, ENC_LAST, ENC_TOTAL, ENC_N, NSEG, CODES = 0, 1, 2, 3, 4, 5, 6, 7, 8
 GAPS, GAP_PERIODS, MISSED_HOLDS = 11, 12, 13
-INT_SIZE = 14
+INIT = 14
+INT_SIZE = 15
+
+MAX_SEGMENTS = 256
+"""Room for reference segments in ``ws`` (a drive's program is rebuilt into it)."""
 
 LOG_SIZE = 9
 
@@ -167,6 +173,55 @@ def load_variance(ws: FloatBuffer, nseg: int, t: float, dt: float) -> float:
                                - evaluate_ramp(ws, SEG, nseg, t)[2])
     q_t_load: float = ws[Q + 3]
     return q_t_load + jump * jump
+
+
+def write_profile(ws: FloatBuffer, iw: IntBuffer,
+                  segments: tuple[tuple[float, float, float, float], ...]) -> None:
+    """Store reference segments at ``ws[SEG:]`` and their number in ``iw[NSEG]``.
+
+    Raises
+    ------
+    ValueError
+        More than :data:`MAX_SEGMENTS` segments.
+    """
+    if len(segments) > MAX_SEGMENTS:
+        raise ValueError(f"reference program of {len(segments)} segments: at most "
+                         f"{MAX_SEGMENTS}")
+    j = SEG
+    for seg in segments:
+        for v in seg:
+            ws[j] = float(v)
+            j += 1
+    iw[NSEG] = len(segments)
+
+
+def idle_step(ws: FloatBuffer, iw: IntBuffer, i_a_code: int, i_b_code: int,  # noqa: PLR0917
+              encoder_count: int, periods: int = 1) -> float:
+    """One step of a disabled drive: follow the encoder, keep the time base, log.
+
+    ``periods`` = control periods since the previous measurement (the counter time base,
+    as the kernels): a gap advances the time base by it and is counted.
+
+    The log holds the references at ``t_k`` and the measured position as ``theta_hat``
+    (both in the encoder's frame, as :func:`store_log`); speed and load estimates are NaN
+    (the estimator does not run). Returns the measured position in the firmware's frame,
+    rad.
+    """
+    k = iw[K]
+    dt = ws[8]
+    theta_m = measured_outputs(ws, iw, i_a_code, i_b_code, encoder_count)[2]
+    if periods > 1:
+        k += periods - 1
+        iw[GAPS] += 1
+        iw[GAP_PERIODS] += periods - 1
+    iw[K] = k + 1
+    theta_ref, omega_ref, alpha_ref = evaluate_ramp(ws, SEG, iw[NSEG], k * dt)
+    ws[LOG], ws[LOG + 1], ws[LOG + 2] = theta_ref - ws[ENC_OFF], omega_ref, alpha_ref
+    ws[LOG + 3] = theta_m - ws[ENC_OFF]
+    ws[LOG + 4] = math.nan
+    ws[LOG + 5] = math.nan
+    ws[LOG + 8] = math.nan
+    return float(theta_m)
 
 
 def read_block(ws: FloatBuffer, start: int, size: int) -> tuple[float, ...]:

@@ -5,10 +5,16 @@ Sections (all values SI unless the key carries a unit suffix)::
     [motor]      r_s, l_d, l_q, psi_p | k_t, p, j_rotor, b_visc
     [inverter]   u_dc
     [sensors]    current_noise_std, adc_lsb, adc_bits, encoder_counts
+    scenario = "scenarios/NAME.toml"   (a scenario file, relative to this config), or
     [scenario]   duration, seed, t_load_initial, load_steps = [[t, T], ...],
                  load_ramps = [[start, end, T], ...], load_table = [[t, T], ...],
-                 [[scenario.moves]] start, omega_target, alpha
-    [controller] kind, t_s, i_max, position_kp,
+                 [[scenario.moves]] start, omega_target, alpha (kind = "velocity", the
+                     default) | kind = "position", start, theta_target, omega_max, alpha
+                 [[scenario.commands]] at, command = "enable" | "disable" | "quick_stop" |
+                     "shutdown" | "fault_reset" (none: enabled at t = 0)
+                 (a scenario file holds the same keys at its top level: duration, ...,
+                 [[moves]])
+    [controller] kind, t_s, i_max, position_kp, quick_stop_alpha,
                  [controller.mpc] weights = "designed" (default) | "paper_si" | "paper_el" |
                      "custom", w1..w4 (custom), omega_n, zeta (designed position, default
                      350 rad/s, 1), omega_c (designed speed, default 2000 rad/s)
@@ -61,8 +67,10 @@ from firmware_model.config import (
     MotorModel,
     Move,
     MpcWeights,
+    PositionMove,
     SensorModel,
 )
+from firmware_model.drive import DriveCommand
 from hil.errors import ConfigError
 from hil.faults.schedule import FaultEntry, FaultSchedule, parse_entries
 from hil.link.sequence import DEFAULT_MAX_DELTA, DEFAULT_MIN_OK, MAX_DELTA_LIMIT
@@ -111,14 +119,30 @@ class BenchMode(enum.Enum):
 
 @dataclass(frozen=True, slots=True, kw_only=True)
 class ScenarioConfig:
-    """The working cycle: duration (s), noise seed, load profile, ramp moves."""
+    """The working cycle: duration (s), noise seed, load profile, ramp moves.
+
+    ``source`` is the scenario file it came from (None for an inline ``[scenario]``).
+    """
 
     duration: float
     seed: int
     load: LoadProfile
-    moves: tuple[Move, ...]
+    moves: tuple[Move | PositionMove, ...]
+    commands: tuple[ScenarioCommand, ...] = ()
+    """Drive state commands in time order; empty = the drive is enabled at t = 0."""
     faults: FaultSchedule = field(default_factory=FaultSchedule)
-    """``[[scenario.faults]]``: the scenario's own fault schedule."""
+    """``[[scenario.faults]]`` (or ``[[faults]]`` in a scenario file): the scenario's own
+    fault schedule."""
+    source: Path | None = None
+    """The scenario file it came from (None: an inline ``[scenario]``)."""
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class ScenarioCommand:
+    """A drive state command of the scenario: ``command`` at ``at`` (s)."""
+
+    at: float
+    command: DriveCommand
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -293,6 +317,24 @@ class BenchConfig:
         """The same config with ``more`` faults appended to its schedule."""
         return replace(self, faults=self.faults.plus(more))
 
+    def with_scenario(self, path: str | Path) -> BenchConfig:
+        """The same config running another scenario file (a path, e.g. from the command
+        line; relative to the working directory).
+
+        Raises
+        ------
+        ConfigError
+            The file is missing or invalid (naming it and the key).
+        """
+        file = Path(path)
+        parser = _Parser(str(self.path or self.name))
+        _file, data = load_scenario_file(str(file.resolve()), None, f"--scenario {file}")
+        scenario = replace(parser._scenario(_Section(str(file), "", data)), source=file)
+        # the old scenario's faults go with it; those added on top (--faults, --fault) stay
+        added = self.faults.entries[len(self.scenario.faults.entries):]
+        return replace(self, scenario=scenario, faults=scenario.faults.plus(added),
+                       firmware=replace(self.firmware, moves=scenario.moves))
+
     def with_rt_priority(self, priority: int) -> BenchConfig:
         """The same config with another real-time priority of the node loops (0-99)."""
         if not 0 <= priority <= 99:
@@ -357,6 +399,52 @@ def _fmt(bound: float | None) -> str:
     return str(bound)
 
 
+def load_scenario_file(name: str, config_path: Path | None,
+                       source: str) -> tuple[Path, dict[str, Any]]:
+    """Read the scenario file a config names (``scenario = "scenarios/x.toml"``).
+
+    A relative name is resolved against the config file's folder (the working
+    directory for a config without a path). Returns the resolved path and its table.
+
+    Raises
+    ------
+    ConfigError
+        Naming the config and the key when the file is missing, unreadable or not TOML.
+    """
+    if not name.strip():
+        raise ConfigError(f"{source}: scenario: expected a scenario file name or a "
+                          "[scenario] table, got an empty string")
+    file = Path(name)
+    if not file.is_absolute() and config_path is not None:
+        file = config_path.parent / file
+    try:
+        text = file.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ConfigError(f"{source}: scenario: cannot read scenario file {file}: "
+                          f"{exc.strerror or exc}") from exc
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{source}: scenario: {file} is not UTF-8 text") from exc
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{file}: not valid TOML: {exc}") from exc
+    return file, data
+
+
+def inline_scenario(data: dict[str, Any], config_path: Path | None,
+                    source: str) -> dict[str, Any]:
+    """The same config document with a referenced scenario file inlined as ``[scenario]``.
+
+    For tools that edit the parsed document key by key (``hil sweep --grid
+    scenario.seed=...``); a document with an inline ``[scenario]`` is returned as is.
+    """
+    ref = data.get("scenario")
+    if not isinstance(ref, str):
+        return data
+    _file, table = load_scenario_file(ref, config_path, source)
+    return {**data, "scenario": table}
+
+
 class _Section:
     """Typed, validated access to one TOML table; leftover keys are errors."""
 
@@ -368,7 +456,7 @@ class _Section:
         self.data: dict[str, Any] = dict(data)
 
     def _key(self, key: str) -> str:
-        return f"{self.name}.{key}"
+        return f"{self.name}.{key}" if self.name else key
 
     def error(self, key: str, message: str) -> ConfigError:
         return ConfigError(f"{self.source}: {self._key(key)}: {message}")
@@ -504,7 +592,7 @@ class _Parser:
             u_dc=inverter_s.number("u_dc", 48.0, positive=True, lo=0.1, hi=1e4))
         inverter_s.done()
         sensors = self._sensors(_Section(self.source, "sensors", root.raw("sensors", {})))
-        scenario = self._scenario(_Section(self.source, "scenario", root.raw("scenario")))
+        scenario = self._scenario_entry(root.raw("scenario"), path)
         timing = self._timing(_Section(self.source, "timing", root.raw("timing", {})))
         bus = self._bus(_Section(self.source, "bus", root.raw("bus", {})))
         old = root.raw("faults", None)
@@ -659,6 +747,13 @@ class _Parser:
         s.done()
         return sensors
 
+    def _scenario_entry(self, raw: object, path: Path | None) -> ScenarioConfig:
+        """``scenario = "file.toml"`` (relative to the config) or an inline ``[scenario]``."""
+        if not isinstance(raw, str):
+            return self._scenario(_Section(self.source, "scenario", raw))
+        file, data = load_scenario_file(raw, path, self.source)
+        return replace(self._scenario(_Section(str(file), "", data)), source=file)
+
     def _scenario(self, s: _Section) -> ScenarioConfig:
         duration = s.number("duration", positive=True)
         seed = s.integer("seed", 1, lo=0, hi=SEED_MAX)
@@ -679,25 +774,46 @@ class _Parser:
             raise s.error(key, str(exc)) from exc
         moves_raw = s.raw("moves", [])
         if not isinstance(moves_raw, list):
-            raise s.error("moves", "expected an array of tables [[scenario.moves]]")
-        moves: list[Move] = []
+            raise s.error("moves", f"expected an array of tables [[{s._key('moves')}]]")
+        moves: list[Move | PositionMove] = []
         for i, item in enumerate(moves_raw):
-            m = _Section(self.source, f"scenario.moves[{i}]", item)
+            m = _Section(s.source, s._key(f"moves[{i}]"), item)
+            kind = m.string("kind", "velocity", choices=("velocity", "position"))
             try:
-                moves.append(Move(start=m.number("start", lo=0.0, hi=1e6),
-                                  omega_target=m.number("omega_target", lo=-1e5, hi=1e5),
-                                  alpha=m.number("alpha", positive=True, hi=1e9)))
+                if kind == "velocity":
+                    moves.append(Move(start=m.number("start", lo=0.0, hi=1e6),
+                                      omega_target=m.number("omega_target", lo=-1e5, hi=1e5),
+                                      alpha=m.number("alpha", positive=True, hi=1e9)))
+                else:
+                    moves.append(PositionMove(
+                        start=m.number("start", lo=0.0, hi=1e6),
+                        theta_target=m.number("theta_target", lo=-1e6, hi=1e6),
+                        omega_max=m.number("omega_max", positive=True, hi=1e5),
+                        alpha=m.number("alpha", positive=True, hi=1e9)))
             except ValueError as exc:
-                raise ConfigError(f"{self.source}: scenario.moves[{i}]: {exc}") from exc
+                raise ConfigError(f"{s.source}: {m.name}: {exc}") from exc
             m.done()
+        commands_raw = s.raw("commands", [])
+        if not isinstance(commands_raw, list):
+            raise s.error("commands", f"expected an array of tables [[{s._key('commands')}]]")
+        commands: list[ScenarioCommand] = []
+        names = {c.name.lower(): c for c in DriveCommand if c is not DriveCommand.NOP}
+        for i, item in enumerate(commands_raw):
+            c = _Section(s.source, s._key(f"commands[{i}]"), item)
+            commands.append(ScenarioCommand(
+                at=c.number("at", lo=0.0, hi=1e6),
+                command=names[c.string("command", choices=tuple(names))]))
+            c.done()
+        if [c.at for c in commands] != sorted(c.at for c in commands):
+            raise s.error("commands", "commands must be in increasing time order")
         starts = [m.start for m in moves]
         if starts != sorted(starts):
             raise s.error("moves", "moves must be in increasing start order")
         faults = FaultSchedule(parse_entries(s.raw("faults", []),
-                                             f"{self.source}: scenario.faults"))
+                                             f"{s.source}: {s._key('faults')}"))
         s.done()
         return ScenarioConfig(duration=duration, seed=seed, load=load, moves=tuple(moves),
-                              faults=faults)
+                              commands=tuple(commands), faults=faults)
 
     def _timing(self, s: _Section) -> TimingConfig:
         mode = s.string("mode", "lockstep", choices=tuple(m.value for m in BenchMode))
@@ -787,6 +903,7 @@ class _Parser:
         t_s = s.number("t_s", 25e-6, positive=True, lo=1e-7, hi=1.0)
         i_max = s.number("i_max", 40.0, positive=True, lo=1e-3, hi=1e5)
         position_kp = s.number("position_kp", 100.0, lo=0.0, hi=1e7)
+        quick_stop_alpha = s.number("quick_stop_alpha", 4500.0, positive=True, hi=1e9)
         mpc = s.sub("mpc")
         weights: MpcWeights | None = None
         if kind is not ControllerKind.FOC:
@@ -832,6 +949,7 @@ class _Parser:
                 actuation_delay_steps=timing.actuation_delay_steps,
                 moves=scenario.moves,
                 extra_compute_delay=timing.extra_compute_delay_us * 1e-6,
+                quick_stop_alpha=quick_stop_alpha,
             )
         except ValueError as exc:
             raise ConfigError(f"{self.source}: controller: {exc}") from exc

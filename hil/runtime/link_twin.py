@@ -26,6 +26,7 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 from firmware_model.config import ControllerKind
+from firmware_model.drive import Drive
 from firmware_model.firmware import build_firmware
 from firmware_model.signals import GateCommand, Measurement, PwmCommand
 from hil.ending import EndReason, interrupt_reason
@@ -34,6 +35,7 @@ from hil.link.faults import Detector, NodeInjectors, node_injectors
 from hil.link.receiver import FrameReceiver
 from hil.plant.params import LatchCause, MissedCommand
 from hil.runtime.records import FirmwareRecord
+from hil.runtime.sequencer import deliver, drive_report, schedule
 
 if TYPE_CHECKING:
     from firmware_model.firmware import Firmware
@@ -79,6 +81,8 @@ class FirmwareEdge:
     record: FirmwareRecord
     injectors: NodeInjectors | None
     clock: CounterClock = field(default_factory=CounterClock)
+    drive: Drive | None = None
+    """The drive state machine around ``firmware`` (its steps go through it), if any."""
 
     def step(self, meas: Measurement) -> tuple[int, Command, int]:
         """Step the firmware on ``meas``: (its index j, the command, compute ns)."""
@@ -86,8 +90,9 @@ class FirmwareEdge:
         j = self.clock.index(meas.counter)
         periods = 1 if prev < 0 else j - prev  # the counter time base (a gap of n = n)
         self.record.pad_to(j)
+        stepper = self.firmware.step if self.drive is None else self.drive.step
         t0 = time.perf_counter_ns()
-        command = self.firmware.step(meas, periods)
+        command = stepper(meas, periods)
         t1 = time.perf_counter_ns()
         self.record.append(self.firmware.log, t1 - t0)
         return j, command, t1 - t0
@@ -256,7 +261,11 @@ def run_twin(config: BenchConfig, plant: Any, steps: int,
     request = SafeRequest(config.link.max_invalid_measurements)
     det_f, det_p = Detector(codec_f), Detector(codec_p, period=period)
     record = FirmwareRecord()
-    edge = FirmwareEdge(build_firmware(config.firmware), codec_f, record, f_inj)
+    firmware = build_firmware(config.firmware)
+    drive = Drive(firmware, quick_stop_alpha=config.firmware.quick_stop_alpha)
+    items = schedule(config, codec_p)  # the plant process's sequencer
+    nxt = 0
+    edge = FirmwareEdge(firmware, codec_f, record, f_inj, drive=drive)
     cmd_name = PWM_COMMAND if pwm else GATE_COMMAND
     meas = plant.measurement
     policy = MissedPolicy(plant._idle_command(), config.safety.missed_command,
@@ -270,6 +279,9 @@ def run_twin(config: BenchConfig, plant: Any, steps: int,
             if k >= policy.stop_at:
                 break
             t = k * period
+            while nxt < len(items) and items[nxt].send_step <= k:
+                deliver(drive, items[nxt].item)  # sent right before measurement k
+                nxt += 1
             for fid, data in p_inj.emit(MEASUREMENT, k, codec_p.encode_measurement(meas)):
                 d = rx_f.handle(fid, data, t)
                 t_f = (edge.clock.j + 1) * period  # the firmware's own time (see NodeLink)
@@ -307,5 +319,7 @@ def run_twin(config: BenchConfig, plant: Any, steps: int,
     del record.theta_ref[plant.steps:]
     for name in ("omega_ref", "theta_hat", "omega_hat", "t_load_hat", "cost", "step_ns"):
         del getattr(record, name)[plant.steps:]
+    record.profile = drive.executed_profile
+    record.drive = drive_report(drive)
     return record, TwinResult(p_inj, f_inj, rx_p, rx_f, det_p, det_f,
                               watchdog_step, ended_by=reason), interrupted

@@ -8,6 +8,7 @@ effect of a lost command shows within one control period (the plant holds the la
 from __future__ import annotations
 
 import dataclasses
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -15,12 +16,17 @@ import pytest
 from hil.config import BenchConfig
 from hil.faults.report import NOT_DETECTED, fault_section
 from hil.faults.schedule import parse_cli_fault
+from hil.link.codec import Codec
+from hil.link.faults import node_injectors
+from hil.link.frames import Heartbeat, NodeRole, NodeState
+from hil.link.receiver import FrameReceiver
 from hil.plant.params import MissedCommand
 from hil.report.outputs import trace_arrays
 from hil.runtime.offline import simulate
 
 from .conftest import run_lockstep
 
+FOC = Path(__file__).resolve().parents[2] / "bench_configs" / "paper_foc.toml"
 TRUE_STATES = ("theta", "omega", "i_d", "i_q")
 T_S = 25e-6
 
@@ -119,3 +125,21 @@ def test_offline_run_with_an_inert_fault_equals_the_compiled_loop(short_path) ->
     ta, tb = trace_arrays(config, a.plant, a.firmware), trace_arrays(clean, b.plant, b.firmware)
     for key, column in tb.items():
         assert np.array_equal(ta[key], column, equal_nan=True), key
+
+
+def test_a_silence_accounts_for_the_heartbeats_it_swallows() -> None:
+    """A node's silence also withholds its heartbeats (10 Hz, whenever one falls in the
+    window): the counter gap the peer then counts is injected, not unexplained."""
+    schedule = BenchConfig.from_toml(FOC).with_faults(
+        [parse_cli_fault("silence@0.001+0.001:target=measurement")]).faults
+    codec, peer = Codec(), FrameReceiver(Codec())
+    inj = node_injectors(schedule, codec, "plant", pwm=True, period=T_S, seed=1)
+    for i, k in enumerate(range(0, 200, 10)):  # a heartbeat every 10 steps, 8 in the window
+        hb = Heartbeat(role=NodeRole.PLANT, state=NodeState.RUNNING, counter=i,
+                       dbc_hash=codec.layout_hash & 0xFFFF)
+        for fid, data in inj.emit("PlantHeartbeat", k, codec.encode_heartbeat(hb)):
+            peer.handle(fid, data, k * T_S)
+    counted = peer.stats
+    assert counted.lost + counted.out_of_order > 0  # the peer saw the gap
+    injected = inj.injected()
+    assert (injected["lost"], injected["out_of_order"]) == (counted.lost, counted.out_of_order)

@@ -12,6 +12,7 @@ from dataclasses import replace
 import pytest
 from cantools.autosar.end_to_end import compute_profile2_crc, compute_profile5_crc
 
+from firmware_model.drive import DriveState
 from firmware_model.signals import GateCommand, Measurement, PwmCommand
 from hil.link.codec import Codec
 from hil.link.frames import (
@@ -106,11 +107,13 @@ def test_heartbeat_golden(codec: Codec) -> None:
         dbc_hash=0xABCD,
         counter=200,
         uptime=12.34,
+        drive_state=DriveState.OPERATION_ENABLED,
     )
     frame_id, data = codec.encode_heartbeat(hb)
     # CRC 0-1, counter 200 (byte 2), faults 0x42 (byte 3), DbcHash (4-5), byte 6 =
-    # role 1 | state 3 << 2 | (uptime 12 & 7) << 5, byte 7 = uptime 12 >> 3 (whole seconds)
-    assert (frame_id, data.hex()) == (0x029, "a2c0c842cdab8d01")
+    # role 1 | state 3 << 2 | (uptime 12 & 7) << 5, byte 7 = uptime 12 >> 3 (whole seconds,
+    # 5 bits) | DriveState 3 << 5
+    assert (frame_id, data.hex()[4:]) == (0x029, "c842cdab8d61")
     assert compute_profile5_crc(data, 0x029) == data[0] | data[1] << 8
     assert codec.decode(frame_id, data, 0.0).payload == replace(hb, uptime=12.0)
     plant = Heartbeat(
@@ -123,7 +126,7 @@ def test_heartbeat_golden(codec: Codec) -> None:
 
 def test_layout_hash_is_pinned(codec: Codec) -> None:
     # Changing any frame layout must change this (and the heartbeats then disagree).
-    assert codec.layout_hash == 0x7EEB
+    assert codec.layout_hash == 0xF6A5  # with the motion frames (cmd 4-7) and DriveState
 
 
 def test_telemetry_golden(codec: Codec) -> None:

@@ -12,6 +12,7 @@ import pytest
 from hil.config import BenchConfig
 from hil.errors import ConfigError
 from hil.link.codec import Codec, check_sensors_fit
+from tests.shipped import config_text
 
 ROOT = Path(__file__).resolve().parents[2]
 HIL = [sys.executable, "-m", "hil.cli.main"]
@@ -31,7 +32,7 @@ def test_codec_takes_code_ranges_from_the_dbc() -> None:
 
 
 def _misfit(tmp_path: Path, sensors: str) -> Path:
-    text = (ROOT / "bench_configs" / "paper_foc.toml").read_text(encoding="utf-8")
+    text = config_text(ROOT / "bench_configs" / "paper_foc.toml")
     key = sensors.split(" = ", maxsplit=1)[0]
     text, n = re.subn(rf"^{key} = .*$", sensors, text, count=1, flags=re.MULTILINE)
     assert n == 1, key
