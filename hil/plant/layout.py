@@ -29,15 +29,16 @@ float offset    meaning
 ``DC_C`` ..     DC-link model (:mod:`hil.plant.dc_link`): capacitance F, source
                 resistance ohm, over-voltage trip V, chopper threshold V, chopper
                 resistance ohm (inf = off), supply voltage V (``dc_link_sag`` lowers it)
-``LOAD``        load steps, ``(time s, torque N*m)`` pairs, ``n[N_LOADS]`` of them;
-                then the sensor noise buffer from ``n[NOISE_OFF]``
+``LOAD``        load profile, ``(time s, torque N*m, slope N*m/s)`` triples
+                (``LoadProfile.breakpoints``), ``n[N_LOADS]`` of them; then the sensor
+                noise buffer from ``n[NOISE_OFF]``
 ==============  ===================================================================
 
 ============  ======================================================================
 int offset    meaning
 ============  ======================================================================
 ``SAMPLES``   samples recorded (the next one is due at ``SAMPLES * sample_dt``)
-``N_LOADS``   number of load steps
+``N_LOADS``   number of load breakpoints
 ``K``         control periods simulated
 ``LEGS``      switching state the inverter holds
 ``LEG_TRANS`` leg transitions so far
@@ -66,6 +67,7 @@ int offset    meaning
 ``DCL``       1: the DC-link model is on (``U_DC`` is its state), 0: ideal source
 ``DC_RECT``   1: the supply only sources current (diode front end)
 ``DC_CHOP``   1: the brake chopper conducted over the last period
+``LOAD_RAMPS`` 1: the load profile has ramps (the load is evaluated per sub-step)
 ``REARM``     1: the bench enabled the drive; the next applied command with enable = 1
               releases a latch whose only cause is a disable (``LatchCause.DISABLE``)
 ============  ======================================================================
@@ -99,9 +101,9 @@ LEG_FAULT = 27
 PEND_EN, TRIP_K, SAFE_NOW, STAGE = 30, 31, 32, 33
 ROW_BASE, SAMPLE_BASE = 34, 35
 SENSOR_FAULT, ENC_FAULT, ENC_OFFSET, STALL = 36, 37, 38, 39
-DCL, DC_RECT, DC_CHOP = 40, 41, 42
-REARM = 43
-INT_SIZE = 44
+DCL, DC_RECT, DC_CHOP, LOAD_RAMPS = 40, 41, 42, 43
+REARM = 44
+INT_SIZE = 45
 
 SAMPLE_WIDTH = 6
 ROW_WIDTH = 18
