@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import logging
 import time
+from dataclasses import replace
 from typing import TYPE_CHECKING, Any
 
 from firmware_model.config import ControllerKind
@@ -50,6 +51,7 @@ from hil.runtime.records import (
     LinkCounters,
     TableWriter,
     counters_dict,
+    link_counters_of,
     peak_rss_mib,
     write_status,
 )
@@ -267,9 +269,6 @@ class FirmwareNode:
     @property
     def counters(self) -> LinkCounters:
         """Frame-integrity counters of what this node received, and its time-base gaps."""
-        s = self.link.receiver.stats
         gaps, gap_periods = self.firmware.gaps
-        return LinkCounters(lost=s.lost, duplicate=s.duplicate, out_of_order=s.out_of_order,
-                            corrupt=s.corrupt, unknown_id=s.unknown_id, sync=s.sync,
-                            resyncs=s.resyncs, gaps=gaps, gap_periods=gap_periods,
-                            safe_state_requests=self.safe_state_requests)
+        return replace(link_counters_of(self.link.receiver.stats), gaps=gaps,
+                       gap_periods=gap_periods, safe_state_requests=self.safe_state_requests)
