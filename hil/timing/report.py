@@ -68,8 +68,11 @@ def timing_report(
     ticks = load("tick")
     cycles = plant.cycles or len(ticks)
     wall_period_us = config.control_period * config.timing.time_scale * 1e6
-    period_us = summary_us(np.diff(ticks) * 1e6 if ticks.size > 1 else np.empty(0))
-    del ticks
+    period = np.diff(ticks) if ticks.size > 1 else np.empty(0)
+    del ticks  # one column of the run's length at a time (memory flat in the run length)
+    period *= 1e6
+    period_us = summary_us(period)
+    del period
     latency = load("latency_us")
     latency_us, histogram = summary_us(latency), histogram_us(latency)
     del latency

@@ -13,22 +13,25 @@ if TYPE_CHECKING:
 def summary_us(values: Sequence[float] | np.ndarray[Any, Any]) -> dict[str, float | None]:
     """``{min, p50, p99, max}`` of samples in µs; None for an empty sample."""
     data = np.asarray(values, dtype=np.float64)
-    data = data[np.isfinite(data)]
+    finite = np.isfinite(data)
+    if not finite.all():  # a copy only when there is something to drop
+        data = data[finite]
+    del finite
     if data.size == 0:
         return {"min": None, "p50": None, "p99": None, "max": None}
-    return {
-        "min": float(data.min()),
-        "p50": float(np.percentile(data, 50)),
-        "p99": float(np.percentile(data, 99)),
-        "max": float(data.max()),
-    }
+    p50, p99 = np.percentile(data, [50, 99])  # one sorted copy for both
+    return {"min": float(data.min()), "p50": float(p50), "p99": float(p99),
+            "max": float(data.max())}
 
 
 def histogram_us(values: Sequence[float] | np.ndarray[Any, Any], *,
                  bins: int = 40) -> dict[str, list[float] | list[int]]:
     """Histogram with ``bins`` bins on a 1-2-5 µs grid covering the samples."""
     data = np.asarray(values, dtype=np.float64)
-    data = data[np.isfinite(data)]
+    finite = np.isfinite(data)
+    if not finite.all():
+        data = data[finite]
+    del finite
     if data.size == 0:
         return {"edges_us": [], "counts": []}
     span = max(float(data.max()), 1.0)
