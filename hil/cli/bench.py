@@ -163,6 +163,8 @@ def summary_table(timing: dict[str, Any]) -> Table:
 
 def _overrides(args: argparse.Namespace, mode: BenchMode) -> list[str]:
     overrides = ["--mode", mode.value]
+    if args.scenario is not None:
+        overrides += ["--scenario", str(Path(args.scenario).resolve())]
     if args.duration is not None:
         overrides += ["--duration", repr(args.duration)]
     if args.seed is not None:
@@ -240,8 +242,11 @@ def _run_in(folder: RunFolder, args: argparse.Namespace, config: BenchConfig,  #
     # orchestrator's own span (children's start-up, logs) only if the plant did not say
     loop_wall_s = (nodes.plant_timing.loop_wall_s if nodes.plant_timing.loop_wall_s > 0.0
                    else outcome.loop_wall_s)
+    # the drive's report and the reference the firmware executed, from its status file
+    drive = nodes.firmware_status.get("drive") or {}
+    profile = nodes.firmware_status.get("profile") or []
     metrics = table_metrics(config, nodes.rows, nodes.samples, nodes.record,
-                            nodes.leg_transitions, loop_wall_s)
+                            nodes.leg_transitions, loop_wall_s, profile=profile)
     metrics["bus"] = bus_summary(outcome)
     extra: list[str] = []
     if (mode is BenchMode.REALTIME and config.timing.max_tracking_ratio is not None
@@ -281,7 +286,8 @@ def _run_in(folder: RunFolder, args: argparse.Namespace, config: BenchConfig,  #
                               "plant": nodes.plant_status.get("peak_rss_mib"),
                               "firmware": nodes.firmware_status.get("peak_rss_mib")}
     timing["exit_codes"] = {"plant": outcome.plant_exit, "firmware": outcome.firmware_exit}
-    write_run_tables(out, config, metrics, nodes.rows, nodes.samples, nodes.record)
+    write_run_tables(out, config, metrics, nodes.rows, nodes.samples, nodes.record,
+                     drive=drive)
     write_json(out / "timing.json", timing)
     folder.manifest.finish(ended_by, metrics["steps"], messages=outcome.messages)
     steps = metrics["steps"]
@@ -343,7 +349,7 @@ def _twin_check(config: BenchConfig, metrics: dict[str, Any], out: Path) -> tupl
         sink.close()
         rows, samples, record = sink.tables()
         twin_metrics = table_metrics(config, rows, samples, record, sink.leg_transitions,
-                                     twin.loop_wall_s)
+                                     twin.loop_wall_s, profile=twin.profile)
     finally:
         sink.close()
         shutil.rmtree(work, ignore_errors=True)

@@ -38,6 +38,7 @@ SUBCOMMANDS: tuple[str, ...] = (
     "bench",
     "plant",
     "firmware",
+    "move",
     "hub",
     "check",
     "probe",

@@ -52,6 +52,9 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
     parser.add_argument("--command-timeout", type=positive_seconds, default=5.0, metavar="S",
                         help="lockstep watchdog: seconds without the awaited command "
                         "(default: %(default)s)")
+    parser.add_argument("--no-sequencer", action="store_true",
+                        help="do not send the scenario's moves and drive commands (another "
+                        "motion controller, e.g. `hil move` or a PLC, commands the drive)")
     add_bus_options(parser)
     parser.set_defaults(func=run, fast_exit=True)
 
@@ -65,7 +68,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         node = PlantNode(config, bus, node_setup.codec, realtime=realtime,
                          peer_timeout=args.peer_timeout, command_timeout=args.command_timeout,
-                         out=out)
+                         out=out, sequencer=not args.no_sequencer)
     except BaseException:
         node_setup.close()
         raise

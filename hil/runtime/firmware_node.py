@@ -1,5 +1,13 @@
 """The firmware-model process: answers every measurement frame with one command frame.
 
+The firmware runs behind its drive state machine (:class:`~firmware_model.drive.Drive`):
+it starts SWITCH_ON_DISABLED, answering with the disabled command (vector 000 / 50 %
+duties) until a ``DriveControl`` Enable takes effect, and executes the moves it receives
+(``MoveStart`` + ``MoveVelocity`` / ``MovePosition``) from their start steps. Its heartbeat
+carries the drive state; its measurement watchdog puts the drive in FAULT. (A plant
+heartbeat in its safe state does not: heartbeats arrive at wall-clock times, and reacting
+to them would make the lockstep run differ from its offline twin.)
+
 The firmware never paces itself: it reacts to measurements as a drive's
 controller board reacts to its ADC interrupt. It stops on ``BenchControl STOP``
 and, once a run has started, stops commanding (watchdog) when measurements stay
@@ -26,6 +34,7 @@ from dataclasses import replace
 from typing import TYPE_CHECKING, Any
 
 from firmware_model.config import ControllerKind
+from firmware_model.drive import Drive, StateCommand
 from firmware_model.firmware import build_firmware
 from firmware_model.signals import GateCommand, Measurement, PwmCommand
 from hil.errors import TransportError
@@ -39,6 +48,7 @@ from hil.link.frames import (
     NodeRole,
     NodeState,
 )
+from hil.link.motion import MoveAssembler, MovePositionFrame, MoveStartFrame, MoveVelocityFrame
 from hil.runtime.link_twin import FirmwareEdge
 from hil.runtime.node import NodeLink
 from hil.runtime.records import (
@@ -55,6 +65,7 @@ from hil.runtime.records import (
     peak_rss_mib,
     write_status,
 )
+from hil.runtime.sequencer import drive_report
 
 if TYPE_CHECKING:
     from collections.abc import Callable
@@ -110,6 +121,10 @@ class FirmwareNode:
         self.link = NodeLink(bus, codec, NodeRole.FIRMWARE, fd=config.bus.fd, clock=clock,
                              link=config.link)
         self.firmware = build_firmware(config.firmware)
+        self.drive = Drive(self.firmware, quick_stop_alpha=config.firmware.quick_stop_alpha)
+        """The drive state machine around the firmware: it executes the moves and state
+        commands it receives (DriveControl, MoveStart + MoveVelocity/MovePosition)."""
+        self.moves = MoveAssembler()
         self.record = FirmwareRecord()
         self.peer_timeout = peer_timeout
         self.measurement_timeout = measurement_timeout
@@ -132,7 +147,8 @@ class FirmwareNode:
         self.safe_state_requests = 0
         self.safe_requested_at = -1
         """Measurement counter the safe-state request echoed (-1: none)."""
-        self.edge = FirmwareEdge(self.firmware, codec, self.record, self.link.injectors)
+        self.edge = FirmwareEdge(self.firmware, codec, self.record, self.link.injectors,
+                                 drive=self.drive)
 
     def faults_json(self) -> dict[str, Any]:
         """What this node's edge injected and detected (``firmware_faults.json``)."""
@@ -157,9 +173,10 @@ class FirmwareNode:
         self.safe_requested_at = echo
         link.state = NodeState.SAFE_STATE
         link.faults |= Fault.NO_MEASUREMENT | Fault.CORRUPT_FRAMES
-        link.beat(force=True)
+        self._beat(self.clock(), force=True)
         logger.error("firmware: %d invalid measurements in a row; safe state requested "
                      "(enable = 0), stopped commanding", self.max_invalid)
+
     def _send_telemetry(self, vector: int | None, compute_ns: int, counter: int) -> None:
         log = self.firmware.log
         telemetry = FirmwareTelemetry(
@@ -168,6 +185,28 @@ class FirmwareNode:
             cost=log.cost, compute_us=compute_ns / 1e3, meas_counter=counter, vector=vector)
         for frame in self.link.codec.encode_telemetry(telemetry):
             self.link.send(frame)
+
+    def _beat(self, now: float, *, force: bool = False) -> None:
+        self.link.drive_state = self.drive.state
+        self.link.beat(now, force=force)
+
+    def _motion(self, payload: object) -> bool:
+        """Handle a drive-control or move frame; True if it was one."""
+        if isinstance(payload, StateCommand):
+            self.drive.command(payload)
+            return True
+        if isinstance(payload, MoveStartFrame | MoveVelocityFrame | MovePositionFrame):
+            move = self.moves.feed(payload)
+            if move is not None:
+                self.drive.submit(move)
+            return True
+        return False
+
+    def drive_json(self) -> dict[str, Any]:
+        """The drive's report (``drive.json``): transitions, moves, late moves."""
+        report = drive_report(self.drive)
+        report["move_frames_mismatched"] = self.moves.mismatched
+        return report
 
     def run(self) -> None:
         """Serve measurements until STOP (or a watchdog / peer timeout)."""
@@ -190,7 +229,7 @@ class FirmwareNode:
         while True:
             frame = link.receive(0.05)
             now = self.clock()
-            link.beat(now)
+            self._beat(now)
             if not safe and meas_seq.consecutive_invalid >= max_invalid:
                 safe = True
                 self._request_safe_state(expected)
@@ -203,7 +242,8 @@ class FirmwareNode:
                 if started and now - last_meas > self.measurement_timeout:
                     link.state = NodeState.SAFE_STATE
                     link.faults |= Fault.NO_MEASUREMENT
-                    link.beat(force=True)
+                    self.drive.fault("no measurement (watchdog)")
+                    self._beat(now, force=True)
                     raise TransportError(
                         f"watchdog: no measurement for {self.measurement_timeout:.1f} s; "
                         "stopped commanding")
@@ -231,6 +271,8 @@ class FirmwareNode:
                     self._send_telemetry(vector, compute_ns, payload.counter)
                 n += 1
                 self.steps = n
+            elif self._motion(payload):
+                pass
             elif isinstance(payload, BenchControl) and payload.command in (
                     BenchCommand.STOP, BenchCommand.EMERGENCY_STOP):
                 self.stopped_by = payload.command.name
@@ -241,7 +283,7 @@ class FirmwareNode:
                         "(%d control periods without a measurement)", gaps, gap_periods)
         if not safe:
             link.state = NodeState.STOPPED
-        link.beat(force=True)
+        self._beat(self.clock(), force=True)
 
     def flush(self, ended_by: EndReason | None = None, error: str | None = None) -> None:
         """Append the buffered record to ``firmware_record.f64``, rewrite the status file."""
@@ -259,6 +301,10 @@ class FirmwareNode:
             "peak_rss_mib": peak_rss_mib(),
             "ended_by": None if ended_by is None else ended_by.value,
             "error": error,
+            # the drive's report and the reference it executed (tracking errors are
+            # computed against it): drive.json and metrics.json of the run
+            "drive": self.drive_json(),
+            "profile": [list(seg) for seg in self.drive.executed_profile],
         })
 
     def close(self) -> None:

@@ -15,19 +15,21 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
 from firmware_model import workspace as _w
 from firmware_model.config import ControllerKind
+from firmware_model.drive import Drive
 from firmware_model.firmware import MpcFirmware, build_firmware, mpc_step
 from firmware_model.foc import FocFirmware, foc_step
 from firmware_model.jit import JIT, as_array, float_buffer, int_buffer, kernel, monotonic_ns
 from firmware_model.signals import DUTY_CODE_MAX
 from hil.ending import EndReason, interrupt_reason
 from hil.faults.physical import plant_schedule
+from hil.link.codec import Codec
 from hil.plant import layout as lay
 from hil.plant.emulator import ENABLED, SAFE_TICK, PlantEmulator, PlantLog, emulator_step
 from hil.plant.params import MissedCommand
@@ -41,6 +43,7 @@ from hil.runtime.records import (
     FirmwareRecord,
     TableWriter,
 )
+from hil.runtime.sequencer import deliver, drive_report, enable_steps, schedule
 
 if TYPE_CHECKING:
     from pathlib import Path
@@ -94,6 +97,10 @@ class RunResult:
     """With link faults: the step the plant's watchdog latched at (-1: never)."""
     physical_faults: dict[int, dict[str, Any]] | None = None
     """With sensor / power-stage faults: when each acted (faults report)."""
+    drive: dict[str, Any] = field(default_factory=dict)
+    """The drive's report (``drive.json``: transitions, moves, late moves)."""
+    profile: tuple[tuple[float, float, float, float], ...] = ()
+    """The reference segments the firmware executed (tracking errors are against them)."""
 
 
 def plant_faults(config: BenchConfig) -> PlantFaultSchedule:
@@ -258,12 +265,22 @@ def simulate(config: BenchConfig, progress: ProgressCallback | None = None,
     memory does not grow with the duration. Without a sink they are kept in memory
     and returned in the :class:`RunResult`; with one, the result's logs are empty.
     With link faults it runs the frame-level twin (:mod:`hil.runtime.link_twin`).
+
+    The firmware runs behind its drive state machine (:class:`~firmware_model.drive.Drive`)
+    and receives the scenario's moves and commands from the sequencer at the very steps
+    a bus run sends them (:mod:`hil.runtime.sequencer`). Stretches in which the drive runs
+    go through the compiled loop in chunks cut at every such event (and fault step);
+    disabled steps are handled one by one (a chunk of one step each).
     """
     if config.faults.link:
         return _simulate_link_faults(config, progress, sink)
     t_build = time.perf_counter()
     plant = build_plant(config, faults)
     firmware = build_firmware(config.firmware)
+    drive = Drive(firmware, quick_stop_alpha=config.firmware.quick_stop_alpha)
+    items = schedule(config, Codec())
+    arms = enable_steps(items)
+    na = 0
     steps = config.steps
     ws, iw, foc = _kernel_state(firmware)
     chunk = CHUNK_STEPS  # also without a progress bar: Ctrl-C is seen between chunks
@@ -284,21 +301,46 @@ def simulate(config: BenchConfig, progress: ProgressCallback | None = None,
     start = time.perf_counter()
     plant.start()
     k = 0
+    nxt = 0
+    reported = 0
     interrupted = False
     try:
         while k < steps:
+            while nxt < len(items) and items[nxt].send_step <= k:
+                deliver(drive, items[nxt].item)
+                nxt += 1
+            while na < len(arms) and arms[na] <= k:  # the bench enables the drive
+                plant.arm_release()
+                na += 1
             plant.apply_faults()  # the same buffer writes at the same steps as step() does
-            k1 = int(min(steps, k + chunk, max(k + 1, plant.next_fault_step())))
-            plant.reserve(k1 - k)
-            buf = plant.buffers
-            run_steps(buf.f, buf.n, buf.samples, buf.rows, ws, iw, record, step_ns, clock, foc,
-                      extra_ns, k, k1, drop_every, missed, idle_duty)
-            plant.advanced(k1 - k)
+            if drive.prepare(plant.measurement):
+                ends = [steps, k + chunk, max(k + 1, plant.next_fault_step())]
+                if nxt < len(items):
+                    ends.append(items[nxt].send_step)
+                if na < len(arms):
+                    ends.append(arms[na])
+                event = drive.next_event()
+                if event is not None:
+                    ends.append(event)
+                k1 = int(max(k + 1, min(ends)))
+                plant.reserve(k1 - k)
+                buf = plant.buffers
+                run_steps(buf.f, buf.n, buf.samples, buf.rows, ws, iw, record, step_ns, clock,
+                          foc, extra_ns, k, k1, drop_every, missed, idle_duty)
+                plant.advanced(k1 - k)
+            else:
+                t0 = time.perf_counter_ns()
+                command = drive.idle(plant.measurement)
+                step_ns[0] = time.perf_counter_ns() - t0
+                _record_log(record, 0, firmware)
+                plant.step(command)
+                k1 = k + 1
             rows, samples = plant.drain()
             out.write_chunk(rows, samples, _record_rows(record, step_ns, k1 - k),
                             plant.leg_transitions)
             k = k1
-            if progress is not None:
+            if progress is not None and k - reported >= chunk:
+                reported = k
                 progress(k, steps)
     except KeyboardInterrupt as exc:  # keep what is complete: the chunks before the interrupt
         interrupted = True
@@ -312,9 +354,24 @@ def simulate(config: BenchConfig, progress: ProgressCallback | None = None,
         plant_log, samples_log, fw_record = PlantLog(), SampleLog(), FirmwareRecord()
     if progress is not None and not interrupted:
         progress(steps, steps)
+    fw_record.profile = drive.executed_profile
+    fw_record.drive = drive_report(drive)
     return RunResult(config=config, plant=plant_log, samples=samples_log, firmware=fw_record,
                      loop_wall_s=wall, startup_s=startup, interrupted=interrupted,
-                     steps_done=k, ended_by=reason)
+                     steps_done=k, ended_by=reason, drive=fw_record.drive,
+                     profile=tuple(fw_record.profile))
+
+
+def _record_log(record: FloatBuffer, k: int, firmware: Firmware) -> None:
+    """The firmware record row of step ``k`` from the firmware's log (as run_steps does)."""
+    log = firmware.log
+    j = k * RECORD_WIDTH
+    record[j] = log.theta_ref
+    record[j + 1] = log.omega_ref
+    record[j + 2] = log.theta_hat
+    record[j + 3] = log.omega_hat
+    record[j + 4] = log.t_load_hat
+    record[j + 5] = log.cost
 
 
 class FileSink:
@@ -382,4 +439,5 @@ def _simulate_link_faults(config: BenchConfig, progress: ProgressCallback | None
     return RunResult(config=config, plant=plant_log, samples=samples_log, firmware=fw_record,
                      loop_wall_s=wall, startup_s=startup, interrupted=interrupted,
                      steps_done=done, ended_by=twin.ended_by, link_faults=faults_json,
+                     drive=record.drive, profile=tuple(record.profile),
                      watchdog_step=twin.watchdog_step, physical_faults=twin.physical)

@@ -40,6 +40,11 @@ class FirmwareRecord:
     t_load_hat: list[float] = field(default_factory=list)
     cost: list[float] = field(default_factory=list)
     step_ns: list[int] = field(default_factory=list)
+    profile: list[tuple[float, float, float, float]] = field(default_factory=list)
+    """The reference segments the firmware executed (t s, theta rad, omega rad/s,
+    alpha rad/s^2): the reference tracking errors are computed against."""
+    drive: dict[str, Any] = field(default_factory=dict)
+    """The drive's report (:func:`hil.runtime.sequencer.drive_report`), drive.json."""
     last: tuple[float, ...] = ()
     """The newest entry (kept across :meth:`take_rows`, for :meth:`hold`)."""
     taken: int = 0

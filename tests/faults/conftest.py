@@ -17,6 +17,7 @@ from hil.link.codec import Codec
 from hil.report.outputs import trace_arrays
 from hil.runtime.firmware_node import FirmwareNode
 from hil.runtime.plant_node import PlantNode
+from tests.shipped import config_text
 
 if TYPE_CHECKING:
     from collections.abc import Callable
@@ -31,7 +32,7 @@ CONFIG_DIR = ROOT / "bench_configs"
 
 def short_text(name: str, *, duration: float = 0.012) -> str:
     """A paper config cut to ``duration``: a 2 ms start to 60 rad/s, no load step."""
-    text = (CONFIG_DIR / f"{name}.toml").read_text(encoding="utf-8")
+    text = config_text(CONFIG_DIR / f"{name}.toml")
     for old, new in {
         "duration = 0.35": f"duration = {duration}",
         "load_steps = [[0.15, 0.4], [0.30, 0.2]]": "load_steps = []",

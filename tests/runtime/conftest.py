@@ -6,8 +6,16 @@ from pathlib import Path
 
 import pytest
 
+from tests.shipped import config_text
+
 ROOT = Path(__file__).resolve().parents[2]
 CONFIG_DIR = ROOT / "bench_configs"
+
+
+def inline_scenario_text(path: Path) -> str:
+    """A config's text with the scenario file it names pasted in as an inline [scenario]
+    (so a test can edit the cycle as text; the run is the same, test_scenario_file.py)."""
+    return config_text(path)
 
 
 def shortened(text: str, *, duration: float = 0.03, load_at: float = 0.018) -> str:
@@ -30,7 +38,7 @@ def short_config(tmp_path: Path):  # type: ignore[no-untyped-def]
     """Factory: ``short_config("paper_foc")`` -> path of a shortened copy in tmp_path."""
 
     def make(name: str, **kwargs: float) -> Path:
-        text = (CONFIG_DIR / f"{name}.toml").read_text(encoding="utf-8")
+        text = inline_scenario_text(CONFIG_DIR / f"{name}.toml")
         path = tmp_path / f"{name}.toml"
         path.write_text(shortened(text, **kwargs), encoding="utf-8")
         return path
@@ -43,7 +51,7 @@ def session_short_config(tmp_path_factory: pytest.TempPathFactory):  # type: ign
     """``short_config`` for module- or session-scoped fixtures (a fresh directory per call)."""
 
     def make(name: str, **kwargs: float) -> Path:
-        text = (CONFIG_DIR / f"{name}.toml").read_text(encoding="utf-8")
+        text = inline_scenario_text(CONFIG_DIR / f"{name}.toml")
         path = tmp_path_factory.mktemp("short") / f"{name}.toml"
         path.write_text(shortened(text, **kwargs), encoding="utf-8")
         return path

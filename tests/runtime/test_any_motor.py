@@ -13,13 +13,19 @@ from typing import Any
 import numpy as np
 import pytest
 
-from hil.config import BenchConfig
+from hil.config import BenchConfig, inline_scenario
 from hil.report.metrics import compute_metrics, load_step_settling
 from hil.runtime.offline import simulate
 
 CONFIGS = Path(__file__).resolve().parents[2] / "bench_configs"
 MOTORS = ("servo_heavy_regen", "small_24v_4pp")
 KINDS = ("mpc_position", "mpc_speed_p", "foc")
+
+
+def _doc(name: str) -> dict[str, Any]:
+    """A shipped config as a document, its scenario file (if it names one) inlined."""
+    path = CONFIGS / f"{name}.toml"
+    return inline_scenario(tomllib.loads(path.read_text(encoding="utf-8")), path, str(path))
 
 
 def _run(doc: dict[str, Any]) -> tuple[Any, dict[str, Any]]:
@@ -32,7 +38,7 @@ def _run(doc: dict[str, Any]) -> tuple[Any, dict[str, Any]]:
 @pytest.mark.parametrize("kind", KINDS)
 @pytest.mark.parametrize("motor", MOTORS)
 def test_designed_defaults_track_on_another_motor(motor: str, kind: str) -> None:
-    doc = tomllib.loads((CONFIGS / f"{motor}.toml").read_text(encoding="utf-8"))
+    doc = _doc(motor)
     assert set(doc["controller"]) == {"kind", "i_max"}  # nothing tuned by hand
     doc["controller"]["kind"] = kind
     result, metrics = _run(doc)
@@ -70,7 +76,7 @@ def _settling(doc: dict[str, Any]) -> list[Any]:
 def test_load_estimate_settles_within_3_ms_at_standstill(motor: str, kind: str) -> None:
     """The issue's bound for the second load step (at standstill), seed 1 (strict xfail:
     it turns red the day a design meets it, so the README can be updated)."""
-    doc = tomllib.loads((CONFIGS / f"{motor}.toml").read_text(encoding="utf-8"))
+    doc = _doc(motor)
     doc["controller"]["kind"] = kind
     at_standstill = _settling(doc)[1]
     assert at_standstill.settle_s is not None
@@ -82,7 +88,7 @@ def test_load_estimate_settles_within_3_ms_at_standstill(motor: str, kind: str) 
                    "a +-0.03 N*m band, so settling is a matter of the realisation: 27 ms on "
                    "seed 1 (3.15 ms before the J-uncertainty design), 11-21 ms on seeds 2-5")
 def test_heavy_drive_p_plus_mpc_settles_within_3_ms_at_speed() -> None:
-    doc = tomllib.loads((CONFIGS / "servo_heavy_regen.toml").read_text(encoding="utf-8"))
+    doc = _doc("servo_heavy_regen")
     doc["controller"]["kind"] = "mpc_speed_p"
     at_speed = _settling(doc)[0]
     assert at_speed.settle_s is not None
@@ -90,7 +96,7 @@ def test_heavy_drive_p_plus_mpc_settles_within_3_ms_at_speed() -> None:
 
 
 def _standstill_noise(counts: int) -> float:
-    doc = tomllib.loads((CONFIGS / "paper_mpc_position_designed.toml").read_text("utf-8"))
+    doc = _doc("paper_mpc_position_designed")
     doc["sensors"]["encoder_counts"] = counts
     result, _m = _run(doc)
     t = np.asarray(result.plant.t)
@@ -123,7 +129,7 @@ def test_model_mismatch_costs_at_most_twice_the_error(name: str) -> None:
     ramp, which the paper's 40 A cannot give). 2x is the issue's bound; the ratio is
     above 1 (the mismatch costs something). The designed EKF allows for a 25 % J error
     (``j_uncertainty``): measured 1.65x (full MPC), 1.95x (P+MPC)."""
-    doc = tomllib.loads((CONFIGS / f"{name}.toml").read_text("utf-8"))
+    doc = _doc(name)
     doc["controller"]["i_max"] = 52.0
     _, matched = _run(doc)
     m = doc["motor"]
