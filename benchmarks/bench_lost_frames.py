@@ -30,15 +30,13 @@ HIL = [sys.executable, "-m", "hil.cli.main"]
 
 
 def _config(tmp: Path, every: int, missed: str | None) -> Path:
-    text = CONFIG.read_text(encoding="utf-8")
+    text = CONFIG.read_text(encoding="utf-8").replace(  # scenario file: absolute from tmp
+        'scenario = "scenarios/', f'scenario = "{CONFIG.parent.as_posix()}/scenarios/')
     if missed is not None:  # the shipped config's [safety] table says "hold"
         old = 'missed_command = "hold"'
         if old not in text:
             raise SystemExit(f"{CONFIG}: no {old!r} line to replace")
         text = text.replace(old, f'missed_command = "{missed}"', 1)
-    if every:
-        text += ("\n[[scenario.faults]]\nkind = \"drop\"\nstart_s = 0.0\n"
-                 f"every = {every}\ntarget = \"measurement\"\n")
     path = tmp / f"drop{every}.toml"
     path.write_text(text, encoding="utf-8")
     return path
@@ -53,6 +51,8 @@ def run(mode: str, every: int, duration: float | None, tmp: Path,
         cmd = [*HIL, "simulate", str(config), "--out", str(out), "--no-progress"]
     else:
         cmd = [*HIL, "bench", str(config), "--mode", mode, "--out", str(out), "--no-progress"]
+    if every:  # the plant does not send measurement k when k % every == every - 1
+        cmd += ["--fault", f"drop@0:every={every},target=measurement"]
     if duration is not None:
         cmd += ["--duration", str(duration)]
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=7200, check=False)

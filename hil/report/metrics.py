@@ -203,11 +203,11 @@ def table_metrics(  # noqa: PLR0917
         if errors:
             load_err = max(errors)
 
+    # one column of the run's length, one copy of it (memory flat in the run length)
     step_ns = column(record, len(RECORD_COLUMNS) - 1, min(steps, record.rows))
-    step_us = step_ns[step_ns >= 0] / 1e3  # -1: a period without a measurement (lost)
+    step_ns = step_ns[step_ns >= 0]  # -1: a period without a measurement (lost)
+    median_us = float(np.median(step_ns, overwrite_input=True)) / 1e3 if step_ns.size else None
     del step_ns
-    median_us = float(np.median(step_us)) if step_us.size else None
-    del step_us
     return {
         "controller": config.firmware.kind.value,
         "sim_time_s": duration,
