@@ -24,6 +24,7 @@ import can
 import numpy as np
 import pytest
 
+from firmware_model.drive import DriveCommand, StateCommand
 from firmware_model.signals import GateCommand, Measurement
 from hil.config import BenchConfig
 from hil.link.bus import make_message
@@ -99,6 +100,10 @@ def test_invalid_measurements_in_a_row_request_the_safe_state(
     thread.start()
     try:
         meas_id = codec.frame_ids[MEASUREMENT]
+        # the bench's side enables the drive (CiA 402) from step 0; a disabled drive answers
+        # every measurement with Enable = 0
+        peer.send(codec.motion.encode_state_command(
+            StateCommand(command=DriveCommand.ENABLE, start_step=0)))
         peer.send(codec.encode_measurement(Measurement(0, 0, 0, 0)))
         first = peer.command(20.0)
         assert first is not None
