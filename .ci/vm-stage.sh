@@ -78,6 +78,7 @@ pytest_cmd=(python -m pytest -m vcan -p no:cacheprovider -p no:hypothesispytest 
 acceptance_cmd=(python -m pytest tests/runtime/test_closed_loop.py -p no:cacheprovider
                 -p no:hypothesispytest -rA --junitxml="$JUNIT_ACC" -o junit_family=xunit2
                 --hil-mode lockstep --hil-interface socketcan --hil-channel "$CH" --hil-no-plots
+                --timeout 900  # the full cycle under emulation: ~4 min alone, over 5 on a busy host
                 -k "test_position_error_rms_within_target and paper_foc")
 # ... and the user-style suite of examples/ (short moves, a load step, enable/disable), as a
 # user would run it against vcan0

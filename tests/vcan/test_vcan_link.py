@@ -96,6 +96,13 @@ def test_frames_are_kernel_timestamped_and_monotonic(
 
     tx = open_bus()
     rx = open_bus(can_filters=[{"can_id": 0x333, "can_mask": 0x7FF, "extended": False}])
+    # Linux turns receive timestamping on through a deferred static key when the first
+    # socket asks for it; a frame queued before that has no stamp and gets the time of its
+    # recvmsg() instead (seen once in the emulated VM: the first of 50 frames 10 ms "late").
+    # One frame through first, so the 50 measured ones are all stamped on arrival.
+    tx.send(can.Message(arbitration_id=0x333, is_extended_id=False, data=[0xFF]))
+    assert rx.recv(timeout=10 * timing_slack) is not None
+    time.sleep(0.05 * timing_slack)
     before = time.time()
     for k in range(50):
         tx.send(can.Message(arbitration_id=0x333, is_extended_id=False, data=[k]))
