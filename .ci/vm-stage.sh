@@ -12,8 +12,8 @@
 # skipped, failed or errored. Prints how many passed and how long the stage took.
 #
 # Environment (optional): VM_STAGE_MODE=auto|vm|host (default auto), VCAN_CHANNEL (vcan0),
-# VCAN_VM_TIMEOUT (default here 1500 s: the vcan tests, the acceptance tests and examples/ in
-# lockstep take ~10 min in the emulated VM on a quiet 2-core machine, twice that under load), and everything scripts/vcan-vm.sh reads.
+# VCAN_VM_TIMEOUT (default here 2400 s: the vcan tests, the acceptance tests and examples/ in
+# lockstep take 15-22 min in the emulated VM on this 2-core machine), and everything scripts/vcan-vm.sh reads.
 set -euo pipefail
 
 REPO="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd -P)"
@@ -112,7 +112,7 @@ if [[ "$MODE" == host ]]; then
     set -e
     where="host $CH"
 elif [[ "$MODE" == vm ]]; then
-    export VCAN_VM_TIMEOUT="${VCAN_VM_TIMEOUT:-1500}"
+    export VCAN_VM_TIMEOUT="${VCAN_VM_TIMEOUT:-2400}"
     export VCAN_VM_RWDIRS="${VCAN_VM_RWDIRS:-} $OUT"
     export VCAN_VM_TIMES_FILE="$OUT/times"
     set +e
