@@ -34,13 +34,12 @@ True
 
 from __future__ import annotations
 
-import math
 from typing import TYPE_CHECKING
 
 from firmware_model import ekf as _ekf
 from firmware_model import workspace as _w
 from firmware_model.firmware import _KP, _UAB, _W
-from firmware_model.mpc import candidate_dq_voltages
+from firmware_model.mpc import candidate_cost, candidate_dq_voltages, cost_terms
 from firmware_model.ramp import evaluate_ramp
 
 if TYPE_CHECKING:
@@ -51,54 +50,20 @@ STATES = 8
 """Switching states 0..7 (7 = 0 as a voltage)."""
 
 
-def _costs(  # noqa: PLR0917  (the kernel's arithmetic, term by term)
+def _costs(  # noqa: PLR0917
     x: State,
     refs: tuple[float, float, float],
     mp: ModelParams,
     weights: tuple[float, float, float, float],
     i_max: float,
     u_dc: float,
-    position: bool,
 ) -> tuple[float, ...]:
-    """Cost of states 0..7, computed exactly as :func:`firmware_model.mpc.select_position`
-    (``position``) or :func:`~firmware_model.mpc.select_speed` do."""
-    i_d, i_q, w, th, tl = x
-    r, l_d, l_q, psi, p, j, b, k_t, dt = mp
-    w1, w2, w3, w4 = weights
-    theta_ref, omega_ref, alpha_ref = refs
-    a_d = (-r * i_d + p * w * l_q * i_q) / l_d
-    a_q = (-r * i_q - p * w * (l_d * i_d + psi)) / l_q
-    a_w = (k_t * i_q - b * w - tl) / j
-    j_w = (k_t * a_q - b * a_w) / j
-    f_d = i_d + dt * a_d
-    f_q = i_q + dt * a_q
-    if position:
-        h2 = 0.5 * dt * dt
-        e_w0 = omega_ref - (w + dt * a_w + h2 * j_w)
-        e_th0 = theta_ref - (th + dt * w + h2 * a_w + h2 * dt / 3.0 * j_w)
-    else:
-        e_w0 = omega_ref - (w + dt * a_w + 0.5 * dt * dt * j_w)
-        e_th0 = 0.0
-    e_i0 = (tl + b * w + j * alpha_ref) / k_t - f_q
-    g_d = dt / l_d
-    g_q = dt / l_q
-    g_w = 0.5 * dt * k_t / j * g_q
-    g_th = dt * dt * k_t / (6.0 * j) * g_q
+    """Cost of states 0..7 with the kernels :func:`firmware_model.mpc.select_position`
+    and :func:`~firmware_model.mpc.select_speed` (``w1 = 0``) minimise."""
+    terms = cost_terms(x, refs, mp)
     i_max2 = i_max * i_max
-    out: list[float] = []
-    for u_d, u_q in candidate_dq_voltages(th, w, mp, u_dc):
-        i_dj = f_d + g_d * u_d
-        i_qj = f_q + g_q * u_q
-        if i_dj * i_dj + i_qj * i_qj > i_max2:
-            out.append(math.inf)
-            continue
-        e_w = e_w0 - g_w * u_q
-        e_i = e_i0 - g_q * u_q
-        if position:
-            e_th = e_th0 - g_th * u_q
-            out.append(w1 * e_th * e_th + w2 * e_w * e_w + w3 * e_i * e_i + w4 * i_dj * i_dj)
-        else:
-            out.append(w2 * e_w * e_w + w3 * e_i * e_i + w4 * i_dj * i_dj)
+    out = [candidate_cost(terms, weights, u_d, u_q, i_max2)[0]
+           for u_d, u_q in candidate_dq_voltages(x[3], x[2], mp, u_dc)]
     out.append(out[0])  # state 7 is the zero vector too
     return tuple(out)
 
@@ -139,12 +104,13 @@ def candidate_costs(fw: MpcFirmware) -> tuple[float, ...]:
         t_b = (k + 1) * dt
     theta_ref, omega_ref, alpha_ref = evaluate_ramp(ws, _w.SEG, nseg, t_b + dt)
     weights = (ws[_W], ws[_W + 1], ws[_W + 2], ws[_W + 3])
-    position = iw[_w.POSITION] != 0
-    if not position:
+    if iw[_w.POSITION] == 0:  # P+MPC: the P position loop's speed command, no position term
         theta_b = evaluate_ramp(ws, _w.SEG, nseg, t_b)[0]
         omega_ref = omega_ref + ws[_KP] * (theta_b - base[3])
+        theta_ref = 0.0
+        weights = (0.0, weights[1], weights[2], weights[3])
     costs = _costs(base, (theta_ref, omega_ref, alpha_ref), mp, weights, ws[_w.I_MAX],
-                   ws[_w.U_DC], position)
+                   ws[_w.U_DC])
     return tuple(float(c) for c in costs)  # Python floats also when the buffers are numpy
 
 

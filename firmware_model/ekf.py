@@ -34,10 +34,10 @@ Example
 
 from __future__ import annotations
 
-import math
 from typing import TYPE_CHECKING
 
 from firmware_model.jit import kernel
+from firmware_model.predictor import dq_voltage, taylor_step
 
 if TYPE_CHECKING:
     from firmware_model.config import EkfTuning
@@ -102,7 +102,7 @@ def predict_with_jacobian(
 ) -> tuple[State, Jac]:
     """Predicted state and the Jacobian ``F = df/dx`` of the Taylor model.
 
-    Same arithmetic as :func:`firmware_model.predictor.predict_state`; the
+    The state is :func:`firmware_model.predictor.predict_state`'s; the
     Jacobian includes the dependence of the mid-step Park angle
     ``p (theta + T omega / 2)`` on ``theta`` and ``omega``.
 
@@ -115,27 +115,13 @@ def predict_with_jacobian(
     mp : ModelParams
         Model parameters and step.
     """
-    i_d, i_q, w, th, tl = x
+    i_d, i_q, w, th, _tl = x
     r, l_d, l_q, psi, p, j, b, k_t, dt = mp
-    ang = p * (th + 0.5 * dt * w)
-    c = math.cos(ang)
-    s = math.sin(ang)
-    u_d = u_alpha * c + u_beta * s
-    u_q = -u_alpha * s + u_beta * c
+    u_d, u_q = dq_voltage(u_alpha, u_beta, th, w, mp)
+    x_next = taylor_step(x, u_d, u_q, mp)
     flux_d = l_d * i_d + psi
-    a_d = (u_d - r * i_d + p * w * l_q * i_q) / l_d
-    a_q = (u_q - r * i_q - p * w * flux_d) / l_q
-    a_w = (k_t * i_q - b * w - tl) / j
-    j_w = (k_t * a_q - b * a_w) / j
     h2 = 0.5 * dt * dt
     h3 = h2 * dt / 3.0
-    x_next = (
-        i_d + dt * a_d,
-        i_q + dt * a_q,
-        w + dt * a_w + h2 * j_w,
-        th + dt * w + h2 * a_w + h3 * j_w,
-        tl,
-    )
     # partial derivatives of a_d, a_q (d u_d/d th = p u_q, d u_q/d th = -p u_d)
     dad_id = -r / l_d
     dad_iq = p * w * l_q / l_d

@@ -216,7 +216,7 @@ def mpc_step(ws: FloatBuffer, iw: IntBuffer, i_a_code: int, i_b_code: int,  # no
     return vector
 
 
-class MpcFirmware:
+class MpcFirmware(_w.WorkspaceFirmware):
     """EKF + FCS-MPC firmware (paper Fig. 1 position, Fig. 2 P+speed).
 
     Per step: decode the codes, EKF correction with ``y = [i_d, i_q, theta]``,
@@ -273,11 +273,6 @@ class MpcFirmware:
         self.reset()
 
     @property
-    def config(self) -> FirmwareConfig:
-        """The configuration it was built from."""
-        return self._cfg
-
-    @property
     def kernel_state(self) -> tuple[FloatBuffer, IntBuffer]:
         """The workspace ``(ws, iw)`` that :func:`mpc_step` advances (shared, not a copy)."""
         return self._ws, self._iw
@@ -306,20 +301,6 @@ class MpcFirmware:
             ws[_w.PC + i] = P0[i]
         ws[_w.LOG + 8] = math.nan
 
-    def set_profile(self, program: Sequence[ProfileEntry]) -> None:
-        """Replace the reference program (a drive's moves; effective from the next step)."""
-        _w.write_profile(self._ws, self._iw,
-                         RampGenerator(program, theta0=self._cfg.encoder_offset).segments)
-
-    @property
-    def profile(self) -> tuple[tuple[float, float, float, float], ...]:
-        """The reference segments ``(t s, theta rad, omega rad/s, alpha rad/s^2)`` in use,
-        in the firmware's frame (positions include its believed encoder offset)."""
-        n = int(self._iw[_w.NSEG])
-        flat = _w.read_block(self._ws, _w.SEG, 4 * n)
-        return tuple((flat[4 * i], flat[4 * i + 1], flat[4 * i + 2], flat[4 * i + 3])
-                     for i in range(n))
-
     def idle(self, meas: Measurement, periods: int = 1) -> GateCommand:
         """A disabled step: no control, vector 000 with ``enable`` = 0 (the power stage is
         not to be driven: the plant applies its safe state), time base and encoder kept."""
@@ -340,18 +321,6 @@ class MpcFirmware:
     def steps(self) -> int:
         """Control periods since the last reset (steps handled plus periods bridged)."""
         return int(self._iw[_w.K])
-
-    @property
-    def gaps(self) -> tuple[int, int]:
-        """``(gaps, periods)``: measurement gaps bridged since reset and periods they spanned."""
-        return int(self._iw[_w.GAPS]), int(self._iw[_w.GAP_PERIODS])
-
-    @property
-    def state_estimate(self) -> tuple[State, _ekf.Cov]:
-        """Corrected estimate at ``t_k`` of the last step and its covariance."""
-        x: State = _w.read_block(self._ws, _w.XC, 5)  # type: ignore[assignment]
-        P: _ekf.Cov = _w.read_block(self._ws, _w.PC, 15)  # type: ignore[assignment]
-        return x, P
 
     @property
     def log(self) -> FirmwareLog:

@@ -61,9 +61,7 @@ from firmware_model.signals import FirmwareLog, PwmCommand
 from firmware_model.svpwm import limit_voltage, mean_voltage, modulate
 
 if TYPE_CHECKING:
-    from collections.abc import Sequence
 
-    from firmware_model.config import ProfileEntry
     from firmware_model.jit import FloatBuffer, IntBuffer
     from firmware_model.signals import Measurement
 
@@ -194,7 +192,7 @@ def foc_step(ws: FloatBuffer, iw: IntBuffer, i_a_code: int, i_b_code: int,  # no
     return codes
 
 
-class FocFirmware:
+class FocFirmware(_w.WorkspaceFirmware):
     """Cascade FOC with SVPWM, one step per PWM period.
 
     The step runs as one kernel, :func:`foc_step`, over the flat workspace of
@@ -251,11 +249,6 @@ class FocFirmware:
         self.reset()
 
     @property
-    def config(self) -> FirmwareConfig:
-        """The configuration it was built from."""
-        return self._cfg
-
-    @property
     def kernel_state(self) -> tuple[FloatBuffer, IntBuffer]:
         """The workspace ``(ws, iw)`` that :func:`foc_step` advances (shared, not a copy)."""
         return self._ws, self._iw
@@ -296,20 +289,6 @@ class FocFirmware:
         """Steps handled since the last reset."""
         return int(self._iw[_w.K])
 
-    def set_profile(self, program: Sequence[ProfileEntry]) -> None:
-        """Replace the reference program (a drive's moves; effective from the next step)."""
-        _w.write_profile(self._ws, self._iw,
-                         RampGenerator(program, theta0=self._cfg.encoder_offset).segments)
-
-    @property
-    def profile(self) -> tuple[tuple[float, float, float, float], ...]:
-        """The reference segments ``(t s, theta rad, omega rad/s, alpha rad/s^2)`` in use,
-        in the firmware's frame (positions include its believed encoder offset)."""
-        n = int(self._iw[_w.NSEG])
-        flat = _w.read_block(self._ws, _w.SEG, 4 * n)
-        return tuple((flat[4 * i], flat[4 * i + 1], flat[4 * i + 2], flat[4 * i + 3])
-                     for i in range(n))
-
     def idle(self, meas: Measurement, periods: int = 1) -> PwmCommand:
         """A disabled step: no control, 50 % duties (zero voltage) with ``enable`` = 0 (the
         power stage is not to be driven: the plant applies its safe state), encoder
@@ -330,18 +309,6 @@ class FocFirmware:
                                     meas.encoder_count)[2]
         self._restart_estimator()
         return float(theta)
-
-    @property
-    def gaps(self) -> tuple[int, int]:
-        """``(gaps, periods)``: measurement gaps bridged since reset and periods they spanned."""
-        return int(self._iw[_w.GAPS]), int(self._iw[_w.GAP_PERIODS])
-
-    @property
-    def state_estimate(self) -> tuple[State, _ekf.Cov]:
-        """Corrected EKF estimate at ``t_k`` of the last step and its covariance."""
-        x: State = _w.read_block(self._ws, _w.XC, 5)  # type: ignore[assignment]
-        P: _ekf.Cov = _w.read_block(self._ws, _w.PC, 15)  # type: ignore[assignment]
-        return x, P
 
     @property
     def log(self) -> FirmwareLog:

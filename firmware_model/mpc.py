@@ -38,11 +38,18 @@ import math
 from typing import TYPE_CHECKING
 
 from firmware_model.jit import kernel
+from firmware_model.predictor import free_response, mid_step_angle, voltage_sensitivities
 
 if TYPE_CHECKING:
     from firmware_model.predictor import ModelParams, State
 
 _SQRT3 = math.sqrt(3.0)
+
+CostTerms = tuple[float, float, float, float, float, float, float, float, float]
+"""The candidate-independent part of cost (17), from :func:`cost_terms`:
+``(f_d, f_q, g_d, g_q, e_th0, g_th, e_w0, g_w, e_i0)`` -- the free response of the
+currents (A), the voltage sensitivities (A/V, A/V, rad/V, rad/s/V) and the position,
+speed and current errors at zero voltage (rad, rad/s, A)."""
 
 
 @kernel
@@ -60,7 +67,7 @@ def candidate_dq_voltages(
 
     State 7 equals state 0. Opposite vectors (4/3, 6/1, 2/5) share one rotation.
     """
-    ang = mp[4] * (theta + 0.5 * mp[8] * omega)
+    ang = mid_step_angle(theta, omega, mp)
     c = math.cos(ang)
     s = math.sin(ang)
     v = 2.0 / 3.0 * u_dc
@@ -82,6 +89,74 @@ def candidate_dq_voltages(
         (-ud2, -uq2),
         (ud6, uq6),
     )
+
+
+@kernel
+def cost_terms(x: State, refs: tuple[float, float, float], mp: ModelParams) -> CostTerms:
+    """What cost (17) of every candidate shares: the prediction at zero voltage (the model
+    is affine in the voltage, :func:`~firmware_model.predictor.free_response`), its
+    sensitivities and the errors against ``refs = (theta_ref, omega_ref, alpha_ref)``."""
+    _i_d, _i_q, w, _th, tl = x
+    _r, _l_d, _l_q, _psi, _p, j, b, k_t, _dt = mp
+    theta_ref, omega_ref, alpha_ref = refs
+    f_d, f_q, f_w, f_th = free_response(x, mp)
+    g_d, g_q, g_w, g_th = voltage_sensitivities(mp)
+    e_i0 = (tl + b * w + j * alpha_ref) / k_t - f_q
+    return f_d, f_q, g_d, g_q, theta_ref - f_th, g_th, omega_ref - f_w, g_w, e_i0
+
+
+@kernel
+def candidate_cost(terms: CostTerms, weights: tuple[float, float, float, float],
+                   u_d: float, u_q: float, i_max2: float) -> tuple[float, float]:
+    """``(cost (17), |i|^2 A^2)`` of the candidate dq voltage ``(u_d, u_q)``; the cost is
+    +inf when ``|i|^2`` exceeds ``i_max2`` (the limit term (21)). ``w1 = 0``: the speed
+    variant (the position term adds an exact zero)."""
+    f_d, f_q, g_d, g_q, e_th0, g_th, e_w0, g_w, e_i0 = terms
+    w1, w2, w3, w4 = weights
+    i_dj = f_d + g_d * u_d
+    i_qj = f_q + g_q * u_q
+    i2 = i_dj * i_dj + i_qj * i_qj
+    if i2 > i_max2:
+        return math.inf, i2
+    e_th = e_th0 - g_th * u_q
+    e_w = e_w0 - g_w * u_q
+    e_i = e_i0 - g_q * u_q
+    return w1 * e_th * e_th + w2 * e_w * e_w + w3 * e_i * e_i + w4 * i_dj * i_dj, i2
+
+
+@kernel
+def _select(  # noqa: PLR0917  (positional float kernel, numba-friendly)
+    x: State,
+    refs: tuple[float, float, float],
+    prev_vector: int,
+    mp: ModelParams,
+    weights: tuple[float, float, float, float],
+    i_max: float,
+    u_dc: float,
+) -> tuple[int, float]:
+    """The argmin of :func:`candidate_cost` over states 0..6 (000 as 000 or 111)."""
+    terms = cost_terms(x, refs, mp)
+    i_max2 = i_max * i_max
+    best = -1
+    best_cost = math.inf
+    fallback = 0
+    fallback_i2 = math.inf
+    for idx, (u_d, u_q) in enumerate(candidate_dq_voltages(x[3], x[2], mp, u_dc)):
+        cost, i2 = candidate_cost(terms, weights, u_d, u_q, i_max2)
+        if i2 > i_max2:
+            if i2 < fallback_i2:
+                fallback_i2 = i2
+                fallback = idx
+            continue
+        if cost < best_cost:
+            best_cost = cost
+            best = idx
+    if best < 0:
+        best = fallback
+        best_cost = math.inf
+    if best == 0:
+        best = zero_vector_state(prev_vector)
+    return best, best_cost
 
 
 @kernel
@@ -119,52 +194,7 @@ def select_position(  # noqa: PLR0917  (positional float kernel, numba-friendly)
     tuple
         ``(state 0..7, winning cost)``; cost +inf when no candidate respects ``i_max``.
     """
-    i_d, i_q, w, th, tl = x
-    r, l_d, l_q, psi, p, j, b, k_t, dt = mp
-    w1, w2, w3, w4 = weights
-    theta_ref, omega_ref, alpha_ref = refs
-    # free response (zero voltage) and voltage sensitivities
-    a_d = (-r * i_d + p * w * l_q * i_q) / l_d
-    a_q = (-r * i_q - p * w * (l_d * i_d + psi)) / l_q
-    a_w = (k_t * i_q - b * w - tl) / j
-    j_w = (k_t * a_q - b * a_w) / j
-    h2 = 0.5 * dt * dt
-    f_d = i_d + dt * a_d
-    f_q = i_q + dt * a_q
-    e_w0 = omega_ref - (w + dt * a_w + h2 * j_w)
-    e_th0 = theta_ref - (th + dt * w + h2 * a_w + h2 * dt / 3.0 * j_w)
-    e_i0 = (tl + b * w + j * alpha_ref) / k_t - f_q
-    g_d = dt / l_d
-    g_q = dt / l_q
-    g_w = 0.5 * dt * k_t / j * g_q
-    g_th = dt * dt * k_t / (6.0 * j) * g_q
-    i_max2 = i_max * i_max
-    best = -1
-    best_cost = math.inf
-    fallback = 0
-    fallback_i2 = math.inf
-    for idx, (u_d, u_q) in enumerate(candidate_dq_voltages(th, w, mp, u_dc)):
-        i_dj = f_d + g_d * u_d
-        i_qj = f_q + g_q * u_q
-        i2 = i_dj * i_dj + i_qj * i_qj
-        if i2 > i_max2:
-            if i2 < fallback_i2:
-                fallback_i2 = i2
-                fallback = idx
-            continue
-        e_th = e_th0 - g_th * u_q
-        e_w = e_w0 - g_w * u_q
-        e_i = e_i0 - g_q * u_q
-        cost = w1 * e_th * e_th + w2 * e_w * e_w + w3 * e_i * e_i + w4 * i_dj * i_dj
-        if cost < best_cost:
-            best_cost = cost
-            best = idx
-    if best < 0:
-        best = fallback
-        best_cost = math.inf
-    if best == 0:
-        best = zero_vector_state(prev_vector)
-    return best, best_cost
+    return _select(x, refs, prev_vector, mp, weights, i_max, u_dc)
 
 
 @kernel
@@ -200,44 +230,7 @@ def select_speed(  # noqa: PLR0917  (positional float kernel, numba-friendly)
     tuple
         ``(state 0..7, winning cost)``; cost +inf when no candidate respects ``i_max``.
     """
-    i_d, i_q, w, th, tl = x
-    r, l_d, l_q, psi, p, j, b, k_t, dt = mp
-    w2, w3, w4 = weights
     omega_ref, alpha_ref = refs
-    a_d = (-r * i_d + p * w * l_q * i_q) / l_d
-    a_q = (-r * i_q - p * w * (l_d * i_d + psi)) / l_q
-    a_w = (k_t * i_q - b * w - tl) / j
-    j_w = (k_t * a_q - b * a_w) / j
-    f_d = i_d + dt * a_d
-    f_q = i_q + dt * a_q
-    e_w0 = omega_ref - (w + dt * a_w + 0.5 * dt * dt * j_w)
-    e_i0 = (tl + b * w + j * alpha_ref) / k_t - f_q
-    g_d = dt / l_d
-    g_q = dt / l_q
-    g_w = 0.5 * dt * k_t / j * g_q
-    i_max2 = i_max * i_max
-    best = -1
-    best_cost = math.inf
-    fallback = 0
-    fallback_i2 = math.inf
-    for idx, (u_d, u_q) in enumerate(candidate_dq_voltages(th, w, mp, u_dc)):
-        i_dj = f_d + g_d * u_d
-        i_qj = f_q + g_q * u_q
-        i2 = i_dj * i_dj + i_qj * i_qj
-        if i2 > i_max2:
-            if i2 < fallback_i2:
-                fallback_i2 = i2
-                fallback = idx
-            continue
-        e_w = e_w0 - g_w * u_q
-        e_i = e_i0 - g_q * u_q
-        cost = w2 * e_w * e_w + w3 * e_i * e_i + w4 * i_dj * i_dj
-        if cost < best_cost:
-            best_cost = cost
-            best = idx
-    if best < 0:
-        best = fallback
-        best_cost = math.inf
-    if best == 0:
-        best = zero_vector_state(prev_vector)
-    return best, best_cost
+    w2, w3, w4 = weights
+    return _select(x, (0.0, omega_ref, alpha_ref), prev_vector, mp, (0.0, w2, w3, w4),
+                   i_max, u_dc)

@@ -95,6 +95,41 @@ def mid_step_angle(theta: float, omega: float, mp: ModelParams) -> float:
 
 
 @kernel
+def dq_voltage(u_alpha: float, u_beta: float, theta: float, omega: float,
+               mp: ModelParams) -> tuple[float, float]:
+    """``(u_d, u_q)`` (V) of the alpha-beta voltage held over the step, rotated at the
+    mid-step Park angle of ``(theta, omega)`` (:func:`mid_step_angle`)."""
+    ang = mid_step_angle(theta, omega, mp)
+    c = math.cos(ang)
+    s = math.sin(ang)
+    return u_alpha * c + u_beta * s, -u_alpha * s + u_beta * c
+
+
+@kernel
+def taylor_step(x: State, u_d: float, u_q: float, mp: ModelParams) -> State:
+    """One Taylor step of the model (module doc) with the dq voltage ``(u_d, u_q)`` (V).
+
+    The one place the discrete model's arithmetic lives: :func:`predict_state`,
+    :func:`free_response`, the EKF's prediction
+    (:func:`firmware_model.ekf.predict_with_jacobian`) and the MPC's cost all use it.
+    """
+    i_d, i_q, w, th, tl = x
+    r, l_d, l_q, psi, p, j, b, k_t, dt = mp
+    a_d = (u_d - r * i_d + p * w * l_q * i_q) / l_d
+    a_q = (u_q - r * i_q - p * w * (l_d * i_d + psi)) / l_q
+    a_w = (k_t * i_q - b * w - tl) / j
+    j_w = (k_t * a_q - b * a_w) / j
+    h2 = 0.5 * dt * dt
+    return (
+        i_d + dt * a_d,
+        i_q + dt * a_q,
+        w + dt * a_w + h2 * j_w,
+        th + dt * w + h2 * a_w + h2 * dt / 3.0 * j_w,
+        tl,
+    )
+
+
+@kernel
 def predict_state(x: State, u_alpha: float, u_beta: float, mp: ModelParams) -> State:
     """One Taylor step of the model with ``u_alpha_beta`` (V) held over the step.
 
@@ -112,25 +147,8 @@ def predict_state(x: State, u_alpha: float, u_beta: float, mp: ModelParams) -> S
     State
         State at the end of the step (``t_load`` unchanged).
     """
-    i_d, i_q, w, th, tl = x
-    r, l_d, l_q, psi, p, j, b, k_t, dt = mp
-    ang = p * (th + 0.5 * dt * w)
-    c = math.cos(ang)
-    s = math.sin(ang)
-    u_d = u_alpha * c + u_beta * s
-    u_q = -u_alpha * s + u_beta * c
-    a_d = (u_d - r * i_d + p * w * l_q * i_q) / l_d
-    a_q = (u_q - r * i_q - p * w * (l_d * i_d + psi)) / l_q
-    a_w = (k_t * i_q - b * w - tl) / j
-    j_w = (k_t * a_q - b * a_w) / j
-    h2 = 0.5 * dt * dt
-    return (
-        i_d + dt * a_d,
-        i_q + dt * a_q,
-        w + dt * a_w + h2 * j_w,
-        th + dt * w + h2 * a_w + h2 * dt / 3.0 * j_w,
-        tl,
-    )
+    u_d, u_q = dq_voltage(u_alpha, u_beta, x[3], x[2], mp)
+    return taylor_step(x, u_d, u_q, mp)
 
 
 @kernel
@@ -140,16 +158,5 @@ def free_response(x: State, mp: ModelParams) -> tuple[float, float, float, float
     The model is affine in ``(u_d, u_q)``: the prediction for a candidate voltage is
     this free response plus :func:`voltage_sensitivities` times the voltage.
     """
-    i_d, i_q, w, th, tl = x
-    r, l_d, l_q, psi, p, j, b, k_t, dt = mp
-    a_d = (-r * i_d + p * w * l_q * i_q) / l_d
-    a_q = (-r * i_q - p * w * (l_d * i_d + psi)) / l_q
-    a_w = (k_t * i_q - b * w - tl) / j
-    j_w = (k_t * a_q - b * a_w) / j
-    h2 = 0.5 * dt * dt
-    return (
-        i_d + dt * a_d,
-        i_q + dt * a_q,
-        w + dt * a_w + h2 * j_w,
-        th + dt * w + h2 * a_w + h2 * dt / 3.0 * j_w,
-    )
+    i_d, i_q, w, th, _tl = taylor_step(x, 0.0, 0.0, mp)
+    return i_d, i_q, w, th

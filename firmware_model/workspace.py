@@ -57,10 +57,13 @@ import math
 from typing import TYPE_CHECKING
 
 from firmware_model.jit import kernel, to_list
-from firmware_model.ramp import evaluate_ramp
+from firmware_model.ramp import RampGenerator, evaluate_ramp
 from firmware_model.sensors import unwrap_count
 
 if TYPE_CHECKING:
+    from collections.abc import Sequence
+
+    from firmware_model.config import FirmwareConfig, ProfileEntry
     from firmware_model.ekf import Cov
     from firmware_model.jit import FloatBuffer, IntBuffer
     from firmware_model.predictor import ModelParams, State
@@ -227,3 +230,45 @@ def idle_step(ws: FloatBuffer, iw: IntBuffer, i_a_code: int, i_b_code: int,  # n
 def read_block(ws: FloatBuffer, start: int, size: int) -> tuple[float, ...]:
     """``size`` floats from ``start`` as a tuple of Python floats."""
     return tuple(to_list(ws, start, start + size))
+
+
+class WorkspaceFirmware:
+    """What both firmware variants offer over their workspace (``_ws``, ``_iw``, ``_cfg``
+    set by the variant's constructor): the reference program, the gap counters and the
+    state estimate."""
+
+    __slots__ = ()
+    _cfg: FirmwareConfig
+    _ws: FloatBuffer
+    _iw: IntBuffer
+
+    @property
+    def config(self) -> FirmwareConfig:
+        """The configuration it was built from."""
+        return self._cfg
+
+    def set_profile(self, program: Sequence[ProfileEntry]) -> None:
+        """Replace the reference program (a drive's moves; effective from the next step)."""
+        write_profile(self._ws, self._iw,
+                      RampGenerator(program, theta0=self._cfg.encoder_offset).segments)
+
+    @property
+    def profile(self) -> tuple[tuple[float, float, float, float], ...]:
+        """The reference segments ``(t s, theta rad, omega rad/s, alpha rad/s^2)`` in use,
+        in the firmware's frame (positions include its believed encoder offset)."""
+        n = int(self._iw[NSEG])
+        flat = read_block(self._ws, SEG, 4 * n)
+        return tuple((flat[4 * i], flat[4 * i + 1], flat[4 * i + 2], flat[4 * i + 3])
+                     for i in range(n))
+
+    @property
+    def gaps(self) -> tuple[int, int]:
+        """``(gaps, periods)``: measurement gaps bridged since reset and periods they spanned."""
+        return int(self._iw[GAPS]), int(self._iw[GAP_PERIODS])
+
+    @property
+    def state_estimate(self) -> tuple[State, Cov]:
+        """Corrected EKF estimate at ``t_k`` of the last step and its covariance."""
+        x: State = read_block(self._ws, XC, 5)  # type: ignore[assignment]
+        P: Cov = read_block(self._ws, PC, 15)  # type: ignore[assignment]
+        return x, P
