@@ -282,12 +282,13 @@ def _run_in(folder: RunFolder, args: argparse.Namespace, config: BenchConfig,  #
             timing["passed"] = not timing["violations"] and latch_met_bounds(section)
     timing["rt"] = read_reports(out / "nodes")
     timing["ended_by"] = ended_by.value
-    timing["peak_rss_mib"] = {"bench": peak_rss_mib(),
-                              "plant": nodes.plant_status.get("peak_rss_mib"),
-                              "firmware": nodes.firmware_status.get("peak_rss_mib")}
     timing["exit_codes"] = {"plant": outcome.plant_exit, "firmware": outcome.firmware_exit}
     write_run_tables(out, config, metrics, nodes.rows, nodes.samples, nodes.record,
                      drive=drive)
+    # the orchestrator's peak so far includes assembling trace.npz (the plots follow)
+    timing["peak_rss_mib"] = {"bench": peak_rss_mib(),
+                              "plant": nodes.plant_status.get("peak_rss_mib"),
+                              "firmware": nodes.firmware_status.get("peak_rss_mib")}
     write_json(out / "timing.json", timing)
     folder.manifest.finish(ended_by, metrics["steps"], messages=outcome.messages)
     steps = metrics["steps"]

@@ -17,7 +17,8 @@ from firmware_model.config import ControllerKind
 from firmware_model.jit import float_buffer
 from firmware_model.ramp import RampGenerator
 from hil.plant.layout import ROW_FIELDS, SAMPLE_FIELDS
-from hil.runtime.records import RECORD_COLUMNS, ArrayTable, column, read_padded
+from hil.runtime.records import RECORD_COLUMNS, ArrayTable, column_blocks, read_padded
+from hil.timing.stats import extent, mapped, percentiles
 
 if TYPE_CHECKING:
     from collections.abc import Iterator, Sequence
@@ -203,11 +204,12 @@ def table_metrics(  # noqa: PLR0917
         if errors:
             load_err = max(errors)
 
-    # one column of the run's length, one copy of it (memory flat in the run length)
-    step_ns = column(record, len(RECORD_COLUMNS) - 1, min(steps, record.rows))
-    step_ns = step_ns[step_ns >= 0]  # -1: a period without a measurement (lost)
-    median_us = float(np.median(step_ns, overwrite_input=True)) / 1e3 if step_ns.size else None
-    del step_ns
+    # read block by block (memory flat in the run length); -1: a period without a
+    # measurement (lost)
+    step_ns = mapped(column_blocks(record, len(RECORD_COLUMNS) - 1, min(steps, record.rows)),
+                     lambda ns: ns[ns >= 0])
+    counted = extent(step_ns)
+    median_us = percentiles(step_ns, [50], known=counted)[0] / 1e3 if counted[0] else None
     return {
         "controller": config.firmware.kind.value,
         "sim_time_s": duration,

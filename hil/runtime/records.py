@@ -22,6 +22,7 @@ import numpy as np
 from hil.errors import BenchError, DiskFullError, TransportError
 
 if TYPE_CHECKING:
+    from collections.abc import Callable, Iterator
     from pathlib import Path
 
     from numpy.typing import NDArray
@@ -289,9 +290,22 @@ def column(table: Table, index: int, stop: int | None = None,
     """One column of the first ``stop`` rows (all by default), read block by block."""
     stop = table.rows if stop is None else min(stop, table.rows)
     out = np.empty(max(stop, 0))
-    for start in range(0, stop, block):
-        out[start:min(stop, start + block)] = table.read(start, min(stop, start + block))[:, index]
+    for start, part in zip(range(0, stop, block), column_blocks(table, index, stop, block)(),
+                           strict=True):
+        out[start:start + part.size] = part
     return out
+
+
+def column_blocks(table: Table, index: int, stop: int | None = None,
+                  block: int = 8192) -> Callable[[], Iterator[NDArray[np.float64]]]:
+    """One column of the first ``stop`` rows as a re-readable source of blocks (each
+    call reads it anew): statistics over a run's length without holding the column."""
+    end = table.rows if stop is None else min(stop, table.rows)
+
+    def blocks() -> Iterator[NDArray[np.float64]]:
+        for start in range(0, end, block):
+            yield table.read(start, min(end, start + block))[:, index].copy()
+    return blocks
 
 
 def write_status(path: Path, status: dict[str, Any]) -> None:
@@ -450,12 +464,12 @@ class NodeTables:
                    leg_transitions=int(plant.get("leg_transitions", 0)),
                    plant_status=plant, firmware_status=firmware)
 
-    def timing_column(self, name: str) -> NDArray[np.float64]:
-        """One timing sample column: the plant's ``tick``/``late_us``/``busy_us``/
-        ``latency_us`` or the firmware's ``step_ns`` (for the timing report)."""
+    def timing_column(self, name: str) -> Callable[[], Iterator[NDArray[np.float64]]]:
+        """One timing sample column, block by block: the plant's ``tick``/``late_us``/
+        ``busy_us``/``latency_us`` or the firmware's ``step_ns`` (for the timing report)."""
         if name == "step_ns":
-            return column(self.record, len(RECORD_COLUMNS) - 1)
-        return column(FileTable(self.work / f"plant_{name}.f64", 1), 0)
+            return column_blocks(self.record, len(RECORD_COLUMNS) - 1)
+        return column_blocks(FileTable(self.work / f"plant_{name}.f64", 1), 0)
 
 
 class TableColumns:

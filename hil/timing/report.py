@@ -5,19 +5,24 @@ from __future__ import annotations
 from dataclasses import asdict
 from typing import TYPE_CHECKING, Any
 
-import numpy as np
-
 from hil.config import BenchMode
 from hil.faults.report import accounting
-from hil.timing.stats import histogram_us, summary_us
+from hil.timing.stats import (
+    differences,
+    extent,
+    histogram_blocks,
+    in_memory,
+    mapped,
+    summary_blocks,
+    summary_us,
+)
 
 if TYPE_CHECKING:
     from collections.abc import Callable
 
-    from numpy.typing import NDArray
-
     from hil.config import BenchConfig
     from hil.runtime.records import FirmwareRecord, LinkCounters, PlantTiming
+    from hil.timing.stats import Blocks
 
 
 def _thresholds(config: BenchConfig) -> dict[str, Any]:
@@ -43,15 +48,16 @@ def timing_report(
     frames_per_id: dict[str, int] | None = None,
     wall_s: float | None = None,
     extra_violations: list[str] | None = None,
-    columns: Callable[[str], NDArray[np.float64]] | None = None,
+    columns: Callable[[str], Blocks] | None = None,
     injected: dict[str, int] | None = None,
 ) -> dict[str, Any]:
     """Statistics of both nodes, the thresholds and the verdict.
 
-    ``columns(name)``, when given, loads one sample column (``tick``, ``late_us``,
-    ``busy_us``, ``latency_us`` of the plant, ``step_ns`` of the firmware) instead of
-    the lists of ``plant`` and ``firmware``: the report then holds one column at a
-    time (streamed runs, memory flat in the run length).
+    ``columns(name)``, when given, is one sample column (``tick``, ``late_us``,
+    ``busy_us``, ``latency_us`` of the plant, ``step_ns`` of the firmware) as a block
+    source (:data:`hil.timing.stats.Blocks`), read instead of the lists of ``plant``
+    and ``firmware``: the report holds a few blocks at a time, never a column (streamed
+    runs, memory flat in the run length).
 
     ``injected`` are the frame counters the fault schedule alone causes (lost, duplicate,
     out_of_order, corrupt); the report splits each total into ``injected`` and
@@ -59,28 +65,23 @@ def timing_report(
     """
     realtime = mode is BenchMode.REALTIME
 
-    def load(name: str) -> NDArray[np.float64]:
+    def load(name: str) -> Blocks:
         if columns is not None:
             return columns(name)
         source = firmware if name == "step_ns" else plant
-        return np.asarray(getattr(source, name), dtype=np.float64)
+        return in_memory(getattr(source, name))
 
-    ticks = load("tick")
-    cycles = plant.cycles or len(ticks)
+    # each statistic reads its column block by block (memory flat in the run length)
+    n_ticks, _first, _last = extent(load("tick"))
+    cycles = plant.cycles or n_ticks
     wall_period_us = config.control_period * config.timing.time_scale * 1e6
-    period = np.diff(ticks) if ticks.size > 1 else np.empty(0)
-    del ticks  # one column of the run's length at a time (memory flat in the run length)
-    period *= 1e6
-    period_us = summary_us(period)
-    del period
+    period_us = summary_blocks(mapped(differences(load("tick")), lambda d: d * 1e6))
     latency = load("latency_us")
-    latency_us, histogram = summary_us(latency), histogram_us(latency)
-    del latency
-    step_ns = load("step_ns")
-    compute_us = summary_us(step_ns[step_ns >= 0] / 1e3)  # -1: a period without a measurement
-    del step_ns
-    period_error_us = summary_us(load("late_us")) if realtime else summary_us([])
-    busy_us = summary_us(load("busy_us"))
+    latency_us, histogram = summary_blocks(latency), histogram_blocks(latency)
+    # -1: a period without a measurement (lost)
+    compute_us = summary_blocks(mapped(load("step_ns"), lambda ns: ns[ns >= 0] / 1e3))
+    period_error_us = summary_blocks(load("late_us")) if realtime else summary_us([])
+    busy_us = summary_blocks(load("busy_us"))
     plant_link = plant.link
     lost = plant_link.lost + firmware_link.lost
     corrupt = plant_link.corrupt + firmware_link.corrupt
