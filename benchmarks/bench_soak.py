@@ -1,8 +1,15 @@
 """Soak: 10 minutes of real time at the shipped time scale on the embedded hub with a fault
 schedule running. Passes when the receivers counted nothing the schedule did not inject
-(zero unexplained lost/duplicate/out-of-order/corrupt frames), no deadline miss, and the
-resident memory of every process (bench, plant, firmware, hub) at the end is at most 10 %
-above what it was after 30 s.
+(zero unexplained lost/duplicate/out-of-order/corrupt frames), no unexplained deadline
+miss, and the resident memory of every process (bench, plant, firmware, hub) at the end
+is at most 10 % above what it was after 30 s.
+
+A deadline miss is explained when the machine took the time: a watcher per CPU at the top
+SCHED_FIFO priority (``python -m hil.timing.stalls``, which preempts every process of the
+bench) records when it could not run, and a miss whose answer window lost more than the
+wall period less the median round trip to such host stalls is counted as the host's
+(:func:`hil.timing.stalls.explain_misses`). Without the privilege for SCHED_FIFO nothing
+is explained.
 
     .venv/bin/python benchmarks/bench_soak.py                        # 10 min, soak.toml
     .venv/bin/python benchmarks/bench_soak.py --minutes 2 --out runs/soak
@@ -15,6 +22,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
+import signal
 import subprocess
 import sys
 import tempfile
@@ -81,6 +90,24 @@ def _sample(pid: int) -> dict[str, int]:
     return out
 
 
+def _stop_watchers(watchers: dict[int, subprocess.Popen[str]]) -> bool:
+    """Stop the stall watchers; False when one could not watch (no SCHED_FIFO)."""
+    ok = True
+    for cpu, watcher in watchers.items():
+        if watcher.poll() is None:
+            watcher.send_signal(signal.SIGTERM)
+        try:
+            watcher.wait(10.0)
+        except subprocess.TimeoutExpired:
+            watcher.kill()
+            watcher.wait()
+        if watcher.returncode != 0:
+            ok = False
+            text = watcher.stderr.read().strip() if watcher.stderr else ""
+            print(f"  stall watcher on CPU {cpu} exited {watcher.returncode}: {text}")
+    return ok
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -90,14 +117,22 @@ def main() -> int:
     parser.add_argument("--out", type=Path, default=None)
     args = parser.parse_args()
     from hil.config import BenchConfig
+    from hil.runtime.records import FileTable, column
+    from hil.timing.stalls import explain_misses, merged, read_stalls
 
     config = BenchConfig.from_toml(args.config)
     scale = config.timing.time_scale
     period = config.control_period
     duration = args.minutes * 60.0 / scale
-    out = args.out or Path(tempfile.mkdtemp(prefix="soak-"))
+    top = args.out or Path(tempfile.mkdtemp(prefix="soak-"))
+    top.mkdir(parents=True, exist_ok=True)
+    out = top / "run"
     cmd = [*HIL, "bench", str(args.config), "--mode", "realtime", "--duration", repr(duration),
            "--faults", str(args.faults), "--out", str(out), "--no-progress"]
+    cpus = sorted(os.sched_getaffinity(0))
+    watchers = {cpu: subprocess.Popen(
+        [sys.executable, "-m", "hil.timing.stalls", "--cpu", str(cpu), "--out",
+         str(top / f"stalls-{cpu}.txt")], stderr=subprocess.PIPE, text=True) for cpu in cpus}
     print(f"soak: {args.minutes:g} min real time at time_scale {scale:g} "
           f"({duration:.3f} s simulated, {round(duration / period)} cycles), faults "
           f"{args.faults.name}, out {out}", flush=True)
@@ -117,8 +152,9 @@ def main() -> int:
                 last = sample
     err = proc.stderr.read() if proc.stderr else ""
     wall = time.monotonic() - t0
+    watched = _stop_watchers(watchers)
     print(f"  bench exited {proc.returncode} after {wall:.0f} s")
-    ok = proc.returncode == 0
+    ok = proc.returncode in (0, 1)  # 1: a timing check failed (the misses are judged below)
     if proc.returncode != 0:
         print("  " + "\n  ".join(err.strip().splitlines()[-5:]))
     if first is None:
@@ -140,13 +176,34 @@ def main() -> int:
         print("  no timing.json")
         return 1
     timing = json.loads(timing_path.read_text())
+    print(f"  ended by {timing['ended_by']}; the bench's own timing checks: "
+          + ("PASS" if timing["passed"] else "FAIL (" + "; ".join(timing["violations"]) + ")"))
+    ok = ok and timing["ended_by"] == "completed"
     unexplained = timing.get("unexplained", {})
     misses = timing["deadline_misses"]
     print(f"  cycles {timing['cycles']}, deadline misses {misses}, latency p50/p99/max "
           f"{timing['latency_us']['p50']:.0f}/{timing['latency_us']['p99']:.0f}/"
           f"{timing['latency_us']['max']:.0f} µs")
     print(f"  frames injected {timing.get('injected')}, unexplained {unexplained}")
-    ok = ok and misses == 0 and not any(unexplained.values())
+    stalls = [st for cpu in cpus for st in read_stalls(top / f"stalls-{cpu}.txt")] \
+        if watched else []
+    spans = merged(stalls)
+    print(f"  host stalls (watchers on CPUs {cpus}): "
+          + (f"{len(stalls)}, {sum(e - s for s, e in spans):.2f} s stolen in all, longest "
+             f"{max((st.length_s for st in stalls), default=0.0) * 1e3:.1f} ms"
+             if watched else "not watched (no SCHED_FIFO)"))
+    status = json.loads((out / "nodes" / "plant_status.json").read_text())
+    ticks = column(FileTable(out / "nodes" / "plant_tick.f64", 1), 0)
+    late_s = column(FileTable(out / "nodes" / "plant_late_us.f64", 1), 0) / 1e6
+    explained = explain_misses(
+        [int(k) for k in status.get("deadline_miss_ticks", [])], ticks.tolist(),
+        late_s.tolist(), spans,
+        wall_period_s=period * scale, latency_p50_s=(timing["latency_us"]["p50"] or 0.0) / 1e6)
+    print(f"  deadline misses: {len(explained.by_host)} by host stalls (less than a median "
+          f"round trip left of the window), "
+          f"{len(explained.unexplained)} unexplained"
+          + (f" (first ticks {explained.unexplained[:10]})" if explained.unexplained else ""))
+    ok = ok and not explained.unexplained and not any(unexplained.values())
     print("soak: " + ("PASS" if ok else "FAIL"))
     return 0 if ok else 1
 

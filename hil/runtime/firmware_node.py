@@ -66,7 +66,7 @@ from hil.runtime.records import (
     write_status,
 )
 from hil.runtime.sequencer import drive_report
-from hil.timing.hops import FIRMWARE_COLUMNS, FIRMWARE_HOPS, HopTrace
+from hil.timing.hops import FIRMWARE_COLUMNS, FIRMWARE_HOPS, HOP_CYCLES, HopTrace
 
 if TYPE_CHECKING:
     from collections.abc import Callable
@@ -228,7 +228,8 @@ class FirmwareNode:
         next_flush_t = self.clock() + FLUSH_PERIOD_S
         next_flush_n = FLUSH_STEPS
         clock = self.clock
-        capacity = self.config.steps + 16 if self.config.timing.statistics else 0
+        capacity = (min(self.config.steps + 16, HOP_CYCLES) if self.config.timing.statistics
+                    else 0)
         hops = HopTrace(FIRMWARE_COLUMNS, capacity)
         h_counter, h_stamp, h_rx, h_stepped, h_sent = hops.columns if capacity else ([],) * 5
         while True:

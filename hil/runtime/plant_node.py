@@ -83,7 +83,7 @@ from hil.runtime.records import (
 )
 from hil.runtime.rt import GcPause, RtReport, apply_rt, node_settings
 from hil.runtime.sequencer import enable_steps, schedule
-from hil.timing.hops import PLANT_COLUMNS, PLANT_HOPS, HopTrace
+from hil.timing.hops import HOP_CYCLES, PLANT_COLUMNS, PLANT_HOPS, HopTrace
 from hil.timing.pacer import Pacer
 
 if TYPE_CHECKING:
@@ -540,8 +540,9 @@ class PlantNode:
         commands: dict[int, Command] = {}
         last_sent = -1
         prev_sent = True
-        hops = HopTrace(PLANT_COLUMNS, steps if stats else 0)
-        h_tick, h_sent, h_stamp, h_arrived = hops.columns if stats else ([], [], [], [])
+        hops = HopTrace(PLANT_COLUMNS, min(steps, HOP_CYCLES) if stats else 0)
+        h_tick, h_sent, h_stamp, h_arrived = hops.columns
+        hop_cycles = hops.capacity
 
         def poll(timeout: float) -> None:
             frame = receive(timeout)
@@ -560,8 +561,9 @@ class PlantNode:
                 sent = sent_at.pop(j, None)
                 if stats and sent is not None:
                     timing.latency_us.append((arrived - sent) * 1e6)
-                    h_arrived[j] = arrived
-                    h_stamp[j] = frame.timestamp
+                    if j < hop_cycles:
+                        h_arrived[j] = arrived
+                        h_stamp[j] = frame.timestamp
             else:
                 self._check_peer(frame)
 
@@ -588,7 +590,7 @@ class PlantNode:
                 sent = self._send_measurement(meas, k)
                 if sent:
                     sent_at[k] = t_sent = clock()
-                    if stats:
+                    if k < hop_cycles:
                         h_tick[k] = t_tick
                         h_sent[k] = t_sent
                 last_sent = k
@@ -597,6 +599,7 @@ class PlantNode:
                     # a measurement dropped on purpose has no command that could be late
                     if prev_sent or newest < k - 2:
                         timing.deadline_misses += 1
+                        timing.deadline_miss_ticks.append(k)
                         link.faults |= Fault.DEADLINE_MISS
                     if k - 1 - newest >= watchdog_ticks:
                         self._trip(k)
@@ -688,6 +691,7 @@ class PlantNode:
             "last_answered": timing.last_answered,
             "dropped_on_purpose": timing.dropped_on_purpose,
             "missed_ticks": timing.missed_ticks,
+            "deadline_miss_ticks": timing.deadline_miss_ticks,
             "loop_cpu_s": timing.loop_cpu_s,
             "loop_wall_s": timing.loop_wall_s,
             "cycles": timing.cycles,

@@ -399,6 +399,9 @@ class PlantTiming:
     to the end of the last (no start-up, heartbeat wait or log writing)."""
     missed_ticks: list[int] = field(default_factory=list)
     """Real time: the ticks that had no fresh command (``[safety] missed_command`` applied)."""
+    deadline_miss_ticks: list[int] = field(default_factory=list)
+    """Real time: the ticks counted in ``deadline_misses`` (the previous measurement's
+    command had not arrived)."""
 
 
 def link_counters_of(stats: Any) -> LinkCounters:
@@ -456,7 +459,8 @@ class NodeTables:
             loop_wall_s=float(plant.get("loop_wall_s", 0.0)),
             cycles=int(plant.get("cycles", 0)),
             link=counters_from(plant.get("link")),
-            missed_ticks=[int(k) for k in plant.get("missed_ticks", [])])
+            missed_ticks=[int(k) for k in plant.get("missed_ticks", [])],
+            deadline_miss_ticks=[int(k) for k in plant.get("deadline_miss_ticks", [])])
         return cls(work=work, rows=rows,
                    samples=FileTable(work / PLANT_SAMPLES, lay.SAMPLE_WIDTH),
                    record=FileTable(work / FIRMWARE_RECORD, len(RECORD_COLUMNS)),

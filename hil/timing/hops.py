@@ -3,8 +3,9 @@
 In real time each node keeps, per control cycle, the wall-clock instants (``perf_counter``
 seconds, ``CLOCK_MONOTONIC``: one time base for every process of the machine) it already
 passes on its way, in preallocated lists (one list store per value, no allocation per
-tick), and writes them once at the end (``plant_hops.npz``, ``firmware_hops.npz`` in the
-run's ``nodes/`` folder):
+tick) for the first :data:`HOP_CYCLES` cycles (memory bounded however long the run:
+about 32 bytes a value), and writes them once at the end (``plant_hops.npz``,
+``firmware_hops.npz`` in the run's ``nodes/`` folder):
 
 =============  ======================================================================
 plant          ``tick`` (the pacer released tick k), ``sent`` (measurement k handed to
@@ -48,6 +49,9 @@ import numpy as np
 if TYPE_CHECKING:
     from pathlib import Path
 
+HOP_CYCLES = 1 << 16
+"""Cycles a node keeps per-hop timestamps of (the first ones): 65 536 cover the full paper
+cycle at any time scale and 11 minutes of real time at a 10 ms wall period."""
 PLANT_HOPS = "plant_hops.npz"
 FIRMWARE_HOPS = "firmware_hops.npz"
 PLANT_COLUMNS = ("tick", "sent", "cmd_stamp", "cmd_arrived")

@@ -2,12 +2,16 @@
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 import pytest
-from numpy.typing import NDArray
 
 from hil.runtime.records import ArrayTable, column, column_blocks
 from hil.timing import stats
+
+if TYPE_CHECKING:
+    from numpy.typing import NDArray
 
 RNG = np.random.default_rng(12)
 QS = [0, 1, 50, 99, 99.9, 100]
@@ -50,7 +54,8 @@ def test_summary_and_histogram_of_blocks_equal_those_of_the_array() -> None:
     x = SAMPLES["stalls"]
     whole = stats.summary_us(x)
     assert stats.summary_blocks(_blocks(x, 777)) == whole
-    assert whole["min"] == x.min() and whole["max"] == x.max()
+    assert whole["min"] == x.min()
+    assert whole["max"] == x.max()
     hist = stats.histogram_blocks(_blocks(x, 777))
     counts, _ = np.histogram(np.clip(x, 0.0, hist["edges_us"][-1]), bins=hist["edges_us"])
     assert hist["counts"] == counts.tolist()

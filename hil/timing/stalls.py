@@ -1,0 +1,182 @@
+"""Host stalls: when the machine took a CPU away from everything running on it.
+
+On a virtual machine the hypervisor may deschedule a virtual CPU for milliseconds (steal
+time); nothing inside the guest, however high its priority, runs then. A **watcher** per
+CPU, pinned to it at the top ``SCHED_FIFO`` priority (which preempts every process of the
+bench), wakes every ``period_s`` and records each wake-up later than ``threshold_s`` as
+a stall ``(due, woke)`` on the monotonic clock the bench's nodes time their ticks with
+(:func:`time.perf_counter`). A deadline miss whose answer window lost most of its time
+to stalls is the machine's, not the bench's (:func:`explain_misses`).
+
+    python -m hil.timing.stalls --cpu 0 --out stalls-0.txt     # until SIGTERM / SIGINT
+
+Without the privilege for ``SCHED_FIFO`` the watcher says so and exits 2: at normal
+priority its lateness would include the bench's own load and explain nothing.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from collections.abc import Iterable, Sequence
+
+WATCH_PERIOD_S = 1e-3
+"""How often a watcher wakes."""
+STALL_THRESHOLD_S = 2e-3
+"""A wake-up this late is a stall (a FIFO-99 thread on an idle guest CPU wakes within
+~0.1 ms; a stall is an order of magnitude beyond that)."""
+
+
+@dataclass(frozen=True, slots=True)
+class Stall:
+    """A time no guest thread ran on ``cpu`` (s on the monotonic clock)."""
+
+    cpu: int
+    due_s: float
+    woke_s: float
+
+    @property
+    def length_s(self) -> float:
+        """How long the stall was (s)."""
+        return self.woke_s - self.due_s
+
+
+def merged(stalls: Iterable[Stall]) -> list[tuple[float, float]]:
+    """The union of the stalls of all CPUs as sorted, disjoint ``(start, end)`` spans (s):
+    the time at least one CPU was gone."""
+    spans = sorted((s.due_s, s.woke_s) for s in stalls)
+    out: list[tuple[float, float]] = []
+    for start, end in spans:
+        if out and start <= out[-1][1]:
+            out[-1] = (out[-1][0], max(out[-1][1], end))
+        else:
+            out.append((start, end))
+    return out
+
+
+def stolen_s(spans: Sequence[tuple[float, float]], start: float, end: float) -> float:
+    """The time of ``spans`` (from :func:`merged`) within ``[start, end]`` (s)."""
+    return sum(max(0.0, min(e, end) - max(s, start)) for s, e in spans)
+
+
+@dataclass(frozen=True, slots=True)
+class MissExplanation:
+    """The deadline misses of a run split into the machine's and the bench's."""
+
+    by_host: list[int]
+    """Ticks whose answer had less than a median round trip of time the host left it."""
+    unexplained: list[int]
+    slack_s: float
+    """The wall period less the median round trip (s): what a tick may lose to stalls and
+    still be answered in time."""
+
+
+def explain_misses(miss_ticks: Sequence[int], tick_s: Sequence[float],
+                   late_s: Sequence[float], spans: Sequence[tuple[float, float]], *,
+                   wall_period_s: float, latency_p50_s: float) -> MissExplanation:
+    """Which deadline misses the host stalls explain.
+
+    A miss at tick k means the command answering measurement k-1 (sent at tick k-1) had
+    not arrived when tick k started. The time the host left that answer is the window
+    ``tick_s[k] - tick_s[k-1]`` less what stalls took of it; a round trip normally needs
+    ``latency_p50_s``, so with less left the miss is the host's, provided the window was
+    not cut short by a late tick k-1 the host did not cause: after a stall the plant's
+    ticks catch up back to back, and tick k-1's lateness ``late_s[k-1]`` counts as the
+    host's when stalls cover all of it but the slack (wall period less the median round
+    trip).
+    """
+    slack = max(wall_period_s - latency_p50_s, 0.0)
+    by_host: list[int] = []
+    unexplained: list[int] = []
+    for k in miss_ticks:
+        if not 0 < k < len(tick_s):
+            unexplained.append(k)
+            continue
+        start, end = tick_s[k - 1], tick_s[k]
+        left = (end - start) - stolen_s(spans, start, end)
+        late = max(late_s[k - 1], 0.0)
+        late_by_host = late - stolen_s(spans, start - late, start) <= slack
+        (by_host if left < latency_p50_s and late_by_host else unexplained).append(k)
+    return MissExplanation(by_host=by_host, unexplained=unexplained, slack_s=slack)
+
+
+def read_stalls(path: Path) -> list[Stall]:
+    """The stalls a watcher wrote (``cpu due_s woke_s`` per line; a torn last line is
+    ignored)."""
+    out: list[Stall] = []
+    for line in path.read_text(encoding="utf-8").splitlines():
+        parts = line.split()
+        if len(parts) == 3:
+            try:
+                out.append(Stall(int(parts[0]), float(parts[1]), float(parts[2])))
+            except ValueError:
+                continue
+    return out
+
+
+def watch(cpu: int, out: Path, *, period_s: float = WATCH_PERIOD_S,
+          threshold_s: float = STALL_THRESHOLD_S, duration_s: float | None = None) -> int:
+    """Watch ``cpu`` until SIGTERM/SIGINT (or ``duration_s``), appending its stalls to
+    ``out``; returns the number of stalls."""
+    os.sched_setaffinity(0, {cpu})
+    os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(os.sched_get_priority_max(
+        os.SCHED_FIFO)))
+    stop = False
+
+    def _stop(_signum: int, _frame: object) -> None:
+        nonlocal stop
+        stop = True
+
+    signal.signal(signal.SIGTERM, _stop)
+    signal.signal(signal.SIGINT, _stop)
+    count = 0
+    with out.open("a", encoding="utf-8") as handle:
+        start = due = time.perf_counter()
+        while not stop and (duration_s is None or due - start < duration_s):
+            due += period_s
+            delay = due - time.perf_counter()
+            if delay > 0:
+                time.sleep(delay)
+            woke = time.perf_counter()
+            if woke - due > threshold_s:
+                handle.write(f"{cpu} {due!r} {woke!r}\n")
+                handle.flush()
+                count += 1
+            if woke - due > period_s:
+                due = woke  # one record per stall, not one per period it covered
+    return count
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m hil.timing.stalls``: one CPU's watcher."""
+    parser = argparse.ArgumentParser(prog="python -m hil.timing.stalls",
+                                     description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--cpu", type=int, required=True)
+    parser.add_argument("--out", type=Path, required=True)
+    parser.add_argument("--duration", type=float, default=None, help="s (default: until "
+                        "SIGTERM/SIGINT)")
+    args = parser.parse_args(argv)
+    try:
+        watch(args.cpu, args.out, duration_s=args.duration)
+    except PermissionError:
+        sys.stderr.write("hil.timing.stalls: no permission for SCHED_FIFO (root or "
+                         "CAP_SYS_NICE); a watcher at normal priority cannot tell host "
+                         "stalls from load\n")
+        return 2
+    except OSError as exc:
+        sys.stderr.write(f"hil.timing.stalls: {exc}\n")
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,76 @@
+"""Host-stall accounting: which deadline misses the machine explains."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from typing import TYPE_CHECKING
+
+import pytest
+
+from hil.timing.stalls import Stall, explain_misses, merged, read_stalls, stolen_s
+
+if TYPE_CHECKING:
+    from pathlib import Path
+
+
+def test_stalls_of_all_cpus_merge_into_disjoint_spans() -> None:
+    stalls = [Stall(0, 1.000, 1.004), Stall(1, 1.003, 1.010), Stall(0, 2.0, 2.001),
+              Stall(1, 0.5, 0.6)]
+    spans = merged(stalls)
+    assert spans == [(0.5, 0.6), (1.0, 1.01), (2.0, 2.001)]
+    assert stolen_s(spans, 0.55, 1.005) == pytest.approx(0.05 + 0.005, abs=1e-12)
+    assert stolen_s(spans, 3.0, 4.0) == 0.0
+
+
+def test_a_miss_is_the_hosts_only_when_the_stall_left_too_little_of_its_window() -> None:
+    period, p50 = 10e-3, 1e-3  # a window answers when >= 1 ms of it is left to the bench
+    ticks = [k * period for k in range(10)]
+    late = [0.0] * 10
+    spans = merged([Stall(0, 0.0305, 0.0399),    # 9.4 ms of tick 3 -> 4: 0.6 ms left
+                    Stall(1, 0.0605, 0.0650)])   # 4.5 ms of tick 6 -> 7: 5.5 ms left
+    result = explain_misses([4, 7, 9], ticks, late, spans, wall_period_s=period,
+                            latency_p50_s=p50)
+    assert result.by_host == [4]
+    assert result.unexplained == [7, 9]
+    assert result.slack_s == pytest.approx(9e-3)
+
+
+def test_ticks_catching_up_after_a_stall_are_the_hosts_misses() -> None:
+    period, p50 = 10e-3, 1e-3
+    # a 45 ms stall from 0.0205 s: ticks 3, 4, 5, 6 (due 0.03 ... 0.06) run back to back
+    # at 0.0655 + 0.1 ms each; their windows are too short for any round trip
+    ticks = [0.0, 0.01, 0.02, 0.0655, 0.0656, 0.0657, 0.0658, 0.07, 0.08]
+    late = [0.0, 0.0, 0.0, 0.0355, 0.0256, 0.0157, 0.0058, 0.0, 0.0]
+    spans = merged([Stall(0, 0.0205, 0.0655)])
+    result = explain_misses([3, 4, 5, 6, 7], ticks, late, spans, wall_period_s=period,
+                            latency_p50_s=p50)
+    assert result.by_host == [3, 4, 5, 6]
+    assert result.unexplained == [7]  # 4.2 ms of an unstolen window: the bench's
+    # the same back-to-back ticks without a stall: the plant itself was late, not the host
+    alone = explain_misses([4, 5, 6], ticks, late, [], wall_period_s=period,
+                           latency_p50_s=p50)
+    assert alone.by_host == []
+
+
+def test_stall_file_round_trip_ignores_a_torn_line(tmp_path: Path) -> None:
+    path = tmp_path / "stalls.txt"
+    path.write_text("0 1.5 1.51\n1 2.25 2.5\n0 3.0", encoding="utf-8")
+    assert read_stalls(path) == [Stall(0, 1.5, 1.51), Stall(1, 2.25, 2.5)]
+
+
+def test_the_watcher_runs_at_top_priority_or_says_why_not(tmp_path: Path) -> None:
+    out = tmp_path / "stalls-0.txt"
+    done = subprocess.run([sys.executable, "-m", "hil.timing.stalls", "--cpu", "0", "--out",
+                           str(out), "--duration", "0.3"], capture_output=True, text=True,
+                          timeout=60, check=False)
+    if done.returncode == 2:  # no SCHED_FIFO here: a clear line, no traceback
+        assert "SCHED_FIFO" in done.stderr
+        assert "Traceback" not in done.stderr
+        assert os.geteuid() != 0
+        return
+    assert done.returncode == 0, done.stderr
+    for stall in read_stalls(out):  # whatever this machine's host took, well formed
+        assert stall.cpu == 0
+        assert stall.length_s > 2e-3
