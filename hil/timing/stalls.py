@@ -9,6 +9,9 @@ a stall ``(due, woke)`` on the monotonic clock the bench's nodes time their tick
 to stalls is the machine's, not the bench's (:func:`explain_misses`).
 
     python -m hil.timing.stalls --cpu 0 --out stalls-0.txt     # until SIGTERM / SIGINT
+    python -m hil.timing.stalls --cpu 1 --out s.txt --duration 10   # this host, 10 s
+
+At the end it prints one line: the stalls, the time they took and the longest.
 
 Without the privilege for ``SCHED_FIFO`` the watcher says so and exits 2: at normal
 priority its lateness would include the bench's own load and explain nothing.
@@ -165,6 +168,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--duration", type=float, default=None, help="s (default: until "
                         "SIGTERM/SIGINT)")
     args = parser.parse_args(argv)
+    start = time.perf_counter()
     try:
         watch(args.cpu, args.out, duration_s=args.duration)
     except PermissionError:
@@ -175,6 +179,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     except OSError as exc:
         sys.stderr.write(f"hil.timing.stalls: {exc}\n")
         return 2
+    stalls = [st for st in read_stalls(args.out) if st.due_s >= start]
+    longest = max((st.length_s for st in stalls), default=0.0)
+    sys.stdout.write(f"cpu {args.cpu}: {len(stalls)} stalls > {STALL_THRESHOLD_S * 1e3:g} ms in "
+                     f"{time.perf_counter() - start:.1f} s, "
+                     f"{sum(st.length_s for st in stalls):.3f} s in all, longest "
+                     f"{longest * 1e3:.1f} ms\n")
     return 0
 
 

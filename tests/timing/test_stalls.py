@@ -71,6 +71,7 @@ def test_the_watcher_runs_at_top_priority_or_says_why_not(tmp_path: Path) -> Non
         assert os.geteuid() != 0
         return
     assert done.returncode == 0, done.stderr
+    assert done.stdout.startswith("cpu 0: "), done.stdout
     for stall in read_stalls(out):  # whatever this machine's host took, well formed
         assert stall.cpu == 0
         assert stall.length_s > 2e-3
