@@ -65,8 +65,11 @@ from firmware_model.config import EkfTuning, FocTuning, MotorModel, SensorModel
 LOAD_SETTLING_S = 1.5e-3
 """Default settling time of the load-torque estimate of the MPC firmware, s (module doc)."""
 LOAD_SETTLING_FOC_S = 2e-3
-"""Default for FOC, s: its filter only supplies the speed (the speed PI's integral rejects
-the load), and a slower observer gives the speed PI a quieter speed."""
+"""Default for FOC, s: its speed loop feeds the load estimate forward at every PWM period
+(:mod:`firmware_model.foc`), so the estimate's noise goes straight into i_q*; at 1.5 ms
+the paper cycle's i_q ripple grows 0.30 -> 0.37 A (position error RMS 4.1e-4 -> 4.7e-4
+rad, seeds 1-3), at 2.5-3 ms the speed dip at the 0.4 N*m step grows 0.58 -> 0.65-0.74
+rad/s (``scripts/figures.py``, README "Any motor")."""
 KAPPA = 4.55
 """``omega_o * load_settling_s`` of the load observer (calibrated, see module doc)."""
 SPEED_RATIO = 0.35

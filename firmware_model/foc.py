@@ -5,28 +5,41 @@ compensations"):
 
 1. Position P (``position_kp``, 1/s) with speed feed-forward:
    ``omega_cmd = omega_ref + K_p,pos (theta_ref - theta_hat)``.
-2. Speed PI (``speed_kp`` A*s/rad, ``speed_ki`` A/rad) with acceleration and
-   friction feed-forward ``(J alpha_ref + B omega_ref)/k_t``; output limited to
-   ``+-i_max``, conditional-integration anti-windup.
+2. Speed PI (``speed_kp`` A*s/rad, ``speed_ki`` A/rad) with acceleration, friction and
+   load-torque feed-forward ``(J alpha_ref + B omega_ref + T_l_hat)/k_t``; output
+   limited to ``+-i_max``, conditional-integration anti-windup.
 3. Current PIs (``current_kp`` V/A, ``current_ki`` V/(A*s)) on ``i_d* = 0`` and
-   ``i_q*`` with decoupling (``-p w L_q i_q`` on d) and back-EMF feed-forward
-   (``+p w (L_d i_d + psi_p)`` on q); the dq voltage is limited to
-   ``u_dc / sqrt(3)`` (SVPWM linear range), again with conditional integration.
+   ``i_q*`` with decoupling (``-p w L_q i_q`` on d), back-EMF (``+p w (L_d i_d +
+   psi_p)`` on q) and resistive-drop (``+R i_q*`` on q) feed-forward; the dq voltage
+   is limited to ``u_dc / sqrt(3)`` (SVPWM linear range), again with conditional
+   integration.
 4. Inverse Park at the electrical angle of the middle of the period the duties act
    over, then :mod:`firmware_model.svpwm`.
 
-Speed comes from the **same EKF** as the MPC (:mod:`firmware_model.ekf`), run at the
-PWM period and fed with the mean alpha-beta voltage of the duties it applied
-(centre-aligned PWM sampled in the middle of the zero vector sees the mean
-current, so the averaged model is the right one). Why not a PLL: the EKF uses the
-measured currents as a torque feed-forward, so its speed estimate has no lag during
-the 4500 rad/s^2 ramps, the FOC and MPC see the speed through the same filter
-(a fair comparison), and its load estimate is there for diagnostics
-(:attr:`FocFirmware.state_estimate`; the log's ``t_load_hat`` is NaN as SPEC §5
-wants for FOC). Not fed forward: tried, it cut FOC's error after the load steps
-(4.3e-4 -> 1.0e-4 rad over 0.15-0.2 s) and the cost of a 20 % J error (2.4x -> 1.7x),
-but its noise, clipped at i_max during the current-limited ramp, costs more there
-(seed 1 of the paper cycle 8.6e-4 -> 1.0e-3 rad).
+Speed and load torque come from the **same EKF** as the MPC's (:mod:`firmware_model.ekf`),
+run at the PWM period and fed with the mean alpha-beta voltage of the duties it applied
+(centre-aligned PWM sampled in the middle of the zero vector sees the mean current, so
+the averaged model is the right one). Why not a PLL: the EKF uses the measured currents
+as a torque feed-forward, so its speed estimate has no lag during the 4500 rad/s^2
+ramps, the FOC and MPC see the speed through the same filter (a fair comparison), and
+its load estimate rejects a load step (or the torque a wrong J leaves short during a
+ramp) at the observer's pace instead of the speed PI integral's (a 7.6 A step needs
+7.6 A / K_i = 5.2 mrad of integrated speed error with the paper motor's 1458 A/rad).
+The log's ``t_load_hat`` stays NaN, as SPEC §5 wants for FOC
+(:attr:`FocFirmware.state_estimate` has the estimate).
+
+Why the two feed-forwards beyond the classic decoupling and back-EMF (measured with
+``scripts/figures.py``, README "Any motor"):
+
+* **Resistive drop** ``R i_q*``: the technical optimum's PI cancels the winding pole, so
+  its integral alone must supply ``R i``. At a current step the voltage limit holds
+  the integral (conditional integration) while the current rises, and afterwards the
+  current creeps to its reference with the winding's time constant ``L/R`` (2.75 ms on
+  the paper motor: i_q 38.5 -> 39.9 A over 7 ms against i_q* = 40 A at the ramp's
+  start). With the drop fed forward the integral only takes up the model's error.
+* **Load estimate** ``T_l_hat / k_t``: see above; with the plant's J +20 % and R +30 %
+  against the firmware's belief and a 2 deg encoder offset, the position error grows
+  1.8x instead of 2.3x.
 
 With ``actuation_delay_steps = 1`` the controller runs on the EKF's prediction at
 ``t_{k+1}`` (made with the duties already applied), the usual delay compensation.
@@ -131,15 +144,15 @@ def foc_step(ws: FloatBuffer, iw: IntBuffer, i_a_code: int, i_b_code: int,  # no
         base, F = _ekf.predict_with_jacobian(x_c, u_prev_a, u_prev_b, mp)
         _w.write_cov(ws, _w.P, _ekf.propagate_covariance(P_c, F, q))
         t_b = (k + 1) * dt
-    i_d, i_q, w, th, _tl = base
-    _r, l_d, l_q, psi, p, j, b, k_t, _dt = mp
+    i_d, i_q, w, th, t_load = base
+    r, l_d, l_q, psi, p, j, b, k_t, _dt = mp
     theta_ref, omega_ref, alpha_ref = evaluate_ramp(ws, _w.SEG, iw[_w.NSEG], t_b)
     q = (q[0], q[1], q[2], _w.load_variance(ws, iw[_w.NSEG], t_b, dt))
     # position P with speed feed-forward
     omega_cmd = omega_ref + ws[_POS_KP] * (theta_ref - th)
-    # speed PI with acceleration + friction feed-forward, limit +-i_max
+    # speed PI with acceleration, friction and load-torque feed-forward, limit +-i_max
     e_w = omega_cmd - w
-    i_ff = (j * alpha_ref + b * omega_ref) / k_t
+    i_ff = (j * alpha_ref + b * omega_ref + t_load) / k_t
     int_w_old = ws[_INT_W]
     int_w = int_w_old + ws[_SPEED_KI] * dt * e_w
     i_q_ref = i_ff + ws[_SPEED_KP] * e_w + int_w
@@ -152,14 +165,14 @@ def foc_step(ws: FloatBuffer, iw: IntBuffer, i_a_code: int, i_b_code: int,  # no
         i_q_ref = -i_max
         if e_w < 0.0:
             int_w = int_w_old
-    # current PIs with decoupling and back-EMF feed-forward
+    # current PIs with decoupling, back-EMF and resistive-drop feed-forward
     e_d = -i_d
     e_q = i_q_ref - i_q
     w_el = p * w
     int_d = ws[_INT_D] + ws[_CUR_KI] * dt * e_d
     int_q = ws[_INT_Q] + ws[_CUR_KI] * dt * e_q
     u_d = ws[_CUR_KP] * e_d + int_d - w_el * l_q * i_q
-    u_q = ws[_CUR_KP] * e_q + int_q + w_el * (l_d * i_d + psi)
+    u_q = ws[_CUR_KP] * e_q + int_q + w_el * (l_d * i_d + psi) + r * i_q_ref
     u_dc = ws[_w.U_DC]
     u_d, u_q, limited = limit_voltage(u_d, u_q, u_dc / _SQRT3)
     if limited:
@@ -314,8 +327,8 @@ class FocFirmware(_w.WorkspaceFirmware):
     def log(self) -> FirmwareLog:
         """References and corrected estimates at ``t_k``; cost NaN (no cost in FOC).
 
-        ``t_load_hat`` is NaN (SPEC §5): FOC does not use a load estimate; the EKF's
-        internal one is available through :attr:`state_estimate`.
+        ``t_load_hat`` is NaN (SPEC §5 fixes it for FOC); the estimate the speed loop feeds
+        forward is available through :attr:`state_estimate`.
         """
         return FirmwareLog(*_w.read_block(self._ws, _w.LOG, _w.LOG_SIZE))
 

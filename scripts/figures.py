@@ -22,7 +22,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from hil.config import BenchConfig  # noqa: E402
+from hil.config import BenchConfig, inline_scenario  # noqa: E402
 from hil.feasibility import cycle_feasibility  # noqa: E402
 from hil.report.metrics import compute_metrics, load_step_settling, speed_dip  # noqa: E402
 from hil.runtime.offline import simulate  # noqa: E402
@@ -38,7 +38,10 @@ HAND_TUNED_EKF = {"q_i": 1e-2, "q_omega": 1e-4, "q_theta": 1e-8, "q_t_load": 1e-
 
 
 def _doc(name: str) -> dict[str, Any]:
-    return tomllib.loads((CONFIGS / f"{name}.toml").read_text(encoding="utf-8"))
+    """A shipped config as a document, the scenario file it names inlined (so the tables
+    can edit its keys)."""
+    path = CONFIGS / f"{name}.toml"
+    return inline_scenario(tomllib.loads(path.read_text(encoding="utf-8")), path, str(path))
 
 
 def _run(doc: dict[str, Any], seed: int = 1) -> tuple[Any, dict[str, Any]]:

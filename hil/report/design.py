@@ -35,13 +35,15 @@ def describe_design(config: BenchConfig) -> list[str]:
             f"FOC at {g.pwm_frequency:g} Hz (T_pwm {1e6 / g.pwm_frequency:g} us):",
             f"  current PI K_p {g.current_kp:.4g} V/A, K_i {g.current_ki:.4g} V/(A*s) "
             f"(designed {d.gains.current_kp:.4g}, {d.gains.current_ki:.4g}: technical optimum,"
-            f" zero at R/L, bandwidth 1/(2 T_pwm) = {d.current_bandwidth:.0f} rad/s)",
+            f" zero at R/L, bandwidth 1/(2 T_pwm) = {d.current_bandwidth:.0f} rad/s), "
+            "decoupling, back-EMF and resistive-drop (R i_q*) feed-forward",
             f"  speed PI K_p {g.speed_kp:.4g} A*s/rad, K_i {g.speed_ki:.4g} A/rad (designed "
             f"{d.gains.speed_kp:.4g}, {d.gains.speed_ki:.4g}: symmetric optimum a = "
             f"{design.SPEED_LOOP_A:g}, T_e = {design.SPEED_DELAY_PERIODS:g} T_pwm, crossover "
-            f"{d.speed_crossover:.0f} rad/s, T_i {1e3 * d.speed_integral_time:.2f} ms)",
+            f"{d.speed_crossover:.0f} rad/s, T_i {1e3 * d.speed_integral_time:.2f} ms), "
+            "acceleration, friction and load-estimate (T_l_hat / k_t) feed-forward",
             f"  position P K_p {g.position_kp:.4g} 1/s (designed {d.gains.position_kp:.4g} = "
-            "1/(2 T_i)), speed and acceleration feed-forward",
+            "1/(2 T_i)), speed feed-forward",
         ]
         dt = 1.0 / fw.foc.pwm_frequency
     else:

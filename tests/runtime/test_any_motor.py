@@ -60,7 +60,9 @@ def test_designed_defaults_track_on_another_motor(motor: str, kind: str) -> None
 _STANDSTILL_SHORTFALL = (
     "issue 12, not met: at standstill the rotor hunts over 1-3 encoder counts and the "
     "0.5 ms mean of T_l_hat leaves +-5 % of the step (quantisation, see "
-    "test_standstill_load_noise_is_encoder_quantisation and README 'Any motor')")
+    "test_standstill_load_noise_is_encoder_quantisation and README 'Any motor'): T_l_hat std "
+    "there 0.057 / 0.18 / 0.011 N*m (paper / heavy / small, designed MPC, seed 1) against "
+    "bands of +-0.010 / 0.050 / 0.0025 N*m; reading count edges and dwell only halves it")
 
 
 def _settling(doc: dict[str, Any]) -> list[Any]:
@@ -113,13 +115,7 @@ def test_standstill_load_noise_is_encoder_quantisation() -> None:
     assert coarse >= 1.6 * fine, (fine, coarse)
 
 
-MISMATCH_CONFIGS = (
-    "paper_mpc_position_designed",
-    "paper_mpc_speed_p",
-    pytest.param("paper_foc", marks=pytest.mark.xfail(
-        strict=True, reason="issue 12, not met: 2.32x (the speed PI's integral takes up the "
-        "J error; FOC does not feed the load estimate forward, see firmware_model/foc.py)")),
-)
+MISMATCH_CONFIGS = ("paper_mpc_position_designed", "paper_mpc_speed_p", "paper_foc")
 
 
 @pytest.mark.parametrize("name", MISMATCH_CONFIGS)
@@ -128,7 +124,9 @@ def test_model_mismatch_costs_at_most_twice_the_error(name: str) -> None:
     does not know, on the paper motor (i_max 52 A: the heavier rotor needs 45 A for the
     ramp, which the paper's 40 A cannot give). 2x is the issue's bound; the ratio is
     above 1 (the mismatch costs something). The designed EKF allows for a 25 % J error
-    (``j_uncertainty``): measured 1.65x (full MPC), 1.95x (P+MPC)."""
+    (``j_uncertainty``), which the MPCs' cost and FOC's speed loop take up through the
+    load estimate: measured 1.65x (full MPC), 1.95x (P+MPC), 1.82x (FOC; seeds 2-4
+    1.72-1.82x; 2.32x before FOC fed the load estimate and the resistive drop forward)."""
     doc = _doc(name)
     doc["controller"]["i_max"] = 52.0
     _, matched = _run(doc)

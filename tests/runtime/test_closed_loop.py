@@ -126,5 +126,19 @@ def test_speed_dip_at_the_load_step_of_designed_mpc(paper: Callable[[str], Bench
     assert dip <= 0.6  # issue 12: 0.78 with the earlier hand-tuned EKF, 0.43 designed
 
 
+def test_foc_current_reaches_its_limit_after_the_voltage_limited_rise(
+        paper: Callable[[str], BenchRun]) -> None:
+    """At the ramp's start i_q* sits at i_max = 40 A (the ramp needs 37.8 A and the position
+    error saturates the speed PI). The current loop closes at 1/(2 T_pwm) = 5 krad/s
+    (0.2 ms), so 1.5 ms after the rise the current is at its reference. Without the
+    resistive-drop feed-forward the PI's integral, held by the voltage limit during the
+    rise, supplied R i_q afterwards and the current crept up with L/R = 2.75 ms: 39.0-39.3 A
+    mean over this window (seeds 1-3); now 40.2-40.4 A (PWM-centre samples)."""
+    run = paper("paper_foc")
+    t = run.signal("t")
+    window = (t >= 0.0065) & (t < 0.0085)
+    assert float(np.mean(run.signal("i_q")[window])) >= 39.7
+
+
 def test_foc_has_no_load_estimate_in_its_log(paper: Callable[[str], BenchRun]) -> None:
     assert paper("paper_foc").metrics["load_torque_estimate_error_nm"] is None
