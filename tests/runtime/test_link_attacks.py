@@ -18,11 +18,13 @@ import sys
 import threading
 import time
 import uuid
+from contextlib import contextmanager
 from typing import TYPE_CHECKING
 
 import can
 import numpy as np
 import pytest
+from tomltext import set_keys
 
 from firmware_model.drive import DriveCommand, StateCommand
 from firmware_model.signals import GateCommand, Measurement
@@ -37,6 +39,7 @@ from hil.runtime.firmware_node import FirmwareNode
 from hil.runtime.offline import simulate
 
 if TYPE_CHECKING:
+    from collections.abc import Iterator
     from pathlib import Path
 
 HIL = [sys.executable, "-m", "hil.cli.main"]
@@ -44,8 +47,8 @@ HIL = [sys.executable, "-m", "hil.cli.main"]
 
 def _with_link(short_config, **keys: int) -> Path:  # type: ignore[no-untyped-def]
     path: Path = short_config("paper_mpc_position_designed")
-    text = path.read_text(encoding="utf-8") + "\n[link]\n" + "".join(
-        f"{k} = {v}\n" for k, v in keys.items())
+    text = set_keys(path.read_text(encoding="utf-8"), "link",
+                    {k: str(v) for k, v in keys.items()})
     path.write_text(text, encoding="utf-8")
     return path
 
@@ -85,12 +88,10 @@ class _Peer:
         self.bus.shutdown()
 
 
-@pytest.mark.timeout(120)
-@pytest.mark.parametrize("invalid", [4, 5])
-def test_invalid_measurements_in_a_row_request_the_safe_state(
-        short_config, invalid: int) -> None:  # type: ignore[no-untyped-def]
-    limit = 5
-    config = BenchConfig.from_toml(_with_link(short_config, max_invalid_measurements=limit))
+@contextmanager
+def _served(config: BenchConfig) -> Iterator[tuple[FirmwareNode, _Peer, Codec]]:
+    """A FirmwareNode serving a fresh ``virtual`` channel in a thread, and the test's peer
+    on it; on leaving, the peer sends STOP and the node's thread has ended."""
     codec = Codec()
     channel = f"hil-i10-link-{uuid.uuid4().hex}"
     node_bus = can.Bus(interface="virtual", channel=channel, ignore_config=True)
@@ -99,6 +100,22 @@ def test_invalid_measurements_in_a_row_request_the_safe_state(
     thread = threading.Thread(target=node.run, daemon=True)
     thread.start()
     try:
+        yield node, peer, codec
+        peer.send(codec.encode_control(BenchControl(command=BenchCommand.STOP)))
+        thread.join(10.0)
+        assert not thread.is_alive()
+    finally:
+        peer.close()
+        node_bus.shutdown()
+
+
+@pytest.mark.timeout(120)
+@pytest.mark.parametrize("invalid", [4, 5])
+def test_invalid_measurements_in_a_row_request_the_safe_state(
+        short_config, invalid: int) -> None:  # type: ignore[no-untyped-def]
+    limit = 5
+    config = BenchConfig.from_toml(_with_link(short_config, max_invalid_measurements=limit))
+    with _served(config) as (node, peer, codec):
         meas_id = codec.frame_ids[MEASUREMENT]
         # the bench's side enables the drive (CiA 402) from step 0; a disabled drive answers
         # every measurement with Enable = 0
@@ -119,12 +136,6 @@ def test_invalid_measurements_in_a_row_request_the_safe_state(
         else:  # the request echoes the measurement expected next; nothing follows
             assert (answer.counter, answer.enable) == (1, False)
             assert peer.command(0.5) is None  # measurement 1 itself is not answered
-        peer.send(codec.encode_control(BenchControl(command=BenchCommand.STOP)))
-        thread.join(10.0)
-        assert not thread.is_alive()
-    finally:
-        peer.close()
-        node_bus.shutdown()
     counters = node.counters
     assert counters.corrupt == invalid
     assert counters.safe_state_requests == (1 if invalid >= limit else 0)
@@ -138,14 +149,7 @@ def test_a_forged_or_replayed_measurement_costs_itself_not_the_stream(
     legitimate measurement was out of order, so the firmware never answered again (lockstep
     deadlocked, real time tripped the watchdog)."""
     config = BenchConfig.from_toml(short_config("paper_mpc_position_designed"))
-    codec = Codec()
-    channel = f"hil-i10-link-{uuid.uuid4().hex}"
-    node_bus = can.Bus(interface="virtual", channel=channel, ignore_config=True)
-    peer = _Peer(channel, codec)
-    node = FirmwareNode(config, node_bus, codec, peer_timeout=30.0)
-    thread = threading.Thread(target=node.run, daemon=True)
-    thread.start()
-    try:
+    with _served(config) as (node, peer, codec):
         def meas(c: int) -> tuple[int, bytes]:
             return codec.encode_measurement(Measurement(c % 256, 0, 0, 0))
 
@@ -162,12 +166,6 @@ def test_a_forged_or_replayed_measurement_costs_itself_not_the_stream(
                 peer.send(meas(1))  # replayed old frame
                 assert peer.command(0.3) is None
         assert answers == [0, 1, 2, 3, 4, 5]  # every legitimate one answered
-        peer.send(codec.encode_control(BenchControl(command=BenchCommand.STOP)))
-        thread.join(10.0)
-        assert not thread.is_alive()
-    finally:
-        peer.close()
-        node_bus.shutdown()
     counters = node.counters
     assert (counters.out_of_order, counters.lost, counters.gaps) == (2, 0, 0)
     assert node.firmware.gaps == (0, 0)  # the time base never jumped
@@ -183,25 +181,13 @@ def test_link_keys_set_the_firmware_receiver(short_config, max_delta: int, min_o
     path = _with_link(short_config, e2e_max_delta_counter=max_delta,
                       e2e_min_ok_to_valid=min_ok)
     config = BenchConfig.from_toml(path)
-    codec = Codec()
-    channel = f"hil-i10-link-{uuid.uuid4().hex}"
-    node_bus = can.Bus(interface="virtual", channel=channel, ignore_config=True)
-    peer = _Peer(channel, codec)
-    node = FirmwareNode(config, node_bus, codec, peer_timeout=30.0)
-    thread = threading.Thread(target=node.run, daemon=True)
-    thread.start()
     got = []
-    try:
+    with _served(config) as (node, peer, codec):
         for c in (0, 2, 3, 4, 5, 6):  # measurement 1 lost
             peer.send(codec.encode_measurement(Measurement(c, 0, 0, 0)))
             answer = peer.command(20.0 if c == 0 else 0.5)
             if answer is not None:
                 got.append(answer.counter)
-        peer.send(codec.encode_control(BenchControl(command=BenchCommand.STOP)))
-        thread.join(10.0)
-    finally:
-        peer.close()
-        node_bus.shutdown()
     assert got == answered
     gaps, periods = node.firmware.gaps
     if max_delta > 1:
@@ -215,8 +201,8 @@ def test_link_keys_set_the_firmware_receiver(short_config, max_delta: int, min_o
 @pytest.mark.timeout(600)
 def test_forged_heartbeats_do_not_stop_a_live_bench(short_config, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
     path = short_config("paper_mpc_position_designed")
-    text = path.read_text(encoding="utf-8").replace(
-        "[timing]\n", "[timing]\nmax_frames_corrupt = 100000  # the forged frames below\n")
+    # room for the forged frames below
+    text = set_keys(path.read_text(encoding="utf-8"), "timing", {"max_frames_corrupt": "100000"})
     path.write_text(text, encoding="utf-8")
     codec = Codec()
     rng = np.random.default_rng(10)
