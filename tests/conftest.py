@@ -15,11 +15,15 @@ if os.environ.get("HIL_IN_VM"):
 
 import can.interfaces.virtual
 import pytest
+from hilcli import run_hil
 
 from hil.link.hub import EmbeddedHub
 
 if TYPE_CHECKING:
+    import subprocess
     from collections.abc import Callable, Iterator
+
+    from hilcli import HilCli
 
 
 @pytest.fixture(autouse=True)
@@ -57,3 +61,14 @@ def fresh_hub() -> Iterator[str]:
     """A hub of the test's own (no traffic from other tests); yields its channel URL."""
     with EmbeddedHub() as running:
         yield running.channel
+
+
+@pytest.fixture
+def hil_cli(capsys: pytest.CaptureFixture[str]) -> HilCli:
+    """The real `hil` command line in this process: ``hil_cli("replay", ...)`` returns a
+    ``CompletedProcess`` (exit code, captured stdout and stderr)."""
+
+    def run(*args: str) -> subprocess.CompletedProcess[str]:
+        return run_hil(capsys, *args)
+
+    return run

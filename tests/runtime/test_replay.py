@@ -18,21 +18,10 @@ from hil.link.codec import Codec
 if TYPE_CHECKING:
     from pathlib import Path
 
+    from hilcli import HilCli
+
 HIL = [sys.executable, "-m", "hil.cli.main"]
 CHANGED_STEP = 300  # a gate frame in the middle of the ramp (counter 300 % 256 = 44)
-
-
-def _cli(capsys: pytest.CaptureFixture[str], *args: str) -> subprocess.CompletedProcess[str]:
-    """The real `hil` command line, in this process (no interpreter start-up per call)."""
-    from hil.cli.main import main
-
-    capsys.readouterr()
-    try:
-        code = main(list(args))
-    except SystemExit as exc:  # argparse rejects a value
-        code = exc.code if isinstance(exc.code, int) else 2
-    captured = capsys.readouterr()
-    return subprocess.CompletedProcess(list(args), code, captured.out, captured.err)
 
 
 def _with_changed_gate(src: Path, dst: Path, step: int) -> tuple[int, int, int]:
@@ -73,10 +62,10 @@ def _with_changed_gate(src: Path, dst: Path, step: int) -> tuple[int, int, int]:
 
 @pytest.mark.timeout(600)
 def test_recorded_lockstep_run_replays_exactly(
-    recorded_lockstep: tuple[Path, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+    recorded_lockstep: tuple[Path, Path], tmp_path: Path, hil_cli: HilCli
 ) -> None:
     config, log = recorded_lockstep
-    proc = _cli(capsys, "replay", str(config), str(log))
+    proc = hil_cli("replay", str(config), str(log))
     assert proc.returncode == 0, proc.stderr
     assert "exact, 800 commands reproduced over 800 measurements" in proc.stdout
     # the same frames in candump format replay exactly too (read by can.LogReader)
@@ -84,18 +73,18 @@ def test_recorded_lockstep_run_replays_exactly(
     with can.Logger(str(candump)) as writer:
         for msg in can.LogReader(str(log)):
             writer.on_message_received(msg)
-    proc = _cli(capsys, "replay", str(config), str(candump))
+    proc = hil_cli("replay", str(config), str(candump))
     assert proc.returncode == 0, proc.stderr
 
 
 @pytest.mark.timeout(600)
 def test_one_changed_gate_frame_is_reported_at_that_frame(
-    recorded_lockstep: tuple[Path, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+    recorded_lockstep: tuple[Path, Path], tmp_path: Path, hil_cli: HilCli
 ) -> None:
     config, log = recorded_lockstep
     changed = tmp_path / "changed.log"
     counter, old, new = _with_changed_gate(log, changed, CHANGED_STEP)
-    proc = _cli(capsys, "replay", str(config), str(changed))
+    proc = hil_cli("replay", str(config), str(changed))
     assert proc.returncode == 1, proc.stderr
     line = proc.stderr.splitlines()[0]
     assert f"step {CHANGED_STEP} (t = {CHANGED_STEP * 25e-6:.6f} s, counter {counter}," in line
@@ -105,7 +94,7 @@ def test_one_changed_gate_frame_is_reported_at_that_frame(
 
 
 def test_unreadable_recordings_and_misplaced_bus_options_exit_2(
-    recorded_lockstep: tuple[Path, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+    recorded_lockstep: tuple[Path, Path], tmp_path: Path, hil_cli: HilCli
 ) -> None:
     config, log = recorded_lockstep
     garbage = tmp_path / "garbage.blf"
@@ -115,12 +104,12 @@ def test_unreadable_recordings_and_misplaced_bus_options_exit_2(
     unknown = tmp_path / "bus.xyz"
     unknown.write_text("x", encoding="utf-8")
     for path in (tmp_path / "missing.asc", garbage, empty, unknown):
-        proc = _cli(capsys, "replay", str(config), str(path))
+        proc = hil_cli("replay", str(config), str(path))
         assert proc.returncode == 2, (path, proc.stderr)
         assert proc.stderr.startswith("error: ")
         assert str(path) in proc.stderr
         assert "Traceback" not in proc.stderr
-    proc = _cli(capsys, "replay", str(config), str(log), "-i", "virtual")
+    proc = hil_cli("replay", str(config), str(log), "-i", "virtual")
     assert proc.returncode == 2
     assert "only apply with --to-bus" in proc.stderr
 
@@ -163,11 +152,10 @@ def test_to_bus_plays_the_recording_at_its_timing(
 
 
 def test_to_bus_on_a_physical_interface_needs_arm(
-    recorded_lockstep: tuple[Path, Path], capsys: pytest.CaptureFixture[str]
+    recorded_lockstep: tuple[Path, Path], hil_cli: HilCli
 ) -> None:
     config, log = recorded_lockstep
-    proc = _cli(
-        capsys, "replay", str(config), str(log), "--to-bus", "-i", "socketcan", "-c", "can0"
-    )
+    proc = hil_cli(
+        "replay", str(config), str(log), "--to-bus", "-i", "socketcan", "-c", "can0")
     assert proc.returncode == 2
     assert "--arm" in proc.stderr

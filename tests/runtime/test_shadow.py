@@ -7,7 +7,7 @@ import json
 import subprocess
 import sys
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import can
 import pytest
@@ -20,6 +20,9 @@ from hil.runtime.offline import simulate
 from hil.runtime.shadow import Shadow
 from tests.shipped import config_text
 
+if TYPE_CHECKING:
+    from hilcli import HilCli
+
 HIL = [sys.executable, "-m", "hil.cli.main"]
 CONFIGS = Path(__file__).resolve().parents[2] / "bench_configs"
 ROOT_CONFIG = str(CONFIGS / "paper_mpc_position_designed.toml")
@@ -29,19 +32,6 @@ def _hil(*args: str, timeout: float = 300.0) -> subprocess.CompletedProcess[str]
     return subprocess.run(
         [*HIL, *args], capture_output=True, text=True, timeout=timeout, check=False
     )
-
-
-def _cli(capsys: pytest.CaptureFixture[str], *args: str) -> subprocess.CompletedProcess[str]:
-    """The real `hil` command line, in this process (no interpreter start-up per call)."""
-    from hil.cli.main import main
-
-    capsys.readouterr()
-    try:
-        code = main(list(args))
-    except SystemExit as exc:  # argparse rejects a value
-        code = exc.code if isinstance(exc.code, int) else 2
-    captured = capsys.readouterr()
-    return subprocess.CompletedProcess(list(args), code, captured.out, captured.err)
 
 
 def weight_off(src: Path, dst: Path) -> Path:
@@ -156,10 +146,10 @@ def test_live_shadow_beside_a_firmware_with_one_weight_10_percent_off(
 
 
 def test_shadow_over_a_recording(
-    recorded_lockstep: tuple[Path, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+    recorded_lockstep: tuple[Path, Path], tmp_path: Path, hil_cli: HilCli
 ) -> None:
     config, log = recorded_lockstep
-    proc = _cli(capsys, "shadow", str(config), str(log), "--out", str(tmp_path / "same"))
+    proc = hil_cli("shadow", str(config), str(log), "--out", str(tmp_path / "same"))
     assert proc.returncode == 0, proc.stderr
     data = _json(tmp_path / "same" / "shadow.json")
     assert data["agreement"] == 1.0
@@ -171,8 +161,7 @@ def test_shadow_over_a_recording(
     # a model whose w4 is 10 % off, judging the recorded firmware, with ties taken strictly
     other = tmp_path / "w4_off.toml"
     other.write_text(config.read_text(encoding="utf-8").replace("\nw4 = 3e-6\n", "\nw4 = 3.3e-6\n"))
-    strict = _cli(
-        capsys,
+    strict = hil_cli(
         "shadow",
         str(other),
         str(log),
@@ -186,8 +175,7 @@ def test_shadow_over_a_recording(
     assert s["near_ties"] == 0
     assert s["mismatches"] > 0
     assert s["agreement"] == (800 - s["mismatches"]) / 800
-    loose = _cli(
-        capsys,
+    loose = hil_cli(
         "shadow",
         str(other),
         str(log),
@@ -200,8 +188,7 @@ def test_shadow_over_a_recording(
     lo = _json(tmp_path / "loose" / "shadow.json")
     assert lo["mismatches"] < s["mismatches"]
     assert lo["near_ties"] == s["mismatches"] - lo["mismatches"]
-    enough = _cli(
-        capsys,
+    enough = hil_cli(
         "shadow",
         str(other),
         str(log),
@@ -216,21 +203,20 @@ def test_shadow_over_a_recording(
 
 
 def test_shadow_refuses_what_it_cannot_judge(
-    recorded_lockstep: tuple[Path, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+    recorded_lockstep: tuple[Path, Path], tmp_path: Path, hil_cli: HilCli
 ) -> None:
     config, log = recorded_lockstep
-    foc = _cli(capsys, "shadow", str(CONFIGS / "paper_foc.toml"), str(log), "--out", str(tmp_path))
+    foc = hil_cli(
+        "shadow", str(CONFIGS / "paper_foc.toml"), str(log), "--out", str(tmp_path))
     assert foc.returncode == 2
     assert "FCS-MPC" in foc.stderr
-    bus = _cli(capsys, "shadow", str(config), str(log), "--out", str(tmp_path), "-i", "virtual")
+    bus = hil_cli("shadow", str(config), str(log), "--out", str(tmp_path), "-i", "virtual")
     assert bus.returncode == 2
-    bad = _cli(
-        capsys, "shadow", str(config), str(log), "--out", str(tmp_path), "--min-agreement", "2"
-    )
+    bad = hil_cli(
+        "shadow", str(config), str(log), "--out", str(tmp_path), "--min-agreement", "2")
     assert bad.returncode == 2
-    missing = _cli(
-        capsys, "shadow", str(config), str(tmp_path / "nope.blf"), "--out", str(tmp_path)
-    )
+    missing = hil_cli(
+        "shadow", str(config), str(tmp_path / "nope.blf"), "--out", str(tmp_path))
     assert missing.returncode == 2
     assert "nope.blf" in missing.stderr
 
