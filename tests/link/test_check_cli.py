@@ -25,71 +25,29 @@ def test_lockstep_on_a_virtual_bus_is_never_refused(capsys: pytest.CaptureFixtur
     assert "111..135" in out
 
 
+def _realtime(config: str, *extra: str) -> list[str]:
+    """``hil check CONFIG --mode realtime`` on a physical 1 Mbit/s bus, background frames
+    (telemetry, truth, heartbeats) off, then ``extra``."""
+    return ["check", config, "--mode", "realtime", *PHYSICAL, "-b", "1000000",
+            "--telemetry-rate", "0", "--truth-rate", "0", "--heartbeat-rate", "0", *extra]
+
+
 def test_realtime_mpc_on_a_physical_bus_is_refused_with_the_achievable_period(
     capsys: pytest.CaptureFixture[str],
 ) -> None:
-    code = main(
-        [
-            "check",
-            MPC,
-            "--mode",
-            "realtime",
-            *PHYSICAL,
-            "-b",
-            "1000000",
-            "--telemetry-rate",
-            "0",
-            "--truth-rate",
-            "0",
-            "--heartbeat-rate",
-            "0",
-        ]
-    )
-    assert code == 2
+    assert main(_realtime(MPC)) == 2
     captured = capsys.readouterr()
     assert "achievable period" in captured.err
     assert "240.0 µs" in captured.err  # 135 + 105 bits at 1 Mbit/s
 
 
 def test_realtime_fits_when_time_scale_is_large_enough() -> None:
-    args = [
-        "check",
-        MPC,
-        "--mode",
-        "realtime",
-        *PHYSICAL,
-        "-b",
-        "1000000",
-        "--telemetry-rate",
-        "0",
-        "--truth-rate",
-        "0",
-        "--heartbeat-rate",
-        "0",
-    ]
-    assert main([*args, "--time-scale", "9.5"]) == 2
-    assert main([*args, "--time-scale", "9.6"]) == 0  # 240 µs
+    assert main(_realtime(MPC, "--time-scale", "9.5")) == 2
+    assert main(_realtime(MPC, "--time-scale", "9.6")) == 0  # 240 µs
 
 
 def test_foc_on_can_fd(capsys: pytest.CaptureFixture[str]) -> None:
-    args = [
-        "check",
-        FOC,
-        "--mode",
-        "realtime",
-        *PHYSICAL,
-        "-b",
-        "1000000",
-        "--fd",
-        "--data-bitrate",
-        "5000000",
-        "--truth-rate",
-        "0",
-        "--telemetry-rate",
-        "0",
-        "--heartbeat-rate",
-        "0",
-    ]
+    args = _realtime(FOC, "--fd", "--data-bitrate", "5000000")
     assert main(args) == 2  # 113 µs worst round trip > 100 µs PWM period
     assert "113.2 µs" in capsys.readouterr().err
     assert main([*args, "--time-scale", "1.2"]) == 0
