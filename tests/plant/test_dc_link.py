@@ -8,42 +8,36 @@ from __future__ import annotations
 import dataclasses
 import math
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pytest
+from rig import MOTOR, T_S, ideal_emulator
 
 from firmware_model.signals import GateCommand
 from hil.config import BenchConfig
 from hil.plant.dc_link import dc_link_update
-from hil.plant.emulator import PlantEmulator
-from hil.plant.faults import DcLinkSag, FaultWindow, PlantFaultSchedule
+from hil.plant.faults import DcLinkSag, FaultWindow
 from hil.plant.params import (
     DcLinkParams,
-    InverterParams,
     LatchCause,
-    LoadProfile,
-    PmsmParams,
     SafeState,
     SafetyParams,
-    SensorParams,
 )
 from hil.runtime.offline import simulate
 
+if TYPE_CHECKING:
+    from hil.plant.emulator import PlantEmulator
+
 ROOT = Path(__file__).resolve().parents[2]
-MOTOR = PmsmParams(r_s=0.12, l_d=0.33e-3, l_q=0.33e-3, psi_p=0.07 / 7.5, p=5,
-                   j_rotor=5.88e-4, b_visc=1e-4)
-T_S = 25e-6
 INF = math.inf
 
 
 def _emulator(dc_link: DcLinkParams | None, *, faults: tuple[FaultWindow, ...] = (),
               safety: SafetyParams | None = None, j_rotor: float = MOTOR.j_rotor,
               ) -> PlantEmulator:
-    motor = dataclasses.replace(MOTOR, j_rotor=j_rotor)
-    emu = PlantEmulator(motor, InverterParams(u_dc=48.0), SensorParams(current_noise_std=0.0),
-                        LoadProfile(), control_period=T_S, pwm=False, actuation_delay_steps=0,
-                        rng=np.random.default_rng(1), safety=safety,
-                        faults=PlantFaultSchedule(faults), dc_link=dc_link)
+    emu = ideal_emulator(motor=dataclasses.replace(MOTOR, j_rotor=j_rotor), safety=safety,
+                         faults=faults, dc_link=dc_link)
     emu.start()
     return emu
 

@@ -6,14 +6,15 @@ from __future__ import annotations
 import math
 import tomllib
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pytest
+from rig import MOTOR, T_S, ideal_emulator
 
 from firmware_model.firmware import build_firmware
 from firmware_model.signals import GateCommand
 from hil.config import BenchConfig, inline_scenario
-from hil.plant.emulator import PlantEmulator
 from hil.plant.faults import (
     CurrentGain,
     CurrentNoise,
@@ -31,14 +32,14 @@ from hil.plant.faults import (
     Stall,
     fault_from_params,
 )
-from hil.plant.params import InverterParams, LoadProfile, PmsmParams, SensorParams
 from hil.report.outputs import trace_arrays
 from hil.runtime.offline import simulate
 
+if TYPE_CHECKING:
+    from hil.plant.emulator import PlantEmulator
+    from hil.plant.params import LoadProfile
+
 ROOT = Path(__file__).resolve().parents[2]
-MOTOR = PmsmParams(r_s=0.12, l_d=0.33e-3, l_q=0.33e-3, psi_p=0.07 / 7.5, p=5,
-                   j_rotor=5.88e-4, b_visc=1e-4)
-T_S = 25e-6
 LSB = 1.0 / 32.0
 TAU = MOTOR.l_d / MOTOR.r_s
 ATOL = 1e-9  # A, RK4 at 5 µs against the analytic RL solution (see test_safe_state.py)
@@ -48,10 +49,7 @@ SQRT3 = math.sqrt(3.0)
 def _open_loop(faults: tuple[FaultWindow, ...], vectors: list[int], *, omega0: float = 0.0,
                u_dc: float = 48.0, noise: float = 0.0,
                load: LoadProfile | None = None) -> PlantEmulator:
-    emu = PlantEmulator(MOTOR, InverterParams(u_dc=u_dc), SensorParams(current_noise_std=noise),
-                        load or LoadProfile(), control_period=T_S, pwm=False,
-                        actuation_delay_steps=0, rng=np.random.default_rng(3),
-                        faults=PlantFaultSchedule(faults))
+    emu = ideal_emulator(u_dc=u_dc, load=load, noise=noise, seed=3, faults=faults)
     emu.start()
     if omega0:
         emu.plant.f[12] = omega0  # layout.OMEGA: a spinning start for the encoder tests

@@ -5,25 +5,27 @@ mechanics under a ramp against the analytic solution."""
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pytest
+from rig import T_S, ideal_emulator
 
 from firmware_model.signals import GateCommand
-from hil.plant.emulator import PlantEmulator
 from hil.plant.params import (
-    InverterParams,
     LoadProfile,
     PmsmParams,
     SafeState,
     SafetyParams,
-    SensorParams,
     table_profile,
 )
 
+if TYPE_CHECKING:
+    from hil.plant.emulator import PlantEmulator
+
 MOTOR = PmsmParams(r_s=0.12, l_d=0.33e-3, l_q=0.33e-3, psi_p=0.07 / 7.5, p=5,
                    j_rotor=5.88e-4, b_visc=0.0)
-T_S = 25e-6
+"""The test motor without viscous friction (the ramp's analytic solution)."""
 
 
 def test_profile_values_of_steps_ramps_and_tables() -> None:
@@ -50,9 +52,7 @@ def test_profile_values_of_steps_ramps_and_tables() -> None:
 
 def _run(load: LoadProfile, steps: int, *, freewheel: bool) -> PlantEmulator:
     safety = SafetyParams(safe_state=SafeState.FREEWHEEL) if freewheel else None
-    emu = PlantEmulator(MOTOR, InverterParams(u_dc=48.0), SensorParams(current_noise_std=0.0),
-                        load, control_period=T_S, pwm=False, actuation_delay_steps=0,
-                        rng=np.random.default_rng(1), safety=safety)
+    emu = ideal_emulator(motor=MOTOR, load=load, safety=safety)
     emu.start()
     for _ in range(steps):
         emu.step(GateCommand(counter=0, vector=0, enable=not freewheel))

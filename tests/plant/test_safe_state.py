@@ -11,27 +11,23 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 import pytest
+from rig import MOTOR, T_S, ideal_emulator
 
 from firmware_model.signals import GateCommand
-from hil.plant.emulator import PlantEmulator
 from hil.plant.params import (
-    InverterParams,
     LatchCause,
     LoadProfile,
     PmsmParams,
     SafeState,
     SafetyParams,
-    SensorParams,
 )
 from hil.plant.stage import LEG_OFF, advance_stage
 
 if TYPE_CHECKING:
+    from hil.plant.emulator import PlantEmulator
     from hil.plant.pmsm import PmsmPlant
 
-MOTOR = PmsmParams(r_s=0.12, l_d=0.33e-3, l_q=0.33e-3, psi_p=0.07 / 7.5, p=5,
-                   j_rotor=5.88e-4, b_visc=1e-4)
 U_DC = 48.0
-T_S = 25e-6
 H_MAX = 5e-6
 TAU = MOTOR.l_d / MOTOR.r_s
 """Electrical time constant L/R = 2.75 ms."""
@@ -44,11 +40,8 @@ RK4_ATOL = 1e-9
 
 def _emulator(safe_state: SafeState, *, i_trip: float = 30.0, omega_trip: float = math.inf,
               u_dc: float = U_DC, motor: PmsmParams = MOTOR) -> PlantEmulator:
-    return PlantEmulator(motor, InverterParams(u_dc=u_dc), SensorParams(current_noise_std=0.0),
-                         LoadProfile(), control_period=T_S, pwm=False, actuation_delay_steps=0,
-                         rng=np.random.default_rng(1),
-                         safety=SafetyParams(safe_state=safe_state, i_trip=i_trip,
-                                             omega_trip=omega_trip))
+    return ideal_emulator(motor=motor, u_dc=u_dc, safety=SafetyParams(
+        safe_state=safe_state, i_trip=i_trip, omega_trip=omega_trip))
 
 
 def _hold_vector_4(emu: PlantEmulator, steps: int) -> None:
@@ -252,10 +245,8 @@ def test_a_bench_enable_releases_a_disable_latch_but_never_a_trip() -> None:
 def test_over_speed_trips_within_one_period() -> None:
     """An active load of -2 N*m accelerates the rotor at 3401 rad/s^2 (no current under
     the short circuit... until it spins): the trip at 5 rad/s latches within one period."""
-    emu = PlantEmulator(MOTOR, InverterParams(u_dc=U_DC), SensorParams(current_noise_std=0.0),
-                        LoadProfile(t_load_initial=-2.0), control_period=T_S, pwm=False,
-                        actuation_delay_steps=0, rng=np.random.default_rng(1),
-                        safety=SafetyParams(safe_state=SafeState.FREEWHEEL, omega_trip=5.0))
+    emu = ideal_emulator(u_dc=U_DC, load=LoadProfile(t_load_initial=-2.0),
+                         safety=SafetyParams(safe_state=SafeState.FREEWHEEL, omega_trip=5.0))
     emu.start()
     for _ in range(120):
         emu.step(GateCommand(counter=0, vector=0))
