@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from tomltext import set_keys
 
 from tests.shipped import config_text
 
@@ -69,8 +70,8 @@ def test_simulate_explain_prints_the_design(tmp_path: Path) -> None:
     assert "EKF (designed for load_settling_s = 1.5 ms" in mpc.stdout
     assert "j_uncertainty 0.25: load variance + (j_uncertainty J d_alpha)^2" in mpc.stdout
     exact = tmp_path / "exact.toml"  # a user who knows J: the option reaches the firmware
-    exact.write_text(config_text(PAPER)
-                     + "\n[controller.ekf]\nj_uncertainty = 0.0\n", encoding="utf-8")
+    exact.write_text(set_keys(config_text(PAPER), "controller.ekf", {"j_uncertainty": "0.0"}),
+                     encoding="utf-8")
     plain = _hil("simulate", str(exact), "--out", str(tmp_path / "e"), "--duration", "0.005",
                  "--no-progress", "--explain")
     assert plain.returncode == 0, plain.stderr

@@ -12,6 +12,7 @@ from typing import TYPE_CHECKING
 
 import can
 import pytest
+from tomltext import set_keys
 
 from hil.link.codec import Codec
 from hil.report.outputs import trace_arrays
@@ -46,12 +47,17 @@ def short_text(name: str, *, duration: float = 0.012) -> str:
 
 @pytest.fixture
 def short_path(tmp_path: Path) -> Callable[..., Path]:
-    """Factory: a shortened copy of a shipped config (plus extra TOML text) in tmp_path."""
+    """Factory: a shortened copy of a shipped config in tmp_path, with ``keys``
+    (``{table: {key: TOML value text}}``) set by :func:`tomltext.set_keys`, then ``extra``
+    TOML text appended (for arrays of tables such as ``[[scenario.faults]]``)."""
 
     def make(name: str = "paper_mpc_position_designed", extra: str = "",
-             duration: float = 0.012) -> Path:
+             duration: float = 0.012, keys: dict[str, dict[str, str]] | None = None) -> Path:
+        text = short_text(name, duration=duration)
+        for table, values in (keys or {}).items():
+            text = set_keys(text, table, values)
         path = tmp_path / f"{name}_{uuid.uuid4().hex[:6]}.toml"
-        path.write_text(short_text(name, duration=duration) + extra, encoding="utf-8")
+        path.write_text(text + extra, encoding="utf-8")
         return path
 
     return make

@@ -11,6 +11,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 import pytest
+from tomltext import set_keys
 
 from hil.faults.report import latch_met_bounds
 
@@ -27,7 +28,7 @@ def test_silenced_firmware_latches_the_watchdog_within_its_bound(short_path,
                                                                   tmp_path: Path) -> None:
     config = short_path(extra="", duration=0.012)
     text = config.read_text(encoding="utf-8")
-    text = text.replace("[timing]\n", f"[timing]\nwatchdog_ticks = {WATCHDOG}\n")
+    text = set_keys(text, "timing", {"watchdog_ticks": str(WATCHDOG)})
     config.write_text(text, encoding="utf-8")
     fault = "silence@0.004:target=command"
     runs = {}

@@ -54,8 +54,8 @@ def _twin_and_lockstep(config: BenchConfig) -> tuple[dict, object, object]:
 @pytest.mark.parametrize("limit", [10, 4])
 def test_invalid_measurements_request_the_safe_state_in_lockstep_as_offline(
         short_path, limit: int) -> None:
-    extra = f"\n[link]\nmax_invalid_measurements = {limit}\n"
-    config = BenchConfig.from_toml(short_path(extra=extra)).with_faults(
+    path = short_path(keys={"link": {"max_invalid_measurements": str(limit)}})
+    config = BenchConfig.from_toml(path).with_faults(
         [parse_cli_fault("corrupt_crc@0.004+0.002:every=1,target=measurement")])
     trace, twin, run = _twin_and_lockstep(config)
     assert run.firmware.counters.safe_state_requests == 1
@@ -178,12 +178,7 @@ def test_trip_exit_codes_follow_the_bound(short_path, tmp_path: Path) -> None:
         assert not latch_met_bounds([item])
 
 
-DC_LINK = """
-[dc_link]
-capacitance = 4.0e-4
-r_source = 0.05
-u_trip = 52.0
-"""
+DC_LINK = {"capacitance": "4.0e-4", "r_source": "0.05", "u_trip": "52.0"}
 
 
 @pytest.mark.timeout(300)
@@ -192,7 +187,7 @@ def test_regeneration_into_the_dc_link_trips_over_voltage_within_its_bound(
     # from 6 ms an overhauling load (-1 N*m at ~60 rad/s: ~60 W fed back) charges the
     # 0.4 mF link (a diode front end) past its 52 V trip: the safe state latches at the end
     # of the period in which the link crossed it
-    path = short_path(extra=DC_LINK)
+    path = short_path(keys={"dc_link": DC_LINK})
     fault = "load_impulse@0.006:torque=-1.0"
     config = BenchConfig.from_toml(path).with_faults([parse_cli_fault(fault)])
     trace, _, _ = _twin_and_lockstep(config)

@@ -59,12 +59,9 @@ def test_every_link_kind_in_real_time(short_path, tmp_path: Path) -> None:
     config = short_path("paper_mpc_realtime", duration=0.03)
     text = set_keys(config.read_text(encoding="utf-8"), "safety",
                     {"missed_command": '"zero"'})
-    for key, value in {"time_scale": "40.0", "max_deadline_miss_ratio": "1.0",
-                       "watchdog_ticks": "1000", "max_latency_p99_period_ratio": "1000.0",
-                       "max_tracking_ratio": "1000.0"}.items():
-        lines = [ln for ln in text.splitlines() if ln.startswith(f"{key} =")]
-        text = (text.replace(lines[0], f"{key} = {value}") if lines
-                else text.replace("[timing]\n", f"[timing]\n{key} = {value}\n"))
+    text = set_keys(text, "timing", {
+        "time_scale": "40.0", "max_deadline_miss_ratio": "1.0", "watchdog_ticks": "1000",
+        "max_latency_p99_period_ratio": "1000.0", "max_tracking_ratio": "1000.0"})
     config.write_text(text, encoding="utf-8")
     out = tmp_path / "out"
     argv = [*HIL, "bench", str(config), "--out", str(out), "--no-progress", "--mode",

@@ -128,8 +128,8 @@ def test_load_impulse_adds_torque_over_its_window(short_path) -> None:
 def test_dc_link_sag_lowers_the_supply_behind_the_dc_link_model(short_path) -> None:
     # with [dc_link] the sag acts on the supply: the 4 mF link (0.05 ohm, tau = 0.2 ms)
     # follows it through its RC dynamics instead of stepping
-    extra = "\n[dc_link]\ncapacitance = 4.0e-3\nr_source = 0.05\nrectifier = false\n"
-    path = short_path(extra=extra, duration=0.008)
+    path = short_path(duration=0.008, keys={"dc_link": {
+        "capacitance": "4.0e-3", "r_source": "0.05", "rectifier": "false"}})
     config = BenchConfig.from_toml(path).with_faults(
         [parse_cli_fault("dc_link_sag@0.004:u_dc=24")])
     twin = simulate(config)

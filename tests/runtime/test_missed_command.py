@@ -31,15 +31,9 @@ DROP_EVERY = 10
 def test_tick_without_a_fresh_command_applies_the_policy(
         policy: str, short_config, tmp_path: Path) -> None:
     path = short_config("paper_mpc_realtime", duration=0.005, load_at=0.0025)
-    text = path.read_text(encoding="utf-8")
-    for key, value in {"time_scale": "200.0", "watchdog_ticks": "100000",
-                       "max_deadline_miss_ratio": "1.0", "max_tracking_ratio": "1000.0",
-                       "max_latency_p99_period_ratio": "1000.0"}.items():
-        lines = [ln for ln in text.splitlines() if ln.startswith(f"{key} =")]
-        if lines:
-            text = text.replace(lines[0], f"{key} = {value}")
-        else:
-            text = text.replace("[timing]\n", f"[timing]\n{key} = {value}\n")
+    text = set_keys(path.read_text(encoding="utf-8"), "timing", {
+        "time_scale": "200.0", "watchdog_ticks": "100000", "max_deadline_miss_ratio": "1.0",
+        "max_tracking_ratio": "1000.0", "max_latency_p99_period_ratio": "1000.0"})
     text = set_keys(text, "safety", {"missed_command": f'"{policy}"'})
     text += (f'\n[[scenario.faults]]\nkind = "drop"\nstart_s = 0.0\nevery = {DROP_EVERY}\n'
              'target = "command"\n')

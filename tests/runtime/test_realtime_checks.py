@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 import pytest
+from tomltext import set_keys
 
 from hil.link.hub import EmbeddedHub
 from hil.plant.layout import ROW_FIELDS
@@ -35,13 +36,7 @@ def _realtime_config(short_config, tmp_path: Path, *, timing: dict[str, str],
                      faults: dict[str, int | float | str] | None = None,
                      duration: float = 0.01) -> Path:
     path = short_config("paper_mpc_realtime", duration=duration, load_at=duration / 2)
-    text = path.read_text(encoding="utf-8")
-    for key, value in timing.items():
-        lines = [ln for ln in text.splitlines() if ln.startswith(f"{key} =")]
-        if lines:
-            text = text.replace(lines[0], f"{key} = {value}")
-        else:
-            text = text.replace("[timing]\n", f"[timing]\n{key} = {value}\n")
+    text = set_keys(path.read_text(encoding="utf-8"), "timing", timing)
     if faults:
         text += "\n[[scenario.faults]]\n" + "".join(
             f"{k} = {v!r}\n" if not isinstance(v, str) else f'{k} = "{v}"\n'
