@@ -20,27 +20,25 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from hil import __version__
+from hil.report.plots import TABLE_COLUMNS
 
 if TYPE_CHECKING:
     from pathlib import Path
 
+    from matplotlib.axes import Axes
     from matplotlib.figure import Figure
 
     from hil.report.sources import RunData
 
+_HTML_LABELS = {"load_torque_estimate_error_nm": "T̂_l err (N·m)"}
+"""Where the page labels a column otherwise than the Markdown table (the page shows the hat)."""
 METRIC_COLUMNS: tuple[tuple[str, str, str], ...] = (
     ("steps", "steps", "{:d}"),
     ("sim_time_s", "sim. time (s)", "{:.3f}"),
-    ("position_error_rms_rad", "pos. err RMS (rad)", "{:.3e}"),
-    ("position_error_max_rad", "pos. err max (rad)", "{:.3e}"),
-    ("speed_error_rms_rad_s", "speed err RMS (rad/s)", "{:.3f}"),
-    ("iq_ripple_a", "i_q ripple (A)", "{:.3f}"),
-    ("id_rms_a", "i_d RMS (A)", "{:.3f}"),
-    ("current_peak_a", "|i| peak (A)", "{:.1f}"),
-    ("switching_frequency_hz", "f_sw (Hz)", "{:.0f}"),
-    ("load_torque_estimate_error_nm", "T̂_l err (N·m)", "{:.4f}"),
-    ("firmware_step_median_us", "fw step (µs)", "{:.1f}"),
+    *((key, _HTML_LABELS.get(key, label), fmt) for key, label, fmt in TABLE_COLUMNS),
 )
+"""The report page's metric columns: (metrics.json key, heading, format); the Markdown
+table's (:data:`hil.report.plots.TABLE_COLUMNS`) after the run's length."""
 
 CSS = """
 body{font-family:system-ui,-apple-system,"Segoe UI",sans-serif;margin:2em auto;max-width:1100px;
@@ -80,6 +78,14 @@ def _figures(runs: list[RunData]) -> list[tuple[str, str, str]]:
     import matplotlib.pyplot as plt  # noqa: PLC0415
 
     out: list[tuple[str, str, str]] = []
+
+    def keep(fig: Figure, ax: Axes, section: str, caption: str, labels: tuple[str, str]) -> None:
+        """Label (x, y), grid and legend a one-axes figure, then keep it as a data URI."""
+        ax.set_xlabel(labels[0])
+        ax.set_ylabel(labels[1])
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=7)
+        out.append((section, caption, _png(fig)))
 
     def panel(caption: str, rows: list[tuple[str, str, bool]], section: str = "motion") -> None:
         fig, axes = plt.subplots(len(rows), 1, figsize=(10, 2.6 * len(rows)), sharex=True,
@@ -125,12 +131,8 @@ def _figures(runs: list[RunData]) -> list[tuple[str, str, str]]:
             ax.stairs(counts, edges, lw=1.2, label=f"{run.label} (timing.json)")
             drawn += 1
     if drawn:
-        ax.set_xlabel("measurement → command latency (wall µs)")
-        ax.set_ylabel("frames")
-        ax.grid(True, alpha=0.3)
-        ax.legend(fontsize=7)
-        out.append(("timing", "Latency histograms (measurement → command, echoed counter)",
-                    _png(fig)))
+        keep(fig, ax, "timing", "Latency histograms (measurement → command, echoed counter)",
+             ("measurement → command latency (wall µs)", "frames"))
     plt.close(fig)
 
     events = [(run.label, e) for run in runs for e in run.faults]
@@ -161,12 +163,8 @@ def _figures(runs: list[RunData]) -> list[tuple[str, str, str]]:
             rate = np.convolve(changes, np.ones(window), "same") / (6 * window
                                                                      * run.control_period)
             ax.plot(t, rate / 1e3, lw=0.8, label=run.label)
-        ax.set_xlabel("t (s)")
-        ax.set_ylabel("f_sw over 1 ms (kHz)")
-        ax.grid(True, alpha=0.3)
-        ax.legend(fontsize=7)
-        out.append(("motion", "Switching frequency (leg transitions / 6, 1 ms window)",
-                    _png(fig)))
+        keep(fig, ax, "motion", "Switching frequency (leg transitions / 6, 1 ms window)",
+             ("t (s)", "f_sw over 1 ms (kHz)"))
         plt.close(fig)
     return out
 
