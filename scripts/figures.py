@@ -24,7 +24,7 @@ sys.path.insert(0, str(ROOT))
 
 from hil.config import BenchConfig  # noqa: E402
 from hil.feasibility import cycle_feasibility  # noqa: E402
-from hil.report.metrics import compute_metrics, load_step_settling, speed_dip  # noqa: E402
+from hil.report.metrics import compute_metrics, run_load_settling, speed_dip  # noqa: E402
 from hil.runtime.offline import simulate  # noqa: E402
 
 CONFIGS = ROOT / "bench_configs"
@@ -50,9 +50,7 @@ def _run(doc: dict[str, Any], seed: int = 1) -> tuple[Any, dict[str, Any]]:
 
 
 def _settling(result: Any) -> list[float | None]:
-    return [s.settle_s for s in load_step_settling(
-        np.asarray(result.plant.t), np.asarray(result.firmware.t_load_hat),
-        np.asarray(result.plant.t_load))]
+    return [s.settle_s for s in run_load_settling(result.plant, result.firmware)]
 
 
 def _ms(value: float | None) -> str:

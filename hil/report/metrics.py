@@ -285,6 +285,13 @@ def load_step_settling(
     return out
 
 
+def run_load_settling(plant: PlantLog, firmware: FirmwareRecord) -> list[LoadStepSettling]:
+    """:func:`load_step_settling` of a run held in memory (default window, band and hold):
+    the plant log's instants and true load against the firmware record's estimate."""
+    return load_step_settling(np.asarray(plant.t), np.asarray(firmware.t_load_hat),
+                              np.asarray(plant.t_load))
+
+
 def speed_dip(t: NDArray[np.float64], omega_ref: NDArray[np.float64],
               omega: NDArray[np.float64], window: tuple[float, float]) -> float:
     """Largest ``omega_ref - omega`` (rad/s) inside ``window`` (s): the dip after a load step."""

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from hil.config import BenchConfig, inline_scenario
-from hil.report.metrics import compute_metrics, load_step_settling
+from hil.report.metrics import compute_metrics, run_load_settling
 from hil.runtime.offline import simulate
 
 CONFIGS = Path(__file__).resolve().parents[2] / "bench_configs"
@@ -47,9 +47,7 @@ def test_designed_defaults_track_on_another_motor(motor: str, kind: str) -> None
     assert metrics["current_peak_a"] >= 0.8 * doc["controller"]["i_max"]
     if kind == "foc":
         return
-    settling = load_step_settling(np.asarray(result.plant.t),
-                                  np.asarray(result.firmware.t_load_hat),
-                                  np.asarray(result.plant.t_load))
+    settling = run_load_settling(result.plant, result.firmware)
     at_speed = settling[0]  # the step while turning (the second is at standstill)
     if (motor, kind) == ("servo_heavy_regen", "mpc_speed_p"):
         return  # not met: test_heavy_drive_p_plus_mpc_settles_within_3_ms_at_speed
@@ -65,9 +63,7 @@ _STANDSTILL_SHORTFALL = (
 
 def _settling(doc: dict[str, Any]) -> list[Any]:
     result, _m = _run(doc)
-    return load_step_settling(np.asarray(result.plant.t),
-                              np.asarray(result.firmware.t_load_hat),
-                              np.asarray(result.plant.t_load))
+    return run_load_settling(result.plant, result.firmware)
 
 
 @pytest.mark.xfail(strict=True, reason=_STANDSTILL_SHORTFALL)
