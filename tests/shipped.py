@@ -30,3 +30,20 @@ def config_text(path: Path) -> str:
     for table in ("moves", "commands", "faults"):
         scenario = scenario.replace(f"[[{table}]]", f"[[scenario.{table}]]")
     return head + "\n" + rest + "\n[scenario]\n" + scenario
+
+
+def shortened(text: str, *, duration: float = 0.03, load_at: float | None = 0.018) -> str:
+    """A paper cycle's text (:func:`config_text`) cut short: the ramp 5..49 ms is replaced
+    by a 2 ms start to 60 rad/s, one 0.4 N*m load step at ``load_at`` (None: no load step),
+    the end at ``duration``."""
+    load_steps = "[]" if load_at is None else f"[[{load_at}, 0.4]]"
+    replacements = {
+        "duration = 0.35": f"duration = {duration}",
+        "load_steps = [[0.15, 0.4], [0.30, 0.2]]": f"load_steps = {load_steps}",
+        "start = 0.005\nomega_target = 200.0": "start = 0.002\nomega_target = 60.0",
+        "start = 0.2\nomega_target = 0.0": f"start = {duration + 1.0}\nomega_target = 0.0",
+    }
+    for old, new in replacements.items():
+        assert old in text, old
+        text = text.replace(old, new)
+    return text

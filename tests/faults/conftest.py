@@ -18,7 +18,7 @@ from hil.link.codec import Codec
 from hil.report.outputs import trace_arrays
 from hil.runtime.firmware_node import FirmwareNode
 from hil.runtime.plant_node import PlantNode
-from tests.shipped import config_text
+from tests.shipped import config_text, shortened
 
 if TYPE_CHECKING:
     from collections.abc import Callable
@@ -33,16 +33,7 @@ CONFIG_DIR = ROOT / "bench_configs"
 
 def short_text(name: str, *, duration: float = 0.012) -> str:
     """A paper config cut to ``duration``: a 2 ms start to 60 rad/s, no load step."""
-    text = config_text(CONFIG_DIR / f"{name}.toml")
-    for old, new in {
-        "duration = 0.35": f"duration = {duration}",
-        "load_steps = [[0.15, 0.4], [0.30, 0.2]]": "load_steps = []",
-        "start = 0.005\nomega_target = 200.0": "start = 0.002\nomega_target = 60.0",
-        "start = 0.2\nomega_target = 0.0": f"start = {duration + 1.0}\nomega_target = 0.0",
-    }.items():
-        assert old in text, old
-        text = text.replace(old, new)
-    return text
+    return shortened(config_text(CONFIG_DIR / f"{name}.toml"), duration=duration, load_at=None)
 
 
 @pytest.fixture
