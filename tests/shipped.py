@@ -8,7 +8,8 @@ with that file pasted in as an inline ``[scenario]`` table: the same run
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+import tomllib
+from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     from pathlib import Path
@@ -47,3 +48,19 @@ def shortened(text: str, *, duration: float = 0.03, load_at: float | None = 0.01
         assert old in text, old
         text = text.replace(old, new)
     return text
+
+
+def short_cycle_doc(path: Path, *, duration: float, load_at: float, start: float,
+                    stop: float) -> dict[str, Any]:
+    """Shipped paper config ``path`` as a document (its scenario file inlined) cut short: the
+    first move starts at ``start`` (s) to 60 rad/s, the second (the stop) at ``stop``, one
+    0.4 N*m load step at ``load_at``, the end at ``duration``."""
+    from hil.config import inline_scenario
+
+    data = inline_scenario(tomllib.loads(path.read_text(encoding="utf-8")), path, str(path))
+    data["scenario"]["duration"] = duration
+    data["scenario"]["load_steps"] = [[load_at, 0.4]]
+    data["scenario"]["moves"][0]["start"] = start
+    data["scenario"]["moves"][0]["omega_target"] = 60.0
+    data["scenario"]["moves"][1]["start"] = stop
+    return data

@@ -11,7 +11,6 @@ import json
 import os
 import subprocess
 import sys
-import tomllib
 from pathlib import Path
 
 import numpy as np
@@ -68,16 +67,12 @@ numba = sorted(m for m in sys.modules if m.startswith("numba"))
 
 def variant_config(name: str):  # type: ignore[no-untyped-def]
     """A 25 ms cut of a paper config with a ramp, a load step at 15 ms and the overrides."""
-    from hil.config import BenchConfig, inline_scenario
+    from hil.config import BenchConfig
+    from tests.shipped import short_cycle_doc
 
     base, overrides = VARIANTS[name]
     path = ROOT / "bench_configs" / f"{base}.toml"
-    data = inline_scenario(tomllib.loads(path.read_text(encoding="utf-8")), path, str(path))
-    data["scenario"]["duration"] = 0.025
-    data["scenario"]["load_steps"] = [[0.015, 0.4]]
-    data["scenario"]["moves"][0]["start"] = 0.002
-    data["scenario"]["moves"][0]["omega_target"] = 60.0
-    data["scenario"]["moves"][1]["start"] = 0.02
+    data = short_cycle_doc(path, duration=0.025, load_at=0.015, start=0.002, stop=0.02)
     for key, value in overrides.items():
         section, leaf = key.split(".")
         data.setdefault(section, {})[leaf] = value

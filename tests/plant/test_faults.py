@@ -4,7 +4,6 @@ sensors report, and the schedule applied identically step by step and in the off
 from __future__ import annotations
 
 import math
-import tomllib
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -14,7 +13,7 @@ from rig import MOTOR, T_S, ideal_emulator
 
 from firmware_model.firmware import build_firmware
 from firmware_model.signals import GateCommand
-from hil.config import BenchConfig, inline_scenario
+from hil.config import BenchConfig
 from hil.plant.faults import (
     CurrentGain,
     CurrentNoise,
@@ -34,6 +33,7 @@ from hil.plant.faults import (
 )
 from hil.report.outputs import trace_arrays
 from hil.runtime.offline import simulate
+from tests.shipped import short_cycle_doc
 
 if TYPE_CHECKING:
     from hil.plant.emulator import PlantEmulator
@@ -164,12 +164,7 @@ def test_encoder_glitch_freeze_and_noise() -> None:
 # ----------------------------------------------------------------- power stage
 def _short_config(**safety: object) -> BenchConfig:
     path = ROOT / "bench_configs" / "paper_mpc_position_designed.toml"
-    data = inline_scenario(tomllib.loads(path.read_text(encoding="utf-8")), path, str(path))
-    data["scenario"]["duration"] = 0.02
-    data["scenario"]["load_steps"] = [[0.012, 0.4]]
-    data["scenario"]["moves"][0]["start"] = 0.001
-    data["scenario"]["moves"][0]["omega_target"] = 60.0
-    data["scenario"]["moves"][1]["start"] = 1.0
+    data = short_cycle_doc(path, duration=0.02, load_at=0.012, start=0.001, stop=1.0)
     if safety:
         data["safety"] = safety
     return BenchConfig.from_dict(data, source="short", path=path)
