@@ -12,6 +12,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import pytest
 from tomltext import set_keys
+from twins import assert_columns_equal
 
 from hil.faults.report import latch_met_bounds
 
@@ -55,8 +56,7 @@ def test_silenced_firmware_latches_the_watchdog_within_its_bound(short_path,
     assert item["detected_by"].startswith("plant watchdog")
     trip = round(item["safe_state_at_s"] / T_S)
     with np.load(runs["simulate"] / "trace.npz") as a, np.load(runs["bench"] / "trace.npz") as b:
-        for key in a.files:
-            assert np.array_equal(a[key], b[key], equal_nan=True), key
+        assert_columns_equal(b, a)
         i_q = a["i_q"]
         # the run goes on for [safety] safe_hold_s (5 ms) so the decay shows; under the safe
         # state (active short circuit by default) the current decays towards the

@@ -21,6 +21,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 import pytest
+from twins import assert_columns_equal
 
 from hil.config import BenchConfig
 from hil.faults.latch import run_latch
@@ -45,8 +46,7 @@ def _twin_and_lockstep(config: BenchConfig) -> tuple[dict, object, object]:
     trace = trace_arrays(config, twin.plant, twin.firmware)
     run = run_lockstep(config)
     assert sorted(run.trace) == sorted(trace)
-    for key, column in trace.items():
-        assert np.array_equal(run.trace[key], column, equal_nan=True), key
+    assert_columns_equal(run.trace, trace)
     return trace, twin, run
 
 
@@ -112,8 +112,7 @@ def test_safe_state_request_ends_simulate_and_bench_as_a_fault_latch(
     assert item["safe_state_at_s"] == pytest.approx((K0 + 9) * T_S)
     assert item["met_bound"] is True
     with np.load(runs["simulate"] / "trace.npz") as a, np.load(runs["bench"] / "trace.npz") as b:
-        for key in a.files:
-            assert np.array_equal(a[key], b[key], equal_nan=True), key
+        assert_columns_equal(b, a)
 
 
 @pytest.mark.timeout(300)

@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from twins import assert_columns_equal
 
 from hil.config import BenchConfig
 from hil.faults.report import NOT_DETECTED, fault_section
@@ -73,8 +74,7 @@ def test_link_fault_in_lockstep(short_path, kind: str, target: str, params: str,
 
     # lockstep equals its offline twin bit for bit, frames and all
     assert sorted(run.trace) == sorted(twin_trace)
-    for key, column in twin_trace.items():
-        assert np.array_equal(run.trace[key], column, equal_nan=True), key
+    assert_columns_equal(run.trace, twin_trace)
     end = config.steps * T_S
     offline_report = fault_section(config.faults, twin.link_faults or {}, run_end_s=end,
                                    period_s=T_S)
@@ -123,8 +123,7 @@ def test_offline_run_with_an_inert_fault_equals_the_compiled_loop(short_path) ->
     clean = dataclasses.replace(config, faults=dataclasses.replace(config.faults, entries=()))
     a, b = simulate(config), simulate(clean)
     ta, tb = trace_arrays(config, a.plant, a.firmware), trace_arrays(clean, b.plant, b.firmware)
-    for key, column in tb.items():
-        assert np.array_equal(ta[key], column, equal_nan=True), key
+    assert_columns_equal(ta, tb)
 
 
 def test_a_silence_accounts_for_the_heartbeats_it_swallows() -> None:

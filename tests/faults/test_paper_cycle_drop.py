@@ -12,6 +12,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 import pytest
+from twins import assert_columns_equal
 
 from .conftest import CONFIG_DIR
 
@@ -49,8 +50,7 @@ def test_paper_cycle_with_one_measurement_in_25_lost(tmp_path: Path) -> None:
     with (np.load(tmp_path / "drop" / "trace.npz") as a,
           np.load(tmp_path / "bench" / "trace.npz") as b):
         assert sorted(a.files) == sorted(b.files)
-        for key in a.files:
-            assert np.array_equal(a[key], b[key], equal_nan=True), key
+        assert_columns_equal(b, a)
         steps = len(a["t"])
     timing = json.loads((tmp_path / "bench" / "timing.json").read_text())
     # measurement k is dropped for k = 24, 49, ...: every loss injected, none unexplained

@@ -12,6 +12,7 @@ import dataclasses
 
 import numpy as np
 import pytest
+from twins import assert_columns_equal
 
 from hil.config import BenchConfig
 from hil.faults.report import fault_section
@@ -36,8 +37,7 @@ def _runs(short_path, fault: str, *, noise: bool = False) -> tuple[dict, dict, B
     twin = simulate(config)
     twin_trace = trace_arrays(config, twin.plant, twin.firmware)
     run = run_lockstep(config)
-    for key, column in twin_trace.items():
-        assert np.array_equal(run.trace[key], column, equal_nan=True), key
+    assert_columns_equal(run.trace, twin_trace)
     section = fault_section(config.faults, twin.link_faults or {}, run_end_s=0.008,
                             physical=twin.physical_faults)
     assert section[0]["injected_at_s"] == pytest.approx(0.004, abs=T_S / 2)
@@ -135,8 +135,7 @@ def test_dc_link_sag_lowers_the_supply_behind_the_dc_link_model(short_path) -> N
     twin = simulate(config)
     tr = trace_arrays(config, twin.plant, twin.firmware)
     run = run_lockstep(config)
-    for key, column in tr.items():
-        assert np.array_equal(run.trace[key], column, equal_nan=True), key
+    assert_columns_equal(run.trace, tr)
     u = tr["u_dc"]
     clean = dataclasses.replace(config, faults=dataclasses.replace(config.faults, entries=()))
     clean_run = simulate(clean)

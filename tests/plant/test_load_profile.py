@@ -10,6 +10,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import pytest
 from rig import T_S, ideal_emulator
+from twins import assert_columns_equal
 
 from firmware_model.signals import GateCommand
 from hil.plant.params import (
@@ -119,8 +120,7 @@ def test_scenario_load_ramps_and_tables_drive_the_run(tmp_path) -> None:  # type
         traces[name] = trace
         if name == "ramp":
             lock = run_lockstep(config)
-            for key, column in trace.items():
-                assert np.array_equal(lock.trace[key], column, equal_nan=True), key
+            assert_columns_equal(lock.trace, trace)
     k = round(0.006 / T_S)
     assert traces["ramp"]["t_load"][k] == pytest.approx(0.2)
     assert traces["table"]["t_load"][k] == pytest.approx(0.4)

@@ -14,6 +14,7 @@ from pathlib import Path
 import can
 import numpy as np
 import pytest
+from twins import assert_columns_equal
 
 from hil.config import BenchConfig
 from hil.link.codec import Codec
@@ -70,8 +71,7 @@ def test_lockstep_bench_reproduces_offline_twin(name: str, short_config, tmp_pat
     twin = trace_arrays(config, result.plant, result.firmware)
     with np.load(out / "trace.npz") as trace:
         assert sorted(trace.files) == sorted(twin)
-        for key, column in twin.items():
-            assert np.array_equal(trace[key], column, equal_nan=True), key
+        assert_columns_equal(trace, twin)
 
     # the bus carried one measurement and one command per step, counters consecutive
     frames = bench["bus"]["frames"]

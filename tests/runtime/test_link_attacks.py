@@ -25,6 +25,7 @@ import can
 import numpy as np
 import pytest
 from tomltext import set_keys
+from twins import assert_columns_equal, offline_trace
 
 from firmware_model.drive import DriveCommand, StateCommand
 from firmware_model.signals import GateCommand, Measurement
@@ -34,9 +35,7 @@ from hil.link.codec import FIRMWARE_HEARTBEAT, MEASUREMENT, PLANT_HEARTBEAT, Cod
 from hil.link.errors import FrameError
 from hil.link.frames import BenchCommand, BenchControl, Heartbeat, NodeRole, NodeState
 from hil.link.hub import EmbeddedHub
-from hil.report.outputs import trace_arrays
 from hil.runtime.firmware_node import FirmwareNode
-from hil.runtime.offline import simulate
 
 if TYPE_CHECKING:
     from collections.abc import Iterator
@@ -262,8 +261,6 @@ def test_forged_heartbeats_do_not_stop_a_live_bench(short_config, tmp_path: Path
     assert timing["link"]["plant_rx"]["out_of_order"] == 1, timing["link"]
     # and the run itself did not notice: the offline twin, bit for bit
     config = BenchConfig.from_toml(path)
-    result = simulate(config)
-    twin = trace_arrays(config, result.plant, result.firmware)
+    twin = offline_trace(config)
     with np.load(out / "trace.npz") as trace:
-        for key, column in twin.items():
-            assert np.array_equal(trace[key], column, equal_nan=True), key
+        assert_columns_equal(trace, twin)

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from twins import assert_columns_equal
 
 from hil.config import BenchConfig
 from hil.plant.params import LatchCause
@@ -48,8 +49,7 @@ def test_position_move_and_state_commands_lockstep_equal_offline(name: str,
     t_off, m_off, d_off = _load(off)
     t_bus, m_bus, d_bus = _load(bus)
     assert set(t_off) == set(t_bus)
-    for key in t_off:
-        assert np.array_equal(t_off[key], t_bus[key], equal_nan=True), key
+    assert_columns_equal(t_bus, t_off)
     for key, value in m_off.items():
         if key not in WALL_CLOCK_KEYS:
             assert m_bus[key] == value, key

@@ -15,10 +15,9 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 import pytest
+from twins import assert_columns_equal, offline_trace
 
 from hil.config import BenchConfig
-from hil.report.outputs import trace_arrays
-from hil.runtime.offline import simulate
 from hil.timing import hops
 
 if TYPE_CHECKING:
@@ -64,12 +63,10 @@ def test_lockstep_over_udp_multicast_equals_offline(short_config, tmp_path: Path
     assert proc.returncode == 0, proc.stderr
     assert "udp_multicast" in proc.stdout + proc.stderr
     config = BenchConfig.from_toml(path)
-    result = simulate(config)
-    twin = trace_arrays(config, result.plant, result.firmware)
+    twin = offline_trace(config)
     with np.load(out / "trace.npz") as trace:
         assert sorted(trace.files) == sorted(twin)
-        for key, column in twin.items():
-            assert np.array_equal(trace[key], column, equal_nan=True), key
+        assert_columns_equal(trace, twin)
 
 
 @pytest.mark.timeout(600)

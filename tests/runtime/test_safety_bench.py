@@ -12,13 +12,12 @@ import can
 import numpy as np
 import pytest
 from tomltext import set_keys
+from twins import assert_columns_equal, offline_trace
 
 from hil.config import BenchConfig
 from hil.link.codec import PLANT_HEARTBEAT, Codec
 from hil.link.frames import Fault, Heartbeat, NodeState
 from hil.plant.params import LatchCause
-from hil.report.outputs import trace_arrays
-from hil.runtime.offline import simulate
 
 if TYPE_CHECKING:
     from pathlib import Path
@@ -48,11 +47,9 @@ def test_over_current_trip_in_lockstep_equals_offline_and_shows_in_heartbeat(
                           check=False)
     assert proc.returncode == 0, proc.stderr
     config = BenchConfig.from_toml(path)
-    result = simulate(config)
-    twin = trace_arrays(config, result.plant, result.firmware)
+    twin = offline_trace(config)
     with np.load(out / "trace.npz") as trace:
-        for key, column in twin.items():
-            assert np.array_equal(trace[key], column, equal_nan=True), key
+        assert_columns_equal(trace, twin)
         latch = trace["latch"]
         t = trace["t"]
         i_abs = np.hypot(trace["i_d"], trace["i_q"])

@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from tomltext import set_keys
+from twins import assert_columns_equal
 
 from hil.config import BenchConfig
 from hil.report.metrics import compute_metrics
@@ -102,8 +103,7 @@ def test_lockstep_with_lost_measurements_equals_its_offline_twin(tmp_path: Path)
     twin = trace_arrays(config, result.plant, result.firmware)
     with np.load(out / "trace.npz") as trace:
         assert trace["t"].size == config.steps == 400
-        for key, column in twin.items():
-            assert np.array_equal(trace[key], column, equal_nan=True), key
+        assert_columns_equal(trace, twin)
     timing = json.loads((out / "timing.json").read_text())
     fw = timing["link"]["firmware_rx"]
     # measurements 24, 49, ..., 374 are bridged (399 is the last: nothing follows it)

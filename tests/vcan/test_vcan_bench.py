@@ -16,6 +16,7 @@ from typing import Any
 import can
 import numpy as np
 import pytest
+from twins import assert_columns_equal
 
 pytestmark = pytest.mark.vcan
 
@@ -64,8 +65,7 @@ def test_lockstep_bench_on_vcan_equals_offline_twin(lockstep_run: dict[str, Any]
             assert bench[key] == value, key
     columns = trace_arrays(config, twin.plant, twin.firmware)
     with np.load(out / "trace.npz") as trace:
-        for key, column in columns.items():
-            assert np.array_equal(trace[key], column, equal_nan=True), key
+        assert_columns_equal(trace, columns)
 
 
 def test_lockstep_frames_on_vcan_have_consecutive_counters(lockstep_run: dict[str, Any]) -> None:
