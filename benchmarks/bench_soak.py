@@ -4,12 +4,12 @@ schedule running. Passes when the receivers counted nothing the schedule did not
 miss, and the resident memory of every process (bench, plant, firmware, hub) at the end
 is at most 10 % above what it was after 30 s.
 
-A deadline miss is explained when the machine took the time: a watcher per CPU at the top
-SCHED_FIFO priority (``python -m hil.timing.stalls``, which preempts every process of the
-bench) records when it could not run, and a miss whose answer window lost more than the
-wall period less the median round trip to such host stalls is counted as the host's
-(:func:`hil.timing.stalls.explain_misses`). Without the privilege for SCHED_FIFO nothing
-is explained.
+A deadline miss is explained when the machine took the time: the bench runs with
+``--watch-host`` (a watcher per CPU at the top SCHED_FIFO priority, which preempts every
+process of the bench, records when it could not run) and ``timing.json`` ``host_stalls``
+counts a miss as the host's when the stalls left its answer window less than a median
+round trip (:func:`hil.timing.stalls.explain_misses`). Without the privilege for
+SCHED_FIFO nothing is explained.
 
     .venv/bin/python benchmarks/bench_soak.py                        # 10 min, soak.toml
     .venv/bin/python benchmarks/bench_soak.py --minutes 2 --out runs/soak
@@ -22,8 +22,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import signal
 import subprocess
 import sys
 import tempfile
@@ -71,7 +69,7 @@ def _rss_kib(pid: int) -> tuple[str, int] | None:
     if rss is None:
         return None
     args = [a.decode(errors="replace") for a in cmdline if a]
-    name = "bench"
+    name = "watcher" if "hil.timing.stalls" in args else "bench"
     for role in ("plant", "firmware", "can_remote", "hub"):
         if role in args or any(role in a for a in args[1:3]):
             name = "hub" if role in ("can_remote", "hub") else role
@@ -90,24 +88,6 @@ def _sample(pid: int) -> dict[str, int]:
     return out
 
 
-def _stop_watchers(watchers: dict[int, subprocess.Popen[str]]) -> bool:
-    """Stop the stall watchers; False when one could not watch (no SCHED_FIFO)."""
-    ok = True
-    for cpu, watcher in watchers.items():
-        if watcher.poll() is None:
-            watcher.send_signal(signal.SIGTERM)
-        try:
-            watcher.wait(10.0)
-        except subprocess.TimeoutExpired:
-            watcher.kill()
-            watcher.wait()
-        if watcher.returncode != 0:
-            ok = False
-            text = watcher.stderr.read().strip() if watcher.stderr else ""
-            print(f"  stall watcher on CPU {cpu} exited {watcher.returncode}: {text}")
-    return ok
-
-
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -117,22 +97,15 @@ def main() -> int:
     parser.add_argument("--out", type=Path, default=None)
     args = parser.parse_args()
     from hil.config import BenchConfig
-    from hil.runtime.records import FileTable, column
-    from hil.timing.stalls import explain_misses, merged, read_stalls
 
     config = BenchConfig.from_toml(args.config)
     scale = config.timing.time_scale
     period = config.control_period
     duration = args.minutes * 60.0 / scale
-    top = args.out or Path(tempfile.mkdtemp(prefix="soak-"))
-    top.mkdir(parents=True, exist_ok=True)
-    out = top / "run"
+    out = args.out or Path(tempfile.mkdtemp(prefix="soak-"))
     cmd = [*HIL, "bench", str(args.config), "--mode", "realtime", "--duration", repr(duration),
-           "--faults", str(args.faults), "--out", str(out), "--no-progress"]
-    cpus = sorted(os.sched_getaffinity(0))
-    watchers = {cpu: subprocess.Popen(
-        [sys.executable, "-m", "hil.timing.stalls", "--cpu", str(cpu), "--out",
-         str(top / f"stalls-{cpu}.txt")], stderr=subprocess.PIPE, text=True) for cpu in cpus}
+           "--faults", str(args.faults), "--out", str(out), "--no-progress", "--no-plots",
+           "--watch-host"]
     print(f"soak: {args.minutes:g} min real time at time_scale {scale:g} "
           f"({duration:.3f} s simulated, {round(duration / period)} cycles), faults "
           f"{args.faults.name}, out {out}", flush=True)
@@ -152,7 +125,6 @@ def main() -> int:
                 last = sample
     err = proc.stderr.read() if proc.stderr else ""
     wall = time.monotonic() - t0
-    watched = _stop_watchers(watchers)
     print(f"  bench exited {proc.returncode} after {wall:.0f} s")
     ok = proc.returncode in (0, 1)  # 1: a timing check failed (the misses are judged below)
     if proc.returncode != 0:
@@ -185,25 +157,19 @@ def main() -> int:
           f"{timing['latency_us']['p50']:.0f}/{timing['latency_us']['p99']:.0f}/"
           f"{timing['latency_us']['max']:.0f} µs")
     print(f"  frames injected {timing.get('injected')}, unexplained {unexplained}")
-    stalls = [st for cpu in cpus for st in read_stalls(top / f"stalls-{cpu}.txt")] \
-        if watched else []
-    spans = merged(stalls)
-    print(f"  host stalls (watchers on CPUs {cpus}): "
-          + (f"{len(stalls)}, {sum(e - s for s, e in spans):.2f} s stolen in all, longest "
-             f"{max((st.length_s for st in stalls), default=0.0) * 1e3:.1f} ms"
-             if watched else "not watched (no SCHED_FIFO)"))
-    status = json.loads((out / "nodes" / "plant_status.json").read_text())
-    ticks = column(FileTable(out / "nodes" / "plant_tick.f64", 1), 0)
-    late_s = column(FileTable(out / "nodes" / "plant_late_us.f64", 1), 0) / 1e6
-    explained = explain_misses(
-        [int(k) for k in status.get("deadline_miss_ticks", [])], ticks.tolist(),
-        late_s.tolist(), spans,
-        wall_period_s=period * scale, latency_p50_s=(timing["latency_us"]["p50"] or 0.0) / 1e6)
-    print(f"  deadline misses: {len(explained.by_host)} by host stalls (less than a median "
-          f"round trip left of the window), "
-          f"{len(explained.unexplained)} unexplained"
-          + (f" (first ticks {explained.unexplained[:10]})" if explained.unexplained else ""))
-    ok = ok and not explained.unexplained and not any(unexplained.values())
+    host = timing["host_stalls"]
+    print(f"  host stalls (watchers on CPUs {host['cpus']}): "
+          + (f"{host['stalls']}, {host['stolen_s']:.2f} s stolen in all, longest "
+             f"{host['longest_ms']:.1f} ms" if host["watched"]
+             else "not watched (no SCHED_FIFO)"))
+    unexplained_misses = host["deadline_misses_unexplained"]
+    if unexplained_misses is None:
+        unexplained_misses = misses
+    print(f"  deadline misses: {host['deadline_misses_by_host'] or 0} by host stalls (less "
+          f"than a median round trip left of the window), {unexplained_misses} unexplained"
+          + (f" (first ticks {host['unexplained_miss_ticks'][:10]})"
+             if host["unexplained_miss_ticks"] else ""))
+    ok = ok and unexplained_misses == 0 and not any(unexplained.values())
     print("soak: " + ("PASS" if ok else "FAIL"))
     return 0 if ok else 1
 

@@ -28,6 +28,7 @@ from hil.cli.faults_common import fault_latch_exit, run_latch, section_latch_s
 from hil.cli.run_folder import RunFolder, report_ending, run_folder
 from hil.config import BenchMode
 from hil.ending import EndReason, exit_code
+from hil.errors import ConfigError
 from hil.faults.report import (
     fault_section,
     latch_caused_by_fault,
@@ -43,13 +44,22 @@ from hil.report.metrics import table_metrics
 from hil.report.outputs import check_output_file, write_json, write_run_tables
 from hil.runtime.bench import bus_summary, node_fault_records, run_bench
 from hil.runtime.offline import FileSink, simulate
-from hil.runtime.records import FirmwareRecord, NodeTables, TableColumns, peak_rss_mib
+from hil.runtime.records import (
+    CellColumn,
+    FileTable,
+    FirmwareRecord,
+    NodeTables,
+    TableColumns,
+    peak_rss_mib,
+)
 from hil.runtime.rt import read_reports
 from hil.timing.report import timing_report, tracking_violations
+from hil.timing.stalls import StallWatchers, explain_misses, host_report, merged
 
 if TYPE_CHECKING:
     from hil.config import BenchConfig, BusSettings
     from hil.link.recording import LogTime
+    from hil.runtime.bench import BenchOutcome
     from hil.runtime.records import Table as RecordTable
 
 logger = logging.getLogger(__name__)
@@ -106,6 +116,11 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
     parser.add_argument("--no-plots", action="store_true",
                         help="do not write the paper-style figures (fig3_id.png ... "
                         "fig7_position_error.png) into --out")
+    parser.add_argument("--watch-host", action="store_true",
+                        help="real time: watch every CPU for host stalls (a SCHED_FIFO "
+                        "watcher each, python -m hil.timing.stalls) and split the deadline "
+                        "misses in timing.json (host_stalls) into the host's and the "
+                        "bench's")
     add_bus_options(parser)
     parser.set_defaults(func=run)
 
@@ -188,6 +203,9 @@ def run(args: argparse.Namespace) -> int:
     warn_if_infeasible(config)
     mode = BenchMode(args.mode) if args.mode else config.timing.mode
     check_realtime_config(config, mode)
+    if args.watch_host and mode is not BenchMode.REALTIME:
+        raise ConfigError("--watch-host: host stalls only matter in real time "
+                          "(--mode realtime)")
     config.faults.check_mode(FaultMode(mode.value))
     settings = bus_settings(config.bus, args, where=f"{args.config}: [bus]")
     refuse_in_process_bus(settings, "hil bench (plant and firmware)")
@@ -219,6 +237,21 @@ def _run_in(folder: RunFolder, args: argparse.Namespace, config: BenchConfig,  #
             nominal_period=(config.control_period * config.timing.time_scale
                             if mode is BenchMode.REALTIME else None))
         kwargs = {"on_message": dashboard.feed, "should_stop": lambda: dashboard.quit_requested}
+    watchers = StallWatchers(out / "host_stalls") if args.watch_host else None
+    if watchers is not None:
+        watchers.start()
+    try:
+        outcome = _run_nodes(args, config, mode, settings, log_time, out, console,
+                             dashboard, kwargs)
+    finally:
+        watched = watchers.stop() if watchers is not None else False
+    return _finish(folder, args, config, mode, outcome, console,
+                   None if watchers is None else (watchers, watched))
+
+
+def _run_nodes(args: argparse.Namespace, config: BenchConfig,  # noqa: PLR0917
+               mode: BenchMode, settings: BusSettings, log_time: LogTime, out: Path,
+               console: Console, dashboard: Any, kwargs: dict[str, Any]) -> BenchOutcome:
     if dashboard is not None:
         with dashboard:
             outcome = run_bench(config, Path(args.config), out, settings,
@@ -234,6 +267,13 @@ def _run_in(folder: RunFolder, args: argparse.Namespace, config: BenchConfig,  #
                                 progress=progress, verbose=args.verbose > 0,
                                 on_started=lambda: console.print(
                                     f"bench: nodes running, {config.steps} steps"))
+    return outcome
+
+
+def _finish(folder: RunFolder, args: argparse.Namespace, config: BenchConfig,  # noqa: PLR0917
+            mode: BenchMode, outcome: BenchOutcome, console: Console,
+            host: tuple[StallWatchers, bool] | None) -> int:
+    out = folder.out
     folder.release_reserve()
     ended_by = outcome.ended_by
     console.print(f"bus: {outcome.interface} {outcome.channel} ({outcome.transport_reason})")
@@ -283,6 +323,8 @@ def _run_in(folder: RunFolder, args: argparse.Namespace, config: BenchConfig,  #
     timing["rt"] = read_reports(out / "nodes")
     timing["ended_by"] = ended_by.value
     timing["exit_codes"] = {"plant": outcome.plant_exit, "firmware": outcome.firmware_exit}
+    if host is not None:
+        timing["host_stalls"] = _host_stalls(config, nodes, timing, *host)
     write_run_tables(out, config, metrics, nodes.rows, nodes.samples, nodes.record,
                      drive=drive)
     # the orchestrator's peak so far includes assembling trace.npz (the plots follow)
@@ -300,6 +342,14 @@ def _run_in(folder: RunFolder, args: argparse.Namespace, config: BenchConfig,  #
     stdout = Console()
     stdout.print(metrics_table(metrics))
     stdout.print(summary_table(timing))
+    host = timing.get("host_stalls")
+    if host is not None:
+        stdout.print(
+            f"host stalls on CPUs {host['cpus']}: {host['stalls']} "
+            f"({host['stolen_s']:.3f} s, longest {host['longest_ms']:.1f} ms); deadline "
+            f"misses {host['deadline_misses_by_host']} by host stalls, "
+            f"{host['deadline_misses_unexplained']} unexplained"
+            if host["watched"] else "host stalls: not watched (no SCHED_FIFO here)")
     stdout.print(f"timing checks: {'PASS' if timing['passed'] else 'FAIL'}"
                  + ("" if timing["passed"] else " (" + "; ".join(timing["violations"]) + ")"))
     stdout.print(f"wrote {out}/metrics.json, timing.json, trace.npz, samples.npz"
@@ -328,6 +378,25 @@ def _run_in(folder: RunFolder, args: argparse.Namespace, config: BenchConfig,  #
 
 PLOT_POINTS = 200_000
 """At most this many 5 µs samples go into the figures (longer runs are decimated)."""
+
+
+def _host_stalls(config: BenchConfig, nodes: NodeTables, timing: dict[str, Any],
+                 watchers: StallWatchers, watched: bool) -> dict[str, Any]:
+    """timing.json's ``host_stalls``: what the watchers saw and which deadline misses it
+    explains (:func:`hil.timing.stalls.explain_misses`)."""
+    for message in watchers.messages:
+        logger.warning("%s", message)
+    stalls = watchers.stalls() if watched else []
+    explained = None
+    if watched:
+        p50 = timing["latency_us"]["p50"]
+        explained = explain_misses(
+            nodes.plant_timing.deadline_miss_ticks,
+            CellColumn(FileTable(nodes.work / "plant_tick.f64", 1)),
+            CellColumn(FileTable(nodes.work / "plant_late_us.f64", 1), scale=1e-6),
+            merged(stalls), wall_period_s=config.control_period * config.timing.time_scale,
+            latency_p50_s=0.0 if p50 is None else p50 / 1e6)
+    return host_report(stalls, explained, cpus=watchers.cpus, watched=watched)
 
 
 def _plot_samples(samples: RecordTable) -> SimpleNamespace:

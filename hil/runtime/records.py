@@ -296,6 +296,24 @@ def column(table: Table, index: int, stop: int | None = None,
     return out
 
 
+class CellColumn:
+    """One column of a table read cell by cell (``column[i]``): a few values of a long
+    table without reading all of it."""
+
+    def __init__(self, table: Table, index: int = 0, scale: float = 1.0) -> None:
+        self._table = table
+        self._index = index
+        self._scale = scale
+
+    def __len__(self) -> int:
+        return self._table.rows
+
+    def __getitem__(self, row: int, /) -> float:
+        if not 0 <= row < self._table.rows:
+            raise IndexError(row)
+        return float(self._table.read(row, row + 1)[0, self._index]) * self._scale
+
+
 def column_blocks(table: Table, index: int, stop: int | None = None,
                   block: int = 8192) -> Callable[[], Iterator[NDArray[np.float64]]]:
     """One column of the first ``stop`` rows as a re-readable source of blocks (each

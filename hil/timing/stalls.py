@@ -22,11 +22,12 @@ from __future__ import annotations
 import argparse
 import os
 import signal
+import subprocess
 import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Protocol
 
 if TYPE_CHECKING:
     from collections.abc import Iterable, Sequence
@@ -82,8 +83,16 @@ class MissExplanation:
     still be answered in time."""
 
 
-def explain_misses(miss_ticks: Sequence[int], tick_s: Sequence[float],
-                   late_s: Sequence[float], spans: Sequence[tuple[float, float]], *,
+class Indexed(Protocol):
+    """A column read by index (a list, an array, or a table on disk)."""
+
+    def __len__(self) -> int: ...
+
+    def __getitem__(self, index: int, /) -> float: ...
+
+
+def explain_misses(miss_ticks: Sequence[int], tick_s: Indexed,
+                   late_s: Indexed, spans: Sequence[tuple[float, float]], *,
                    wall_period_s: float, latency_p50_s: float) -> MissExplanation:
     """Which deadline misses the host stalls explain.
 
@@ -94,18 +103,20 @@ def explain_misses(miss_ticks: Sequence[int], tick_s: Sequence[float],
     not cut short by a late tick k-1 the host did not cause: after a stall the plant's
     ticks catch up back to back, and tick k-1's lateness ``late_s[k-1]`` counts as the
     host's when stalls cover all of it but the slack (wall period less the median round
-    trip).
+    trip). When the median round trip itself exceeds the wall period, no miss is the
+    host's: such a bench misses its deadlines by itself.
     """
     slack = max(wall_period_s - latency_p50_s, 0.0)
     by_host: list[int] = []
     unexplained: list[int] = []
     for k in miss_ticks:
-        if not 0 < k < len(tick_s):
+        if not 0 < k < len(tick_s) or latency_p50_s >= wall_period_s:
+            # a bench whose median round trip misses the period misses by itself
             unexplained.append(k)
             continue
-        start, end = tick_s[k - 1], tick_s[k]
+        start, end = float(tick_s[k - 1]), float(tick_s[k])
         left = (end - start) - stolen_s(spans, start, end)
-        late = max(late_s[k - 1], 0.0)
+        late = max(float(late_s[k - 1]), 0.0)
         late_by_host = late - stolen_s(spans, start - late, start) <= slack
         (by_host if left < latency_p50_s and late_by_host else unexplained).append(k)
     return MissExplanation(by_host=by_host, unexplained=unexplained, slack_s=slack)
@@ -123,6 +134,74 @@ def read_stalls(path: Path) -> list[Stall]:
             except ValueError:
                 continue
     return out
+
+
+class StallWatchers:
+    """One watcher process per CPU of this process's affinity, writing ``stalls-<cpu>.txt``
+    into ``folder``; :meth:`stop` ends them and says whether every one could watch."""
+
+    def __init__(self, folder: Path, cpus: Iterable[int] | None = None) -> None:
+        self.folder = folder
+        self.cpus = sorted(os.sched_getaffinity(0) if cpus is None else cpus)
+        self.procs: dict[int, subprocess.Popen[str]] = {}
+        self.messages: list[str] = []
+
+    def start(self) -> None:
+        """Start the watchers."""
+        self.folder.mkdir(parents=True, exist_ok=True)
+        for cpu in self.cpus:
+            self.procs[cpu] = subprocess.Popen(
+                [sys.executable, "-m", "hil.timing.stalls", "--cpu", str(cpu), "--out",
+                 str(self.path(cpu))], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                text=True)
+
+    def path(self, cpu: int) -> Path:
+        """The stall file of ``cpu``."""
+        return self.folder / f"stalls-{cpu}.txt"
+
+    def stop(self) -> bool:
+        """Stop the watchers (SIGTERM, then SIGKILL after 5 s); False when one could not
+        watch (no SCHED_FIFO: its reason is in :attr:`messages`)."""
+        ok = bool(self.procs)
+        for cpu, proc in self.procs.items():
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGTERM)
+            try:
+                proc.wait(5.0)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+            if proc.returncode != 0:
+                ok = False
+                text = proc.stderr.read().strip() if proc.stderr else ""
+                self.messages.append(f"stall watcher on CPU {cpu} exited {proc.returncode}: "
+                                     f"{text}")
+            if proc.stderr:
+                proc.stderr.close()
+        return ok
+
+    def stalls(self) -> list[Stall]:
+        """Every stall the watchers recorded."""
+        return [st for cpu in self.cpus if self.path(cpu).exists()
+                for st in read_stalls(self.path(cpu))]
+
+
+def host_report(stalls: Sequence[Stall], explained: MissExplanation | None, *,
+                cpus: Sequence[int], watched: bool) -> dict[str, object]:
+    """The ``timing.json`` section ``host_stalls`` (units in the keys)."""
+    spans = merged(stalls)
+    return {
+        "watched": watched,
+        "cpus": list(cpus),
+        "threshold_ms": STALL_THRESHOLD_S * 1e3,
+        "stalls": len(stalls),
+        "stolen_s": sum(e - s for s, e in spans),
+        "longest_ms": max((st.length_s for st in stalls), default=0.0) * 1e3,
+        "deadline_misses_by_host": None if explained is None else len(explained.by_host),
+        "deadline_misses_unexplained": (None if explained is None
+                                        else len(explained.unexplained)),
+        "unexplained_miss_ticks": None if explained is None else explained.unexplained[:100],
+    }
 
 
 def watch(cpu: int, out: Path, *, period_s: float = WATCH_PERIOD_S,

@@ -48,6 +48,10 @@ def test_ticks_catching_up_after_a_stall_are_the_hosts_misses() -> None:
                             latency_p50_s=p50)
     assert result.by_host == [3, 4, 5, 6]
     assert result.unexplained == [7]  # 4.2 ms of an unstolen window: the bench's
+    # a bench whose median round trip exceeds the period misses by itself: no excuse
+    slow = explain_misses([3, 4, 5, 6], ticks, late, spans, wall_period_s=period,
+                          latency_p50_s=12e-3)
+    assert slow.by_host == []
     # the same back-to-back ticks without a stall: the plant itself was late, not the host
     alone = explain_misses([4, 5, 6], ticks, late, [], wall_period_s=period,
                            latency_p50_s=p50)
