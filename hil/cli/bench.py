@@ -68,6 +68,7 @@ EPILOG = """\
 examples:
   hil bench bench_configs/paper_mpc_position_designed.toml --out runs/bench
   hil bench bench_configs/paper_mpc_realtime.toml --mode realtime --out runs/rt
+  hil bench bench_configs/paper_mpc_realtime.toml --mode realtime --out runs/rt --watch-host
   hil bench bench_configs/paper_foc.toml --out runs/foc --log runs/foc/bus.blf
   hil bench bench_configs/paper_mpc_speed_p.toml -i socketcan -c vcan0 --out runs/vcan
   hil bench bench_configs/paper_mpc_position_designed.toml --out runs/drop \
