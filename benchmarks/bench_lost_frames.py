@@ -13,6 +13,8 @@ gaps the firmware bridged and the deadline misses of real-time runs.
 
 Real-time figures are wall-clock and depend on the machine's load (deadline misses hold a
 vector one more period, the same physics as a lost frame): run them on an idle machine.
+Real-time runs use ``hil bench --watch-host``: the misses column says how many the host's
+stalls explain and what ended the run.
 """
 
 from __future__ import annotations
@@ -50,7 +52,10 @@ def run(mode: str, every: int, duration: float | None, tmp: Path,
     if mode == "offline":
         cmd = [*HIL, "simulate", str(config), "--out", str(out), "--no-progress"]
     else:
-        cmd = [*HIL, "bench", str(config), "--mode", mode, "--out", str(out), "--no-progress"]
+        cmd = [*HIL, "bench", str(config), "--mode", mode, "--out", str(out), "--no-progress",
+               "--no-plots"]
+        if mode == "realtime":  # which misses the host's stalls explain (timing.json)
+            cmd.append("--watch-host")
     if every:  # the plant does not send measurement k when k % every == every - 1
         cmd += ["--fault", f"drop@0:every={every},target=measurement"]
     if duration is not None:
@@ -91,6 +96,10 @@ def main() -> None:
                 if isinstance(timing, dict):
                     gaps = str(timing["link"]["firmware_rx"]["gaps"])
                     misses = f"{timing['deadline_misses']} of {timing['cycles']}"
+                    host = timing.get("host_stalls")
+                    if host and host["watched"]:
+                        misses += (f" ({host['deadline_misses_by_host']} by host stalls, "
+                                   f"ended by {timing['ended_by']})")
                 lost = "none" if every == 0 else f"1 in {every}"
                 print(f"| {mode} | {lost} | {rms:.3e} rad | {rms / base_rms:.3f} | {gaps} | "
                       f"{misses} |", flush=True)
