@@ -206,8 +206,8 @@ def host_report(stalls: Sequence[Stall], explained: MissExplanation | None, *,
 
 def watch(cpu: int, out: Path, *, period_s: float = WATCH_PERIOD_S,
           threshold_s: float = STALL_THRESHOLD_S, duration_s: float | None = None) -> int:
-    """Watch ``cpu`` until SIGTERM/SIGINT (or ``duration_s``), appending its stalls to
-    ``out``; returns the number of stalls."""
+    """Watch ``cpu`` until SIGTERM/SIGINT, ``duration_s`` or the end of the process that
+    started it, appending its stalls to ``out``; returns the number of stalls."""
     os.sched_setaffinity(0, {cpu})
     os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(os.sched_get_priority_max(
         os.SCHED_FIFO)))
@@ -220,9 +220,14 @@ def watch(cpu: int, out: Path, *, period_s: float = WATCH_PERIOD_S,
     signal.signal(signal.SIGTERM, _stop)
     signal.signal(signal.SIGINT, _stop)
     count = 0
+    parent = os.getppid()
     with out.open("a", encoding="utf-8") as handle:
         start = due = time.perf_counter()
+        wakeups = 0
         while not stop and (duration_s is None or due - start < duration_s):
+            wakeups += 1
+            if wakeups % 256 == 0 and os.getppid() != parent:
+                break  # whoever started the watcher is gone (killed): no orphan
             due += period_s
             delay = due - time.perf_counter()
             if delay > 0:

@@ -5,14 +5,12 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
-from typing import TYPE_CHECKING
+import time
+from pathlib import Path
 
 import pytest
 
 from hil.timing.stalls import Stall, explain_misses, merged, read_stalls, stolen_s
-
-if TYPE_CHECKING:
-    from pathlib import Path
 
 
 def test_stalls_of_all_cpus_merge_into_disjoint_spans() -> None:
@@ -79,3 +77,24 @@ def test_the_watcher_runs_at_top_priority_or_says_why_not(tmp_path: Path) -> Non
     for stall in read_stalls(out):  # whatever this machine's host took, well formed
         assert stall.cpu == 0
         assert stall.length_s > 2e-3
+
+
+def test_a_watcher_whose_parent_is_killed_exits(tmp_path: Path) -> None:
+    # the parent: a shell that starts a watcher (no --duration) and is killed outright
+    parent = subprocess.Popen(
+        ["sh", "-c", f"{sys.executable} -m hil.timing.stalls --cpu 0 --out "
+                     f"{tmp_path / 's.txt'} & echo $! ; wait"],
+        stdout=subprocess.PIPE, text=True)
+    assert parent.stdout is not None
+    watcher = int(parent.stdout.readline())
+    time.sleep(1.0)
+    if os.geteuid() == 0:  # it can watch here: running until its parent goes
+        assert "zombie" not in Path(f"/proc/{watcher}/status").read_text()
+    parent.kill()
+    parent.wait()
+    deadline = time.monotonic() + 5.0  # it checks its parent every 256 wake-ups (~0.3 s)
+    while time.monotonic() < deadline and Path(f"/proc/{watcher}").exists() \
+            and "zombie" not in Path(f"/proc/{watcher}/status").read_text():
+        time.sleep(0.05)
+    assert not Path(f"/proc/{watcher}").exists() or \
+        "zombie" in Path(f"/proc/{watcher}/status").read_text()
