@@ -12,12 +12,13 @@ from typing import TYPE_CHECKING
 
 import can
 import pytest
+from tomltext import set_keys
 
 from hil.link.codec import Codec
 from hil.report.outputs import trace_arrays
 from hil.runtime.firmware_node import FirmwareNode
 from hil.runtime.plant_node import PlantNode
-from tests.shipped import config_text
+from tests.shipped import config_text, shortened
 
 if TYPE_CHECKING:
     from collections.abc import Callable
@@ -32,26 +33,22 @@ CONFIG_DIR = ROOT / "bench_configs"
 
 def short_text(name: str, *, duration: float = 0.012) -> str:
     """A paper config cut to ``duration``: a 2 ms start to 60 rad/s, no load step."""
-    text = config_text(CONFIG_DIR / f"{name}.toml")
-    for old, new in {
-        "duration = 0.35": f"duration = {duration}",
-        "load_steps = [[0.15, 0.4], [0.30, 0.2]]": "load_steps = []",
-        "start = 0.005\nomega_target = 200.0": "start = 0.002\nomega_target = 60.0",
-        "start = 0.2\nomega_target = 0.0": f"start = {duration + 1.0}\nomega_target = 0.0",
-    }.items():
-        assert old in text, old
-        text = text.replace(old, new)
-    return text
+    return shortened(config_text(CONFIG_DIR / f"{name}.toml"), duration=duration, load_at=None)
 
 
 @pytest.fixture
 def short_path(tmp_path: Path) -> Callable[..., Path]:
-    """Factory: a shortened copy of a shipped config (plus extra TOML text) in tmp_path."""
+    """Factory: a shortened copy of a shipped config in tmp_path, with ``keys``
+    (``{table: {key: TOML value text}}``) set by :func:`tomltext.set_keys`, then ``extra``
+    TOML text appended (for arrays of tables such as ``[[scenario.faults]]``)."""
 
     def make(name: str = "paper_mpc_position_designed", extra: str = "",
-             duration: float = 0.012) -> Path:
+             duration: float = 0.012, keys: dict[str, dict[str, str]] | None = None) -> Path:
+        text = short_text(name, duration=duration)
+        for table, values in (keys or {}).items():
+            text = set_keys(text, table, values)
         path = tmp_path / f"{name}_{uuid.uuid4().hex[:6]}.toml"
-        path.write_text(short_text(name, duration=duration) + extra, encoding="utf-8")
+        path.write_text(text + extra, encoding="utf-8")
         return path
 
     return make

@@ -12,6 +12,7 @@ import dataclasses
 
 import numpy as np
 import pytest
+from twins import assert_columns_equal
 
 from hil.config import BenchConfig
 from hil.faults.report import fault_section
@@ -36,8 +37,7 @@ def _runs(short_path, fault: str, *, noise: bool = False) -> tuple[dict, dict, B
     twin = simulate(config)
     twin_trace = trace_arrays(config, twin.plant, twin.firmware)
     run = run_lockstep(config)
-    for key, column in twin_trace.items():
-        assert np.array_equal(run.trace[key], column, equal_nan=True), key
+    assert_columns_equal(run.trace, twin_trace)
     section = fault_section(config.faults, twin.link_faults or {}, run_end_s=0.008,
                             physical=twin.physical_faults)
     assert section[0]["injected_at_s"] == pytest.approx(0.004, abs=T_S / 2)
@@ -128,15 +128,14 @@ def test_load_impulse_adds_torque_over_its_window(short_path) -> None:
 def test_dc_link_sag_lowers_the_supply_behind_the_dc_link_model(short_path) -> None:
     # with [dc_link] the sag acts on the supply: the 4 mF link (0.05 ohm, tau = 0.2 ms)
     # follows it through its RC dynamics instead of stepping
-    extra = "\n[dc_link]\ncapacitance = 4.0e-3\nr_source = 0.05\nrectifier = false\n"
-    path = short_path(extra=extra, duration=0.008)
+    path = short_path(duration=0.008, keys={"dc_link": {
+        "capacitance": "4.0e-3", "r_source": "0.05", "rectifier": "false"}})
     config = BenchConfig.from_toml(path).with_faults(
         [parse_cli_fault("dc_link_sag@0.004:u_dc=24")])
     twin = simulate(config)
     tr = trace_arrays(config, twin.plant, twin.firmware)
     run = run_lockstep(config)
-    for key, column in tr.items():
-        assert np.array_equal(run.trace[key], column, equal_nan=True), key
+    assert_columns_equal(run.trace, tr)
     u = tr["u_dc"]
     clean = dataclasses.replace(config, faults=dataclasses.replace(config.faults, entries=()))
     clean_run = simulate(clean)
