@@ -97,6 +97,24 @@ def default_dbc_path() -> Path:
     raise ConfigError(f"cannot find hil_pmsm.dbc (looked in package data and {repo})")
 
 
+def load_dbc(dbc_path: str | Path | None = None) -> tuple[Path, cantools.database.can.Database]:
+    """(path, database) of ``dbc_path`` (default :func:`default_dbc_path`), loaded strictly.
+
+    Raises
+    ------
+    ConfigError
+        The file cannot be read, is no valid DBC, or holds no CAN database.
+    """
+    path = Path(dbc_path) if dbc_path is not None else default_dbc_path()
+    try:
+        db = cantools.database.load_file(str(path), database_format="dbc", strict=True)
+    except (OSError, cantools.database.errors.Error) as exc:
+        raise ConfigError(f"cannot load DBC {path}: {exc}") from exc
+    if not isinstance(db, cantools.database.can.Database):
+        raise ConfigError(f"{path} is not a CAN database")
+    return path, db
+
+
 def layout_hash(db: cantools.database.can.Database) -> int:
     """16-bit hash of the frame and signal layout (what the heartbeats carry as DbcHash).
 
@@ -226,13 +244,7 @@ class Codec:
     def __init__(self, dbc_path: str | Path | None = None, *, node_id: int = 1) -> None:
         if not 0 <= node_id <= MAX_NODE_ID:
             raise ConfigError(f"node_id must be 0..{MAX_NODE_ID}, got {node_id!r}")
-        path = Path(dbc_path) if dbc_path is not None else default_dbc_path()
-        try:
-            db = cantools.database.load_file(str(path), database_format="dbc", strict=True)
-        except (OSError, cantools.database.errors.Error) as exc:
-            raise ConfigError(f"cannot load DBC {path}: {exc}") from exc
-        if not isinstance(db, cantools.database.can.Database):
-            raise ConfigError(f"{path} is not a CAN database")
+        path, db = load_dbc(dbc_path)
         self.dbc_path = path
         self.node_id = node_id
         self.database = db

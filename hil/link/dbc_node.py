@@ -10,13 +10,13 @@ come from the one DBC (``dbc/hil_pmsm.dbc``), whatever other work adds to it.
 from __future__ import annotations
 
 import re
-from pathlib import Path
-
-import cantools
-import cantools.database
+from typing import TYPE_CHECKING
 
 from hil.errors import ConfigError
-from hil.link.codec import CMD_MASK, DBC_NODE_ID, MAX_NODE_ID, NODE_ID_SHIFT, default_dbc_path
+from hil.link.codec import CMD_MASK, DBC_NODE_ID, MAX_NODE_ID, NODE_ID_SHIFT, load_dbc
+
+if TYPE_CHECKING:
+    from pathlib import Path
 
 _NODE1_ID = re.compile(r"\(0x([0-9a-fA-F]+)( \+ c)? for node " + str(DBC_NODE_ID) + r"\)")
 
@@ -38,12 +38,7 @@ def dbc_for_node(node_id: int, dbc_path: str | Path | None = None) -> str:
     """
     if not 0 <= node_id <= MAX_NODE_ID:
         raise ConfigError(f"--node-id must be 0..{MAX_NODE_ID}, got {node_id}")
-    path = Path(dbc_path) if dbc_path is not None else default_dbc_path()
-    try:
-        db = cantools.database.load_file(str(path), database_format="dbc", strict=True)
-    except (OSError, cantools.database.errors.Error) as exc:
-        raise ConfigError(f"cannot load DBC {path}: {exc}") from exc
-    assert isinstance(db, cantools.database.can.Database)
+    _, db = load_dbc(dbc_path)
 
     def moved(frame_id: int) -> int:
         return (node_id << NODE_ID_SHIFT) | (frame_id & CMD_MASK)
