@@ -104,6 +104,12 @@ def load_dbc(dbc_path: str | Path | None = None) -> tuple[Path, cantools.databas
     ------
     ConfigError
         The file cannot be read, is no valid DBC, or holds no CAN database.
+
+    Example
+    -------
+    >>> path, db = load_dbc()
+    >>> path.name, db.get_message_by_name("Measurement").frame_id
+    ('hil_pmsm.dbc', 33)
     """
     path = Path(dbc_path) if dbc_path is not None else default_dbc_path()
     try:
