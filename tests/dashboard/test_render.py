@@ -17,6 +17,7 @@ from hil.link.wire import BitTiming
 from .conftest import ManualClock, Source, capture
 
 if TYPE_CHECKING:
+    from hil.dashboard.snapshot import DashboardSnapshot
     from hil.link.codec import Codec
 
 STALE_TAG = re.compile(r"stale( \d|$)", re.MULTILINE)
@@ -27,6 +28,11 @@ def _lines(text: str) -> list[str]:
     return text.rstrip("\n").split("\n")
 
 
+def _screen(snapshot: DashboardSnapshot, width: int = 100) -> str:
+    """The dashboard of ``snapshot`` laid out for, and printed on, a ``width``-column console."""
+    return capture(render(snapshot, width=width), width=width)
+
+
 @pytest.fixture
 def running(source: Source, state: DashboardState) -> DashboardState:
     source.run(1200)
@@ -34,7 +40,7 @@ def running(source: Source, state: DashboardState) -> DashboardState:
 
 
 def test_running_bench_shows_values_with_units(running: DashboardState) -> None:
-    out = capture(render(running.snapshot(), width=100), width=100)
+    out = _screen(running.snapshot())
     # last truth/telemetry group: k = 1190, theta = 11.9 rad, ref + 0.5 mrad
     assert "11.9000 rad" in out
     assert "ref 11.9005" in out
@@ -69,7 +75,7 @@ def test_fits_80_by_24(running: DashboardState, source: Source) -> None:
                      faults=Fault.NO_COMMAND | Fault.LOST_FRAMES)
     source.heartbeat(NodeRole.FIRMWARE, NodeState.FAULT, 12,
                      faults=Fault.NO_MEASUREMENT | Fault.DEADLINE_MISS, dbc_hash=1)
-    out = capture(render(running.snapshot(), width=80), width=80)
+    out = _screen(running.snapshot(), 80)
     lines = _lines(out)
     assert max(cell_len(line) for line in lines) <= 80
     assert len(lines) <= 23  # one spare row under a 24-row terminal
@@ -82,7 +88,7 @@ def test_fits_80_by_24(running: DashboardState, source: Source) -> None:
 
 def test_fault_state_is_shown(source: Source, state: DashboardState) -> None:
     source.heartbeat(NodeRole.PLANT, NodeState.SAFE_STATE, 0, faults=Fault.NO_COMMAND)
-    out = capture(render(state.snapshot(), width=100))
+    out = _screen(state.snapshot())
     (line,) = [ln for ln in _lines(out) if "plant" in ln]
     assert "SAFE_STATE" in line
     assert "FAULT: NO_COMMAND" in line
@@ -92,9 +98,9 @@ def test_fault_state_is_shown(source: Source, state: DashboardState) -> None:
 def test_stale_values_are_tagged_after_stale_after(
         running: DashboardState, clock: ManualClock) -> None:
     clock.advance(0.5)
-    assert not STALE_TAG.search(capture(render(running.snapshot(), width=100)))
+    assert not STALE_TAG.search(_screen(running.snapshot()))
     clock.advance(1.0)
-    out = capture(render(running.snapshot(), width=100))
+    out = _screen(running.snapshot())
     (theta_line,) = [ln for ln in _lines(out) if "θ" in ln]
     assert "11.9000 rad" in theta_line  # still shown, but marked
     assert "stale 1.5" in theta_line
@@ -106,15 +112,15 @@ def test_stale_values_are_tagged_after_stale_after(
 
 
 def test_paused_indicator(running: DashboardState) -> None:
-    live = capture(render(running.snapshot(), width=80), width=80)
+    live = _screen(running.snapshot(), 80)
     assert "PAUSED" not in live
-    paused = capture(render(replace(running.snapshot(), paused=True), width=80), width=80)
+    paused = _screen(replace(running.snapshot(), paused=True), 80)
     assert "⏸ PAUSED" in _lines(paused)[0]
     assert "p resume" in paused
 
 
 def test_empty_snapshot_renders_placeholders(codec: Codec, clock: ManualClock) -> None:
-    out = capture(render(DashboardState(codec, clock=clock).snapshot(), width=80), width=80)
+    out = _screen(DashboardState(codec, clock=clock).snapshot(), 80)
     assert "—" in out
     assert "no heartbeat yet" in out
     assert "no frames yet" in out
@@ -124,7 +130,7 @@ def test_empty_snapshot_renders_placeholders(codec: Codec, clock: ManualClock) -
 def test_pwm_command_shows_pwm(source: Source, state: DashboardState) -> None:
     source.measurement(1)
     source.pwm(1, (0, 2048, 4095))
-    out = capture(render(state.snapshot(), width=100))
+    out = _screen(state.snapshot())
     assert "PWM 0.00/0.50/1.00" in out
     (cmd,) = [ln for ln in _lines(out) if "cmd" in ln]
     assert cmd.count("PWM") == 2
@@ -135,7 +141,7 @@ def test_wide_layout_has_the_frame_table_and_bus_load(codec: Codec, clock: Manua
                            control_period=25e-6)
     source = Source(codec, state, clock)
     source.run(1500)
-    out = capture(render(state.snapshot(), width=150), width=150)
+    out = _screen(state.snapshot(), 150)
     assert "0x021" in out
     assert "0x022" in out
     (meas,) = [ln for ln in _lines(out) if "0x021" in ln]
@@ -150,7 +156,7 @@ def test_wide_layout_has_the_frame_table_and_bus_load(codec: Codec, clock: Manua
 def test_lost_and_corrupt_counts_are_shown(source: Source, state: DashboardState) -> None:
     source.measurement(0)
     source.measurement(3)
-    out = capture(render(state.snapshot(), width=80), width=80)
+    out = _screen(state.snapshot(), 80)
     assert "lost 2" in out
 
 
