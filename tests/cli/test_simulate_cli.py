@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from twins import assert_partial_outputs
 
 ROOT = Path(__file__).resolve().parents[2]
 CONFIG = ROOT / "bench_configs" / "paper_mpc_position_designed.toml"
@@ -47,8 +48,5 @@ def test_ctrl_c_writes_the_steps_completed(tmp_path: Path) -> None:
     os.killpg(proc.pid, signal.SIGINT)
     _, stderr = proc.communicate(timeout=120)
     assert proc.returncode == 130, stderr
-    metrics = json.loads((out / "metrics.json").read_text())
-    assert 0 < metrics["steps"] < 800_000
-    with np.load(out / "trace.npz") as trace:
-        assert trace["t"].size == metrics["steps"]
+    assert_partial_outputs(out, fewer_than=800_000)
     assert "interrupted after" in stderr

@@ -14,7 +14,7 @@ from pathlib import Path
 import can
 import numpy as np
 import pytest
-from twins import assert_columns_equal
+from twins import assert_columns_equal, assert_partial_outputs
 
 from hil.config import BenchConfig
 from hil.link.codec import Codec
@@ -117,8 +117,5 @@ def test_ctrl_c_stops_the_bench_cleanly_with_outputs(short_config, tmp_path: Pat
     os.killpg(proc.pid, signal.SIGINT)  # as a terminal's Ctrl-C: the whole process group
     _stdout, stderr = proc.communicate(timeout=120)
     assert proc.returncode == 130, stderr
-    metrics = json.loads((out / "metrics.json").read_text())
-    assert 0 < metrics["steps"] < 80000
-    with np.load(out / "trace.npz") as trace:
-        assert trace["t"].size == metrics["steps"]
+    assert_partial_outputs(out, fewer_than=80000)
     assert "interrupted" in stderr
