@@ -72,12 +72,13 @@ def timing_report(
         return in_memory(getattr(source, name))
 
     # each statistic reads its column block by block (memory flat in the run length)
-    n_ticks, _first, _last = extent(load("tick"))
-    cycles = plant.cycles or n_ticks
+    cycles = plant.cycles or extent(load("tick"))[0]
     wall_period_us = config.control_period * config.timing.time_scale * 1e6
     period_us = summary_blocks(mapped(differences(load("tick")), lambda d: d * 1e6))
     latency = load("latency_us")
-    latency_us, histogram = summary_blocks(latency), histogram_blocks(latency)
+    latency_extent = extent(latency)  # one pass for both
+    latency_us = summary_blocks(latency, known=latency_extent)
+    histogram = histogram_blocks(latency, known=latency_extent)
     # -1: a period without a measurement (lost)
     compute_us = summary_blocks(mapped(load("step_ns"), lambda ns: ns[ns >= 0] / 1e3))
     period_error_us = summary_blocks(load("late_us")) if realtime else summary_us([])

@@ -156,9 +156,11 @@ def percentiles(blocks: Blocks, qs: Sequence[float], *,
     return [_lerp(values[below], values[above], t) for below, above, t in positions]
 
 
-def summary_blocks(blocks: Blocks) -> dict[str, float | None]:
-    """``{min, p50, p99, max}`` of a column's finite samples; None for an empty one."""
-    n, lo, hi = extent(blocks)
+def summary_blocks(blocks: Blocks, *, known: tuple[int, float, float] | None = None
+                   ) -> dict[str, float | None]:
+    """``{min, p50, p99, max}`` of a column's finite samples; None for an empty one
+    (``known``: the column's :func:`extent`, when already read)."""
+    n, lo, hi = known if known is not None else extent(blocks)
     if n == 0:
         return {"min": None, "p50": None, "p99": None, "max": None}
     p50, p99 = percentiles(blocks, [50, 99], known=(n, lo, hi))
@@ -170,9 +172,12 @@ def summary_us(values: Sequence[float] | NDArray[Any]) -> dict[str, float | None
     return summary_blocks(in_memory(values))
 
 
-def histogram_blocks(blocks: Blocks, *, bins: int = 40) -> dict[str, list[float] | list[int]]:
-    """Histogram with ``bins`` bins on a 1-2-5 µs grid covering the column's samples."""
-    n, _lo, hi = extent(blocks)
+def histogram_blocks(blocks: Blocks, *, bins: int = 40,
+                     known: tuple[int, float, float] | None = None,
+                     ) -> dict[str, list[float] | list[int]]:
+    """Histogram with ``bins`` bins on a 1-2-5 µs grid covering the column's samples
+    (``known``: the column's :func:`extent`, when already read)."""
+    n, _lo, hi = known if known is not None else extent(blocks)
     if n == 0:
         return {"edges_us": [], "counts": []}
     span = max(hi, 1.0)
