@@ -126,11 +126,12 @@ def test_dashboard_next_to_a_bench_on_the_hub_moves_and_quits(tmp_path: Path) ->
             term.output.clear()
             assert term.read_until(seen, 10), term.tail()
             first = seen.findall(bytes(term.output))[-1]
+            # the position moves on the display: a later frame shows another value (polled,
+            # not one sample a second later: the rotor stands still for the cycle's first
+            # 5 ms, which a slow machine may still be running then)
+            moved = re.compile(rb"\xce\xb8 +(?!" + re.escape(first) + rb" rad)-?\d+\.\d{4} rad")
             term.output.clear()
-            time.sleep(1.0)
-            assert term.read_until(seen, 10), term.tail()
-            second = seen.findall(bytes(term.output))[-1]
-            assert first != second  # the position moves on the display
+            assert term.read_until(moved, 60), (first, term.tail())
             os.write(term.master, b"q")
             assert term.wait(30) == 0, term.tail()
             assert term.modes_restored()
