@@ -57,6 +57,7 @@ from hil.runtime.records import (
     FLUSH_PERIOD_S,
     FLUSH_STEPS,
     RECORD_COLUMNS,
+    BackgroundWriter,
     FirmwareRecord,
     LinkCounters,
     TableWriter,
@@ -118,6 +119,7 @@ class FirmwareNode:
         self.out = out
         self.writer = (TableWriter(out / FIRMWARE_RECORD, len(RECORD_COLUMNS))
                        if out is not None else None)
+        self.background = BackgroundWriter("firmware-writer")
         self.steps = 0
         self.link = NodeLink(bus, codec, NodeRole.FIRMWARE, fd=config.bus.fd, clock=clock,
                              link=config.link)
@@ -241,7 +243,7 @@ class FirmwareNode:
                 self._request_safe_state(expected)
             if n >= next_flush_n or now >= next_flush_t:
                 self.steps = n
-                self.flush()
+                self.flush(background=True)
                 next_flush_t = now + FLUSH_PERIOD_S
                 next_flush_n = n + FLUSH_STEPS
             if frame is None:
@@ -300,15 +302,19 @@ class FirmwareNode:
             link.state = NodeState.STOPPED
         self._beat(self.clock(), force=True)
 
-    def flush(self, ended_by: EndReason | None = None, error: str | None = None) -> None:
-        """Append the buffered record to ``firmware_record.f64``, rewrite the status file."""
+    def flush(self, ended_by: EndReason | None = None, error: str | None = None, *,
+              background: bool = False) -> None:
+        """Append the buffered record to ``firmware_record.f64``, rewrite the status file.
+
+        With ``background`` (the loop's periodic flushes) the writes are handed to a
+        :class:`~hil.runtime.records.BackgroundWriter`; without it (the last flush) the
+        writes handed over before are finished first.
+        """
         if self.writer is None or self.out is None:
             return
+        writer, path = self.writer, self.out / FIRMWARE_STATUS
         rows = self.record.take_rows()
-        if rows.shape[0]:
-            self.writer.append(rows)
-        write_status(self.out / FIRMWARE_STATUS, {
-            "steps": self.writer.rows,
+        status = {
             "link": counters_dict(self.counters),
             "dropped_on_purpose": self.dropped_on_purpose,
             "stopped_by": self.stopped_by or None,
@@ -320,12 +326,26 @@ class FirmwareNode:
             # computed against it): drive.json and metrics.json of the run
             "drive": self.drive_json(),
             "profile": [list(seg) for seg in self.drive.executed_profile],
-        })
+        }
+
+        def write() -> None:
+            if rows.shape[0]:
+                writer.append(rows)
+            write_status(path, {"steps": writer.rows, **status})
+
+        if background:
+            self.background.submit(write)
+        else:
+            self.background.wait()
+            write()
 
     def close(self) -> None:
-        """Close the record file."""
-        if self.writer is not None:
-            self.writer.close()
+        """Finish the writes handed to the background, close the record file."""
+        try:
+            self.background.close()
+        finally:
+            if self.writer is not None:
+                self.writer.close()
 
     @property
     def counters(self) -> LinkCounters:

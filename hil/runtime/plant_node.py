@@ -15,7 +15,15 @@ physics for that tick, not latched). No command at all for ``watchdog_ticks``
 ticks trips the watchdog: the plant latches its safe state
 (``[safety] safe_state``: active short circuit or freewheel through the diodes),
 keeps stepping it for ``safe_hold_s`` of simulated time so the trace shows the
-currents decaying, and ends the run.
+currents decaying, and ends the run. The watchdog counts the ticks the firmware had to
+answer in since the first measurement it left unanswered went out: a tick is a whole one
+when at least half a period of wall time passed since the previous one, and the fraction
+of a period that passed otherwise. When the plant itself
+was held up (the machine took its CPU) it catches up with ticks back to back, and those
+give the firmware no time, so a stall of the whole machine longer than the watchdog does
+not trip it; a firmware that stops answering a plant on time trips it after exactly
+``watchdog_ticks`` ticks (:func:`watchdog_credit`). The count cannot stall: every tick
+that keeps time counts whole, and the ticks that do not count for the wall time they took.
 
 Protection (both modes): the plant's over-current and over-speed trips, checked
 inside the integration, and a command with ``enable`` False latch the safe state;
@@ -74,6 +82,7 @@ from hil.runtime.records import (
     PLANT_SAMPLES,
     PLANT_STATUS,
     TIMING_COLUMNS,
+    BackgroundWriter,
     PlantTiming,
     TableWriter,
     counters_dict,
@@ -91,6 +100,7 @@ if TYPE_CHECKING:
     from pathlib import Path
 
     import can
+    from numpy.typing import NDArray
 
     from firmware_model.signals import Command
     from hil.config import BenchConfig
@@ -104,6 +114,26 @@ ANSWERED_KEPT = 1_000_000
 """Ticks whose applied command's index a real-time fault run keeps (8 MB at most)."""
 TRUTH_PERIOD = 1e-3
 """Simulated seconds between ground-truth frames (~1 kHz in real time)."""
+
+
+WATCHDOG_RING_TICKS = 65536
+"""Real time: a silence of this many ticks trips the watchdog whatever their timing (the
+plant keeps the watchdog's count for that many ticks back; 65 536 ticks are 11 minutes at a
+10 ms period, far beyond any stall a run survives)."""
+
+
+def watchdog_credit(interval_s: float, period_s: float) -> float:
+    """How much of a tick the firmware had to answer in, from the wall time since the
+    previous tick: a whole one from half a period on, else the fraction of a period.
+
+    >>> watchdog_credit(0.010, 0.010), watchdog_credit(0.006, 0.010)
+    (1.0, 1.0)
+    >>> round(watchdog_credit(0.0003, 0.010), 3)  # a tick of a catch-up burst
+    0.03
+    """
+    if interval_s >= 0.5 * period_s:
+        return 1.0
+    return max(interval_s, 0.0) / period_s
 
 
 class PlantStream:
@@ -120,11 +150,15 @@ class PlantStream:
         self.timing = {name: TableWriter(out / f"plant_{name}.f64", 1)
                        for name in TIMING_COLUMNS}
         self.status_path = out / PLANT_STATUS
+        self.background = BackgroundWriter("plant-writer")
 
     def close(self) -> None:
-        """Close every table."""
-        for writer in (self.rows, self.samples, *self.timing.values()):
-            writer.close()
+        """Finish the writes handed to the background, close every table."""
+        try:
+            self.background.close()
+        finally:
+            for writer in (self.rows, self.samples, *self.timing.values()):
+                writer.close()
 
 
 class PlantNode:
@@ -393,7 +427,7 @@ class PlantNode:
                 if emulator.latched:
                     self._show_latch()
                 if k >= self._next_flush_k or now >= self._next_flush_t:
-                    self.flush()
+                    self.flush(background=True)
                 if progress is not None and k % 1000 == 0:
                     progress(k, steps)
         finally:
@@ -526,6 +560,12 @@ class PlantNode:
         clock = self.clock
         receive = link.receive
         watchdog_ticks = cfg.watchdog_ticks
+        period = pacer.period
+        credit = 0.0  # the ticks the firmware had to answer in, summed from tick 0
+        # kept for the last WATCHDOG_RING_TICKS ticks (a silence that long trips anyway)
+        credit_ring = max(WATCHDOG_RING_TICKS, watchdog_ticks + 2)
+        credit_at = [0.0] * credit_ring  # ``credit`` at the last ticks, k % credit_ring
+        t_prev = 0.0
         truth_every = self.truth_every
         sent_at: dict[int, float] = {}
         state = {"newest": -1}
@@ -595,13 +635,22 @@ class PlantNode:
                         h_sent[k] = t_sent
                 last_sent = k
                 newest = state["newest"]
+                if k > 0:
+                    credit += watchdog_credit(t_tick - t_prev, period)
+                credit_at[k % credit_ring] = credit
+                t_prev = t_tick
                 if k > 0 and newest < k - 1 and stop_at == steps:
                     # a measurement dropped on purpose has no command that could be late
                     if prev_sent or newest < k - 2:
                         timing.deadline_misses += 1
                         timing.deadline_miss_ticks.append(k)
                         link.faults |= Fault.DEADLINE_MISS
-                    if k - 1 - newest >= watchdog_ticks:
+                    silent = k - 1 - newest
+                    # the time the firmware had since measurement newest + 1 went out
+                    if silent >= watchdog_ticks and (
+                            silent >= credit_ring - 1 or
+                            credit - credit_at[(newest + 1) % credit_ring]
+                            >= watchdog_ticks - 0.5):
                         self._trip(k)
                         stop_at = k + hold_ticks  # the safe state's decay, then the end
                         answered_at_trip = newest
@@ -633,7 +682,7 @@ class PlantNode:
                     timing.busy_us.append((clock() - t_tick) * 1e6)
                 if k >= self._next_flush_k or t_tick >= self._next_flush_t:
                     timing.last_answered = state["newest"]
-                    self.flush()
+                    self.flush(background=True)
                 if len(sent_at) > 512:
                     for old in [i for i in sent_at if i < k - 256]:
                         del sent_at[old]
@@ -658,11 +707,18 @@ class PlantNode:
                      self.config.safety.safe_state.value)
         self._show_latch()
 
-    def flush(self, ended_by: EndReason | None = None, error: str | None = None) -> None:
+    def flush(self, ended_by: EndReason | None = None, error: str | None = None, *,
+              background: bool = False) -> None:
         """Stream what is buffered to the ``--out`` tables and rewrite the status file.
 
+        With ``background`` (the control loop's periodic flushes) the buffers are taken
+        here and written by the stream's :class:`~hil.runtime.records.BackgroundWriter`, so
+        a write the kernel holds up never holds up a tick; without it (the last flush) every
+        write handed over before is finished first and this one is done at once.
+
         Raises :class:`~hil.errors.DiskFullError` when the disk (or file-size limit) is
-        full; the rows written before stay readable.
+        full (from the background: at the next flush); the rows written before stay
+        readable.
         """
         self._next_flush_k = self.emulator.steps + FLUSH_STEPS
         self._next_flush_t = self.clock() + FLUSH_PERIOD_S
@@ -670,28 +726,26 @@ class PlantNode:
         if stream is None:
             return
         timing = self.timing
+        tables: list[tuple[TableWriter, NDArray[np.float64]]] = []
         if self.emulator._started:
             rows, samples = self.emulator.drain()
-            stream.samples.append(samples)
-            stream.rows.append(rows)
+            tables += [(stream.samples, samples), (stream.rows, rows)]
         for name, writer in stream.timing.items():
             values = getattr(timing, name)
             if values:
-                writer.append(np.asarray(values, dtype=np.float64).reshape(-1, 1))
+                tables.append((writer, np.asarray(values, dtype=np.float64).reshape(-1, 1)))
                 values.clear()
         timing.cycles = self.emulator.steps
         timing.link = link_counters_of(self.link.receiver.stats)
-        write_status(stream.status_path, {
-            "steps": stream.rows.rows,
-            "samples": stream.samples.rows,
+        status = {
             "leg_transitions": self.emulator.leg_transitions if self.emulator._started else 0,
             "deadline_misses": timing.deadline_misses,
             "stale_commands": timing.stale_commands,
             "watchdog_tick": timing.watchdog_tick,
             "last_answered": timing.last_answered,
             "dropped_on_purpose": timing.dropped_on_purpose,
-            "missed_ticks": timing.missed_ticks,
-            "deadline_miss_ticks": timing.deadline_miss_ticks,
+            "missed_ticks": list(timing.missed_ticks),
+            "deadline_miss_ticks": list(timing.deadline_miss_ticks),
             "loop_cpu_s": timing.loop_cpu_s,
             "loop_wall_s": timing.loop_wall_s,
             "cycles": timing.cycles,
@@ -700,7 +754,19 @@ class PlantNode:
             "peak_rss_mib": peak_rss_mib(),
             "ended_by": None if ended_by is None else ended_by.value,
             "error": error,
-        })
+        }
+
+        def write() -> None:
+            for writer, data in tables:
+                writer.append(data)
+            write_status(stream.status_path, {"steps": stream.rows.rows,
+                                              "samples": stream.samples.rows, **status})
+
+        if background:
+            stream.background.submit(write)
+        else:
+            stream.background.wait()
+            write()
 
     def _finish(self) -> None:
         self.timing.cycles = self.emulator.steps

@@ -13,7 +13,9 @@ import contextlib
 import errno
 import json
 import os
+import queue
 import resource
+import threading
 from dataclasses import asdict, dataclass, field, fields
 from typing import TYPE_CHECKING, Any, Protocol
 
@@ -177,6 +179,70 @@ class TableWriter:
         if self._fd is not None:
             os.close(self._fd)
             self._fd = None
+
+
+class BackgroundWriter:
+    """Runs a node's disk writes on a thread of their own, one after the other, so that a
+    write the kernel holds up never holds up the control loop (on this kind of virtual
+    machine rewriting a status file took 2 ms typically and 50-110 ms at times).
+
+    :meth:`submit` hands a write over; :meth:`wait` returns when every write handed over is
+    done. The first error a write raises is raised again by the next :meth:`submit` or
+    :meth:`wait` (and the writes after it are skipped: a table that failed takes no more).
+
+    >>> done = []
+    >>> writer = BackgroundWriter("example")
+    >>> writer.submit(lambda: done.append(1))
+    >>> writer.wait(); done
+    [1]
+    >>> writer.close()
+    """
+
+    def __init__(self, name: str) -> None:
+        self.name = name
+        self._jobs: queue.Queue[Callable[[], None] | None] = queue.Queue()
+        self._error: BaseException | None = None
+        self._thread: threading.Thread | None = None
+
+    def submit(self, job: Callable[[], None]) -> None:
+        """Hand ``job`` over (raises the error of an earlier write, if one failed)."""
+        self._raise()
+        if self._thread is None:
+            self._thread = threading.Thread(target=self._work, name=self.name, daemon=True)
+            self._thread.start()
+        self._jobs.put(job)
+
+    def wait(self) -> None:
+        """Return when every write handed over is done (raises the first error)."""
+        if self._thread is not None:
+            self._jobs.join()
+        self._raise()
+
+    def close(self) -> None:
+        """Finish the writes handed over and end the thread (idempotent; raises nothing:
+        the error, if any, was raised by :meth:`wait` or is seen by the last flush)."""
+        thread, self._thread = self._thread, None
+        if thread is not None:
+            self._jobs.put(None)
+            thread.join()
+
+    def _raise(self) -> None:
+        if self._error is not None:
+            raise self._error
+
+    def _work(self) -> None:
+        while True:
+            job = self._jobs.get()
+            try:
+                if job is None:
+                    return
+                if self._error is None:
+                    try:
+                        job()
+                    except BaseException as exc:  # raised again in the loop's thread
+                        self._error = exc
+            finally:
+                self._jobs.task_done()
 
 
 class Table(Protocol):

@@ -7,14 +7,17 @@ watchdog bound), never how fast this machine is.
 from __future__ import annotations
 
 import json
+import os
 import signal
 import subprocess
 import sys
+import time
 from typing import TYPE_CHECKING
 
 import numpy as np
 import pytest
 from tomltext import set_keys
+from watchdog_rule import expected_trip
 
 from hil.link.hub import EmbeddedHub
 from hil.plant.layout import ROW_FIELDS
@@ -142,11 +145,17 @@ def test_stopped_firmware_trips_the_plant_watchdog_within_its_bound(
                 plant.kill()
     assert plant.returncode == 1, plant_err
     assert "watchdog tripped" in plant_err
-    timing = NodeTables.open(tmp_path / "pl").plant_timing
+    tables = NodeTables.open(tmp_path / "pl")
+    timing = tables.plant_timing
+    ticks = np.concatenate(list(tables.timing_column("tick")()))
     assert timing.watchdog_tick >= 0
     assert timing.watchdog_tick < 4000  # tripped long before the end of the run
-    # it trips exactly when `watchdog` ticks have passed without a command
-    assert timing.watchdog_tick - 1 - timing.last_answered == watchdog
+    # it trips when the ticks since the first unanswered measurement gave the firmware
+    # `watchdog` periods to answer in: exactly `watchdog` ticks when the plant kept time
+    # (a tick late by half a period or more, the machine's, counts for less)
+    assert timing.watchdog_tick == expected_trip(ticks, timing.last_answered,
+                                                  watchdog, period=1e-3)
+    assert timing.watchdog_tick - 1 - timing.last_answered >= watchdog
     # the plant applied its safe state (the default short circuit) from the trip on and kept
     # stepping it for safe_hold_s = 5 ms (200 periods) so the trace shows the currents
     rows = NodeTables.open(tmp_path / "pl").rows
@@ -155,3 +164,58 @@ def test_stopped_firmware_trips_the_plant_watchdog_within_its_bound(
     assert np.all(latch[: timing.watchdog_tick] == 0)
     assert np.all(latch[timing.watchdog_tick:] == int(LatchCause.WATCHDOG))
     assert np.all(column(rows, ROW_FIELDS.index("vector"))[timing.watchdog_tick:] == 0)
+
+
+@pytest.mark.timeout(300)
+def test_a_stall_of_the_whole_machine_longer_than_the_watchdog_does_not_trip_it(
+        short_config, tmp_path: Path) -> None:
+    """Both nodes stopped at once for 5x the watchdog (SIGSTOP, as a hypervisor takes every CPU of a
+    VM) and let go: the plant catches up with its ticks back to back and the firmware answers
+    them; those ticks gave the firmware no time, so the watchdog does not trip and the run
+    ends with every step done. The misses of the catch-up are counted, as misses."""
+    # 10 ms periods, a watchdog of 0.5 s: this machine's own stalls (up to 0.22 s seen) do
+    # not reach it, the 2.5 s one made here is 5x it
+    watchdog = 50
+    stall_s = 2.5
+    path = _realtime_config(short_config, tmp_path, duration=0.02, timing={
+        "time_scale": "400.0", "watchdog_ticks": str(watchdog),
+        "max_deadline_miss_ratio": "1.0", "max_latency_p99_period_ratio": "1000.0",
+        "max_tracking_ratio": "1000.0"})
+    with EmbeddedHub() as hub:
+        bus = ["-i", "remote", "-c", hub.channel]
+        # one process group: a single kill() stops (and resumes) both at the same instant
+        firmware = subprocess.Popen(
+            [*HIL, "-v", "firmware", str(path), "--out", str(tmp_path / "fw"), *bus],
+            stderr=subprocess.PIPE, text=True, process_group=0)
+        plant = subprocess.Popen(
+            [*HIL, "plant", str(path), "--out", str(tmp_path / "pl"), *bus],
+            stderr=subprocess.PIPE, text=True, process_group=firmware.pid)
+        try:
+            assert firmware.stderr is not None
+            for line in firmware.stderr:
+                if "first measurement, running" in line:
+                    break
+            time.sleep(1.5)  # into the run (800 ticks of 10 ms)
+            os.killpg(firmware.pid, signal.SIGSTOP)
+            time.sleep(stall_s)
+            os.killpg(firmware.pid, signal.SIGCONT)
+            _, plant_err = plant.communicate(timeout=120)
+            firmware.communicate(timeout=60)
+        finally:
+            for proc in (firmware, plant):
+                if proc.poll() is None:
+                    proc.kill()
+                    proc.wait()
+    tables = NodeTables.open(tmp_path / "pl")
+    timing = tables.plant_timing
+    ticks = np.concatenate(list(tables.timing_column("tick")()))
+    assert "watchdog tripped" not in plant_err, plant_err
+    assert timing.watchdog_tick == -1
+    assert timing.cycles == 800
+    # the stall is in the ticks: one interval of about stall_s, then the catch-up
+    gaps = np.diff(ticks)
+    longest = int(np.argmax(gaps))
+    assert gaps[longest] >= 0.9 * stall_s
+    behind = round(gaps[longest] / 10e-3)
+    assert behind > watchdog  # more ticks than the watchdog's went by without a command
+    assert timing.deadline_misses >= watchdog

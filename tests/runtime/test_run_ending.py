@@ -16,6 +16,7 @@ from pathlib import Path
 import can
 import numpy as np
 import pytest
+from watchdog_rule import expected_trip, plant_ticks
 
 HIL = [sys.executable, "-m", "hil.cli.main"]
 STOP_BOUND_S = 2.0
@@ -168,12 +169,15 @@ def test_kill_9_of_a_node_or_the_hub_ends_with_exit_3_and_outputs(
     assert not any(_alive(p) for p in procs.values())  # no orphan
     if victim == "firmware":
         # the plant's watchdog saw the commands stop and latched the safe state: it held
-        # the last command exactly WATCHDOG_TICKS ticks after the last answer, i.e. within
-        # 20 x 25 ms of wall time, and its trace runs up to that tick
+        # the last command WATCHDOG_TICKS ticks after the last answer (20 x 25 ms of wall
+        # time on a plant that kept time), and its trace runs up to that tick
         status = json.loads((out / "nodes" / "plant_status.json").read_text())
         trip = timing["watchdog_tripped_at_cycle"]
         assert trip is not None
-        assert trip - status["last_answered"] - 1 == WATCHDOG_TICKS
+        # 25 ms periods; a tick the machine held up counts for less (tests/watchdog_rule.py)
+        assert trip == expected_trip(plant_ticks(out / "nodes"), status["last_answered"],
+                                     WATCHDOG_TICKS, period=25e-3)
+        assert trip - status["last_answered"] - 1 >= WATCHDOG_TICKS
         assert metrics["steps"] >= trip
         with np.load(out / "trace.npz") as trace:
             if "latch" in trace.files:  # the safe state applied as physics from the trip on
