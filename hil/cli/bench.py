@@ -33,6 +33,7 @@ from hil.faults.report import (
     fault_section,
     latch_caused_by_fault,
     latch_met_bounds,
+    scheduled_miss_ticks,
     sum_injected,
 )
 from hil.faults.schedule import Mode as FaultMode
@@ -324,8 +325,14 @@ def _finish(folder: RunFolder, args: argparse.Namespace, config: BenchConfig,  #
     timing["rt"] = read_reports(out / "nodes")
     timing["ended_by"] = ended_by.value
     timing["exit_codes"] = {"plant": outcome.plant_exit, "firmware": outcome.firmware_exit}
+    scheduled = (scheduled_miss_ticks(config.faults, node_faults)
+                 if config.faults and mode is BenchMode.REALTIME else set())
+    if config.faults and mode is BenchMode.REALTIME:
+        timing["deadline_misses_by_faults"] = sum(
+            1 for k in nodes.plant_timing.deadline_miss_ticks if k in scheduled)
     if host is not None:
-        timing["host_stalls"] = _host_stalls(config, nodes, timing, *host)
+        timing["host_stalls"] = _host_stalls(config, nodes, timing, *host,
+                                             scheduled=scheduled)
     write_run_tables(out, config, metrics, nodes.rows, nodes.samples, nodes.record,
                      drive=drive)
     # the orchestrator's peak so far includes assembling trace.npz (the plots follow)
@@ -382,9 +389,11 @@ PLOT_POINTS = 200_000
 
 
 def _host_stalls(config: BenchConfig, nodes: NodeTables, timing: dict[str, Any],
-                 watchers: StallWatchers, watched: bool) -> dict[str, Any]:
+                 watchers: StallWatchers, watched: bool, *,
+                 scheduled: set[int]) -> dict[str, Any]:
     """timing.json's ``host_stalls``: what the watchers saw and which deadline misses it
-    explains (:func:`hil.timing.stalls.explain_misses`)."""
+    explains (:func:`hil.timing.stalls.explain_misses`; the misses at ``scheduled`` ticks
+    are the fault schedule's)."""
     for message in watchers.messages:
         logger.warning("%s", message)
     stalls = watchers.stalls() if watched else []
@@ -396,7 +405,7 @@ def _host_stalls(config: BenchConfig, nodes: NodeTables, timing: dict[str, Any],
             CellColumn(FileTable(nodes.work / "plant_tick.f64", 1)),
             CellColumn(FileTable(nodes.work / "plant_late_us.f64", 1), scale=1e-6),
             merged(stalls), wall_period_s=config.control_period * config.timing.time_scale,
-            latency_p50_s=0.0 if p50 is None else p50 / 1e6)
+            latency_p50_s=0.0 if p50 is None else p50 / 1e6, scheduled=scheduled)
     return host_report(stalls, explained, cpus=watchers.cpus, watched=watched)
 
 

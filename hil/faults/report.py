@@ -24,7 +24,7 @@ from hil.faults.schedule import (
 )
 
 if TYPE_CHECKING:
-    from collections.abc import Mapping
+    from collections.abc import Iterable, Mapping
 
 NOT_DETECTED = "not detected"
 
@@ -265,3 +265,45 @@ def sum_injected(*parts: Mapping[str, Any]) -> dict[str, int]:
         for key, value in part.get("injected", {}).items():
             total[key] = total.get(key, 0) + int(value)
     return total
+
+
+_NO_MISS_KINDS = frozenset({FaultKind.DUPLICATE, FaultKind.BABBLE})
+"""Link kinds that never take an answer away: a duplicate is dropped by the receiver, a
+babble flood is a third node's frames (their cost shows as latency, not as a lost answer)."""
+
+
+def scheduled_miss_ticks(schedule: FaultSchedule, nodes: Mapping[str, Any]) -> set[int]:
+    """The real-time ticks whose deadline miss the schedule caused.
+
+    A miss at tick k means no command answering measurement k - 1 had arrived; it is the
+    schedule's when that measurement or its command was dropped, corrupted, given a stale
+    counter, replayed, reordered or held back (``delay``: ``periods`` ticks more) by a link
+    fault on the measurement or the command (the senders' records, ``plant_faults.json`` and
+    ``firmware_faults.json``, list the steps they faulted; the firmware's step j answers
+    measurement j). Each record keeps the steps of the first
+    :data:`hil.link.faults.STEPS_KEPT` frames: a miss beyond those stays unexplained.
+    """
+    ticks: set[int] = set()
+    entries = schedule.entries
+    for node in ("plant", "firmware"):
+        for rec in nodes.get(node, {}).get("entries", []):
+            index = rec.get("index")
+            if not isinstance(index, int) or not 0 <= index < len(entries):
+                continue
+            entry = entries[index]
+            if (entry.kind.fault_class is not FaultClass.LINK or entry.kind in _NO_MISS_KINDS
+                    or not _answers_path(entry.target)):
+                continue
+            extra = (int(entry.param("periods")) if entry.kind is FaultKind.DELAY
+                     else 1 if entry.kind in (FaultKind.REORDER, FaultKind.REPLAY) else 0)
+            for step in _ints(rec.get("steps", [])):
+                ticks.update(range(step + 1, step + 2 + extra))
+    return ticks
+
+
+def _answers_path(target: str) -> bool:
+    return target in (MEASUREMENT_TARGET, COMMAND_TARGET, "Measurement", *_COMMAND_NAMES)
+
+
+def _ints(values: Iterable[Any]) -> Iterable[int]:
+    return (int(v) for v in values if isinstance(v, int | float))

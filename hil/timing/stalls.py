@@ -25,12 +25,12 @@ import signal
 import subprocess
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Protocol
 
 if TYPE_CHECKING:
-    from collections.abc import Iterable, Sequence
+    from collections.abc import Collection, Iterable, Sequence
 
 WATCH_PERIOD_S = 1e-3
 """How often a watcher wakes."""
@@ -73,7 +73,8 @@ def stolen_s(spans: Sequence[tuple[float, float]], start: float, end: float) -> 
 
 @dataclass(frozen=True, slots=True)
 class MissExplanation:
-    """The deadline misses of a run split into the machine's and the bench's."""
+    """The deadline misses of a run split into the machine's, the fault schedule's and the
+    bench's."""
 
     by_host: list[int]
     """Ticks whose answer had less than a median round trip of time the host left it."""
@@ -81,6 +82,8 @@ class MissExplanation:
     slack_s: float
     """The wall period less the median round trip (s): what a tick may lose to stalls and
     still be answered in time."""
+    by_schedule: list[int] = field(default_factory=list)
+    """Ticks whose measurement or command a scheduled link fault took away."""
 
 
 class Indexed(Protocol):
@@ -91,10 +94,22 @@ class Indexed(Protocol):
     def __getitem__(self, index: int, /) -> float: ...
 
 
+def with_aftermath(spans: Sequence[tuple[float, float]]) -> list[tuple[float, float]]:
+    """``spans`` each followed by as long again (merged): the backlog a stall leaves (the
+    plant's catch-up ticks, the frames queued in the hub and the nodes) takes up to as long
+    as the stall to clear, since every process that clears it was held up with it.
+
+    >>> with_aftermath([(1.0, 1.1), (1.15, 1.2)])
+    [(1.0, 1.25)]
+    """
+    return merged(Stall(0, start, end + (end - start)) for start, end in spans)
+
+
 def explain_misses(miss_ticks: Sequence[int], tick_s: Indexed,
                    late_s: Indexed, spans: Sequence[tuple[float, float]], *,
-                   wall_period_s: float, latency_p50_s: float) -> MissExplanation:
-    """Which deadline misses the host stalls explain.
+                   wall_period_s: float, latency_p50_s: float,
+                   scheduled: Collection[int] = ()) -> MissExplanation:
+    """Which deadline misses the host stalls (or the fault schedule) explain.
 
     A miss at tick k means the command answering measurement k-1 (sent at tick k-1) had
     not arrived when tick k started. The time the host left that answer is the window
@@ -103,13 +118,21 @@ def explain_misses(miss_ticks: Sequence[int], tick_s: Indexed,
     not cut short by a late tick k-1 the host did not cause: after a stall the plant's
     ticks catch up back to back, and tick k-1's lateness ``late_s[k-1]`` counts as the
     host's when stalls cover all of it but the slack (wall period less the median round
-    trip). When the median round trip itself exceeds the wall period, no miss is the
-    host's: such a bench misses its deadlines by itself.
+    trip). What stalls take of a window includes their aftermath (:func:`with_aftermath`:
+    each stall followed by as long again). When the median round trip itself exceeds the
+    wall period, no miss is the host's: such a bench misses its deadlines by itself.
+    A miss at a tick in ``scheduled`` (:func:`hil.faults.report.scheduled_miss_ticks`) is
+    the fault schedule's, whatever the stalls.
     """
     slack = max(wall_period_s - latency_p50_s, 0.0)
+    spans = with_aftermath(spans)
     by_host: list[int] = []
     unexplained: list[int] = []
+    by_schedule: list[int] = []
     for k in miss_ticks:
+        if k in scheduled:
+            by_schedule.append(k)
+            continue
         if not 0 < k < len(tick_s) or latency_p50_s >= wall_period_s:
             # a bench whose median round trip misses the period misses by itself
             unexplained.append(k)
@@ -119,7 +142,8 @@ def explain_misses(miss_ticks: Sequence[int], tick_s: Indexed,
         late = max(float(late_s[k - 1]), 0.0)
         late_by_host = late - stolen_s(spans, start - late, start) <= slack
         (by_host if left < latency_p50_s and late_by_host else unexplained).append(k)
-    return MissExplanation(by_host=by_host, unexplained=unexplained, slack_s=slack)
+    return MissExplanation(by_host=by_host, unexplained=unexplained, slack_s=slack,
+                           by_schedule=by_schedule)
 
 
 def read_stalls(path: Path) -> list[Stall]:
@@ -197,6 +221,8 @@ def host_report(stalls: Sequence[Stall], explained: MissExplanation | None, *,
         "stalls": len(stalls),
         "stolen_s": sum(e - s for s, e in spans),
         "longest_ms": max((st.length_s for st in stalls), default=0.0) * 1e3,
+        "deadline_misses_by_faults": (None if explained is None
+                                      else len(explained.by_schedule)),
         "deadline_misses_by_host": None if explained is None else len(explained.by_host),
         "deadline_misses_unexplained": (None if explained is None
                                         else len(explained.unexplained)),

@@ -97,6 +97,15 @@ def test_every_link_kind_in_real_time(short_path, tmp_path: Path) -> None:
     # applies a command answering it, and the tick after it (actuation delay 1) gets no fresh
     # command: the plant applies [safety] missed_command (default zero: vector 000)
     plant_faults = json.loads((out / "nodes" / "plant_faults.json").read_text())
+    # a dropped command leaves the next tick without its answer: a deadline miss, and the
+    # schedule's (timing.json deadline_misses_by_faults), not the bench's
+    firmware_faults = json.loads((out / "nodes" / "firmware_faults.json").read_text())
+    lost_commands = next(e for e in firmware_faults["entries"] if e["index"] == 1)["steps"]
+    miss_ticks = json.loads((out / "nodes" / "plant_status.json").read_text())[
+        "deadline_miss_ticks"]
+    assert len(lost_commands) == 40 // 5
+    assert all(s + 1 in miss_ticks for s in lost_commands), (lost_commands, miss_ticks)
+    assert len(lost_commands) <= timing["deadline_misses_by_faults"] <= timing["deadline_misses"]
     dropped = next(e for e in plant_faults["entries"] if e["index"] == 0)["steps"]
     assert len(dropped) == 40 // 5
     answered = plant_faults["applied_answer"]

@@ -12,7 +12,8 @@ import pytest
 
 from hil.cli.main import main
 from hil.errors import ConfigError
-from hil.faults.schedule import FaultKind, parse_cli_fault
+from hil.faults.report import scheduled_miss_ticks
+from hil.faults.schedule import FaultEntry, FaultKind, FaultSchedule, parse_cli_fault
 
 if TYPE_CHECKING:
     from pathlib import Path
@@ -159,3 +160,27 @@ def test_cli_form_round_trips_every_kind() -> None:
             params=entry.params, source=f"--fault {entry.label()!r}")
     with pytest.raises(ConfigError, match="did you mean 'stall'"):
         parse_cli_fault("stal@0")
+
+
+def test_the_misses_a_schedule_causes_are_the_ticks_after_its_faulted_frames() -> None:
+    """``scheduled_miss_ticks``: the node records list the faulted steps; a miss at tick k is
+    the schedule's when measurement k - 1 or its command was taken away (a delay of n
+    periods: n ticks more); duplicates, babble and faults on other messages take nothing."""
+    schedule = FaultSchedule((
+        FaultEntry(kind=FaultKind.DROP, start_s=0.0, params=(("every", 5), ("target", "command"))),
+        FaultEntry(kind=FaultKind.CORRUPT_CRC, start_s=0.0, params=(("every", 4),
+                                                       ("target", "measurement"))),
+        FaultEntry(kind=FaultKind.DELAY, start_s=0.0, params=(("periods", 2), ("every", 1),
+                                                 ("target", "command"))),
+        FaultEntry(kind=FaultKind.DUPLICATE, start_s=0.0,
+                   params=(("every", 3), ("target", "command"))),
+        FaultEntry(kind=FaultKind.DROP, start_s=0.0, params=(("every", 2),
+                                                ("target", "FirmwareHeartbeat"))),
+    ))
+    nodes = {"firmware": {"entries": [{"index": 0, "steps": [4, 9]},
+                                      {"index": 2, "steps": [20]},
+                                      {"index": 3, "steps": [30]},
+                                      {"index": 4, "steps": [40]}]},
+             "plant": {"entries": [{"index": 1, "steps": [12]}]}}
+    assert scheduled_miss_ticks(schedule, nodes) == {5, 10, 13, 21, 22, 23}
+    assert scheduled_miss_ticks(schedule, {}) == set()

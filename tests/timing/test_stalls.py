@@ -10,7 +10,14 @@ from pathlib import Path
 
 import pytest
 
-from hil.timing.stalls import Stall, explain_misses, merged, read_stalls, stolen_s
+from hil.timing.stalls import (
+    Stall,
+    explain_misses,
+    merged,
+    read_stalls,
+    stolen_s,
+    with_aftermath,
+)
 
 
 def test_stalls_of_all_cpus_merge_into_disjoint_spans() -> None:
@@ -39,13 +46,17 @@ def test_ticks_catching_up_after_a_stall_are_the_hosts_misses() -> None:
     period, p50 = 10e-3, 1e-3
     # a 45 ms stall from 0.0205 s: ticks 3, 4, 5, 6 (due 0.03 ... 0.06) run back to back
     # at 0.0655 + 0.1 ms each; their windows are too short for any round trip
-    ticks = [0.0, 0.01, 0.02, 0.0655, 0.0656, 0.0657, 0.0658, 0.07, 0.08]
-    late = [0.0, 0.0, 0.0, 0.0355, 0.0256, 0.0157, 0.0058, 0.0, 0.0]
+    ticks = [0.0, 0.01, 0.02, 0.0655, 0.0656, 0.0657, 0.0658, 0.07, 0.08, 0.09, 0.10, 0.11,
+             0.12]
+    late = [0.0, 0.0, 0.0, 0.0355, 0.0256, 0.0157, 0.0058] + [0.0] * 6
     spans = merged([Stall(0, 0.0205, 0.0655)])
-    result = explain_misses([3, 4, 5, 6, 7], ticks, late, spans, wall_period_s=period,
+    result = explain_misses([3, 4, 5, 6, 7, 12], ticks, late, spans, wall_period_s=period,
                             latency_p50_s=p50)
-    assert result.by_host == [3, 4, 5, 6]
-    assert result.unexplained == [7]  # 4.2 ms of an unstolen window: the bench's
+    # tick 7's window (0.0658 -> 0.07) lies in the stall's aftermath (45 ms more, to
+    # 0.1105: the backlog every held-up process clears); tick 12's (0.11 -> 0.12) has 9.5 ms
+    # after it: the bench's
+    assert result.by_host == [3, 4, 5, 6, 7]
+    assert result.unexplained == [12]
     # a bench whose median round trip exceeds the period misses by itself: no excuse
     slow = explain_misses([3, 4, 5, 6], ticks, late, spans, wall_period_s=period,
                           latency_p50_s=12e-3)
@@ -98,3 +109,22 @@ def test_a_watcher_whose_parent_is_killed_exits(tmp_path: Path) -> None:
         time.sleep(0.05)
     assert not Path(f"/proc/{watcher}").exists() or \
         "zombie" in Path(f"/proc/{watcher}/status").read_text()
+
+
+def test_a_stall_is_followed_by_an_aftermath_as_long_as_itself() -> None:
+    assert with_aftermath([(1.0, 1.1)]) == [(1.0, pytest.approx(1.2))]
+    # overlapping aftermaths merge; a short stall's ends sooner
+    assert with_aftermath([(1.0, 1.1), (1.15, 1.2), (2.0, 2.001)]) == [
+        (1.0, pytest.approx(1.25)), (2.0, pytest.approx(2.002))]
+
+
+def test_misses_the_fault_schedule_caused_are_its_own_whatever_the_stalls() -> None:
+    period, p50 = 10e-3, 1e-3
+    ticks = [k * period for k in range(10)]
+    late = [0.0] * 10
+    spans = merged([Stall(0, 0.0305, 0.0399)])
+    result = explain_misses([4, 6, 8], ticks, late, spans, wall_period_s=period,
+                            latency_p50_s=p50, scheduled={4, 8})
+    assert result.by_schedule == [4, 8]
+    assert result.by_host == []
+    assert result.unexplained == [6]
