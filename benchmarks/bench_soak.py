@@ -95,6 +95,9 @@ def main() -> int:
     parser.add_argument("--config", type=Path, default=CONFIG)
     parser.add_argument("--faults", type=Path, default=FAULTS)
     parser.add_argument("--out", type=Path, default=None)
+    parser.add_argument("--rt-priority", type=int, default=0, metavar="N",
+                        help="run the node loops at SCHED_FIFO priority N (hil bench "
+                             "--rt-priority; 0: normal scheduling, the default)")
     args = parser.parse_args()
     from hil.config import BenchConfig
 
@@ -105,7 +108,8 @@ def main() -> int:
     out = args.out or Path(tempfile.mkdtemp(prefix="soak-"))
     cmd = [*HIL, "bench", str(args.config), "--mode", "realtime", "--duration", repr(duration),
            "--faults", str(args.faults), "--out", str(out), "--no-progress", "--no-plots",
-           "--watch-host"]
+           "--watch-host", *(["--rt-priority", str(args.rt_priority)] if args.rt_priority
+                             else [])]
     print(f"soak: {args.minutes:g} min real time at time_scale {scale:g} "
           f"({duration:.3f} s simulated, {round(duration / period)} cycles), faults "
           f"{args.faults.name}, out {out}", flush=True)
@@ -164,9 +168,11 @@ def main() -> int:
              else "not watched (no SCHED_FIFO)"))
     unexplained_misses = host["deadline_misses_unexplained"]
     if unexplained_misses is None:
-        unexplained_misses = misses
-    print(f"  deadline misses: {host['deadline_misses_by_host'] or 0} by host stalls (less "
-          f"than a median round trip left of the window), {unexplained_misses} unexplained"
+        unexplained_misses = misses - int(timing.get("deadline_misses_by_faults") or 0)
+    print(f"  deadline misses: {timing.get('deadline_misses_by_faults', 0)} caused by the "
+          f"schedule, {host['deadline_misses_by_host'] or 0} by host stalls (less than a "
+          f"median round trip left of the window, a stall's aftermath included), "
+          f"{unexplained_misses} unexplained"
           + (f" (first ticks {host['unexplained_miss_ticks'][:10]})"
              if host["unexplained_miss_ticks"] else ""))
     ok = ok and unexplained_misses == 0 and not any(unexplained.values())

@@ -118,6 +118,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 3
 
     def _stop(_signum: int, _frame: FrameType | None) -> None:
+        # once: a second SIGTERM (the stdin watch and the parent both asking) must not
+        # interrupt the shutdown the first one started
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
         raise KeyboardInterrupt
 
     signal.signal(signal.SIGTERM, _stop)

@@ -190,3 +190,26 @@ def test_hil_hub_cli_prints_channel_and_stops_on_sigterm() -> None:
             proc.wait()
     with pytest.raises(TransportError):
         open_bus("remote", channel)
+
+
+def test_the_hub_server_asked_to_stop_twice_stops_once_without_a_traceback() -> None:
+    """Its stdin closed (the parent gone) and SIGTERM twice, all at once: one clean exit
+    (before the fix, the second signal interrupted the shutdown with a traceback, 3 runs
+    in 5)."""
+    for _ in range(5):
+        proc = subprocess.Popen([sys.executable, "-m", "hil.link.hub_server", "--watch-stdin"],
+                                stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                stderr=subprocess.PIPE, text=True)
+        assert proc.stdout is not None
+        assert proc.stdin is not None
+        assert proc.stdout.readline().startswith("HUB-READY ")
+        proc.stdin.close()
+        proc.send_signal(signal.SIGTERM)
+        proc.send_signal(signal.SIGTERM)
+        code = proc.wait(timeout=30)
+        assert proc.stderr is not None
+        err = proc.stderr.read()
+        proc.stdout.close()
+        proc.stderr.close()
+        assert code == 0, err
+        assert "Traceback" not in err, err
