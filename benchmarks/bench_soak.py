@@ -88,6 +88,38 @@ def _sample(pid: int) -> dict[str, int]:
     return out
 
 
+PAUSE_WINDOW_S = 0.05
+
+
+def _after_whole_machine_pauses(out: Path, ticks: list[int]) -> tuple[float, float]:
+    """The share of ``ticks`` (and of all ticks) that came within :data:`PAUSE_WINDOW_S`
+    after a stall every watched CPU had at once."""
+    import numpy as np
+
+    from hil.timing.stalls import read_stalls
+
+    per_cpu = [[(st.due_s, st.woke_s) for st in read_stalls(path)]
+               for path in sorted((out / "host_stalls").glob("stalls-*.txt"))]
+    if not per_cpu:
+        return 0.0, 0.0
+    common = per_cpu[0]
+    for other in per_cpu[1:]:
+        common = [(max(a, c), min(b, d)) for a, b in common for c, d in other
+                  if c < b and d > a]
+    tick_s = np.fromfile(out / "nodes" / "plant_tick.f64", dtype=np.float64)
+    if not common or tick_s.size == 0:
+        return 0.0, 0.0
+    ends = np.sort(np.array([b for _, b in common]))
+
+    def after_pause(times: np.ndarray) -> np.ndarray:
+        i = np.searchsorted(ends, times)  # the last pause ending before each time
+        last = ends[np.maximum(i - 1, 0)]
+        return (i > 0) & (times - last <= PAUSE_WINDOW_S)
+
+    chosen = tick_s[[k for k in ticks if 0 <= k < tick_s.size]]
+    return float(after_pause(chosen).mean()), float(after_pause(tick_s).mean())
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -175,6 +207,11 @@ def main() -> int:
           f"{unexplained_misses} unexplained"
           + (f" (first ticks {host['unexplained_miss_ticks'][:10]})"
              if host["unexplained_miss_ticks"] else ""))
+    if host["watched"] and host["unexplained_miss_ticks"]:
+        near, base = _after_whole_machine_pauses(out, host["unexplained_miss_ticks"])
+        print(f"  of the first {len(host['unexplained_miss_ticks'])} unexplained misses "
+              f"{near:.0%} came within {PAUSE_WINDOW_S * 1e3:.0f} ms after a stall of every "
+              f"CPU at once (the whole VM paused), against {base:.0%} of all ticks")
     ok = ok and unexplained_misses == 0 and not any(unexplained.values())
     print("soak: " + ("PASS" if ok else "FAIL"))
     return 0 if ok else 1
