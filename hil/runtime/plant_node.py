@@ -42,6 +42,7 @@ from __future__ import annotations
 import bisect
 import logging
 import time
+from array import array
 from dataclasses import replace
 from typing import TYPE_CHECKING, Any
 
@@ -564,7 +565,8 @@ class PlantNode:
         credit = 0.0  # the ticks the firmware had to answer in, summed from tick 0
         # kept for the last WATCHDOG_RING_TICKS ticks (a silence that long trips anyway)
         credit_ring = max(WATCHDOG_RING_TICKS, watchdog_ticks + 2)
-        credit_at = [0.0] * credit_ring  # ``credit`` at the last ticks, k % credit_ring
+        # ``credit`` at the last ticks (index k % credit_ring), raw doubles: no per-tick objects
+        credit_at = array("d", bytes(8 * credit_ring))
         t_prev = 0.0
         truth_every = self.truth_every
         sent_at: dict[int, float] = {}
