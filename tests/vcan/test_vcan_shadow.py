@@ -21,8 +21,11 @@ DURATION = "0.01"  # s: 400 steps, a piece of the ramp (actuation delay 1)
 def test_shadow_on_vcan_agrees_with_the_same_config(tmp_path: Path, vcan_channel: str,
                                                     timing_slack: float) -> None:
     shadow = subprocess.Popen(
+        # the bench's two nodes start before the first measurement: ~1 min each inside the
+        # emulated VM, so the shadow waits (and idles) timing_slack x its defaults
         [*HIL, "shadow", str(CONFIG), "-i", "socketcan", "-c", vcan_channel,
-         "--out", str(tmp_path / "shadow")],
+         "--out", str(tmp_path / "shadow"), "--peer-timeout", repr(60.0 * timing_slack),
+         "--idle-timeout", repr(5.0 * timing_slack)],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         assert shadow.stderr is not None
