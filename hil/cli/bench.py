@@ -325,9 +325,9 @@ def _finish(folder: RunFolder, args: argparse.Namespace, config: BenchConfig,  #
     timing["rt"] = read_reports(out / "nodes")
     timing["ended_by"] = ended_by.value
     timing["exit_codes"] = {"plant": outcome.plant_exit, "firmware": outcome.firmware_exit}
-    scheduled = (scheduled_miss_ticks(config.faults, node_faults)
-                 if config.faults and mode is BenchMode.REALTIME else set())
+    scheduled: set[int] = set()
     if config.faults and mode is BenchMode.REALTIME:
+        scheduled = scheduled_miss_ticks(config.faults, node_faults)
         timing["deadline_misses_by_faults"] = sum(
             1 for k in nodes.plant_timing.deadline_miss_ticks if k in scheduled)
     if host is not None:

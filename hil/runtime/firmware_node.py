@@ -333,11 +333,7 @@ class FirmwareNode:
                 writer.append(rows)
             write_status(path, {"steps": writer.rows, **status})
 
-        if background:
-            self.background.submit(write)
-        else:
-            self.background.wait()
-            write()
+        self.background.run(write, background=background)
 
     def close(self) -> None:
         """Finish the writes handed to the background, close the record file."""

@@ -764,11 +764,7 @@ class PlantNode:
             write_status(stream.status_path, {"steps": stream.rows.rows,
                                               "samples": stream.samples.rows, **status})
 
-        if background:
-            stream.background.submit(write)
-        else:
-            stream.background.wait()
-            write()
+        stream.background.run(write, background=background)
 
     def _finish(self) -> None:
         self.timing.cycles = self.emulator.steps

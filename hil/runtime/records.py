@@ -187,8 +187,9 @@ class BackgroundWriter:
     machine rewriting a status file took 2 ms typically and 50-110 ms at times).
 
     :meth:`submit` hands a write over; :meth:`wait` returns when every write handed over is
-    done. The first error a write raises is raised again by the next :meth:`submit` or
-    :meth:`wait` (and the writes after it are skipped: a table that failed takes no more).
+    done; :meth:`run` does either. The first error a write raises is raised again by the
+    next :meth:`submit` or :meth:`wait` (and the writes after it are skipped: a table that
+    failed takes no more).
 
     >>> done = []
     >>> writer = BackgroundWriter("example")
@@ -211,6 +212,15 @@ class BackgroundWriter:
             self._thread = threading.Thread(target=self._work, name=self.name, daemon=True)
             self._thread.start()
         self._jobs.put(job)
+
+    def run(self, job: Callable[[], None], *, background: bool) -> None:
+        """``job`` handed over (``background``), or run here once every write handed over
+        before is done (a node's last flush)."""
+        if background:
+            self.submit(job)
+        else:
+            self.wait()
+            job()
 
     def wait(self) -> None:
         """Return when every write handed over is done (raises the first error)."""

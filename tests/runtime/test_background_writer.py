@@ -76,3 +76,18 @@ def test_close_finishes_what_was_handed_over(tmp_path: Path) -> None:
     writer.close()
     assert done == list(range(10))
     writer.close()  # idempotent
+
+
+def test_a_write_run_here_comes_after_every_write_handed_over() -> None:
+    """``run(background=False)`` (a node's last flush) waits for the writes handed over."""
+    writer = BackgroundWriter("test")
+    done: list[int] = []
+
+    def slow() -> None:
+        time.sleep(0.05)
+        done.append(1)
+
+    writer.run(slow, background=True)
+    writer.run(partial(done.append, 2), background=False)
+    assert done == [1, 2]
+    writer.close()
