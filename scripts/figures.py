@@ -24,6 +24,7 @@ sys.path.insert(0, str(ROOT))
 
 from hil.config import BenchConfig, inline_scenario  # noqa: E402
 from hil.feasibility import cycle_feasibility  # noqa: E402
+from hil.report.load_bound import load_step_bounds  # noqa: E402
 from hil.report.metrics import compute_metrics, run_load_settling, speed_dip  # noqa: E402
 from hil.runtime.offline import simulate  # noqa: E402
 
@@ -174,6 +175,38 @@ def quantisation_table() -> str:
     return "\n".join(rows)
 
 
+def counts_table() -> str:
+    """What the encoder's counts hold about the load after each step, against the EKF.
+
+    hil.report.load_bound: the load errors every count admits at 1, 2 and 3 ms after the
+    step (step time and prior load known, torque from the measured currents, counts from
+    5 ms before the step on), next to the time the EKF's 0.5 ms mean settles in +-5 %.
+    Designed defaults only, seed 1, as in the "motors" table.
+    """
+    taus = (1e-3, 2e-3, 3e-3)
+    rows = ["| motor (config), controller | step at (s) | ±5 % band (N·m) | load errors the "
+            "counts admit at 1 / 2 / 3 ms (N·m, largest side) | EKF's T̂_l settled (ms) |",
+            "|---|---|---|---|---|"]
+    for motor in MOTORS:
+        for kind in ("mpc_position", "mpc_speed_p"):
+            doc = _doc(motor)
+            doc["controller"]["kind"] = kind
+            for table in ("mpc", "foc", "ekf"):  # designed defaults only, as in "motors"
+                doc["controller"].pop(table, None)
+            doc["controller"].pop("position_kp", None)
+            config = BenchConfig.from_dict(doc, source="figures")
+            result = simulate(config)
+            bounds = load_step_bounds(config.motor, config.sensors.encoder_counts,
+                                      result.plant, taus)
+            for i, settle in enumerate(_settling(result)):
+                cells = bounds[i * len(taus):(i + 1) * len(taus)]
+                rows.append(f"| {motor}, {kind} | {cells[0].t_step:.2f} | "
+                            f"{0.05 * abs(cells[0].step):.4f} | "
+                            f"{' / '.join(f'{c.half_width:.4f}' for c in cells)} | "
+                            f"{_ms(settle)} |")
+    return "\n".join(rows)
+
+
 def feasibility_table() -> str:
     rows = ["| config | peak \\|i_q\\| needed / i_max (A) | peak \\|u_dq\\| needed / U_dc/√3 (V) "
             "| hil check |", "|---|---|---|---|"]
@@ -196,7 +229,7 @@ def feasibility_table() -> str:
 
 TABLES = {"paper": paper_table, "motors": motors_table, "ekf": ekf_table,
           "mismatch": mismatch_table, "feasibility": feasibility_table,
-          "quantisation": quantisation_table}
+          "quantisation": quantisation_table, "counts": counts_table}
 
 
 def main() -> int:

@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from hil.config import BenchConfig, inline_scenario
+from hil.report.load_bound import load_step_bounds
 from hil.report.metrics import compute_metrics, run_load_settling
 from hil.runtime.offline import simulate
 
@@ -56,11 +57,14 @@ def test_designed_defaults_track_on_another_motor(motor: str, kind: str) -> None
 
 
 _STANDSTILL_SHORTFALL = (
-    "issue 12, not met: at standstill the rotor hunts over 1-3 encoder counts and the "
-    "0.5 ms mean of T_l_hat leaves +-5 % of the step (quantisation, see "
-    "test_standstill_load_noise_is_encoder_quantisation and README 'Any motor'): T_l_hat std "
-    "there 0.057 / 0.18 / 0.011 N*m (paper / heavy / small, designed MPC, seed 1) against "
-    "bands of +-0.010 / 0.050 / 0.0025 N*m; reading count edges and dwell only halves it")
+    "issue 12, not met by the EKF: at standstill the rotor hunts over 1-3 encoder counts, "
+    "the filter reads each count as a Gaussian measurement of its centre, and the 0.5 ms "
+    "mean of T_l_hat leaves +-5 % of the step (test_standstill_load_noise_is_encoder_"
+    "quantisation, README 'Any motor'): T_l_hat std there 0.057 / 0.18 / 0.011 N*m (paper / "
+    "heavy / small, designed MPC, seed 1) against bands of +-0.010 / 0.050 / 0.0025 N*m. "
+    "The counts themselves hold the load inside the band 2 ms after the step "
+    "(test_the_counts_hold_the_standstill_load_inside_the_band_2_ms_after_the_step): an "
+    "observer that reads them as intervals could meet the bound")
 
 
 def _settling(doc: dict[str, Any]) -> list[Any]:
@@ -84,7 +88,9 @@ def test_load_estimate_settles_within_3_ms_at_standstill(motor: str, kind: str) 
 @pytest.mark.xfail(strict=True, reason="issue 12, not met: the estimate's noise at 150 rad/s "
                    "grows with J (3.4x here); its 0.5 ms mean deviates by 0.013 N*m RMS against "
                    "a +-0.03 N*m band, so settling is a matter of the realisation: 27 ms on "
-                   "seed 1 (3.15 ms before the J-uncertainty design), 11-21 ms on seeds 2-5")
+                   "seed 1 (3.15 ms before the J-uncertainty design), 11-21 ms on seeds 2-5; the "
+                   "counts hold the load within -0.0084/+0.0093 N*m 2 ms after the step "
+                   "(scripts/load_information_bound.py): the observer's shortfall")
 def test_heavy_drive_p_plus_mpc_settles_within_3_ms_at_speed() -> None:
     doc = _doc("servo_heavy_regen")
     doc["controller"]["kind"] = "mpc_speed_p"
@@ -109,6 +115,30 @@ def test_standstill_load_noise_is_encoder_quantisation() -> None:
     scale with the count (current noise: k_t sigma = 0.0035 N*m)."""
     fine, coarse = _standstill_noise(65536), _standstill_noise(32768)
     assert coarse >= 1.6 * fine, (fine, coarse)
+
+
+@pytest.mark.parametrize("name", ["paper_mpc_position_designed", *MOTORS])
+def test_the_counts_hold_the_standstill_load_inside_the_band_2_ms_after_the_step(
+        name: str) -> None:
+    """Why the standstill shortfall is the observer's, not the encoder's: 2 ms after the
+    standstill step, every load that fits all counts since 5 ms before it (the torque from
+    the measured currents, hil.report.load_bound) lies inside +-5 % of the step. Measured
+    half-widths there: 0.0053 / 0.0070 / 0.0014 N*m against bands of 0.010 / 0.050 /
+    0.0025 (paper / heavy / small, designed MPC, seed 1), so the bound ``<= band`` has 1.9x,
+    7x and 1.8x room. 0.5 ms after the step the counts have not yet seen it: 0.36 / 0.92 /
+    0.076 N*m, 18-36x the band (asserted > band: the analysis tells the two apart)."""
+    doc = _doc(name)
+    config = BenchConfig.from_dict(doc, source="test.toml")
+    result = simulate(config)
+    bounds = load_step_bounds(config.motor, config.sensors.encoder_counts, result.plant,
+                              (0.5e-3, 2e-3))
+    early, late = bounds[2], bounds[3]  # the second step: the rotor at standstill
+    assert late.t_step == pytest.approx(0.3)
+    assert abs(result.plant.omega[-1]) < 1.0
+    band = 0.05 * abs(late.step)
+    assert late.below <= 0.0 <= late.above  # the truth fits every count
+    assert late.half_width <= band, late
+    assert early.half_width > band, early
 
 
 MISMATCH_CONFIGS = ("paper_mpc_position_designed", "paper_mpc_speed_p", "paper_foc")

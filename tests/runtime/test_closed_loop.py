@@ -108,7 +108,8 @@ def test_load_estimate_settles_within_3_ms_of_the_step_at_speed(
 
 @pytest.mark.xfail(strict=True, reason="issue 12, not met: at standstill the rotor hunts over "
                    "1-3 encoder counts; the 0.5 ms mean of T_l_hat leaves +-5 % of the 0.2 N*m "
-                   "step (quantisation: tests/runtime/test_any_motor.py)")
+                   "step (the EKF's Gaussian reading of the count; the counts themselves hold the "
+                   "load inside the band 2 ms after the step: tests/runtime/test_any_motor.py)")
 @pytest.mark.parametrize("name", ["paper_mpc_position_designed", "paper_mpc_speed_p"])
 def test_load_estimate_settles_within_3_ms_of_the_step_at_standstill(
         paper: Callable[[str], BenchRun], name: str) -> None:
