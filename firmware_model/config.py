@@ -163,6 +163,11 @@ class EkfTuning:
     reference's acceleration steps by ``d_alpha`` the load variance grows by
     ``(j_uncertainty J d_alpha)^2`` (the J error then shows as a load step); 0 (the
     default here) = J known exactly.
+
+    ``q_t_load_quiet`` ((N*m)^2 per step): > 0 gives the MPC firmware the two-mode load
+    observer of :mod:`firmware_model.load_observer`, whose load random walk is this slow
+    while nothing happens and ``q_t_load`` for the moments after a step it noticed; it
+    then supplies the EKF's ``t_load``. 0 (the default here): the EKF's own estimate.
     """
 
     q_i: float = 1e-2
@@ -172,6 +177,7 @@ class EkfTuning:
     r_i: float = 2.5e-3
     r_theta: float = 1e-7
     j_uncertainty: float = 0.0
+    q_t_load_quiet: float = 0.0
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)

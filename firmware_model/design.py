@@ -76,6 +76,11 @@ SPEED_RATIO = 0.35
 """``omega_w / omega_o``: speed random-walk frequency against the load's."""
 ANGLE_RATIO = 2.0
 """``omega_th / omega_o``: angle random-walk frequency against the load's."""
+LOAD_QUIET_SETTLING_S = 8e-3
+"""Default settling time the MPC firmware's two-mode load observer keeps while nothing
+happens, s (:mod:`firmware_model.load_observer`): 100x quieter at standstill than the
+1.5 ms filter, and a step it notices is taken up at the fast pace
+(``scripts/observer_study.py``, README "Any motor"). 0 turns the observer off."""
 J_UNCERTAINTY = 0.25
 """Relative uncertainty of the firmware's J (motor + load) the designed EKF allows for: at
 each step ``d_alpha`` of the reference's acceleration the load variance grows by
@@ -173,6 +178,7 @@ def angle_measurement_variance(sensors: SensorModel) -> float:
 def design_ekf(
     motor: MotorModel, t_s: float, sensors: SensorModel, *, u_dc: float,
     load_settling_s: float = LOAD_SETTLING_S, j_uncertainty: float = J_UNCERTAINTY,
+    load_quiet_settling_s: float = 0.0,
 ) -> EkfTuning:
     """EKF covariances per step ``t_s`` from the sensors and a load settling time.
 
@@ -190,6 +196,9 @@ def design_ekf(
         Settling time of the load estimate (5 % band), s.
     j_uncertainty : float
         Relative uncertainty of ``J`` (:data:`J_UNCERTAINTY`).
+    load_quiet_settling_s : float
+        Settling time of the two-mode load observer while nothing happens, s
+        (:data:`LOAD_QUIET_SETTLING_S` for MPC); 0: no such observer.
 
     Raises
     ------
@@ -198,6 +207,8 @@ def design_ekf(
     """
     if not (t_s > 0.0 and u_dc > 0.0 and load_settling_s > 0.0):
         raise ValueError("need t_s > 0, u_dc > 0 and load_settling_s > 0")
+    if not load_quiet_settling_s >= 0.0:
+        raise ValueError("need load_quiet_settling_s >= 0")
     r_i = current_measurement_variance(sensors)
     r_theta = angle_measurement_variance(sensors)
     di = VOLTAGE_ERROR_RATIO * u_dc * t_s / min(motor.l_d, motor.l_q)
@@ -211,6 +222,8 @@ def design_ekf(
         r_i=r_i,
         r_theta=r_theta,
         j_uncertainty=j_uncertainty,
+        q_t_load_quiet=(motor.j_rotor ** 2 * base * (KAPPA / load_quiet_settling_s) ** 6
+                        if load_quiet_settling_s > 0.0 else 0.0),
     )
 
 

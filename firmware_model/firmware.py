@@ -46,6 +46,7 @@ import math
 from typing import TYPE_CHECKING, Protocol
 
 from firmware_model import ekf as _ekf
+from firmware_model import load_observer as _lo
 from firmware_model import mpc as _mpc
 from firmware_model import workspace as _w
 from firmware_model.clock import busy_wait
@@ -142,7 +143,8 @@ def mpc_step(ws: FloatBuffer, iw: IntBuffer, i_a_code: int, i_b_code: int,  # no
     delay = iw[_w.DELAY]
     # what acts over a period no fresh command reached: the last vector, or none (000)
     missed = prev if iw[_w.MISSED_HOLDS] != 0 else 0
-    if iw[_w.INIT] != 0:  # first step (or first after a restart): start from y
+    first = iw[_w.INIT] != 0
+    if first:  # first step (or first after a restart): start from y
         x: State = (y[0], y[1], 0.0, theta_m, 0.0)
         iw[_w.INIT] = 0
         if periods > 1:  # a gap right before a restart: nothing to bridge, the time base
@@ -168,8 +170,19 @@ def mpc_step(ws: FloatBuffer, iw: IntBuffer, i_a_code: int, i_b_code: int,  # no
     x_c, P_c = _ekf.correct(x, P, y, (ws[_w.R], ws[_w.R + 1]))
     nseg = iw[_w.NSEG]
     t_b = k * dt if delay == 0 else (k + 1) * dt
-    # the period the command acts over: the load state's variance grows by the J error
-    # a step of the reference's acceleration there can reveal
+    # the two-mode load observer: the firmware's load-torque estimate (log, telemetry);
+    # the MPC predicts with the EKF's own t_load, which also takes up the model's errors
+    observer = iw[_w.OBS_ON] != 0
+    t_load = 0.0
+    if observer:
+        if first:
+            _lo.start(ws, iw, _w.OBS, _w.OBS_FILL, iw[_w.ENC_TOTAL], y[1])
+            t_load = 0.0
+        else:
+            t_load = _lo.step(ws, iw, _w.OBS, _w.OBS_FILL, iw[_w.OBS_BACK], iw[_w.ENC_TOTAL],
+                              y[1], periods)
+    # the period the command acts over: the load state's variance grows by the J
+    # error a step of the reference's acceleration there can reveal
     q = (q[0], q[1], q[2], _w.load_variance(ws, nseg, t_b, dt))
     if delay == 0:
         base = x_c
@@ -213,6 +226,8 @@ def mpc_step(ws: FloatBuffer, iw: IntBuffer, i_a_code: int, i_b_code: int,  # no
     ws[_w.LOG + 8] = cost
     iw[_w.K] = k + 1
     _w.store_log(ws, iw, k * dt, False)
+    if observer:
+        ws[_w.LOG + 5] = t_load
     return vector
 
 
@@ -246,9 +261,13 @@ class MpcFirmware(_w.WorkspaceFirmware):
         ramp = RampGenerator(cfg.moves, theta0=cfg.encoder_offset)
         segments = ramp.segments
         w = cfg.weights
-        values = [0.0] * (_w.SEG + 4 * _w.MAX_SEGMENTS)
-        values[_w.MP:_w.MP + 9] = model_params(cfg.motor, cfg.t_s)
         t = cfg.ekf
+        back = _lo.back_steps(cfg.t_s)
+        observer = t.q_t_load_quiet > 0.0
+        values = [0.0] * (_w.OBS + (_lo.block_size(back) if observer else 0))
+        values[_w.MP:_w.MP + 9] = model_params(cfg.motor, cfg.t_s)
+        if observer:
+            values[_w.OBS:_w.OBS + _lo.RING] = _lo.parameters(cfg, t)
         values[_w.Q:_w.Q + 4] = (t.q_i, t.q_omega, t.q_theta, t.q_t_load)
         values[_w.R:_w.R + 2] = (t.r_i, t.r_theta)
         values[_w.LSB] = cfg.sensors.adc_lsb
@@ -266,6 +285,8 @@ class MpcFirmware(_w.WorkspaceFirmware):
         ints[_w.MISSED_HOLDS] = 1 if cfg.missed_holds else 0
         ints[_w.POSITION] = 1 if cfg.kind is ControllerKind.MPC_POSITION else 0
         ints[_w.ENC_N] = cfg.sensors.encoder_counts
+        ints[_w.OBS_ON] = 1 if observer else 0
+        ints[_w.OBS_BACK] = back
         self._iw = int_buffer(ints)
         _w.write_profile(self._ws, self._iw, segments)
         if JIT:  # compile (or load) the step now, not at the first measurement

@@ -48,6 +48,9 @@ int offset    meaning
 ``MISSED_HOLDS`` 1: a period without a fresh command holds the last one; 0: no voltage
 ``INIT``      1: initialise the estimate from the next measurement (first step,
               and after a restart of a drive being re-enabled)
+``OBS_ON``    1: the two-mode load observer supplies ``t_load`` (MPC), 0: the EKF's own
+``OBS_BACK``  the observer's ring, steps
+``OBS_FILL``  the observer's ring fill, head and previous count (3 ints)
 ============  ===============================================================
 """
 
@@ -79,10 +82,15 @@ SEG = 96
 K, VEC, DELAY, POSITION, ENC_LAST, ENC_TOTAL, ENC_N, NSEG, CODES = 0, 1, 2, 3, 4, 5, 6, 7, 8
 GAPS, GAP_PERIODS, MISSED_HOLDS = 11, 12, 13
 INIT = 14
-INT_SIZE = 15
+OBS_ON, OBS_BACK, OBS_FILL = 15, 16, 17
+"""Two-mode load observer (:mod:`firmware_model.load_observer`): on (1) or not, its ring's
+steps, and from ``OBS_FILL`` its ``(fill, head, previous count)``."""
+INT_SIZE = 20
 
 MAX_SEGMENTS = 256
 """Room for reference segments in ``ws`` (a drive's program is rebuilt into it)."""
+OBS = SEG + 4 * MAX_SEGMENTS
+"""First float of the two-mode load observer's block (after the segments)."""
 
 LOG_SIZE = 9
 

@@ -20,7 +20,9 @@ Sections (all values SI unless the key carries a unit suffix)::
                      350 rad/s, 1), omega_c (designed speed, default 2000 rad/s)
                  [controller.ekf] load_settling_s (default 2 ms: covariances designed from
                      the sensors, J and T_s), q_i, q_omega, q_theta, q_t_load, r_i, r_theta
-                     (absolute per-step variances: each given one overrides the design)
+                     (absolute per-step variances: each given one overrides the design),
+                     j_uncertainty, load_quiet_settling_s (MPC: the two-mode load
+                     observer's quiet settling time, default 8 ms; 0 = the EKF's own load)
                  [controller.foc] gains = "designed" (default) | "custom", pwm_frequency,
                      current_kp, current_ki, speed_kp, speed_ki, position_kp (each given
                      one overrides the designed gain)
@@ -917,9 +919,19 @@ class _Parser:
             "load_settling_s",
             design.LOAD_SETTLING_FOC_S if kind is ControllerKind.FOC else design.LOAD_SETTLING_S,
             positive=True)
+        quiet_default = 0.0 if kind is ControllerKind.FOC else design.LOAD_QUIET_SETTLING_S
+        load_quiet_settling_s = ekf_s.number("load_quiet_settling_s", quiet_default,
+                                             nonnegative=True, hi=10.0)
+        if kind is ControllerKind.FOC and load_quiet_settling_s > 0.0:
+            raise ekf_s.error("load_quiet_settling_s",
+                              "the two-mode load observer is the MPC firmware's (FOC: 0)")
+        if 0.0 < load_quiet_settling_s <= load_settling_s:
+            raise ekf_s.error("load_quiet_settling_s",
+                              f"must exceed load_settling_s ({load_settling_s:g} s), or be 0")
         try:
             designed = design.design_ekf(model, t_s, sensor_model, u_dc=inverter.u_dc,
-                                         load_settling_s=load_settling_s)
+                                         load_settling_s=load_settling_s,
+                                         load_quiet_settling_s=load_quiet_settling_s)
         except ValueError as exc:
             raise ekf_s.error("load_settling_s", str(exc)) from exc
         ekf = EkfTuning(  # absolute variances given in the file override the design
@@ -927,6 +939,7 @@ class _Parser:
                for name in ("q_i", "q_omega", "q_theta", "q_t_load", "r_i", "r_theta")},
             j_uncertainty=ekf_s.number("j_uncertainty", designed.j_uncertainty,
                                        nonnegative=True, hi=10.0),
+            q_t_load_quiet=designed.q_t_load_quiet,
         )
         ekf_s.done()
         foc_s = s.sub("foc")

@@ -34,8 +34,12 @@ PAPER = ("paper_mpc_position_si", "paper_mpc_position_el", "paper_mpc_position_d
 MOTORS = ("paper_mpc_position_designed", "servo_heavy_regen", "small_24v_4pp")
 KINDS = ("mpc_position", "mpc_speed_p", "foc")
 HAND_TUNED_EKF = {"q_i": 1e-2, "q_omega": 1e-4, "q_theta": 1e-8, "q_t_load": 1e-3,
-                  "r_i": 2.5e-3, "r_theta": 1e-7, "j_uncertainty": 0.0}
-"""The EKF's earlier absolute per-step variances (before load_settling_s and j_uncertainty)."""
+                  "r_i": 2.5e-3, "r_theta": 1e-7, "j_uncertainty": 0.0,
+                  "load_quiet_settling_s": 0.0}
+"""The EKF's earlier absolute per-step variances (before load_settling_s, j_uncertainty and
+the two-mode load observer)."""
+EKF_ALONE = {"load_quiet_settling_s": 0.0}
+"""Designed EKF, its own load estimate (no two-mode load observer)."""
 
 
 def _doc(name: str) -> dict[str, Any]:
@@ -107,15 +111,21 @@ def ekf_table() -> str:
             "(rad/s) | T̂_l settled after 0.4 N·m / 0.2 N·m step (ms) |",
             "|---|---|---|---|---|"]
     for name in ("paper_mpc_position_designed", "paper_mpc_speed_p", "paper_foc"):
-        for label, ekf in (("hand-tuned variances", HAND_TUNED_EKF),
-                           ("designed (load_settling_s default)", None)):
+        variants: list[tuple[str, dict[str, float] | None]] = [
+            ("hand-tuned variances", HAND_TUNED_EKF)]
+        if name == "paper_foc":
+            variants.append(("designed (load_settling_s default)", None))
+        else:
+            variants += [("designed, its own load estimate", EKF_ALONE),
+                         ("designed + two-mode load observer (default)", None)]
+        for label, ekf in variants:
             rms = []
             dip = float("nan")
             settle = "n/a (FOC)"
             for seed in (1, 2, 3):
                 doc = _doc(name)
                 if ekf is not None:
-                    doc["controller"]["ekf"] = dict(ekf)
+                    doc["controller"].setdefault("ekf", {}).update(ekf)
                 result, m = _run(doc, seed)
                 rms.append(m["position_error_rms_rad"])
                 if seed == 1:
@@ -151,7 +161,7 @@ def quantisation_table() -> str:
 
     The EKF design scales r_theta (one count^2 / 12) and with it q_omega, q_theta and
     q_t_load with the count, so the observer's poles are the same in every row: only the
-    rounding of the angle changes.
+    rounding of the angle changes. The EKF's own load estimate (no two-mode observer).
     """
     rows = ["| motor (config) | encoder counts / rev | T̂_l std at standstill, from 10 ms "
             "after step 2 (N·m) | largest \\|0.5 ms mean − T_l\\| there (N·m) | ±5 % of "
@@ -160,6 +170,7 @@ def quantisation_table() -> str:
         for counts in (16384, 32768, 65536):
             doc = _doc(motor)
             doc["sensors"]["encoder_counts"] = counts
+            doc["controller"].setdefault("ekf", {}).update(EKF_ALONE)
             result, _m = _run(doc)
             t = np.asarray(result.plant.t)
             est = np.asarray(result.firmware.t_load_hat)
@@ -180,12 +191,14 @@ def counts_table() -> str:
 
     hil.report.load_bound: the load errors every count admits at 1, 2 and 3 ms after the
     step (step time and prior load known, torque from the measured currents, counts from
-    5 ms before the step on), next to the time the EKF's 0.5 ms mean settles in +-5 %.
+    5 ms before the step on), next to the time the 0.5 ms mean of the EKF's own estimate
+    and of the two-mode load observer's (the firmware's default) settles in +-5 %.
     Designed defaults only, seed 1, as in the "motors" table.
     """
     taus = (1e-3, 2e-3, 3e-3)
     rows = ["| motor (config), controller | step at (s) | ±5 % band (N·m) | load errors the "
-            "counts admit at 1 / 2 / 3 ms (N·m, largest side) | EKF's T̂_l settled (ms) |",
+            "counts admit at 1 / 2 / 3 ms (N·m, largest side) | T̂_l settled: EKF alone / "
+            "two-mode observer (ms) |",
             "|---|---|---|---|---|"]
     for motor in MOTORS:
         for kind in ("mpc_position", "mpc_speed_p"):
@@ -198,12 +211,15 @@ def counts_table() -> str:
             result = simulate(config)
             bounds = load_step_bounds(config.motor, config.sensors.encoder_counts,
                                       result.plant, taus)
-            for i, settle in enumerate(_settling(result)):
+            doc["controller"]["ekf"] = dict(EKF_ALONE)
+            alone, _m = _run(doc)
+            pairs = zip(_settling(alone), _settling(result), strict=True)
+            for i, (ekf_only, observer) in enumerate(pairs):
                 cells = bounds[i * len(taus):(i + 1) * len(taus)]
                 rows.append(f"| {motor}, {kind} | {cells[0].t_step:.2f} | "
                             f"{0.05 * abs(cells[0].step):.4f} | "
                             f"{' / '.join(f'{c.half_width:.4f}' for c in cells)} | "
-                            f"{_ms(settle)} |")
+                            f"{_ms(ekf_only)} / {_ms(observer)} |")
     return "\n".join(rows)
 
 

@@ -1,33 +1,27 @@
 """Load observers tried over recorded closed loops: a five-second testbed for issue 12.
 
 Runs the shipped MPC configs offline once (designed defaults, seed 1) and replays what
-their firmware received (encoder counts, measured currents) through a mechanical load
-observer, x = [theta, omega, T_l]: the torque is k_t times the measured i_q, averaged over
-each step (trapezoid), which is what the firmware's EKF knows from its current model.
-The evaluation is open loop: the controller still ran on the firmware's own EKF, so a
-better observer here would also change the trajectory it is fed in the firmware.
+their firmware received (encoder counts, measured currents) through load observers of the
+rotor, x = [theta, omega, T_l], driven by k_t times the measured i_q averaged over each
+step (trapezoid: what the firmware's EKF knows from its current model). The firmware's
+controller predicts with the EKF's own load state, not with these, so replaying the
+recorded loop is exact: an observer here sees what it would see in the firmware.
 
 ``--observer ekf`` is the firmware EKF's mechanical part with its designed variances
-(count read as a Gaussian of its centre); it reproduces the firmware's settling times.
-``--observer two-mode`` is what was tried next:
-
-- a slow load random walk (designed for ``--slow-settling-ms``) while nothing happens;
-- a step is declared when the count's centre is more than ``--detect-counts`` counts
-  off the prediction, or a count change lies more than ``--fix-sigmas`` standard
-  deviations off it;
-- then the filter goes back ``--back-steps`` steps, adds (``--boost`` k_t i_max)^2 to
-  the load's variance there and re-runs the stored steps with the fast (designed)
-  variances, and carries on slow;
-- a count that did not change is read as the interval it is (the prior truncated to
-  the count, moment matched), a change of one count as the edge it crossed (the rotor
-  omega T / 2 past it, variance (omega T)^2 / 12 + (``--edge-floor`` counts)^2).
+(the count read as a Gaussian of its centre); it reproduces the firmware's settling times.
+``--observer two-mode`` is the firmware's two-mode load observer itself
+(:mod:`firmware_model.load_observer`, its kernels fed the recorded counts and currents), whose
+constants the options below override for an experiment: the quiet settling time, the
+detection thresholds, how far back it re-runs, the load variance it opens, the edge floor.
+Since the firmware's controller does not use the observer's estimate, its figures here are
+the firmware's (``trace.npz`` ``t_load_hat``) for the defaults.
 
     .venv/bin/python scripts/observer_study.py                       # both observers
-    .venv/bin/python scripts/observer_study.py --observer two-mode --back-steps 40
+    .venv/bin/python scripts/observer_study.py --observer two-mode --back-ms 1.0 --seed 2
 
 It prints the settling time of the 0.5 ms mean of T_l_hat into +-5 % of each load step
 (kept 10 ms; hil.report.metrics.load_step_settling) and the estimate's std at standstill
-(from 10 ms after the second step), next to the firmware's EKF.
+(from 10 ms after the second step), next to the firmware's own ``t_load_hat``.
 """
 
 from __future__ import annotations
@@ -41,12 +35,19 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from firmware_model import design
+from firmware_model import load_observer as lo
+from firmware_model.jit import float_buffer, int_buffer
 from hil.config import BenchConfig, inline_scenario
 from hil.report.metrics import load_step_settling
 from hil.runtime.offline import simulate
 
 if TYPE_CHECKING:
+    from collections.abc import Callable
+
     from numpy.typing import NDArray
+
+    from firmware_model.config import FirmwareConfig
 
 ROOT = Path(__file__).resolve().parents[1]
 CASES = (("paper_mpc_position_designed", "mpc_position"),
@@ -54,7 +55,6 @@ CASES = (("paper_mpc_position_designed", "mpc_position"),
          ("servo_heavy_regen", "mpc_position"), ("servo_heavy_regen", "mpc_speed_p"),
          ("small_24v_4pp", "mpc_position"), ("small_24v_4pp", "mpc_speed_p"))
 KAPPA = 4.55  # omega_o * load_settling_s, as firmware_model.design
-_SQRT2 = math.sqrt(2.0)
 
 
 @dataclass(frozen=True, slots=True)
@@ -69,30 +69,20 @@ class Loop:
     j_rotor: float
     b_visc: float
     t_s: float
-    torque_max: float  # k_t i_max, N*m
+    i_q: NDArray[np.float64]  # measured (Park at the count's centre), A
+    firmware: FirmwareConfig
     firmware_t_load_hat: NDArray[np.float64]
 
 
-@dataclass(frozen=True, slots=True)
-class TwoMode:
-    """The two-mode observer's settings (see the module doc)."""
-
-    settling_s: float = 1.5e-3
-    slow_settling_s: float = 8e-3
-    detect_counts: float = 1.0
-    fix_sigmas: float = 5.0
-    back_steps: int = 60
-    boost: float = 0.3
-    edge_floor_counts: float = 0.1
-
-
-def record(name: str, kind: str, seed: int = 1) -> Loop:
+def record(name: str, kind: str, seed: int = 1,
+           quiet_s: float = design.LOAD_QUIET_SETTLING_S) -> Loop:
     path = ROOT / "bench_configs" / f"{name}.toml"
     doc = inline_scenario(tomllib.loads(path.read_text(encoding="utf-8")), path, str(path))
     doc["controller"]["kind"] = kind
     for table in ("mpc", "foc", "ekf"):  # designed defaults only
         doc["controller"].pop(table, None)
     doc["controller"].pop("position_kp", None)
+    doc["controller"]["ekf"] = {"load_quiet_settling_s": quiet_s}
     config = BenchConfig.from_dict(doc, source=str(path)).with_seed(seed)
     result = simulate(config)
     m, plant = config.motor, result.plant
@@ -111,7 +101,7 @@ def record(name: str, kind: str, seed: int = 1) -> Loop:
     return Loop(t=np.asarray(plant.t, dtype=np.float64),
                 t_load=np.asarray(plant.t_load, dtype=np.float64), torque=torque,
                 counts=counts, count=q, j_rotor=m.j_rotor, b_visc=m.b_visc,
-                t_s=config.firmware.t_s, torque_max=k_t * config.firmware.i_max,
+                t_s=config.firmware.t_s, i_q=i_q, firmware=config.firmware,
                 firmware_t_load_hat=np.asarray(result.firmware.t_load_hat, dtype=np.float64))
 
 
@@ -124,81 +114,37 @@ def _noise(loop: Loop, settling_s: float) -> NDArray[np.float64]:
                     loop.j_rotor ** 2 * base * omega_o ** 6])
 
 
-def _interval(mean: float, var: float, lo: float, hi: float, r_centre: float
-              ) -> tuple[float, float]:
-    """Gaussian pseudo-measurement (y, r) equivalent to "theta in [lo, hi)" under the prior
-    N(mean, var): the truncated moments, matched."""
-    s = math.sqrt(var)
-    a, b = (lo - mean) / s, (hi - mean) / s
-    phi_a = math.exp(-0.5 * a * a) / math.sqrt(2.0 * math.pi)
-    phi_b = math.exp(-0.5 * b * b) / math.sqrt(2.0 * math.pi)
-    z = 0.5 * (math.erf(b / _SQRT2) - math.erf(a / _SQRT2))
-    if z < 1e-9:
-        return 0.5 * (lo + hi), r_centre
-    mu = mean + s * (phi_a - phi_b) / z
-    v = var * (1.0 + (a * phi_a - b * phi_b) / z - ((phi_a - phi_b) / z) ** 2)
-    if v >= var * (1.0 - 1e-9):
-        return mean, 1e30
-    r = v * var / (var - v)
-    return mean + (mu - mean) * (var + r) / var, r
-
-
-def run(loop: Loop, mode: TwoMode | None) -> NDArray[np.float64]:
-    """T_l_hat at every step: the EKF's mechanical part (``mode`` None) or two-mode."""
+def ekf_replay(loop: Loop) -> NDArray[np.float64]:
+    """T_l_hat at every step of the EKF's mechanical part, x = [theta, omega, T_l], with the
+    designed variances (load_settling_s 1.5 ms) and the count read as its centre."""
     q, T, J = loop.count, loop.t_s, loop.j_rotor
-    r_centre = q * q / 12.0
-    fast = _noise(loop, mode.settling_s if mode else 1.5e-3)
-    slow = _noise(loop, mode.slow_settling_s) if mode else fast
+    r = q * q / 12.0
+    noise = _noise(loop, 1.5e-3)
     A = np.array([[1.0, T, -T * T / (2.0 * J)], [0.0, 1.0 - loop.b_visc * T / J, -T / J],
                   [0.0, 0.0, 1.0]])
     Bu = np.array([T * T / (2.0 * J), T / J, 0.0])
-    counts = loop.counts
-    x = np.array([(counts[0] + 0.5) * q, 0.0, 0.0])
-    P = np.diag([r_centre, 1.0, 1.0])
+    x = np.array([(loop.counts[0] + 0.5) * q, 0.0, 0.0])
+    P = np.diag([r, 1.0, 1.0])
     out = np.zeros(loop.t.size)
-    history: list[tuple[NDArray[np.float64], NDArray[np.float64], int]] = []
-
-    def reading(x: NDArray[np.float64], P: NDArray[np.float64], k: int
-                ) -> tuple[float, float, bool]:
-        centre = (counts[k] + 0.5) * q
-        if mode is None or k == 0:
-            return centre, r_centre, False
-        change = int(counts[k] - counts[k - 1])
-        if change == 0:
-            y, r = _interval(x[0], P[0, 0], counts[k] * q, (counts[k] + 1) * q, r_centre)
-            return y, r, False
-        if abs(change) == 1:
-            edge = max(counts[k], counts[k - 1]) * q
-            w = x[1] * T
-            return edge + 0.5 * w, w * w / 12.0 + (mode.edge_floor_counts * q) ** 2, True
-        return centre, r_centre, False
-
-    def correct(x: NDArray[np.float64], P: NDArray[np.float64], y: float, r: float
-                ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        gain = P[:, 0] / (P[0, 0] + r)
-        return x + gain * (y - x[0]), P - np.outer(gain, P[0, :])
-
     for k in range(loop.t.size):
-        y, r, fix = reading(x, P, k)
-        innovation, s = y - x[0], P[0, 0] + r
-        centre_off = (counts[k] + 0.5) * q - x[0]
-        x, P = correct(x, P, y, r)
+        gain = P[:, 0] / (P[0, 0] + r)
+        x = x + gain * ((loop.counts[k] + 0.5) * q - x[0])
+        P = P - np.outer(gain, P[0, :])
         out[k] = x[2]
-        if mode is not None:
-            history.append((x, P, k))
-            if len(history) > mode.back_steps + 1:
-                history.pop(0)
-            step = abs(centre_off) > mode.detect_counts * q or (
-                fix and abs(innovation) > mode.fix_sigmas * math.sqrt(s))
-            if step and len(history) > mode.back_steps:
-                x, P, k0 = history[0]
-                P = P.copy()
-                P[2, 2] += (mode.boost * loop.torque_max) ** 2
-                for kk in range(k0, k):  # the stored steps again, fast
-                    x, P = A @ x + Bu * loop.torque[kk], A @ P @ A.T + fast
-                    x, P = correct(x, P, *reading(x, P, kk + 1)[:2])
-                history.clear()
-        x, P = A @ x + Bu * loop.torque[k], A @ P @ A.T + slow
+        x, P = A @ x + Bu * loop.torque[k], A @ P @ A.T + noise
+    return out
+
+
+def two_mode(loop: Loop) -> NDArray[np.float64]:
+    """T_l_hat at every step of the firmware's two-mode load observer (its kernels)."""
+    back = lo.back_steps(loop.firmware.t_s)
+    ws = float_buffer(lo.parameters(loop.firmware, loop.firmware.ekf)
+                      + [0.0] * (lo.block_size(back) - lo.RING))
+    iw = int_buffer([0, 0, 0])
+    out = np.zeros(loop.t.size)
+    lo.start(ws, iw, 0, 0, int(loop.counts[0]), float(loop.i_q[0]))
+    for k in range(1, loop.t.size):
+        out[k] = lo.step(ws, iw, 0, 0, back, int(loop.counts[k]), float(loop.i_q[k]), 1)
     return out
 
 
@@ -216,31 +162,31 @@ def main() -> None:
         formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--observer", choices=("ekf", "two-mode", "both"), default="both")
     parser.add_argument("--seed", type=int, default=1, help="the runs' seed (default 1)")
-    defaults = TwoMode()
-    parser.add_argument("--slow-settling-ms", type=float, default=defaults.slow_settling_s * 1e3)
-    parser.add_argument("--detect-counts", type=float, default=defaults.detect_counts)
-    parser.add_argument("--fix-sigmas", type=float, default=defaults.fix_sigmas)
-    parser.add_argument("--back-steps", type=int, default=defaults.back_steps)
-    parser.add_argument("--boost", type=float, default=defaults.boost)
-    parser.add_argument("--edge-floor", type=float, default=defaults.edge_floor_counts)
+    parser.add_argument("--quiet-settling-ms", type=float,
+                        default=design.LOAD_QUIET_SETTLING_S * 1e3,
+                        help="[controller.ekf] load_quiet_settling_s, ms (default %(default)g)")
+    parser.add_argument("--detect-counts", type=float, default=lo.DETECT_COUNTS)
+    parser.add_argument("--fix-sigmas", type=float, default=lo.FIX_SIGMAS)
+    parser.add_argument("--back-ms", type=float, default=lo.BACK_S * 1e3)
+    parser.add_argument("--boost", type=float, default=lo.BOOST)
+    parser.add_argument("--edge-floor", type=float, default=lo.EDGE_FLOOR_COUNTS)
     args = parser.parse_args()
-    mode = TwoMode(slow_settling_s=args.slow_settling_ms * 1e-3,
-                   detect_counts=args.detect_counts, fix_sigmas=args.fix_sigmas,
-                   back_steps=args.back_steps, boost=args.boost,
-                   edge_floor_counts=args.edge_floor)
-    observers: list[tuple[str, TwoMode | None]] = []
+    # an experiment: the observer's constants for this process only
+    lo.DETECT_COUNTS, lo.FIX_SIGMAS = args.detect_counts, args.fix_sigmas
+    lo.BACK_S, lo.BOOST, lo.EDGE_FLOOR_COUNTS = args.back_ms * 1e-3, args.boost, args.edge_floor
+    observers: list[tuple[str, Callable[[Loop], NDArray[np.float64]]]] = []
     if args.observer in ("ekf", "both"):
-        observers.append(("ekf (replayed)", None))
+        observers.append(("ekf (replayed)", ekf_replay))
     if args.observer in ("two-mode", "both"):
-        observers.append(("two-mode", mode))
+        observers.append(("two-mode", two_mode))
     print("| config, controller | observer | T̂_l settled after step 1 / 2 (ms) | "
           "T̂_l std at standstill (N·m) |")
     print("|---|---|---|---|")
     for name, kind in CASES:
-        loop = record(name, kind, args.seed)
-        print(f"| {name}, {kind} | firmware EKF | {_summary(loop, loop.firmware_t_load_hat)} |")
+        loop = record(name, kind, args.seed, args.quiet_settling_ms * 1e-3)
+        print(f"| {name}, {kind} | firmware (trace) | {_summary(loop, loop.firmware_t_load_hat)} |")
         for label, observer in observers:
-            print(f"| {name}, {kind} | {label} | {_summary(loop, run(loop, observer))} |")
+            print(f"| {name}, {kind} | {label} | {_summary(loop, observer(loop))} |")
 
 
 if __name__ == "__main__":

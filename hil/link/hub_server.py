@@ -136,9 +136,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             os.kill(os.getpid(), signal.SIGTERM)
 
         threading.Thread(target=_watch, name="hub-stdin-watch", daemon=True).start()
-    sys.stdout.write(f"{READY_TOKEN} {server.server_port}\n")
-    sys.stdout.flush()
-    try:
+    try:  # a stop may come as soon as the parent has read the token, still inside write
+        sys.stdout.write(f"{READY_TOKEN} {server.server_port}\n")
+        sys.stdout.flush()
         server.serve_forever(poll_interval=0.1)
     except KeyboardInterrupt:
         pass

@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
+import dataclasses
 from typing import TYPE_CHECKING
 
-from firmware_model import design
+from firmware_model import design, load_observer
 from firmware_model import weights as weight_design
 from firmware_model.config import ControllerKind
 
@@ -73,4 +74,14 @@ def describe_design(config: BenchConfig) -> list[str]:
         f"  j_uncertainty {e.j_uncertainty:g}: load variance + (j_uncertainty J d_alpha)^2 "
         f"at the reference's acceleration steps",
     ]
+    if e.q_t_load_quiet > 0.0:
+        quiet = dataclasses.replace(e, q_t_load=e.q_t_load_quiet)
+        quiet_s = design.KAPPA / design.load_observer_frequency(m, fw.t_s, quiet)
+        lines.append(
+            f"  two-mode load observer (the firmware's T_l estimate; the MPC predicts with the "
+            f"EKF's): quiet q_t_load {e.q_t_load_quiet:.3g} (N*m)^2 (settling "
+            f"{quiet_s * 1e3:.3g} ms), a step noticed at {load_observer.DETECT_COUNTS:g} "
+            f"count / {load_observer.FIX_SIGMAS:g} sigma, then {load_observer.BACK_S * 1e3:g} ms "
+            f"re-run at the EKF's q_t_load")
+    return lines
     return lines

@@ -6,6 +6,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 from tomltext import set_keys
 
@@ -76,4 +77,23 @@ def test_simulate_explain_prints_the_design(tmp_path: Path) -> None:
                  "--no-progress", "--explain")
     assert plain.returncode == 0, plain.stderr
     assert "j_uncertainty 0: load variance" in plain.stdout
+    # the two-mode load observer: designed for 8 ms, another time or off (0) from the file
+    assert "two-mode load observer" in mpc.stdout
+    assert "(settling 8 ms)" in mpc.stdout
+    assert "two-mode load observer" not in foc.stdout
+    for value, needle in (("0.02", "(settling 20 ms)"), ("0.0", None)):
+        quiet = tmp_path / f"quiet{value}.toml"
+        quiet.write_text(set_keys(config_text(PAPER), "controller.ekf",
+                                  {"load_quiet_settling_s": value}), encoding="utf-8")
+        run = _hil("simulate", str(quiet), "--out", str(tmp_path / f"q{value}"), "--duration",
+                   "0.005", "--no-progress", "--explain")
+        assert run.returncode == 0, run.stderr
+        if needle is None:
+            assert "two-mode load observer" not in run.stdout
+        else:
+            assert needle in run.stdout
+    # off, the trace's t_load_hat is the EKF's own; the vectors are the same either way
+    on, off = (np.load(tmp_path / d / "trace.npz") for d in ("m", "q0.0"))
+    assert np.array_equal(on["vector"], off["vector"])
+    assert not np.array_equal(on["t_load_hat"], off["t_load_hat"])
     assert "cycle needs |i_q| up to 37.8 A" in mpc.stdout  # J alpha / k_t at the ramp start

@@ -37,8 +37,10 @@ def test_minimal_config_needs_only_motor_inverter_and_cycle() -> None:
         fw = cfg.firmware
         assert fw.motor.r_s == cfg.motor.r_s
         assert fw.motor.j_rotor == cfg.motor.j_rotor
+        quiet = 0.0 if kind is ControllerKind.FOC else design.LOAD_QUIET_SETTLING_S
         expected = design.design_ekf(fw.motor, fw.t_s, fw.sensors, u_dc=24.0,
-                                     load_settling_s=fw.ekf_load_settling_s or 0.0)
+                                     load_settling_s=fw.ekf_load_settling_s or 0.0,
+                                     load_quiet_settling_s=quiet)
         assert fw.ekf == expected
         assert fw.foc == design.design_foc(fw.motor, 10_000.0)
         if kind is not ControllerKind.FOC:

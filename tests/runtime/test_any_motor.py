@@ -48,23 +48,11 @@ def test_designed_defaults_track_on_another_motor(motor: str, kind: str) -> None
     assert metrics["current_peak_a"] >= 0.8 * doc["controller"]["i_max"]
     if kind == "foc":
         return
-    settling = run_load_settling(result.plant, result.firmware)
-    at_speed = settling[0]  # the step while turning (the second is at standstill)
-    if (motor, kind) == ("servo_heavy_regen", "mpc_speed_p"):
-        return  # not met: test_heavy_drive_p_plus_mpc_settles_within_3_ms_at_speed
-    assert at_speed.settle_s is not None
-    assert at_speed.settle_s <= 3e-3, at_speed  # the issue's bound, seed 1
-
-
-_STANDSTILL_SHORTFALL = (
-    "issue 12, not met by the EKF: at standstill the rotor hunts over 1-3 encoder counts, "
-    "the filter reads each count as a Gaussian measurement of its centre, and the 0.5 ms "
-    "mean of T_l_hat leaves +-5 % of the step (test_standstill_load_noise_is_encoder_"
-    "quantisation, README 'Any motor'): T_l_hat std there 0.057 / 0.18 / 0.011 N*m (paper / "
-    "heavy / small, designed MPC, seed 1) against bands of +-0.010 / 0.050 / 0.0025 N*m. "
-    "The counts themselves hold the load inside the band 2 ms after the step "
-    "(test_the_counts_hold_the_standstill_load_inside_the_band_2_ms_after_the_step): an "
-    "observer that reads them as intervals could meet the bound")
+    # the issue's bound after both load steps (at speed, and at standstill), seed 1: the
+    # two-mode load observer (firmware_model.load_observer) settles in 1.8-2.6 ms here
+    for settling in run_load_settling(result.plant, result.firmware):
+        assert settling.settle_s is not None, settling
+        assert settling.settle_s <= 3e-3, settling
 
 
 def _settling(doc: dict[str, Any]) -> list[Any]:
@@ -72,43 +60,32 @@ def _settling(doc: dict[str, Any]) -> list[Any]:
     return run_load_settling(result.plant, result.firmware)
 
 
-@pytest.mark.xfail(strict=True, reason=_STANDSTILL_SHORTFALL)
 @pytest.mark.parametrize("kind", ["mpc_position", "mpc_speed_p"])
 @pytest.mark.parametrize("motor", MOTORS)
-def test_load_estimate_settles_within_3_ms_at_standstill(motor: str, kind: str) -> None:
-    """The issue's bound for the second load step (at standstill), seed 1 (strict xfail:
-    it turns red the day a design meets it, so the README can be updated)."""
+def test_the_ekf_alone_does_not_settle_at_standstill(motor: str, kind: str) -> None:
+    """Without the two-mode observer (``load_quiet_settling_s = 0``) the EKF's own
+    estimate, reading each count as a Gaussian of its centre, never stays inside +-5 %
+    of the standstill step: its std there is 0.18 / 0.011 N*m (heavy / small) against
+    bands of +-0.050 / 0.0025 N*m. The control is the same either way: the observer only
+    supplies the firmware's load estimate (test_load_observer_leaves_the_control_alone)."""
     doc = _doc(motor)
     doc["controller"]["kind"] = kind
+    doc["controller"]["ekf"] = {"load_quiet_settling_s": 0.0}
     at_standstill = _settling(doc)[1]
-    assert at_standstill.settle_s is not None
-    assert at_standstill.settle_s <= 3e-3, at_standstill
-
-
-@pytest.mark.xfail(strict=True, reason="issue 12, not met: the estimate's noise at 150 rad/s "
-                   "grows with J (3.4x here); its 0.5 ms mean deviates by 0.013 N*m RMS against "
-                   "a +-0.03 N*m band, so settling is a matter of the realisation: 27 ms on "
-                   "seed 1 (3.15 ms before the J-uncertainty design), 11-21 ms on seeds 2-5; the "
-                   "counts hold the load within -0.0084/+0.0093 N*m 2 ms after the step "
-                   "(scripts/load_information_bound.py): the observer's shortfall")
-def test_heavy_drive_p_plus_mpc_settles_within_3_ms_at_speed() -> None:
-    doc = _doc("servo_heavy_regen")
-    doc["controller"]["kind"] = "mpc_speed_p"
-    at_speed = _settling(doc)[0]
-    assert at_speed.settle_s is not None
-    assert at_speed.settle_s <= 3e-3, at_speed
+    assert at_standstill.settle_s is None, at_standstill
 
 
 def _standstill_noise(counts: int) -> float:
     doc = _doc("paper_mpc_position_designed")
     doc["sensors"]["encoder_counts"] = counts
+    doc["controller"].setdefault("ekf", {})["load_quiet_settling_s"] = 0.0  # the EKF alone
     result, _m = _run(doc)
     t = np.asarray(result.plant.t)
     return float(np.std(np.asarray(result.firmware.t_load_hat)[t >= 0.31]))
 
 
 def test_standstill_load_noise_is_encoder_quantisation() -> None:
-    """Why the standstill bound is missed: the design keeps the observer's poles for any
+    """Why the EKF alone misses the standstill bound: the design keeps its poles for any
     encoder (r_theta and the q's scale with one count^2), so halving the resolution
     changes only the angle's rounding, and the estimate's noise at standstill follows it
     (measured 0.047 -> 0.116 N*m, x2.5). The bound 1.6x leaves room for what does not
@@ -120,7 +97,7 @@ def test_standstill_load_noise_is_encoder_quantisation() -> None:
 @pytest.mark.parametrize("name", ["paper_mpc_position_designed", *MOTORS])
 def test_the_counts_hold_the_standstill_load_inside_the_band_2_ms_after_the_step(
         name: str) -> None:
-    """Why the standstill shortfall is the observer's, not the encoder's: 2 ms after the
+    """Why the standstill bound could be met with a 16-bit encoder: 2 ms after the
     standstill step, every load that fits all counts since 5 ms before it (the torque from
     the measured currents, hil.report.load_bound) lies inside +-5 % of the step. Measured
     half-widths there: 0.0053 / 0.0070 / 0.0014 N*m against bands of 0.010 / 0.050 /

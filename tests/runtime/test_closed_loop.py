@@ -101,18 +101,15 @@ def test_load_estimate_settles_within_3_ms_of_the_step_at_speed(
     at_speed = settling[0]
     assert at_speed.settle_s is not None
     assert at_speed.settle_s <= 3e-3, (at_speed, run.artifacts)
-    # at standstill the rotor hunts over 1-3 encoder counts: the estimate's mean error
-    # over 0.32-0.35 s stays small although its noise exceeds +-5 % of the 0.2 N*m step
+    # the estimate's mean error over 0.17-0.20 s and 0.32-0.35 s
     run.metric_below("load_torque_estimate_error_nm", 0.01)
 
 
-@pytest.mark.xfail(strict=True, reason="issue 12, not met: at standstill the rotor hunts over "
-                   "1-3 encoder counts; the 0.5 ms mean of T_l_hat leaves +-5 % of the 0.2 N*m "
-                   "step (the EKF's Gaussian reading of the count; the counts themselves hold the "
-                   "load inside the band 2 ms after the step: tests/runtime/test_any_motor.py)")
 @pytest.mark.parametrize("name", ["paper_mpc_position_designed", "paper_mpc_speed_p"])
 def test_load_estimate_settles_within_3_ms_of_the_step_at_standstill(
         paper: Callable[[str], BenchRun], name: str) -> None:
+    """The two-mode load observer (firmware_model.load_observer): 2.13 / 2.02 ms on seed 1
+    (paper_mpc_position_designed / paper_mpc_speed_p); the EKF alone never settles there."""
     run = paper(name)
     at_standstill = load_step_settling(run.signal("t"), run.signal("t_load_hat"),
                                        run.signal("t_load"))[1]
