@@ -5,8 +5,10 @@ count's centre, with errors independent from step to step. While the rotor dwell
 count (standstill, the rotor hunting over 1-3 counts) that error stays the same for many
 steps, and the filter's load estimate wanders by far more than the counts allow. This
 observer estimates ``x = [theta, omega, T_l]`` of the rotor alone, from the electrical
-torque ``k_t i_q`` (the measured current, averaged over the step) and the counts, and hands
-its ``T_l`` to the EKF and the controller:
+torque ``k_t i_q`` (the measured current, averaged over the step) and the counts; its
+``T_l`` is the MPC firmware's load-torque estimate (log, telemetry). The MPC still
+predicts with the EKF's own load state, which also takes up the model's own errors, so
+the control is the same with and without the observer:
 
 - **Quiet mode**: the load is a slow random walk (``q_t_load_quiet``, designed for a
   settling time of several ms), so the estimate stays put while nothing happens.
