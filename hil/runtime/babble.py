@@ -63,6 +63,11 @@ class BabbleNode:
         self._thread: threading.Thread | None = None
         self._rng = np.random.default_rng([config.scenario.seed & 0xFFFF_FFFF, 0xBAB])
         self.errors = 0
+        self.plant_step = 0
+        """The plant's step as the bench last saw it (the step of its latest measurement):
+        what each flood frame is recorded at. The flood keeps its windows by its own clock
+        (wall time / time_scale from :meth:`start`), which host stalls move away from the
+        plant's; the receivers' events carry the plant's steps, so the records must too."""
 
     def __bool__(self) -> bool:
         return bool(self.entries)
@@ -80,7 +85,6 @@ class BabbleNode:
 
     def _run(self) -> None:
         scale = self.config.timing.time_scale
-        period = self.config.control_period
         t0 = time.perf_counter()
         next_due = {i: 0.0 for i, _ in self.entries}
         while not self._stop.is_set():
@@ -94,7 +98,7 @@ class BabbleNode:
                     continue
                 due = max(next_due[i], e.start_s * scale)
                 if now >= due:
-                    self._send(i, e.param("payload"), round(sim / period))
+                    self._send(i, e.param("payload"), self.plant_step)
                     next_due[i] = due + 1.0 / e.param("rate_hz")
                 wait = min(wait, max(0.0, next_due[i] - now))
             self._stop.wait(wait)

@@ -360,6 +360,8 @@ def run_bench(
                                 on_started()
                             if babble is not None:
                                 babble.start()
+                        if babble is not None:
+                            babble.plant_step = seen
                         seen += 1
                     msg = None if signals.requested else reader.get_message(0.0)
                 if progress is not None:
