@@ -166,8 +166,9 @@ class EkfTuning:
 
     ``q_t_load_quiet`` ((N*m)^2 per step): > 0 gives the MPC firmware the two-mode load
     observer of :mod:`firmware_model.load_observer`, whose load random walk is this slow
-    while nothing happens and ``q_t_load`` for the moments after a step it noticed; it
-    then supplies the EKF's ``t_load``. 0 (the default here): the EKF's own estimate.
+    while nothing happens and ``q_t_load`` for the moments after a step it noticed; its
+    estimate is then the firmware's logged ``t_load_hat`` (the MPC still predicts with the
+    EKF's own). 0 (the default here): the EKF's own estimate is logged.
     """
 
     q_i: float = 1e-2

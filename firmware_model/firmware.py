@@ -177,7 +177,6 @@ def mpc_step(ws: FloatBuffer, iw: IntBuffer, i_a_code: int, i_b_code: int,  # no
     if observer:
         if first:
             _lo.start(ws, iw, _w.OBS, _w.OBS_FILL, iw[_w.ENC_TOTAL], y[1])
-            t_load = 0.0
         else:
             t_load = _lo.step(ws, iw, _w.OBS, _w.OBS_FILL, iw[_w.OBS_BACK], iw[_w.ENC_TOTAL],
                               y[1], periods)

@@ -48,7 +48,8 @@ int offset    meaning
 ``MISSED_HOLDS`` 1: a period without a fresh command holds the last one; 0: no voltage
 ``INIT``      1: initialise the estimate from the next measurement (first step,
               and after a restart of a drive being re-enabled)
-``OBS_ON``    1: the two-mode load observer supplies ``t_load`` (MPC), 0: the EKF's own
+``OBS_ON``    1: the two-mode load observer supplies the logged ``t_load_hat`` (MPC), 0: the
+              EKF's own
 ``OBS_BACK``  the observer's ring, steps
 ``OBS_FILL``  the observer's ring fill, head and previous count (3 ints)
 ============  ===============================================================

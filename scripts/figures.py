@@ -49,6 +49,17 @@ def _doc(name: str) -> dict[str, Any]:
     return inline_scenario(tomllib.loads(path.read_text(encoding="utf-8")), path, str(path))
 
 
+def _designed(motor: str, kind: str) -> dict[str, Any]:
+    """A shipped motor's config run by ``kind`` on designed defaults only (no gains,
+    weights or covariances from the file)."""
+    doc = _doc(motor)
+    doc["controller"]["kind"] = kind
+    for table in ("mpc", "foc", "ekf"):
+        doc["controller"].pop(table, None)
+    doc["controller"].pop("position_kp", None)
+    return doc
+
+
 def _run(doc: dict[str, Any], seed: int = 1) -> tuple[Any, dict[str, Any]]:
     config = BenchConfig.from_dict(doc, source="figures").with_seed(seed)
     result = simulate(config)
@@ -90,11 +101,7 @@ def motors_table() -> str:
         base = _doc(motor)
         first_step = base["scenario"]["load_steps"][0][0]
         for kind in KINDS:
-            doc = _doc(motor)
-            doc["controller"]["kind"] = kind
-            for table in ("mpc", "foc", "ekf"):  # designed defaults only
-                doc["controller"].pop(table, None)
-            doc["controller"].pop("position_kp", None)
+            doc = _designed(motor, kind)
             result, m = _run(doc)
             i_max = doc["controller"].get("i_max", 40.0)
             settle = "n/a (FOC)" if kind == "foc" else " / ".join(
@@ -202,11 +209,7 @@ def counts_table() -> str:
             "|---|---|---|---|---|"]
     for motor in MOTORS:
         for kind in ("mpc_position", "mpc_speed_p"):
-            doc = _doc(motor)
-            doc["controller"]["kind"] = kind
-            for table in ("mpc", "foc", "ekf"):  # designed defaults only, as in "motors"
-                doc["controller"].pop(table, None)
-            doc["controller"].pop("position_kp", None)
+            doc = _designed(motor, kind)
             config = BenchConfig.from_dict(doc, source="figures")
             result = simulate(config)
             bounds = load_step_bounds(config.motor, config.sensors.encoder_counts,

@@ -39,6 +39,7 @@ from firmware_model import design
 from firmware_model import load_observer as lo
 from firmware_model.jit import float_buffer, int_buffer
 from hil.config import BenchConfig, inline_scenario
+from hil.report.load_bound import measured_i_q
 from hil.report.metrics import load_step_settling
 from hil.runtime.offline import simulate
 
@@ -54,7 +55,6 @@ CASES = (("paper_mpc_position_designed", "mpc_position"),
          ("paper_mpc_position_designed", "mpc_speed_p"),
          ("servo_heavy_regen", "mpc_position"), ("servo_heavy_regen", "mpc_speed_p"),
          ("small_24v_4pp", "mpc_position"), ("small_24v_4pp", "mpc_speed_p"))
-KAPPA = 4.55  # omega_o * load_settling_s, as firmware_model.design
 
 
 @dataclass(frozen=True, slots=True)
@@ -91,12 +91,8 @@ def record(name: str, kind: str, seed: int = 1,
     steps = (np.diff(enc) + n // 2) % n - n // 2
     counts = np.concatenate([[enc[0]], enc[0] + np.cumsum(steps)])
     q = 2.0 * math.pi / n
-    theta_el = m.p * (counts + 0.5) * q  # the firmware's Park angle
-    i_a = np.asarray(plant.i_a_meas, dtype=np.float64)
-    i_b = np.asarray(plant.i_b_meas, dtype=np.float64)
-    i_q = -i_a * np.sin(theta_el) + (i_a + 2.0 * i_b) / math.sqrt(3.0) * np.cos(theta_el)
-    k_t = 1.5 * m.p * m.psi_p
-    torque = k_t * i_q
+    i_q = measured_i_q(plant, m.p * (counts + 0.5) * q)  # the firmware's Park angle
+    torque = m.k_t * i_q
     torque = np.concatenate([0.5 * (torque[:-1] + torque[1:]), torque[-1:]])
     return Loop(t=np.asarray(plant.t, dtype=np.float64),
                 t_load=np.asarray(plant.t_load, dtype=np.float64), torque=torque,
@@ -105,21 +101,13 @@ def record(name: str, kind: str, seed: int = 1,
                 firmware_t_load_hat=np.asarray(result.firmware.t_load_hat, dtype=np.float64))
 
 
-def _noise(loop: Loop, settling_s: float) -> NDArray[np.float64]:
-    """Designed process noise per step (firmware_model.design) for theta, omega, T_l."""
-    r_theta = loop.count ** 2 / 12.0
-    omega_o = KAPPA / settling_s
-    base = loop.t_s ** 2 * r_theta
-    return np.diag([base * (2.0 * omega_o) ** 2, base * (0.35 * omega_o) ** 4,
-                    loop.j_rotor ** 2 * base * omega_o ** 6])
-
-
 def ekf_replay(loop: Loop) -> NDArray[np.float64]:
     """T_l_hat at every step of the EKF's mechanical part, x = [theta, omega, T_l], with the
-    designed variances (load_settling_s 1.5 ms) and the count read as its centre."""
+    firmware's designed variances and the count read as its centre."""
     q, T, J = loop.count, loop.t_s, loop.j_rotor
-    r = q * q / 12.0
-    noise = _noise(loop, 1.5e-3)
+    e = loop.firmware.ekf
+    r = e.r_theta
+    noise = np.diag([e.q_theta, e.q_omega, e.q_t_load])
     A = np.array([[1.0, T, -T * T / (2.0 * J)], [0.0, 1.0 - loop.b_visc * T / J, -T / J],
                   [0.0, 0.0, 1.0]])
     Bu = np.array([T * T / (2.0 * J), T / J, 0.0])

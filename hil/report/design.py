@@ -84,4 +84,3 @@ def describe_design(config: BenchConfig) -> list[str]:
             f"count / {load_observer.FIX_SIGMAS:g} sigma, then {load_observer.BACK_S * 1e3:g} ms "
             f"re-run at the EKF's q_t_load")
     return lines
-    return lines

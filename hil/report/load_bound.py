@@ -124,16 +124,22 @@ def feasible_interval(theta: NDArray[np.float64], counts: NDArray[np.int64], q: 
     return out[0], out[1]
 
 
+def measured_i_q(plant: PlantLog, theta_el: NDArray[np.float64]) -> NDArray[np.float64]:
+    """q current (A) from the measured phase currents at every control step, Park at the
+    electrical angles ``theta_el`` (rad): the array form of the firmware's
+    (:func:`firmware_model.sensors.currents_alpha_beta`, then Park)."""
+    i_a = np.asarray(plant.i_a_meas, dtype=np.float64)
+    i_b = np.asarray(plant.i_b_meas, dtype=np.float64)
+    i_beta = (i_a + 2.0 * i_b) / math.sqrt(3.0)
+    return np.asarray(-i_a * np.sin(theta_el) + i_beta * np.cos(theta_el))
+
+
 def torque_error(motor: PmsmParams, plant: PlantLog) -> NDArray[np.float64]:
     """k_t (i_q measured - i_q true) at every control step, N*m: what a torque computed
     from the measured currents (noise and ADC rounding) gets wrong."""
     theta_el = motor.p * np.asarray(plant.theta, dtype=np.float64)
-    i_a = np.asarray(plant.i_a_meas, dtype=np.float64)
-    i_b = np.asarray(plant.i_b_meas, dtype=np.float64)
-    i_beta = (i_a + 2.0 * i_b) / math.sqrt(3.0)
-    i_q_meas = -i_a * np.sin(theta_el) + i_beta * np.cos(theta_el)
-    k_t = 1.5 * motor.p * motor.psi_p
-    return np.asarray(k_t * (i_q_meas - np.asarray(plant.i_q, dtype=np.float64)))
+    i_q_meas = measured_i_q(plant, theta_el)
+    return np.asarray(motor.k_t * (i_q_meas - np.asarray(plant.i_q, dtype=np.float64)))
 
 
 def angle_residual(torque_err: NDArray[np.float64], g: NDArray[np.float64], j: float,
