@@ -35,7 +35,8 @@ Sections (all values SI unless the key carries a unit suffix)::
     [bus]        interface, channel, bitrate, fd, data_bitrate, node_id, use_python_can_config,
                  timing = {...}, kwargs = {...}
     [[scenario.faults]] kind, start_s, duration_s, parameters (see hil.faults.schedule)
-    [link]       e2e_max_delta_counter, e2e_min_ok_to_valid, max_invalid_measurements
+    [link]       e2e_max_delta_counter, e2e_min_ok_to_valid, max_invalid_measurements,
+                 resync_silence_periods
     [safety]     safe_state = "asc" | "freewheel", i_trip, omega_trip,
                  missed_command = "hold" | "zero" | "safe", safe_hold_s,
                  hold_max_ticks
@@ -75,7 +76,12 @@ from firmware_model.config import (
 from firmware_model.drive import DriveCommand
 from hil.errors import ConfigError
 from hil.faults.schedule import FaultEntry, FaultSchedule, parse_entries
-from hil.link.sequence import DEFAULT_MAX_DELTA, DEFAULT_MIN_OK, MAX_DELTA_LIMIT
+from hil.link.sequence import (
+    DEFAULT_MAX_DELTA,
+    DEFAULT_MIN_OK,
+    DEFAULT_RESYNC_SILENCE,
+    MAX_DELTA_LIMIT,
+)
 from hil.plant.params import (
     DcLinkParams,
     InverterParams,
@@ -200,12 +206,18 @@ class LinkConfig:
     ``max_invalid_measurements``  1      consecutive invalid measurement frames after
                                          which the firmware requests the safe state
                                          (``enable = 0``) and stops commanding (>= 1)
+    ``resync_silence_periods``    1      control periods of the receiver's own clock a
+                                         stream must have been silent (nothing taken)
+                                         before a new counter sequence is adopted; while
+                                         it is live, old or forged frames never are
+                                         (1..100000, default 10)
     ============================  =====  ==============================================
     """
 
     e2e_max_delta_counter: int = DEFAULT_MAX_DELTA
     e2e_min_ok_to_valid: int = DEFAULT_MIN_OK
     max_invalid_measurements: int = DEFAULT_MAX_INVALID_MEASUREMENTS
+    resync_silence_periods: int = DEFAULT_RESYNC_SILENCE
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -614,6 +626,8 @@ class _Parser:
             max_invalid_measurements=link_s.integer(
                 "max_invalid_measurements", DEFAULT_MAX_INVALID_MEASUREMENTS, lo=1,
                 hi=1_000_000),
+            resync_silence_periods=link_s.integer(
+                "resync_silence_periods", DEFAULT_RESYNC_SILENCE, lo=1, hi=100_000),
         )
         link_s.done()
         safety = self._safety(_Section(self.source, "safety", root.raw("safety", {})),

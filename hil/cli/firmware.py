@@ -62,7 +62,8 @@ def run(args: argparse.Namespace) -> int:
     try:
         node = FirmwareNode(node_setup.config, bus, node_setup.codec,
                             peer_timeout=args.peer_timeout,
-                            measurement_timeout=args.measurement_timeout, out=out)
+                            measurement_timeout=args.measurement_timeout, out=out,
+                            realtime=node_setup.mode is BenchMode.REALTIME)
     except BaseException:
         node_setup.close()
         raise

@@ -43,6 +43,7 @@ from hil.link.codec import (
 )
 from hil.link.e2e import E2eProfile2, E2eProfile5
 from hil.link.receiver import FrameReceiver
+from hil.link.sequence import DEFAULT_RESYNC_SILENCE
 
 if TYPE_CHECKING:
     from hil.faults.schedule import FaultEntry, FaultSchedule
@@ -159,7 +160,8 @@ class StreamInjector:
                 rng = np.random.default_rng([seed & 0xFFFF_FFFF, index])
             inj.active.append(_Active(entry=entry, record=EntryRecord(index=index), rng=rng,
                                       silence=entry.kind is FaultKind.SILENCE))
-        inj.shadow = FrameReceiver(codec)
+        # the receiver's resync silence rule, on the sender's clock (its step)
+        inj.shadow = FrameReceiver(codec, period_s=period, silence=DEFAULT_RESYNC_SILENCE)
         return inj
 
     @property

@@ -90,6 +90,13 @@ class FrameReceiver:
         ``[link] e2e_max_delta_counter`` of every stream (see :class:`SequenceChecker`).
     min_ok : int, optional
         ``[link] e2e_min_ok_to_valid`` of every stream.
+    period_s : float, optional
+        The control period: the receiver's clock (the ``at`` of :meth:`handle`, seconds)
+        is counted in these periods for the resync rule.
+    silence : int, optional
+        ``[link] resync_silence_periods``: periods a stream must have been silent before a
+        new counter sequence is adopted (needs ``period_s``). None (the default, for the
+        tools that only watch a bus): adopted after ``min_ok`` frames.
 
     Example
     -------
@@ -109,11 +116,16 @@ class FrameReceiver:
     (1, 1, 1)
     """
 
-    def __init__(self, codec: Codec, *, max_delta: int | None = None,
-                 min_ok: int | None = None) -> None:
+    def __init__(self, codec: Codec, *, max_delta: int | None = None,  # noqa: PLR0913
+                 min_ok: int | None = None, period_s: float | None = None,
+                 silence: int | None = None) -> None:
         self.codec = codec
+        if silence is not None and (period_s is None or not period_s > 0.0):
+            raise ValueError("a resync silence needs the receiver's period_s > 0")
+        self._per_s = 1.0 / period_s if period_s else 0.0
         self.sequences: dict[str, SequenceChecker] = {
-            name: SequenceChecker(mod, max_delta=max_delta, min_ok=min_ok)
+            name: SequenceChecker(mod, max_delta=max_delta, min_ok=min_ok,
+                                  silence=None if silence is None else float(silence))
             for name, mod in COUNTER_MODULI.items()
         }
         self._by_id: dict[int, SequenceChecker] = {
@@ -128,9 +140,14 @@ class FrameReceiver:
         self._error_frames = 0
 
     def handle(
-        self, frame_id: int, data: bytes | bytearray, timestamp: float
+        self, frame_id: int, data: bytes | bytearray, timestamp: float,
+        at: float | None = None,
     ) -> DecodedFrame | None:
-        """Decode and check one frame; ``None`` when it was dropped (and counted)."""
+        """Decode and check one frame; ``None`` when it was dropped (and counted).
+
+        ``at`` is the receiver's own clock in seconds (its silence rule's time base);
+        default: ``timestamp``.
+        """
         self._received += 1
         try:
             frame = self.codec.decode(frame_id, data, timestamp)
@@ -149,12 +166,14 @@ class FrameReceiver:
                 seq.count_corrupt()
             return None
         seq = self._by_id.get(frame_id)
-        if seq is not None and frame.counter is not None and not seq.check(frame.counter).accepted:
-            return None
+        if seq is not None and frame.counter is not None:
+            now = (timestamp if at is None else at) * self._per_s
+            if not seq.check(frame.counter, now).accepted:
+                return None
         self._frames[frame.name] += 1
         return frame
 
-    def handle_message(self, msg: can.Message) -> DecodedFrame | None:
+    def handle_message(self, msg: can.Message, at: float | None = None) -> DecodedFrame | None:
         """:meth:`handle` for a python-can message (error, remote and extended frames dropped)."""
         if msg.is_error_frame:
             self._received += 1
@@ -164,7 +183,7 @@ class FrameReceiver:
             self._received += 1
             self._unknown += 1
             return None
-        return self.handle(msg.arbitration_id, msg.data, msg.timestamp)
+        return self.handle(msg.arbitration_id, msg.data, msg.timestamp, at)
 
     def resync(self) -> None:
         """Forget every stream's last counter (after a bench reset)."""

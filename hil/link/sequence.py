@@ -22,9 +22,19 @@ OUT_OF_ORDER    WRONGSEQUENCE              any other delta (an old, replayed or 
 SYNC            (SM state SYNC)            in sequence with the candidate, not with
                                            ``last``: dropped, counted toward ``min_ok``
 RESYNC          (SM SYNC -> VALID)         the ``min_ok``-th frame in a row of the
-                                           candidate: taken, the candidate becomes
-                                           ``last`` (a peer that restarted its counter)
+                                           candidate *and* the stream silent for
+                                           ``silence`` periods (nothing taken since):
+                                           taken, the candidate becomes ``last`` (a
+                                           peer that restarted after an outage)
 ==============  =========================  ============================================
+
+Resynchronisation only after silence (``[link] resync_silence_periods``): a candidate
+sequence is adopted only when no frame has been taken for at least ``silence`` periods of
+the receiver's own clock (the ``now`` of :meth:`SequenceChecker.check`). While the
+reference stream is live, old, replayed, reordered or forged frames, however many arrive
+in a row, are dropped and counted (``out_of_order`` / ``sync``); they never become the
+reference, so they never move a time base built on it. A receiver without a clock
+(``silence=None``, the monitoring tools) adopts after ``min_ok`` frames as before.
 
 State machine (:class:`E2eState`): ``NODATA`` (nothing since reset) -> ``INIT`` (one frame
 taken) -> ``VALID`` (in sequence). A rejected frame (corrupt, repeated, wrong sequence)
@@ -40,9 +50,11 @@ candidate adopted at its ``min_ok + 1``-th frame, unless one of them repeats the
 counter, which is never taken, and the next then fits the reference). The stateful test
 ``tests/link/test_e2e_stateful.py`` checks this bound.
 
-``max_delta`` is also the largest counter gap a receiver's time base can bridge exactly
-(:mod:`firmware_model` advances its time by ``last_gap + 1`` periods); a longer outage
-ends in a resync whose ``last_gap`` is a lower bound (the candidate's own span).
+``max_delta`` is also the largest counter gap a receiver's time base bridges
+(:mod:`firmware_model` advances its time by ``last_gap + 1`` periods): ``last_gap + 1``
+is never above ``max_delta``, also after a resync (which bridges
+``min(max_delta, periods of silence)``; a longer outage leaves the receiver behind its
+peer by the rest: it is never told how long the outage was by a frame anyone can send).
 
 The per-frame cost is a handful of integer operations; nothing is allocated.
 """
@@ -56,6 +68,9 @@ DEFAULT_MAX_DELTA = 4
 """Default ``[link] e2e_max_delta_counter``: gaps of up to 3 lost frames bridged exactly."""
 DEFAULT_MIN_OK = 2
 """Default ``[link] e2e_min_ok_to_valid``: frames in a row of a new sequence to adopt it."""
+DEFAULT_RESYNC_SILENCE = 10
+"""Default ``[link] resync_silence_periods``: periods a stream must have been silent
+(nothing taken) before a new counter sequence may be adopted."""
 MAX_DELTA_LIMIT = 7
 """Largest ``max_delta`` allowed: below half the 4-bit counter range of profile 2, so a
 replayed old frame is always told from a forward jump."""
@@ -123,11 +138,16 @@ class SequenceChecker:
     min_ok : int, optional
         Consecutive in-sequence frames of a new sequence before it is adopted
         (``[link] e2e_min_ok_to_valid``), >= 1; default :data:`DEFAULT_MIN_OK`.
+    silence : float, optional
+        Periods (of the ``now`` given to :meth:`check`) without a taken frame before a
+        new sequence may be adopted (``[link] resync_silence_periods``); None: no
+        silence needed (tools that only watch a bus).
 
     Raises
     ------
     ValueError
-        A modulus below 16, ``max_delta`` outside 1..7 or ``min_ok`` below 1.
+        A modulus below 16, ``max_delta`` outside 1..7, ``min_ok`` below 1 or a
+        negative ``silence``.
 
     Example
     -------
@@ -140,16 +160,30 @@ class SequenceChecker:
     ['out_of_order', 'sync', 'resync']
     >>> s.state.value, s.last
     ('valid', 102)
+
+    With a silence rule, a replay while the stream is live is never adopted:
+
+    >>> s = SequenceChecker(256, silence=10)
+    >>> [s.check(c, now=c).value for c in (120, 121)]
+    ['first', 'ok']
+    >>> [s.check(c, now=121.5).value for c in (50, 51, 52, 53)]
+    ['out_of_order', 'sync', 'sync', 'sync']
+    >>> s.check(122, now=122).value, s.last_gap
+    ('ok', 0)
+    >>> [s.check(c, now=140 + c).value for c in (0, 1, 2)]  # back after 18 silent periods
+    ['out_of_order', 'sync', 'resync']
+    >>> s.last_gap + 1  # bridged: at most max_delta periods
+    4
     """
 
     __slots__ = (
         "_accepted", "_cand", "_cand_first", "_cand_ok", "_corrupt", "_duplicate", "_lost",
-        "_out_of_order", "_resyncs", "_sync", "consecutive_invalid", "last", "last_gap",
-        "max_delta", "min_ok", "modulus", "state",
+        "_out_of_order", "_resyncs", "_sync", "_taken_at", "consecutive_invalid", "last",
+        "last_gap", "max_delta", "min_ok", "modulus", "silence", "state",
     )
 
     def __init__(self, modulus: int = 256, *, max_delta: int | None = None,
-                 min_ok: int | None = None) -> None:
+                 min_ok: int | None = None, silence: float | None = None) -> None:
         if modulus < 16:
             raise ValueError(f"modulus must be >= 16, got {modulus!r}")
         self.modulus = modulus
@@ -159,6 +193,9 @@ class SequenceChecker:
         self.min_ok = DEFAULT_MIN_OK if min_ok is None else min_ok
         if self.min_ok < 1:
             raise ValueError(f"min_ok must be >= 1, got {self.min_ok!r}")
+        if silence is not None and not silence >= 0.0:
+            raise ValueError(f"silence must be >= 0 periods, got {silence!r}")
+        self.silence = silence
         self.reset()
 
     def reset(self) -> None:
@@ -176,20 +213,26 @@ class SequenceChecker:
         """Forget the reference (the next frame is FIRST), e.g. after a bench reset."""
         self.last: int | None = None
         self.last_gap = 0
+        self._taken_at = 0.0
         self.state = E2eState.NODATA
         self.consecutive_invalid = 0
         self._cand = -1
         self._cand_first = -1
         self._cand_ok = 0
 
-    def check(self, counter: int) -> SeqStatus:
-        """Classify ``counter`` (CRC already good), update state and statistics."""
+    def check(self, counter: int, now: float = 0.0) -> SeqStatus:
+        """Classify ``counter`` (CRC already good), update state and statistics.
+
+        ``now`` is the receiver's clock in periods (only differences matter); it decides
+        whether the stream has been silent long enough to adopt a new sequence.
+        """
         mod = self.modulus
         counter %= mod
         last = self.last
         if last is None:
             self.last = counter
             self.last_gap = 0
+            self._taken_at = now
             self._accepted += 1
             self.consecutive_invalid = 0
             self.state = E2eState.INIT
@@ -200,6 +243,7 @@ class SequenceChecker:
         if 1 <= delta <= self.max_delta:
             self.last = counter
             self.last_gap = delta - 1
+            self._taken_at = now
             self._accepted += 1
             self._lost += delta - 1
             self.consecutive_invalid = 0
@@ -216,13 +260,18 @@ class SequenceChecker:
         if cand >= 0 and 1 <= (counter - cand) % mod <= self.max_delta:
             self._cand = counter
             self._cand_ok += 1
-            if self._cand_ok >= self.min_ok:
-                # adopt the new sequence; its span is what is known to have passed (the
-                # time before its first frame is not: last_gap is a lower bound)
-                gap = (counter - self._cand_first) % mod
+            silent = now - self._taken_at
+            if self._cand_ok >= self.min_ok and (self.silence is None
+                                                 or silent >= self.silence):
+                # adopt the new sequence after an outage. How long it was is not known
+                # from the counters (anyone can send any): bridge at most max_delta
+                # periods (the silence measured on our own clock, when there is one)
+                span = (counter - self._cand_first) % mod + 1
+                bridged = span if self.silence is None else int(silent)
                 self.last = counter
-                self.last_gap = gap
-                self._lost += gap - self._cand_ok  # frames of the span that never came
+                self.last_gap = max(0, min(self.max_delta, bridged) - 1)
+                self._taken_at = now
+                self._lost += self.last_gap
                 self._accepted += 1
                 self._resyncs += 1
                 self.consecutive_invalid = 0

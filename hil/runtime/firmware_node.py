@@ -37,6 +37,7 @@ from firmware_model.config import ControllerKind
 from firmware_model.drive import Drive, StateCommand
 from firmware_model.firmware import build_firmware
 from firmware_model.signals import GateCommand, Measurement, PwmCommand
+from hil.config import BenchMode
 from hil.errors import TransportError
 from hil.link.codec import MEASUREMENT
 from hil.link.faults import Detector, node_injectors, unexplained
@@ -114,6 +115,7 @@ class FirmwareNode:
         measurement_timeout: float = 5.0,
         clock: Callable[[], float] = time.perf_counter,
         out: Path | None = None,
+        realtime: bool | None = None,
     ) -> None:
         self.config = config
         self.out = out
@@ -122,7 +124,7 @@ class FirmwareNode:
         self.background = BackgroundWriter("firmware-writer")
         self.steps = 0
         self.link = NodeLink(bus, codec, NodeRole.FIRMWARE, fd=config.bus.fd, clock=clock,
-                             link=config.link)
+                             link=config.link, period_s=config.control_period)
         self.firmware = build_firmware(config.firmware)
         self.drive = Drive(self.firmware, quick_stop_alpha=config.firmware.quick_stop_alpha)
         """The drive state machine around the firmware: it executes the moves and state
@@ -152,6 +154,14 @@ class FirmwareNode:
         """Measurement counter the safe-state request echoed (-1: none)."""
         self.edge = FirmwareEdge(self.firmware, codec, self.record, self.link.injectors,
                                  drive=self.drive)
+        if realtime is None:
+            realtime = config.timing.mode is BenchMode.REALTIME
+        period, scale, edge = config.control_period, config.timing.time_scale, self.edge
+        # the receiver's own clock (its resync silence rule): real time, the wall clock;
+        # lockstep, the firmware's time base (the offline twin's t_f): it does not run while
+        # no measurement is taken, so in lockstep no silence lets a new sequence in
+        self.link.rx_at = ((lambda: clock() / scale) if realtime
+                           else (lambda: (edge.clock.j + 1) * period))
 
     def faults_json(self) -> dict[str, Any]:
         """What this node's edge injected and detected (``firmware_faults.json``)."""
@@ -270,7 +280,7 @@ class FirmwareNode:
                     link.state = NodeState.RUNNING
                     logger.info("firmware: first measurement, running")
                 expected = (payload.counter + 1) & 0xFF
-                j, command, compute_ns = step(payload)
+                j, command, compute_ns = step(payload, meas_seq.last_gap)
                 stepped = clock()
                 link.tx_step = j
                 send(encode(command))

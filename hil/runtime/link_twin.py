@@ -47,23 +47,23 @@ PROGRESS_EVERY = 500
 
 
 class CounterClock:
-    """The firmware's step index from the 8-bit measurement counter (a gap of n = n steps).
+    """The firmware's step index: one period per taken measurement plus the gap its E2E
+    receiver bridged before it (``last_gap``, never more than ``e2e_max_delta_counter - 1``:
+    a replayed or forged counter can never move it further).
 
     Example
     -------
     >>> c = CounterClock()
-    >>> [c.index(v) for v in (0, 1, 3, 255, 2)]
-    [0, 1, 3, 255, 258]
+    >>> [c.index(v, gap) for v, gap in ((0, 0), (1, 0), (3, 1), (7, 3))]
+    [0, 1, 3, 7]
     """
 
     def __init__(self) -> None:
         self.j = -1
-        self._c = 0
 
-    def index(self, counter: int) -> int:
-        """Index of the measurement carrying ``counter`` (counters only move forward)."""
-        self.j = counter if self.j < 0 else self.j + ((counter - self._c) & 0xFF)
-        self._c = counter
+    def index(self, counter: int, gap: int) -> int:
+        """Index of the measurement carrying ``counter`` taken after ``gap`` lost ones."""
+        self.j = counter if self.j < 0 else self.j + gap + 1
         return self.j
 
 
@@ -84,10 +84,11 @@ class FirmwareEdge:
     drive: Drive | None = None
     """The drive state machine around ``firmware`` (its steps go through it), if any."""
 
-    def step(self, meas: Measurement) -> tuple[int, Command, int]:
-        """Step the firmware on ``meas``: (its index j, the command, compute ns)."""
+    def step(self, meas: Measurement, gap: int = 0) -> tuple[int, Command, int]:
+        """Step the firmware on ``meas``, taken by its receiver after ``gap`` lost
+        measurements (its ``last_gap``): (its index j, the command, compute ns)."""
         prev = self.clock.j
-        j = self.clock.index(meas.counter)
+        j = self.clock.index(meas.counter, gap)
         periods = 1 if prev < 0 else j - prev  # the counter time base (a gap of n = n)
         self.record.pad_to(j)
         stepper = self.firmware.step if self.drive is None else self.drive.step
@@ -227,9 +228,12 @@ def safe_request_command(pwm: bool, echo: int) -> Command:
 
 
 def firmware_receiver(config: BenchConfig, codec: Codec) -> FrameReceiver:
-    """A receiver set as the firmware node's (``[link]`` E2E keys)."""
+    """A receiver set as a node's (``[link]`` E2E keys, the resync silence in control
+    periods of the node's own clock)."""
     return FrameReceiver(codec, max_delta=config.link.e2e_max_delta_counter,
-                         min_ok=config.link.e2e_min_ok_to_valid)
+                         min_ok=config.link.e2e_min_ok_to_valid,
+                         period_s=config.control_period,
+                         silence=config.link.resync_silence_periods)
 
 
 def placeholder_command(pwm: bool, counter: int) -> Command:
@@ -259,6 +263,7 @@ def run_twin(config: BenchConfig, plant: Any, steps: int,
                            seed=seed)
     rx_f, rx_p = firmware_receiver(config, codec_f), firmware_receiver(config, codec_p)
     request = SafeRequest(config.link.max_invalid_measurements)
+    meas_seq = rx_f.sequences[MEASUREMENT]
     det_f, det_p = Detector(codec_f), Detector(codec_p, period=period)
     record = FirmwareRecord()
     firmware = build_firmware(config.firmware)
@@ -287,8 +292,8 @@ def run_twin(config: BenchConfig, plant: Any, steps: int,
                 plant.arm_release()
                 na += 1
             for fid, data in p_inj.emit(MEASUREMENT, k, codec_p.encode_measurement(meas)):
-                d = rx_f.handle(fid, data, t)
                 t_f = (edge.clock.j + 1) * period  # the firmware's own time (see NodeLink)
+                d = rx_f.handle(fid, data, t, t_f)
                 det_f.observe(fid, d.counter if d is not None else None, d is None, t_f)
                 answers: list[tuple[int, bytes]] = []
                 if request.due(rx_f):
@@ -296,7 +301,7 @@ def run_twin(config: BenchConfig, plant: Any, steps: int,
                         safe_request_command(pwm, request.expected)))
                 elif (d is not None and isinstance(d.payload, Measurement)
                       and not request.requested):
-                    j, command, _ = edge.step(d.payload)
+                    j, command, _ = edge.step(d.payload, meas_seq.last_gap)
                     request.stepped(d.payload.counter)
                     answers = f_inj.emit(cmd_name, j, codec_f.encode_command(command))
                 for gid, gdata in answers:

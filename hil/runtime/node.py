@@ -35,7 +35,9 @@ class NodeLink:
     """A node's end of the bus: send encoded frames, receive checked ones, beat.
 
     The bus is injected (python-can ``BusABC``); the link never opens or closes it.
-    ``link`` sets the E2E receiving (``[link]``; defaults when None).
+    ``link`` sets the E2E receiving (``[link]``; defaults when None); with ``period_s``
+    (the control period) its receiver applies the resync silence rule on the node's own
+    clock, :attr:`rx_at`.
     """
 
     def __init__(
@@ -47,6 +49,7 @@ class NodeLink:
         fd: bool = False,
         clock: Callable[[], float] = time.perf_counter,
         link: LinkConfig | None = None,
+        period_s: float | None = None,
     ) -> None:
         self.bus = bus
         self.codec = codec
@@ -54,8 +57,13 @@ class NodeLink:
         self.fd = fd
         self.clock = clock
         lc = link or LinkConfig()
-        self.receiver = FrameReceiver(codec, max_delta=lc.e2e_max_delta_counter,
-                                      min_ok=lc.e2e_min_ok_to_valid)
+        self.receiver = FrameReceiver(
+            codec, max_delta=lc.e2e_max_delta_counter, min_ok=lc.e2e_min_ok_to_valid,
+            period_s=period_s, silence=lc.resync_silence_periods if period_s else None)
+        self.rx_at: Callable[[], float] | None = None
+        """The node's own clock in simulated seconds, for the receiver's silence rule
+        (lockstep: its step; real time: the wall clock over the time scale); None: the
+        frames' time stamps."""
         self.state = NodeState.INIT
         self.faults = Fault.NONE
         self.drive_state: DriveState | None = None
@@ -137,7 +145,7 @@ class NodeLink:
         self.received += 1
         if self.tap is not None:
             self.tap(msg)
-        frame = self.receiver.handle_message(msg)
+        frame = self.receiver.handle_message(msg, None if self.rx_at is None else self.rx_at())
         if self.detector is not None:
             self._detect(msg.arbitration_id, frame)
         return frame
@@ -166,7 +174,7 @@ class NodeLink:
         self.received += 1
         if self.tap is not None:
             self.tap(msg)
-        frame = self.receiver.handle_message(msg)
+        frame = self.receiver.handle_message(msg, None if self.rx_at is None else self.rx_at())
         if self.detector is not None:
             self._detect(msg.arbitration_id, frame)
         return msg, frame

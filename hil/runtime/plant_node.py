@@ -51,7 +51,7 @@ import numpy as np
 from firmware_model.drive import IMMEDIATE, DriveCommand, StateCommand
 from firmware_model.signals import GateCommand, Measurement, PwmCommand
 from hil.errors import TransportError
-from hil.link.codec import GATE_COMMAND, PWM_COMMAND, Codec
+from hil.link.codec import GATE_COMMAND, MEASUREMENT, PWM_COMMAND, Codec
 from hil.link.faults import Detector, node_injectors, unexplained
 from hil.link.frames import (
     BenchCommand,
@@ -205,7 +205,12 @@ class PlantNode:
         self._next_flush_k = 0
         self.realtime = realtime
         self.link = NodeLink(bus, codec, NodeRole.PLANT, fd=config.bus.fd, clock=clock,
-                             link=config.link)
+                             link=config.link, period_s=config.control_period)
+        scale, period, link = config.timing.time_scale, config.control_period, self.link
+        # the receiver's own clock (its resync silence rule): the wall clock in real time,
+        # the plant's step in lockstep (the offline twin's time of its receiver)
+        link.rx_at = ((lambda: clock() / scale) if realtime
+                      else (lambda: link.tx_step * period))
         if realtime:
             # the loop below implements the one-step actuation delay itself
             config = replace(config, timing=replace(config.timing, actuation_delay_steps=0))
@@ -419,6 +424,7 @@ class PlantNode:
                 timing.late_us.append(0.0)
                 safe_tick = False
                 self._send_due(k)
+                link.tx_step = k
                 self._send_measurement(meas, k)
                 command = self._await_command(meas.counter, now)
                 if k % truth_every == 0:
@@ -460,6 +466,7 @@ class PlantNode:
         fw_tx = node_injectors(cfg.faults, shadow_codec, "firmware", pwm=pwm,
                                period=cfg.control_period, seed=cfg.scenario.seed)
         fw_clock = CounterClock()
+        fw_meas = fw_view.sequences[MEASUREMENT]
         cmd_name = PWM_COMMAND if pwm else GATE_COMMAND
         cmd_ids = {link.codec.frame_ids[GATE_COMMAND], link.codec.frame_ids[PWM_COMMAND]}
         meas = emulator.start()
@@ -484,7 +491,7 @@ class PlantNode:
                 sent = link.last_sent if link.injectors is not None else [frame]
                 expect = 0
                 for fid, data in sent:
-                    d = fw_view.handle(fid, data, 0.0)
+                    d = fw_view.handle(fid, data, 0.0, (fw_clock.j + 1) * cfg.control_period)
                     if fw_request.due(fw_view):  # the firmware's enable = 0, then silence
                         ph = shadow_codec.encode_command(
                             safe_request_command(pwm, fw_request.expected))
@@ -493,7 +500,7 @@ class PlantNode:
                     if (d is None or not isinstance(d.payload, Measurement)
                             or fw_request.requested):
                         continue
-                    j = fw_clock.index(d.payload.counter)
+                    j = fw_clock.index(d.payload.counter, fw_meas.last_gap)
                     fw_request.stepped(d.payload.counter)
                     ph = shadow_codec.encode_command(placeholder_command(pwm, d.payload.counter))
                     expect += len(fw_tx.emit(cmd_name, j, ph))

@@ -61,8 +61,11 @@ def _first_injected_step(report: dict) -> int:
 def test_link_fault_in_lockstep(short_path, kind: str, target: str, params: str,
                                 effect: str) -> None:
     args = f"target={target}" + (f",{params}" if params else "")
-    # silence: 1 ms = 40 periods, shorter than the watchdog (50): survived, held vectors
-    window = "0.001" if kind == "silence" else "0.002"
+    # silence: 3 measurements (70 us), a gap the firmware's receiver bridges (at most
+    # e2e_max_delta_counter = 4 periods): survived, held vectors. A longer one is never
+    # bridged in lockstep (no frame may move the firmware's clock, and its clock does not
+    # run while no measurement comes): test_a_long_measurement_silence_in_lockstep_...
+    window = "0.00007" if kind == "silence" else "0.002"
     config = _config(short_path, f"{kind}@0.004+{window}:{args}")
     clean = dataclasses.replace(config, faults=dataclasses.replace(config.faults, entries=()))
     ref = simulate(clean)
@@ -114,6 +117,26 @@ def test_link_fault_in_lockstep(short_path, kind: str, target: str, params: str,
         assert report["detected_at_s"] >= report["injected_at_s"]
     else:  # late commands: consecutive counters, nothing for E2E to see
         assert report["detected_by"] == NOT_DETECTED
+
+
+@pytest.mark.timeout(300)
+def test_a_long_measurement_silence_in_lockstep_ends_in_the_firmwares_safe_request(
+        short_path) -> None:
+    """1 ms of measurement silence (40 periods): the resumed counters are 41 ahead, more than
+    e2e_max_delta_counter; the firmware's clock did not run (lockstep), so its receiver never
+    resynchronises (``[link] resync_silence_periods`` counts its own periods) and after
+    max_invalid_measurements frames it requests the safe state; lockstep equals offline."""
+    config = _config(short_path, "silence@0.004+0.001:target=measurement")
+    twin = simulate(config)
+    twin_trace = trace_arrays(config, twin.plant, twin.firmware)
+    run = run_lockstep(config)
+    assert_columns_equal(run.trace, twin_trace)
+    fw = run.firmware.counters
+    assert fw.safe_state_requests == 1
+    assert fw.resyncs == 0
+    k_end = 0.005 / T_S + config.link.max_invalid_measurements
+    steps = len(twin_trace["i_q"])  # the plant's watchdog ended the run early
+    assert k_end < steps < config.steps
 
 
 @pytest.mark.timeout(300)
