@@ -55,7 +55,6 @@ from __future__ import annotations
 import enum
 import math
 import os
-import tomllib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -76,6 +75,7 @@ from firmware_model.config import (
 from firmware_model.drive import DriveCommand
 from hil.errors import ConfigError
 from hil.faults.schedule import FaultEntry, FaultSchedule, parse_entries
+from hil.inputs import MAX_TOML_BYTES, read_toml
 from hil.link.sequence import (
     DEFAULT_MAX_DELTA,
     DEFAULT_MIN_OK,
@@ -101,7 +101,7 @@ Memory does not grow with the run (traces are streamed to disk in chunks), but t
 files do: about 430 bytes per MPC step (rows, 5 µs samples, firmware record, timing),
 so the limit is ~1.7 GB of node files plus the outputs."""
 
-MAX_CONFIG_BYTES = 1 << 20
+MAX_CONFIG_BYTES = MAX_TOML_BYTES
 """Largest config file read (1 MiB): a bigger one is not a bench config."""
 
 MAGNITUDE_LIMIT = 1e12
@@ -272,25 +272,7 @@ class BenchConfig:
             non-physical.
         """
         path = Path(path)
-        try:
-            with path.open("rb") as handle:
-                raw = handle.read(MAX_CONFIG_BYTES + 1)
-        except OSError as exc:
-            raise ConfigError(f"{path}: cannot read config: {exc.strerror or exc}") from exc
-        if len(raw) > MAX_CONFIG_BYTES:
-            raise ConfigError(f"{path}: larger than {MAX_CONFIG_BYTES} bytes: not a bench config")
-        try:
-            text = raw.decode("utf-8")
-        except UnicodeDecodeError as exc:
-            raise ConfigError(
-                f"{path}: not UTF-8 text (byte {raw[exc.start]:#04x} at offset {exc.start}): "
-                "a config is a TOML text file") from None
-        if "\x00" in text:
-            raise ConfigError(f"{path}: contains NUL bytes: a binary file, not a TOML config")
-        try:
-            data = tomllib.loads(text)
-        except tomllib.TOMLDecodeError as exc:
-            raise ConfigError(f"{path}: not valid TOML: {exc}") from exc
+        data = read_toml(path, "config", MAX_CONFIG_BYTES)
         return cls.from_dict(data, source=str(path), path=path)
 
     @classmethod
@@ -432,16 +414,9 @@ def load_scenario_file(name: str, config_path: Path | None,
     if not file.is_absolute() and config_path is not None:
         file = config_path.parent / file
     try:
-        text = file.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ConfigError(f"{source}: scenario: cannot read scenario file {file}: "
-                          f"{exc.strerror or exc}") from exc
-    except UnicodeDecodeError as exc:
-        raise ConfigError(f"{source}: scenario: {file} is not UTF-8 text") from exc
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{file}: not valid TOML: {exc}") from exc
+        data = read_toml(file, "scenario file", MAX_TOML_BYTES)
+    except ConfigError as exc:
+        raise ConfigError(f"{source}: scenario: {exc}") from None
     return file, data
 
 

@@ -17,6 +17,9 @@ and ``hil`` exits with :func:`exit_code` of it (SPEC §5):
 ``fault_latch``      1      a latched fault ended the run (0 if the reaction met its bound)
 ``disk_full``        3      an output could not be written: no space left (or size limit)
 ``quit``             130    the dashboard's quit key
+``killed``           3      the ``hil bench`` process itself was killed (SIGKILL, a
+                            crash); its outputs assembled afterwards by
+                            ``hil bench --recover OUT`` or ``hil report OUT``
 ===================  =====  ========================================================
 
 Other capabilities add their values here (one enum, one table). Signals become
@@ -47,6 +50,7 @@ class EndReason(enum.Enum):
     FAULT_LATCH = "fault_latch"
     DISK_FULL = "disk_full"
     QUIT = "quit"
+    KILLED = "killed"
 
 
 EXIT_SIGINT = 130
@@ -65,6 +69,7 @@ _EXIT_CODES: dict[EndReason, int] = {
     EndReason.FAULT_LATCH: 1,
     EndReason.DISK_FULL: EXIT_TRANSPORT,
     EndReason.QUIT: EXIT_SIGINT,
+    EndReason.KILLED: EXIT_TRANSPORT,
 }
 
 _SIGNAL_REASONS: dict[int, EndReason] = {

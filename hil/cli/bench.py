@@ -54,7 +54,7 @@ from hil.runtime.records import (
     peak_rss_mib,
 )
 from hil.runtime.rt import read_reports
-from hil.timing.report import timing_report, tracking_violations
+from hil.timing.report import mark_completion, timing_report, tracking_violations
 from hil.timing.stalls import StallWatchers, explain_misses, host_report, merged
 
 if TYPE_CHECKING:
@@ -323,7 +323,7 @@ def _finish(folder: RunFolder, args: argparse.Namespace, config: BenchConfig,  #
                                     if not v.startswith("plant watchdog tripped")]
             timing["passed"] = not timing["violations"] and latch_met_bounds(section)
     timing["rt"] = read_reports(out / "nodes")
-    timing["ended_by"] = ended_by.value
+    mark_completion(timing, ended_by, metrics["steps"], config.steps)
     timing["exit_codes"] = {"plant": outcome.plant_exit, "firmware": outcome.firmware_exit}
     scheduled: set[int] = set()
     if config.faults and mode is BenchMode.REALTIME:

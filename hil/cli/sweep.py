@@ -27,6 +27,7 @@ from typing import TYPE_CHECKING, Any
 from hil.cli.common import progress_bar
 from hil.config import BenchConfig, inline_scenario
 from hil.errors import BenchError, CheckFailedError, ConfigError
+from hil.inputs import read_toml
 from hil.report.outputs import prepare_out_dir, write_json
 
 if TYPE_CHECKING:
@@ -205,12 +206,7 @@ def run(args: argparse.Namespace) -> int:
     """Execute ``hil sweep``."""
     path = Path(args.config)
     source = str(path)
-    try:
-        base = tomllib.loads(path.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise ConfigError(f"{path}: cannot read config: {exc.strerror or exc}") from exc
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: not valid TOML: {exc}") from exc
+    base = read_toml(path, "config")
     base = inline_scenario(base, path, source)  # scenario.* keys then address the file's
     if not args.grid:
         raise ConfigError("give at least one --grid KEY=V1,V2,...")

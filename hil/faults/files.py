@@ -11,13 +11,13 @@ Example (``bench_configs/faults/drop_1_in_25.toml``)::
 
 from __future__ import annotations
 
-import tomllib
 from pathlib import Path
 
 from hil.errors import ConfigError
 from hil.faults.schedule import FaultEntry, parse_entries
+from hil.inputs import MAX_FAULT_FILE_BYTES, read_toml
 
-MAX_FILE_BYTES = 4 * 1024 * 1024
+MAX_FILE_BYTES = MAX_FAULT_FILE_BYTES
 """Fault files larger than this are refused before parsing."""
 
 
@@ -31,20 +31,7 @@ def load_fault_file(path: str | Path) -> tuple[FaultEntry, ...]:
         invalid entry.
     """
     path = Path(path)
-    try:
-        if path.stat().st_size > MAX_FILE_BYTES:
-            raise ConfigError(f"{path}: fault file larger than {MAX_FILE_BYTES} bytes")
-        raw = path.read_bytes()
-    except OSError as exc:
-        raise ConfigError(f"{path}: cannot read fault file: {exc.strerror or exc}") from exc
-    try:
-        text = raw.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        raise ConfigError(f"{path}: not UTF-8 text (byte {exc.start})") from exc
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: not valid TOML: {exc}") from exc
+    data = read_toml(path, "fault file", MAX_FILE_BYTES)
     extra = sorted(set(data) - {"faults"})
     if extra:
         raise ConfigError(f"{path}: unknown key(s) {', '.join(extra)}: a fault file holds "

@@ -28,7 +28,7 @@ from hil.link.motion import DRIVE_CONTROL, MOVE_POSITION, MOVE_START, MOVE_VELOC
 from hil.link.sequence import SequenceChecker, SequenceStats
 
 if TYPE_CHECKING:
-    from collections.abc import Mapping
+    from collections.abc import Callable, Mapping
 
     import can
 
@@ -97,6 +97,14 @@ class FrameReceiver:
         ``[link] resync_silence_periods``: periods a stream must have been silent before a
         new counter sequence is adopted (needs ``period_s``). None (the default, for the
         tools that only watch a bus): adopted after ``min_ok`` frames.
+    strict : tuple of str, optional
+        Streams that lose no frame (a clean lockstep run's measurements): only the next
+        counter is taken (``max_delta`` 1), so a replayed counter a few ahead is not.
+    paced : bool, optional
+        Real time: a forward jump needs the time the lost frames took
+        (:class:`~hil.link.sequence.SequenceChecker` ``paced``).
+    first : mapping of str to int, optional
+        Per stream, the only counter taken as its first frame (``first``).
 
     Example
     -------
@@ -116,18 +124,26 @@ class FrameReceiver:
     (1, 1, 1)
     """
 
-    def __init__(self, codec: Codec, *, max_delta: int | None = None,  # noqa: PLR0913
+    def __init__(self, codec: Codec, *, max_delta: int | None = None,
                  min_ok: int | None = None, period_s: float | None = None,
-                 silence: int | None = None) -> None:
+                 silence: int | None = None, strict: tuple[str, ...] = (),
+                 paced: bool = False, first: Mapping[str, int] | None = None) -> None:
         self.codec = codec
         if silence is not None and (period_s is None or not period_s > 0.0):
             raise ValueError("a resync silence needs the receiver's period_s > 0")
         self._per_s = 1.0 / period_s if period_s else 0.0
         self.sequences: dict[str, SequenceChecker] = {
-            name: SequenceChecker(mod, max_delta=max_delta, min_ok=min_ok,
+            name: SequenceChecker(mod, max_delta=1 if name in strict else max_delta,
+                                  min_ok=min_ok, paced=paced,
+                                  first=None if first is None else first.get(name),
                                   silence=None if silence is None else float(silence))
             for name, mod in COUNTER_MODULI.items()
         }
+        self.plausible: dict[int, Callable[[DecodedFrame], bool]] = {}
+        """Per frame id, a check of a decoded frame's content before its counter is: a
+        frame that fails it came from another sender (counted out of order; the stream's
+        reference untouched). E.g. the lockstep plant takes only the command answering
+        the measurement it just sent."""
         self._by_id: dict[int, SequenceChecker] = {
             codec.frame_ids[name]: seq for name, seq in self.sequences.items()
         }
@@ -166,6 +182,14 @@ class FrameReceiver:
                 seq.count_corrupt()
             return None
         seq = self._by_id.get(frame_id)
+        check = self.plausible.get(frame_id)
+        if check is not None and not check(frame):
+            if seq is not None:
+                if frame.counter is not None and seq.last == frame.counter % seq.modulus:
+                    seq.check(frame.counter)  # a repeated frame stays a duplicate
+                else:
+                    seq.count_foreign()
+            return None
         if seq is not None and frame.counter is not None:
             now = (timestamp if at is None else at) * self._per_s
             if not seq.check(frame.counter, now).accepted:

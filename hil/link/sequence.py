@@ -142,6 +142,16 @@ class SequenceChecker:
         Periods (of the ``now`` given to :meth:`check`) without a taken frame before a
         new sequence may be adopted (``[link] resync_silence_periods``); None: no
         silence needed (tools that only watch a bus).
+    paced : bool, optional
+        The stream's frames come once per period of ``now`` (real time): a forward jump
+        of ``delta`` is taken as loss only when at least ``delta - 1.5`` periods passed
+        since the last taken frame (the ``delta - 1`` lost frames had time to be sent;
+        half a period of jitter allowed); an earlier one is a frame from another
+        sender, dropped as out of order.
+    first : int, optional
+        The counter a stream starts with (a bench run's measurements: 0): after a reset
+        only that one is taken as the first frame, so a replay already on the bus
+        cannot become the stream.
 
     Raises
     ------
@@ -177,13 +187,32 @@ class SequenceChecker:
     """
 
     __slots__ = (
-        "_accepted", "_cand", "_cand_first", "_cand_ok", "_corrupt", "_duplicate", "_lost",
-        "_out_of_order", "_resyncs", "_sync", "_taken_at", "consecutive_invalid", "last",
-        "last_gap", "max_delta", "min_ok", "modulus", "silence", "state",
+        "_accepted",
+        "_cand",
+        "_cand_first",
+        "_cand_ok",
+        "_corrupt",
+        "_duplicate",
+        "_lost",
+        "_out_of_order",
+        "_resyncs",
+        "_sync",
+        "_taken_at",
+        "consecutive_invalid",
+        "first",
+        "last",
+        "last_gap",
+        "max_delta",
+        "min_ok",
+        "modulus",
+        "paced",
+        "silence",
+        "state",
     )
 
     def __init__(self, modulus: int = 256, *, max_delta: int | None = None,
-                 min_ok: int | None = None, silence: float | None = None) -> None:
+                 min_ok: int | None = None, silence: float | None = None,
+                 paced: bool = False, first: int | None = None) -> None:
         if modulus < 16:
             raise ValueError(f"modulus must be >= 16, got {modulus!r}")
         self.modulus = modulus
@@ -196,6 +225,8 @@ class SequenceChecker:
         if silence is not None and not silence >= 0.0:
             raise ValueError(f"silence must be >= 0 periods, got {silence!r}")
         self.silence = silence
+        self.paced = paced
+        self.first = first
         self.reset()
 
     def reset(self) -> None:
@@ -230,6 +261,9 @@ class SequenceChecker:
         counter %= mod
         last = self.last
         if last is None:
+            if self.first is not None and counter != self.first:
+                self._out_of_order += 1
+                return SeqStatus.OUT_OF_ORDER
             self.last = counter
             self.last_gap = 0
             self._taken_at = now
@@ -240,7 +274,8 @@ class SequenceChecker:
             self._cand_ok = 0
             return SeqStatus.FIRST
         delta = (counter - last) % mod
-        if 1 <= delta <= self.max_delta:
+        if 1 <= delta <= self.max_delta and not (
+                self.paced and delta > 1 and now - self._taken_at < delta - 1.5):
             self.last = counter
             self.last_gap = delta - 1
             self._taken_at = now
@@ -288,6 +323,16 @@ class SequenceChecker:
         self._cand_ok = 0
         self.state = E2eState.INVALID
         return SeqStatus.OUT_OF_ORDER
+
+    def silent_for(self, now: float) -> float:
+        """Periods since the last taken frame (``now`` on the clock :meth:`check` gets)."""
+        return now - self._taken_at
+
+    def count_foreign(self) -> None:
+        """Count one frame with a good CRC another sender put on this stream (its content
+        does not fit, e.g. a command answering no measurement we sent): out of order,
+        the state and the reference untouched."""
+        self._out_of_order += 1
 
     def count_corrupt(self) -> None:
         """Count one corrupt frame of this stream (bad CRC, DLC or value; no usable counter)."""

@@ -50,6 +50,7 @@ from hil.link.frames import (
     NodeState,
 )
 from hil.link.motion import MoveAssembler, MovePositionFrame, MoveStartFrame, MoveVelocityFrame
+from hil.link.plausible import EncoderWindow
 from hil.runtime.link_twin import FirmwareEdge
 from hil.runtime.node import NodeLink
 from hil.runtime.records import (
@@ -123,8 +124,17 @@ class FirmwareNode:
                        if out is not None else None)
         self.background = BackgroundWriter("firmware-writer")
         self.steps = 0
+        if realtime is None:
+            realtime = config.timing.mode is BenchMode.REALTIME
+        # a clean lockstep run loses no measurement: only the next counter is taken, so a
+        # replayed one a few ahead is not; real time: a jump needs the time it stands for
         self.link = NodeLink(bus, codec, NodeRole.FIRMWARE, fd=config.bus.fd, clock=clock,
-                             link=config.link, period_s=config.control_period)
+                             link=config.link, period_s=config.control_period,
+                             strict=() if realtime or config.faults.link else (MEASUREMENT,),
+                             paced=realtime,
+                             # a run's measurements start at counter 0 (the plant's first
+                             # frame; a fault schedule may take it away)
+                             first=None if config.faults.link else {MEASUREMENT: 0})
         self.firmware = build_firmware(config.firmware)
         self.drive = Drive(self.firmware, quick_stop_alpha=config.firmware.quick_stop_alpha)
         """The drive state machine around the firmware: it executes the moves and state
@@ -149,13 +159,32 @@ class FirmwareNode:
                                        period=config.control_period, seed=config.scenario.seed)
             self.link.injectors = injectors if injectors else None
         self.max_invalid = config.link.max_invalid_measurements
+        self.window: EncoderWindow | None = None
+        """A measurement's encoder count must be reachable from the last one's (runs
+        without a fault schedule: a scheduled encoder fault must reach the firmware)."""
+        if not config.faults:
+            m = config.motor  # the plant's: the physics the readings come from
+            # the largest torque: the trip current or the short-circuit current (ASC)
+            i_max = max(config.safety.i_trip, m.psi_p / min(m.l_d, m.l_q))
+            alpha = 1.5 * m.p * m.psi_p * i_max / m.j_rotor
+            self.window = EncoderWindow(config.safety.omega_trip, alpha,
+                                        config.control_period,
+                                        codec.sensor_layout.encoder_counts,
+                                        config.link.e2e_max_delta_counter)
+            self.link.receiver.plausible[codec.frame_ids[MEASUREMENT]] = self.window.check
+        self.realtime = realtime
+        self.guards_invalid = realtime or self._link_faults
+        """Whether invalid measurements can make it request the safe state. Not in a clean
+        lockstep run: its plant waits for every answer, and only the next counter is taken
+        (``strict``), so no frame of another sender can lock the real stream out; frames
+        another sender puts on the bus are counted, never a reason to stop. In real time
+        the invalid frames must also span ``max_invalid_measurements`` periods without a
+        measurement taken (a flood between two good frames does not)."""
         self.safe_state_requests = 0
         self.safe_requested_at = -1
         """Measurement counter the safe-state request echoed (-1: none)."""
         self.edge = FirmwareEdge(self.firmware, codec, self.record, self.link.injectors,
                                  drive=self.drive)
-        if realtime is None:
-            realtime = config.timing.mode is BenchMode.REALTIME
         period, scale, edge = config.control_period, config.timing.time_scale, self.edge
         # the receiver's own clock (its resync silence rule): real time, the wall clock;
         # lockstep, the firmware's time base (the offline twin's t_f): it does not run while
@@ -235,6 +264,9 @@ class FirmwareNode:
         telemetry_every = self.telemetry_every
         meas_seq = link.receiver.sequences[MEASUREMENT]
         max_invalid = self.max_invalid
+        guards, realtime, window = self.guards_invalid, self.realtime, self.window
+        rx_at, period = link.rx_at, self.config.control_period
+        assert rx_at is not None
         safe = False
         expected = 0  # the measurement counter expected next (echoed by a safe request)
         next_flush_t = self.clock() + FLUSH_PERIOD_S
@@ -248,7 +280,8 @@ class FirmwareNode:
             frame = link.receive(0.05)
             now = self.clock()
             self._beat(now)
-            if not safe and meas_seq.consecutive_invalid >= max_invalid:
+            if (not safe and guards and meas_seq.consecutive_invalid >= max_invalid
+                    and (not realtime or meas_seq.silent_for(rx_at() / period) >= max_invalid)):
                 safe = True
                 self._request_safe_state(expected)
             if n >= next_flush_n or now >= next_flush_t:
@@ -280,6 +313,8 @@ class FirmwareNode:
                     link.state = NodeState.RUNNING
                     logger.info("firmware: first measurement, running")
                 expected = (payload.counter + 1) & 0xFF
+                if window is not None:
+                    window.taken(payload)
                 j, command, compute_ns = step(payload, meas_seq.last_gap)
                 stepped = clock()
                 link.tx_step = j

@@ -37,7 +37,8 @@ class NodeLink:
     The bus is injected (python-can ``BusABC``); the link never opens or closes it.
     ``link`` sets the E2E receiving (``[link]``; defaults when None); with ``period_s``
     (the control period) its receiver applies the resync silence rule on the node's own
-    clock, :attr:`rx_at`.
+    clock, :attr:`rx_at`; ``strict``, ``paced`` and ``first`` as
+    :class:`~hil.link.receiver.FrameReceiver` has them.
     """
 
     def __init__(
@@ -50,6 +51,9 @@ class NodeLink:
         clock: Callable[[], float] = time.perf_counter,
         link: LinkConfig | None = None,
         period_s: float | None = None,
+        strict: tuple[str, ...] = (),
+        paced: bool = False,
+        first: dict[str, int] | None = None,
     ) -> None:
         self.bus = bus
         self.codec = codec
@@ -59,7 +63,8 @@ class NodeLink:
         lc = link or LinkConfig()
         self.receiver = FrameReceiver(
             codec, max_delta=lc.e2e_max_delta_counter, min_ok=lc.e2e_min_ok_to_valid,
-            period_s=period_s, silence=lc.resync_silence_periods if period_s else None)
+            period_s=period_s, silence=lc.resync_silence_periods if period_s else None,
+            strict=strict, paced=paced, first=first)
         self.rx_at: Callable[[], float] | None = None
         """The node's own clock in simulated seconds, for the receiver's silence rule
         (lockstep: its step; real time: the wall clock over the time scale); None: the

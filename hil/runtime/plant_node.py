@@ -205,7 +205,8 @@ class PlantNode:
         self._next_flush_k = 0
         self.realtime = realtime
         self.link = NodeLink(bus, codec, NodeRole.PLANT, fd=config.bus.fd, clock=clock,
-                             link=config.link, period_s=config.control_period)
+                             link=config.link, period_s=config.control_period,
+                             paced=realtime)
         scale, period, link = config.timing.time_scale, config.control_period, self.link
         # the receiver's own clock (its resync silence rule): the wall clock in real time,
         # the plant's step in lockstep (the offline twin's time of its receiver)
@@ -217,6 +218,8 @@ class PlantNode:
         self.emulator = build_plant(config, faults)
         self.peer_timeout = peer_timeout
         self.command_timeout = command_timeout
+        self._expected_echo = -1
+        """The measurement counter a lockstep command must echo (clean lockstep)."""
         self.clock = clock
         self.timing = PlantTiming()
         self.rt_report: RtReport | None = None
@@ -377,6 +380,7 @@ class PlantNode:
     # ---------------------------------------------------------------- lockstep
     def _await_command(self, counter: int, sent_at: float) -> Command:
         link = self.link
+        self._expected_echo = counter
         deadline = sent_at + self.command_timeout
         while True:
             now = self.clock()
@@ -402,6 +406,11 @@ class PlantNode:
             else:
                 self._check_peer(frame)
 
+    def _answers_expected(self, frame: DecodedFrame) -> bool:
+        payload = frame.payload
+        return (not isinstance(payload, GateCommand | PwmCommand)
+                or payload.counter == self._expected_echo)
+
     def run_lockstep(self, steps: int, progress: Callable[[int, int], None] | None = None) -> None:
         """Run ``steps`` control periods, one per command frame."""
         if self._fault_loop:
@@ -410,6 +419,11 @@ class PlantNode:
         link = self.link
         emulator = self.emulator
         timing = self.timing
+        # the firmware answers each measurement once, in order: a command echoing another
+        # measurement than the one just sent came from another sender (a replay, a forger):
+        # it is counted and never touches the command stream's E2E reference
+        for name in (GATE_COMMAND, PWM_COMMAND):
+            link.receiver.plausible[link.codec.frame_ids[name]] = self._answers_expected
         meas = emulator.start()
         link.state = NodeState.RUNNING
         link.beat(force=True)
@@ -592,6 +606,18 @@ class PlantNode:
         hops = HopTrace(PLANT_COLUMNS, min(steps, HOP_CYCLES) if stats else 0)
         h_tick, h_sent, h_stamp, h_arrived = hops.columns
         hop_cycles = hops.capacity
+
+        def plausible(frame: DecodedFrame) -> bool:
+            # a command answers a measurement sent and not answered yet; any other came
+            # from another sender and never touches the command stream's E2E reference
+            payload = frame.payload
+            if not isinstance(payload, GateCommand | PwmCommand):
+                return True
+            j = last_sent - ((last_sent - payload.counter) & 0xFF)
+            return j >= 0 and j > state["newest"]
+
+        for name in (GATE_COMMAND, PWM_COMMAND):
+            link.receiver.plausible[link.codec.frame_ids[name]] = plausible
 
         def poll(timeout: float) -> None:
             frame = receive(timeout)

@@ -11,17 +11,18 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass
-from pathlib import Path
 from typing import TYPE_CHECKING
 
 import can
 
 from hil.errors import ConfigError
+from hil.inputs import require_regular
 from hil.link.bus import make_message
 from hil.runtime.conformance import ConformanceModel
 
 if TYPE_CHECKING:
     from collections.abc import Callable, Iterable, Iterator
+    from pathlib import Path
 
     from hil.config import BenchConfig
     from hil.link.codec import Codec
@@ -39,9 +40,7 @@ def read_recording(path: str | Path) -> Iterator[can.Message]:
         Missing or unreadable file, a format python-can cannot read, or no frame in it
         (raised lazily, while iterating, for errors inside the file).
     """
-    p = Path(path)
-    if not p.is_file():
-        raise ConfigError(f"{p}: no such recording")
+    p = require_regular(path, "recording")  # streamed below: no size cap
     try:
         reader = can.LogReader(str(p))
     except Exception as exc:  # python-can raises ValueError, OSError, parser errors...

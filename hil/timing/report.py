@@ -6,6 +6,7 @@ from dataclasses import asdict
 from typing import TYPE_CHECKING, Any
 
 from hil.config import BenchMode
+from hil.ending import EndReason
 from hil.faults.report import accounting
 from hil.timing.stats import (
     differences,
@@ -122,6 +123,39 @@ def timing_report(
     return report
 
 
+UNFINISHED = frozenset({EndReason.SIGINT, EndReason.SIGTERM, EndReason.SIGHUP,
+                        EndReason.PEER_LOST, EndReason.TRANSPORT_ERROR, EndReason.DISK_FULL,
+                        EndReason.QUIT, EndReason.KILLED})
+"""Endings of a run that did not complete its steps (``completed`` false)."""
+_PLANNED_ENDS = frozenset({EndReason.WATCHDOG, EndReason.FAULT_LATCH})
+"""Endings that stop a run early on purpose (the safe state held, then the end)."""
+
+
+def mark_completion(report: dict[str, Any], ended_by: EndReason, steps: int,
+                    planned: int) -> None:
+    """Set ``ended_by``, ``completed`` and, on an incomplete run, ``passed`` false.
+
+    A run completed when it ran every planned step, or stopped early by a latch of its
+    own safety reaction (watchdog, fault latch: the run ends ``safe_hold_s`` later by
+    design). Any other ending (a signal, a lost peer, the bus, a full disk, a kill)
+    leaves it incomplete, and an incomplete run never passed.
+
+    Example
+    -------
+    >>> r = {"passed": True, "violations": []}
+    >>> mark_completion(r, EndReason.SIGINT, 10, 100)
+    >>> r["completed"], r["passed"], r["violations"]
+    (False, False, ['run not completed: sigint after 10 of 100 steps'])
+    """
+    report["ended_by"] = ended_by.value
+    completed = ended_by not in UNFINISHED and (steps >= planned or ended_by in _PLANNED_ENDS)
+    report["completed"] = completed
+    if not completed:
+        report["passed"] = False
+        report.setdefault("violations", []).append(
+            f"run not completed: {ended_by.value} after {steps} of {planned} steps")
+
+
 def check(report: dict[str, Any], config: BenchConfig, *, realtime: bool) -> list[str]:
     """The thresholds a report violates, one readable line each."""
     t = config.timing
@@ -134,6 +168,12 @@ def check(report: dict[str, Any], config: BenchConfig, *, realtime: bool) -> lis
         out.append(f"frames lost: {unexplained['lost']} > {t.max_frames_lost}{what}")
     if unexplained["corrupt"] > t.max_frames_corrupt:
         out.append(f"frames corrupt: {unexplained['corrupt']} > {t.max_frames_corrupt}{what}")
+    # a repeated or out-of-order frame no fault schedule explains is another sender's (a
+    # replay, a forger): the receivers dropped it, and the run says it was there
+    foreign = unexplained.get("duplicate", 0) + unexplained.get("out_of_order", 0)
+    if foreign:
+        out.append(f"frames out of sequence: {foreign} repeated or out-of-order frames no "
+                   "fault schedule sent (another sender on the bus: see link.*_rx)")
     if report["watchdog_tripped_at_cycle"] is not None:
         out.append(f"plant watchdog tripped at cycle {report['watchdog_tripped_at_cycle']} "
                    f"(no command for {t.watchdog_ticks} ticks)")

@@ -1,0 +1,176 @@
+"""A second python-can client on the bench's hub replays a recorded run while a paper run goes.
+
+The recording (``hil bench --log``, :func:`recorded_lockstep`) is the same paper cycle: its
+measurement and command frames carry valid CRCs and every counter value, so whatever the
+receivers' reference is, some replayed frames fit the counter window. Replayed at ~1 kHz
+for the whole run, they must cost themselves only (:mod:`hil.link.sequence`): the firmware
+steps once per plant step (its step count equals the plant's), its clock never moves, the
+tracking stays where the clean run has it and the replayed frames are counted as
+unexplained, so the run exits 1 on its checks, never 3.
+
+Bounds that do not depend on the host's speed: step counts are exact; the position error
+and the current peak are compared with the offline twin of the same config (a lockstep
+run equals it bit for bit; a real-time run at a time scale that leaves the firmware 200x
+its compute time per period misses no deadline). 1.2x on the RMS position error and
+0.5 A on the current peak: the room a handful of stale measurements can take (one stale
+encoder reading moves the EKF's estimate by less than the encoder's quantum of 0.1 mrad
+times its gain; one stale vector lasts 25 us: di = u_dc / (3 l_q) * T_s < 0.5 A).
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import threading
+import time
+from typing import TYPE_CHECKING
+
+import can
+import numpy as np
+import pytest
+from tomltext import set_keys
+
+from hil.link.codec import GATE_COMMAND, MEASUREMENT, PWM_COMMAND, Codec
+from hil.link.hub import EmbeddedHub
+
+if TYPE_CHECKING:
+    from pathlib import Path
+
+HIL = [sys.executable, "-m", "hil.cli.main"]
+REPLAY_HZ = 1000.0
+
+
+def _recorded_frames(log: Path) -> list[can.Message]:
+    """The live streams of the recording (measurements and commands) the replayer sends."""
+    codec = Codec()
+    ids = {codec.frame_ids[n] for n in (MEASUREMENT, GATE_COMMAND, PWM_COMMAND)}
+    frames = [m for m in can.LogReader(str(log)) if m.arbitration_id in ids
+              and not m.is_error_frame]
+    assert len(frames) > 1000
+    return frames
+
+
+class _Replayer(threading.Thread):
+    """Sends the recorded frames round and round at ``REPLAY_HZ`` until stopped."""
+
+    def __init__(self, channel: str, frames: list[can.Message]) -> None:
+        super().__init__(daemon=True)
+        self.bus = can.Bus(interface="remote", channel=channel, ignore_config=True)
+        self.frames = frames
+        self.sent = 0
+        self.halt = threading.Event()
+
+    def run(self) -> None:
+        period = 1.0 / REPLAY_HZ
+        nxt = time.perf_counter()
+        i = 0
+        while not self.halt.is_set():
+            msg = self.frames[i % len(self.frames)]
+            self.bus.send(can.Message(arbitration_id=msg.arbitration_id, data=msg.data,
+                                      is_extended_id=False, is_fd=msg.is_fd))
+            self.sent += 1
+            i += 1
+            nxt += period
+            delay = nxt - time.perf_counter()
+            if delay > 0:
+                self.halt.wait(delay)
+            else:
+                nxt = time.perf_counter()  # behind (a loaded host): keep ~1 kHz, no burst
+
+    def stop(self) -> None:
+        self.halt.set()
+        self.join(10.0)
+        self.bus.shutdown()
+
+
+def _attacked(config: Path, out: Path, frames: list[can.Message], mode: str,
+              extra: list[str]) -> tuple[subprocess.CompletedProcess[str], int]:
+    with EmbeddedHub() as hub:
+        proc = subprocess.Popen(
+            [*HIL, "bench", str(config), "--mode", mode, "--out", str(out), "--no-progress",
+             "--no-plots", "-i", "remote", "-c", hub.channel, *extra],
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        replayer = _Replayer(hub.channel, frames)
+        # from the run's first measurement on (before it, a replayed counter 0 could be
+        # taken as the run's first frame: E2E cannot tell who starts a stream)
+        meas_id = Codec().frame_ids[MEASUREMENT]
+        deadline = time.monotonic() + 300
+        while time.monotonic() < deadline and proc.poll() is None:
+            msg = replayer.bus.recv(0.2)
+            if msg is not None and msg.arbitration_id == meas_id:
+                break
+        replayer.start()
+        try:
+            stdout, stderr = proc.communicate(timeout=600)
+        finally:
+            replayer.stop()
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+    return subprocess.CompletedProcess(proc.args, proc.returncode, stdout, stderr), \
+        replayer.sent
+
+
+def _clean(config: Path, out: Path) -> tuple[dict, np.lib.npyio.NpzFile]:  # type: ignore[type-arg]
+    proc = subprocess.run([*HIL, "simulate", str(config), "--out", str(out), "--no-progress"],
+                          capture_output=True, text=True, timeout=600, check=False)
+    assert proc.returncode == 0, proc.stderr
+    return json.loads((out / "metrics.json").read_text()), np.load(out / "trace.npz")
+
+
+def _peak_idq(trace) -> float:  # type: ignore[no-untyped-def]
+    return float(np.max(np.hypot(trace["i_d"], trace["i_q"])))
+
+
+def _check(out: Path, clean_out: Path, config: Path, proc, sent: int) -> None:  # type: ignore[no-untyped-def]
+    assert proc.returncode == 1, proc.stderr  # the checks failed (foreign frames), not 3
+    timing = json.loads((out / "timing.json").read_text())
+    status = json.loads((out / "nodes" / "firmware_status.json").read_text())
+    metrics = json.loads((out / "metrics.json").read_text())
+    clean_metrics, clean_trace = _clean(config, clean_out)
+    steps = clean_metrics["steps"]
+    assert sent > 500, sent  # ~1 kHz for the whole run
+    # the firmware stepped once per plant step: its clock never moved
+    assert timing["cycles"] == steps
+    assert status["steps"] == steps
+    assert status["link"]["gaps"] == 0
+    assert status["link"]["resyncs"] == 0
+    # the replayed frames are counted, as not explained by any fault schedule
+    unexplained = timing["unexplained"]
+    assert unexplained["out_of_order"] + unexplained["duplicate"] > 0, unexplained
+    assert not timing["passed"]
+    assert timing["completed"]
+    assert any("out of sequence" in v for v in timing["violations"]), timing["violations"]
+    # the tracking and the currents stay where the clean run has them
+    assert metrics["position_error_rms_rad"] <= 1.2 * clean_metrics["position_error_rms_rad"]
+    with np.load(out / "trace.npz") as trace:
+        assert abs(_peak_idq(trace) - _peak_idq(clean_trace)) <= 0.5
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(900)
+def test_a_replay_on_the_bus_cannot_move_a_lockstep_run(
+        recorded_lockstep, short_config, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    _, log = recorded_lockstep
+    frames = _recorded_frames(log)
+    config = short_config("paper_mpc_position_designed", duration=0.1, load_at=0.06)
+    proc, sent = _attacked(config, tmp_path / "attacked", frames, "lockstep", [])
+    _check(tmp_path / "attacked", tmp_path / "clean", config, proc, sent)
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(900)
+def test_a_replay_on_the_bus_cannot_move_a_real_time_run(
+        recorded_lockstep, short_config, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    _, log = recorded_lockstep
+    frames = _recorded_frames(log)
+    config = short_config("paper_mpc_realtime", duration=0.01)
+    # 5 ms of wall time per 25 us period: far above what the firmware and the hub need on
+    # a loaded 2-core host, so no deadline is missed and the run equals its twin's physics
+    text = set_keys(config.read_text(encoding="utf-8"), "timing", {
+        "time_scale": "200.0", "max_tracking_ratio": "1000.0",
+        "max_latency_p99_period_ratio": "1000.0", "max_deadline_miss_ratio": "1.0"})
+    config.write_text(text, encoding="utf-8")
+    proc, sent = _attacked(config, tmp_path / "attacked", frames, "realtime", [])
+    _check(tmp_path / "attacked", tmp_path / "clean", config, proc, sent)
