@@ -173,7 +173,8 @@ def summary_table(timing: dict[str, Any]) -> Table:
     table.caption = (
         f"deadline misses {timing['deadline_misses']}, lost {timing['frames_lost']}, "
         f"corrupt {timing['frames_corrupt']}, duplicate {timing['frames_duplicate']}, "
-        f"out of order {timing['frames_out_of_order']}: "
+        f"out of order {timing['frames_out_of_order']}, "
+        f"error frames {timing.get('frames_error', 0)}: "
         + ("PASSED" if timing["passed"] else "FAILED: " + "; ".join(timing["violations"])))
     return table
 

@@ -183,8 +183,9 @@ def print_summary(role: str, *, steps: int, link: NodeLink, ended: str,
     stats = link.receiver.stats
     bad = stats.corrupt + stats.lost + stats.duplicate + stats.out_of_order
     rec = "" if recording is None else f", {recording.frames} frames recorded to {recording.path}"
+    errors = f", {stats.error_frames} error frames" if stats.error_frames else ""
     print(f"{role}: {steps} steps, {link.sent} frames sent, {link.received} received "
-          f"({bad} bad), faults {link.faults.name or 'NONE'}, ended: {ended}{rec}",
+          f"({bad} bad{errors}), faults {link.faults.name or 'NONE'}, ended: {ended}{rec}",
           file=sys.stderr)
 
 

@@ -447,21 +447,25 @@ class LinkCounters:
     """Firmware: control periods those gaps spanned without a measurement."""
     safe_state_requests: int = 0
     """Firmware: commands sent with ``enable = 0`` (invalid measurements in a row)."""
+    error_frames: int = 0
+    """CAN error frames received (a bus or a controller in trouble; never used)."""
 
     def as_array(self) -> np.ndarray[Any, Any]:
         """The counters as an int64 array (for .npz)."""
         return np.asarray([self.lost, self.duplicate, self.out_of_order, self.corrupt,
                            self.unknown_id, self.sync, self.resyncs, self.gaps,
-                           self.gap_periods, self.safe_state_requests], dtype=np.int64)
+                           self.gap_periods, self.safe_state_requests, self.error_frames],
+                          dtype=np.int64)
 
     @classmethod
     def from_array(cls, values: np.ndarray[Any, Any]) -> LinkCounters:
-        """Inverse of :meth:`as_array`."""
+        """Inverse of :meth:`as_array` (an array of before ``error_frames``: 0 of them)."""
+        v = [int(x) for x in values] + [0] * (11 - len(values))
         (lost, dup, ooo, corrupt, unknown, sync, resyncs, gaps, gap_periods,
-         safe) = (int(v) for v in values)
+         safe, errors) = v[:11]
         return cls(lost=lost, duplicate=dup, out_of_order=ooo, corrupt=corrupt,
                    unknown_id=unknown, sync=sync, resyncs=resyncs, gaps=gaps,
-                   gap_periods=gap_periods, safe_state_requests=safe)
+                   gap_periods=gap_periods, safe_state_requests=safe, error_frames=errors)
 
 
 @dataclass(slots=True)
@@ -502,7 +506,8 @@ def link_counters_of(stats: Any) -> LinkCounters:
     """The :class:`LinkCounters` of a receiver's statistics."""
     return LinkCounters(lost=stats.lost, duplicate=stats.duplicate,
                         out_of_order=stats.out_of_order, corrupt=stats.corrupt,
-                        unknown_id=stats.unknown_id, sync=stats.sync, resyncs=stats.resyncs)
+                        unknown_id=stats.unknown_id, sync=stats.sync, resyncs=stats.resyncs,
+                        error_frames=stats.error_frames)
 
 
 def counters_dict(counters: LinkCounters) -> dict[str, int]:

@@ -107,6 +107,7 @@ def timing_report(
         "frames_out_of_order": plant_link.out_of_order + firmware_link.out_of_order,
         "frames_corrupt": corrupt,
         "frames_unknown_id": plant_link.unknown_id + firmware_link.unknown_id,
+        "frames_error": plant_link.error_frames + firmware_link.error_frames,
         "link": {"plant_rx": asdict(plant_link), "firmware_rx": asdict(firmware_link)},
         "watchdog_tripped_at_cycle": plant.watchdog_tick if plant.watchdog_tick >= 0 else None,
         "frame_rate_hz": ({name: count / wall_s for name, count in frames_per_id.items()}

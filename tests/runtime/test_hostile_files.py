@@ -69,7 +69,7 @@ def _run(argv: list[str], done: threading.Event, tmp: Path) -> subprocess.Comple
 
 
 def _config(tmp: Path, scenario: Path | None = None) -> Path:
-    from tests.runtime.conftest import CONFIG_DIR  # noqa: PLC0415
+    from tests.runtime.conftest import CONFIG_DIR
 
     text = (CONFIG_DIR / "paper_mpc_position_designed.toml").read_text(encoding="utf-8")
     scen = (CONFIG_DIR / "scenarios" / "paper_cycle.toml") if scenario is None else scenario
@@ -82,7 +82,8 @@ def _config(tmp: Path, scenario: Path | None = None) -> Path:
 def _assert_refused(proc: subprocess.CompletedProcess[str], name: str, out: Path) -> None:
     assert proc.returncode == 2, (proc.returncode, proc.stderr)
     assert name in proc.stderr, proc.stderr
-    assert "MemoryError" not in proc.stderr and "Traceback" not in proc.stderr, proc.stderr
+    assert "MemoryError" not in proc.stderr, proc.stderr
+    assert "Traceback" not in proc.stderr, proc.stderr
     assert not out.exists()
 
 

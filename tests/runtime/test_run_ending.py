@@ -113,6 +113,13 @@ def _outputs(out: Path) -> tuple[dict, dict, dict]:  # type: ignore[type-arg]
         assert samples["t"].size > 0
     assert manifest["ended_by"] == timing["ended_by"]
     assert manifest["steps_completed"] == metrics["steps"]
+    # a run that did not complete its steps never passed, whatever its checks said
+    finished = timing["ended_by"] == "completed"
+    assert timing["completed"] is finished, timing["ended_by"]
+    if not finished:
+        assert timing["passed"] is False
+        assert any(v.startswith("run not completed: " + timing["ended_by"])
+                   for v in timing["violations"]), timing["violations"]
     assert manifest["seed"] == 1
     assert len(manifest["dbc_sha256"]) == 64
     assert not [p.name for p in out.rglob("*.tmp*")]  # atomic writes leave nothing behind
