@@ -420,6 +420,29 @@ def load_scenario_file(name: str, config_path: Path | None,
     return file, data
 
 
+def design_input_limits(model: MotorModel, t_s: float, i_max: float,
+                        counts: int) -> tuple[float, float]:
+    """Upper limits (rad/s) of a designed loop's frequency: (Nyquist, i_max).
+
+    * a tenth of the Nyquist rate of ``t_s`` (``0.1 pi / t_s``): a discrete loop faster
+      than that is no longer the linear loop it was designed as;
+    * the position loop whose current for one encoder count of error,
+      ``K_theta * 2 pi / counts`` with ``K_theta = omega_n^2 J / k_t``, reaches ``i_max``:
+      beyond it the quantisation alone saturates the current.
+
+    Example (the paper drive: 12 566 rad/s and ~7 050 rad/s)
+    -------
+    >>> from firmware_model.config import MotorModel
+    >>> m = MotorModel(r_s=0.12, l_d=3.3e-4, l_q=3.3e-4, psi_p=0.07 / 7.5, p=5,
+    ...                j_rotor=5.88e-4, b_visc=1e-4)
+    >>> [round(x) for x in design_input_limits(m, 25e-6, 40.0, 65536)]
+    [12566, 7048]
+    """
+    nyquist = 0.1 * math.pi / t_s
+    follow = math.sqrt(i_max * model.k_t * counts / (2.0 * math.pi * model.j_rotor))
+    return nyquist, follow
+
+
 def inline_scenario(data: dict[str, Any], config_path: Path | None,
                     source: str) -> dict[str, Any]:
     """The same config document with a referenced scenario file inlined as ``[scenario]``.
@@ -898,7 +921,7 @@ class _Parser:
         mpc = s.sub("mpc")
         weights: MpcWeights | None = None
         if kind is not ControllerKind.FOC:
-            weights = self._weights(mpc, kind, model, t_s)
+            weights = self._weights(mpc, kind, model, t_s, i_max, sensors.encoder_counts)
         mpc.done()
         sensor_model = SensorModel(adc_lsb=sensors.adc_lsb,
                                    encoder_counts=sensors.encoder_counts,
@@ -956,8 +979,11 @@ class _Parser:
         except ValueError as exc:
             raise ConfigError(f"{self.source}: controller: {exc}") from exc
 
-    def _weights(self, s: _Section, kind: ControllerKind, model: MotorModel,
-                 t_s: float) -> MpcWeights:
+    def _weights(self, s: _Section, kind: ControllerKind, model: MotorModel,  # noqa: PLR0917
+                 t_s: float, i_max: float, counts: int) -> MpcWeights:
+        """``[controller.mpc]`` weights: typed, the paper's, or designed from a loop whose
+        design inputs have physical ranges (:func:`design_input_limits`); designed weights
+        are then checked as typed ones are."""
         how = s.string("weights", "designed",
                        choices=("paper_si", "paper_el", "designed", "custom"))
         w3 = s.number("w3", 5e-6, positive=True)
@@ -972,10 +998,22 @@ class _Parser:
             w = weight_design.paper_weights(
                 reading, model.p, speed_variant=kind is ControllerKind.MPC_SPEED_P)
             return replace(w, w3=w3, w4=w4)
+        nyquist_hi, follow_hi = design_input_limits(model, t_s, i_max, counts)
         if kind is ControllerKind.MPC_POSITION:
-            return weight_design.design_position_weights(
-                model, t_s, omega_n=s.number("omega_n", weight_design.OMEGA_N, positive=True),
-                zeta=s.number("zeta", weight_design.ZETA, positive=True), w3=w3, w4=w4)
-        return weight_design.design_speed_weights(
-            model, t_s, omega_c=s.number("omega_c", weight_design.OMEGA_C, positive=True),
-            w3=w3, w4=w4)
+            hi = min(nyquist_hi, follow_hi)
+            omega_n = s.number("omega_n", weight_design.OMEGA_N, positive=True, lo=1.0, hi=hi)
+            designed = weight_design.design_position_weights(
+                model, t_s, omega_n=omega_n,
+                zeta=s.number("zeta", weight_design.ZETA, positive=True, lo=0.05, hi=20.0),
+                w3=w3, w4=w4)
+            source = f"omega_n = {omega_n:g} rad/s (usable 1..{hi:.4g})"
+        else:
+            omega_c = s.number("omega_c", weight_design.OMEGA_C, positive=True, lo=1.0,
+                               hi=nyquist_hi)
+            designed = weight_design.design_speed_weights(model, t_s, omega_c=omega_c,
+                                                          w3=w3, w4=w4)
+            source = f"omega_c = {omega_c:g} rad/s (usable 1..{nyquist_hi:.4g})"
+        for name in ("w1", "w2"):  # the designed weights obey the typed ones' limits
+            s.check_number(f"{name} (designed from {source})", getattr(designed, name),
+                           nonnegative=True)
+        return designed
