@@ -202,6 +202,10 @@ def main(argv: list[str] | None = None) -> int:
                         "`hil bench --dashboard`, or a bare receiving hub client for "
                         "comparison (default: %(default)s)")
     args = parser.parse_args(argv)
+    if args.mode == "realtime":
+        from hil.timing.quiet import require_quiet
+
+        require_quiet()
     unit = "µs latency p50" if args.mode == "realtime" else "s loop_wall_s"
     results: dict[str, list[float]] = {"without": [], "with": []}
     cpu: list[float] = []

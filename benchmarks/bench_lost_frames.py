@@ -12,7 +12,13 @@ gaps the firmware bridged and the deadline misses of real-time runs.
     .venv/bin/python benchmarks/bench_lost_frames.py --missed-command hold   # SPEC §3 rule
 
 Real-time figures are wall-clock and depend on the machine's load (deadline misses hold a
-vector one more period, the same physics as a lost frame): run them on an idle machine.
+vector one more period, the same physics as a lost frame): with ``--modes realtime`` the
+benchmark refuses to run on a busy machine.
+
+A real-time figure is taken on a quiet machine only: the benchmark first waits (at most 5
+minutes) for :func:`hil.timing.quiet.require_quiet` (every CPU >= 90 % idle over 5 s, no
+host stall over 2 ms where SCHED_FIFO is permitted) and otherwise prints ``machine busy:
+rerun`` and exits 3.
 Real-time runs use ``hil bench --watch-host``: the misses column says how many the host's
 stalls explain and what ended the run.
 """
@@ -80,6 +86,10 @@ def main() -> None:
     parser.add_argument("--missed-command", choices=["hold", "zero", "safe"], default=None,
                         help="set [safety] missed_command (default: the config's)")
     args = parser.parse_args()
+    if "realtime" in args.modes:
+        from hil.timing.quiet import require_quiet
+
+        require_quiet()
     print("| mode | lost | pos. err RMS | ratio to no loss | gaps bridged | deadline misses |")
     print("|---|---|---|---|---|---|")
     with tempfile.TemporaryDirectory() as tmp_name:

@@ -21,6 +21,11 @@ runs do not pace; ``tests/runtime/test_bench_lockstep.py`` holds them equal to o
 for bit). Wall-clock figures depend on the machine's load (the host's stalls dominate the
 p99s on this VM); the ratios, from alternating runs, much less.
 
+A real-time figure is taken on a quiet machine only: the benchmark first waits (at most 5
+minutes) for :func:`hil.timing.quiet.require_quiet` (every CPU >= 90 % idle over 5 s, no
+host stall over 2 ms where SCHED_FIFO is permitted) and otherwise prints ``machine busy:
+rerun`` and exits 3.
+
     .venv/bin/python benchmarks/bench_optimisations.py                  # 2 pairs each
     .venv/bin/python benchmarks/bench_optimisations.py --pairs 3 --only rt_priority
 """
@@ -84,6 +89,9 @@ def main() -> int:
     parser.add_argument("--only", choices=list(OPTIMISATIONS), nargs="+", default=None)
     args = parser.parse_args()
     names = args.only or list(OPTIMISATIONS)
+    from hil.timing.quiet import require_quiet
+
+    require_quiet()
     one, five, _ = os.getloadavg()
     cycles = round(args.duration / 25e-6)
     print(f"optimisations on/off: {args.pairs} alternating pairs each, {args.duration:g} s "

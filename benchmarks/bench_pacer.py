@@ -18,6 +18,11 @@ Run::
 
     .venv/bin/python benchmarks/bench_pacer.py                 # 3 periods, 5000 ticks each
     .venv/bin/python benchmarks/bench_pacer.py --ticks 2000 --rounds 3 --periods-us 1000
+
+A real-time figure is taken on a quiet machine only: the benchmark first waits (at most 5
+minutes) for :func:`hil.timing.quiet.require_quiet` (every CPU >= 90 % idle over 5 s, no
+host stall over 2 ms where SCHED_FIFO is permitted) and otherwise prints ``machine busy:
+rerun`` and exits 3.
 """
 
 from __future__ import annotations
@@ -108,6 +113,9 @@ def main() -> int:
     if args.child:
         print(json.dumps(child(args.period, args.ticks, args.priority, args.adaptive)))
         return 0
+    from hil.timing.quiet import require_quiet
+
+    require_quiet()
     ct = _ensure_cyclictest()
     if ct is None:
         print("cyclictest not found and not installable (apt-get install rt-tests)")

@@ -22,7 +22,12 @@ main network namespace. The arming interlock counts udp_multicast as physical (i
 tell what else listens on a multicast group), so those runs pass ``--arm``.
 
 Figures are wall-clock and depend on the machine's load: the load average is printed
-before and after; run it on an idle machine for figures to quote as the machine's own.
+before and after.
+
+A real-time figure is taken on a quiet machine only: the benchmark first waits (at most 5
+minutes) for :func:`hil.timing.quiet.require_quiet` (every CPU >= 90 % idle over 5 s, no
+host stall over 2 ms where SCHED_FIFO is permitted) and otherwise prints ``machine busy:
+rerun`` and exits 3.
 """
 
 from __future__ import annotations
@@ -38,6 +43,7 @@ import tempfile
 from pathlib import Path
 
 from hil.timing import hops
+from hil.timing.quiet import require_quiet
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "bench_configs" / "paper_mpc_realtime.toml"
@@ -150,6 +156,8 @@ def main() -> int:
     parser.add_argument("--stats-overhead", type=int, default=0, metavar="RUNS",
                         help="only measure the statistics overhead with RUNS alternating runs")
     args = parser.parse_args()
+    if os.environ.get(NETNS_ENV) != "1":  # the netns re-run was checked before it started
+        require_quiet()
     if args.netns and os.environ.get(NETNS_ENV) != "1":
         return reexec_in_netns()
     if args.netns:

@@ -16,6 +16,11 @@ SCHED_FIFO nothing is explained.
 
 Prints one line per process (RSS after 30 s, at the end, growth) and the frame accounting;
 exit 0 when every check passes, 1 otherwise. Wall-clock figures depend on the machine's load.
+
+A real-time figure is taken on a quiet machine only: the benchmark first waits (at most 5
+minutes) for :func:`hil.timing.quiet.require_quiet` (every CPU >= 90 % idle over 5 s, no
+host stall over 2 ms where SCHED_FIFO is permitted) and otherwise prints ``machine busy:
+rerun`` and exits 3.
 """
 
 from __future__ import annotations
@@ -132,6 +137,9 @@ def main() -> int:
                              "--rt-priority; 0: normal scheduling, the default)")
     args = parser.parse_args()
     from hil.config import BenchConfig
+    from hil.timing.quiet import require_quiet
+
+    require_quiet()
 
     config = BenchConfig.from_toml(args.config)
     scale = config.timing.time_scale

@@ -15,6 +15,12 @@ reference costs ``alpha * t * slip``: over 20 ms of it, 1 in 25 lost would slip 
 (0.8 ms, ~0.05 rad at ~65 rad/s) against a ~1e-3 rad tracking error, so a short run shows
 the same 2x / 1.2x bounds as the paper cycle (the full cycle is in the README, with the
 command that measures it).
+
+Offline and lockstep only, and never skipped: the real-time figures (the full paper cycle)
+come from ``benchmarks/bench_lost_frames.py --modes realtime``, which refuses to report on a
+busy machine (:mod:`hil.timing.quiet`); a wall-clock run on a shared machine measures the
+machine's load (each deadline miss holds a vector one more period, the physics of a lost
+frame), so no test here asserts on one.
 """
 
 from __future__ import annotations
@@ -108,40 +114,3 @@ def test_lockstep_with_lost_measurements_equals_its_offline_twin(tmp_path: Path)
     fw = timing["link"]["firmware_rx"]
     # measurements 24, 49, ..., 374 are bridged (399 is the last: nothing follows it)
     assert (fw["gaps"], fw["gap_periods"], fw["lost"]) == (15, 15, 15)
-
-
-def _realtime(path: Path, out: Path) -> tuple[float, dict]:  # type: ignore[type-arg]
-    proc = subprocess.run([*HIL, "bench", str(path), "--out", str(out), "--no-progress"],
-                          capture_output=True, text=True, timeout=600, check=False)
-    assert proc.returncode in (0, 1), proc.stderr  # 1: lost frames fail max_frames_lost
-    metrics = json.loads((out / "metrics.json").read_text())
-    timing = json.loads((out / "timing.json").read_text())
-    return float(metrics["position_error_rms_rad"]), timing
-
-
-OVERLOAD_MISS_RATIO = 0.01
-"""Above 1 % deadline misses the wall clock, not the link, decides the tracking (each miss
-holds a vector one more period, the physics of a lost frame): the comparison then says
-nothing about the time base, and the test says so instead of asserting on load noise."""
-
-
-@pytest.mark.timeout(900)
-def test_realtime_position_error_with_lost_measurements(tmp_path: Path) -> None:
-    """Shipped real-time config (time scale 400, 10 ms wall period), seed 1, 20 ms."""
-    duration = 0.02
-    runs = {every: _realtime(_with_drop(tmp_path, every, duration=duration),
-                             tmp_path / f"drop{every}") for every in (0, 25, 100)}
-    for every in (25, 100):
-        t = runs[every][1]
-        # detection: every lost measurement the firmware saw a successor of is a counted,
-        # bridged gap (k = every-1, 2 every-1, ... below the last cycle run)
-        fw = t["link"]["firmware_rx"]
-        assert fw["gaps"] == fw["gap_periods"] == fw["lost"] == (t["cycles"] - 1) // every
-    overloaded = [e for e, (_, t) in runs.items()
-                  if t["deadline_misses"] > OVERLOAD_MISS_RATIO * t["cycles"]]
-    if overloaded:
-        pytest.skip(f"machine overloaded: deadline misses above 1 % in the runs with "
-                    f"drop every {overloaded} (rerun alone)")
-    base = runs[0][0]
-    assert runs[25][0] <= RATIO_1_IN_25 * base, (runs[25][0], base)
-    assert runs[100][0] <= RATIO_1_IN_100 * base, (runs[100][0], base)
