@@ -42,7 +42,8 @@ class HubBus(VirtualBus):
     them and reports them in ``channel_info``, which the client reads back: it starts with
     :data:`hil.link.bus.HUB_IDENTITY`, so the arming check can tell the bench's own hub from a
     server fronting a real adapter. Unknown keywords raise (python-can's ``VirtualBus`` would
-    swallow them).
+    swallow them); ``single_handle``, which python-can's own tools (``can.logger``,
+    ``can.viewer``) always pass, means nothing on a virtual channel and is taken.
     """
 
     def __init__(
@@ -57,6 +58,7 @@ class HubBus(VirtualBus):
         data_bitrate: int | None = None,
         timing: dict[str, int] | None = None,
         can_filters: Any = None,
+        single_handle: bool = False,  # python-can's can.logger and can.viewer pass it
     ) -> None:
         super().__init__(channel, receive_own_messages=receive_own_messages,
                          rx_queue_size=rx_queue_size, preserve_timestamps=preserve_timestamps,
