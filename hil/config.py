@@ -41,6 +41,8 @@ Sections (all values SI unless the key carries a unit suffix)::
                  hold_max_ticks
     [dc_link]    the optional DC-link model (absent: an ideal source of u_dc):
                  capacitance, r_source, rectifier, u_trip, u_chopper, r_chopper
+    [plant]      integrator = "closed_form" (default: the interval solution where it
+                 applies) | "rk4" (RK4 everywhere, the reference path)
 
 The old ``[faults]`` table (``drop_measurement_every``, ``drop_command_every``) is
 replaced by the fault schedule; its keys are errors naming the new form.
@@ -78,6 +80,7 @@ from hil.faults.schedule import FaultEntry, FaultSchedule, parse_entries
 from hil.link.sequence import DEFAULT_MAX_DELTA, DEFAULT_MIN_OK, MAX_DELTA_LIMIT
 from hil.plant.params import (
     DcLinkParams,
+    Integrator,
     InverterParams,
     LoadProfile,
     MissedCommand,
@@ -248,6 +251,9 @@ class BenchConfig:
     """Safe state and trips of the emulated power stage (``[safety]``)."""
     dc_link: DcLinkParams | None = None
     """The DC-link model (``[dc_link]``); None: an ideal source of ``inverter.u_dc``."""
+    integrator: Integrator = Integrator.CLOSED_FORM
+    """How the plant advances over an interval (``[plant] integrator``: ``"closed_form"``,
+    the interval solution where it applies, or ``"rk4"`` everywhere)."""
 
     @classmethod
     def from_toml(cls, path: str | Path) -> BenchConfig:
@@ -621,6 +627,11 @@ class _Parser:
         dc_raw = root.raw("dc_link", None)
         dc_link = (None if dc_raw is None
                    else self._dc_link(_Section(self.source, "dc_link", dc_raw), inverter))
+        plant_s = _Section(self.source, "plant", root.raw("plant", {}))
+        integrator = Integrator(plant_s.string(
+            "integrator", Integrator.CLOSED_FORM.value,
+            choices=tuple(kind.value for kind in Integrator)))
+        plant_s.done()
         believed, encoder_offset = self._firmware_motor(
             _Section(self.source, "firmware", root.raw("firmware", {})), motor)
         firmware = self._controller(
@@ -638,7 +649,7 @@ class _Parser:
         return BenchConfig(path=path, name=name, motor=motor, inverter=inverter,
                            sensors=sensors, scenario=scenario, firmware=firmware,
                            timing=timing, bus=bus, faults=scenario.faults, safety=safety,
-                           link=link, dc_link=dc_link)
+                           link=link, dc_link=dc_link, integrator=integrator)
 
     def _motor(self, s: _Section) -> PmsmParams:
         p = s.integer("p", lo=1, hi=100)

@@ -288,7 +288,8 @@ def _finish(folder: RunFolder, args: argparse.Namespace, config: BenchConfig,  #
     drive = nodes.firmware_status.get("drive") or {}
     profile = nodes.firmware_status.get("profile") or []
     metrics = table_metrics(config, nodes.rows, nodes.samples, nodes.record,
-                            nodes.leg_transitions, loop_wall_s, profile=profile)
+                            nodes.leg_transitions, loop_wall_s, profile=profile,
+                            plant_intervals=nodes.plant_status.get("plant_intervals") or {})
     metrics["bus"] = bus_summary(outcome)
     extra: list[str] = []
     if (mode is BenchMode.REALTIME and config.timing.max_tracking_ratio is not None

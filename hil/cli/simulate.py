@@ -89,7 +89,8 @@ def run(args: argparse.Namespace) -> int:
         try:
             rows, samples, record = sink.tables()
             metrics = table_metrics(config, rows, samples, record, sink.leg_transitions,
-                                    result.loop_wall_s, profile=result.profile)
+                                    result.loop_wall_s, profile=result.profile,
+                                    plant_intervals=result.plant_intervals)
             if config.faults:
                 latch = run_latch(config, TableColumns(rows, lay.ROW_FIELDS),
                                   result.watchdog_step, TableColumns(samples, lay.SAMPLE_FIELDS))

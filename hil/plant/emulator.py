@@ -23,6 +23,7 @@ from firmware_model.signals import DUTY_CODE_MAX, GateCommand, Measurement, PwmC
 from hil.plant import layout as lay
 from hil.plant.dc_link import dc_link_update
 from hil.plant.faults import FaultRunner, PlantFaultSchedule
+from hil.plant.interval import advance
 from hil.plant.inverter import (
     SQRT3,
     commutations,
@@ -31,8 +32,8 @@ from hil.plant.inverter import (
     segment_vector,
     state_voltage,
 )
-from hil.plant.params import LatchCause, SafeState, SafetyParams
-from hil.plant.pmsm import PmsmPlant, advance, latch, load_at, table_columns
+from hil.plant.params import Integrator, LatchCause, SafeState, SafetyParams
+from hil.plant.pmsm import PmsmPlant, latch, load_at, table_columns
 from hil.plant.sensors import adc_code, encoder_count
 from hil.plant.stage import (
     LEG_HIGH,
@@ -259,7 +260,7 @@ def apply_vector(
     f: FloatBuffer, n: IntBuffer, samples: FloatBuffer, vector: int, t_end: float
 ) -> None:
     """Advance to ``t_end`` (s) with ``vector`` commanded: switched legs through
-    :func:`~hil.plant.pmsm.advance`, any leg off or open through
+    :func:`~hil.plant.interval.advance`, any leg off or open through
     :func:`~hil.plant.stage.advance_stage`; a trip inside switches to the safe state for
     the rest of the segment."""
     while True:
@@ -398,6 +399,9 @@ class PlantEmulator:
     dc_link : DcLinkParams, optional
         The DC-link model (:mod:`hil.plant.dc_link`); None (default): an ideal source of
         ``inverter.u_dc``. With it ``dc_link_sag`` lowers the supply behind the link.
+    integrator : Integrator
+        The interval solution where it applies (default) or RK4 everywhere
+        (:mod:`hil.plant.interval`); :attr:`intervals` counts which advanced each interval.
     """
 
     def __init__(
@@ -415,6 +419,7 @@ class PlantEmulator:
         safety: SafetyParams | None = None,
         faults: PlantFaultSchedule | None = None,
         dc_link: DcLinkParams | None = None,
+        integrator: Integrator = Integrator.CLOSED_FORM,
     ) -> None:
         if not control_period > 0.0:
             raise ValueError(f"control_period must be > 0, got {control_period!r}")
@@ -425,7 +430,7 @@ class PlantEmulator:
         self.control_period = control_period
         self.pwm = pwm
         self.delay = actuation_delay_steps
-        self.plant = PmsmPlant(motor, load, sample_dt=sample_dt)
+        self.plant = PmsmPlant(motor, load, sample_dt=sample_dt, integrator=integrator)
         self.sensor_params = sensors
         self._rng = rng
         self._lsb = sensors.adc_lsb
@@ -566,6 +571,12 @@ class PlantEmulator:
         """Rows in the row table (logged and not yet drained)."""
         n = self.plant.n
         return int(n[lay.ROWS]) - int(n[lay.ROW_BASE])
+
+    @property
+    def intervals(self) -> dict[str, int]:
+        """Constant-voltage intervals advanced since :meth:`start` (``metrics.json``
+        ``plant_intervals``): ``{"closed_form": n, "integrator": n}``."""
+        return self.plant.intervals
 
     @property
     def leg_transitions(self) -> int:

@@ -29,6 +29,9 @@ float offset    meaning
 ``DC_C`` ..     DC-link model (:mod:`hil.plant.dc_link`): capacitance F, source
                 resistance ohm, over-voltage trip V, chopper threshold V, chopper
                 resistance ohm (inf = off), supply voltage V (``dc_link_sag`` lowers it)
+``SERIES``      scratch of the interval solution (:mod:`hil.plant.interval`): the power
+                series' coefficients of i_d, i_q, omega, theta, cos and sin of the
+                electrical angle, ``SERIES_ORDER + 1`` each
 ``LOAD``        load profile, ``(time s, torque N*m, slope N*m/s)`` triples
                 (``LoadProfile.breakpoints``), ``n[N_LOADS]`` of them; then the sensor
                 noise buffer from ``n[NOISE_OFF]``
@@ -70,6 +73,9 @@ int offset    meaning
 ``LOAD_RAMPS`` 1: the load profile has ramps (the load is evaluated per sub-step)
 ``REARM``     1: the bench enabled the drive; the next applied command with enable = 1
               releases a latch whose only cause is a disable (``LatchCause.DISABLE``)
+``INTEGRATOR`` 1: intervals take the interval solution where it applies, 0: RK4 always
+``N_CLOSED``  intervals solved by the interval solution (``plant_intervals``)
+``N_INTEG``   intervals integrated by RK4 (``advance_rk4`` or the power stage's)
 ============  ======================================================================
 
 Row columns (:class:`~hil.plant.emulator.PlantLog` fields in order): t, theta, omega,
@@ -87,7 +93,9 @@ I_TRIP, OMEGA_TRIP, PAIR_I, TRIP_T = 19, 20, 21, 22
 FI_GAIN, FI_OFFSET, FI_NOISE, FI_STUCK = 23, 25, 27, 29
 T_EXTRA = 31
 DC_C, DC_RS, DC_UTRIP, DC_UCH, DC_RCH, DC_SRC = 32, 33, 34, 35, 36, 37
-LOAD = 38
+SERIES_ORDER = 24
+SERIES = 38
+LOAD = SERIES + 6 * (SERIES_ORDER + 1)
 
 SAMPLES, N_LOADS, K, LEGS, LEG_TRANS = 0, 1, 2, 3, 4
 PEND = 5
@@ -103,7 +111,8 @@ ROW_BASE, SAMPLE_BASE = 34, 35
 SENSOR_FAULT, ENC_FAULT, ENC_OFFSET, STALL = 36, 37, 38, 39
 DCL, DC_RECT, DC_CHOP, LOAD_RAMPS = 40, 41, 42, 43
 REARM = 44
-INT_SIZE = 45
+INTEGRATOR, N_CLOSED, N_INTEG = 45, 46, 47
+INT_SIZE = 48
 
 SAMPLE_WIDTH = 6
 ROW_WIDTH = 18

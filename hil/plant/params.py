@@ -258,6 +258,15 @@ def table_profile(t_load_initial: float,
     return LoadProfile(t_load_initial=t_load_initial, steps=(points[0],), ramps=ramps)
 
 
+class Integrator(enum.Enum):
+    """How the plant advances over a constant-voltage interval (``[plant] integrator``)."""
+
+    CLOSED_FORM = "closed_form"
+    """The interval solution (:mod:`hil.plant.interval`) where it applies, RK4 elsewhere."""
+    RK4 = "rk4"
+    """RK4 on sub-steps of at most 5 µs everywhere (the reference path)."""
+
+
 class SafeState(enum.Enum):
     """What the power stage does once a protection has latched (``[safety] safe_state``)."""
 

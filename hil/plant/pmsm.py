@@ -9,10 +9,12 @@ freezes u_dq per step). The model (SPEC §1, physical signs)::
     J   domega/dt = 1.5 p (psi_p i_q + (L_d - L_q) i_d i_q) - b_visc omega - t_load
         dtheta/dt = omega
 
-is integrated with classic RK4 on sub-steps of at most ``h_max`` (default 5 µs; within
-1e-6 A of a 0.1 µs RK4 over 20 ms at 200 rad/s, tests/plant),,
-which stop exactly at every sample instant, every load-torque change and every
-inverter switching instant.
+is advanced over each interval by the interval solution of :mod:`hil.plant.interval`
+where it applies, else (and always with ``integrator = Integrator.RK4``) integrated by
+:func:`advance_rk4`: classic RK4 on sub-steps of at most ``h_max`` (default 5 µs; within
+~1e-6 A of a 0.1 µs RK4 over 20 ms at 200 rad/s, tests/plant/test_interval.py), which stop
+exactly at every sample instant, every load-torque change and every inverter switching
+instant.
 """
 
 from __future__ import annotations
@@ -25,7 +27,7 @@ import numpy as np
 
 from firmware_model.jit import as_array, float_buffer, grown, int_buffer, kernel
 from hil.plant import layout as lay
-from hil.plant.params import LatchCause
+from hil.plant.params import Integrator, LatchCause
 
 if TYPE_CHECKING:
     from numpy.typing import NDArray
@@ -96,6 +98,26 @@ def load_between(f: FloatBuffer, n: IntBuffer, t: float, tau: float) -> float:
 
 
 @kernel
+def load_piece(f: FloatBuffer, n: IntBuffer, t: float) -> tuple[float, float]:
+    """The load at ``t`` (N*m) and the slope (N*m/s) of the profile's piece that holds
+    there: ``load_between(f, n, t, t + x)`` is the value plus slope times x."""
+    value: float = f[lay.T_LOAD0]
+    slope: float = 0.0
+    for i in range(n[lay.N_LOADS]):
+        j = lay.LOAD + 3 * i
+        start: float = f[j]
+        if t >= start:
+            value = f[j + 1] + f[j + 2] * (t - start)
+            slope = f[j + 2]
+        else:
+            break
+    extra: float = f[lay.T_EXTRA]
+    if extra != 0.0:  # a load impulse (hil.plant.faults)
+        value += extra
+    return value, slope
+
+
+@kernel
 def load_at(f: FloatBuffer, n: IntBuffer, t: float) -> float:
     """Load torque at ``t`` (N*m): :meth:`LoadProfile.at` over the flat buffer."""
     return load_between(f, n, t, t)
@@ -136,13 +158,8 @@ def phase_currents_dq(i_d: float, i_q: float, th_el: float) -> tuple[float, floa
 
 
 @kernel
-def trip_check(  # noqa: PLR0917  (positional kernel)
-    f: FloatBuffer, n: IntBuffer, i_d: float, i_q: float, w: float, th: float,
-    t: float,
-) -> bool:
-    """Latch over-current / over-speed when exceeded (not yet latched); True if it tripped."""
-    if n[lay.LATCH] != 0:
-        return False
+def trip_cause(f: FloatBuffer, i_d: float, i_q: float, w: float, th: float) -> int:
+    """The hardware trips (LatchCause bits) the state exceeds, 0 if none."""
     cause = 0
     i_trip = f[lay.I_TRIP]
     if i_d * i_d + i_q * i_q > i_trip * i_trip:  # |i_dq| bounds every phase current
@@ -151,6 +168,18 @@ def trip_check(  # noqa: PLR0917  (positional kernel)
             cause |= OVER_CURRENT
     if abs(w) > f[lay.OMEGA_TRIP]:
         cause |= OVER_SPEED
+    return cause
+
+
+@kernel
+def trip_check(  # noqa: PLR0917  (positional kernel)
+    f: FloatBuffer, n: IntBuffer, i_d: float, i_q: float, w: float, th: float,
+    t: float,
+) -> bool:
+    """Latch over-current / over-speed when exceeded (not yet latched); True if it tripped."""
+    if n[lay.LATCH] != 0:
+        return False
+    cause = trip_cause(f, i_d, i_q, w, th)
     if cause == 0:
         return False
     latch(f, n, cause, t)
@@ -167,7 +196,7 @@ def latch(f: FloatBuffer, n: IntBuffer, cause: int, t: float) -> None:
 
 
 @kernel
-def advance(  # noqa: PLR0917  (positional kernel)
+def advance_rk4(  # noqa: PLR0917  (positional kernel)
     f: FloatBuffer, n: IntBuffer, samples: FloatBuffer, u_alpha: float, u_beta: float,
     t_end: float,
 ) -> None:
@@ -264,8 +293,9 @@ def advance(  # noqa: PLR0917  (positional kernel)
 class PmsmPlant:
     """The motor and its mechanical load, advanced under constant alpha-beta voltages.
 
-    Its state lives in the flat buffers of :mod:`hil.plant.layout`; :func:`advance` (a
-    kernel, compiled when numba is available) integrates it.
+    Its state lives in the flat buffers of :mod:`hil.plant.layout`;
+    :func:`hil.plant.interval.advance` (a kernel, compiled when numba is available)
+    advances it.
 
     Parameters
     ----------
@@ -276,7 +306,9 @@ class PmsmPlant:
     sample_dt : float
         Grid (s) on which true states are recorded into :attr:`samples`.
     h_max : float
-        Largest RK4 sub-step (s).
+        Largest RK4 sub-step (s); also the longest stretch between two trip checks.
+    integrator : Integrator
+        The interval solution where it applies (default) or RK4 everywhere.
 
     Examples
     --------
@@ -295,6 +327,7 @@ class PmsmPlant:
         *,
         sample_dt: float = 5e-6,
         h_max: float = 5e-6,
+        integrator: Integrator = Integrator.CLOSED_FORM,
     ) -> None:
         if not sample_dt > 0.0 or not h_max > 0.0:
             raise ValueError("sample_dt and h_max must be > 0")
@@ -326,6 +359,7 @@ class PmsmPlant:
         ints[lay.LOAD_RAMPS] = 1 if any(slope != 0.0 for _, _, slope in breakpoints) else 0
         ints[lay.TOPO] = 3  # three phases conduct (hil.plant.stage.TOPO_THREE)
         ints[lay.TRIP_K] = -1
+        ints[lay.INTEGRATOR] = 1 if integrator is Integrator.CLOSED_FORM else 0
         ints[lay.NOISE_OFF] = ints[lay.NOISE_POS] = ints[lay.NOISE_END] = len(values)
         self.n: IntBuffer = int_buffer(ints)
         """Int state (:mod:`hil.plant.layout`)."""
@@ -344,6 +378,8 @@ class PmsmPlant:
         f[lay.THETA] = theta
         self.n[lay.SAMPLES] = 0
         self.n[lay.SAMPLE_BASE] = 0
+        self.n[lay.N_CLOSED] = 0
+        self.n[lay.N_INTEG] = 0
         # a fresh table: sample logs handed out before stay valid
         self.sample_table = float_buffer(1024 * lay.SAMPLE_WIDTH)
         record_sample(self.f, self.n, self.sample_table)
@@ -417,4 +453,11 @@ class PmsmPlant:
         """Integrate from the current time to ``t_end`` (s) under constant u_alpha, u_beta (V)."""
         span = max(0.0, t_end - float(self.f[lay.T]))
         self.reserve_samples(int(span / self.sample_dt) + 2)
+        from hil.plant.interval import advance  # noqa: PLC0415  (it imports this module)
+
         advance(self.f, self.n, self.sample_table, float(u_alpha), float(u_beta), float(t_end))
+
+    @property
+    def intervals(self) -> dict[str, int]:
+        """Intervals advanced since :meth:`reset`: ``{"closed_form": n, "integrator": n}``."""
+        return {"closed_form": int(self.n[lay.N_CLOSED]), "integrator": int(self.n[lay.N_INTEG])}

@@ -507,6 +507,7 @@ def advance_stage(  # noqa: PLR0917  (positional kernel)
     Samples, load changes and sub-steps as :func:`hil.plant.pmsm.advance`; returns early
     (at ``f[T]`` < ``t_end``) when a trip latches, so the caller applies the safe state.
     """
+    n[lay.N_INTEG] += 1
     modes = (m_a, m_b, m_c)
     free = 0.0 if n[lay.STALL] != 0 else 1.0
     u_dc = f[lay.U_DC]

@@ -21,7 +21,7 @@ from hil.runtime.records import RECORD_COLUMNS, ArrayTable, column_blocks, read_
 from hil.timing.stats import extent, mapped, percentiles
 
 if TYPE_CHECKING:
-    from collections.abc import Iterator, Sequence
+    from collections.abc import Iterator, Mapping, Sequence
 
     from numpy.typing import NDArray
 
@@ -90,11 +90,12 @@ def compute_metrics(
     loop_wall_s: float,
     *,
     windows: MetricWindows | None = None,
+    plant_intervals: Mapping[str, int] | None = None,
 ) -> dict[str, Any]:
     """The ``metrics.json`` dictionary of a run held in memory (see :func:`table_metrics`)."""
     tables = tables_of(plant, samples, firmware)
     return table_metrics(config, *tables, plant.leg_transitions, loop_wall_s, windows=windows,
-                         profile=firmware.profile)
+                         profile=firmware.profile, plant_intervals=plant_intervals)
 
 
 def tables_of(plant: PlantLog, samples: SampleLog, firmware: FirmwareRecord) -> tuple[
@@ -128,8 +129,13 @@ def table_metrics(  # noqa: PLR0917
     *,
     windows: MetricWindows | None = None,
     profile: Sequence[tuple[float, float, float, float]] = (),
+    plant_intervals: Mapping[str, int] | None = None,
 ) -> dict[str, Any]:
     """The ``metrics.json`` dictionary (SPEC §5 keys; NaN becomes null), streamed.
+
+    ``plant_intervals`` (``{"closed_form": n, "integrator": n}``: the constant-voltage
+    intervals the plant advanced by its interval solution and by RK4, see
+    ``hil.plant.interval``) is added as that key when given.
 
     Tracking errors are against ``profile``, the reference segments the firmware executed
     (its drive's moves, :attr:`Drive.executed_profile`), when given; else the config's
@@ -225,7 +231,9 @@ def table_metrics(  # noqa: PLR0917
         "load_torque_estimate_error_nm": _finite_or_none(load_err),
         "firmware_step_median_us": median_us,
         "loop_wall_s": loop_wall_s,
-    }
+    } | ({} if plant_intervals is None else {"plant_intervals": {
+        "closed_form": int(plant_intervals.get("closed_form", 0)),
+        "integrator": int(plant_intervals.get("integrator", 0))}})
 
 
 @dataclass(frozen=True, slots=True)

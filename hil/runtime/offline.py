@@ -101,6 +101,8 @@ class RunResult:
     """The drive's report (``drive.json``: transitions, moves, late moves)."""
     profile: tuple[tuple[float, float, float, float], ...] = ()
     """The reference segments the firmware executed (tracking errors are against them)."""
+    plant_intervals: dict[str, int] = field(default_factory=dict)
+    """Intervals the plant advanced by each path (``metrics.json`` ``plant_intervals``)."""
 
 
 def plant_faults(config: BenchConfig) -> PlantFaultSchedule:
@@ -124,6 +126,7 @@ def build_plant(config: BenchConfig, faults: PlantFaultSchedule | None = None) -
         safety=config.safety,
         faults=plant_faults(config) if faults is None else faults,
         dc_link=config.dc_link,
+        integrator=config.integrator,
     )
 
 
@@ -359,7 +362,7 @@ def simulate(config: BenchConfig, progress: ProgressCallback | None = None,
     return RunResult(config=config, plant=plant_log, samples=samples_log, firmware=fw_record,
                      loop_wall_s=wall, startup_s=startup, interrupted=interrupted,
                      steps_done=k, ended_by=reason, drive=fw_record.drive,
-                     profile=tuple(fw_record.profile))
+                     profile=tuple(fw_record.profile), plant_intervals=plant.intervals)
 
 
 def _record_log(record: FloatBuffer, k: int, firmware: Firmware) -> None:
@@ -440,4 +443,5 @@ def _simulate_link_faults(config: BenchConfig, progress: ProgressCallback | None
                      loop_wall_s=wall, startup_s=startup, interrupted=interrupted,
                      steps_done=done, ended_by=twin.ended_by, link_faults=faults_json,
                      drive=record.drive, profile=tuple(record.profile),
-                     watchdog_step=twin.watchdog_step, physical_faults=twin.physical)
+                     watchdog_step=twin.watchdog_step, physical_faults=twin.physical,
+                     plant_intervals=plant.intervals)

@@ -741,6 +741,7 @@ class PlantNode:
         timing.link = link_counters_of(self.link.receiver.stats)
         status = {
             "leg_transitions": self.emulator.leg_transitions if self.emulator._started else 0,
+            "plant_intervals": self.emulator.intervals,
             "deadline_misses": timing.deadline_misses,
             "stale_commands": timing.stale_commands,
             "watchdog_tick": timing.watchdog_tick,
