@@ -44,6 +44,7 @@ SUBCOMMANDS: tuple[str, ...] = (
     "probe",
     "dashboard",
     "sweep",
+    "campaign",
     "replay",
     "shadow",
     "report",

@@ -1,0 +1,178 @@
+"""One campaign cell on whichever worker got it: config + seed -> its row.
+
+The task carries everything (the config document, the parsed fault schedule): a worker
+reads no campaign file, so a Dask worker on another machine runs it as well. Offline runs
+go through the same calls as ``hil simulate`` (the closed loop, ``metrics.json``'s keys,
+the fault report); lockstep runs are ``hil bench --mode lockstep`` in a child process. The
+row's verdict comes from :func:`hil.campaign.criteria.judge` on a
+:class:`~hil.testing.result.BenchRun`, as a pytest case judges it.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import json
+import math
+import os
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import replace
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from hil.campaign import tomlw
+from hil.campaign.criteria import judge
+from hil.errors import BenchError, TransportError
+from hil.testing.result import BenchRun
+
+if TYPE_CHECKING:
+    from hil.campaign.cells import CellTask
+    from hil.config import BenchConfig
+
+LOCKSTEP_TIMEOUT_S = 3600.0
+"""A lockstep child that has not ended after this long is killed (a hung bus)."""
+
+
+class InfrastructureError(TransportError):
+    """The run could not be carried out (its bus or its process failed), not judged."""
+
+
+def worker_name() -> str:
+    """Where this runs: the Dask worker's address, else ``host:pid``."""
+    if "distributed" in sys.modules:
+        from distributed import get_worker  # noqa: PLC0415
+
+        with contextlib.suppress(ValueError):
+            return str(get_worker().address)
+    return f"{socket.gethostname()}:{os.getpid()}"
+
+
+def ignore_sigint() -> None:
+    """Pool initializer: a terminal's Ctrl-C reaches the whole process group; the
+    campaign's own process handles it (and ends the workers), not each worker."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def clean(value: Any) -> Any:
+    """NaN and inf as None, tuples as lists: the row as ``metrics.json`` has it."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, np.generic):
+        return clean(value.item())
+    if isinstance(value, dict):
+        return {str(k): clean(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [clean(v) for v in value]
+    return value
+
+
+def run_cell(task: CellTask) -> dict[str, Any]:
+    """Run one cell; its row: ``passed``, ``status``, ``message``, ``metrics``, ``worker``,
+    ``run_wall_s`` and ``files`` (name -> bytes, written under ``runs/<cell>/``)."""
+    t0 = time.perf_counter()
+    row: dict[str, Any] = {"cell": task.cell, "worker": worker_name()}
+    try:
+        config = task.build()
+        if task.mode == "offline":
+            run, files = _offline(task, config)
+        else:
+            run, files = _lockstep(task, config)
+    except InfrastructureError:
+        raise
+    except BenchError as exc:  # the run itself failed (numerics, a config check, ...)
+        row.update(passed=False, status="error", message=str(exc), metrics={}, files={})
+    else:
+        passed, message = judge(run, task.criteria)
+        row.update(passed=passed, status="passed" if passed else "failed", message=message,
+                   metrics=run.metrics, files=files if task.keep_trace else {})
+    row["run_wall_s"] = time.perf_counter() - t0
+    return row
+
+
+def _npz_bytes(trace: dict[str, Any]) -> bytes:
+    buffer = io.BytesIO()
+    np.savez_compressed(buffer, **trace)
+    return buffer.getvalue()
+
+
+def _offline(task: CellTask, config: BenchConfig) -> tuple[BenchRun, dict[str, bytes]]:
+    from hil.faults.latch import run_latch  # noqa: PLC0415  (worker-side imports)
+    from hil.faults.report import fault_section, latch_caused_by_fault  # noqa: PLC0415
+    from hil.plant import layout  # noqa: PLC0415
+    from hil.report.metrics import table_metrics, tables_of  # noqa: PLC0415
+    from hil.report.outputs import trace_arrays  # noqa: PLC0415
+    from hil.runtime.offline import simulate  # noqa: PLC0415
+    from hil.runtime.records import TableColumns  # noqa: PLC0415
+
+    result = simulate(config)
+    rows, samples, record = tables_of(result.plant, result.samples, result.firmware)
+    metrics = table_metrics(config, rows, samples, record, result.plant.leg_transitions,
+                            result.loop_wall_s, profile=result.profile)
+    if config.faults:  # as hil simulate reports a fault run
+        latch = run_latch(config, TableColumns(rows, layout.ROW_FIELDS), result.watchdog_step,
+                          TableColumns(samples, layout.SAMPLE_FIELDS))
+        section = fault_section(config.faults, result.link_faults or {},
+                                run_end_s=metrics["sim_time_s"], latch=latch,
+                                period_s=config.control_period,
+                                missed_command=config.safety.missed_command.value,
+                                physical=result.physical_faults)
+        metrics["fault_schedule"] = config.faults.as_list()
+        metrics["faults"] = section
+        if latch is not None and latch_caused_by_fault(section):
+            metrics["ended_by"] = "fault_latch"
+        elif result.watchdog_step >= 0:
+            metrics["ended_by"] = "watchdog"
+    metrics = clean(metrics)
+    trace = trace_arrays(config, result.plant, result.firmware)
+    run = BenchRun(name=task.cell, mode="offline", artifacts=Path(task.artifacts),
+                   trace=trace, metrics=metrics, timing=None, drive=clean(result.drive))
+    files = {"trace.npz": _npz_bytes(trace),
+             "drive.json": json.dumps(run.drive, indent=2).encode("utf-8")}
+    return run, files
+
+
+def _fault_file(entries: tuple[Any, ...]) -> dict[str, Any]:
+    faults = []
+    for entry in entries:
+        item = {k: v for k, v in entry.as_dict().items() if k != "source" and v is not None}
+        faults.append(item)
+    return {"faults": faults}
+
+
+def _lockstep(task: CellTask, config: BenchConfig) -> tuple[BenchRun, dict[str, bytes]]:
+    with tempfile.TemporaryDirectory(prefix=f"hil-campaign-{task.cell}-") as tmp:
+        folder = Path(tmp)
+        cfg = folder / "config.toml"
+        cfg.write_text(tomlw.dumps(task.document), encoding="utf-8")
+        out = folder / "run"
+        cmd = [sys.executable, "-m", "hil.cli.main", "bench", str(cfg), "--out", str(out),
+               "--mode", "lockstep", "--no-progress", "--seed", str(config.scenario.seed),
+               "--duration", repr(config.scenario.duration)]
+        if task.faults:
+            faults = folder / "faults.toml"
+            faults.write_text(tomlw.dumps(_fault_file(task.faults)), encoding="utf-8")
+            cmd += ["--faults", str(faults)]
+        try:
+            proc = subprocess.run(cmd, capture_output=True, text=True, check=False,
+                                  timeout=LOCKSTEP_TIMEOUT_S, cwd=folder)
+        except subprocess.TimeoutExpired as exc:
+            raise InfrastructureError(f"hil bench of cell {task.cell} hung: killed after "
+                                      f"{LOCKSTEP_TIMEOUT_S:g} s") from exc
+        tail = "\n".join(proc.stderr.strip().splitlines()[-8:])
+        if proc.returncode == 3 or proc.returncode < 0:
+            raise InfrastructureError(f"hil bench of cell {task.cell} exited "
+                                      f"{proc.returncode} (bus or peer failure):\n{tail}")
+        if proc.returncode not in (0, 1) or not (out / "trace.npz").exists():
+            raise BenchError(f"hil bench exited {proc.returncode}:\n{tail}")
+        run = BenchRun.load(out, name=task.cell, mode="lockstep", exit_code=proc.returncode)
+        files = {name: (out / name).read_bytes()
+                 for name in ("trace.npz", "drive.json", "timing.json", "manifest.json")
+                 if (out / name).exists()}
+    return replace(run, artifacts=Path(task.artifacts)), files
