@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import concurrent.futures
 import contextlib
+import logging
 import os
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
@@ -81,6 +82,9 @@ def _distributed(option: str) -> Any:
         import distributed  # noqa: PLC0415  (the optional cluster extra)
     except ImportError:
         raise ConfigError(f"{option} needs Dask distributed: {INSTALL_HINT}") from None
+    if logging.getLogger().getEffectiveLevel() >= logging.WARNING:
+        # Dask logs every connection at INFO: only its warnings, unless -v
+        logging.getLogger("distributed").setLevel(logging.WARNING)
     return distributed
 
 
@@ -105,7 +109,8 @@ class DaskSeam:
             if self._cluster is None:
                 self._cluster = dd.LocalCluster(
                     n_workers=self._local_workers, threads_per_worker=1, processes=True,
-                    dashboard_address=None, scheduler_port=0)
+                    dashboard_address=":0", scheduler_port=0,
+                    silence_logs=logging.WARNING)
             address = self._cluster.scheduler_address
         else:
             address = self._scheduler

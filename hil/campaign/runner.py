@@ -93,7 +93,8 @@ def run_campaign(path: str | Path, out_dir: str | Path, *, make_seam: Callable[[
                                 skipped=len(selected) - len(todo))
         by_id = {c.id: c for c in cells}
         seam = make_seam() if todo else None
-        result.executor = seam.description if seam is not None else "nothing to run"
+        result.executor = (seam.description if seam is not None
+                           else "no executor (every run had finished)")
         if on_start is not None:
             on_start(result)
 

@@ -31,6 +31,7 @@ Every error names the file and the key (exit 2).
 
 from __future__ import annotations
 
+import os
 import tomllib
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -225,7 +226,7 @@ def _path(value: object, base: Path, where: str) -> Path:
     if not isinstance(value, str) or not value.strip():
         raise ConfigError(f"{where}: expected a file name, got {value!r}")
     p = Path(value)
-    p = p if p.is_absolute() else base / p
+    p = p if p.is_absolute() else Path(os.path.normpath(base / p))
     if not p.is_file():
         raise ConfigError(f"{where}: {value}: no such file ({p})")
     return p

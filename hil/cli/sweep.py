@@ -5,32 +5,40 @@ Each ``--grid KEY=V1,V2,...`` names a dotted key of the config's TOML (``control
 values, written as TOML values (``1e4``, ``3``, ``true``, ``"custom"``; a bare word is a
 string). Every combination is applied to the parsed TOML and validated exactly as a config
 file (an unknown key is the same clear error, exit 2) before anything runs; then the points
-run in a process pool (``hil simulate`` each, without writing traces) and
+run in a process pool (``hil simulate`` each, without writing traces; the engine of
+``hil campaign``, :mod:`hil.campaign.engine`) and
 ``OUT/sweep.csv`` and ``OUT/sweep.json`` get one row of ``metrics.json`` figures per point.
 """
 
 from __future__ import annotations
 
 import argparse
-import copy
 import csv
-import itertools
 import math
 import os
 import sys
 import time
 import tomllib
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
+from hil.campaign.engine import Outcome, Task, run_tasks
+from hil.campaign.executors import PoolSeam
+from hil.campaign.grid import (
+    Value,
+    apply_key,
+    grid_points,
+    parse_assignment,
+    parse_value,
+    point_document,
+)
 from hil.cli.common import progress_bar
 from hil.config import BenchConfig, inline_scenario
 from hil.errors import BenchError, CheckFailedError, ConfigError
 from hil.report.outputs import prepare_out_dir, write_json
 
-if TYPE_CHECKING:
-    from collections.abc import Sequence
+__all__ = ["Value", "apply_key", "grid_points", "parse_assignment", "parse_value",
+           "point_document"]
 
 EPILOG = """\
 examples:
@@ -44,10 +52,6 @@ examples:
 writes OUT/sweep.csv and OUT/sweep.json (one row of metrics.json figures per grid point, plus the
 wall time); prints the best points by position error RMS.
 """
-
-Value = Any
-"""A TOML value: int, float, bool, str, ..."""
-
 
 def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Register ``hil sweep``."""
@@ -72,77 +76,6 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
     parser.set_defaults(func=run)
 
 
-def parse_value(text: str) -> Value:
-    """A command-line value read as a TOML value, else as a bare string."""
-    text = text.strip()
-    try:
-        return tomllib.loads(f"v = {text}")["v"]
-    except tomllib.TOMLDecodeError:
-        return text
-
-
-def parse_assignment(text: str, *, multi: bool) -> tuple[str, list[Value]]:
-    """``KEY=V1,V2,...`` (or ``KEY=VALUE``) into the key and its values."""
-    key, sep, values = text.partition("=")
-    key = key.strip()
-    if not sep or not key or not values.strip():
-        form = "KEY=V1,V2,..." if multi else "KEY=VALUE"
-        raise ConfigError(f"expected {form}, got {text!r}")
-    items = values.split(",") if multi else [values]
-    if any(not v.strip() for v in items):
-        raise ConfigError(f"{key}: empty value in {values!r}")
-    return key, [parse_value(v) for v in items]
-
-
-def apply_key(data: dict[str, Any], key: str, value: Value, source: str) -> None:
-    """Set the dotted ``key`` of a parsed TOML document (missing tables are created)."""
-    parts = key.split(".")
-    node: Any = data
-    for depth, part in enumerate(parts[:-1]):
-        where = ".".join(parts[: depth + 1])
-        if isinstance(node, list):
-            if not part.isdigit() or int(part) >= len(node):
-                raise ConfigError(f"{source}: {key}: {where} is not an element of a "
-                                  f"{len(node)}-element array")
-            node = node[int(part)]
-        elif isinstance(node, dict) and isinstance(node.get(part), dict | list):
-            node = node[part]
-        elif isinstance(node, dict) and part not in node:
-            # a table the file leaves out (its defaults apply): materialise it; a misspelt
-            # name is then an unknown key of the config, exit 2 naming it
-            node[part] = {}
-            node = node[part]
-        else:
-            raise ConfigError(f"{source}: {key}: no table [{where}] in the config")
-    leaf = parts[-1]
-    if isinstance(node, list):
-        if not leaf.isdigit() or int(leaf) >= len(node):
-            raise ConfigError(f"{source}: {key}: not an element of the array")
-        node[int(leaf)] = value
-    elif isinstance(node, dict):
-        if isinstance(node.get(leaf), dict):
-            raise ConfigError(f"{source}: {key}: is a table, not a value")
-        node[leaf] = value
-    else:
-        raise ConfigError(f"{source}: {key}: not inside a table")
-
-
-def grid_points(axes: Sequence[tuple[str, Sequence[Value]]]) -> list[dict[str, Value]]:
-    """The Cartesian product of the axes, as ``{key: value}`` per point (last axis fastest)."""
-    keys = [k for k, _ in axes]
-    return [dict(zip(keys, combo, strict=True))
-            for combo in itertools.product(*(values for _, values in axes))]
-
-
-def point_document(base: dict[str, Any], fixed: dict[str, Value], point: dict[str, Value],
-                   source: str) -> dict[str, Any]:
-    """The TOML document of one grid point: base + fixed overrides + the point's values."""
-    data = copy.deepcopy(base)
-    for key, value in (*fixed.items(), *point.items()):
-        apply_key(data, key, value, source)
-    return data
-
-
 def _config(data: dict[str, Any], source: str, path: Path, point: dict[str, Value],
             duration: float | None) -> BenchConfig:
     label = ", ".join(f"{k}={v!r}" for k, v in point.items())
@@ -165,6 +98,17 @@ def run_point(data: dict[str, Any], source: str, path: str,
                               result.loop_wall_s)
     return {"metrics": metrics, "point_wall_s": time.perf_counter() - t0,
             "startup_s": result.startup_s}
+
+
+def run_point_row(data: dict[str, Any], source: str, path: str,
+                  point: dict[str, Value], duration: float | None) -> dict[str, Any]:
+    """Worker: :func:`run_point`, a point's own failure as its ``error``."""
+    try:
+        return run_point(data, source, path, point, duration)
+    except BenchError as exc:
+        return {"error": str(exc)}
+    except Exception as exc:  # a point that crashed must not lose the others
+        return {"error": f"{type(exc).__name__}: {exc}"}
 
 
 def _warm_up(config: BenchConfig) -> None:
@@ -239,36 +183,26 @@ def run(args: argparse.Namespace) -> int:
     rows: list[dict[str, Any] | None] = [None] * len(points)
     t0 = time.perf_counter()
     interrupted = False
-    pool = ProcessPoolExecutor(max_workers=header["workers"])
-    futures: dict[Future[dict[str, Any]], int] = {}
+
+    def done(outcome: Outcome) -> None:
+        i = int(outcome.key)
+        row: dict[str, Any] = {"index": i, "params": points[i]}
+        if outcome.value is not None:
+            row.update(outcome.value)
+        else:
+            row["error"] = outcome.error
+        rows[i] = row
+
+    tasks = [Task(str(i), run_point_row, (doc, source, str(path), point, args.duration))
+             for i, (doc, point) in enumerate(zip(documents, points, strict=True))]
     try:
-        for i, (doc, point) in enumerate(zip(documents, points, strict=True)):
-            futures[pool.submit(run_point, doc, source, str(path), point, args.duration)] = i
         with progress_bar(f"sweep {path.stem}: {len(points)} points on "
                           f"{header['workers']} workers", not args.no_progress) as progress:
-            pending = set(futures)
-            done_count = 0
-            while pending:
-                done, pending = wait(pending, return_when=FIRST_COMPLETED)
-                for fut in done:
-                    i = futures[fut]
-                    row: dict[str, Any] = {"index": i, "params": points[i]}
-                    try:
-                        row.update(fut.result())
-                    except BenchError as exc:
-                        row["error"] = str(exc)
-                    except Exception as exc:  # a point that crashed must not lose the others
-                        row["error"] = f"{type(exc).__name__}: {exc}"
-                    rows[i] = row
-                    done_count += 1
-                if progress is not None:
-                    progress(done_count, len(points))
+            run_tasks(PoolSeam(header["workers"]), tasks, retries=0, on_done=done,
+                      progress=None if progress is None else
+                      (lambda n, _failed, total: progress(n, total)))
     except KeyboardInterrupt:
         interrupted = True
-        for fut in futures:
-            fut.cancel()
-    finally:
-        pool.shutdown(wait=not interrupted, cancel_futures=True)
     header["wall_s"] = time.perf_counter() - t0
     finished = [r for r in rows if r is not None]
     header["points_done"] = len(finished)
