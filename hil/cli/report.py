@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 
 from hil.errors import ConfigError
+from hil.report.campaign import is_campaign_dir, write_campaign_report
 from hil.report.outputs import prepare_out_dir
 
 EPILOG = """\
@@ -14,12 +16,15 @@ examples:
   hil report runs/sim runs/bench runs/rt --out runs/compare_report     # overlaid
   hil report runs/b/bus.asc --out runs/from_recording                  # decoded with the DBC
   hil report runs/b runs/b/bus.blf --node-id 1 --out runs/both
+  hil report runs/smoke                                                # a campaign
 
 Each input is a run directory (hil simulate / hil bench --out: trace.npz, metrics.json, and
 timing.json, shadow.json when present) or a recording (hil bench --log, any python-can
 format). Writes REPORT/index.html: one file, figures embedded as data URIs (mail it, attach
 it to CI), with the paper-style plots, tracking errors, T̂_l against T_l, latency
-histograms, the fault timeline and the tables; several inputs are overlaid. Exit 2 for an
+histograms, the fault timeline and the tables; several inputs are overlaid. A campaign's
+folder (hil campaign --out DIR) gives its summary instead: the pass matrix, the worst
+cases and every cell linked to its run (REPORT defaults to DIR). Exit 2 for an
 unreadable input.
 """
 
@@ -34,8 +39,9 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
     )
     parser.add_argument("inputs", nargs="+", metavar="RUN_DIR_OR_RECORDING",
                         help="run directories and/or recordings")
-    parser.add_argument("--out", required=True, metavar="REPORT",
-                        help="directory for index.html")
+    parser.add_argument("--out", default=None, metavar="REPORT",
+                        help="directory for index.html (required, except for one campaign "
+                        "folder: default that folder)")
     parser.add_argument("--node-id", type=int, default=1,
                         help="axis node id of the frames in recordings (default: %(default)s)")
     parser.set_defaults(func=run)
@@ -48,6 +54,13 @@ def run(args: argparse.Namespace) -> int:
 
     if not 0 <= args.node_id <= 63:
         raise ConfigError(f"--node-id must be 0..63, got {args.node_id}")
+    if len(args.inputs) == 1 and is_campaign_dir(Path(args.inputs[0])):
+        folder = Path(args.inputs[0])
+        page = write_campaign_report(folder, prepare_out_dir(args.out or folder))
+        print(f"report: {page} (campaign summary)", file=sys.stdout)
+        return 0
+    if args.out is None:
+        raise ConfigError("--out REPORT is required (except for one campaign folder)")
     runs = [load_source(path, node_id=args.node_id) for path in args.inputs]
     labels: dict[str, int] = {}
     for i, r in enumerate(runs):  # two inputs named alike get told apart
