@@ -244,6 +244,9 @@ class FirmwareConfig:
     where the d axis lies against the encoder's zero (0 = aligned, as the plant's encoder).
     The ramp's positions are shifted by the same angle, so a wrong belief misaligns the
     commutation (the Park angle, by ``p`` times it) but not the position loop."""
+    stimuli: tuple[tuple[float, ...], ...] = ()
+    """Frequency-response stimulus components the firmware adds at its injection points
+    (rows of :mod:`firmware_model.stimulus`; empty: none, and no cost)."""
     missed_holds: bool = True
     """What the power stage applies over a period no fresh command reached (a lost
     measurement has no answer): True = the last command (hold), False = no voltage (the

@@ -54,7 +54,7 @@ from firmware_model.config import ControllerKind, FirmwareConfig
 from firmware_model.foc import FocFirmware
 from firmware_model.jit import JIT, float_buffer, int_buffer, kernel
 from firmware_model.predictor import State, model_params
-from firmware_model.ramp import RampGenerator, evaluate_ramp
+from firmware_model.ramp import RampGenerator
 from firmware_model.sensors import EncoderUnwrapper
 from firmware_model.signals import Command, FirmwareLog, GateCommand, Measurement
 from firmware_model.transforms import state_voltages
@@ -191,7 +191,7 @@ def mpc_step(ws: FloatBuffer, iw: IntBuffer, i_a_code: int, i_b_code: int,  # no
         base, F = _ekf.predict_with_jacobian(x_c, u_a, u_b, mp)
         _w.write_cov(ws, _w.P, _ekf.propagate_covariance(P_c, F, q))
     # --- FCS-MPC over [t_b, t_b + T] against references at t_b + T
-    theta_ref, omega_ref, alpha_ref = evaluate_ramp(ws, _w.SEG, nseg, t_b + dt)
+    theta_ref, omega_ref, alpha_ref = _w.reference_at(ws, iw, t_b + dt)
     i_max = ws[_w.I_MAX]
     u_dc = ws[_w.U_DC]
     if iw[_w.POSITION] != 0:
@@ -205,7 +205,7 @@ def mpc_step(ws: FloatBuffer, iw: IntBuffer, i_a_code: int, i_b_code: int,  # no
             u_dc,
         )
     else:
-        theta_b = evaluate_ramp(ws, _w.SEG, nseg, t_b)[0]
+        theta_b = _w.reference_at(ws, iw, t_b)[0]
         omega_cmd = omega_ref + ws[_KP] * (theta_b - base[3])
         vector, cost = _mpc.select_speed(
             base, (omega_cmd, alpha_ref), prev, mp, (ws[_W + 1], ws[_W + 2], ws[_W + 3]),
@@ -278,7 +278,6 @@ class MpcFirmware(_w.WorkspaceFirmware):
         values[_W:_W + 4] = (w.w1, w.w2, w.w3, w.w4)
         values[_KP] = cfg.position_kp
         values[_UAB:_UAB + 16] = [v for pair in state_voltages(cfg.u_dc) for v in pair]
-        self._ws = float_buffer(values)
         ints = [0] * _w.INT_SIZE
         ints[_w.DELAY] = cfg.actuation_delay_steps
         ints[_w.MISSED_HOLDS] = 1 if cfg.missed_holds else 0
@@ -286,6 +285,8 @@ class MpcFirmware(_w.WorkspaceFirmware):
         ints[_w.ENC_N] = cfg.sensors.encoder_counts
         ints[_w.OBS_ON] = 1 if observer else 0
         ints[_w.OBS_BACK] = back
+        _w.add_stimuli(values, ints, cfg.stimuli)
+        self._ws = float_buffer(values)
         self._iw = int_buffer(ints)
         _w.write_profile(self._ws, self._iw, segments)
         if JIT:  # compile (or load) the step now, not at the first measurement

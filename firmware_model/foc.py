@@ -68,9 +68,10 @@ from firmware_model.clock import busy_wait
 from firmware_model.config import ControllerKind, FirmwareConfig
 from firmware_model.jit import JIT, float_buffer, int_buffer, kernel
 from firmware_model.predictor import State, model_params
-from firmware_model.ramp import RampGenerator, evaluate_ramp
+from firmware_model.ramp import RampGenerator
 from firmware_model.sensors import EncoderUnwrapper
 from firmware_model.signals import FirmwareLog, PwmCommand
+from firmware_model.stimulus import stimulus_at
 from firmware_model.svpwm import limit_voltage, mean_voltage, modulate
 
 if TYPE_CHECKING:
@@ -146,7 +147,7 @@ def foc_step(ws: FloatBuffer, iw: IntBuffer, i_a_code: int, i_b_code: int,  # no
         t_b = (k + 1) * dt
     i_d, i_q, w, th, t_load = base
     r, l_d, l_q, psi, p, j, b, k_t, _dt = mp
-    theta_ref, omega_ref, alpha_ref = evaluate_ramp(ws, _w.SEG, iw[_w.NSEG], t_b)
+    theta_ref, omega_ref, alpha_ref = _w.reference_at(ws, iw, t_b)
     q = (q[0], q[1], q[2], _w.load_variance(ws, iw[_w.NSEG], t_b, dt))
     # position P with speed feed-forward
     omega_cmd = omega_ref + ws[_POS_KP] * (theta_ref - th)
@@ -165,6 +166,12 @@ def foc_step(ws: FloatBuffer, iw: IntBuffer, i_a_code: int, i_b_code: int,  # no
         i_q_ref = -i_max
         if e_w < 0.0:
             int_w = int_w_old
+    n_stim = iw[_w.STIM_N]
+    d_uq = 0.0
+    if n_stim > 0:  # a frequency-response stimulus at the current reference / the output
+        d = stimulus_at(ws, iw[_w.STIM_OFF], n_stim, t_b)
+        d_uq = d[3]
+        i_q_ref = min(max(i_q_ref + d[2], -i_max), i_max)
     # current PIs with decoupling, back-EMF and resistive-drop feed-forward
     e_d = -i_d
     e_q = i_q_ref - i_q
@@ -173,8 +180,9 @@ def foc_step(ws: FloatBuffer, iw: IntBuffer, i_a_code: int, i_b_code: int,  # no
     int_q = ws[_INT_Q] + ws[_CUR_KI] * dt * e_q
     u_d = ws[_CUR_KP] * e_d + int_d - w_el * l_q * i_q
     u_q = ws[_CUR_KP] * e_q + int_q + w_el * (l_d * i_d + psi) + r * i_q_ref
+    u_q += d_uq
     u_dc = ws[_w.U_DC]
-    u_d, u_q, limited = limit_voltage(u_d, u_q, u_dc / _SQRT3)
+    u_d, u_q_out, limited = limit_voltage(u_d, u_q, u_dc / _SQRT3)
     if limited:
         int_d = ws[_INT_D]
         int_q = ws[_INT_Q]
@@ -182,7 +190,7 @@ def foc_step(ws: FloatBuffer, iw: IntBuffer, i_a_code: int, i_b_code: int,  # no
     ang_u = p * (th + 0.5 * dt * w)
     c_u = math.cos(ang_u)
     s_u = math.sin(ang_u)
-    codes = modulate(u_d * c_u - u_q * s_u, u_d * s_u + u_q * c_u, u_dc)
+    codes = modulate(u_d * c_u - u_q_out * s_u, u_d * s_u + u_q_out * c_u, u_dc)
     u_ab = mean_voltage(codes, u_dc)
     if delay == 0:
         x_p, F = _ekf.predict_with_jacobian(x_c, u_ab[0], u_ab[1], mp)
@@ -202,6 +210,10 @@ def foc_step(ws: FloatBuffer, iw: IntBuffer, i_a_code: int, i_b_code: int,  # no
     ws[_UAB + 1] = u_ab[1]
     iw[_w.K] = k + 1
     _w.store_log(ws, iw, k * dt, True)
+    if n_stim > 0:  # the probed total signal at the injection point (cost is NaN in FOC)
+        probe = iw[_w.STIM_PROBE]
+        ws[_w.LOG + 8] = (u_q if probe == _w.PROBE_U_Q
+                          else i_q_ref if probe == _w.PROBE_I_Q_REF else math.nan)
     return codes
 
 
@@ -250,11 +262,12 @@ class FocFirmware(_w.WorkspaceFirmware):
         g = cfg.foc
         values[_POS_KP:_POS_KP + 5] = (g.position_kp, g.speed_kp, g.speed_ki, g.current_kp,
                                        g.current_ki)
-        self._ws = float_buffer(values)
         ints = [0] * _w.INT_SIZE
         ints[_w.DELAY] = cfg.actuation_delay_steps
         ints[_w.MISSED_HOLDS] = 1 if cfg.missed_holds else 0
         ints[_w.ENC_N] = cfg.sensors.encoder_counts
+        _w.add_stimuli(values, ints, cfg.stimuli)
+        self._ws = float_buffer(values)
         self._iw = int_buffer(ints)
         _w.write_profile(self._ws, self._iw, segments)
         if JIT:  # compile (or load) the step now, not at the first measurement

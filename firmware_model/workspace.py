@@ -52,6 +52,11 @@ int offset    meaning
               EKF's own
 ``OBS_BACK``  the observer's ring, steps
 ``OBS_FILL``  the observer's ring fill, head and previous count (3 ints)
+``STIM_OFF``  first float of the frequency-response stimulus rows
+              (:mod:`firmware_model.stimulus`)
+``STIM_N``    number of stimulus rows (0: none, the step does no stimulus work)
+``STIM_PROBE`` FOC: what the log's ``cost`` field records while a stimulus runs:
+              0 nothing (NaN), 1 the total ``i_q`` reference, 2 the total ``u_q``
 ============  ===============================================================
 """
 
@@ -63,6 +68,7 @@ from typing import TYPE_CHECKING
 from firmware_model.jit import kernel, to_list
 from firmware_model.ramp import RampGenerator, evaluate_ramp
 from firmware_model.sensors import unwrap_count
+from firmware_model.stimulus import I_Q_REF, ROW, U_Q, flatten, stimulus_at
 
 if TYPE_CHECKING:
     from collections.abc import Sequence
@@ -86,7 +92,11 @@ INIT = 14
 OBS_ON, OBS_BACK, OBS_FILL = 15, 16, 17
 """Two-mode load observer (:mod:`firmware_model.load_observer`): on (1) or not, its ring's
 steps, and from ``OBS_FILL`` its ``(fill, head, previous count)``."""
-INT_SIZE = 20
+STIM_OFF, STIM_N, STIM_PROBE = 20, 21, 22
+"""Frequency-response stimulus (:mod:`firmware_model.stimulus`): its rows' offset in ``ws``,
+their number and (FOC) the probed signal."""
+PROBE_NONE, PROBE_I_Q_REF, PROBE_U_Q = 0, 1, 2
+INT_SIZE = 23
 
 MAX_SEGMENTS = 256
 """Room for reference segments in ``ws`` (a drive's program is rebuilt into it)."""
@@ -102,7 +112,7 @@ def store_log(ws: FloatBuffer, iw: IntBuffer, t: float, t_load_nan: bool) -> Non
 
     The cost (``ws[LOG + 8]``) is left as the step wrote it.
     """
-    theta_ref, omega_ref, alpha_ref = evaluate_ramp(ws, SEG, iw[NSEG], t)
+    theta_ref, omega_ref, alpha_ref = reference_at(ws, iw, t)
     ws[LOG] = theta_ref - ws[ENC_OFF]  # back from the firmware's frame to the encoder's
     ws[LOG + 1] = omega_ref
     ws[LOG + 2] = alpha_ref
@@ -111,6 +121,19 @@ def store_log(ws: FloatBuffer, iw: IntBuffer, t: float, t_load_nan: bool) -> Non
     ws[LOG + 5] = math.nan if t_load_nan else ws[XC + 4]
     ws[LOG + 6] = ws[XC]
     ws[LOG + 7] = ws[XC + 1]
+
+
+@kernel
+def reference_at(ws: FloatBuffer, iw: IntBuffer, t: float) -> tuple[float, float, float]:
+    """``(theta_ref, omega_ref, alpha_ref)`` at ``t``: the ramp plus the stimulus at the
+    reference points (:mod:`firmware_model.stimulus`; nothing to add without one)."""
+    theta_ref, omega_ref, alpha_ref = evaluate_ramp(ws, SEG, iw[NSEG], t)
+    n = iw[STIM_N]
+    if n > 0:
+        d = stimulus_at(ws, iw[STIM_OFF], n, t)
+        theta_ref += d[0]
+        omega_ref += d[1]
+    return theta_ref, omega_ref, alpha_ref
 
 
 @kernel
@@ -234,6 +257,24 @@ def idle_step(ws: FloatBuffer, iw: IntBuffer, i_a_code: int, i_b_code: int,  # n
     ws[LOG + 5] = math.nan
     ws[LOG + 8] = math.nan
     return float(theta_m)
+
+
+def add_stimuli(values: list[float], ints: list[int], rows: Sequence[Sequence[float]]) -> None:
+    """Append the stimulus ``rows`` (:mod:`firmware_model.stimulus`) to a firmware's initial
+    float buffer ``values`` and point ``ints`` at them (nothing for no rows).
+
+    The FOC log's ``cost`` then records the total ``u_q`` (with a ``u_q`` component) or
+    the total ``i_q`` reference (:data:`STIM_PROBE`).
+    """
+    if not rows:
+        return
+    ints[STIM_OFF] = len(values)
+    ints[STIM_N] = len(rows)
+    points = {row[0] for row in rows}
+    ints[STIM_PROBE] = (PROBE_U_Q if U_Q in points
+                        else PROBE_I_Q_REF if I_Q_REF in points else PROBE_NONE)
+    values.extend(flatten(rows))
+    assert len(values) == ints[STIM_OFF] + ROW * len(rows)
 
 
 def read_block(ws: FloatBuffer, start: int, size: int) -> tuple[float, ...]:

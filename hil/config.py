@@ -87,6 +87,9 @@ from hil.plant.params import (
     SensorParams,
     table_profile,
 )
+from hil.response.apply import apply_stimuli
+from hil.response.stimulus import Stimulus
+from hil.response.stimulus import from_table as stimulus_from_table
 
 MAX_STEPS = 4_000_000
 """Most control steps a run may have (100 s of the paper's 25 µs cycle).
@@ -137,6 +140,9 @@ class ScenarioConfig:
     fault schedule."""
     source: Path | None = None
     """The scenario file it came from (None: an inline ``[scenario]``)."""
+    stimuli: tuple[Stimulus, ...] = ()
+    """``[[scenario.stimuli]]`` (or ``[[stimuli]]`` in a scenario file): frequency-response
+    stimuli (:mod:`hil.response.stimulus`)."""
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -334,8 +340,10 @@ class BenchConfig:
         scenario = replace(parser._scenario(_Section(str(file), "", data)), source=file)
         # the old scenario's faults go with it; those added on top (--faults, --fault) stay
         added = self.faults.entries[len(self.scenario.faults.entries):]
+        firmware, scenario = _with_stimuli(
+            replace(self.firmware, moves=scenario.moves, stimuli=()), scenario, str(file))
         return replace(self, scenario=scenario, faults=scenario.faults.plus(added),
-                       firmware=replace(self.firmware, moves=scenario.moves))
+                       firmware=firmware)
 
     def with_rt_priority(self, priority: int) -> BenchConfig:
         """The same config with another real-time priority of the node loops (0-99)."""
@@ -357,6 +365,17 @@ TIME_SCALE_RANGE = (1e-3, 1e5)
 TORQUE_LIMIT = 1e4
 """Largest load torque (N*m) a scenario may name."""
 """Real-time scale (wall period / control period): 1e5 makes one 25 µs step 2.5 s."""
+
+
+def _with_stimuli(firmware: FirmwareConfig, scenario: ScenarioConfig,
+                  source: str) -> tuple[FirmwareConfig, ScenarioConfig]:
+    """The firmware and scenario with the scenario's stimuli applied (its load profile
+    takes a ``t_load`` stimulus; :mod:`hil.response.apply`)."""
+    try:
+        firmware, load = apply_stimuli(firmware, scenario.load, scenario.stimuli)
+    except ValueError as exc:
+        raise ConfigError(f"{source}: stimuli: {exc}") from exc
+    return firmware, replace(scenario, load=load)
 
 
 def check_range(name: str, value: float, bounds: tuple[float, float]) -> float:
@@ -630,6 +649,7 @@ class _Parser:
         # the drive's own power stage: what it applies when no fresh command came
         firmware = replace(firmware,
                            missed_holds=safety.missed_command is MissedCommand.HOLD)
+        firmware, scenario = _with_stimuli(firmware, scenario, self.source)
         if root.data:
             unknown = ", ".join(sorted(root.data))
             raise ConfigError(f"{self.source}: unknown top-level key(s)/section(s): {unknown}")
@@ -813,9 +833,20 @@ class _Parser:
             raise s.error("moves", "moves must be in increasing start order")
         faults = FaultSchedule(parse_entries(s.raw("faults", []),
                                              f"{s.source}: {s._key('faults')}"))
+        stimuli_raw = s.raw("stimuli", [])
+        if not isinstance(stimuli_raw, list):
+            raise s.error("stimuli", f"expected an array of tables [[{s._key('stimuli')}]]")
+        stimuli: list[Stimulus] = []
+        for i, item in enumerate(stimuli_raw):
+            if not isinstance(item, dict):
+                raise s.error(f"stimuli[{i}]", "expected a table")
+            try:
+                stimuli.append(stimulus_from_table(item))
+            except ValueError as exc:
+                raise s.error(f"stimuli[{i}]", str(exc)) from exc
         s.done()
         return ScenarioConfig(duration=duration, seed=seed, load=load, moves=tuple(moves),
-                              commands=tuple(commands), faults=faults)
+                              commands=tuple(commands), faults=faults, stimuli=tuple(stimuli))
 
     def _timing(self, s: _Section) -> TimingConfig:
         mode = s.string("mode", "lockstep", choices=tuple(m.value for m in BenchMode))

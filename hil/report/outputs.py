@@ -254,6 +254,8 @@ def _trace_columns(config: BenchConfig, rows: Table, record: Table) -> list[
     if foc:
         columns += [(name, f64, source(rows, row[name], f64))
                     for name in ("duty_a", "duty_b", "duty_c")]
+    if foc and config.firmware.stimuli:  # the total signal at a current-loop injection point
+        columns.append(("injection_total", f64, source(record, rec["cost"], f64)))
     return columns
 
 
