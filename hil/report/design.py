@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 from typing import TYPE_CHECKING
 
 from firmware_model import design, load_observer
 from firmware_model import weights as weight_design
 from firmware_model.config import ControllerKind
+from hil.response.model import speed_crossover_hz
 
 if TYPE_CHECKING:
     from hil.config import BenchConfig
@@ -45,6 +47,10 @@ def describe_design(config: BenchConfig) -> list[str]:
             "acceleration, friction and load-estimate (T_l_hat / k_t) feed-forward",
             f"  position P K_p {g.position_kp:.4g} 1/s (designed {d.gains.position_kp:.4g} = "
             "1/(2 T_i)), speed feed-forward",
+            f"  speed loop crossover: {d.speed_crossover / (2 * math.pi):.1f} Hz by the "
+            f"symmetric optimum's 1/(a T_e); {speed_crossover_hz(fw):.1f} Hz with these gains "
+            "around the discrete current loop (what `hil response --inject i_q_ref` measures "
+            "as the loop's crossover)",
         ]
         dt = 1.0 / fw.foc.pwm_frequency
     else:

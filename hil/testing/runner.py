@@ -22,6 +22,8 @@ from hil.testing.result import BenchRun
 if TYPE_CHECKING:
     from collections.abc import Callable
 
+    from hil.testing.response import ResponseRun
+
 
 class HilMode(enum.Enum):
     """Where a test's runs go."""
@@ -144,6 +146,43 @@ class HilBench:
                 if file.is_file():
                     self.on_artifact(f"hil_{label}_{file.name}", str(file))
         return run
+
+    def response(self, config: str | Path, *, inject: str,
+                 measure: str | tuple[str, ...] = (),
+                 amplitude: float, signal: str = "multisine", f_min_hz: float = 10.0,
+                 f_max_hz: float = 1000.0, points: int = 20, offset: float = 0.0,
+                 periods: int = 4, name: str | None = None) -> ResponseRun:
+        """Measure a frequency response of ``config`` (``hil response``'s measurement, in the
+        session's mode): the stimulus at ``inject``, the responses of ``measure``.
+
+        Returns a :class:`~hil.testing.response.ResponseRun` with ``bandwidth_above``,
+        ``phase_margin_above`` and ``gain_below``; raises :class:`BenchRunError` when the
+        stimulus is refused or the run fails.
+        """
+        from hil.config import BenchConfig  # noqa: PLC0415
+        from hil.errors import BenchError  # noqa: PLC0415
+        from hil.response.files import Entry, write_all  # noqa: PLC0415
+        from hil.response.measure import measure as run_measurement  # noqa: PLC0415
+        from hil.response.stimulus import Stimulus  # noqa: PLC0415
+        from hil.testing.response import ResponseRun  # noqa: PLC0415
+
+        cfg = self._path(config)
+        signals = (tuple(s.strip() for s in measure.split(",") if s.strip())
+                   if isinstance(measure, str) else tuple(measure))
+        label = name or _safe(f"{cfg.stem}-{inject}-response")
+        out = self.artifacts / label
+        try:
+            stim = Stimulus(point=inject, signal=signal, amplitude=amplitude, offset=offset,
+                            f_min_hz=f_min_hz, f_max_hz=f_max_hz, points=points,
+                            periods=periods)
+            m = run_measurement(BenchConfig.from_toml(cfg), stim, signals, out / "run",
+                                mode=self.mode.value, bench_args=self.options.bus_args())
+            figures = write_all(out, [Entry(label, m)], figure=self.options.plots)
+        except (BenchError, ValueError) as exc:
+            raise BenchRunError(str(exc)) from exc
+        if self.on_artifact is not None:
+            self.on_artifact(f"hil_artifacts_{label}", str(out))
+        return ResponseRun(label, self.mode.value, m, out, figures)
 
     def _offline(self, cfg: Path, scen: Path | None, duration: float | None,
                  seed: int | None, out: Path) -> int:
