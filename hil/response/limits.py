@@ -101,6 +101,7 @@ def check(config: BenchConfig, plan: Plan) -> str | None:
                        f"exceeds the voltage limit u_dc/sqrt(3) = {u_lim:.3g} V"))
     if not scales:
         return None
-    scale, why = min(scales)
+    scale = min(sc for sc, _ in scales)
+    why = " and ".join(w for _, w in scales)
     return (f"stimulus {stim.signal} at {stim.point}, amplitude {amp:g} {unit}: {why}; the "
             f"largest amplitude allowed is {amp * scale:.4g} {unit}")
