@@ -116,7 +116,7 @@ class FrameReceiver:
     (1, 1, 1)
     """
 
-    def __init__(self, codec: Codec, *, max_delta: int | None = None,  # noqa: PLR0913
+    def __init__(self, codec: Codec, *, max_delta: int | None = None,
                  min_ok: int | None = None, period_s: float | None = None,
                  silence: int | None = None) -> None:
         self.codec = codec
