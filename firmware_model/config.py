@@ -108,10 +108,13 @@ class PositionMove:
 @dataclass(frozen=True, slots=True, kw_only=True)
 class ProfileReset:
     """From ``start`` (s) the reference stands still at ``theta`` (rad): the drive's
-    "position demand = actual position" when it is (re-)enabled."""
+    "position demand = actual position" when it is (re-)enabled. With ``omega`` (rad/s)
+    it runs on from ``theta`` at that constant speed instead (a cyclic synchronous
+    set-point interpolated linearly until the next one)."""
 
     start: float
     theta: float
+    omega: float = 0.0
 
 
 ProfileEntry = Move | PositionMove | ProfileReset

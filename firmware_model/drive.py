@@ -218,6 +218,24 @@ class Drive:
         self.moves.append(resolved)
         self._add(entry)
 
+    def stream(self, theta: float, omega: float = 0.0) -> None:
+        """A cyclic synchronous set-point: from the next step the reference runs from
+        ``theta`` (rad, encoder frame) at ``omega`` (rad/s), replacing the whole program
+        (the next set-point replaces it in turn, so the program stays one entry long)."""
+        self.program = [ProfileReset(start=self.k * self.period, theta=theta + self._offset,
+                                     omega=omega)]
+        self._profile_dirty = True
+
+    def reference(self, k: int | None = None) -> tuple[float, float, float]:
+        """The program's reference (theta in the encoder frame, omega, alpha) at step ``k``
+        (default: the next step)."""
+        from firmware_model.ramp import RampGenerator  # noqa: PLC0415  (cycle-free, rare)
+
+        t = (self.k if k is None else k) * self.period
+        theta, omega, alpha = RampGenerator(tuple(self.program),
+                                            theta0=self._offset).reference(t)
+        return theta - self._offset, omega, alpha
+
     def fault(self, cause: str) -> None:
         """Enter FAULT at once (a detected fault: the power stage tripped, ...)."""
         if self.state is not DriveState.FAULT:

@@ -66,7 +66,7 @@ class RampGenerator:
         for i, move in enumerate(ordered):
             next_start = ordered[i + 1].start if i + 1 < len(ordered) else math.inf
             if isinstance(move, ProfileReset):
-                hold = (move.start, move.theta, 0.0, 0.0)
+                hold = (move.start, move.theta, move.omega, 0.0)
                 if move.start == 0.0 and len(segments) == 1:
                     segments[0] = hold
                 else:
