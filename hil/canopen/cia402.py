@@ -102,7 +102,7 @@ def command_of(cw: int) -> str:
     return "enable operation"
 
 
-def next_state(state: State, cw: int, previous_cw: int, *,  # noqa: PLR0911
+def next_state(state: State, cw: int, previous_cw: int, *,
                quick_stop_option: int = 2) -> State:
     """The state after controlword ``cw`` (previous one ``previous_cw``, for the fault
     reset's rising edge) in ``state``; the same state when the command does nothing there.

@@ -40,8 +40,8 @@ class Factors:
     user_per_increment: float = 1.0
 
     @classmethod
-    def of(cls, feed: int, feed_shaft: int, gear_motor: int, gear_shaft: int,
-           increments: int, motor_revs: int) -> Factors:
+    def of(cls, feed: int, feed_shaft: int, gear_motor: int,  # noqa: PLR0917
+           gear_shaft: int, increments: int, motor_revs: int) -> Factors:
         """From 0x6092 (feed per shaft revolutions), 0x6091 (motor per shaft revolutions)
         and 0x608F (increments per motor revolutions)."""
         per_motor_rev = feed / feed_shaft * gear_shaft / gear_motor

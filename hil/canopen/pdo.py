@@ -13,7 +13,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
-from canopen.sdo import SdoAbortedError
+from canopen.objectdictionary import ODVariable
+from canopen.sdo.exceptions import SdoAbortedError
 
 if TYPE_CHECKING:
     import canopen
@@ -76,10 +77,11 @@ def check_mapping_entry(node: canopen.LocalNode, word: int) -> None:
     index, sub, bits = word >> 16, (word >> 8) & 0xFF, word & 0xFF
     od = node.object_dictionary
     try:
-        obj = od[index] if sub == 0 and not hasattr(od[index], "subindices") else od[index][sub]
+        top = od[index]
+        obj = top if isinstance(top, ODVariable) else top[sub]
     except KeyError:
         raise SdoAbortedError(ABORT_NO_MAPPING) from None
-    if not getattr(obj, "pdo_mappable", False) or len(obj) != bits:
+    if not obj.pdo_mappable or len(obj) != bits:
         raise SdoAbortedError(ABORT_NO_MAPPING)
 
 

@@ -49,6 +49,7 @@ SUBCOMMANDS: tuple[str, ...] = (
     "report",
     "dbc",
     "faults",
+    "drive",
 )
 """Subcommand modules under ``hil.cli``, in the order ``--help`` lists them."""
 
