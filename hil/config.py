@@ -35,12 +35,15 @@ Sections (all values SI unless the key carries a unit suffix)::
     [bus]        interface, channel, bitrate, fd, data_bitrate, node_id, use_python_can_config,
                  timing = {...}, kwargs = {...}
     [[scenario.faults]] kind, start_s, duration_s, parameters (see hil.faults.schedule)
-    [link]       e2e_max_delta_counter, e2e_min_ok_to_valid, max_invalid_measurements
+    [link]       e2e_max_delta_counter, e2e_min_ok_to_valid, max_invalid_measurements,
+                 resync_silence_periods
     [safety]     safe_state = "asc" | "freewheel", i_trip, omega_trip,
                  missed_command = "hold" | "zero" | "safe", safe_hold_s,
                  hold_max_ticks
     [dc_link]    the optional DC-link model (absent: an ideal source of u_dc):
                  capacitance, r_source, rectifier, u_trip, u_chopper, r_chopper
+    [plant]      integrator = "closed_form" (default: the interval solution where it
+                 applies) | "rk4" (RK4 everywhere, the reference path)
 
 The old ``[faults]`` table (``drop_measurement_every``, ``drop_command_every``) is
 replaced by the fault schedule; its keys are errors naming the new form.
@@ -75,9 +78,15 @@ from firmware_model.config import (
 from firmware_model.drive import DriveCommand
 from hil.errors import ConfigError
 from hil.faults.schedule import FaultEntry, FaultSchedule, parse_entries
-from hil.link.sequence import DEFAULT_MAX_DELTA, DEFAULT_MIN_OK, MAX_DELTA_LIMIT
+from hil.link.sequence import (
+    DEFAULT_MAX_DELTA,
+    DEFAULT_MIN_OK,
+    DEFAULT_RESYNC_SILENCE,
+    MAX_DELTA_LIMIT,
+)
 from hil.plant.params import (
     DcLinkParams,
+    Integrator,
     InverterParams,
     LoadProfile,
     MissedCommand,
@@ -87,6 +96,9 @@ from hil.plant.params import (
     SensorParams,
     table_profile,
 )
+from hil.response.apply import apply_stimuli
+from hil.response.stimulus import Stimulus
+from hil.response.stimulus import from_table as stimulus_from_table
 
 MAX_STEPS = 4_000_000
 """Most control steps a run may have (100 s of the paper's 25 µs cycle).
@@ -137,6 +149,9 @@ class ScenarioConfig:
     fault schedule."""
     source: Path | None = None
     """The scenario file it came from (None: an inline ``[scenario]``)."""
+    stimuli: tuple[Stimulus, ...] = ()
+    """``[[scenario.stimuli]]`` (or ``[[stimuli]]`` in a scenario file): frequency-response
+    stimuli (:mod:`hil.response.stimulus`)."""
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -200,12 +215,18 @@ class LinkConfig:
     ``max_invalid_measurements``  1      consecutive invalid measurement frames after
                                          which the firmware requests the safe state
                                          (``enable = 0``) and stops commanding (>= 1)
+    ``resync_silence_periods``    1      control periods of the receiver's own clock a
+                                         stream must have been silent (nothing taken)
+                                         before a new counter sequence is adopted; while
+                                         it is live, old or forged frames never are
+                                         (1..100000, default 10)
     ============================  =====  ==============================================
     """
 
     e2e_max_delta_counter: int = DEFAULT_MAX_DELTA
     e2e_min_ok_to_valid: int = DEFAULT_MIN_OK
     max_invalid_measurements: int = DEFAULT_MAX_INVALID_MEASUREMENTS
+    resync_silence_periods: int = DEFAULT_RESYNC_SILENCE
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -248,6 +269,9 @@ class BenchConfig:
     """Safe state and trips of the emulated power stage (``[safety]``)."""
     dc_link: DcLinkParams | None = None
     """The DC-link model (``[dc_link]``); None: an ideal source of ``inverter.u_dc``."""
+    integrator: Integrator = Integrator.CLOSED_FORM
+    """How the plant advances over an interval (``[plant] integrator``: ``"closed_form"``,
+    the interval solution where it applies, or ``"rk4"`` everywhere)."""
 
     @classmethod
     def from_toml(cls, path: str | Path) -> BenchConfig:
@@ -334,8 +358,10 @@ class BenchConfig:
         scenario = replace(parser._scenario(_Section(str(file), "", data)), source=file)
         # the old scenario's faults go with it; those added on top (--faults, --fault) stay
         added = self.faults.entries[len(self.scenario.faults.entries):]
+        firmware, scenario = _with_stimuli(
+            replace(self.firmware, moves=scenario.moves, stimuli=()), scenario, str(file))
         return replace(self, scenario=scenario, faults=scenario.faults.plus(added),
-                       firmware=replace(self.firmware, moves=scenario.moves))
+                       firmware=firmware)
 
     def with_rt_priority(self, priority: int) -> BenchConfig:
         """The same config with another real-time priority of the node loops (0-99)."""
@@ -357,6 +383,17 @@ TIME_SCALE_RANGE = (1e-3, 1e5)
 TORQUE_LIMIT = 1e4
 """Largest load torque (N*m) a scenario may name."""
 """Real-time scale (wall period / control period): 1e5 makes one 25 µs step 2.5 s."""
+
+
+def _with_stimuli(firmware: FirmwareConfig, scenario: ScenarioConfig,
+                  source: str) -> tuple[FirmwareConfig, ScenarioConfig]:
+    """The firmware and scenario with the scenario's stimuli applied (its load profile
+    takes a ``t_load`` stimulus; :mod:`hil.response.apply`)."""
+    try:
+        firmware, load = apply_stimuli(firmware, scenario.load, scenario.stimuli)
+    except ValueError as exc:
+        raise ConfigError(f"{source}: stimuli: {exc}") from exc
+    return firmware, replace(scenario, load=load)
 
 
 def check_range(name: str, value: float, bounds: tuple[float, float]) -> float:
@@ -614,6 +651,8 @@ class _Parser:
             max_invalid_measurements=link_s.integer(
                 "max_invalid_measurements", DEFAULT_MAX_INVALID_MEASUREMENTS, lo=1,
                 hi=1_000_000),
+            resync_silence_periods=link_s.integer(
+                "resync_silence_periods", DEFAULT_RESYNC_SILENCE, lo=1, hi=100_000),
         )
         link_s.done()
         safety = self._safety(_Section(self.source, "safety", root.raw("safety", {})),
@@ -621,6 +660,11 @@ class _Parser:
         dc_raw = root.raw("dc_link", None)
         dc_link = (None if dc_raw is None
                    else self._dc_link(_Section(self.source, "dc_link", dc_raw), inverter))
+        plant_s = _Section(self.source, "plant", root.raw("plant", {}))
+        integrator = Integrator(plant_s.string(
+            "integrator", Integrator.CLOSED_FORM.value,
+            choices=tuple(kind.value for kind in Integrator)))
+        plant_s.done()
         believed, encoder_offset = self._firmware_motor(
             _Section(self.source, "firmware", root.raw("firmware", {})), motor)
         firmware = self._controller(
@@ -630,6 +674,7 @@ class _Parser:
         # the drive's own power stage: what it applies when no fresh command came
         firmware = replace(firmware,
                            missed_holds=safety.missed_command is MissedCommand.HOLD)
+        firmware, scenario = _with_stimuli(firmware, scenario, self.source)
         if root.data:
             unknown = ", ".join(sorted(root.data))
             raise ConfigError(f"{self.source}: unknown top-level key(s)/section(s): {unknown}")
@@ -638,7 +683,7 @@ class _Parser:
         return BenchConfig(path=path, name=name, motor=motor, inverter=inverter,
                            sensors=sensors, scenario=scenario, firmware=firmware,
                            timing=timing, bus=bus, faults=scenario.faults, safety=safety,
-                           link=link, dc_link=dc_link)
+                           link=link, dc_link=dc_link, integrator=integrator)
 
     def _motor(self, s: _Section) -> PmsmParams:
         p = s.integer("p", lo=1, hi=100)
@@ -813,9 +858,20 @@ class _Parser:
             raise s.error("moves", "moves must be in increasing start order")
         faults = FaultSchedule(parse_entries(s.raw("faults", []),
                                              f"{s.source}: {s._key('faults')}"))
+        stimuli_raw = s.raw("stimuli", [])
+        if not isinstance(stimuli_raw, list):
+            raise s.error("stimuli", f"expected an array of tables [[{s._key('stimuli')}]]")
+        stimuli: list[Stimulus] = []
+        for i, item in enumerate(stimuli_raw):
+            if not isinstance(item, dict):
+                raise s.error(f"stimuli[{i}]", "expected a table")
+            try:
+                stimuli.append(stimulus_from_table(item))
+            except ValueError as exc:
+                raise s.error(f"stimuli[{i}]", str(exc)) from exc
         s.done()
         return ScenarioConfig(duration=duration, seed=seed, load=load, moves=tuple(moves),
-                              commands=tuple(commands), faults=faults)
+                              commands=tuple(commands), faults=faults, stimuli=tuple(stimuli))
 
     def _timing(self, s: _Section) -> TimingConfig:
         mode = s.string("mode", "lockstep", choices=tuple(m.value for m in BenchMode))
