@@ -51,6 +51,7 @@ SUBCOMMANDS: tuple[str, ...] = (
     "dbc",
     "faults",
     "response",
+    "drive",
 )
 """Subcommand modules under ``hil.cli``, in the order ``--help`` lists them."""
 
