@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from hil import __version__
+from hil.report import response_section
 from hil.report.plots import TABLE_COLUMNS
 
 if TYPE_CHECKING:
@@ -255,6 +256,9 @@ def render_report(runs: list[RunData]) -> str:
                 body.append("<p>No fault was scheduled or reported in these runs.</p>")
         if body:
             parts.append(f"<h2 id='{key}'>{name}</h2>" + "".join(body))
+    responses = [response_section.render(r.label, *r.response) for r in runs if r.response]
+    if responses:
+        parts.append("<h2 id='response'>Frequency response</h2>" + "".join(responses))
     shadows = [r for r in runs if r.shadow]
     if shadows:
         srows = []

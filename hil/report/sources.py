@@ -15,6 +15,7 @@ Units: s, rad, rad/s, A, N*m; latency in µs.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from dataclasses import dataclass, field
@@ -36,6 +37,7 @@ from hil.link.frames import (
     TruthPosition,
 )
 from hil.link.receiver import FrameReceiver
+from hil.report.response_section import first_run_dir, load_response
 from hil.runtime.firmware_node import TELEMETRY_PERIOD
 from hil.runtime.replay import read_recording
 
@@ -86,6 +88,8 @@ class RunData:
     histogram: tuple[list[float], list[int]] | None = None
     faults: list[FaultEvent] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
+    response: tuple[dict[str, Any], str | None] | None = None
+    """A ``hil response`` folder's ``response.json`` and Bode figure (data URI)."""
 
 
 def load_source(path: str | Path, *, node_id: int = 1) -> RunData:
@@ -99,6 +103,11 @@ def load_source(path: str | Path, *, node_id: int = 1) -> RunData:
     """
     p = Path(path)
     if p.is_dir():
+        response = load_response(p)
+        run_dir = first_run_dir(p) if response is not None else None
+        if response is not None and run_dir is not None and not (p / "trace.npz").is_file():
+            return dataclasses.replace(_load_run_dir(run_dir), label=p.name, source=p,
+                                       response=response)
         return _load_run_dir(p)
     if p.is_file():
         return _load_recording(p, node_id)
