@@ -13,10 +13,11 @@ point          current estimate    why
 ``u_q``        ``A / |R + j w L_q|``  the current the winding lets through
 =============  ==================  =========================================
 
-summed over the components (a bound on the multisine's peak), plus the friction of an
-``omega_ref`` offset. The voltage estimate sums ``|R + j w L_q|`` times each
-component's current and the back-EMF ``p psi_p`` of the largest speed (offset plus
-every component's speed amplitude); ``u_q`` adds its own amplitude. Either above its
+summed over components that act together (a multisine: a bound on its peak), the
+largest of components that follow each other (a stepped sine), plus the friction of an
+``omega_ref`` offset. The voltage estimate is ``|R + j w L_q|`` times each component's
+current plus the back-EMF ``p psi_p`` of its speed amplitude (summed or the largest,
+likewise) and of the offset; at ``u_q`` that is the amplitude itself. Either above its
 limit (``i_max``, ``u_dc / sqrt 3``) refuses the stimulus, naming the limit and the
 largest amplitude allowed (the estimates scale with the amplitude).
 """
@@ -50,32 +51,46 @@ def estimate(config: BenchConfig, plan: Plan) -> Estimate:
     m = config.motor
     k_t = m.k_t
     stim = plan.stimulus
-    current = 0.0
-    voltage = 0.0
-    speed = 0.0
-    for f, amp in plan.component_amplitudes:
-        w = 2.0 * math.pi * f
-        a = abs(amp)
-        z = math.hypot(m.r_s, w * m.l_q)
-        if stim.point == "theta_ref":
-            i, s = m.j_rotor * w * w * a / k_t, w * a
-        elif stim.point == "omega_ref":
-            i, s = m.j_rotor * w * a / k_t, a
-        elif stim.point == "i_q_ref":
-            i, s = a, k_t * a / (m.j_rotor * w)
-        elif stim.point == "t_load":
-            i, s = a / k_t, a / (m.j_rotor * w)
-        else:  # u_q
-            i = a / z
-            s = k_t * i / (m.j_rotor * w)
-            voltage += a - z * i  # the amplitude itself (z i = a)
-        current += i
-        voltage += z * i
-        speed += s
+    parts = [_component(config, stim.point, f, amp) for f, amp in plan.component_amplitudes]
+    if plan.simultaneous:
+        current = sum(p[0] for p in parts)
+        voltage = sum(p[1] for p in parts)
+        speed = sum(p[2] for p in parts)
+    else:  # one after the other: the worst one
+        current = max((p[0] for p in parts), default=0.0)
+        voltage = max((p[1] + emf_of(config) * p[2] for p in parts), default=0.0)
+        speed = 0.0
     offset_speed = abs(stim.offset) if stim.point == "omega_ref" else 0.0
     i_off = m.b_visc * offset_speed / k_t
-    emf = m.p * m.psi_p
+    emf = emf_of(config)
     return Estimate(current, i_off, voltage + emf * speed, emf * offset_speed + m.r_s * i_off)
+
+
+def emf_of(config: BenchConfig) -> float:
+    """Back-EMF per rad/s of the plant's motor, V*s/rad (``p psi_p``)."""
+    return config.motor.p * config.motor.psi_p
+
+
+def _component(config: BenchConfig, point: str, f: float, amp: float
+               ) -> tuple[float, float, float]:
+    """``(current A, voltage V without back-EMF, speed amplitude rad/s)`` of one sine."""
+    m = config.motor
+    k_t = m.k_t
+    w = 2.0 * math.pi * f
+    a = abs(amp)
+    z = math.hypot(m.r_s, w * m.l_q)
+    if point == "theta_ref":
+        i, s = m.j_rotor * w * w * a / k_t, w * a
+    elif point == "omega_ref":
+        i, s = m.j_rotor * w * a / k_t, a
+    elif point == "i_q_ref":
+        i, s = a, k_t * a / (m.j_rotor * w)
+    elif point == "t_load":
+        i, s = a / k_t, a / (m.j_rotor * w)
+    else:  # u_q: the amplitude itself drives the winding
+        i = a / z
+        s = k_t * i / (m.j_rotor * w)
+    return i, z * i, s
 
 
 def check(config: BenchConfig, plan: Plan) -> str | None:

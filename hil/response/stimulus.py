@@ -113,6 +113,8 @@ class Plan:
     """Chirps: the bins are averaged into this many log-spaced bands (0: none)."""
     component_amplitudes: tuple[tuple[float, float], ...] = field(default=())
     """``(frequency Hz, amplitude)`` of the sine components (for the limits)."""
+    simultaneous: bool = True
+    """The components act together (multisine) or one after the other (stepped sine)."""
 
     def frequencies(self) -> NDArray[np.float64]:
         """The frequency of every analysed bin, Hz, in window order."""
@@ -229,7 +231,7 @@ def plan(stim: Stimulus, dt: float) -> Plan:
         amps.append((f_exact, stim.amplitude))
         i += cycles * n
     return Plan(stim, dt, tuple(rows), tuple(windows_list), i * dt,
-                component_amplitudes=tuple(amps))
+                component_amplitudes=tuple(amps), simultaneous=False)
 
 
 def stimulus_values(rows: tuple[tuple[float, ...], ...], t: NDArray[np.float64],
