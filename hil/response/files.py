@@ -179,6 +179,10 @@ def describe(data: dict[str, Any]) -> list[str]:
     lines = []
     for run in data["runs"]:
         for sig, s in run["signals"].items():
+            if not s["coherence_min"] >= 0.0:  # NaN: the signal did not move at all
+                lines.append(f"{run['label']}: {run['point']} -> {sig}: no response at some "
+                             "frequencies (the signal did not move: raise the amplitude)")
+                continue
             bw = s["bandwidth_hz"]
             lines.append(f"{run['label']}: {run['point']} -> {sig}: bandwidth "
                          f"{'> range' if bw is None else f'{bw:.1f} Hz'}, peak "
