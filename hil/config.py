@@ -35,12 +35,15 @@ Sections (all values SI unless the key carries a unit suffix)::
     [bus]        interface, channel, bitrate, fd, data_bitrate, node_id, use_python_can_config,
                  timing = {...}, kwargs = {...}
     [[scenario.faults]] kind, start_s, duration_s, parameters (see hil.faults.schedule)
-    [link]       e2e_max_delta_counter, e2e_min_ok_to_valid, max_invalid_measurements
+    [link]       e2e_max_delta_counter, e2e_min_ok_to_valid, max_invalid_measurements,
+                 resync_silence_periods
     [safety]     safe_state = "asc" | "freewheel", i_trip, omega_trip,
                  missed_command = "hold" | "zero" | "safe", safe_hold_s,
                  hold_max_ticks
     [dc_link]    the optional DC-link model (absent: an ideal source of u_dc):
                  capacitance, r_source, rectifier, u_trip, u_chopper, r_chopper
+    [plant]      integrator = "closed_form" (default: the interval solution where it
+                 applies) | "rk4" (RK4 everywhere, the reference path)
 
 The old ``[faults]`` table (``drop_measurement_every``, ``drop_command_every``) is
 replaced by the fault schedule; its keys are errors naming the new form.
@@ -75,9 +78,15 @@ from firmware_model.config import (
 from firmware_model.drive import DriveCommand
 from hil.errors import ConfigError
 from hil.faults.schedule import FaultEntry, FaultSchedule, parse_entries
-from hil.link.sequence import DEFAULT_MAX_DELTA, DEFAULT_MIN_OK, MAX_DELTA_LIMIT
+from hil.link.sequence import (
+    DEFAULT_MAX_DELTA,
+    DEFAULT_MIN_OK,
+    DEFAULT_RESYNC_SILENCE,
+    MAX_DELTA_LIMIT,
+)
 from hil.plant.params import (
     DcLinkParams,
+    Integrator,
     InverterParams,
     LoadProfile,
     MissedCommand,
@@ -206,12 +215,18 @@ class LinkConfig:
     ``max_invalid_measurements``  1      consecutive invalid measurement frames after
                                          which the firmware requests the safe state
                                          (``enable = 0``) and stops commanding (>= 1)
+    ``resync_silence_periods``    1      control periods of the receiver's own clock a
+                                         stream must have been silent (nothing taken)
+                                         before a new counter sequence is adopted; while
+                                         it is live, old or forged frames never are
+                                         (1..100000, default 10)
     ============================  =====  ==============================================
     """
 
     e2e_max_delta_counter: int = DEFAULT_MAX_DELTA
     e2e_min_ok_to_valid: int = DEFAULT_MIN_OK
     max_invalid_measurements: int = DEFAULT_MAX_INVALID_MEASUREMENTS
+    resync_silence_periods: int = DEFAULT_RESYNC_SILENCE
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -254,6 +269,9 @@ class BenchConfig:
     """Safe state and trips of the emulated power stage (``[safety]``)."""
     dc_link: DcLinkParams | None = None
     """The DC-link model (``[dc_link]``); None: an ideal source of ``inverter.u_dc``."""
+    integrator: Integrator = Integrator.CLOSED_FORM
+    """How the plant advances over an interval (``[plant] integrator``: ``"closed_form"``,
+    the interval solution where it applies, or ``"rk4"`` everywhere)."""
 
     @classmethod
     def from_toml(cls, path: str | Path) -> BenchConfig:
@@ -633,6 +651,8 @@ class _Parser:
             max_invalid_measurements=link_s.integer(
                 "max_invalid_measurements", DEFAULT_MAX_INVALID_MEASUREMENTS, lo=1,
                 hi=1_000_000),
+            resync_silence_periods=link_s.integer(
+                "resync_silence_periods", DEFAULT_RESYNC_SILENCE, lo=1, hi=100_000),
         )
         link_s.done()
         safety = self._safety(_Section(self.source, "safety", root.raw("safety", {})),
@@ -640,6 +660,11 @@ class _Parser:
         dc_raw = root.raw("dc_link", None)
         dc_link = (None if dc_raw is None
                    else self._dc_link(_Section(self.source, "dc_link", dc_raw), inverter))
+        plant_s = _Section(self.source, "plant", root.raw("plant", {}))
+        integrator = Integrator(plant_s.string(
+            "integrator", Integrator.CLOSED_FORM.value,
+            choices=tuple(kind.value for kind in Integrator)))
+        plant_s.done()
         believed, encoder_offset = self._firmware_motor(
             _Section(self.source, "firmware", root.raw("firmware", {})), motor)
         firmware = self._controller(
@@ -658,7 +683,7 @@ class _Parser:
         return BenchConfig(path=path, name=name, motor=motor, inverter=inverter,
                            sensors=sensors, scenario=scenario, firmware=firmware,
                            timing=timing, bus=bus, faults=scenario.faults, safety=safety,
-                           link=link, dc_link=dc_link)
+                           link=link, dc_link=dc_link, integrator=integrator)
 
     def _motor(self, s: _Section) -> PmsmParams:
         p = s.integer("p", lo=1, hi=100)
