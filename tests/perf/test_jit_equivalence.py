@@ -23,6 +23,9 @@ WALL_CLOCK_KEYS = {"firmware_step_median_us", "loop_wall_s"}
 
 VARIANTS = {
     "designed": ("paper_mpc_position_designed", {}),
+    "designed_rk4": ("paper_mpc_position_designed", {"plant.integrator": "rk4"}),
+    # a salient motor: the interval solution with its i_d * i_q product
+    "foc_salient": ("paper_foc", {"motor.l_q": 0.5e-3}),
     "designed_delay1": ("paper_mpc_position_designed", {"timing.actuation_delay_steps": 1}),
     "speed_p": ("paper_mpc_speed_p", {}),
     "foc": ("paper_foc", {}),
@@ -93,7 +96,7 @@ def run(name: str) -> tuple[dict[str, np.ndarray], dict[str, object]]:
         arrays[f"sample_{field}"] = np.asarray(getattr(result.samples, field))
     arrays["leg_transitions"] = np.asarray(result.plant.leg_transitions)
     metrics = compute_metrics(config, result.plant, result.samples, result.firmware,
-                              result.loop_wall_s)
+                              result.loop_wall_s, plant_intervals=result.plant_intervals)
     return arrays, {k: v for k, v in metrics.items() if k not in WALL_CLOCK_KEYS}
 
 
