@@ -16,7 +16,17 @@ Prints medians (µs) per call and the ratio to the reference path:
   and logging), plain and compiled;
 * the offline loop on the paper cycle (``loop_wall_s``, real-time factor = 0.35 s / wall);
 * start-up: ``import numba``, first compile of every kernel into an empty cache, and the same
-  start-up with the cache filled (what every later process pays).
+  start-up with the cache filled (what every later process pays);
+* the plant's interval solution (``[plant] integrator = "closed_form"``, the default) against
+  RK4 selected (``"rk4"``): the whole offline loop on the paper cycle and the plant step alone
+  (the recorded commands replayed through the emulator's step inside one compiled loop, no
+  firmware, no Python dispatch), median of ``--runs`` alternating runs each, compiled and
+  plain Python (``HIL_JIT=0``) as ratios; the accuracy against a converged 0.1 µs RK4 over the
+  issue's two 20 ms windows (deterministic: also tests/plant/test_interval.py); the sweep
+  throughput (``hil sweep --workers 2``, runs per second) with each.
+
+    .venv/bin/python benchmarks/bench_perf.py --plant-only           # the plant part alone
+    .venv/bin/python benchmarks/bench_perf.py --plant-only --quick   # a smoke run
 
 No figure here is asserted by a test; medians are over every call, best of ``--repeat``.
 """
@@ -38,6 +48,7 @@ from typing import Any
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))  # tests.plant.converged: the accuracy reference
 CONFIGS = {
     "mpc": ROOT / "bench_configs" / "paper_mpc_position_designed.toml",
     "p_mpc": ROOT / "bench_configs" / "paper_mpc_speed_p.toml",
@@ -193,6 +204,185 @@ class NumpyRk4Plant:
         self.x = x
 
 
+
+def _load_avg() -> str:
+    try:
+        return " ".join(f"{x:.2f}" for x in os.getloadavg())
+    except OSError:
+        return "-"
+
+
+def _replay_kernel() -> Any:
+    from firmware_model.jit import kernel
+    from hil.plant.emulator import ENABLED, emulator_step
+
+    @kernel
+    def replay_steps(f: Any, n: Any, samples: Any, rows: Any, vectors: Any) -> None:
+        """The recorded gate vectors through the emulator's step, one compiled loop."""
+        for k in range(vectors.size):
+            emulator_step(f, n, samples, rows, vectors[k], 0, 0, 0, ENABLED)
+
+    return replay_steps
+
+
+def plant_figures(runs: int, steps: int | None) -> dict[str, Any]:
+    """Interval solution vs RK4 in this process's mode: loop and plant step, alternating."""
+    from dataclasses import replace
+
+    from firmware_model import jit
+    from hil.config import BenchConfig
+    from hil.plant.params import Integrator
+    from hil.runtime.offline import build_plant, simulate
+
+    config = BenchConfig.from_toml(CONFIGS["mpc"])
+    if steps is not None:
+        config = config.with_duration(steps * config.control_period)
+    configs = {i: replace(config, integrator=i) for i in Integrator}
+    loop: dict[str, list[float]] = {i.value: [] for i in Integrator}
+    firmware: dict[str, list[float]] = {i.value: [] for i in Integrator}
+    for _ in range(runs):  # alternating: the machine's drift hits both alike
+        for integrator, c in configs.items():
+            result = simulate(c)
+            loop[integrator.value].append(result.loop_wall_s)
+            firmware[integrator.value].append(statistics.median(result.firmware.step_ns) / 1e3)
+    recorded = simulate(config)
+    vectors = np.asarray(recorded.plant.vector, dtype=np.int64)
+    replay_steps = _replay_kernel()
+    step: dict[str, list[float]] = {i.value: [] for i in Integrator}
+    intervals: dict[str, Any] = {}
+    for _ in range(runs):
+        for integrator, c in configs.items():
+            plant = build_plant(c)
+            plant.start()
+            plant.reserve(vectors.size + 1)
+            buf = plant.buffers
+            if jit.JIT:  # compile (or load) outside the timing
+                replay_steps(buf.f, buf.n, buf.samples, buf.rows, vectors[:0])
+            t0 = time.perf_counter()
+            replay_steps(buf.f, buf.n, buf.samples, buf.rows, vectors)
+            step[integrator.value].append((time.perf_counter() - t0) / vectors.size * 1e6)
+            intervals[integrator.value] = plant.intervals
+    return {"jit": jit.JIT, "steps": config.steps, "sim_time_s": config.scenario.duration,
+            "loop_s": loop, "firmware_us": firmware, "plant_step_us": step,
+            "intervals": intervals}
+
+
+def accuracy_figures() -> dict[str, Any]:
+    """The issue's two 20 ms windows: max |error| vs the converged reference."""
+    from hil.config import BenchConfig
+    from hil.plant.params import Integrator
+    from tests.plant.converged import (
+        WINDOW_START,
+        closed_loop_window,
+        converged_samples,
+        cycle_text,
+        max_errors,
+        replay,
+    )
+    from tests.shipped import config_text
+
+    out: dict[str, Any] = {}
+    with tempfile.TemporaryDirectory(prefix="hil-accuracy-") as tmp:
+        for name, start in WINDOW_START.items():
+            path = Path(tmp) / f"{name}.toml"
+            path.write_text(cycle_text(config_text(CONFIGS["mpc"]), name), encoding="utf-8")
+            config = BenchConfig.from_toml(path)
+            window = closed_loop_window(config, start)
+            ref = converged_samples(config.motor, window, config.control_period)
+            out[name] = {
+                integrator.value: max_errors(replay(config.motor, window,
+                                                    config.control_period,
+                                                    integrator=integrator), ref)
+                for integrator in Integrator}
+    return out
+
+
+def sweep_figures(points: int, duration: float | None, workers: int = 2) -> dict[str, Any]:
+    """Runs per second of ``hil sweep --workers 2`` over ``points`` seeds, each integrator."""
+    out: dict[str, Any] = {}
+    seeds = ",".join(str(s) for s in range(1, points + 1))
+    for integrator in ("rk4", "closed_form"):
+        with tempfile.TemporaryDirectory(prefix="hil-sweep-") as tmp:
+            cmd = [sys.executable, "-m", "hil.cli.main", "sweep", str(CONFIGS["mpc"]),
+                   "--out", tmp, "--grid", f"scenario.seed={seeds}", "--set",
+                   f"plant.integrator={integrator}", "--workers", str(workers),
+                   "--no-progress"]
+            if duration is not None:
+                cmd += ["--duration", str(duration)]
+            t0 = time.perf_counter()
+            proc = subprocess.run(cmd, capture_output=True, text=True, check=False, cwd=ROOT)
+            wall = time.perf_counter() - t0
+            if proc.returncode != 0:
+                print(proc.stderr, file=sys.stderr)
+                out[integrator] = None
+                continue
+            out[integrator] = {"wall_s": wall, "runs_per_s": points / wall}
+    out["points"] = points
+    out["workers"] = workers
+    out["duration_s"] = duration
+    return out
+
+
+def _plain_plant_figures(runs: int, steps: int) -> dict[str, Any] | None:
+    env = {**os.environ, "HIL_JIT": "0"}
+    proc = subprocess.run([sys.executable, __file__, "--plant-worker", "--runs", str(runs),
+                           "--steps", str(steps)], capture_output=True, text=True, env=env,
+                          check=False, cwd=ROOT)
+    if proc.returncode != 0:
+        print(proc.stderr, file=sys.stderr)
+        return None
+    result: dict[str, Any] = json.loads(proc.stdout.strip().splitlines()[-1])
+    return result
+
+
+def _ratios(data: dict[str, Any]) -> tuple[float, float, float, float]:
+    loop = {k: statistics.median(v) for k, v in data["loop_s"].items()}
+    step = {k: statistics.median(v) for k, v in data["plant_step_us"].items()}
+    return (loop["rk4"], loop["closed_form"], step["rk4"], step["closed_form"])
+
+
+def plant_report(fast: dict[str, Any], plain: dict[str, Any] | None,
+                 accuracy: dict[str, Any] | None, sweep: dict[str, Any] | None,
+                 load: tuple[str, str]) -> None:
+    """Print the interval solution's figures (issue 29)."""
+    print("\nplant: interval solution (closed_form) vs RK4 selected, paper cycle (designed MPC)")
+    print(f"  load average before {load[0]}, after {load[1]}")
+    for label, data in (("compiled", fast), ("plain Python (HIL_JIT=0)", plain)):
+        if not data:
+            continue
+        l_rk4, l_cf, s_rk4, s_cf = _ratios(data)
+        runs = len(data["loop_s"]["rk4"])
+        sim = data["sim_time_s"]
+        print(f"  {label}, median of {runs} alternating runs, {data['steps']} steps:")
+        print(f"    offline loop   rk4 {l_rk4 * 1e3:8.1f} ms (RTF {sim / l_rk4:6.1f})   "
+              f"closed_form {l_cf * 1e3:8.1f} ms (RTF {sim / l_cf:6.1f})   "
+              f"speed-up {l_rk4 / l_cf:5.2f}x  (target >= 2.4x compiled)")
+        fw = {k: statistics.median(v) for k, v in data["firmware_us"].items()}
+        print(f"    firmware step inside the loop: rk4 run {fw['rk4']:.3g} µs, "
+              f"closed_form run {fw['closed_form']:.3g} µs")
+        print(f"    plant step     rk4 {s_rk4:8.3f} µs              closed_form {s_cf:8.3f} µs"
+              f"              speed-up {s_rk4 / s_cf:5.2f}x  (target >= 4x compiled)")
+        print(f"    plant_intervals: {data['intervals']}")
+    if accuracy:
+        print("  accuracy, max |error| over the 5 µs samples vs a converged 0.1 µs RK4 "
+              "(bound 1e-8 A, 1e-8 rad/s):")
+        for name, title in (("ramp", "0-20 ms from rest through the ramp start"),
+                            ("load", "50-70 ms at 200 rad/s, 0.4 N*m step at 60 ms")):
+            cf, rk = accuracy[name]["closed_form"], accuracy[name]["rk4"]
+            print(f"    {title:46s} closed_form {cf[0]:.2e} A {cf[1]:.2e} rad/s | "
+                  f"RK4 5 µs {rk[0]:.2e} A {rk[1]:.2e} rad/s")
+    if sweep:
+        dur = sweep["duration_s"]
+        span = "the whole cycle" if dur is None else f"{dur:g} s"
+        print(f"  sweep throughput, hil sweep --workers {sweep['workers']}, {sweep['points']} "
+              f"seeds of {span}:")
+        for integrator in ("rk4", "closed_form"):
+            row = sweep.get(integrator)
+            if row:
+                print(f"    {integrator:12s} {row['runs_per_s']:.3f} runs/s "
+                      f"({row['wall_s']:.1f} s)")
+
+
 STARTUP = """
 import json, time
 t0 = time.perf_counter()
@@ -272,8 +462,8 @@ def report(ref: dict[str, Any], plain: dict[str, Any] | None, fast: dict[str, An
         f = fast[key]
         ratio = f"{r / f:.0f}x" if r else "-"
         print(f"{label:38s}{_fmt(r):>11s}{_fmt(p):>14s}{_fmt(f):>11s}{ratio:>9s}")
-    print("\n(reference plant: numpy RK4, 1 µs sub-steps; the product's plant: RK4 on <= 5 µs "
-          "sub-steps, within 1e-8 A of a 0.1 µs RK4)")
+    print("\n(reference plant: numpy RK4, 1 µs sub-steps; the product's plant: the interval "
+          "solution, within 1e-8 A of a converged 0.1 µs RK4, see below)")
     sim = fast["sim_time_s"]
     print(f"\noffline loop, paper cycle ({sim:g} s, {round(sim / 25e-6)} steps of the designed "
           "MPC config):")
@@ -315,21 +505,51 @@ def main() -> int:
     parser.add_argument("--quick", action="store_true", help="2000 steps, 2 passes, no cold start")
     parser.add_argument("--no-plain", action="store_true", help="skip the plain-Python child")
     parser.add_argument("--json", metavar="PATH", help="also write the figures as JSON")
+    parser.add_argument("--runs", type=int, default=5,
+                        help="alternating runs per integrator (plant part; median)")
+    parser.add_argument("--plant-only", action="store_true",
+                        help="only the interval solution vs RK4 part")
+    parser.add_argument("--sweep-points", type=int, default=8,
+                        help="seeds in the sweep throughput figure (0: skip it)")
     parser.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
+    parser.add_argument("--plant-worker", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.quick:
         args.steps, args.repeat = 2000, 2
+        args.runs = min(args.runs, 2)
+        args.sweep_points = min(args.sweep_points, 2)
     if args.worker:
         print(json.dumps(product_figures(args.steps, args.repeat)))
+        return 0
+    if args.plant_worker:
+        print(json.dumps(plant_figures(args.runs, args.steps)))
+        return 0
+    load_before = _load_avg()
+    plant_fast = plant_figures(args.runs, 2000 if args.quick else None)
+    plant_plain = None if args.no_plain else _plain_plant_figures(
+        max(1, min(args.runs, 3)), 400 if args.quick else 2000)
+    accuracy = accuracy_figures()
+    sweep = (sweep_figures(args.sweep_points, 0.02 if args.quick else None)
+             if args.sweep_points > 0 else None)
+    if args.plant_only:
+        plant_report(plant_fast, plant_plain, accuracy, sweep, (load_before, _load_avg()))
+        if args.json:
+            Path(args.json).write_text(json.dumps({"plant": plant_fast, "plant_plain": plant_plain,
+                                                   "accuracy": accuracy, "sweep": sweep},
+                                                  indent=2) + "\n")
         return 0
     fast = product_figures(args.steps, args.repeat)
     ref = reference_figures(min(args.steps, 2000), 1)
     plain = None if args.no_plain else _plain_figures(min(args.steps, 4000), args.repeat)
     startup = None if args.quick else startup_figures()
     report(ref, plain, fast, startup)
+    plant_report(plant_fast, plant_plain, accuracy, sweep, (load_before, _load_avg()))
     if args.json:
         Path(args.json).write_text(json.dumps({"reference": ref, "plain": plain, "fast": fast,
-                                               "startup": startup}, indent=2) + "\n")
+                                               "startup": startup, "plant": plant_fast,
+                                               "plant_plain": plant_plain,
+                                               "accuracy": accuracy, "sweep": sweep},
+                                              indent=2) + "\n")
     return 0
 
 

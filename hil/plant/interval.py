@@ -55,10 +55,14 @@ if TYPE_CHECKING:
 
 _EPS_T = 1e-12
 """Two instants closer than this (s) are the same instant (as :mod:`hil.plant.pmsm`)."""
-EPS_SERIES = 2.0**-53
-"""A series is summed until an order falls below this fraction (the unit roundoff) of the
-scale of its quantity and below the order before it: the terms left out then sum to
-less than the rounding of the sum (they shrink by ``~p omega h / k`` per order)."""
+EPS_SERIES = 1e-13
+"""A series is summed until an order falls below this fraction of the scale of its
+quantity and below the order before it (the terms left out shrink by ``~p omega h / k``
+per order). 1e-13 is ~1000 units of rounding: over the issue's 20 ms windows the error
+stays at the rounding floor (0.8e-12 and 1.7e-12 A; the unit roundoff 2^-53 takes one
+order more for 0.7e-12 and 1.6e-12 A, 1e-11 one order less for 2.7e-11 A)."""
+_RECIPROCAL = tuple(1.0 / (k + 1.0) for k in range(lay.SERIES_ORDER))
+"""1 / (k + 1): a table, not a division per order."""
 _M = lay.SERIES_ORDER + 1
 _D = lay.SERIES
 _Q = _D + _M
@@ -137,7 +141,7 @@ def expand(  # noqa: PLR0917  (positional kernel)
             load_k = slope * h
         else:
             load_k = 0.0
-        g = 1.0 / (k + 1.0)  # one division per order, not six
+        g = _RECIPROCAL[k]
         wk = f[b_w + k]
         qk = f[b_q + k]
         d1 = (hd * g) * (u_d - r_s * f[b_d + k] + pl_q * wq)
