@@ -44,11 +44,13 @@ SUBCOMMANDS: tuple[str, ...] = (
     "probe",
     "dashboard",
     "sweep",
+    "campaign",
     "replay",
     "shadow",
     "report",
     "dbc",
     "faults",
+    "response",
 )
 """Subcommand modules under ``hil.cli``, in the order ``--help`` lists them."""
 
