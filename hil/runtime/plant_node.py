@@ -15,7 +15,9 @@ physics for that tick, not latched). No command at all for ``watchdog_ticks``
 ticks trips the watchdog: the plant latches its safe state
 (``[safety] safe_state``: active short circuit or freewheel through the diodes),
 keeps stepping it for ``safe_hold_s`` of simulated time so the trace shows the
-currents decaying, and ends the run. The watchdog counts the ticks the firmware had to
+currents decaying, and ends the run. A plant cut off from the bus (the hub or its
+adapter gone) latches its safe state at once, steps it for ``safe_hold_s`` without pacing
+and ends with the transport error. The watchdog counts the ticks the firmware had to
 answer in since the first measurement it left unanswered went out: a tick is a whole one
 when at least half a period of wall time passed since the previous one, and the fraction
 of a period that passed otherwise. When the plant itself
@@ -688,6 +690,20 @@ class PlantNode:
                 if len(sent_at) > 512:
                     for old in [i for i in sent_at if i < k - 256]:
                         del sent_at[old]
+        except TransportError:
+            # cut off from the bus (the hub or the adapter gone): no command can come any
+            # more, so the safe state latches now (the watchdog would after watchdog_ticks)
+            # and its decay is stepped to the end of safe_hold_s; the run then ends as the
+            # transport error it is (docs/design/safe_state.md)
+            left = min(stop_at - emulator.steps, hold_ticks) if emulator.latched else hold_ticks
+            if not emulator.latched:
+                emulator.latch(LatchCause.WATCHDOG)
+                logger.error("bus lost at tick %d: safe state (%s) at once, stepped for "
+                             "%d ticks", emulator.steps, self.config.safety.safe_state.value,
+                             left)
+            for _ in range(max(left, 0)):
+                emulator.step(idle)
+            raise
         finally:
             timing.loop_wall_s = clock() - t_first
             gc_pause.stop()
