@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import secrets
 import time
+from pathlib import Path
 from typing import TYPE_CHECKING
 
 from firmware_model.drive import (
@@ -53,6 +54,10 @@ examples:
   hil move $BUS --position 2.0 --omega-max 60 --alpha 3000 --wait-target 0.005
   hil move $BUS --velocity 50 --alpha 2000 --at-step 40000
   hil move $BUS --quick-stop --wait-state SwitchOnDisabled
+  hil drive $CFG --node-id 5 $BUS &        # a CiA 402 drive on CANopen
+  hil move --protocol canopen --node-id 5 $BUS --position 6.283 --omega-max 30 \
+      --alpha 1000 --wait-target 0.001
+  hil move $CFG --protocol canopen --node-id 5 $BUS --csp bench_configs/scenarios/paper_cycle.toml
 
 exit codes: 0 sent (and the wait condition met), 1 the wait timed out, 2 bad usage or an
 unarmed physical bus, 3 bus failure or no heartbeat from the drive.
@@ -109,6 +114,17 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
     parser.add_argument("--timeout", type=float, default=30.0, metavar="S",
                         help="how long to wait for heartbeats and conditions "
                         "(default: %(default)s s)")
+    c = parser.add_argument_group("CANopen (--protocol canopen: any CiA 402 drive)")
+    c.add_argument("--protocol", choices=("hil", "canopen"), default="hil",
+                   help="hil: this bench's DBC frames (default); canopen: CiA 402 over "
+                   "CANopen through canopen's BaseNode402, --node-id 1..127")
+    c.add_argument("--eds", type=Path, default=None, metavar="FILE",
+                   help="the drive's EDS (default: dbc/hil_drive.eds, `hil drive`'s)")
+    c.add_argument("--csp", default=None, metavar="SCENARIO",
+                   help="stream the scenario's moves as cyclic synchronous positions "
+                   "(needs CONFIG), one RPDO1 + SYNC per --sync-period")
+    c.add_argument("--sync-period", type=float, default=0.001, metavar="S",
+                   help="SYNC period of --csp (default: %(default)s s)")
     add_bus_options(parser)
     parser.set_defaults(func=run)
 
@@ -147,8 +163,36 @@ def _drive_heartbeat(bus: can.BusABC, rx: FrameReceiver, timeout: float) -> Hear
                          f"{bus.channel_info}: is the drive (`hil firmware`) on this bus?")
 
 
+def _run_canopen(args: argparse.Namespace) -> int:
+    from hil.cli import move_canopen  # noqa: PLC0415
+
+    node_id = args.node_id
+    if node_id is None or not 1 <= node_id <= 127:
+        raise ConfigError(f"--protocol canopen needs --node-id 1..127, got {node_id}")
+    if not 0.0001 <= args.sync_period <= 1.0:
+        raise ConfigError(f"--sync-period must be 0.1 ms .. 1 s, got {args.sync_period}")
+    if args.csp is None:
+        _items(args)  # the same checks of the command line as the hil protocol's
+    args.node_id = None  # not the bench's axis id (0..63)
+    config = BenchConfig.from_toml(args.config) if args.config else None
+    base = config.bus if config is not None else BusSettings()
+    settings = bus_settings(base, args, where=f"{args.config}: [bus]" if args.config else "[bus]")
+    refuse_in_process_bus(settings, "hil move (the drive is another process)")
+    settings = require_standalone_bus(settings)
+    bus = open_armed_bus(settings, armed=args.arm,
+                         what="CiA 402 commands and set-points (they would move a real axis)")
+    try:
+        return move_canopen.run(args, bus, node_id, config)
+    finally:
+        bus.shutdown()
+
+
 def run(args: argparse.Namespace) -> int:
     """Execute ``hil move``."""
+    if args.protocol == "canopen":
+        return _run_canopen(args)
+    if args.csp is not None or args.eds is not None:
+        raise ConfigError("--csp and --eds need --protocol canopen")
     commands, move = _items(args)
     config = BenchConfig.from_toml(args.config) if args.config else None
     base = config.bus if config is not None else BusSettings()
