@@ -9,7 +9,7 @@ gaps the firmware bridged and the deadline misses of real-time runs.
     .venv/bin/python benchmarks/bench_lost_frames.py                      # offline, full cycle
     .venv/bin/python benchmarks/bench_lost_frames.py --modes realtime     # 3 x 140 s wall
     .venv/bin/python benchmarks/bench_lost_frames.py --modes offline lockstep --duration 0.1
-    .venv/bin/python benchmarks/bench_lost_frames.py --missed-command hold   # SPEC §3 rule
+    .venv/bin/python benchmarks/bench_lost_frames.py --missed-command hold   # spec.md §3 rule
 
 Real-time figures are wall-clock and depend on the machine's load (deadline misses hold a
 vector one more period, the same physics as a lost frame): run them on an idle machine.

@@ -183,7 +183,7 @@ class EkfTuning:
 
 @dataclass(frozen=True, slots=True, kw_only=True)
 class FocTuning:
-    """Gains of the cascade FOC baseline (SPEC §1 starting values).
+    """Gains of the cascade FOC baseline (docs/design/spec.md §1 starting values).
 
     ==================  ==========  ===============================
     ``pwm_frequency``   Hz          centre-aligned SVPWM carrier
@@ -207,18 +207,18 @@ class FocTuning:
 class FirmwareConfig:
     """Everything one firmware instance needs.
 
-    ===========================  =====  ===========================================
-    ``kind``                     -      control structure
-    ``t_s``                      s      MPC / EKF sampling time (FOC uses 1/pwm)
-    ``u_dc``                     V      DC-link voltage the firmware assumes
-    ``i_max``                    A      current limit of (21) and of FOC
-    ``position_kp``              1/s    P position gain (mpc_speed_p)
-    ``actuation_delay_steps``    1      0: vector acts in the period it was computed
-                                        for; 1: in the next (firmware compensates)
-    ``moves``                    -      reference program known at build time
-                                        (a Drive starts empty and receives moves)
-    ``quick_stop_alpha``         rad/s² quick-stop deceleration
-    ===========================  =====  ===========================================
+    ===========================  ======  ===========================================
+    ``kind``                     -       control structure
+    ``t_s``                      s       MPC / EKF sampling time (FOC uses 1/pwm)
+    ``u_dc``                     V       DC-link voltage the firmware assumes
+    ``i_max``                    A       current limit of (21) and of FOC
+    ``position_kp``              1/s     P position gain (mpc_speed_p)
+    ``actuation_delay_steps``    1       0: vector acts in the period it was computed
+                                         for; 1: in the next (firmware compensates)
+    ``moves``                    -       reference program known at build time
+                                         (a Drive starts empty and receives moves)
+    ``quick_stop_alpha``         rad/s²  quick-stop deceleration
+    ===========================  ======  ===========================================
     """
 
     kind: ControllerKind

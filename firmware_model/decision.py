@@ -15,8 +15,8 @@ Two operations on an :class:`~firmware_model.firmware.MpcFirmware` right after i
 Both read and write the firmware's flat workspace (:mod:`firmware_model.workspace`)
 with the kernels the step itself uses; nothing here runs per step unless asked.
 
-Example
--------
+Examples
+--------
 >>> from firmware_model.config import ControllerKind, FirmwareConfig, MotorModel
 >>> from firmware_model.firmware import MpcFirmware
 >>> from firmware_model.ramp import paper_moves

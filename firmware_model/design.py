@@ -42,8 +42,8 @@ observer's ~6 % overshoot leaves the band for more than 3 ms on the other two mo
 At standstill the estimate does not settle to +-5 % of a small step: the rotor hunts
 over 1-3 encoder counts and each count step reads as a load change (see README).
 
-Example
--------
+Examples
+--------
 >>> from firmware_model.config import MotorModel, SensorModel
 >>> m = MotorModel(r_s=0.12, l_d=3.3e-4, l_q=3.3e-4, psi_p=0.07 / 7.5, p=5,
 ...                j_rotor=5.88e-4, b_visc=1e-4)

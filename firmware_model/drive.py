@@ -137,8 +137,8 @@ class Drive:
     initial : DriveState
         Start state (SWITCH_ON_DISABLED: a drive that waits for ``enable``).
 
-    Example
-    -------
+    Examples
+    --------
     >>> from firmware_model.config import ControllerKind, FirmwareConfig, MotorModel
     >>> from firmware_model.firmware import build_firmware
     >>> from firmware_model.signals import Measurement

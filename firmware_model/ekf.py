@@ -18,8 +18,8 @@ The kernels (:func:`predict_with_jacobian`, :func:`propagate_covariance`,
 :func:`correct`) use plain floats; the firmware's step kernels call them on their
 workspace (:mod:`firmware_model.workspace`).
 
-Example
--------
+Examples
+--------
 >>> from firmware_model.config import EkfTuning, MotorModel
 >>> from firmware_model.predictor import model_params
 >>> m = MotorModel(r_s=0.12, l_d=3.3e-4, l_q=3.3e-4, psi_p=0.07 / 7.5, p=5,

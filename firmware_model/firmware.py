@@ -7,7 +7,7 @@
 * :class:`~firmware_model.foc.FocFirmware` (``foc``): cascade FOC + SVPWM,
   answering with a :class:`~firmware_model.signals.PwmCommand`.
 
-Timing (SPEC §3, the plant follows it exactly). The ``k``-th call of ``step``
+Timing (docs/design/spec.md §3, the plant follows it exactly). The ``k``-th call of ``step``
 handles the measurement sampled at ``t_k = k * control_period``.
 
 * ``actuation_delay_steps = 0``: the returned command acts over
@@ -24,8 +24,8 @@ interval, so its prediction for the next measurement is consistent.
 Everything is deterministic; the only clock use is the optional busy-wait of
 ``extra_compute_delay`` (:func:`firmware_model.clock.busy_wait`).
 
-Example
--------
+Examples
+--------
 >>> from firmware_model.config import ControllerKind, FirmwareConfig, MotorModel
 >>> from firmware_model.ramp import paper_moves
 >>> from firmware_model.signals import Measurement

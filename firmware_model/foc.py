@@ -1,6 +1,6 @@
 """Cascade FOC baseline: P position -> PI speed -> PI currents -> centre-aligned SVPWM.
 
-Once per PWM period ``T = 1/pwm_frequency`` (SPEC §1, "with the common
+Once per PWM period ``T = 1/pwm_frequency`` (docs/design/spec.md §1, "with the common
 compensations"):
 
 1. Position P (``position_kp``, 1/s) with speed feed-forward:
@@ -25,7 +25,7 @@ ramps, the FOC and MPC see the speed through the same filter (a fair comparison)
 its load estimate rejects a load step (or the torque a wrong J leaves short during a
 ramp) at the observer's pace instead of the speed PI integral's (a 7.6 A step needs
 7.6 A / K_i = 5.2 mrad of integrated speed error with the paper motor's 1458 A/rad).
-The log's ``t_load_hat`` stays NaN, as SPEC §5 wants for FOC
+The log's ``t_load_hat`` stays NaN, as docs/design/spec.md §5 wants for FOC
 (:attr:`FocFirmware.state_estimate` has the estimate).
 
 Why the two feed-forwards beyond the classic decoupling and back-EMF (measured with
@@ -44,8 +44,8 @@ Why the two feed-forwards beyond the classic decoupling and back-EMF (measured w
 With ``actuation_delay_steps = 1`` the controller runs on the EKF's prediction at
 ``t_{k+1}`` (made with the duties already applied), the usual delay compensation.
 
-Example
--------
+Examples
+--------
 >>> from firmware_model.config import ControllerKind, FirmwareConfig, MotorModel
 >>> from firmware_model.signals import Measurement
 >>> m = MotorModel(r_s=0.12, l_d=3.3e-4, l_q=3.3e-4, psi_p=0.07 / 7.5, p=5,
@@ -327,7 +327,8 @@ class FocFirmware(_w.WorkspaceFirmware):
     def log(self) -> FirmwareLog:
         """References and corrected estimates at ``t_k``; cost NaN (no cost in FOC).
 
-        ``t_load_hat`` is NaN (SPEC §5 fixes it for FOC); the estimate the speed loop feeds
+        ``t_load_hat`` is NaN (docs/design/spec.md §5 fixes it for FOC); the estimate the speed
+        loop feeds
         forward is available through :attr:`state_estimate`.
         """
         return FirmwareLog(*_w.read_block(self._ws, _w.LOG, _w.LOG_SIZE))

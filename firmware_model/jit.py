@@ -30,8 +30,8 @@ reused. The cache therefore lives in a directory named after a digest of every k
 source file (``HIL_JIT_CACHE_DIR`` overrides the parent directory; default
 ``$XDG_CACHE_HOME/pmsm-hil-bench/numba``).
 
-Example
--------
+Examples
+--------
 >>> @kernel
 ... def add(a: float, b: float) -> float:
 ...     return a + b

@@ -21,8 +21,8 @@ forms ``omega_ref`` from the P position controller.
 
 Candidate order (ties go to the first): states 0, 1, 2, 3, 4, 5, 6.
 
-Example
--------
+Examples
+--------
 >>> from firmware_model.config import MotorModel
 >>> from firmware_model.predictor import model_params
 >>> m = MotorModel(r_s=0.12, l_d=3.3e-4, l_q=3.3e-4, psi_p=0.07 / 7.5, p=5,

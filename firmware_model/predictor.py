@@ -1,6 +1,6 @@
 """Taylor discrete model of the PMSM (paper eq. (10)) over one sampling step.
 
-Continuous model (SPEC §1, physical signs)::
+Continuous model (docs/design/spec.md §1, physical signs)::
 
     L_d di_d/dt = u_d - R i_d + p w L_q i_q
     L_q di_q/dt = u_q - R i_q - p w L_d i_d - p w psi_p
@@ -26,8 +26,8 @@ State layout everywhere: ``x = (i_d, i_q, omega, theta, t_load)`` in
 
 The kernels take and return plain floats and tuples (hot path; numba-friendly).
 
-Example
--------
+Examples
+--------
 >>> from firmware_model.config import MotorModel
 >>> m = MotorModel(r_s=0.12, l_d=3.3e-4, l_q=3.3e-4, psi_p=0.07 / 7.5, p=5,
 ...                j_rotor=5.88e-4, b_visc=1e-4)

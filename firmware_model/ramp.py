@@ -5,8 +5,8 @@ closed-form integrals (paper eqs (22)-(23)), so ``reference(t)`` has no
 integration error and a ramp ends exactly when the speed reaches its target
 (e.g. at ``0.005 + 200/4500`` s for the paper's first move).
 
-Example
--------
+Examples
+--------
 >>> from firmware_model.config import Move, PositionMove, ProfileReset
 >>> gen = RampGenerator((Move(start=0.005, omega_target=200.0, alpha=4500.0),))
 >>> theta, omega, alpha = gen.reference(0.005 + 200.0 / 4500.0)
@@ -208,7 +208,8 @@ def position_segments(t0: float, theta0: float, omega0: float,
 
 
 def paper_moves() -> tuple[Move, ...]:
-    """The paper's working cycle (SPEC §1): +4500 rad/s^2 to 200 rad/s at 5 ms, back at 0.2 s."""
+    """The paper's working cycle (docs/design/spec.md §1): +4500 rad/s^2 to 200 rad/s at 5 ms, back
+    at 0.2 s."""
     return (
         Move(start=0.005, omega_target=200.0, alpha=4500.0),
         Move(start=0.2, omega_target=0.0, alpha=4500.0),

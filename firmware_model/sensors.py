@@ -10,8 +10,8 @@
   The first reading is taken in ``[-N/2, N/2)`` so a rotor starting just below zero
   does not start one turn away.
 
-Example
--------
+Examples
+--------
 >>> enc = EncoderUnwrapper(65536)
 >>> enc.update(65535), enc.update(1)
 (-1, 1)

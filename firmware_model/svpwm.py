@@ -11,8 +11,8 @@ zero vector 000 (where the currents are sampled). Over one period the mean pole
 voltage is ``d_x u_dc`` and the mean alpha-beta voltage is
 ``u_dc * clarke(d_a, d_b, d_c)`` (:func:`mean_voltage`).
 
-Example
--------
+Examples
+--------
 >>> codes = modulate(10.0, 0.0, 48.0)
 >>> u_alpha, u_beta = mean_voltage(codes, 48.0)
 >>> abs(u_alpha - 10.0) < 48.0 / 4095, abs(u_beta) < 48.0 / 4095

@@ -1,6 +1,6 @@
 """Amplitude-invariant Clarke/Park transforms and the inverter's switching states.
 
-Conventions (SPEC §1):
+Conventions (docs/design/spec.md §1):
 
 * Clarke with the factor 2/3 (amplitude invariant): a balanced phase current of
   amplitude ``I`` gives ``|i_alpha_beta| = I``.
@@ -13,8 +13,8 @@ Conventions (SPEC §1):
 All functions take and return plain floats (no numpy), so the same source runs in
 the firmware's hot path.
 
-Example
--------
+Examples
+--------
 >>> i_d, i_q = park(*clarke(1.0, -0.5, -0.5), 0.0)
 >>> round(i_d, 12), round(i_q, 12)
 (1.0, 0.0)

@@ -1,7 +1,7 @@
 """Weights of cost (17): paper Table II in two readings, and pole-placement design.
 
 Near its operating point cost (17) acts like a linear controller on the
-q current reached at the end of the step (SPEC §1). With ``T`` the sampling step,
+q current reached at the end of the step (docs/design/spec.md §1). With ``T`` the sampling step,
 the sensitivities of the predicted speed and position to that current are
 ``c_omega = T k_t / (2 J)`` and ``c_theta = T^2 k_t / (6 J)``; minimising (17) over
 a continuous ``i_q`` gives ``i_q = i_ff + K_theta e_theta + K_omega e_omega`` with::
@@ -14,8 +14,8 @@ Table II read in SI mechanical units gives zeta ~ 0.07 (an oscillation of
 ~ +-0.035 rad). Read with theta and omega in *electrical* units (w1 and w2 times
 p^2) it gives zeta ~ 0.33 and works well.
 
-Example
--------
+Examples
+--------
 >>> from firmware_model.config import MotorModel
 >>> m = MotorModel(r_s=0.12, l_d=3.3e-4, l_q=3.3e-4, psi_p=0.07 / 7.5, p=5,
 ...                j_rotor=5.88e-4, b_visc=1e-4)

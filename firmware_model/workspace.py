@@ -31,28 +31,28 @@ Variant fields follow (:mod:`firmware_model.firmware`, :mod:`firmware_model.foc`
 then the ramp generator's segments (4 floats each, ``iw[NSEG]`` of them) from
 ``ws[SEG]``.
 
-============  ===============================================================
-int offset    meaning
-============  ===============================================================
-``K``         steps handled since reset
-``VEC``       last switching state (MPC)
-``DELAY``     actuation delay, 0 or 1
-``POSITION``  1: full MPC position control, 0: P + MPC speed
-``ENC_LAST``  last encoder reading (-1 before the first)
-``ENC_TOTAL`` multi-turn count
-``ENC_N``     counts per revolution
-``NSEG``      number of ramp segments
-``CODES``     3 duty codes applied last (FOC)
-``GAPS``      measurement gaps bridged since reset (counter jumps > 1)
-``GAP_PERIODS`` control periods those gaps spanned without a measurement
-``MISSED_HOLDS`` 1: a period without a fresh command holds the last one; 0: no voltage
-``INIT``      1: initialise the estimate from the next measurement (first step,
-              and after a restart of a drive being re-enabled)
-``OBS_ON``    1: the two-mode load observer supplies the logged ``t_load_hat`` (MPC), 0: the
-              EKF's own
-``OBS_BACK``  the observer's ring, steps
-``OBS_FILL``  the observer's ring fill, head and previous count (3 ints)
-============  ===============================================================
+================  ===============================================================
+int offset        meaning
+================  ===============================================================
+``K``             steps handled since reset
+``VEC``           last switching state (MPC)
+``DELAY``         actuation delay, 0 or 1
+``POSITION``      1: full MPC position control, 0: P + MPC speed
+``ENC_LAST``      last encoder reading (-1 before the first)
+``ENC_TOTAL``     multi-turn count
+``ENC_N``         counts per revolution
+``NSEG``          number of ramp segments
+``CODES``         3 duty codes applied last (FOC)
+``GAPS``          measurement gaps bridged since reset (counter jumps > 1)
+``GAP_PERIODS``   control periods those gaps spanned without a measurement
+``MISSED_HOLDS``  1: a period without a fresh command holds the last one; 0: no voltage
+``INIT``          1: initialise the estimate from the next measurement (first step,
+                  and after a restart of a drive being re-enabled)
+``OBS_ON``        1: the two-mode load observer supplies the logged ``t_load_hat`` (MPC), 0: the
+                  EKF's own
+``OBS_BACK``      the observer's ring, steps
+``OBS_FILL``      the observer's ring fill, head and previous count (3 ints)
+================  ===============================================================
 """
 
 from __future__ import annotations

@@ -2,7 +2,7 @@
 
 Every run (offline, bench, node) ends with exactly one :class:`EndReason`. The
 orchestrator writes it into ``timing.json`` (``ended_by``) and into ``manifest.json``,
-and ``hil`` exits with :func:`exit_code` of it (SPEC §5):
+and ``hil`` exits with :func:`exit_code` of it (docs/design/spec.md §5):
 
 ===================  =====  ========================================================
 ``ended_by``         exit   meaning
@@ -75,7 +75,7 @@ _SIGNAL_REASONS: dict[int, EndReason] = {
 
 
 def exit_code(reason: EndReason) -> int:
-    """The ``hil`` exit code of a run that ended by ``reason`` (SPEC §5)."""
+    """The ``hil`` exit code of a run that ended by ``reason`` (docs/design/spec.md §5)."""
     return _EXIT_CODES[reason]
 
 

@@ -1,6 +1,6 @@
 """One exception hierarchy for the bench (python-can's CanError style).
 
-Exit codes (SPEC §5): ConfigError -> 2, TransportError -> 3, CheckFailedError -> 1.
+Exit codes (docs/design/spec.md §5): ConfigError -> 2, TransportError -> 3, CheckFailedError -> 1.
 """
 
 from __future__ import annotations

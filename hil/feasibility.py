@@ -14,8 +14,8 @@ check evaluates just before and just after every step. A cycle that needs more t
 the limits cannot be followed by any controller; ``hil check`` refuses it (exit 1),
 ``hil simulate`` and ``hil bench`` warn.
 
-Example
--------
+Examples
+--------
 >>> from pathlib import Path
 >>> import hil
 >>> from hil.config import BenchConfig

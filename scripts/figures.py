@@ -1,11 +1,12 @@
-"""Regenerate the README's tables of controller figures (offline runs, this machine).
+"""Regenerate the docs' tables of controller figures (offline runs, this machine).
 
-    .venv/bin/python scripts/figures.py            # rewrite the tables in README.md
+    .venv/bin/python scripts/figures.py            # rewrite the tables in docs/ (and README.md)
     .venv/bin/python scripts/figures.py --print    # print them only
 
-Each table sits between ``<!-- figures:NAME -->`` and ``<!-- /figures:NAME -->`` in
-README.md and is replaced whole. Everything is the offline closed loop, which the lockstep
-bench reproduces bit for bit; seeds as stated in each table.
+Each table sits between ``<!-- figures:NAME -->`` and ``<!-- /figures:NAME -->`` in one of
+the docs' pages (``docs/**/*.md``) or README.md and is replaced whole. Everything is the
+offline closed loop, which the lockstep bench reproduces bit for bit; seeds as stated in
+each table.
 """
 
 from __future__ import annotations
@@ -255,25 +256,30 @@ def main() -> int:
     """Regenerate (or print) the tables."""
     parser = argparse.ArgumentParser(description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--print", action="store_true", help="print, do not rewrite README.md")
+    parser.add_argument("--print", action="store_true", help="print, do not rewrite the pages")
     parser.add_argument("--only", choices=sorted(TABLES), action="append",
                         help="only these tables (repeatable)")
     args = parser.parse_args()
-    readme = ROOT / "README.md"
-    text = readme.read_text(encoding="utf-8")
+    pages = [ROOT / "README.md",
+             *sorted(p for p in (ROOT / "docs").rglob("*.md") if "_build" not in p.parts)]
+    texts = {page: page.read_text(encoding="utf-8") for page in pages}
     for name in args.only or list(TABLES):
         table = TABLES[name]()
         print(f"== {name}\n{table}\n", flush=True)
         pattern = re.compile(rf"(<!-- figures:{name} -->\n)(?:.*?\n)?(<!-- /figures:{name} -->)",
                              re.DOTALL)
         if not args.print:
-            if not pattern.search(text):
-                print(f"README.md has no <!-- figures:{name} --> block", file=sys.stderr)
+            holders = [page for page, text in texts.items() if pattern.search(text)]
+            if not holders:
+                print(f"no page has a <!-- figures:{name} --> block", file=sys.stderr)
                 return 1
-            text = pattern.sub(lambda mt, body=table: mt.group(1) + body + "\n" + mt.group(2),
-                               text)
+            for page in holders:
+                texts[page] = pattern.sub(
+                    lambda mt, body=table: mt.group(1) + body + "\n" + mt.group(2), texts[page])
     if not args.print:
-        readme.write_text(text, encoding="utf-8")
+        for page, text in texts.items():
+            if text != page.read_text(encoding="utf-8"):
+                page.write_text(text, encoding="utf-8")
     return 0
 
 

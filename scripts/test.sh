@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
-# The project's test command: lint, types, architecture contract, the test suite, and the
-# SocketCAN (vcan0) tests (inside a VM when this kernel has no CAN; see scripts/vcan-vm.sh).
+# The project's test command: lint, types, architecture contracts, the docs build, the test
+# suite, and the SocketCAN (vcan0) tests (inside a VM when this kernel has no CAN; see
+# scripts/vcan-vm.sh).
 #   bash scripts/test.sh            everything
 #   bash scripts/test.sh --no-vcan  skip the vcan stage (quick local run)
 set -uo pipefail
@@ -15,8 +16,10 @@ step "ruff"
 .venv/bin/ruff check . || status=1
 step "mypy (strict)"
 .venv/bin/mypy || status=1
-step "import-linter (core stays pure)"
+step "import-linter (layers one way, core stays pure)"
 .venv/bin/lint-imports || status=1
+step "docs (Sphinx -W, doctests of the pages and the docstrings)"
+bash scripts/docs.sh || status=1
 step "pytest"
 "$py" -m pytest -m "not vcan" -p no:cacheprovider
 rc=$?

@@ -280,7 +280,8 @@ def _finish(folder: RunFolder, args: argparse.Namespace, config: BenchConfig,  #
     ended_by = outcome.ended_by
     console.print(f"bus: {outcome.interface} {outcome.channel} ({outcome.transport_reason})")
     nodes = NodeTables.open(outcome.work)
-    # SPEC §5: the loop alone, as the plant timed it (first to last control step); the
+    # docs/design/spec.md §5: the loop alone, as the plant timed it (first to last control step);
+    # the
     # orchestrator's own span (children's start-up, logs) only if the plant did not say
     loop_wall_s = (nodes.plant_timing.loop_wall_s if nodes.plant_timing.loop_wall_s > 0.0
                    else outcome.loop_wall_s)

@@ -2,7 +2,7 @@
 
 Each module in :data:`SUBCOMMANDS` provides ``add_subparser(subparsers)`` which
 registers its parser and ``set_defaults(func=...)``; ``func(args) -> int`` returns
-the exit code (SPEC §5: 0 ok, 1 check failed, 2 bad usage/config/input,
+the exit code (docs/design/spec.md §5: 0 ok, 1 check failed, 2 bad usage/config/input,
 3 bus/transport/peer failure, 130 interrupted).
 """
 
@@ -125,7 +125,8 @@ def _fast_exit(code: int) -> None:
 
 
 def _dispatch(args: argparse.Namespace) -> int:
-    """Run the subcommand; every failure becomes one line and an exit code (SPEC §5)."""
+    """Run the subcommand; every failure becomes one line and an exit code (docs/design/spec.md
+    §5)."""
     try:
         code: int = args.func(args)
     except KeyboardInterrupt as exc:

@@ -99,8 +99,8 @@ class LiveDashboard:
     clock : Callable[[], float]
         Dashboard clock (s), default :func:`time.monotonic`.
 
-    Example
-    -------
+    Examples
+    --------
     >>> from io import StringIO
     >>> from hil.link.codec import Codec
     >>> console = Console(file=StringIO(), width=80, color_system=None)

@@ -86,8 +86,8 @@ _STATE_STYLE = {
 def sparkline(values: Sequence[float], width: int) -> str:
     """A trend line of the last ``width`` finite values (``▁`` = min, ``█`` = max).
 
-    Example
-    -------
+    Examples
+    --------
     >>> sparkline([0.0, 1.0, 2.0, 3.0], 4)
     '▁▃▆█'
     >>> sparkline([], 3)
@@ -108,8 +108,8 @@ def sparkline(values: Sequence[float], width: int) -> str:
 def fmt_seconds(value: float) -> str:
     """A duration with a unit that keeps 3 significant digits: µs, ms or s.
 
-    Example
-    -------
+    Examples
+    --------
     >>> fmt_seconds(312e-6), fmt_seconds(1.2e-3), fmt_seconds(2.5)
     ('312 µs', '1.20 ms', '2.50 s')
     """
@@ -461,8 +461,8 @@ def render(snapshot: DashboardSnapshot, *, width: int | None = None) -> Renderab
         Terminal columns; below :data:`WIDE_MIN` (or None) the compact layout, which
         fits 80 x 24.
 
-    Example
-    -------
+    Examples
+    --------
     >>> from io import StringIO
     >>> from rich.console import Console
     >>> from hil.dashboard.state import DashboardState

@@ -175,8 +175,8 @@ class DashboardState:
         counted as lost frames. A ``BenchControl`` frame (START, STOP, RESET, ...) resyncs
         every stream at once.
 
-    Example
-    -------
+    Examples
+    --------
     >>> import can
     >>> from hil.link.codec import Codec
     >>> codec = Codec()

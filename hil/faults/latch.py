@@ -3,25 +3,25 @@
 Three reactions latch the plant's safe state, each with its own bound (time from a fault's
 first affected frame or its injection to the safe state):
 
-=============================  ==========================================================
-latch                          stated bound
-=============================  ==========================================================
-plant watchdog                 ``[timing] watchdog_ticks`` + 1 control periods from the
-                               fault's first affected frame (the watchdog counts from the
-                               last fresh command; the fault may hit the frame right after
-                               it)
-firmware safe-state request    ``[link] max_invalid_measurements`` + 1 control periods from
-(command ``enable = 0``)       the first invalid measurement frame (the request follows
-                               the last of them; real time adds the one-step actuation
-                               delay)
-protection trip (over-current, :data:`TRIP_BOUND_PERIODS` control period after the true
-over-speed, over-voltage)      state first exceeds the trip's limit (``[safety] i_trip``,
-                               ``omega_trip``, ``[dc_link] u_trip``), the crossing taken
-                               from the run's true states (the 5 µs samples for currents
-                               and speed, the per-step ``u_dc`` column for the DC link),
-                               not from the plant's own check; a trip with no crossing in
-                               the true states misses its bound
-=============================  ==========================================================
+==============================  ==========================================================
+latch                           stated bound
+==============================  ==========================================================
+plant watchdog                  ``[timing] watchdog_ticks`` + 1 control periods from the
+                                fault's first affected frame (the watchdog counts from the
+                                last fresh command; the fault may hit the frame right after
+                                it)
+firmware safe-state request     ``[link] max_invalid_measurements`` + 1 control periods from
+(command ``enable = 0``)        the first invalid measurement frame (the request follows
+                                the last of them; real time adds the one-step actuation
+                                delay)
+protection trip (over-current,  :data:`TRIP_BOUND_PERIODS` control period after the true
+over-speed, over-voltage)       state first exceeds the trip's limit (``[safety] i_trip``,
+                                ``omega_trip``, ``[dc_link] u_trip``), the crossing taken
+                                from the run's true states (the 5 µs samples for currents
+                                and speed, the per-step ``u_dc`` column for the DC link),
+                                not from the plant's own check; a trip with no crossing in
+                                the true states misses its bound
+==============================  ==========================================================
 """
 
 from __future__ import annotations
@@ -68,7 +68,7 @@ def trip_crossing_s(config: BenchConfig, cause: LatchCause, samples: Any,
     """First time the true states exceed a limit of the trips in ``cause`` (None: never).
 
     Currents: the phase currents of the samples' i_d, i_q at p * theta against
-    ``[safety] i_trip``; speed: |omega| against ``omega_trip``; the DC link: the per-step
+    ``[safety] i_trip``; speed: ``|omega|`` against ``omega_trip``; the DC link: the per-step
     ``u_dc`` column against the over-voltage trip of ``[dc_link]``.
     """
     times: list[float] = []

@@ -13,8 +13,8 @@ end of the run), all in *simulated* seconds, plus the parameters of its kind
 (:data:`KINDS`). A bad kind or parameter is a :class:`~hil.errors.ConfigError` naming the
 source and the entry, with a did-you-mean suggestion.
 
-Example
--------
+Examples
+--------
 >>> entry = parse_cli_fault("drop@0:every=25,target=measurement")
 >>> entry.kind, entry.start_s, entry.duration_s, entry.param("every")
 (<FaultKind.DROP: 'drop'>, 0.0, None, 25)

@@ -1,7 +1,7 @@
 """Link feasibility of a bench setup: frame budget per control period, bus load, verdict.
 
 This is what ``hil check`` prints and what a bench may call before it opens a bus. Rules
-(SPEC §3 "Physics of the link"):
+(docs/design/spec.md §3 "Physics of the link"):
 
 * **lockstep on a virtual bus** is never refused (no deadlines, no bit timing);
 * **lockstep on a physical bus** is refused only for a bus that cannot carry the frames
@@ -138,8 +138,8 @@ def check_link(
     virtual : bool, optional
         Override the virtual/physical classification.
 
-    Example
-    -------
+    Examples
+    --------
     >>> c = check_link(realtime=True, interface="pcan", channel="PCAN_USBBUS1",
     ...                bitrate=1_000_000, fd=False, data_bitrate=None,
     ...                control_period=25e-6, time_scale=1.0)

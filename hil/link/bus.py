@@ -4,7 +4,8 @@ Only :func:`open_bus` creates ``can.BusABC`` objects; everything else gets the b
 injected. ``ignore_config=True`` unless the user opts in to python-can's config files
 (``~/.canrc``, ``CAN_*`` environment variables), so a bench run is reproducible.
 
-``interface = "auto"`` (SPEC §4): SocketCAN ``vcan0`` when the kernel has it, otherwise an
+``interface = "auto"`` (docs/design/spec.md §4): SocketCAN ``vcan0`` when the kernel has it,
+otherwise an
 embedded python-can-remote hub (:class:`hil.link.hub.EmbeddedHub`) that the caller starts;
 see :func:`resolve_auto` and :func:`transport`.
 """
@@ -57,8 +58,8 @@ def is_virtual(interface: str, channel: str | None) -> bool:
     names (a server on 127.0.0.1 can front a real adapter, a ``vcan5`` can be anything);
     it asks the bus what it is, see :func:`identify_bus` and :func:`require_armed`.
 
-    Example
-    -------
+    Examples
+    --------
     >>> is_virtual("remote", "ws://127.0.0.1:54701/"), is_virtual("socketcan", "can0")
     (True, False)
     """
@@ -104,8 +105,8 @@ class ResolvedBus:
 def resolve_auto(interface: str = AUTO, channel: str | None = None) -> ResolvedBus:
     """Resolve ``interface``/``channel``; ``auto`` becomes vcan0 or an embedded hub.
 
-    Example
-    -------
+    Examples
+    --------
     >>> resolve_auto("virtual", "x").interface
     'virtual'
     """
@@ -142,8 +143,8 @@ def transport(interface: str = AUTO, channel: str | None = None) -> Iterator[Res
 
     Yields a :class:`ResolvedBus` whose ``channel`` is set (the hub's URL if one was started).
 
-    Example
-    -------
+    Examples
+    --------
     >>> with transport("virtual", "demo") as t:
     ...     t.interface, t.channel
     ('virtual', 'demo')
@@ -211,8 +212,8 @@ def open_bus(
     TransportError
         The bus cannot be opened; the message says which and suggests a fix.
 
-    Example
-    -------
+    Examples
+    --------
     >>> bus = open_bus("virtual", "doc")
     >>> bus.shutdown()
     """
@@ -284,8 +285,8 @@ def interface_names() -> list[str]:
 def check_interface_name(name: str, where: str) -> str:
     """``name`` if python-can knows it (or ``auto``); else a ConfigError with a did-you-mean.
 
-    Example
-    -------
+    Examples
+    --------
     >>> check_interface_name("socketcan", "[bus] interface")
     'socketcan'
     """
@@ -413,8 +414,8 @@ def identify_bus(interface: str, channel: str | None,
     kernel's link kind of ``channel`` (only ``vcan`` is virtual). ``virtual``: virtual.
     Everything else is physical.
 
-    Example
-    -------
+    Examples
+    --------
     >>> identify_bus("virtual", "x").virtual, identify_bus("pcan", "PCAN_USBBUS1").kind.value
     (True, 'physical')
     """

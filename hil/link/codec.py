@@ -105,8 +105,8 @@ def load_dbc(dbc_path: str | Path | None = None) -> tuple[Path, cantools.databas
     ConfigError
         The file cannot be read, is no valid DBC, or holds no CAN database.
 
-    Example
-    -------
+    Examples
+    --------
     >>> path, db = load_dbc()
     >>> path.name, db.get_message_by_name("Measurement").frame_id
     ('hil_pmsm.dbc', 33)
@@ -191,8 +191,8 @@ def check_sensors_fit(config: BenchConfig, codec: Codec) -> None:
     The offline twin would quantise with the config's ADC and encoder while the bus carries
     the DBC's codes: the two must be the same model, so a mismatch is an error naming both.
 
-    Example
-    -------
+    Examples
+    --------
     >>> from hil.config import BenchConfig
     >>> check_sensors_fit(BenchConfig.from_toml("bench_configs/paper_foc.toml"), Codec())
     """
@@ -237,8 +237,8 @@ class Codec:
     ConfigError
         Bad node id, unreadable DBC, or a DBC whose identifiers are not for node 1.
 
-    Example
-    -------
+    Examples
+    --------
     >>> codec = Codec(node_id=1)
     >>> frame_id, data = codec.encode_measurement(Measurement(7, -32, 64, 1000))
     >>> hex(frame_id), len(data)

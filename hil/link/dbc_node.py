@@ -29,8 +29,8 @@ def dbc_for_node(node_id: int, dbc_path: str | Path | None = None) -> str:
     ConfigError
         Node id out of 0..63 or an unreadable DBC.
 
-    Example
-    -------
+    Examples
+    --------
     >>> import cantools
     >>> db = cantools.database.load_string(dbc_for_node(5), database_format="dbc")
     >>> hex(db.get_message_by_name("Measurement").frame_id)

@@ -40,8 +40,8 @@ class E2eProfile5:
     data_id : int
         16-bit DataID (this DBC: the frame's CAN identifier).
 
-    Example
-    -------
+    Examples
+    --------
     >>> p = E2eProfile5(0x021)
     >>> frame = p.protect(bytes(8))
     >>> p.check(frame)
@@ -88,8 +88,8 @@ class E2eProfile2:
     data_ids : tuple[int, ...]
         16 DataIDs 0..255 (this DBC: ``(CAN ID + counter) mod 256``).
 
-    Example
-    -------
+    Examples
+    --------
     >>> p = E2eProfile2(tuple((0x023 + c) % 256 for c in range(16)))
     >>> p.check(p.protect(bytes([0, 3, 0, 0])))
     True

@@ -123,8 +123,8 @@ class StreamInjector:
     seed : int
         Scenario seed (``rate`` faults draw from ``(seed, index)``).
 
-    Example
-    -------
+    Examples
+    --------
     >>> from firmware_model.signals import Measurement
     >>> from hil.faults.schedule import parse_cli_fault
     >>> from hil.link.codec import Codec

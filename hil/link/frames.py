@@ -91,16 +91,16 @@ VECTOR_NONE = 15
 class Heartbeat:
     """Node status, ~10 Hz (``PlantHeartbeat`` / ``FirmwareHeartbeat``).
 
-    ============  =====  =============================================
-    ``role``      -      who sends it
-    ``state``     -      node state
-    ``faults``    -      fault bits
-    ``dbc_hash``  1      low 16 bits of the sender's DBC layout hash
-    ``counter``   1      alive counter = E2E profile 5 counter 0..255
-    ``uptime``    s      since start, whole seconds on the wire, wraps at 2048 s
-                         (firmware: 256 s)
-    ``drive_state``  -   firmware only: CiA 402 drive state (None: plant)
-    ============  =====  =============================================
+    ===============  =====  =============================================
+    ``role``         -      who sends it
+    ``state``        -      node state
+    ``faults``       -      fault bits
+    ``dbc_hash``     1      low 16 bits of the sender's DBC layout hash
+    ``counter``      1      alive counter = E2E profile 5 counter 0..255
+    ``uptime``       s      since start, whole seconds on the wire, wraps at 2048 s
+                            (firmware: 256 s)
+    ``drive_state``  -      firmware only: CiA 402 drive state (None: plant)
+    ===============  =====  =============================================
     """
 
     role: NodeRole

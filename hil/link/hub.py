@@ -1,6 +1,6 @@
 """The embedded hub: a python-can-remote server in a subprocess, on 127.0.0.1.
 
-Used where the kernel has no SocketCAN (SPEC §4): every bench process connects with
+Used where the kernel has no SocketCAN (docs/design/spec.md §4): every bench process connects with
 ``can.Bus(interface="remote", channel=hub.channel)``; the hub relays each client's frames
 to all other clients (never back to the sender), in order. The server runs
 :mod:`hil.link.hub_server` (python-can-remote's ``RemoteServer`` on a ``virtual`` channel,
@@ -56,8 +56,8 @@ class EmbeddedHub:
     TransportError
         The server did not come up.
 
-    Example
-    -------
+    Examples
+    --------
     >>> import can
     >>> with EmbeddedHub() as hub:
     ...     a = can.Bus(interface="remote", channel=hub.channel, ignore_config=True)

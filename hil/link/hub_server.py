@@ -76,8 +76,8 @@ class HubBus(VirtualBus):
 def hub_options(channel_info: str) -> dict[str, str]:
     """The options a hub client's server-side bus reports in its ``channel_info``.
 
-    Example
-    -------
+    Examples
+    --------
     >>> hub_options("hil embedded hub (virtual channel hil, CAN_FD, fd=True) on ws://x/")
     {'protocol': 'CAN_FD', 'fd': 'True'}
     """

@@ -7,8 +7,8 @@ frames, ``MoveStart`` (start step, acceleration) followed by ``MoveVelocity`` or
 at the DBC's resolution: :meth:`MotionCodec.quantise` gives the move exactly as a receiver
 decodes it, so an offline run can execute the very values a bus run sends.
 
-Example
--------
+Examples
+--------
 >>> from firmware_model.drive import VelocityMove
 >>> from hil.link.codec import Codec
 >>> codec = Codec()

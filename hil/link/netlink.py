@@ -42,8 +42,8 @@ def link_kind(ifname: str) -> str | None:
     """The kernel's kind of interface ``ifname``: ``"vcan"``, ``"can"``, ``"veth"``, ... or
     ``""`` for a device without a link kind (e.g. ``lo``); ``None`` when it does not exist.
 
-    Example
-    -------
+    Examples
+    --------
     >>> link_kind("lo"), link_kind("no-such-if0")
     ('', None)
     """

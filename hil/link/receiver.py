@@ -91,8 +91,8 @@ class FrameReceiver:
     min_ok : int, optional
         ``[link] e2e_min_ok_to_valid`` of every stream.
 
-    Example
-    -------
+    Examples
+    --------
     >>> from firmware_model.signals import Measurement
     >>> from hil.link.codec import Codec
     >>> codec = Codec()

@@ -60,8 +60,8 @@ def check_log_path(path: str | Path) -> Path:
         Unknown suffix (naming the known ones), ``.mf4`` without asammdf, or a directory
         that cannot be made.
 
-    Example
-    -------
+    Examples
+    --------
     >>> check_log_path("runs/bus.blf").suffix
     '.blf'
     """
@@ -96,8 +96,8 @@ class Recording:
     measurement_id : int
         CAN id of the Measurement frame (the simulated clock's tick).
 
-    Example
-    -------
+    Examples
+    --------
     >>> import tempfile, can
     >>> path = Path(tempfile.mkdtemp()) / "x.asc"
     >>> with Recording(path, time_mode=LogTime.SIM, period=1e-3, measurement_id=0x21) as rec:

@@ -129,8 +129,8 @@ class SequenceChecker:
     ValueError
         A modulus below 16, ``max_delta`` outside 1..7 or ``min_ok`` below 1.
 
-    Example
-    -------
+    Examples
+    --------
     >>> s = SequenceChecker(256)
     >>> [s.check(c).value for c in (10, 11, 11, 13, 200, 14)]
     ['first', 'ok', 'duplicate', 'lost', 'out_of_order', 'ok']

@@ -131,8 +131,8 @@ def frame_bits(
     fd, extended, brs :
         CAN FD frame, 29-bit identifier, bit-rate switch (FD only).
 
-    Example
-    -------
+    Examples
+    --------
     >>> b = frame_bits(8)
     >>> b.best, b.worst
     (111, 135)
@@ -201,8 +201,8 @@ class FrameTime:
 def frame_time(payload_bytes: int, timing: BitTiming, *, extended: bool = False) -> FrameTime:
     """Wire time of one frame on a bus with ``timing``.
 
-    Example
-    -------
+    Examples
+    --------
     >>> t = frame_time(8, BitTiming(bitrate=1_000_000))
     >>> round(t.best * 1e6), round(t.worst * 1e6)
     (111, 135)
@@ -248,8 +248,8 @@ class BusLoad:
 def bus_load(traffic: Sequence[Traffic], timing: BitTiming) -> BusLoad:
     """Sum the bus time of periodic streams.
 
-    Example
-    -------
+    Examples
+    --------
     >>> m = Traffic(name="m", payload_bytes=8, rate_hz=1000)
     >>> load = bus_load([m], BitTiming(bitrate=500_000))
     >>> round(load.load_best, 3), round(load.load_worst, 3)
@@ -318,8 +318,8 @@ def control_budget(
 ) -> ControlBudget:
     """Frame budget of one control period (one measurement and one command frame).
 
-    Example
-    -------
+    Examples
+    --------
     >>> b = control_budget(250e-6, BitTiming(bitrate=1_000_000), command_bytes=5)
     >>> round(b.round_trip_best * 1e6), round(b.round_trip_worst * 1e6), b.fits
     (198, 240, True)

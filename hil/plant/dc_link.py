@@ -19,8 +19,8 @@ phase current from the link, a leg with its switches off carries it through its 
 diode only while it flows out of the motor (charging the link), a lower switch or an open
 leg nothing; a PWM leg its duty times its current.
 
-Example
--------
+Examples
+--------
 >>> import math
 >>> u, chop = dc_link_update(48.0, -10.0, 1e-3, 48.0, 1e-3, 0.5, 0, math.inf, math.inf)
 >>> round(u, 6) == round(48.0 + 5.0 * (1.0 - math.exp(-2.0)), 6), chop

@@ -4,7 +4,7 @@
 on the bus, so both advance the physics identically (the basis of the lockstep
 bench reproducing its offline twin bit for bit).
 
-Timing (SPEC §3): measurement k is sampled at t_k = k * control_period. With
+Timing (docs/design/spec.md §3): measurement k is sampled at t_k = k * control_period. With
 ``actuation_delay_steps = 0`` the command answering measurement k acts over
 [t_k, t_{k+1}]; with 1 it acts over [t_{k+1}, t_{k+2}] (vector 0 / 50 % duties
 before the first command).

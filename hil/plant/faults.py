@@ -123,10 +123,10 @@ class CurrentOffset:
 class CurrentGain:
     """``current_gain``: the sensor of ``phase`` reads ``gain`` times the true current.
 
-    ========  ===  ==========================
-    ``phase`` -    ``"a"`` or ``"b"``
-    ``gain``  1    measured / true current
-    ========  ===  ==========================
+    =========  ===  ==========================
+    ``phase``  -    ``"a"`` or ``"b"``
+    ``gain``   1    measured / true current
+    =========  ===  ==========================
     """
 
     phase: SensedPhase = SensedPhase.A

@@ -34,43 +34,43 @@ float offset    meaning
                 noise buffer from ``n[NOISE_OFF]``
 ==============  ===================================================================
 
-============  ======================================================================
-int offset    meaning
-============  ======================================================================
-``SAMPLES``   samples recorded (the next one is due at ``SAMPLES * sample_dt``)
-``N_LOADS``   number of load breakpoints
-``K``         control periods simulated
-``LEGS``      switching state the inverter holds
-``LEG_TRANS`` leg transitions so far
-``PEND``      pending command (delay 1): vector, duty codes a, b, c
-``DELAY``     actuation delay, 0 or 1
-``PWM``       1: commands are duty codes (FOC), 0: gate vectors
-``NOISE_OFF`` first noise value in ``f``; ``NOISE_POS`` next unused; ``NOISE_END`` end
-``CODE_MIN``  smallest / largest ADC code, encoder counts per revolution
-``MEAS``      last measurement: i_a code, i_b code, encoder count
-``ROWS``      emulator rows written
-``LATCH``     latched causes (:class:`~hil.plant.params.LatchCause` bits), 0 = none
-``SAFE_MODE`` what a latch applies: 0 = active short circuit (000), 1 = freewheel
-``TOPO``      conduction: 3 = three phases, 0/1/2 = that phase open (two-phase
-              series circuit), -1 = no current (see :mod:`hil.plant.stage`)
-``DIR``       current direction of each leg whose diodes conduct (+1 in, -1 out, 0)
-``LEG_FAULT`` per leg: 0 = as commanded, else 1 + forced leg mode (stage.LEG_*)
-``PEND_EN``   pending enable (delay 1)
-``TRIP_K``    step in which the first latch happened (-1 before)
-``SAFE_NOW``  1: this step applies the safe state without latching (missed command)
-``STAGE``     leg modes applied last (4*m_a + ... packed base 4; diagnostics)
-``ROW_BASE``  rows drained out of the row table (table row = ``ROWS - ROW_BASE``)
-``SAMPLE_BASE`` samples drained out of the sample table (likewise)
-``SENSOR_FAULT`` 1: a current-sensor fault is active (``FI_*`` apply)
-``ENC_FAULT`` 0 none, 1 offset (``ENC_OFFSET`` counts), 2 frozen at ``ENC_OFFSET``
-``STALL``     1: rotor locked (omega = 0)
-``DCL``       1: the DC-link model is on (``U_DC`` is its state), 0: ideal source
-``DC_RECT``   1: the supply only sources current (diode front end)
-``DC_CHOP``   1: the brake chopper conducted over the last period
-``LOAD_RAMPS`` 1: the load profile has ramps (the load is evaluated per sub-step)
-``REARM``     1: the bench enabled the drive; the next applied command with enable = 1
-              releases a latch whose only cause is a disable (``LatchCause.DISABLE``)
-============  ======================================================================
+================  ======================================================================
+int offset        meaning
+================  ======================================================================
+``SAMPLES``       samples recorded (the next one is due at ``SAMPLES * sample_dt``)
+``N_LOADS``       number of load breakpoints
+``K``             control periods simulated
+``LEGS``          switching state the inverter holds
+``LEG_TRANS``     leg transitions so far
+``PEND``          pending command (delay 1): vector, duty codes a, b, c
+``DELAY``         actuation delay, 0 or 1
+``PWM``           1: commands are duty codes (FOC), 0: gate vectors
+``NOISE_OFF``     first noise value in ``f``; ``NOISE_POS`` next unused; ``NOISE_END`` end
+``CODE_MIN``      smallest / largest ADC code, encoder counts per revolution
+``MEAS``          last measurement: i_a code, i_b code, encoder count
+``ROWS``          emulator rows written
+``LATCH``         latched causes (:class:`~hil.plant.params.LatchCause` bits), 0 = none
+``SAFE_MODE``     what a latch applies: 0 = active short circuit (000), 1 = freewheel
+``TOPO``          conduction: 3 = three phases, 0/1/2 = that phase open (two-phase
+                  series circuit), -1 = no current (see :mod:`hil.plant.stage`)
+``DIR``           current direction of each leg whose diodes conduct (+1 in, -1 out, 0)
+``LEG_FAULT``     per leg: 0 = as commanded, else 1 + forced leg mode (stage.LEG_*)
+``PEND_EN``       pending enable (delay 1)
+``TRIP_K``        step in which the first latch happened (-1 before)
+``SAFE_NOW``      1: this step applies the safe state without latching (missed command)
+``STAGE``         leg modes applied last (4*m_a + ... packed base 4; diagnostics)
+``ROW_BASE``      rows drained out of the row table (table row = ``ROWS - ROW_BASE``)
+``SAMPLE_BASE``   samples drained out of the sample table (likewise)
+``SENSOR_FAULT``  1: a current-sensor fault is active (``FI_*`` apply)
+``ENC_FAULT``     0 none, 1 offset (``ENC_OFFSET`` counts), 2 frozen at ``ENC_OFFSET``
+``STALL``         1: rotor locked (omega = 0)
+``DCL``           1: the DC-link model is on (``U_DC`` is its state), 0: ideal source
+``DC_RECT``       1: the supply only sources current (diode front end)
+``DC_CHOP``       1: the brake chopper conducted over the last period
+``LOAD_RAMPS``    1: the load profile has ramps (the load is evaluated per sub-step)
+``REARM``         1: the bench enabled the drive; the next applied command with enable = 1
+                  releases a latch whose only cause is a disable (``LatchCause.DISABLE``)
+================  ======================================================================
 
 Row columns (:class:`~hil.plant.emulator.PlantLog` fields in order): t, theta, omega,
 i_d, i_q, t_load, i_a_meas, i_b_meas, encoder, vector, duty_a, duty_b, duty_c, latch,

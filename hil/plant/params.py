@@ -166,16 +166,16 @@ class LoadProfile:
     (held after). A step may not fall inside a ramp, nor two ramps overlap. A table of
     points is steps and ramps (:func:`table_profile`).
 
-    ==================  =====  ===========================================================
-    field               unit   meaning
-    ==================  =====  ===========================================================
-    ``t_load_initial``  N*m    torque from t = 0
-    ``steps``           s, N*m ``(time, torque)``: the torque from that time on
-    ``ramps``           s, N*m ``(start, end, torque)``: linear to ``torque`` at ``end``
-    ==================  =====  ===========================================================
+    ==================  ======  ===========================================================
+    field               unit    meaning
+    ==================  ======  ===========================================================
+    ``t_load_initial``  N*m     torque from t = 0
+    ``steps``           s, N*m  ``(time, torque)``: the torque from that time on
+    ``ramps``           s, N*m  ``(start, end, torque)``: linear to ``torque`` at ``end``
+    ==================  ======  ===========================================================
 
-    Example
-    -------
+    Examples
+    --------
     >>> load = LoadProfile(steps=((0.1, 0.4),), ramps=((0.2, 0.3, -0.2),))
     >>> [round(load.at(t), 6) for t in (0.05, 0.15, 0.25, 0.35)]
     [0.0, 0.4, 0.1, -0.2]
@@ -243,8 +243,8 @@ def table_profile(t_load_initial: float,
     strictly increasing), a step to the first point's torque at its time, held after the
     last.
 
-    Example
-    -------
+    Examples
+    --------
     >>> load = table_profile(0.0, ((0.1, 0.2), (0.2, 0.4)))
     >>> [round(load.at(t), 6) for t in (0.05, 0.1, 0.15, 0.3)]
     [0.0, 0.2, 0.3, 0.4]
@@ -286,7 +286,7 @@ class LatchCause(enum.IntFlag):
     OVER_CURRENT = 1 << 0
     """A phase current exceeded ``i_trip`` (checked on every integration sub-step)."""
     OVER_SPEED = 1 << 1
-    """|omega| exceeded ``omega_trip`` (checked on every integration sub-step)."""
+    """``|omega|`` exceeded ``omega_trip`` (checked on every integration sub-step)."""
     WATCHDOG = 1 << 2
     """No command for ``[timing] watchdog_ticks`` ticks (plant node)."""
     DISABLE = 1 << 3
@@ -308,7 +308,7 @@ class SafetyParams:
     ``i_trip``          A      hardware over-current trip on the peak phase current
                                (inf = off); the config default is 90 % of the ADC's
                                full scale (57.6 A for 12 bits at 1/32 A)
-    ``omega_trip``      rad/s  over-speed trip on |omega| (inf = off); the config
+    ``omega_trip``      rad/s  over-speed trip on ``|omega|`` (inf = off); the config
                                default is the speed whose line back-EMF amplitude equals
                                u_dc, u_dc / (sqrt(3) p psi_p) (594 rad/s for the paper's
                                motor at 48 V): above it a disabled inverter rectifies

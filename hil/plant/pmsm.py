@@ -2,7 +2,7 @@
 
 The inverter holds its alpha-beta voltage over each interval, so the dq voltage
 rotates with the rotor inside the interval (unlike gym-electric-motor, which
-freezes u_dq per step). The model (SPEC §1, physical signs)::
+freezes u_dq per step). The model (docs/design/spec.md §1, physical signs)::
 
     L_d di_d/dt = u_d - r_s i_d + p omega L_q i_q
     L_q di_q/dt = u_q - r_s i_q - p omega L_d i_d - p omega psi_p

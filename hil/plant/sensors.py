@@ -4,8 +4,8 @@ The emulator (:mod:`hil.plant.emulator`) adds the noise from its seeded block st
 calls these; a stateful object model of the same sensors is a test oracle
 (``tests/plant/sensor_model.py``).
 
-Example
--------
+Examples
+--------
 >>> adc_code(1.0, 1 / 32, -2048, 2047), adc_code(-100.0, 1 / 32, -2048, 2047)
 (32, -2048)
 >>> encoder_count(0.0, 65536), encoder_count(-1e-9, 65536)

@@ -6,8 +6,8 @@ integrates the cases where at least one leg is not: a leg whose two switches are
 (``LEG_OFF``: inverter disabled, "freewheel") conducts only through its diodes, a
 disconnected leg (``LEG_OPEN``: the ``open_phase`` fault) never conducts.
 
-Physics (star-connected motor, isolated neutral, ideal diodes, SPEC §1 dq model)
----------------------------------------------------------------------------------
+Physics (star-connected motor, isolated neutral, ideal diodes, docs/design/spec.md §1 dq model)
+-----------------------------------------------------------------------------------------------
 A leg with switches off clamps its terminal to 0 V while its phase current flows into
 the motor (lower diode) and to u_dc while it flows out (upper diode); at zero current it
 floats. Since i_a + i_b + i_c = 0 the circuit is in one of three topologies:
@@ -420,7 +420,7 @@ def enter_pair(
     o: int, modes: tuple[int, int, int], ip: float, direction: int
 ) -> tuple[int, tuple[int, int, int], float]:
     """The two-phase topology of open phase ``o`` with pair current ``ip`` (sign
-    ``direction`` when ip is 0); a pair of diodes at |ip| < _EPS_I goes out at once."""
+    ``direction`` when ip is 0); a pair of diodes at ``|ip| < _EPS_I`` goes out at once."""
     x, y = pair_of(o)
     if ip > 0.0:
         direction = 1

@@ -1,4 +1,4 @@
-"""Tracking and quality metrics of a run (SPEC §5, keys frozen).
+"""Tracking and quality metrics of a run (docs/design/spec.md §5, keys frozen).
 
 Everything but the timing figures is computed from the true plant states sampled
 every 5 µs, against the exact reference the firmware executed (the profile of the moves it
@@ -33,7 +33,7 @@ if TYPE_CHECKING:
 
 @dataclass(frozen=True, slots=True, kw_only=True)
 class MetricWindows:
-    """Time windows (s) of the window-based metrics; SPEC §5 defaults."""
+    """Time windows (s) of the window-based metrics; docs/design/spec.md §5 defaults."""
 
     ripple: tuple[float, float] = (0.10, 0.15)
     ripple_mean_width: float = 0.5e-3
@@ -129,7 +129,7 @@ def table_metrics(  # noqa: PLR0917
     windows: MetricWindows | None = None,
     profile: Sequence[tuple[float, float, float, float]] = (),
 ) -> dict[str, Any]:
-    """The ``metrics.json`` dictionary (SPEC §5 keys; NaN becomes null), streamed.
+    """The ``metrics.json`` dictionary (docs/design/spec.md §5 keys; NaN becomes null), streamed.
 
     Tracking errors are against ``profile``, the reference segments the firmware executed
     (its drive's moves, :attr:`Drive.executed_profile`), when given; else the config's

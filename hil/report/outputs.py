@@ -1,4 +1,5 @@
-"""Writing a run's files: metrics.json, trace.npz (SPEC §5), samples.npz, manifest.json.
+"""Writing a run's files: metrics.json, trace.npz (docs/design/spec.md §5), samples.npz,
+manifest.json.
 
 Every file is written atomically: into a hidden temporary file next to it, flushed,
 then renamed over the target; a failure (disk full, size limit, interrupt) removes
@@ -207,7 +208,8 @@ def jsonable(value: Any) -> Any:
 def trace_arrays(
     config: BenchConfig, plant: PlantLog, firmware: FirmwareRecord
 ) -> dict[str, np.ndarray[Any, Any]]:
-    """The ``trace.npz`` columns, one row per control step (SPEC §5), of in-memory logs."""
+    """The ``trace.npz`` columns, one row per control step (docs/design/spec.md §5), of in-memory
+    logs."""
     from hil.report.metrics import tables_of  # noqa: PLC0415  (metrics imports this module)
 
     rows, _samples, record = tables_of(plant, SampleLog(), firmware)
@@ -219,7 +221,7 @@ def trace_arrays(
 
 def _trace_columns(config: BenchConfig, rows: Table, record: Table) -> list[
         tuple[str, Any, Callable[[int], Iterator[np.ndarray[Any, Any]]]]]:
-    """(name, dtype, blocks(steps)) of every trace column, in SPEC §5 order."""
+    """(name, dtype, blocks(steps)) of every trace column, in docs/design/spec.md §5 order."""
     foc = config.firmware.kind is ControllerKind.FOC
 
     def source(table: Table, index: int, dtype: Any) -> Callable[
@@ -248,7 +250,7 @@ def _trace_columns(config: BenchConfig, rows: Table, record: Table) -> list[
                 for name in ("omega_hat", "theta_hat")]
     columns.append(("t_load_hat", f64, nan_column if foc else source(record, rec["t_load_hat"],
                                                                        f64)))
-    # the plant's protection and true phase currents (beyond SPEC §5's columns)
+    # the plant's protection and true phase currents (beyond docs/design/spec.md §5's columns)
     columns.append(("latch", i64, source(rows, row["latch"], i64)))
     columns += [(name, f64, source(rows, row[name], f64)) for name in ("i_a", "i_b", "i_c", "u_dc")]
     if foc:

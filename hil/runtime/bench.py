@@ -474,7 +474,7 @@ def node_fault_records(out: Path) -> dict[str, Any]:
 
 
 def bus_summary(outcome: BenchOutcome) -> dict[str, Any]:
-    """The ``bus`` object of metrics.json (SPEC §5)."""
+    """The ``bus`` object of metrics.json (docs/design/spec.md §5)."""
     return {
         "interface": outcome.interface,
         "channel": outcome.channel,

@@ -10,8 +10,8 @@ Matching: a command answers the *latest* measurement the model stepped on. A com
 whose echo is not that counter is ``unmatched`` (late, forged or from an unseen
 measurement); a measurement that gets no command before the next one is ``missing``.
 
-Example
--------
+Examples
+--------
 >>> from firmware_model.config import ControllerKind, FirmwareConfig, MotorModel
 >>> from firmware_model.ramp import paper_moves
 >>> from firmware_model.weights import WeightReading, paper_weights

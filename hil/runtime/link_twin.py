@@ -49,8 +49,8 @@ PROGRESS_EVERY = 500
 class CounterClock:
     """The firmware's step index from the 8-bit measurement counter (a gap of n = n steps).
 
-    Example
-    -------
+    Examples
+    --------
     >>> c = CounterClock()
     >>> [c.index(v) for v in (0, 1, 3, 255, 2)]
     [0, 1, 3, 255, 258]
@@ -186,8 +186,8 @@ class SafeRequest:
     the firmware sends one command with ``enable = 0`` echoing :attr:`expected` (the counter
     after the last measurement it stepped on) and answers no measurement after it.
 
-    Example
-    -------
+    Examples
+    --------
     >>> from hil.link.codec import Codec
     >>> rx = FrameReceiver(Codec())
     >>> r = SafeRequest(3)

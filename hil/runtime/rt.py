@@ -19,8 +19,8 @@ step               what it does
                    after it: no collection pause in the middle of a tick.
 =================  ====================================================================
 
-Example
--------
+Examples
+--------
 >>> settings = RtSettings()
 >>> report = apply_rt(settings)
 >>> report.applied["timer_slack_ns"]

@@ -85,8 +85,8 @@ def clock_offset() -> float:
 class HopTrace:
     """Preallocated per-cycle timestamp columns of one node (NaN: not reached).
 
-    Example
-    -------
+    Examples
+    --------
     >>> trace = HopTrace(("a", "b"), 3)
     >>> trace.columns[0][1] = 2.5
     >>> trace.columns[0][:2]

@@ -1,4 +1,4 @@
-"""``timing.json`` of a bench run (SPEC §5) and its pass/fail checks."""
+"""``timing.json`` of a bench run (docs/design/spec.md §5) and its pass/fail checks."""
 
 from __future__ import annotations
 

@@ -6,14 +6,14 @@ tick, so a tick misses its deadline when the round trip exceeds the wall period
 the same bus: the floor the bench's own latency sits on), the thresholds of a config
 translate into a wall period:
 
-=============================  ==========================================================
-threshold                      wall period it needs
-=============================  ==========================================================
-``max_deadline_miss_ratio`` m  the (1 - m) quantile of the round trip x ``overhead``
+================================  ==========================================================
+threshold                         wall period it needs
+================================  ==========================================================
+``max_deadline_miss_ratio`` m     the (1 - m) quantile of the round trip x ``overhead``
 ``max_latency_p99_period_ratio``  p99 round trip x ``overhead`` / ratio
 r
-``max_latency_p99_us``         no period can help when p99 x ``overhead`` exceeds it
-=============================  ==========================================================
+``max_latency_p99_us``            no period can help when p99 x ``overhead`` exceeds it
+================================  ==========================================================
 
 ``overhead`` is what the bench adds to a bare echo (the plant's step and heartbeat,
 the firmware's EKF + MPC step, one more client on a hub); 1.5 by default, the factor
@@ -22,8 +22,8 @@ suggestion is the smallest scale meeting all of them, times ``margin`` (1.5: wha
 shipped real-time config keeps), rounded up to a multiple of 4. It is an estimate; the
 benchmark runs the bench itself to confirm.
 
-Example
--------
+Examples
+--------
 >>> s = suggest_time_scale([300.0] * 990 + [900.0] * 10, control_period=25e-6,
 ...                        max_deadline_miss_ratio=0.001, max_latency_p99_period_ratio=0.5)
 >>> s.limiting, s.min_period_us, s.time_scale

@@ -1,4 +1,5 @@
-"""The README's fault matrix is what its command prints today (`hil faults --matrix`)."""
+"""The docs' fault matrix (docs/guide/faults.md) is what its command prints today
+(`hil faults --matrix`)."""
 
 from __future__ import annotations
 
@@ -13,11 +14,11 @@ MARK = "<!-- table: hil faults --matrix -->"
 
 
 @pytest.mark.timeout(300)
-def test_readme_matrix_is_the_commands_output() -> None:
+def test_docs_matrix_is_the_commands_output() -> None:
     proc = subprocess.run([sys.executable, "-m", "hil.cli.main", "faults", "--matrix"],
                           capture_output=True, text=True, timeout=250, check=False, cwd=ROOT)
     assert proc.returncode == 0, proc.stderr
-    readme = (ROOT / "README.md").read_text(encoding="utf-8")
+    readme = (ROOT / "docs" / "guide" / "faults.md").read_text(encoding="utf-8")
     start = readme.index(MARK)
     table = readme[start:readme.index("\n\n", start)]
     assert proc.stdout.strip() == table.strip()

@@ -12,7 +12,7 @@ from firmware_model.weights import WeightReading, paper_weights
 
 @pytest.fixture
 def motor() -> MotorModel:
-    """Table A-I motor (SPEC §1)."""
+    """Table A-I motor (docs/design/spec.md §1)."""
     return MotorModel(
         r_s=0.12, l_d=0.33e-3, l_q=0.33e-3, psi_p=0.07 / 7.5, p=5, j_rotor=5.88e-4, b_visc=1e-4
     )
@@ -32,7 +32,8 @@ def mpc_config(motor: MotorModel) -> FirmwareConfig:
 class TestPlant:
     """A small PMSM written for these tests: RK4 under held alpha-beta voltage + sensors.
 
-    Integrates the physical model (SPEC §1) with ``substeps`` RK4 steps per period, then
+    Integrates the physical model (docs/design/spec.md §1) with ``substeps`` RK4 steps per period,
+    then
     samples the sensors like the drive: phase currents + white noise -> ADC codes
     (LSB ``adc_lsb``), encoder ``floor(theta / 2pi * N) mod N``.
     """

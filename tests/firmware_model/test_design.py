@@ -15,7 +15,7 @@ from firmware_model.config import EkfTuning, MotorModel, SensorModel
 def test_foc_design_reproduces_the_shipped_paper_gains(motor: MotorModel) -> None:
     d = design.design_foc_loops(motor, pwm_frequency=10_000.0)
     g = d.gains
-    # SPEC §1 starting values: current PI L/(2 T) = 1.65 V/A, R/(2 T) = 600 V/(A*s);
+    # docs/design/spec.md §1 starting values: current PI L/(2 T) = 1.65 V/A, R/(2 T) = 600 V/(A*s);
     # speed PI by symmetric optimum 7.0 A*s/rad, 1458 A/rad (rounded to 4 digits there)
     assert g.current_kp == pytest.approx(1.65, rel=1e-12)
     assert g.current_ki == pytest.approx(600.0, rel=1e-12)

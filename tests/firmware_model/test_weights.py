@@ -20,7 +20,8 @@ def test_designed_position_weights_place_the_poles(
     motor: MotorModel, omega_n: float, zeta: float
 ) -> None:
     w = wd.design_position_weights(motor, DT, omega_n=omega_n, zeta=zeta, w3=5e-6, w4=3e-6)
-    # rebuild the loop from the definitions of SPEC §1, independently of position_loop()
+    # rebuild the loop from the definitions of docs/design/spec.md §1, independently of
+    # position_loop()
     c_w = DT * motor.k_t / (2 * motor.j_rotor)
     c_th = DT**2 * motor.k_t / (6 * motor.j_rotor)
     k_w = w.w2 * c_w / w.w3

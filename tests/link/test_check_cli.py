@@ -1,4 +1,5 @@
-"""``hil check``: figures and verdicts for the paper configs (exit codes per SPEC §5)."""
+"""``hil check``: figures and verdicts for the paper configs (exit codes per docs/design/spec.md
+§5)."""
 
 from __future__ import annotations
 

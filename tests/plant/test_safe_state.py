@@ -1,7 +1,7 @@
 """The safe state is physics: over-current / over-speed trips, ASC, freewheel, the rectifier.
 
 Each test checks the true states against the analytic solution of the circuit the
-power stage forms (SPEC §1 dq model; star connection, ideal switches and diodes).
+power stage forms (docs/design/spec.md §1 dq model; star connection, ideal switches and diodes).
 """
 
 from __future__ import annotations
@@ -194,14 +194,12 @@ def test_freewheel_below_the_line_back_emf_rectifies_and_brakes() -> None:
 
 
 def test_disable_request_latches_and_reset_clears_it() -> None:
-    if "enable" not in GateCommand.__dataclass_fields__:
-        pytest.skip("GateCommand.enable (the firmware's disable request) not on this branch yet")
     emu = _emulator(SafeState.ASC, i_trip=math.inf)
     emu.start()
     for _ in range(8):
         emu.step(GateCommand(counter=0, vector=4))
     i_before = emu.plant.state.i_d
-    emu.step(GateCommand(counter=0, vector=4, enable=False))  # type: ignore[call-arg]
+    emu.step(GateCommand(counter=0, vector=4, enable=False))
     assert emu.latch_cause == LatchCause.DISABLE
     assert emu.latch_time == pytest.approx(8 * T_S, abs=1e-15)
     for _ in range(4):  # enabled commands do not unlatch

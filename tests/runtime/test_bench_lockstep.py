@@ -45,7 +45,8 @@ def test_lockstep_bench_reproduces_offline_twin(name: str, short_config, tmp_pat
     total = time.perf_counter() - t0
     assert proc.returncode == 0, proc.stderr
     bench = json.loads((out / "metrics.json").read_text())
-    # loop_wall_s is the loop alone (SPEC §5): the command's start-up (three interpreters,
+    # loop_wall_s is the loop alone (docs/design/spec.md §5): the command's start-up (three
+    # interpreters,
     # imports, kernel loading, the heartbeat wait) and log writing take well over 0.5 s
     assert 0.0 < bench["loop_wall_s"] < total - 0.5
     # the readable summary and, by default, the paper-style figures

@@ -55,7 +55,8 @@ def paper(runs: dict[str, BenchRun], hil_bench_module: HilBench,
 @pytest.mark.parametrize("name", ["paper_mpc_position_el", "paper_mpc_position_designed",
                                   "paper_mpc_speed_p", "paper_foc"])
 def test_position_error_rms_within_target(paper: Callable[[str], BenchRun], name: str) -> None:
-    # SPEC §1 "what good looks like": ~1e-3 rad or better; 1.5e-3 leaves room for seeds
+    # docs/design/spec.md §1 "what good looks like": ~1e-3 rad or better; 1.5e-3 leaves room for
+    # seeds
     paper(name).metric_below("position_error_rms_rad", 1.5e-3)
 
 

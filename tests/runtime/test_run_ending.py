@@ -1,5 +1,6 @@
 """Nothing lost, ever: however a bench run ends (a node or the hub killed outright, a signal,
-a full disk), every process stops within 2 s, the exit code says why (SPEC §5) and the run
+a full disk), every process stops within 2 s, the exit code says why (docs/design/spec.md §5) and
+the run
 folder holds readable outputs of the steps completed. Real processes, the embedded hub."""
 
 from __future__ import annotations

@@ -13,8 +13,8 @@ it (a fault schedule replaces it with ``--fault drop@0:every=N,target=measuremen
 Durations: the physics of the claim is the ramp (5 ms on, 4500 rad/s^2), where a slipped
 reference costs ``alpha * t * slip``: over 20 ms of it, 1 in 25 lost would slip 32 periods
 (0.8 ms, ~0.05 rad at ~65 rad/s) against a ~1e-3 rad tracking error, so a short run shows
-the same 2x / 1.2x bounds as the paper cycle (the full cycle is in the README, with the
-command that measures it).
+the same 2x / 1.2x bounds as the paper cycle (the full cycle is in docs/design/time-base.md, with
+the command that measures it).
 """
 
 from __future__ import annotations
@@ -48,10 +48,11 @@ def _with_drop(tmp_path: Path, every: int, *, duration: float, hold: bool = True
     """The shipped real-time config, ``duration`` s of the paper cycle, 1 in ``every``
     measurements lost (0: none).
 
-    ``hold``: ``[safety] missed_command = "hold"``, SPEC §3's real-time rule (a command that
-    misses its tick leaves the last one applied), so the ratios measure the time base
-    alone; the default ``"zero"`` adds a zero-voltage period per lost frame (physics of
-    the power stage, not of the clock: 1.25x over 0.1 s at 1 in 100, see the README).
+    ``hold``: ``[safety] missed_command = "hold"``, docs/design/spec.md §3's real-time rule
+    (a command that misses its tick leaves the last one applied), so the ratios measure the
+    time base alone; the default ``"zero"`` adds a zero-voltage period per lost frame
+    (physics of the power stage, not of the clock: 1.25x over 0.1 s at 1 in 100, see
+    docs/design/time-base.md).
     """
     text = config_text(REALTIME)
     assert "duration = 0.35" in text
@@ -79,7 +80,7 @@ def test_offline_twin_keeps_time_through_lost_measurements(tmp_path: Path) -> No
     base = _offline_rms(_with_drop(tmp_path, 0, duration=duration))
     drop25 = _offline_rms(_with_drop(tmp_path, 25, duration=duration))
     drop100 = _offline_rms(_with_drop(tmp_path, 100, duration=duration))
-    assert base < 2e-3  # the loop tracks at all (SPEC §1: ~1e-3 rad)
+    assert base < 2e-3  # the loop tracks at all (docs/design/spec.md §1: ~1e-3 rad)
     assert drop25 <= RATIO_1_IN_25 * base, (drop25, base)
     assert drop100 <= RATIO_1_IN_100 * base, (drop100, base)
     # the default power stage (zero voltage when no fresh command came) stays within 2x
@@ -94,8 +95,9 @@ def test_lockstep_with_lost_measurements_equals_its_offline_twin(tmp_path: Path)
     proc = subprocess.run([*HIL, "bench", str(path), "--mode", "lockstep", "--out", str(out),
                            "--no-progress"], capture_output=True, text=True, timeout=300,
                           check=False)
-    # exit 1: the 15 lost frames (and deadline-free lockstep otherwise) fail max_frames_lost
-    assert proc.returncode in (0, 1), proc.stderr
+    # exit 0: the 15 lost frames are the schedule's (injected), and the loss threshold
+    # applies to unexplained losses only
+    assert proc.returncode == 0, proc.stderr
     config = BenchConfig.from_toml(path)
     result = simulate(config)
     from hil.report.outputs import trace_arrays
@@ -113,7 +115,9 @@ def test_lockstep_with_lost_measurements_equals_its_offline_twin(tmp_path: Path)
 def _realtime(path: Path, out: Path) -> tuple[float, dict]:  # type: ignore[type-arg]
     proc = subprocess.run([*HIL, "bench", str(path), "--out", str(out), "--no-progress"],
                           capture_output=True, text=True, timeout=600, check=False)
-    assert proc.returncode in (0, 1), proc.stderr  # 1: lost frames fail max_frames_lost
+    # the lost frames are injected by the schedule, not unexplained: they fail no check;
+    # exit 1 would be a timing check (deadline misses) on a loaded machine
+    assert proc.returncode in (0, 1), proc.stderr
     metrics = json.loads((out / "metrics.json").read_text())
     timing = json.loads((out / "timing.json").read_text())
     return float(metrics["position_error_rms_rad"]), timing
