@@ -106,8 +106,8 @@ class FrameReceiver:
     first : mapping of str to int, optional
         Per stream, the only counter taken as its first frame (``first``).
 
-    Example
-    -------
+    Examples
+    --------
     >>> from firmware_model.signals import Measurement
     >>> from hil.link.codec import Codec
     >>> codec = Codec()
