@@ -281,7 +281,8 @@ def _finish(folder: RunFolder, args: argparse.Namespace, config: BenchConfig,  #
     ended_by = outcome.ended_by
     console.print(f"bus: {outcome.interface} {outcome.channel} ({outcome.transport_reason})")
     nodes = NodeTables.open(outcome.work)
-    # SPEC §5: the loop alone, as the plant timed it (first to last control step); the
+    # docs/design/spec.md §5: the loop alone, as the plant timed it (first to last control step);
+    # the
     # orchestrator's own span (children's start-up, logs) only if the plant did not say
     loop_wall_s = (nodes.plant_timing.loop_wall_s if nodes.plant_timing.loop_wall_s > 0.0
                    else outcome.loop_wall_s)
@@ -289,7 +290,8 @@ def _finish(folder: RunFolder, args: argparse.Namespace, config: BenchConfig,  #
     drive = nodes.firmware_status.get("drive") or {}
     profile = nodes.firmware_status.get("profile") or []
     metrics = table_metrics(config, nodes.rows, nodes.samples, nodes.record,
-                            nodes.leg_transitions, loop_wall_s, profile=profile)
+                            nodes.leg_transitions, loop_wall_s, profile=profile,
+                            plant_intervals=nodes.plant_status.get("plant_intervals") or {})
     metrics["bus"] = bus_summary(outcome)
     extra: list[str] = []
     if (mode is BenchMode.REALTIME and config.timing.max_tracking_ratio is not None

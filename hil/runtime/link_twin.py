@@ -51,8 +51,8 @@ class CounterClock:
     receiver bridged before it (``last_gap``, never more than ``e2e_max_delta_counter - 1``:
     a replayed or forged counter can never move it further).
 
-    Example
-    -------
+    Examples
+    --------
     >>> c = CounterClock()
     >>> [c.index(v, gap) for v, gap in ((0, 0), (1, 0), (3, 1), (7, 3))]
     [0, 1, 3, 7]
@@ -187,8 +187,8 @@ class SafeRequest:
     the firmware sends one command with ``enable = 0`` echoing :attr:`expected` (the counter
     after the last measurement it stepped on) and answers no measurement after it.
 
-    Example
-    -------
+    Examples
+    --------
     >>> from hil.link.codec import Codec
     >>> rx = FrameReceiver(Codec())
     >>> r = SafeRequest(3)
