@@ -25,6 +25,7 @@ from hil.cli.common import (
     stderr_console,
 )
 from hil.cli.faults_common import fault_latch_exit, run_latch, section_latch_s
+from hil.cli.recover import killed_run, recorded_argv
 from hil.cli.run_folder import RunFolder, report_ending, run_folder
 from hil.config import BenchMode
 from hil.ending import EndReason, exit_code
@@ -39,11 +40,13 @@ from hil.faults.report import (
 from hil.faults.schedule import Mode as FaultMode
 from hil.feasibility import warn_if_infeasible
 from hil.link.codec import Codec, check_sensors_fit
+from hil.link.receiver import FrameReceiver
 from hil.plant import layout as lay
 from hil.plant.layout import SAMPLE_FIELDS
 from hil.report.metrics import table_metrics
-from hil.report.outputs import check_output_file, write_json, write_run_tables
-from hil.runtime.bench import bus_summary, node_fault_records, run_bench
+from hil.report.outputs import OutDirLock, check_output_file, write_json, write_run_tables
+from hil.runtime.bench import BenchOutcome, bus_summary, node_fault_records, run_bench
+from hil.runtime.manifest import Manifest
 from hil.runtime.offline import FileSink, simulate
 from hil.runtime.records import (
     CellColumn,
@@ -60,7 +63,6 @@ from hil.timing.stalls import StallWatchers, explain_misses, host_report, merged
 if TYPE_CHECKING:
     from hil.config import BenchConfig, BusSettings
     from hil.link.recording import LogTime
-    from hil.runtime.bench import BenchOutcome
     from hil.runtime.records import Table as RecordTable
 
 logger = logging.getLogger(__name__)
@@ -105,7 +107,16 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
         epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     add_config_argument(parser)
-    parser.add_argument("--out", required=True, metavar="DIR", help="output directory")
+    for action in parser._actions:  # CONFIG is optional with --recover
+        if action.dest == "config":
+            action.nargs = "?"
+            action.default = None
+    parser.add_argument("--out", default=None, metavar="DIR",
+                        help="output directory (required)")
+    parser.add_argument("--recover", default=None, metavar="OUT",
+                        help="assemble metrics, timing and trace of a run in OUT whose "
+                        "`hil bench` process was killed, from the node files (ended_by "
+                        "killed); no CONFIG needed")
     parser.add_argument("--mode", choices=[m.value for m in BenchMode], default=None,
                         help="override [timing] mode (default: the config's)")
     parser.add_argument("--time-scale", type=float, default=None, metavar="X",
@@ -202,6 +213,10 @@ def _overrides(args: argparse.Namespace, mode: BenchMode) -> list[str]:
 
 def run(args: argparse.Namespace) -> int:
     """Execute ``hil bench``."""
+    if args.recover is not None:
+        return recover_killed(Path(args.recover))
+    if args.config is None or args.out is None:
+        raise ConfigError("hil bench: CONFIG and --out DIR are required (or --recover OUT)")
     config = load_config(args)
     warn_if_infeasible(config)
     mode = BenchMode(args.mode) if args.mode else config.timing.mode
@@ -369,7 +384,8 @@ def _finish(folder: RunFolder, args: argparse.Namespace, config: BenchConfig,  #
         report_ending(f"interrupted after {steps} steps ({ended_by.value}); outputs written "
                       f"to {out}")
         return exit_code(ended_by)
-    if ended_by in (EndReason.PEER_LOST, EndReason.TRANSPORT_ERROR, EndReason.DISK_FULL):
+    if ended_by in (EndReason.PEER_LOST, EndReason.TRANSPORT_ERROR, EndReason.DISK_FULL,
+                    EndReason.KILLED):
         detail = "; ".join(m.splitlines()[0] for m in outcome.messages) or ended_by.value
         report_ending(f"error: run ended by {ended_by.value} after {steps} steps ({detail}); "
                       f"outputs of the steps completed written to {out}")
@@ -385,6 +401,36 @@ def _finish(folder: RunFolder, args: argparse.Namespace, config: BenchConfig,  #
         report_ending("error: timing check failed: " + "; ".join(timing["violations"]))
         return 1
     return 0
+
+
+def recover_killed(out: Path) -> int:
+    """``hil bench --recover OUT``: the outputs of a run whose bench process was killed
+    (exit 3: the run did not complete; ConfigError when ``out`` holds no such run)."""
+    from hil.cli.main import build_parser  # noqa: PLC0415  (main imports this module)
+
+    manifest = killed_run(out)
+    if manifest is None:
+        raise ConfigError(f"--recover {out}: no killed `hil bench` run there (a run folder "
+                          "whose manifest.json has no ending, with its nodes/ files)")
+    args = build_parser().parse_args(["bench", *recorded_argv(manifest)])
+    config = load_config(args)
+    mode = BenchMode(args.mode) if args.mode else config.timing.mode
+    lock = OutDirLock(out)
+    lock.acquire()  # refused while the run is alive; a dead owner's lock is taken over
+    try:
+        folder = RunFolder(out, lock, Manifest(out, config, command="bench"))
+        folder.manifest.data = manifest
+        folder.release_reserve()
+        outcome = BenchOutcome(
+            interface="-", channel="-", transport_reason="recovered: the bench was killed",
+            work=out / "nodes", monitor=FrameReceiver(Codec()).stats, loop_wall_s=0.0,
+            plant_exit=None, firmware_exit=None, ended_by=EndReason.KILLED,
+            messages=["the `hil bench` process was killed; outputs assembled from the node "
+                      "files by `hil bench --recover`"])
+        args.no_plots = True
+        return _finish(folder, args, config, mode, outcome, stderr_console(), None)
+    finally:
+        lock.release()
 
 
 PLOT_POINTS = 200_000

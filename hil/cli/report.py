@@ -6,6 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from hil.cli.recover import killed_run
 from hil.errors import ConfigError
 from hil.report.campaign import is_campaign_dir, write_campaign_report
 from hil.report.outputs import prepare_out_dir
@@ -54,6 +55,15 @@ def run(args: argparse.Namespace) -> int:
 
     if not 0 <= args.node_id <= 63:
         raise ConfigError(f"--node-id must be 0..63, got {args.node_id}")
+    recovered = [Path(p) for p in args.inputs if killed_run(Path(p)) is not None]
+    for folder in recovered:  # a killed `hil bench`: its outputs first (hil bench --recover)
+        from hil.cli.bench import recover_killed  # noqa: PLC0415
+
+        recover_killed(folder)
+        print(f"report: {folder}: the bench was killed; outputs assembled from its node "
+              "files (ended_by killed)", file=sys.stderr)
+    if args.out is None and len(args.inputs) == 1 and recovered:
+        args.out = str(recovered[0])
     if len(args.inputs) == 1 and is_campaign_dir(Path(args.inputs[0])):
         folder = Path(args.inputs[0])
         page = write_campaign_report(folder, prepare_out_dir(args.out or folder))

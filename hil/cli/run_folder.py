@@ -8,16 +8,17 @@ import logging
 import os
 import shutil
 import sys
+from pathlib import Path
 from typing import TYPE_CHECKING
 
-from hil.errors import DiskFullError
+from hil.cli.recover import refuse_killed
+from hil.errors import ConfigError, DiskFullError
 from hil.report.outputs import DISK_FULL_ERRNOS, OutDirLock, prepare_out_dir
 from hil.runtime.manifest import Manifest
 
 if TYPE_CHECKING:
     import argparse
     from collections.abc import Iterator
-    from pathlib import Path
 
     from hil.config import BenchConfig
 
@@ -67,9 +68,16 @@ def run_folder(args: argparse.Namespace, config: BenchConfig, command: str) -> I
 
     The manifest is written at once and the lock released when the block ends.
     """
+    before = _entries(Path(args.out))
     out = prepare_out_dir(args.out)
     lock = OutDirLock(out)
     lock.acquire()
+    try:
+        refuse_killed(out)  # a killed bench's node files are never overwritten unseen
+    except ConfigError:
+        lock.release()
+        _restore(out, before)
+        raise
     folder = RunFolder(out, lock, Manifest(out, config, command=command))
     try:
         try:
@@ -81,9 +89,37 @@ def run_folder(args: argparse.Namespace, config: BenchConfig, command: str) -> I
             raise
         folder.take_reserve()
         yield folder
+    except ConfigError:  # refused before it ran (e.g. the arming interlock): as it was
+        folder.release_reserve()
+        lock.release()
+        _restore(out, before)
+        raise
     finally:
         folder.release_reserve()
         lock.release()
+
+
+def _entries(out: Path) -> set[str] | None:
+    """The names in ``out`` before a run (None: it did not exist)."""
+    try:
+        return {p.name for p in out.iterdir()}
+    except FileNotFoundError:
+        return None
+    except OSError:
+        return set()
+
+
+def _restore(out: Path, before: set[str] | None) -> None:
+    """Remove what a refused run created in ``out`` (and ``out`` if it created that)."""
+    with contextlib.suppress(OSError):
+        for path in out.iterdir():
+            if before is None or path.name not in before:
+                if path.is_dir() and not path.is_symlink():
+                    shutil.rmtree(path, ignore_errors=True)
+                else:
+                    path.unlink(missing_ok=True)
+        if before is None:
+            out.rmdir()
 
 
 def report_ending(text: str) -> None:
