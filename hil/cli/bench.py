@@ -342,6 +342,7 @@ def _finish(folder: RunFolder, args: argparse.Namespace, config: BenchConfig,  #
             timing["passed"] = not timing["violations"] and latch_met_bounds(section)
     timing["rt"] = read_reports(out / "nodes")
     mark_completion(timing, ended_by, metrics["steps"], config.steps)
+    _foreign_senders(timing, nodes.plant_status, nodes.firmware_status)
     timing["exit_codes"] = {"plant": outcome.plant_exit, "firmware": outcome.firmware_exit}
     scheduled: set[int] = set()
     if config.faults and mode is BenchMode.REALTIME:
@@ -401,6 +402,26 @@ def _finish(folder: RunFolder, args: argparse.Namespace, config: BenchConfig,  #
         report_ending("error: timing check failed: " + "; ".join(timing["violations"]))
         return 1
     return 0
+
+
+def _foreign_senders(timing: dict[str, Any], plant: dict[str, Any],
+                     firmware: dict[str, Any]) -> None:
+    """timing.json's ``second_sender`` (frames on a node's own ids, per name) and
+    ``ended_by_detail`` (a STOP that came on a stream another sender used)."""
+    second = {"plant": dict(plant.get("second_sender") or {}),
+              "firmware": dict(firmware.get("second_sender") or {})}
+    timing["second_sender"] = second
+    for node, names in second.items():
+        if names:
+            listed = ", ".join(f"{n} x{c}" for n, c in sorted(names.items()))
+            line = f"a second sender on the {node}'s identifiers: {listed}"
+            logger.warning("%s", line)
+            timing["passed"] = False
+            timing.setdefault("violations", []).append(line)
+    detail = firmware.get("stopped_by_detail")
+    if detail:
+        timing["ended_by_detail"] = detail
+        logger.warning("%s", detail)
 
 
 def recover_killed(out: Path) -> int:

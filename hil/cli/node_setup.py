@@ -184,6 +184,10 @@ def print_summary(role: str, *, steps: int, link: NodeLink, ended: str,
     bad = stats.corrupt + stats.lost + stats.duplicate + stats.out_of_order
     rec = "" if recording is None else f", {recording.frames} frames recorded to {recording.path}"
     errors = f", {stats.error_frames} error frames" if stats.error_frames else ""
+    if stats.second_sender:
+        names = ", ".join(f"{n} x{c}" for n, c in sorted(stats.second_sender.items()))
+        errors += f"; a second sender on its ids: {names}"
+        logger.warning("%s: another sender used its identifiers: %s", role, names)
     print(f"{role}: {steps} steps, {link.sent} frames sent, {link.received} received "
           f"({bad} bad{errors}), faults {link.faults.name or 'NONE'}, ended: {ended}{rec}",
           file=sys.stderr)

@@ -72,6 +72,9 @@ class LinkStats:
     resyncs: int
     frames: Mapping[str, int]
     streams: Mapping[str, SequenceStats]
+    second_sender: Mapping[str, int]
+    """Frames received on the node's own identifiers (it never hears itself: another
+    sender uses them), per DBC message name."""
 
     @property
     def corrupt(self) -> int:
@@ -105,6 +108,9 @@ class FrameReceiver:
         (:class:`~hil.link.sequence.SequenceChecker` ``paced``).
     first : mapping of str to int, optional
         Per stream, the only counter taken as its first frame (``first``).
+    own : tuple of str, optional
+        The DBC messages this node sends: one received on their ids came from a second
+        sender; it is counted per name (:attr:`LinkStats.second_sender`), never used.
 
     Examples
     --------
@@ -127,7 +133,8 @@ class FrameReceiver:
     def __init__(self, codec: Codec, *, max_delta: int | None = None,
                  min_ok: int | None = None, period_s: float | None = None,
                  silence: int | None = None, strict: tuple[str, ...] = (),
-                 paced: bool = False, first: Mapping[str, int] | None = None) -> None:
+                 paced: bool = False, first: Mapping[str, int] | None = None,
+                 own: tuple[str, ...] = ()) -> None:
         self.codec = codec
         if silence is not None and (period_s is None or not period_s > 0.0):
             raise ValueError("a resync silence needs the receiver's period_s > 0")
@@ -148,6 +155,8 @@ class FrameReceiver:
             codec.frame_ids[name]: seq for name, seq in self.sequences.items()
         }
         self._frames: dict[str, int] = dict.fromkeys(codec.frame_ids, 0)
+        self._own = {codec.frame_ids[name]: name for name in own}
+        self._second: dict[str, int] = {}
         self._received = 0
         self._unknown = 0
         self._dlc = 0
@@ -165,6 +174,10 @@ class FrameReceiver:
         default: ``timestamp``.
         """
         self._received += 1
+        own = self._own.get(frame_id)
+        if own is not None:
+            self._second[own] = self._second.get(own, 0) + 1
+            return None
         try:
             frame = self.codec.decode(frame_id, data, timestamp)
         except UnknownIdError:
@@ -233,4 +246,5 @@ class FrameReceiver:
             resyncs=sum(s.resyncs for s in streams.values()),
             frames=dict(self._frames),
             streams=streams,
+            second_sender=dict(self._second),
         )

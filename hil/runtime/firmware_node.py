@@ -39,8 +39,8 @@ from firmware_model.firmware import build_firmware
 from firmware_model.signals import GateCommand, Measurement, PwmCommand
 from hil.config import BenchMode
 from hil.errors import TransportError
-from hil.link.codec import MEASUREMENT
-from hil.link.faults import Detector, node_injectors, unexplained
+from hil.link.codec import BENCH_CONTROL, MEASUREMENT
+from hil.link.faults import FIRMWARE_SENDS, Detector, node_injectors, unexplained
 from hil.link.frames import (
     BenchCommand,
     BenchControl,
@@ -134,7 +134,8 @@ class FirmwareNode:
                              paced=realtime,
                              # a run's measurements start at counter 0 (the plant's first
                              # frame; a fault schedule may take it away)
-                             first=None if config.faults.link else {MEASUREMENT: 0})
+                             first=None if config.faults.link else {MEASUREMENT: 0},
+                             own=FIRMWARE_SENDS)
         self.firmware = build_firmware(config.firmware)
         self.drive = Drive(self.firmware, quick_stop_alpha=config.firmware.quick_stop_alpha)
         """The drive state machine around the firmware: it executes the moves and state
@@ -146,6 +147,8 @@ class FirmwareNode:
         self.clock = clock
         self.telemetry_every = max(1, round(TELEMETRY_PERIOD / config.control_period))
         self.stopped_by = ""
+        self.stop_detail = ""
+        """Why a STOP may not be the bench's: it came on a stream another sender uses."""
         self.dropped_on_purpose = 0
         pwm = config.firmware.kind is ControllerKind.FOC
         self._link_faults = bool(config.faults.link)
@@ -336,6 +339,14 @@ class FirmwareNode:
             elif isinstance(payload, BenchControl) and payload.command in (
                     BenchCommand.STOP, BenchCommand.EMERGENCY_STOP):
                 self.stopped_by = payload.command.name
+                bc = link.receiver.sequences[BENCH_CONTROL].stats
+                foreign = bc.out_of_order + bc.sync + bc.duplicate
+                if foreign:
+                    self.stop_detail = (
+                        f"{payload.command.name} arrived on a BenchControl stream with "
+                        f"{foreign} frames of another sender (replayed or forged): it may "
+                        "not be the bench's")
+                    logger.warning("firmware: %s", self.stop_detail)
                 break
         if capacity and self.out is not None:
             hops.save(self.out / FIRMWARE_HOPS, n)
@@ -363,6 +374,8 @@ class FirmwareNode:
             "link": counters_dict(self.counters),
             "dropped_on_purpose": self.dropped_on_purpose,
             "stopped_by": self.stopped_by or None,
+            "stopped_by_detail": self.stop_detail or None,
+            "second_sender": dict(self.link.receiver.stats.second_sender),
             "state": self.link.state.name,
             "peak_rss_mib": peak_rss_mib(),
             "ended_by": None if ended_by is None else ended_by.value,

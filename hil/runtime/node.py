@@ -37,7 +37,7 @@ class NodeLink:
     The bus is injected (python-can ``BusABC``); the link never opens or closes it.
     ``link`` sets the E2E receiving (``[link]``; defaults when None); with ``period_s``
     (the control period) its receiver applies the resync silence rule on the node's own
-    clock, :attr:`rx_at`; ``strict``, ``paced`` and ``first`` as
+    clock, :attr:`rx_at`; ``strict``, ``paced``, ``first`` and ``own`` as
     :class:`~hil.link.receiver.FrameReceiver` has them.
     """
 
@@ -54,6 +54,7 @@ class NodeLink:
         strict: tuple[str, ...] = (),
         paced: bool = False,
         first: dict[str, int] | None = None,
+        own: tuple[str, ...] = (),
     ) -> None:
         self.bus = bus
         self.codec = codec
@@ -64,7 +65,7 @@ class NodeLink:
         self.receiver = FrameReceiver(
             codec, max_delta=lc.e2e_max_delta_counter, min_ok=lc.e2e_min_ok_to_valid,
             period_s=period_s, silence=lc.resync_silence_periods if period_s else None,
-            strict=strict, paced=paced, first=first)
+            strict=strict, paced=paced, first=first, own=own)
         self.rx_at: Callable[[], float] | None = None
         """The node's own clock in simulated seconds, for the receiver's silence rule
         (lockstep: its step; real time: the wall clock over the time scale); None: the

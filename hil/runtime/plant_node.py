@@ -53,7 +53,16 @@ import numpy as np
 from firmware_model.drive import IMMEDIATE, DriveCommand, StateCommand
 from firmware_model.signals import GateCommand, Measurement, PwmCommand
 from hil.errors import TransportError
-from hil.link.codec import GATE_COMMAND, MEASUREMENT, PWM_COMMAND, Codec
+from hil.link.codec import (
+    FIRMWARE_HEARTBEAT,
+    GATE_COMMAND,
+    MEASUREMENT,
+    PLANT_HEARTBEAT,
+    PWM_COMMAND,
+    TRUTH_CURRENT,
+    TRUTH_POSITION,
+    Codec,
+)
 from hil.link.faults import Detector, node_injectors, unexplained
 from hil.link.frames import (
     BenchCommand,
@@ -208,7 +217,8 @@ class PlantNode:
         self.realtime = realtime
         self.link = NodeLink(bus, codec, NodeRole.PLANT, fd=config.bus.fd, clock=clock,
                              link=config.link, period_s=config.control_period,
-                             paced=realtime)
+                             paced=realtime,
+                             own=(MEASUREMENT, PLANT_HEARTBEAT, TRUTH_POSITION, TRUTH_CURRENT))
         scale, period, link = config.timing.time_scale, config.control_period, self.link
         # the receiver's own clock (its resync silence rule): the wall clock in real time,
         # the plant's step in lockstep (the offline twin's time of its receiver)
@@ -325,7 +335,12 @@ class PlantNode:
         payload = frame.payload
         if (isinstance(payload, Heartbeat) and payload.role is NodeRole.FIRMWARE
                 and payload.state is NodeState.FAULT):
-            raise TransportError("firmware reports FAULT")
+            hb = self.link.receiver.sequences[FIRMWARE_HEARTBEAT].stats
+            foreign = hb.out_of_order + hb.sync + hb.duplicate
+            raise TransportError(
+                "firmware reports FAULT" + (
+                    f" (on a FirmwareHeartbeat stream with {foreign} frames of another "
+                    "sender: the FAULT may be forged)" if foreign else ""))
         if isinstance(payload, BenchControl) and payload.command is BenchCommand.RESET:
             self.reset_latch()
         if isinstance(payload, StateCommand) and payload.command is DriveCommand.ENABLE:
@@ -802,6 +817,7 @@ class PlantNode:
             "loop_wall_s": timing.loop_wall_s,
             "cycles": timing.cycles,
             "link": counters_dict(timing.link),
+            "second_sender": dict(self.link.receiver.stats.second_sender),
             "state": self.link.state.name,
             "peak_rss_mib": peak_rss_mib(),
             "ended_by": None if ended_by is None else ended_by.value,
