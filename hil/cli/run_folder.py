@@ -4,6 +4,7 @@ manifest, a space reserve for the outputs, and how the run's ending is reported.
 from __future__ import annotations
 
 import contextlib
+import fcntl
 import logging
 import os
 import shutil
@@ -13,7 +14,7 @@ from typing import TYPE_CHECKING
 
 from hil.cli.recover import refuse_killed
 from hil.errors import ConfigError, DiskFullError
-from hil.report.outputs import DISK_FULL_ERRNOS, OutDirLock, prepare_out_dir
+from hil.report.outputs import DISK_FULL_ERRNOS, LOCK_NAME, OutDirLock, prepare_out_dir
 from hil.runtime.manifest import Manifest
 
 if TYPE_CHECKING:
@@ -69,15 +70,12 @@ def run_folder(args: argparse.Namespace, config: BenchConfig, command: str) -> I
     The manifest is written at once and the lock released when the block ends.
     """
     before = _entries(Path(args.out))
+    if before is not None and not _lock_held(Path(args.out)):
+        # a killed bench's node files are never overwritten unseen (nothing touched yet)
+        refuse_killed(Path(args.out))
     out = prepare_out_dir(args.out)
     lock = OutDirLock(out)
     lock.acquire()
-    try:
-        refuse_killed(out)  # a killed bench's node files are never overwritten unseen
-    except ConfigError:
-        lock.release()
-        _restore(out, before)
-        raise
     folder = RunFolder(out, lock, Manifest(out, config, command=command))
     try:
         try:
@@ -97,6 +95,21 @@ def run_folder(args: argparse.Namespace, config: BenchConfig, command: str) -> I
     finally:
         folder.release_reserve()
         lock.release()
+
+
+def _lock_held(out: Path) -> bool:
+    """True while a live process holds ``out``'s run lock (its flock)."""
+    try:
+        fd = os.open(out / LOCK_NAME, os.O_RDONLY)
+    except OSError:
+        return False
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        return True
+    finally:
+        os.close(fd)  # closing drops a lock taken here
+    return False
 
 
 def _entries(out: Path) -> set[str] | None:

@@ -40,8 +40,20 @@ def _kill_mid_run(config: Path, out: Path) -> None:
     assert proc.poll() is None, "the run ended before it could be killed"
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
-    # its nodes lose the hub it embedded and end on their own (exit 3)
-    time.sleep(5.0)
+    # its nodes lose the hub it embedded and end on their own (exit 3): their last status
+    # files say how they ended
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and not all(
+            _ended(out / "nodes" / f"{n}_status.json") for n in ("plant", "firmware")):
+        time.sleep(0.2)
+    time.sleep(1.0)
+
+
+def _ended(path: Path) -> bool:
+    try:
+        return json.loads(path.read_text())["ended_by"] is not None
+    except (OSError, ValueError, KeyError):
+        return False
 
 
 @pytest.mark.slow

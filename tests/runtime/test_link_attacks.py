@@ -42,6 +42,7 @@ if TYPE_CHECKING:
     from pathlib import Path
 
 HIL = [sys.executable, "-m", "hil.cli.main"]
+ERROR_FRAMES = 7
 
 
 def _with_link(short_config, **keys: int) -> Path:  # type: ignore[no-untyped-def]
@@ -88,14 +89,15 @@ class _Peer:
 
 
 @contextmanager
-def _served(config: BenchConfig) -> Iterator[tuple[FirmwareNode, _Peer, Codec]]:
+def _served(config: BenchConfig, *, realtime: bool = False) -> Iterator[
+        tuple[FirmwareNode, _Peer, Codec]]:
     """A FirmwareNode serving a fresh ``virtual`` channel in a thread, and the test's peer
     on it; on leaving, the peer sends STOP and the node's thread has ended."""
     codec = Codec()
     channel = f"hil-i10-link-{uuid.uuid4().hex}"
     node_bus = can.Bus(interface="virtual", channel=channel, ignore_config=True)
     peer = _Peer(channel, codec)
-    node = FirmwareNode(config, node_bus, codec, peer_timeout=30.0)
+    node = FirmwareNode(config, node_bus, codec, peer_timeout=30.0, realtime=realtime)
     thread = threading.Thread(target=node.run, daemon=True)
     thread.start()
     try:
@@ -114,7 +116,9 @@ def test_invalid_measurements_in_a_row_request_the_safe_state(
         short_config, invalid: int) -> None:  # type: ignore[no-untyped-def]
     limit = 5
     config = BenchConfig.from_toml(_with_link(short_config, max_invalid_measurements=limit))
-    with _served(config) as (node, peer, codec):
+    # real time: a clean lockstep firmware never stops on invalid frames (its plant waits
+    # for every answer; frames of another sender are only counted)
+    with _served(config, realtime=True) as (node, peer, codec):
         meas_id = codec.frame_ids[MEASUREMENT]
         # the bench's side enables the drive (CiA 402) from step 0; a disabled drive answers
         # every measurement with Enable = 0
@@ -174,6 +178,8 @@ def test_a_forged_or_replayed_measurement_costs_itself_not_the_stream(
 @pytest.mark.parametrize(("max_delta", "min_ok", "answered"), [
     (4, 2, [0, 2, 3, 4, 5, 6]),  # defaults: a gap of 2 is a loss, bridged
     (1, 3, [0, 5, 6]),  # no gap allowed: 2 opens a new sequence, adopted at its 3rd frame
+    # (the stream was silent for longer than resync_silence_periods: each unanswered
+    # frame waited 0.5 s)
 ])
 def test_link_keys_set_the_firmware_receiver(short_config, max_delta: int, min_ok: int,
                                              answered: list[int]) -> None:  # type: ignore[no-untyped-def]
@@ -181,7 +187,7 @@ def test_link_keys_set_the_firmware_receiver(short_config, max_delta: int, min_o
                       e2e_min_ok_to_valid=min_ok)
     config = BenchConfig.from_toml(path)
     got = []
-    with _served(config) as (node, peer, codec):
+    with _served(config, realtime=True) as (node, peer, codec):  # losses: real time
         for c in (0, 2, 3, 4, 5, 6):  # measurement 1 lost
             peer.send(codec.encode_measurement(Measurement(c, 0, 0, 0)))
             answer = peer.command(20.0 if c == 0 else 0.5)
@@ -191,10 +197,11 @@ def test_link_keys_set_the_firmware_receiver(short_config, max_delta: int, min_o
     gaps, periods = node.firmware.gaps
     if max_delta > 1:
         assert (gaps, periods) == (1, 1)  # 0 -> 2: one period bridged
-    else:  # adopted at 5: the counter clock unwraps 0 -> 5, so 4 periods are bridged exactly
+    else:  # adopted at 5; a resync bridges at most e2e_max_delta_counter (1) period: the
+        # counters say 4, but anyone can send any counter
         assert node.counters.resyncs == 1
         assert node.counters.sync == min_ok - 1
-        assert (gaps, periods) == (1, 4)
+        assert (gaps, periods) == (0, 0)
 
 
 @pytest.mark.timeout(600)
@@ -245,20 +252,37 @@ def test_forged_heartbeats_do_not_stop_a_live_bench(short_config, tmp_path: Path
             for frame in [*forged[:20], fault, *forged[20:]]:
                 bus.send(make_message(*frame))
                 time.sleep(0.01)
+            for _ in range(ERROR_FRAMES):  # CAN error frames (a controller in trouble)
+                bus.send(can.Message(arbitration_id=0x20000004, is_error_frame=True,
+                                     is_extended_id=True, data=bytes(8)))
+                time.sleep(0.01)
             _, err = proc.communicate(timeout=300)
         finally:
             if proc.poll() is None:
                 proc.kill()
                 proc.wait()
             bus.shutdown()
-    assert proc.returncode == 0, err
+    # the run completes; its checks fail because frames of another sender were there
+    assert proc.returncode == 1, err
     timing = json.loads((out / "timing.json").read_text())
-    for rx in ("plant_rx", "firmware_rx"):  # both nodes hear every frame on the hub
-        assert timing["link"][rx]["corrupt"] == len(forged)
+    assert timing["completed"]
+    # both nodes hear every frame on the hub; a node never hears its own heartbeat, so
+    # the frames on its own id are a second sender's (named), the peer's are corrupt
+    for rx in ("plant_rx", "firmware_rx"):
+        assert timing["link"][rx]["corrupt"] == len(forged) // 2
+    assert timing["second_sender"] == {"plant": {"PlantHeartbeat": 20},
+                                       "firmware": {"FirmwareHeartbeat": 21}}
+    assert any("second sender on the firmware's identifiers: FirmwareHeartbeat x21" in v
+               for v in timing["violations"]), timing["violations"]
     # the valid-CRC FAULT: out of sequence for the plant, which follows the firmware's
-    # heartbeats (the firmware never hears its own, so for it the frame is a first one
-    # on a stream it ignores)
+    # heartbeats
     assert timing["link"]["plant_rx"]["out_of_order"] == 1, timing["link"]
+    # the error frames: counted by both nodes, in timing.json and their summaries
+    assert timing["frames_error"] == 2 * ERROR_FRAMES
+    for node in ("plant", "firmware"):
+        assert timing["link"][f"{node}_rx"]["error_frames"] == ERROR_FRAMES
+        log = (out / "nodes" / f"{node}.log").read_text(encoding="utf-8")
+        assert f"{ERROR_FRAMES} error frames" in log, log
     # and the run itself did not notice: the offline twin, bit for bit
     config = BenchConfig.from_toml(path)
     twin = offline_trace(config)
