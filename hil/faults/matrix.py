@@ -37,6 +37,7 @@ MATRIX_FAULTS: tuple[str, ...] = (
     "replay@{t}:every=4,age=10,target=measurement",
     "babble@{t}:rate_hz=2000,target=Measurement",
     "silence@{t}:target=command",
+    "silence@{t}+0.0005:target=measurement",
     "current_offset@{t}:phase=a,offset=2.0",
     "current_gain@{t}:phase=a,gain=0.3",
     "current_noise@{t}:phase=a,std=0.5",

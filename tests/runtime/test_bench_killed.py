@@ -92,3 +92,23 @@ def test_a_killed_bench_is_recovered_and_its_folder_protected(short_config,
     # recovered: a second --recover has nothing to do, and the folder takes new runs
     assert subprocess.run([*HIL, "bench", "--recover", str(out)], capture_output=True,
                           timeout=120, check=False).returncode == 2
+
+
+@pytest.mark.timeout(300)
+@pytest.mark.parametrize("existing", [False, True])
+def test_a_run_refused_by_the_arming_interlock_leaves_out_as_it_found_it(
+        short_config, tmp_path: Path, existing: bool) -> None:  # type: ignore[no-untyped-def]
+    config = short_config("paper_mpc_position_designed")
+    out = tmp_path / "out"
+    if existing:
+        out.mkdir()
+        (out / "notes.txt").write_text("mine", encoding="utf-8")
+    proc = subprocess.run([*HIL, "bench", str(config), "--out", str(out), "--no-progress",
+                           "-i", "pcan", "-c", "PCAN_USBBUS1"],
+                          capture_output=True, text=True, timeout=240, check=False)
+    assert proc.returncode == 2, proc.stderr
+    assert "--arm" in proc.stderr
+    if existing:
+        assert sorted(p.name for p in out.iterdir()) == ["notes.txt"]
+    else:
+        assert not out.exists()
