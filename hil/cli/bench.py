@@ -76,6 +76,7 @@ examples:
   hil bench bench_configs/paper_mpc_speed_p.toml -i socketcan -c vcan0 --out runs/vcan
   hil bench bench_configs/paper_mpc_position_designed.toml --out runs/drop \
       --fault drop@0:every=25,target=measurement
+  hil bench --recover runs/bench      # the outputs of a run whose hil bench was killed
 
 interface 'auto' (the default [bus]) uses SocketCAN vcan0 where the kernel has it, else an
 embedded python-can-remote hub on 127.0.0.1. Writes OUT/metrics.json (with "bus"),
@@ -83,7 +84,12 @@ OUT/timing.json (with "ended_by"), OUT/trace.npz, OUT/samples.npz, OUT/manifest.
 nodes' streamed tables and logs in OUT/nodes/. --log records every frame with python-can's
 writers (.blf .asc .log=candump .csv .trc .db .mf4), stamped with simulated time in
 lockstep (--log-time wall for wall-clock time), finalised however the run ends.
-Whatever ends the run, the outputs hold the steps completed. Exit codes: 0 passed, 1 a
+Whatever ends the run, the outputs hold the steps completed; timing.json "completed" is
+false (and "passed" false) on every run that did not complete its steps. After kill -9 of
+hil bench itself, --recover OUT (or hil report OUT) assembles them (ended_by "killed"); a
+new run into that OUT is refused until then. Frames of another sender on the bus are
+counted (unexplained out of order / duplicate, second_sender) and fail the checks. Exit
+codes: 0 passed, 1 a
 timing threshold of [timing] violated (named in timing.json), 2 bad input or OUT in use
 by another run, 3 a node, the hub or the bus lost, or the disk full, 130 SIGINT,
 143 SIGTERM, 129 SIGHUP.

@@ -11,7 +11,9 @@ unexplained, so the run exits 1 on its checks, never 3.
 Bounds that do not depend on the host's speed: step counts are exact; the position error
 and the current peak are compared with the offline twin of the same config (a lockstep
 run equals it bit for bit; a real-time run at a time scale that leaves the firmware 200x
-its compute time per period misses no deadline). 1.2x on the RMS position error and
+its compute time per period misses no deadline; the firmware and the plant each count
+every step, so the step counts hold whatever the host does). 1.2x on the RMS position
+error and
 0.5 A on the current peak: the room a handful of stale measurements can take (one stale
 encoder reading moves the EKF's estimate by less than the encoder's quantum of 0.1 mrad
 times its gain; one stale vector lasts 25 us: di = u_dc / (3 l_q) * T_s < 0.5 A).
@@ -165,11 +167,12 @@ def test_a_replay_on_the_bus_cannot_move_a_real_time_run(
         recorded_lockstep, short_config, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
     _, log = recorded_lockstep
     frames = _recorded_frames(log)
-    config = short_config("paper_mpc_realtime", duration=0.01)
-    # 5 ms of wall time per 25 us period: far above what the firmware and the hub need on
-    # a loaded 2-core host, so no deadline is missed and the run equals its twin's physics
+    config = short_config("paper_mpc_realtime", duration=0.004)
+    # 100 ms of wall time per 25 us period: twice the p99 latency measured with 7 sessions
+    # on this 2-core host (load 13: 14 ms p50, 50 ms p99 at 5 ms per period), so the
+    # firmware answers every measurement in time and the run has its twin's physics
     text = set_keys(config.read_text(encoding="utf-8"), "timing", {
-        "time_scale": "200.0", "max_tracking_ratio": "1000.0",
+        "time_scale": "4000.0", "max_tracking_ratio": "1000.0",
         "max_latency_p99_period_ratio": "1000.0", "max_deadline_miss_ratio": "1.0"})
     config.write_text(text, encoding="utf-8")
     proc, sent = _attacked(config, tmp_path / "attacked", frames, "realtime", [])
