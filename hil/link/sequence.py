@@ -143,11 +143,12 @@ class SequenceChecker:
         new sequence may be adopted (``[link] resync_silence_periods``); None: no
         silence needed (tools that only watch a bus).
     paced : bool, optional
-        The stream's frames come once per period of ``now`` (real time): a forward jump
-        of ``delta`` is taken as loss only when at least ``delta - 1.5`` periods passed
-        since the last taken frame (the ``delta - 1`` lost frames had time to be sent;
-        half a period of jitter allowed); an earlier one is a frame from another
-        sender, dropped as out of order.
+        The stream's frames come once per period of ``now`` (real time, the frames' bus
+        time stamps): the next counter is taken only half a period after the last taken
+        frame at the earliest, a forward jump of ``delta`` only ``delta - 1.5`` periods
+        after it (the ``delta - 1`` lost frames had time to be sent; half a period of
+        jitter allowed); an earlier one is a frame from another sender (a replay at
+        1 kHz cannot take over a stream of 10 Hz), dropped as out of order.
     first : int, optional
         The counter a stream starts with (a bench run's measurements: 0): after a reset
         only that one is taken as the first frame, so a replay already on the bus
@@ -275,7 +276,7 @@ class SequenceChecker:
             return SeqStatus.FIRST
         delta = (counter - last) % mod
         if 1 <= delta <= self.max_delta and not (
-                self.paced and delta > 1 and now - self._taken_at < delta - 1.5):
+                self.paced and now - self._taken_at < max(0.5, delta - 1.5)):
             self.last = counter
             self.last_gap = delta - 1
             self._taken_at = now

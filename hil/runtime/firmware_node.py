@@ -128,8 +128,10 @@ class FirmwareNode:
             realtime = config.timing.mode is BenchMode.REALTIME
         # a clean lockstep run loses no measurement: only the next counter is taken, so a
         # replayed one a few ahead is not; real time: a jump needs the time it stands for
+        # real time: the receiver's clock is the frames' bus time stamps, in wall periods
+        wall_period = config.control_period * (config.timing.time_scale if realtime else 1.0)
         self.link = NodeLink(bus, codec, NodeRole.FIRMWARE, fd=config.bus.fd, clock=clock,
-                             link=config.link, period_s=config.control_period,
+                             link=config.link, period_s=wall_period,
                              strict=() if realtime or config.faults.link else (MEASUREMENT,),
                              paced=realtime,
                              # a run's measurements start at counter 0 (the plant's first
@@ -188,11 +190,12 @@ class FirmwareNode:
         """Measurement counter the safe-state request echoed (-1: none)."""
         self.edge = FirmwareEdge(self.firmware, codec, self.record, self.link.injectors,
                                  drive=self.drive)
-        period, scale, edge = config.control_period, config.timing.time_scale, self.edge
-        # the receiver's own clock (its resync silence rule): real time, the wall clock;
-        # lockstep, the firmware's time base (the offline twin's t_f): it does not run while
-        # no measurement is taken, so in lockstep no silence lets a new sequence in
-        self.link.rx_at = ((lambda: clock() / scale) if realtime
+        period, edge = config.control_period, self.edge
+        # the receiver's own clock (its resync silence rule): real time, the frames' bus
+        # time stamps (python-can: epoch seconds); lockstep, the firmware's time base (the
+        # offline twin's t_f): it does not run while no measurement is taken, so in
+        # lockstep no silence lets a new sequence in
+        self.link.rx_at = (None if realtime
                            else (lambda: (edge.clock.j + 1) * period))
 
     def faults_json(self) -> dict[str, Any]:
@@ -268,8 +271,7 @@ class FirmwareNode:
         meas_seq = link.receiver.sequences[MEASUREMENT]
         max_invalid = self.max_invalid
         guards, realtime, window = self.guards_invalid, self.realtime, self.window
-        rx_at, period = link.rx_at, self.config.control_period
-        assert rx_at is not None
+        wall = self.config.control_period * self.config.timing.time_scale
         safe = False
         expected = 0  # the measurement counter expected next (echoed by a safe request)
         next_flush_t = self.clock() + FLUSH_PERIOD_S
@@ -284,7 +286,8 @@ class FirmwareNode:
             now = self.clock()
             self._beat(now)
             if (not safe and guards and meas_seq.consecutive_invalid >= max_invalid
-                    and (not realtime or meas_seq.silent_for(rx_at() / period) >= max_invalid)):
+                    and (not realtime
+                         or meas_seq.silent_for(time.time() / wall) >= max_invalid)):
                 safe = True
                 self._request_safe_state(expected)
             if n >= next_flush_n or now >= next_flush_t:

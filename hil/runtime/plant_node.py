@@ -216,14 +216,15 @@ class PlantNode:
         self._next_flush_k = 0
         self.realtime = realtime
         self.link = NodeLink(bus, codec, NodeRole.PLANT, fd=config.bus.fd, clock=clock,
-                             link=config.link, period_s=config.control_period,
+                             link=config.link,
+                             period_s=config.control_period * (
+                                 config.timing.time_scale if realtime else 1.0),
                              paced=realtime,
                              own=(MEASUREMENT, PLANT_HEARTBEAT, TRUTH_POSITION, TRUTH_CURRENT))
-        scale, period, link = config.timing.time_scale, config.control_period, self.link
-        # the receiver's own clock (its resync silence rule): the wall clock in real time,
-        # the plant's step in lockstep (the offline twin's time of its receiver)
-        link.rx_at = ((lambda: clock() / scale) if realtime
-                      else (lambda: link.tx_step * period))
+        period, link = config.control_period, self.link
+        # the receiver's own clock (its resync silence rule): the frames' bus time stamps in
+        # real time, the plant's step in lockstep (the offline twin's time of its receiver)
+        link.rx_at = None if realtime else (lambda: link.tx_step * period)
         if realtime:
             # the loop below implements the one-step actuation delay itself
             config = replace(config, timing=replace(config.timing, actuation_delay_steps=0))
