@@ -258,6 +258,10 @@ def _alive(pid: int | None) -> bool:
 WATCHDOG_WAIT_MAX_S = 0.8
 """Real time, firmware dead: the longest the plant's own watchdog is waited for (then the
 plant is stopped, within ``stop_grace``: 0.1 s to notice + 0.8 + 1.0 < 2 s in all)."""
+CUT_OFF_WAIT_S = 0.8
+"""Real time, the hub gone: how long the plant is given to notice it (its next tick) and
+step its safe state for ``safe_hold_s`` (unpaced, milliseconds) before it is stopped (the
+same 2 s bound in all as :data:`WATCHDOG_WAIT_MAX_S`)."""
 
 DISK_FULL_HINTS = ("No space left", "File too large", "Disk quota")
 """What a node's error line says when it stopped on a full disk (its exit code is 3)."""
@@ -373,6 +377,9 @@ def run_bench(
                     reason = EndReason.TRANSPORT_ERROR
                     messages.append("the CAN hub is gone" if not _alive(resolved.hub_pid)
                                     else f"bus lost: {errors.error}")
+                    if realtime:  # the plant notices within a tick, then steps its safe state
+                        with contextlib.suppress(subprocess.TimeoutExpired):
+                            plant.wait(CUT_OFF_WAIT_S)
                     break
                 if firmware.poll() is not None and firmware.returncode != 0:
                     reason = _node_reason(children.tail("firmware"), work)

@@ -126,6 +126,10 @@ command latches the safe state; on this shared 2-core machine stalls of 0.37 s w
 which the shipped 20 x 10 ms would take for a dead firmware."""
 
 
+SAFE_HOLD_TICKS = 200
+"""[safety] safe_hold_s = 5 ms (the default) of 25 us periods."""
+
+
 @pytest.fixture
 def realtime_config(tmp_path: Path, short_config) -> Path:  # type: ignore[no-untyped-def]
     """The shipped real-time config, long enough to be killed in the middle."""
@@ -165,7 +169,14 @@ def test_kill_9_of_a_node_or_the_hub_ends_with_exit_3_and_outputs(
         assert "Traceback" not in text, (name, text)
     # the recording is finalised and readable, and carries the run's measurements
     frames = list(can.LogReader(str(log)))
-    assert len(frames) > metrics["steps"]
+    # cut off from the bus, the plant steps its safe state for safe_hold_s (5 ms = 200
+    # periods) with nothing to send (tests/runtime/test_safe_state_realtime.py)
+    on_bus = metrics["steps"] - (SAFE_HOLD_TICKS if victim == "hub" else 0)
+    assert len(frames) > on_bus > 0
+    if victim == "hub":
+        with np.load(out / "trace.npz") as trace:
+            assert np.all(trace["latch"][on_bus:] != 0)
+            assert not np.any(trace["latch"][:on_bus])
     assert not any(_alive(p) for p in procs.values())  # no orphan
     if victim == "firmware":
         # the plant's watchdog saw the commands stop and latched the safe state: it held
