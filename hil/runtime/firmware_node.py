@@ -37,6 +37,7 @@ from firmware_model.config import ControllerKind
 from firmware_model.drive import Drive, StateCommand
 from firmware_model.firmware import build_firmware
 from firmware_model.signals import GateCommand, Measurement, PwmCommand
+from hil.config import BenchMode
 from hil.errors import TransportError
 from hil.link.codec import MEASUREMENT
 from hil.link.faults import Detector, node_injectors, unexplained
@@ -49,6 +50,7 @@ from hil.link.frames import (
     NodeState,
 )
 from hil.link.motion import MoveAssembler, MovePositionFrame, MoveStartFrame, MoveVelocityFrame
+from hil.link.plausible import EncoderWindow
 from hil.runtime.link_twin import FirmwareEdge
 from hil.runtime.node import NodeLink
 from hil.runtime.records import (
@@ -114,6 +116,7 @@ class FirmwareNode:
         measurement_timeout: float = 5.0,
         clock: Callable[[], float] = time.perf_counter,
         out: Path | None = None,
+        realtime: bool | None = None,
     ) -> None:
         self.config = config
         self.out = out
@@ -121,8 +124,17 @@ class FirmwareNode:
                        if out is not None else None)
         self.background = BackgroundWriter("firmware-writer")
         self.steps = 0
+        if realtime is None:
+            realtime = config.timing.mode is BenchMode.REALTIME
+        # a clean lockstep run loses no measurement: only the next counter is taken, so a
+        # replayed one a few ahead is not; real time: a jump needs the time it stands for
         self.link = NodeLink(bus, codec, NodeRole.FIRMWARE, fd=config.bus.fd, clock=clock,
-                             link=config.link)
+                             link=config.link, period_s=config.control_period,
+                             strict=() if realtime or config.faults.link else (MEASUREMENT,),
+                             paced=realtime,
+                             # a run's measurements start at counter 0 (the plant's first
+                             # frame; a fault schedule may take it away)
+                             first=None if config.faults.link else {MEASUREMENT: 0})
         self.firmware = build_firmware(config.firmware)
         self.drive = Drive(self.firmware, quick_stop_alpha=config.firmware.quick_stop_alpha)
         """The drive state machine around the firmware: it executes the moves and state
@@ -147,11 +159,38 @@ class FirmwareNode:
                                        period=config.control_period, seed=config.scenario.seed)
             self.link.injectors = injectors if injectors else None
         self.max_invalid = config.link.max_invalid_measurements
+        self.window: EncoderWindow | None = None
+        """A measurement's encoder count must be reachable from the last one's (runs
+        without a fault schedule: a scheduled encoder fault must reach the firmware)."""
+        if not config.faults:
+            m = config.motor  # the plant's: the physics the readings come from
+            # the largest torque: the trip current or the short-circuit current (ASC)
+            i_max = max(config.safety.i_trip, m.psi_p / min(m.l_d, m.l_q))
+            alpha = 1.5 * m.p * m.psi_p * i_max / m.j_rotor
+            self.window = EncoderWindow(config.safety.omega_trip, alpha,
+                                        config.control_period,
+                                        codec.sensor_layout.encoder_counts,
+                                        config.link.e2e_max_delta_counter)
+            self.link.receiver.plausible[codec.frame_ids[MEASUREMENT]] = self.window.check
+        self.realtime = realtime
+        self.guards_invalid = realtime or self._link_faults
+        """Whether invalid measurements can make it request the safe state. Not in a clean
+        lockstep run: its plant waits for every answer, and only the next counter is taken
+        (``strict``), so no frame of another sender can lock the real stream out; frames
+        another sender puts on the bus are counted, never a reason to stop. In real time
+        the invalid frames must also span ``max_invalid_measurements`` periods without a
+        measurement taken (a flood between two good frames does not)."""
         self.safe_state_requests = 0
         self.safe_requested_at = -1
         """Measurement counter the safe-state request echoed (-1: none)."""
         self.edge = FirmwareEdge(self.firmware, codec, self.record, self.link.injectors,
                                  drive=self.drive)
+        period, scale, edge = config.control_period, config.timing.time_scale, self.edge
+        # the receiver's own clock (its resync silence rule): real time, the wall clock;
+        # lockstep, the firmware's time base (the offline twin's t_f): it does not run while
+        # no measurement is taken, so in lockstep no silence lets a new sequence in
+        self.link.rx_at = ((lambda: clock() / scale) if realtime
+                           else (lambda: (edge.clock.j + 1) * period))
 
     def faults_json(self) -> dict[str, Any]:
         """What this node's edge injected and detected (``firmware_faults.json``)."""
@@ -225,6 +264,9 @@ class FirmwareNode:
         telemetry_every = self.telemetry_every
         meas_seq = link.receiver.sequences[MEASUREMENT]
         max_invalid = self.max_invalid
+        guards, realtime, window = self.guards_invalid, self.realtime, self.window
+        rx_at, period = link.rx_at, self.config.control_period
+        assert rx_at is not None
         safe = False
         expected = 0  # the measurement counter expected next (echoed by a safe request)
         next_flush_t = self.clock() + FLUSH_PERIOD_S
@@ -238,7 +280,8 @@ class FirmwareNode:
             frame = link.receive(0.05)
             now = self.clock()
             self._beat(now)
-            if not safe and meas_seq.consecutive_invalid >= max_invalid:
+            if (not safe and guards and meas_seq.consecutive_invalid >= max_invalid
+                    and (not realtime or meas_seq.silent_for(rx_at() / period) >= max_invalid)):
                 safe = True
                 self._request_safe_state(expected)
             if n >= next_flush_n or now >= next_flush_t:
@@ -270,7 +313,9 @@ class FirmwareNode:
                     link.state = NodeState.RUNNING
                     logger.info("firmware: first measurement, running")
                 expected = (payload.counter + 1) & 0xFF
-                j, command, compute_ns = step(payload)
+                if window is not None:
+                    window.taken(payload)
+                j, command, compute_ns = step(payload, meas_seq.last_gap)
                 stepped = clock()
                 link.tx_step = j
                 send(encode(command))

@@ -1,5 +1,6 @@
 """Nothing lost, ever: however a bench run ends (a node or the hub killed outright, a signal,
-a full disk), every process stops within 2 s, the exit code says why (SPEC §5) and the run
+a full disk), every process stops within 2 s, the exit code says why (docs/design/spec.md §5) and
+the run
 folder holds readable outputs of the steps completed. Real processes, the embedded hub."""
 
 from __future__ import annotations
@@ -113,6 +114,13 @@ def _outputs(out: Path) -> tuple[dict, dict, dict]:  # type: ignore[type-arg]
         assert samples["t"].size > 0
     assert manifest["ended_by"] == timing["ended_by"]
     assert manifest["steps_completed"] == metrics["steps"]
+    # a run that did not complete its steps never passed, whatever its checks said
+    finished = timing["ended_by"] == "completed"
+    assert timing["completed"] is finished, timing["ended_by"]
+    if not finished:
+        assert timing["passed"] is False
+        assert any(v.startswith("run not completed: " + timing["ended_by"])
+                   for v in timing["violations"]), timing["violations"]
     assert manifest["seed"] == 1
     assert len(manifest["dbc_sha256"]) == 64
     assert not [p.name for p in out.rglob("*.tmp*")]  # atomic writes leave nothing behind
