@@ -175,18 +175,26 @@ class Axis:
 
     # -------------------------------------------------------------------- step
     def advance(self, steps: int) -> None:
-        """Simulate ``steps`` control periods (the drive's state decides what runs)."""
+        """Simulate ``steps`` control periods (the drive's state decides what runs).
+
+        Stretches end at ``steps``, :data:`CHUNK`, the plant's next fault step and the
+        drive's next event: within one nothing is due, so the drive's commands are applied
+        once at its start (:meth:`~firmware_model.drive.Drive.prepare`), then either the
+        compiled loop runs it or the disabled answer is given step by step.
+        """
         end = self.k + steps
         plant, drive = self.plant, self.drive
         while self.k < end:
             k = self.k
             plant.apply_faults()
-            if drive.prepare(plant.measurement):
-                ends = [end, k + CHUNK, max(k + 1, plant.next_fault_step())]
-                event = drive.next_event()
-                if event is not None:
-                    ends.append(event)
-                k1 = int(max(k + 1, min(ends)))
+            meas = plant.measurement
+            running = drive.prepare(meas)
+            ends = [end, k + CHUNK, max(k + 1, plant.next_fault_step())]
+            event = drive.next_event()
+            if event is not None:
+                ends.append(event)
+            k1 = int(max(k + 1, min(ends)))
+            if running:
                 plant.reserve(k1 - k)
                 buf = plant.buffers
                 run_steps(buf.f, buf.n, buf.samples, buf.rows, self._ws, self._iw,
@@ -194,14 +202,15 @@ class Axis:
                           MISSED_HOLD, self._idle_duty)
                 plant.advanced(k1 - k)
             else:
-                command = drive.idle(plant.measurement)
-                self._step_ns[0] = 0
-                log = self.firmware.log
-                r = self._record
-                r[0], r[1], r[2] = log.theta_ref, log.omega_ref, log.theta_hat
-                r[3], r[4], r[5] = log.omega_hat, log.t_load_hat, log.cost
-                plant.step(command)
-                k1 = k + 1
+                r, log_of = self._record, self.firmware
+                for j in range(k1 - k):
+                    command = drive.idle(meas)
+                    log = log_of.log
+                    i = j * RECORD_WIDTH
+                    r[i], r[i + 1], r[i + 2] = log.theta_ref, log.omega_ref, log.theta_hat
+                    r[i + 3], r[i + 4], r[i + 5] = log.omega_hat, log.t_load_hat, log.cost
+                    self._step_ns[j] = 0
+                    meas = plant.step(command)
             self._flush(k1 - k)
             self.count = self._unwrap.update(plant.measurement.encoder_count)
 

@@ -52,6 +52,8 @@ TICK_S = 0.001
 MAX_CATCH_UP_S = 0.05
 """Real time: a host that falls further behind the wall clock skips ahead (counted in
 :attr:`VirtualDrive.late_ticks`)."""
+TICK_BUDGET_S = 0.005
+"""Real time: wall time a tick may spend on the physics before its duties come again."""
 SLICE_STEPS = 40
 """Real time: control steps advanced per hold of the lock."""
 
@@ -159,7 +161,7 @@ class VirtualDrive:
             self._ticker.join(2.0)
         if self.network is not None:
             if self.network.notifier is not None:
-                self.network.notifier.stop(1.0)
+                self.network.notifier.stop(5.0)
 
     # ---------------------------------------------------------------- data helpers
     def _var(self, index: int, sub: int) -> ODVariable:
@@ -484,19 +486,27 @@ class VirtualDrive:
                 logger.info("RPDO%d write 0x%04X:%d refused: %s", p.number, index, sub, exc)
 
     def _on_sync(self, can_id: int, data: bytearray, timestamp: float) -> None:
+        if not self.sync_clock:
+            # real time: the values sampled at the SYNC go out first, without waiting for
+            # the physics slice in progress (the data store is updated whole objects at once)
+            self._sync_tpdos()
         with self.lock:
             latched, self._latched_rpdo = self._latched_rpdo, {}
             for n, payload in sorted(latched.items()):
                 self._apply_rpdo(self._rpdo[n], payload)
             self.inputs.append(["s"])
             self._sync_step()
-            if self.nmt_state == "OPERATIONAL":
-                now = time.monotonic()
-                for p in self._tpdo.values():
-                    if p.valid and p.synchronous:
-                        every = max(1, p.transmission)
-                        if self.syncs % every == 0:
-                            self._transmit(p, now)
+            if self.sync_clock:  # lockstep: the answer carries this SYNC's physics
+                self._sync_tpdos()
+
+    def _sync_tpdos(self) -> None:
+        if self.nmt_state != "OPERATIONAL":
+            return
+        now = time.monotonic()
+        count = self.syncs + (0 if self.sync_clock else 1)
+        for p in list(self._tpdo.values()):
+            if p.valid and p.synchronous and count % max(1, p.transmission) == 0:
+                self._transmit(p, now)
 
     def _sync_step(self) -> None:
         """One SYNC's effect on the axis (shared by the bus and the replay)."""
@@ -519,23 +529,26 @@ class VirtualDrive:
         k0 = self.axis.k
         while not self._stop.wait(TICK_S):
             now = time.monotonic()
-            if not self.sync_clock:
-                due = k0 + int((now - t0) / self.axis.period)
-                behind = due - self.axis.k
-                if behind * self.axis.period > MAX_CATCH_UP_S:  # a stalled host: skip ahead
-                    self.late_ticks += 1
-                    k0 -= behind - int(MAX_CATCH_UP_S / self.axis.period)
-                    due = k0 + int((now - t0) / self.axis.period)
-                while self.axis.k < due and not self._stop.is_set():
-                    with self.lock:  # in slices: SDO and PDO handlers get in between
-                        self.axis.advance(min(SLICE_STEPS, due - self.axis.k))
-                        self._supervise()
-            with self.lock:
+            with self.lock:  # the timed duties first: the physics must not delay them
                 self._heartbeat_check(now)
                 self._heartbeat_producer(now)
                 self._event_timers(now)
                 self._refresh()
                 self._flush_tpdos(now)
+            if self.sync_clock:
+                continue
+            due = k0 + int((now - t0) / self.axis.period)
+            behind = due - self.axis.k
+            if behind * self.axis.period > MAX_CATCH_UP_S:  # a stalled host: skip ahead
+                self.late_ticks += 1
+                k0 -= behind - int(MAX_CATCH_UP_S / self.axis.period)
+                due = k0 + int((now - t0) / self.axis.period)
+            budget = now + TICK_BUDGET_S
+            while self.axis.k < due and time.monotonic() < budget and not self._stop.is_set():
+                with self.lock:  # in slices: SDO and PDO handlers get in between
+                    self.axis.advance(min(SLICE_STEPS, due - self.axis.k))
+                    self._supervise()
+                time.sleep(0)  # let a waiting handler take the lock
 
     def _heartbeat_check(self, now: float) -> None:
         word = int(self.get(0x1016, 1))

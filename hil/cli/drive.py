@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import sys
 import time
 from pathlib import Path
@@ -147,7 +148,10 @@ def run(args: argparse.Namespace) -> int:
         drive.close()
         with drive.lock:
             _write(args.out, drive, sink, args.config)
-        bus.shutdown()
+        try:
+            bus.shutdown()
+        except OSError as exc:  # the peer (a hub) went first: nothing is lost
+            logging.getLogger(__name__).info("bus shutdown: %s", exc)
     print(f"hil drive: {drive.state.name}, {drive.syncs} SYNCs, {drive.axis.k} steps",
           file=sys.stderr)
     return code

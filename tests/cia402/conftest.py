@@ -39,6 +39,12 @@ def master(fresh_hub: str) -> Iterator[tuple[canopen.Network, Callable[[], canop
 
     def node() -> canopen.BaseNode402:
         n = canopen.BaseNode402(NODE, str(EDS))
+        # the library's defaults (0.2 s for a TPDO, 0.4 s per transition) assume a drive
+        # alone on its CPU; on a shared 2-core CI host a frame can take longer to come
+        n.TIMEOUT_CHECK_TPDO = 1.0
+        n.TIMEOUT_SWITCH_STATE_SINGLE = 2.0
+        n.TIMEOUT_SWITCH_STATE_FINAL = 6.0
+        n.TIMEOUT_SWITCH_OP_MODE = 2.0
         network.add_node(n)
         n.nmt.wait_for_heartbeat(120)  # booted (its boot-up may have come first)
         return n

@@ -231,7 +231,9 @@ def test_following_error_window_faults_with_emcy_8611(start_drive, master) -> No
 def test_master_heartbeat_lost_emcy_8130_and_the_configured_reaction(start_drive,
                                                                      master) -> None:
     network, make = master
-    drive = start_drive()  # real time: the consumer runs on the wall clock
+    # the consumer runs on the wall clock in both modes; --sync-clock keeps the drive's
+    # physics off the host's CPUs, so the check is not queued behind it on a loaded host
+    drive = start_drive("--sync-clock")
     node = make()
     emcy: list[tuple[float, bytes]] = []
     network.subscribe(0x80 + NODE, lambda _i, data, _t: emcy.append((time.monotonic(),

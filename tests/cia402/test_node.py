@@ -116,6 +116,9 @@ def test_base_node_402_walks_every_state_with_the_standard_statusword(start_driv
     assert seen["OPERATION ENABLED"] & 0x27F == 0x237
     assert seen["QUICK STOP ACTIVE"] & 0x6F == 0x07
     # 605A = 2 (default): the quick stop ends in SWITCH ON DISABLED by itself
+    for _ in range(100):  # 0.1 s of SYNCs: the ramp from standstill is over at once
+        node.network.send_message(0x80, b"")
+        time.sleep(0.002)
     deadline = time.monotonic() + 10
     while node.state != "SWITCH ON DISABLED" and time.monotonic() < deadline:
         node.check_statusword(timeout=1.0)
