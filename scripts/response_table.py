@@ -51,7 +51,7 @@ LOOPS: dict[str, dict[str, Any]] = {
     "position": {"point": "theta_ref", "measure": ("theta",), "amplitude": 2e-3,
                  "f_min_hz": 2.0, "f_max_hz": 200.0, "points": 10},
     "speed": {"point": "omega_ref", "measure": ("omega",), "amplitude": 0.5,
-              "f_min_hz": 10.0, "f_max_hz": 1500.0, "points": 10},
+              "f_min_hz": 10.0, "f_max_hz": 800.0, "points": 10},
 }
 """Each loop's stimulus: point, measured signal, default amplitude (rad, rad/s), range."""
 
