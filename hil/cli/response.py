@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import argparse
 import re
+import sys
 
 from hil.cli.common import progress_bar
 from hil.config import BenchConfig
+from hil.ending import exit_code, ignore_signals, interrupt_reason
 from hil.errors import ConfigError
 from hil.report.outputs import prepare_out_dir
 from hil.response.files import Entry, describe, write_all
@@ -38,7 +40,8 @@ each run under OUT/runs/LABEL (trace.npz, scenario.toml: the measurement is a sc
 so `hil simulate CONFIG --scenario OUT/runs/LABEL/scenario.toml` replays it).
 A stimulus whose rigid-body current or voltage estimate exceeds i_max or u_dc/sqrt(3) is
 refused (exit 2, naming the largest amplitude allowed); a run whose measured current
-reaches i_max stops (exit 1).
+reaches i_max stops (exit 1). Ctrl-C keeps the measurements that completed (their
+response files are written; exit 130).
 """
 
 
@@ -124,13 +127,23 @@ def run(args: argparse.Namespace) -> int:
             prepare(config, stim)
     entries: list[Entry] = []
     taken: set[str] = set()
-    for config in configs:
-        for stim in stimuli:
-            label = _label(config, stim.amplitude, len(stimuli), taken)
-            with progress_bar(f"response {label}", not args.no_progress) as progress:
-                m = measure(config, stim, signals, out / "runs" / label, mode=args.mode,
-                            progress=progress)
-            entries.append(Entry(label, m))
+    try:
+        for config in configs:
+            for stim in stimuli:
+                label = _label(config, stim.amplitude, len(stimuli), taken)
+                with progress_bar(f"response {label}", not args.no_progress) as progress:
+                    m = measure(config, stim, signals, out / "runs" / label, mode=args.mode,
+                                progress=progress)
+                entries.append(Entry(label, m))
+    except KeyboardInterrupt as exc:  # keep the measurements that completed
+        ignore_signals()
+        reason = interrupt_reason(exc)
+        if entries:
+            write_all(out, entries, figure=not args.no_figure)
+        print(f"interrupted ({reason.value}) after {len(entries)} complete measurement(s)"
+              + (f"; their response files are in {out}" if entries else "; nothing written"),
+              file=sys.stderr)
+        return exit_code(reason)
     data = write_all(out, entries, figure=not args.no_figure)
     print("\n".join(describe(data)))
     print(f"wrote {out}/response.csv, response.json" + ("" if args.no_figure else ", bode.png"))
