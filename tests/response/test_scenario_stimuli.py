@@ -44,8 +44,10 @@ def test_sine_in_a_scenario_file_reaches_the_firmware(hil_cli: HilCli, tmp_path:
     inside = (t >= 0.01) & (t < 0.05)
     expected = np.where(inside, 0.002 * np.sin(2 * np.pi * 50.0 * (t - 0.01)), 0.0)
     assert np.max(np.abs(ref - expected)) < 1e-12
-    # and the rotor follows it (the position loop is closed)
-    assert np.max(np.abs(theta[inside])) > 0.001
+    # and the rotor follows it: the FOC's position loop (17 Hz bandwidth) is about -6 dB
+    # at 50 Hz; more than a tenth of the amplitude is motion, not encoder noise (0.1 mrad)
+    assert np.max(np.abs(theta[inside])) > 0.1 * 0.002
+    assert np.max(np.abs(theta[t < 0.01])) < 0.1 * 0.002
 
 
 def test_unknown_stimulus_key_exits_2(hil_cli: HilCli, tmp_path: Path) -> None:
