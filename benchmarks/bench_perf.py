@@ -27,6 +27,7 @@ Prints medians (µs) per call and the ratio to the reference path:
 
     .venv/bin/python benchmarks/bench_perf.py --plant-only           # the plant part alone
     .venv/bin/python benchmarks/bench_perf.py --plant-only --quick   # a smoke run
+    .venv/bin/python benchmarks/bench_perf.py --shipped-table        # metrics, both paths
 
 No figure here is asserted by a test; medians are over every call, best of ``--repeat``.
 """
@@ -383,6 +384,49 @@ def plant_report(fast: dict[str, Any], plain: dict[str, Any] | None,
                       f"({row['wall_s']:.1f} s)")
 
 
+SHIPPED_KEYS = (("position_error_rms_rad", "pos RMS rad"), ("speed_error_rms_rad_s",
+                 "speed RMS rad/s"), ("iq_ripple_a", "i_q ripple A"), ("id_rms_a", "i_d RMS A"),
+                ("current_peak_a", "peak A"), ("switching_frequency_hz", "f_sw Hz"),
+                ("load_torque_estimate_error_nm", "T_l est. N·m"))
+
+
+def shipped_table() -> str:
+    """Every shipped config's metrics with RK4 selected / the interval solution (Markdown;
+    deterministic: docs/results/plant_step.md)."""
+    from dataclasses import replace
+
+    from hil.config import BenchConfig
+    from hil.plant.params import Integrator
+    from hil.report.metrics import compute_metrics
+    from hil.runtime.offline import simulate
+
+    lines = ["| config | " + " | ".join(t for _, t in SHIPPED_KEYS)
+             + " | largest relative change | plant_intervals (closed_form / integrator) |",
+             "|---|" + "---|" * (len(SHIPPED_KEYS) + 2)]
+    for path in sorted((ROOT / "bench_configs").glob("*.toml")):
+        config = BenchConfig.from_toml(path)
+        figures = {}
+        for integrator in (Integrator.RK4, Integrator.CLOSED_FORM):
+            c = replace(config, integrator=integrator)
+            r = simulate(c)
+            figures[integrator] = compute_metrics(c, r.plant, r.samples, r.firmware,
+                                                  r.loop_wall_s,
+                                                  plant_intervals=r.plant_intervals)
+        old, new = figures[Integrator.RK4], figures[Integrator.CLOSED_FORM]
+        cells, worst = [], 0.0
+        for key, _ in SHIPPED_KEYS:
+            x, y = old[key], new[key]
+            if x is None:
+                cells.append("—")
+                continue
+            worst = max(worst, abs(x - y) / abs(x) if x else abs(y))
+            cells.append(f"{x:.4g} / {y:.4g}")
+        count = new["plant_intervals"]
+        lines.append(f"| `{path.stem}` | " + " | ".join(cells) + f" | {worst:.1e} | "
+                     f"{count['closed_form']} / {count['integrator']} |")
+    return "\n".join(lines)
+
+
 STARTUP = """
 import json, time
 t0 = time.perf_counter()
@@ -511,6 +555,9 @@ def main() -> int:
                         help="only the interval solution vs RK4 part")
     parser.add_argument("--sweep-points", type=int, default=8,
                         help="seeds in the sweep throughput figure (0: skip it)")
+    parser.add_argument("--shipped-table", action="store_true",
+                        help="print every shipped config's metrics, RK4 / interval solution "
+                             "(Markdown, deterministic) and exit")
     parser.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     parser.add_argument("--plant-worker", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args()
@@ -523,6 +570,9 @@ def main() -> int:
         return 0
     if args.plant_worker:
         print(json.dumps(plant_figures(args.runs, args.steps)))
+        return 0
+    if args.shipped_table:
+        print(shipped_table())
         return 0
     load_before = _load_avg()
     plant_fast = plant_figures(args.runs, 2000 if args.quick else None)
