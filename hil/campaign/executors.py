@@ -68,8 +68,9 @@ class PoolSeam:
         pool, self._pool = self._pool, None
         if pool is None:
             return
-        if interrupted:
-            # end the running workers now: their runs are redone on resume
+        if interrupted or getattr(pool, "_broken", False):
+            # end the running workers now (their runs are redone on resume); a broken
+            # pool's survivors would otherwise keep shutdown waiting
             processes: dict[Any, Any] = getattr(pool, "_processes", None) or {}
             for process in list(processes.values()):
                 with contextlib.suppress(Exception):

@@ -56,8 +56,12 @@ def worker_name() -> str:
 
 def ignore_sigint() -> None:
     """Pool initializer: a terminal's Ctrl-C reaches the whole process group; the
-    campaign's own process handles it (and ends the workers), not each worker."""
+    campaign's own process handles it (and ends the workers), not each worker. SIGTERM and
+    SIGHUP end a worker at once (a forked worker inherits ``hil``'s handlers, which would
+    turn the pool's terminate into an exception the worker survives)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    signal.signal(signal.SIGHUP, signal.SIG_DFL)
 
 
 def clean(value: Any) -> Any:
