@@ -108,10 +108,13 @@ class PositionMove:
 @dataclass(frozen=True, slots=True, kw_only=True)
 class ProfileReset:
     """From ``start`` (s) the reference stands still at ``theta`` (rad): the drive's
-    "position demand = actual position" when it is (re-)enabled."""
+    "position demand = actual position" when it is (re-)enabled. With ``omega`` (rad/s)
+    it runs on from ``theta`` at that constant speed instead (a cyclic synchronous
+    set-point interpolated linearly until the next one)."""
 
     start: float
     theta: float
+    omega: float = 0.0
 
 
 ProfileEntry = Move | PositionMove | ProfileReset
@@ -183,7 +186,7 @@ class EkfTuning:
 
 @dataclass(frozen=True, slots=True, kw_only=True)
 class FocTuning:
-    """Gains of the cascade FOC baseline (SPEC §1 starting values).
+    """Gains of the cascade FOC baseline (docs/design/spec.md §1 starting values).
 
     ==================  ==========  ===============================
     ``pwm_frequency``   Hz          centre-aligned SVPWM carrier
@@ -207,18 +210,18 @@ class FocTuning:
 class FirmwareConfig:
     """Everything one firmware instance needs.
 
-    ===========================  =====  ===========================================
-    ``kind``                     -      control structure
-    ``t_s``                      s      MPC / EKF sampling time (FOC uses 1/pwm)
-    ``u_dc``                     V      DC-link voltage the firmware assumes
-    ``i_max``                    A      current limit of (21) and of FOC
-    ``position_kp``              1/s    P position gain (mpc_speed_p)
-    ``actuation_delay_steps``    1      0: vector acts in the period it was computed
-                                        for; 1: in the next (firmware compensates)
-    ``moves``                    -      reference program known at build time
-                                        (a Drive starts empty and receives moves)
-    ``quick_stop_alpha``         rad/s² quick-stop deceleration
-    ===========================  =====  ===========================================
+    ===========================  ======  ===========================================
+    ``kind``                     -       control structure
+    ``t_s``                      s       MPC / EKF sampling time (FOC uses 1/pwm)
+    ``u_dc``                     V       DC-link voltage the firmware assumes
+    ``i_max``                    A       current limit of (21) and of FOC
+    ``position_kp``              1/s     P position gain (mpc_speed_p)
+    ``actuation_delay_steps``    1       0: vector acts in the period it was computed
+                                         for; 1: in the next (firmware compensates)
+    ``moves``                    -       reference program known at build time
+                                         (a Drive starts empty and receives moves)
+    ``quick_stop_alpha``         rad/s²  quick-stop deceleration
+    ===========================  ======  ===========================================
     """
 
     kind: ControllerKind
@@ -244,6 +247,9 @@ class FirmwareConfig:
     where the d axis lies against the encoder's zero (0 = aligned, as the plant's encoder).
     The ramp's positions are shifted by the same angle, so a wrong belief misaligns the
     commutation (the Park angle, by ``p`` times it) but not the position loop."""
+    stimuli: tuple[tuple[float, ...], ...] = ()
+    """Frequency-response stimulus components the firmware adds at its injection points
+    (rows of :mod:`firmware_model.stimulus`; empty: none, and no cost)."""
     missed_holds: bool = True
     """What the power stage applies over a period no fresh command reached (a lost
     measurement has no answer): True = the last command (hold), False = no voltage (the

@@ -28,7 +28,7 @@ from hil.link.motion import DRIVE_CONTROL, MOVE_POSITION, MOVE_START, MOVE_VELOC
 from hil.link.sequence import SequenceChecker, SequenceStats
 
 if TYPE_CHECKING:
-    from collections.abc import Mapping
+    from collections.abc import Callable, Mapping
 
     import can
 
@@ -90,9 +90,24 @@ class FrameReceiver:
         ``[link] e2e_max_delta_counter`` of every stream (see :class:`SequenceChecker`).
     min_ok : int, optional
         ``[link] e2e_min_ok_to_valid`` of every stream.
+    period_s : float, optional
+        The control period: the receiver's clock (the ``at`` of :meth:`handle`, seconds)
+        is counted in these periods for the resync rule.
+    silence : int, optional
+        ``[link] resync_silence_periods``: periods a stream must have been silent before a
+        new counter sequence is adopted (needs ``period_s``). None (the default, for the
+        tools that only watch a bus): adopted after ``min_ok`` frames.
+    strict : tuple of str, optional
+        Streams that lose no frame (a clean lockstep run's measurements): only the next
+        counter is taken (``max_delta`` 1), so a replayed counter a few ahead is not.
+    paced : bool, optional
+        Real time: a forward jump needs the time the lost frames took
+        (:class:`~hil.link.sequence.SequenceChecker` ``paced``).
+    first : mapping of str to int, optional
+        Per stream, the only counter taken as its first frame (``first``).
 
-    Example
-    -------
+    Examples
+    --------
     >>> from firmware_model.signals import Measurement
     >>> from hil.link.codec import Codec
     >>> codec = Codec()
@@ -110,12 +125,25 @@ class FrameReceiver:
     """
 
     def __init__(self, codec: Codec, *, max_delta: int | None = None,
-                 min_ok: int | None = None) -> None:
+                 min_ok: int | None = None, period_s: float | None = None,
+                 silence: int | None = None, strict: tuple[str, ...] = (),
+                 paced: bool = False, first: Mapping[str, int] | None = None) -> None:
         self.codec = codec
+        if silence is not None and (period_s is None or not period_s > 0.0):
+            raise ValueError("a resync silence needs the receiver's period_s > 0")
+        self._per_s = 1.0 / period_s if period_s else 0.0
         self.sequences: dict[str, SequenceChecker] = {
-            name: SequenceChecker(mod, max_delta=max_delta, min_ok=min_ok)
+            name: SequenceChecker(mod, max_delta=1 if name in strict else max_delta,
+                                  min_ok=min_ok, paced=paced,
+                                  first=None if first is None else first.get(name),
+                                  silence=None if silence is None else float(silence))
             for name, mod in COUNTER_MODULI.items()
         }
+        self.plausible: dict[int, Callable[[DecodedFrame], bool]] = {}
+        """Per frame id, a check of a decoded frame's content before its counter is: a
+        frame that fails it came from another sender (counted out of order; the stream's
+        reference untouched). E.g. the lockstep plant takes only the command answering
+        the measurement it just sent."""
         self._by_id: dict[int, SequenceChecker] = {
             codec.frame_ids[name]: seq for name, seq in self.sequences.items()
         }
@@ -128,9 +156,14 @@ class FrameReceiver:
         self._error_frames = 0
 
     def handle(
-        self, frame_id: int, data: bytes | bytearray, timestamp: float
+        self, frame_id: int, data: bytes | bytearray, timestamp: float,
+        at: float | None = None,
     ) -> DecodedFrame | None:
-        """Decode and check one frame; ``None`` when it was dropped (and counted)."""
+        """Decode and check one frame; ``None`` when it was dropped (and counted).
+
+        ``at`` is the receiver's own clock in seconds (its silence rule's time base);
+        default: ``timestamp``.
+        """
         self._received += 1
         try:
             frame = self.codec.decode(frame_id, data, timestamp)
@@ -149,12 +182,22 @@ class FrameReceiver:
                 seq.count_corrupt()
             return None
         seq = self._by_id.get(frame_id)
-        if seq is not None and frame.counter is not None and not seq.check(frame.counter).accepted:
+        check = self.plausible.get(frame_id)
+        if check is not None and not check(frame):
+            if seq is not None:
+                if frame.counter is not None and seq.last == frame.counter % seq.modulus:
+                    seq.check(frame.counter)  # a repeated frame stays a duplicate
+                else:
+                    seq.count_foreign()
             return None
+        if seq is not None and frame.counter is not None:
+            now = (timestamp if at is None else at) * self._per_s
+            if not seq.check(frame.counter, now).accepted:
+                return None
         self._frames[frame.name] += 1
         return frame
 
-    def handle_message(self, msg: can.Message) -> DecodedFrame | None:
+    def handle_message(self, msg: can.Message, at: float | None = None) -> DecodedFrame | None:
         """:meth:`handle` for a python-can message (error, remote and extended frames dropped)."""
         if msg.is_error_frame:
             self._received += 1
@@ -164,7 +207,7 @@ class FrameReceiver:
             self._received += 1
             self._unknown += 1
             return None
-        return self.handle(msg.arbitration_id, msg.data, msg.timestamp)
+        return self.handle(msg.arbitration_id, msg.data, msg.timestamp, at)
 
     def resync(self) -> None:
         """Forget every stream's last counter (after a bench reset)."""

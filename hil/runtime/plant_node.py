@@ -15,7 +15,9 @@ physics for that tick, not latched). No command at all for ``watchdog_ticks``
 ticks trips the watchdog: the plant latches its safe state
 (``[safety] safe_state``: active short circuit or freewheel through the diodes),
 keeps stepping it for ``safe_hold_s`` of simulated time so the trace shows the
-currents decaying, and ends the run. The watchdog counts the ticks the firmware had to
+currents decaying, and ends the run. A plant cut off from the bus (the hub or its
+adapter gone) latches its safe state at once, steps it for ``safe_hold_s`` without pacing
+and ends with the transport error. The watchdog counts the ticks the firmware had to
 answer in since the first measurement it left unanswered went out: a tick is a whole one
 when at least half a period of wall time passed since the previous one, and the fraction
 of a period that passed otherwise. When the plant itself
@@ -51,7 +53,7 @@ import numpy as np
 from firmware_model.drive import IMMEDIATE, DriveCommand, StateCommand
 from firmware_model.signals import GateCommand, Measurement, PwmCommand
 from hil.errors import TransportError
-from hil.link.codec import GATE_COMMAND, PWM_COMMAND, Codec
+from hil.link.codec import GATE_COMMAND, MEASUREMENT, PWM_COMMAND, Codec
 from hil.link.faults import Detector, node_injectors, unexplained
 from hil.link.frames import (
     BenchCommand,
@@ -205,13 +207,21 @@ class PlantNode:
         self._next_flush_k = 0
         self.realtime = realtime
         self.link = NodeLink(bus, codec, NodeRole.PLANT, fd=config.bus.fd, clock=clock,
-                             link=config.link)
+                             link=config.link, period_s=config.control_period,
+                             paced=realtime)
+        scale, period, link = config.timing.time_scale, config.control_period, self.link
+        # the receiver's own clock (its resync silence rule): the wall clock in real time,
+        # the plant's step in lockstep (the offline twin's time of its receiver)
+        link.rx_at = ((lambda: clock() / scale) if realtime
+                      else (lambda: link.tx_step * period))
         if realtime:
             # the loop below implements the one-step actuation delay itself
             config = replace(config, timing=replace(config.timing, actuation_delay_steps=0))
         self.emulator = build_plant(config, faults)
         self.peer_timeout = peer_timeout
         self.command_timeout = command_timeout
+        self._expected_echo = -1
+        """The measurement counter a lockstep command must echo (clean lockstep)."""
         self.clock = clock
         self.timing = PlantTiming()
         self.rt_report: RtReport | None = None
@@ -372,6 +382,7 @@ class PlantNode:
     # ---------------------------------------------------------------- lockstep
     def _await_command(self, counter: int, sent_at: float) -> Command:
         link = self.link
+        self._expected_echo = counter
         deadline = sent_at + self.command_timeout
         while True:
             now = self.clock()
@@ -397,6 +408,11 @@ class PlantNode:
             else:
                 self._check_peer(frame)
 
+    def _answers_expected(self, frame: DecodedFrame) -> bool:
+        payload = frame.payload
+        return (not isinstance(payload, GateCommand | PwmCommand)
+                or payload.counter == self._expected_echo)
+
     def run_lockstep(self, steps: int, progress: Callable[[int, int], None] | None = None) -> None:
         """Run ``steps`` control periods, one per command frame."""
         if self._fault_loop:
@@ -405,6 +421,11 @@ class PlantNode:
         link = self.link
         emulator = self.emulator
         timing = self.timing
+        # the firmware answers each measurement once, in order: a command echoing another
+        # measurement than the one just sent came from another sender (a replay, a forger):
+        # it is counted and never touches the command stream's E2E reference
+        for name in (GATE_COMMAND, PWM_COMMAND):
+            link.receiver.plausible[link.codec.frame_ids[name]] = self._answers_expected
         meas = emulator.start()
         link.state = NodeState.RUNNING
         link.beat(force=True)
@@ -419,6 +440,7 @@ class PlantNode:
                 timing.late_us.append(0.0)
                 safe_tick = False
                 self._send_due(k)
+                link.tx_step = k
                 self._send_measurement(meas, k)
                 command = self._await_command(meas.counter, now)
                 if k % truth_every == 0:
@@ -460,6 +482,7 @@ class PlantNode:
         fw_tx = node_injectors(cfg.faults, shadow_codec, "firmware", pwm=pwm,
                                period=cfg.control_period, seed=cfg.scenario.seed)
         fw_clock = CounterClock()
+        fw_meas = fw_view.sequences[MEASUREMENT]
         cmd_name = PWM_COMMAND if pwm else GATE_COMMAND
         cmd_ids = {link.codec.frame_ids[GATE_COMMAND], link.codec.frame_ids[PWM_COMMAND]}
         meas = emulator.start()
@@ -484,7 +507,7 @@ class PlantNode:
                 sent = link.last_sent if link.injectors is not None else [frame]
                 expect = 0
                 for fid, data in sent:
-                    d = fw_view.handle(fid, data, 0.0)
+                    d = fw_view.handle(fid, data, 0.0, (fw_clock.j + 1) * cfg.control_period)
                     if fw_request.due(fw_view):  # the firmware's enable = 0, then silence
                         ph = shadow_codec.encode_command(
                             safe_request_command(pwm, fw_request.expected))
@@ -493,7 +516,7 @@ class PlantNode:
                     if (d is None or not isinstance(d.payload, Measurement)
                             or fw_request.requested):
                         continue
-                    j = fw_clock.index(d.payload.counter)
+                    j = fw_clock.index(d.payload.counter, fw_meas.last_gap)
                     fw_request.stepped(d.payload.counter)
                     ph = shadow_codec.encode_command(placeholder_command(pwm, d.payload.counter))
                     expect += len(fw_tx.emit(cmd_name, j, ph))
@@ -585,6 +608,18 @@ class PlantNode:
         hops = HopTrace(PLANT_COLUMNS, min(steps, HOP_CYCLES) if stats else 0)
         h_tick, h_sent, h_stamp, h_arrived = hops.columns
         hop_cycles = hops.capacity
+
+        def plausible(frame: DecodedFrame) -> bool:
+            # a command answers a measurement sent and not answered yet; any other came
+            # from another sender and never touches the command stream's E2E reference
+            payload = frame.payload
+            if not isinstance(payload, GateCommand | PwmCommand):
+                return True
+            j = last_sent - ((last_sent - payload.counter) & 0xFF)
+            return j >= 0 and j > state["newest"]
+
+        for name in (GATE_COMMAND, PWM_COMMAND):
+            link.receiver.plausible[link.codec.frame_ids[name]] = plausible
 
         def poll(timeout: float) -> None:
             frame = receive(timeout)
@@ -688,6 +723,20 @@ class PlantNode:
                 if len(sent_at) > 512:
                     for old in [i for i in sent_at if i < k - 256]:
                         del sent_at[old]
+        except TransportError:
+            # cut off from the bus (the hub or the adapter gone): no command can come any
+            # more, so the safe state latches now (the watchdog would after watchdog_ticks)
+            # and its decay is stepped to the end of safe_hold_s; the run then ends as the
+            # transport error it is (docs/design/safe_state.md)
+            left = min(stop_at - emulator.steps, hold_ticks) if emulator.latched else hold_ticks
+            if not emulator.latched:
+                emulator.latch(LatchCause.WATCHDOG)
+                logger.error("bus lost at tick %d: safe state (%s) at once, stepped for "
+                             "%d ticks", emulator.steps, self.config.safety.safe_state.value,
+                             left)
+            for _ in range(max(left, 0)):
+                emulator.step(idle)
+            raise
         finally:
             timing.loop_wall_s = clock() - t_first
             gc_pause.stop()
@@ -741,6 +790,7 @@ class PlantNode:
         timing.link = link_counters_of(self.link.receiver.stats)
         status = {
             "leg_transitions": self.emulator.leg_transitions if self.emulator._started else 0,
+            "plant_intervals": self.emulator.intervals,
             "deadline_misses": timing.deadline_misses,
             "stale_commands": timing.stale_commands,
             "watchdog_tick": timing.watchdog_tick,
