@@ -12,7 +12,6 @@ from __future__ import annotations
 import copy
 import hashlib
 import json
-import tomllib
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -23,6 +22,7 @@ from hil.config import BenchConfig, inline_scenario, load_scenario_file
 from hil.errors import ConfigError
 from hil.faults.physical import check_supported
 from hil.faults.schedule import Mode
+from hil.inputs import read_toml
 from hil.report.outputs import jsonable
 
 if TYPE_CHECKING:
@@ -104,13 +104,7 @@ def cell_id(config: BenchConfig, mode: str, code: dict[str, Any]) -> str:
 
 
 def _base_document(axis: ConfigAxis) -> dict[str, Any]:
-    try:
-        data = tomllib.loads(axis.path.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise ConfigError(f"{axis.path}: cannot read config: {exc.strerror or exc}") from exc
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{axis.path}: not valid TOML: {exc}") from exc
-    return inline_scenario(data, axis.path, str(axis.path))
+    return inline_scenario(read_toml(axis.path, "config"), axis.path, str(axis.path))
 
 
 def _with_scenario(doc: dict[str, Any], scenario: ScenarioAxis) -> dict[str, Any]:

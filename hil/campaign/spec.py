@@ -32,7 +32,6 @@ Every error names the file and the key (exit 2).
 from __future__ import annotations
 
 import os
-import tomllib
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -42,6 +41,7 @@ from hil.config import SEED_MAX
 from hil.errors import ConfigError
 from hil.faults.files import load_fault_file
 from hil.faults.schedule import FaultEntry, parse_cli_fault
+from hil.inputs import read_toml
 
 MODES = ("offline", "lockstep")
 """Modes a campaign run may take (real time needs a quiet machine, not a campaign)."""
@@ -129,15 +129,7 @@ _AXES = {"configs", "scenarios", "faults", "seeds", "modes", "grid"}
 def load_campaign(path: str | Path) -> Campaign:
     """Read and validate a campaign file (ConfigError naming the file and key)."""
     file = Path(path)
-    try:
-        data = tomllib.loads(file.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise ConfigError(f"{file}: cannot read campaign file: {exc.strerror or exc}") from exc
-    except UnicodeDecodeError:
-        raise ConfigError(f"{file}: not UTF-8 text: a campaign file is TOML") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{file}: not valid TOML: {exc}") from exc
-    return parse_campaign(data, file)
+    return parse_campaign(read_toml(file, "campaign file"), file)
 
 
 def _unknown(data: dict[str, Any], known: set[str], where: str) -> None:
