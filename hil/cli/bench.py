@@ -15,6 +15,8 @@ from rich.table import Table
 
 from hil.cli.busargs import add_bus_options, bus_settings, refuse_in_process_bus
 from hil.cli.common import (
+    EFFECTIVE_CONFIG_FILE,
+    EFFECTIVE_CONFIG_OPTION,
     add_config_argument,
     add_log_options,
     add_rt_priority_argument,
@@ -22,7 +24,9 @@ from hil.cli.common import (
     load_config,
     log_time_of,
     progress_bar,
+    save_effective_config,
     stderr_console,
+    with_mode,
 )
 from hil.cli.faults_common import fault_latch_exit, run_latch, section_latch_s
 from hil.cli.run_folder import RunFolder, report_ending, run_folder
@@ -42,10 +46,12 @@ from hil.link.codec import Codec, check_sensors_fit
 from hil.plant import layout as lay
 from hil.plant.layout import SAMPLE_FIELDS
 from hil.report.metrics import table_metrics
-from hil.report.outputs import check_output_file, write_json, write_run_tables
+from hil.report.outputs import write_run_tables
 from hil.runtime.bench import bus_summary, node_fault_records, run_bench
 from hil.runtime.offline import FileSink, simulate
-from hil.runtime.records import (
+from hil.runtime.rt import read_reports
+from hil.store.files import check_output_file, write_json
+from hil.store.records import (
     CellColumn,
     FileTable,
     FirmwareRecord,
@@ -53,7 +59,6 @@ from hil.runtime.records import (
     TableColumns,
     peak_rss_mib,
 )
-from hil.runtime.rt import read_reports
 from hil.timing.report import timing_report, tracking_violations
 from hil.timing.stalls import StallWatchers, explain_misses, host_report, merged
 
@@ -61,7 +66,7 @@ if TYPE_CHECKING:
     from hil.config import BenchConfig, BusSettings
     from hil.link.recording import LogTime
     from hil.runtime.bench import BenchOutcome
-    from hil.runtime.records import Table as RecordTable
+    from hil.store.records import Table as RecordTable
 
 logger = logging.getLogger(__name__)
 
@@ -178,25 +183,12 @@ def summary_table(timing: dict[str, Any]) -> Table:
     return table
 
 
-def _overrides(args: argparse.Namespace, mode: BenchMode) -> list[str]:
-    overrides = ["--mode", mode.value]
-    if args.scenario is not None:
-        overrides += ["--scenario", str(Path(args.scenario).resolve())]
-    if args.duration is not None:
-        overrides += ["--duration", repr(args.duration)]
-    if args.seed is not None:
-        overrides += ["--seed", str(args.seed)]
-    if args.time_scale is not None:
-        overrides += ["--time-scale", repr(args.time_scale)]
-    if args.faults is not None:
-        overrides += ["--faults", str(args.faults)]
-    for text in args.fault:
-        overrides += ["--fault", text]
-    if args.rt_priority is not None:
-        overrides += ["--rt-priority", str(args.rt_priority)]
-    if args.arm:
-        overrides.append("--arm")
-    return overrides
+def _child_args(args: argparse.Namespace, config: BenchConfig, out: Path) -> list[str]:
+    """What each node process is told besides its bus: the effective config, validated here
+    and serialised once (every override and the mode applied to it), and ``--arm``."""
+    path = out / "nodes" / EFFECTIVE_CONFIG_FILE
+    save_effective_config(config, path)
+    return [EFFECTIVE_CONFIG_OPTION, str(path), *(["--arm"] if args.arm else [])]
 
 
 def run(args: argparse.Namespace) -> int:
@@ -204,6 +196,7 @@ def run(args: argparse.Namespace) -> int:
     config = load_config(args)
     warn_if_infeasible(config)
     mode = BenchMode(args.mode) if args.mode else config.timing.mode
+    config = with_mode(config, mode)
     check_realtime_config(config, mode)
     if args.watch_host and mode is not BenchMode.REALTIME:
         raise ConfigError("--watch-host: host stalls only matter in real time "
@@ -257,14 +250,14 @@ def _run_nodes(args: argparse.Namespace, config: BenchConfig,  # noqa: PLR0917
     if dashboard is not None:
         with dashboard:
             outcome = run_bench(config, Path(args.config), out, settings,
-                                overrides=_overrides(args, mode), log_file=args.log,
+                                child_args=_child_args(args, config, out), log_file=args.log,
                                 log_time=log_time, armed=args.arm,
                                 verbose=args.verbose > 0, **kwargs)
     else:
         with progress_bar(f"bench {config.name} ({mode.value})",
                           not args.no_progress) as progress:
             outcome = run_bench(config, Path(args.config), out, settings,
-                                overrides=_overrides(args, mode), log_file=args.log,
+                                child_args=_child_args(args, config, out), log_file=args.log,
                                 log_time=log_time, armed=args.arm,
                                 progress=progress, verbose=args.verbose > 0,
                                 on_started=lambda: console.print(
@@ -291,6 +284,7 @@ def _finish(folder: RunFolder, args: argparse.Namespace, config: BenchConfig,  #
     metrics = table_metrics(config, nodes.rows, nodes.samples, nodes.record,
                             nodes.leg_transitions, loop_wall_s, profile=profile)
     metrics["bus"] = bus_summary(outcome)
+    metrics["mode"] = mode.value
     extra: list[str] = []
     if (mode is BenchMode.REALTIME and config.timing.max_tracking_ratio is not None
             and ended_by is EndReason.COMPLETED and metrics["steps"] == config.steps):

@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
 import math
+import pickle
 import signal
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -23,12 +25,13 @@ from hil.faults.schedule import (
     make_entry,
     parse_cli_fault,
 )
+from hil.store.files import atomic_file
 
 if TYPE_CHECKING:
     from collections.abc import Iterator
 
     from hil.link.recording import LogTime
-    from hil.runtime.offline import ProgressCallback
+    from hil.runtime.progress import ProgressCallback
 
 
 def add_config_argument(parser: argparse.ArgumentParser) -> None:
@@ -81,8 +84,57 @@ def positive_seconds(text: str) -> float:
     return value
 
 
+EFFECTIVE_CONFIG_OPTION = "--effective-config"
+"""How ``hil bench`` hands each node the config it validated (see :func:`load_config`)."""
+EFFECTIVE_CONFIG_FILE = "effective_config.pickle"
+"""Its file in the run's ``nodes/`` folder."""
+
+
+def with_mode(config: BenchConfig, mode: BenchMode) -> BenchConfig:
+    """``config`` with ``[timing] mode`` set to the mode that runs (``--mode`` applied)."""
+    return dataclasses.replace(config, timing=dataclasses.replace(config.timing, mode=mode))
+
+
+def save_effective_config(config: BenchConfig, path: Path) -> None:
+    """Serialise the effective config once, atomically, for the node processes."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with atomic_file(path) as handle:
+        pickle.dump(config, handle, protocol=pickle.HIGHEST_PROTOCOL)
+
+
+def load_effective_config(path: Path) -> BenchConfig:
+    """The config :func:`save_effective_config` wrote, exactly (the object compares equal).
+
+    Raises
+    ------
+    ConfigError
+        The file is missing, unreadable or holds no bench config.
+    """
+    try:
+        with path.open("rb") as handle:
+            config = pickle.load(handle)
+    except (OSError, pickle.UnpicklingError, EOFError, AttributeError) as exc:
+        raise ConfigError(f"{EFFECTIVE_CONFIG_OPTION} {path}: {exc}") from exc
+    if not isinstance(config, BenchConfig):
+        raise ConfigError(f"{EFFECTIVE_CONFIG_OPTION} {path}: not a bench config "
+                          f"({type(config).__name__})")
+    return config
+
+
+def add_effective_config_argument(parser: argparse.ArgumentParser) -> None:
+    """``--effective-config FILE``: what a node started by ``hil bench`` runs with."""
+    parser.add_argument(
+        EFFECTIVE_CONFIG_OPTION, type=Path, default=None, metavar="FILE",
+        help="run with the effective config `hil bench` validated and wrote to FILE "
+             "(nodes/effective_config.pickle of its run): CONFIG and the override options "
+             "are not read again")
+
+
 def load_config(args: argparse.Namespace) -> BenchConfig:
-    """Load ``args.config`` and apply the command-line overrides."""
+    """Load ``args.config`` and apply the command-line overrides; or, for a node that
+    ``hil bench`` started, take the effective config it handed over as it is."""
+    if getattr(args, "effective_config", None) is not None:
+        return load_effective_config(args.effective_config)
     config = BenchConfig.from_toml(args.config)
     if getattr(args, "scenario", None) is not None:
         config = config.with_scenario(args.scenario)

@@ -8,9 +8,10 @@ import numpy as np
 
 from hil.cli.common import load_config, progress_bar
 from hil.report.metrics import compute_metrics, reference_at
-from hil.report.outputs import prepare_out_dir, write_run
+from hil.report.outputs import write_run
 from hil.report.plots import RunSeries, markdown_table, plot_comparison
 from hil.runtime.offline import simulate
+from hil.store.files import prepare_out_dir
 
 EPILOG = """\
 examples:

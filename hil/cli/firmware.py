@@ -15,9 +15,9 @@ from hil.cli.node_setup import (
 )
 from hil.config import BenchMode
 from hil.ending import exit_code
-from hil.report.outputs import write_json
 from hil.runtime.firmware_node import FirmwareNode
 from hil.runtime.rt import GcPause, apply_rt, node_settings, write_report
+from hil.store.files import write_json
 
 logger = logging.getLogger(__name__)
 

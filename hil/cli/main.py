@@ -25,7 +25,7 @@ from hil.ending import (
     interrupt_reason,
 )
 from hil.errors import BenchError, ConfigError, TransportError
-from hil.report.outputs import DISK_FULL_ERRNOS
+from hil.store.files import DISK_FULL_ERRNOS
 
 if TYPE_CHECKING:
     from collections.abc import Sequence

@@ -18,11 +18,13 @@ from hil.cli.busargs import (
 )
 from hil.cli.common import (
     add_config_argument,
+    add_effective_config_argument,
     add_log_options,
     add_rt_priority_argument,
     check_realtime_config,
     load_config,
     log_time_of,
+    with_mode,
 )
 from hil.config import BenchMode
 from hil.ending import EndReason, ignore_signals, interrupt_reason
@@ -32,7 +34,7 @@ from hil.faults.schedule import Mode as FaultMode
 from hil.link.bus import shutdown_quietly
 from hil.link.codec import Codec, check_sensors_fit
 from hil.link.recording import Recording
-from hil.report.outputs import prepare_out_dir
+from hil.store.files import jsonable, prepare_out_dir, write_json
 
 if TYPE_CHECKING:
     import argparse
@@ -59,6 +61,7 @@ def add_node_arguments(parser: argparse.ArgumentParser, *, out_help: str,
     parser.add_argument("--mode", choices=[m.value for m in BenchMode], default=None,
                         help=mode_help)
     add_log_options(parser)
+    add_effective_config_argument(parser)
 
 
 @dataclass(frozen=True, slots=True)
@@ -104,6 +107,7 @@ def setup_node(args: argparse.Namespace, energises: str, *, role: str) -> NodeSe
     says it is) before anything is sent, and open its recording."""
     config = load_config(args)
     mode = BenchMode(args.mode) if args.mode else config.timing.mode
+    config = with_mode(config, mode)
     check_realtime_config(config, mode)
     config.faults.check_mode(FaultMode(mode.value))
     if any(e.kind is FaultKind.BABBLE for e in config.faults.entries):
@@ -116,6 +120,8 @@ def setup_node(args: argparse.Namespace, energises: str, *, role: str) -> NodeSe
     codec = Codec(node_id=settings.node_id)
     check_sensors_fit(config, codec)
     out = prepare_out_dir(args.out)
+    # the config this node runs with, as it received it (hil bench: the effective config)
+    write_json(out / f"{role}_config.json", {"mode": mode.value, "config": jsonable(config)})
     bus = open_armed_bus(settings, armed=args.arm, what=energises)
     try:
         (out / f"{role}_bus.json").write_text(json.dumps(bus_state(bus, settings), indent=2),

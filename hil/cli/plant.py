@@ -16,9 +16,9 @@ from hil.cli.node_setup import (
 )
 from hil.config import BenchMode
 from hil.ending import EndReason, exit_code
-from hil.report.outputs import write_json
 from hil.runtime.plant_node import PlantNode
 from hil.runtime.rt import write_report
+from hil.store.files import write_json
 
 logger = logging.getLogger(__name__)
 

@@ -18,8 +18,8 @@ from hil.cli.common import stderr_console
 from hil.config import BenchConfig, BusSettings
 from hil.errors import ConfigError
 from hil.link.codec import Codec
-from hil.report.outputs import write_json
 from hil.runtime.probe import probe, run_echo
+from hil.store.files import write_json
 from hil.timing.suggest import suggest_time_scale
 
 EPILOG = """\

@@ -6,7 +6,7 @@ import argparse
 import sys
 
 from hil.errors import ConfigError
-from hil.report.outputs import prepare_out_dir
+from hil.store.files import prepare_out_dir
 
 EPILOG = """\
 examples:

@@ -11,8 +11,8 @@ import sys
 from typing import TYPE_CHECKING
 
 from hil.errors import DiskFullError
-from hil.report.outputs import DISK_FULL_ERRNOS, OutDirLock, prepare_out_dir
 from hil.runtime.manifest import Manifest
+from hil.store.files import DISK_FULL_ERRNOS, OutDirLock, prepare_out_dir
 
 if TYPE_CHECKING:
     import argparse

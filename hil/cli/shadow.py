@@ -18,9 +18,9 @@ from hil.cli.main import EXIT_INTERRUPTED
 from hil.config import BenchConfig
 from hil.errors import BenchError, ConfigError
 from hil.link.codec import Codec
-from hil.report.outputs import prepare_out_dir, write_json
 from hil.runtime.replay import read_recording
 from hil.runtime.shadow import DEFAULT_TIE_THRESHOLD, Shadow, shadow_bus, shadow_recording
+from hil.store.files import prepare_out_dir, write_json
 
 EPILOG = """\
 examples:

@@ -20,7 +20,7 @@ from hil.report.design import describe_design
 from hil.report.metrics import table_metrics
 from hil.report.outputs import write_run_tables
 from hil.runtime.offline import FileSink, simulate
-from hil.runtime.records import TableColumns
+from hil.store.records import TableColumns
 
 EPILOG = """\
 examples:

@@ -27,7 +27,7 @@ from typing import TYPE_CHECKING, Any
 from hil.cli.common import progress_bar
 from hil.config import BenchConfig, inline_scenario
 from hil.errors import BenchError, CheckFailedError, ConfigError
-from hil.report.outputs import prepare_out_dir, write_json
+from hil.store.files import prepare_out_dir, write_json
 
 if TYPE_CHECKING:
     from collections.abc import Sequence

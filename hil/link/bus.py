@@ -27,6 +27,8 @@ from urllib.parse import urlparse
 import can
 
 from hil.errors import ConfigError, TransportError
+from hil.link.hub import EmbeddedHub
+from hil.link.identity import HUB_IDENTITY
 from hil.link.netlink import link_kind
 
 if TYPE_CHECKING:
@@ -154,8 +156,6 @@ def transport(interface: str = AUTO, channel: str | None = None) -> Iterator[Res
         logger.info("bus: %s %s (%s)", resolved.interface, resolved.channel, resolved.reason)
         yield resolved
         return
-    from hil.link.hub import EmbeddedHub  # noqa: PLC0415  (hub pulls in subprocess)
-
     with EmbeddedHub() as hub:
         logger.info("bus: remote %s (%s)", hub.channel, resolved.reason)
         yield ResolvedBus(
@@ -375,8 +375,6 @@ def make_timing(values: dict[str, int]) -> can.BitTiming | can.BitTimingFd:
 
 
 # --------------------------------------------------------------------------- arming
-HUB_IDENTITY = "hil embedded hub"
-"""Start of the ``channel_info`` the embedded hub's server-side bus reports."""
 
 
 class BusKind(enum.Enum):

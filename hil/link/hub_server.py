@@ -23,7 +23,7 @@ import can.interfaces
 from can.bus import CanProtocol
 from can.interfaces.virtual import VirtualBus
 
-from hil.link.bus import HUB_IDENTITY
+from hil.link.identity import HUB_IDENTITY
 
 if TYPE_CHECKING:
     from collections.abc import Sequence
@@ -40,7 +40,7 @@ class HubBus(VirtualBus):
     Every client of a python-can-remote server gets a bus built from the client's own options
     (``bitrate``, ``fd``, ``data_bitrate``, ``timing``, ``--bus-kwargs``). This one keeps
     them and reports them in ``channel_info``, which the client reads back: it starts with
-    :data:`hil.link.bus.HUB_IDENTITY`, so the arming check can tell the bench's own hub from a
+    :data:`hil.link.identity.HUB_IDENTITY`, so the arming check can tell the bench's own hub from a
     server fronting a real adapter. Unknown keywords raise (python-can's ``VirtualBus`` would
     swallow them).
     """

@@ -17,7 +17,7 @@ from firmware_model.config import ControllerKind
 from firmware_model.jit import float_buffer
 from firmware_model.ramp import RampGenerator
 from hil.plant.layout import ROW_FIELDS, SAMPLE_FIELDS
-from hil.runtime.records import RECORD_COLUMNS, ArrayTable, column_blocks, read_padded
+from hil.store.records import RECORD_COLUMNS, ArrayTable, column_blocks, read_padded
 from hil.timing.stats import extent, mapped, percentiles
 
 if TYPE_CHECKING:
@@ -28,7 +28,7 @@ if TYPE_CHECKING:
     from hil.config import BenchConfig
     from hil.plant.emulator import PlantLog
     from hil.plant.pmsm import SampleLog
-    from hil.runtime.records import FirmwareRecord, Table
+    from hil.store.records import FirmwareRecord, Table
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)

@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING, Any, ClassVar
 
 import can
 
+from hil.config import BenchMode
 from hil.ending import (
     EXIT_SIGINT,
     EXIT_TRANSPORT,
@@ -35,7 +36,7 @@ from hil.link.receiver import FrameReceiver
 from hil.link.recording import LogTime, Recording
 from hil.runtime.babble import BabbleNode
 from hil.runtime.connect import open_armed_bus, settings_argument
-from hil.runtime.records import NODE_FILES, PLANT_STATUS, hold_record_tail, read_status
+from hil.store.records import NODE_FILES, PLANT_STATUS, hold_record_tail, read_status
 
 if TYPE_CHECKING:
     from collections.abc import Callable, Iterator
@@ -77,11 +78,11 @@ class BenchOutcome:
 
 
 def _child_command(sub: str, config_path: Path, out: Path, bus_args: list[str],
-                   overrides: list[str], *, verbose: bool) -> list[str]:
+                   child_args: list[str], *, verbose: bool) -> list[str]:
     cmd = [sys.executable, "-m", "hil.cli.main"]
     if verbose:
         cmd.append("-v")
-    return [*cmd, sub, str(config_path), "--out", str(out), *bus_args, *overrides]
+    return [*cmd, sub, str(config_path), "--out", str(out), *bus_args, *child_args]
 
 
 class _Children:
@@ -269,7 +270,7 @@ def run_bench(
     out: Path,
     settings: BusSettings,
     *,
-    overrides: list[str],
+    child_args: list[str],
     log_file: Path | None = None,
     log_time: LogTime = LogTime.SIM,
     armed: bool = False,
@@ -293,7 +294,9 @@ def run_bench(
     ``on_started`` is called once, when the first measurement is on the bus.
     ``log_file`` records every frame the monitor sees (python-can's writer for its suffix,
     timestamps per ``log_time``); it is finalised whatever ends the run. The children get
-    ``settings`` (with ``auto`` resolved) unchanged, as one ``--bus-settings`` argument.
+    ``settings`` (with ``auto`` resolved) unchanged, as one ``--bus-settings`` argument, and
+    ``child_args`` (the effective config, serialised once by the caller; ``--arm``); the
+    mode is ``config.timing.mode``.
     """
     work = out / "nodes"
     work.mkdir(parents=True, exist_ok=True)
@@ -309,7 +312,7 @@ def run_bench(
     reason: EndReason | None = None
     messages: list[str] = []
     seen = 0
-    realtime = "realtime" in overrides
+    realtime = config.timing.mode is BenchMode.REALTIME
     # real time: after the firmware dies, give the plant's watchdog time to latch the
     # safe state (the physics under test) before stopping it
     watchdog_wall = (config.timing.watchdog_ticks * config.control_period
@@ -339,7 +342,7 @@ def run_bench(
         start = time.perf_counter()
         try:
             for name in ("firmware", "plant"):
-                cmd = _child_command(name, config_path, work, bus_args, overrides,
+                cmd = _child_command(name, config_path, work, bus_args, child_args,
                                      verbose=verbose)
                 children.start(name, cmd, work / f"{name}.log")
             plant = children.procs["plant"]

@@ -17,7 +17,7 @@ Time base: the measurement counter. A measurement taken after a counter gap of `
 (``n - 1`` measurements lost on the link) advances the firmware ``n`` control periods
 (:meth:`Firmware.step` with ``periods = n``), so its references never slip behind the
 plant; its record holds the last entry over the lost periods (one row per control
-period), and the gaps are counted (:class:`~hil.runtime.records.LinkCounters`).
+period), and the gaps are counted (:class:`~hil.store.records.LinkCounters`).
 
 Invalid measurements: after ``[link] max_invalid_measurements`` consecutive measurement
 frames the E2E receiver rejected (corrupt, repeated, out of sequence, synchronising), the
@@ -51,7 +51,8 @@ from hil.link.frames import (
 from hil.link.motion import MoveAssembler, MovePositionFrame, MoveStartFrame, MoveVelocityFrame
 from hil.runtime.link_twin import FirmwareEdge
 from hil.runtime.node import NodeLink
-from hil.runtime.records import (
+from hil.runtime.sequencer import drive_report
+from hil.store.records import (
     FIRMWARE_RECORD,
     FIRMWARE_STATUS,
     FLUSH_PERIOD_S,
@@ -66,7 +67,6 @@ from hil.runtime.records import (
     peak_rss_mib,
     write_status,
 )
-from hil.runtime.sequencer import drive_report
 from hil.timing.hops import FIRMWARE_COLUMNS, FIRMWARE_HOPS, HOP_CYCLES, HopTrace
 
 if TYPE_CHECKING:
@@ -94,8 +94,8 @@ class FirmwareNode:
         Firmware config (controller, timing).
     out : Path, optional
         Folder its record streams into (``firmware_record.f64``, ``firmware_status.json``,
-        flushed every :data:`~hil.runtime.records.FLUSH_STEPS` steps or
-        :data:`~hil.runtime.records.FLUSH_PERIOD_S` s); None keeps it in memory.
+        flushed every :data:`~hil.store.records.FLUSH_STEPS` steps or
+        :data:`~hil.store.records.FLUSH_PERIOD_S` s); None keeps it in memory.
     bus, codec :
         The injected bus and the node's codec.
     peer_timeout : float
@@ -307,7 +307,7 @@ class FirmwareNode:
         """Append the buffered record to ``firmware_record.f64``, rewrite the status file.
 
         With ``background`` (the loop's periodic flushes) the writes are handed to a
-        :class:`~hil.runtime.records.BackgroundWriter`; without it (the last flush) the
+        :class:`~hil.store.records.BackgroundWriter`; without it (the last flush) the
         writes handed over before are finished first.
         """
         if self.writer is None or self.out is None:

@@ -34,16 +34,15 @@ from hil.link.codec import GATE_COMMAND, MEASUREMENT, PWM_COMMAND, Codec
 from hil.link.faults import Detector, NodeInjectors, node_injectors
 from hil.link.receiver import FrameReceiver
 from hil.plant.params import LatchCause, MissedCommand
-from hil.runtime.records import FirmwareRecord
+from hil.runtime.progress import PROGRESS_EVERY, ProgressCallback
 from hil.runtime.sequencer import deliver, drive_report, enable_steps, schedule
+from hil.store.records import FirmwareRecord
 
 if TYPE_CHECKING:
     from firmware_model.firmware import Firmware
     from firmware_model.signals import Command
     from hil.config import BenchConfig
-    from hil.runtime.offline import ProgressCallback
 
-PROGRESS_EVERY = 500
 
 
 class CounterClock:

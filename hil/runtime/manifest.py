@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING, Any
 
 from hil import __version__
 from hil.link.codec import default_dbc_path
-from hil.report.outputs import jsonable, write_json
+from hil.store.files import jsonable, write_json
 
 if TYPE_CHECKING:
     from collections.abc import Sequence

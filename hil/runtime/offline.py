@@ -14,7 +14,6 @@ or loading the kernels, :attr:`RunResult.startup_s`) happens before it.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, Protocol
 
@@ -34,7 +33,9 @@ from hil.plant import layout as lay
 from hil.plant.emulator import ENABLED, SAFE_TICK, PlantEmulator, PlantLog, emulator_step
 from hil.plant.params import MissedCommand
 from hil.plant.pmsm import SampleLog
-from hil.runtime.records import (
+from hil.runtime.link_twin import run_twin
+from hil.runtime.sequencer import deliver, drive_report, enable_steps, schedule
+from hil.store.records import (
     FIRMWARE_RECORD,
     PLANT_ROWS,
     PLANT_SAMPLES,
@@ -43,7 +44,6 @@ from hil.runtime.records import (
     FirmwareRecord,
     TableWriter,
 )
-from hil.runtime.sequencer import deliver, drive_report, enable_steps, schedule
 
 if TYPE_CHECKING:
     from pathlib import Path
@@ -54,11 +54,9 @@ if TYPE_CHECKING:
     from firmware_model.jit import FloatBuffer, IntBuffer
     from hil.config import BenchConfig
     from hil.plant.faults import PlantFaultSchedule
+    from hil.runtime.progress import ProgressCallback
 
-ProgressCallback = Callable[[int, int], None]
-"""Called as ``progress(done_steps, total_steps)`` every few hundred steps."""
 
-PROGRESS_EVERY = 500
 CHUNK_STEPS = 2000
 """Steps per call of the compiled loop (progress is reported between calls)."""
 
@@ -378,7 +376,7 @@ class FileSink:
     """Streams each chunk of :func:`simulate` to tables in ``folder`` (memory stays flat).
 
     The same tables as a bench's nodes write (``plant_rows.f64``, ``plant_samples.f64``,
-    ``firmware_record.f64``), read back as :class:`~hil.runtime.records.FileTable`.
+    ``firmware_record.f64``), read back as :class:`~hil.store.records.FileTable`.
     """
 
     def __init__(self, folder: Path) -> None:
@@ -415,8 +413,6 @@ def _simulate_link_faults(config: BenchConfig, progress: ProgressCallback | None
     It keeps the run in memory (link-fault runs are test-length); with a ``sink`` the
     whole run goes to it as one chunk at the end, steps completed before a Ctrl-C included.
     """
-    from hil.runtime.link_twin import run_twin  # noqa: PLC0415  (needs the DBC codec)
-
     t_build = time.perf_counter()
     plant = build_plant(config)
     steps = config.steps

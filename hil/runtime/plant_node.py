@@ -76,7 +76,9 @@ from hil.runtime.link_twin import (
 )
 from hil.runtime.node import NodeLink
 from hil.runtime.offline import build_plant
-from hil.runtime.records import (
+from hil.runtime.rt import GcPause, RtReport, apply_rt, node_settings
+from hil.runtime.sequencer import enable_steps, schedule
+from hil.store.records import (
     FLUSH_PERIOD_S,
     FLUSH_STEPS,
     PLANT_ROWS,
@@ -91,8 +93,6 @@ from hil.runtime.records import (
     peak_rss_mib,
     write_status,
 )
-from hil.runtime.rt import GcPause, RtReport, apply_rt, node_settings
-from hil.runtime.sequencer import enable_steps, schedule
 from hil.timing.hops import HOP_CYCLES, PLANT_COLUMNS, PLANT_HOPS, HopTrace
 from hil.timing.pacer import Pacer
 
@@ -138,7 +138,7 @@ def watchdog_credit(interval_s: float, period_s: float) -> float:
 
 
 class PlantStream:
-    """The plant's records streamed into its ``--out`` folder (see :mod:`hil.runtime.records`).
+    """The plant's records streamed into its ``--out`` folder (see :mod:`hil.store.records`).
 
     :meth:`flush` drains the emulator's rows and samples and the timing samples into
     append-only tables and rewrites ``plant_status.json``; memory stays flat and a
@@ -714,7 +714,7 @@ class PlantNode:
         """Stream what is buffered to the ``--out`` tables and rewrite the status file.
 
         With ``background`` (the control loop's periodic flushes) the buffers are taken
-        here and written by the stream's :class:`~hil.runtime.records.BackgroundWriter`, so
+        here and written by the stream's :class:`~hil.store.records.BackgroundWriter`, so
         a write the kernel holds up never holds up a tick; without it (the last flush) every
         write handed over before is finished first and this one is done at once.
 

@@ -21,7 +21,7 @@ if TYPE_CHECKING:
     from collections.abc import Callable
 
     from hil.config import BenchConfig
-    from hil.runtime.records import FirmwareRecord, LinkCounters, PlantTiming
+    from hil.store.records import FirmwareRecord, LinkCounters, PlantTiming
     from hil.timing.stats import Blocks
 
 

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hil.runtime.records import (
+from hil.store.records import (
     FIRMWARE_RECORD,
     FIRMWARE_STATUS,
     RECORD_COLUMNS,

@@ -1,4 +1,4 @@
-"""A node's disk writes run off its control loop (``hil.runtime.records.BackgroundWriter``):
+"""A node's disk writes run off its control loop (``hil.store.records.BackgroundWriter``):
 a write the kernel holds up does not hold up the loop, writes land in order, and a write
 that fails is reported to the loop at its next flush, with the rows before it kept."""
 
@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from hil.errors import DiskFullError
-from hil.runtime.records import BackgroundWriter, FileTable, TableWriter
+from hil.store.records import BackgroundWriter, FileTable, TableWriter
 
 if TYPE_CHECKING:
     from pathlib import Path

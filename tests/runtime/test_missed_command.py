@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 from tomltext import set_keys
 
-from hil.runtime.records import NodeTables
+from hil.store.records import NodeTables
 
 if TYPE_CHECKING:
     from pathlib import Path

@@ -22,7 +22,7 @@ from watchdog_rule import expected_trip
 from hil.link.hub import EmbeddedHub
 from hil.plant.layout import ROW_FIELDS
 from hil.plant.params import LatchCause
-from hil.runtime.records import NodeTables, column
+from hil.store.records import NodeTables, column
 
 if TYPE_CHECKING:
     from pathlib import Path

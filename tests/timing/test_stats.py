@@ -7,7 +7,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import pytest
 
-from hil.runtime.records import ArrayTable, column, column_blocks
+from hil.store.records import ArrayTable, column, column_blocks
 from hil.timing import stats
 
 if TYPE_CHECKING:
