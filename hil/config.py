@@ -96,9 +96,9 @@ from hil.plant.params import (
     SensorParams,
     table_profile,
 )
-from hil.response.apply import apply_stimuli
-from hil.response.stimulus import Stimulus
-from hil.response.stimulus import from_table as stimulus_from_table
+from hil.stimuli.apply import apply_stimuli
+from hil.stimuli.stimulus import Stimulus
+from hil.stimuli.stimulus import from_table as stimulus_from_table
 
 MAX_STEPS = 4_000_000
 """Most control steps a run may have (100 s of the paper's 25 µs cycle).
@@ -151,7 +151,7 @@ class ScenarioConfig:
     """The scenario file it came from (None: an inline ``[scenario]``)."""
     stimuli: tuple[Stimulus, ...] = ()
     """``[[scenario.stimuli]]`` (or ``[[stimuli]]`` in a scenario file): frequency-response
-    stimuli (:mod:`hil.response.stimulus`)."""
+    stimuli (:mod:`hil.stimuli.stimulus`)."""
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -370,7 +370,7 @@ TORQUE_LIMIT = 1e4
 def _with_stimuli(firmware: FirmwareConfig, scenario: ScenarioConfig,
                   source: str) -> tuple[FirmwareConfig, ScenarioConfig]:
     """The firmware and scenario with the scenario's stimuli applied (its load profile
-    takes a ``t_load`` stimulus; :mod:`hil.response.apply`)."""
+    takes a ``t_load`` stimulus; :mod:`hil.stimuli.apply`)."""
     try:
         firmware, load = apply_stimuli(firmware, scenario.load, scenario.stimuli)
     except ValueError as exc:

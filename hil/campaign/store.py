@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 from xml.etree import ElementTree as ET
 
-from hil.report.outputs import atomic_file, write_json
+from hil.store.files import atomic_file, write_json
 
 if TYPE_CHECKING:
     from collections.abc import Iterable, Sequence

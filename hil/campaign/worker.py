@@ -113,7 +113,7 @@ def _offline(task: CellTask, config: BenchConfig) -> tuple[BenchRun, dict[str, b
     from hil.report.metrics import table_metrics, tables_of  # noqa: PLC0415
     from hil.report.outputs import trace_arrays  # noqa: PLC0415
     from hil.runtime.offline import simulate  # noqa: PLC0415
-    from hil.runtime.records import TableColumns  # noqa: PLC0415
+    from hil.store.records import TableColumns  # noqa: PLC0415
 
     result = simulate(config)
     rows, samples, record = tables_of(result.plant, result.samples, result.firmware)

@@ -34,7 +34,7 @@ from firmware_model.signals import DUTY_CODE_MAX
 from hil.plant import layout as lay
 from hil.plant.params import LatchCause
 from hil.runtime.offline import MISSED_HOLD, RECORD_WIDTH, build_plant, run_steps
-from hil.runtime.records import RECORD_COLUMNS
+from hil.store.records import RECORD_COLUMNS
 
 if TYPE_CHECKING:
     from numpy.typing import NDArray

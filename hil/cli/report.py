@@ -9,7 +9,7 @@ from pathlib import Path
 from hil.cli.recover import killed_run
 from hil.errors import ConfigError
 from hil.report.campaign import is_campaign_dir, write_campaign_report
-from hil.report.outputs import prepare_out_dir
+from hil.store.files import prepare_out_dir
 
 EPILOG = """\
 examples:

@@ -14,8 +14,8 @@ from typing import TYPE_CHECKING
 
 from hil.cli.recover import refuse_killed
 from hil.errors import ConfigError, DiskFullError
-from hil.report.outputs import DISK_FULL_ERRNOS, LOCK_NAME, OutDirLock, prepare_out_dir
 from hil.runtime.manifest import Manifest
+from hil.store.files import DISK_FULL_ERRNOS, LOCK_NAME, OutDirLock, prepare_out_dir
 
 if TYPE_CHECKING:
     import argparse

@@ -17,7 +17,7 @@ import pytest
 from firmware_model.ramp import RampGenerator, paper_moves
 from hil.canopen import cia402 as sm
 from hil.plant import layout as lay
-from hil.runtime.records import FIRMWARE_RECORD, PLANT_ROWS, RECORD_COLUMNS, FileTable, column
+from hil.store.records import FIRMWARE_RECORD, PLANT_ROWS, RECORD_COLUMNS, FileTable, column
 from tests.cia402.master import CONFIG, NODE, Lockstep
 
 if TYPE_CHECKING:
