@@ -12,7 +12,9 @@ Options::
                                            (default: each test's tmp_path)
     --hil-no-plots, --hil-no-record        skip the run.png figure / the bus recording
 
-Fixtures: ``hil_bench`` (a :class:`~hil.testing.runner.HilBench`; ``hil_bench.run(CONFIG,
+Fixtures: ``hil_drive`` (``hil_drive(CONFIG, node_id=5, sync_clock=True)`` starts
+``hil drive``, a virtual CiA 402 drive on CANopen, on the session's bus or a fresh
+embedded hub; stopped when the test ends), ``hil_bench`` (a :class:`~hil.testing.runner.HilBench`; ``hil_bench.run(CONFIG,
 scenario=..., duration=...)`` starts a fresh bench and returns a
 :class:`~hil.testing.result.BenchRun`), ``hil_bench_factory`` (more than one bench in a
 test: ``hil_bench_factory("name")``), ``hil_bench_module`` (runs shared by a module's
@@ -37,8 +39,9 @@ import pytest
 from hil.testing.runner import HilBench, HilMode, HilOptions
 
 if TYPE_CHECKING:
-    from collections.abc import Callable
+    from collections.abc import Callable, Iterator
 
+    from hil.testing.drive import DriveFactory
     from hil.testing.result import BenchRun
 
 
@@ -174,3 +177,14 @@ def hil_record(request: pytest.FixtureRequest) -> Callable[[BenchRun], BenchRun]
         return run
 
     return record
+
+
+@pytest.fixture
+def hil_drive(request: pytest.FixtureRequest, hil_options: HilOptions,
+              tmp_path: Path) -> Iterator[DriveFactory]:
+    """Start ``hil drive`` processes (CiA 402 on CANopen) for this test; all stopped after."""
+    from hil.testing.drive import DriveFactory  # noqa: PLC0415  (canopen only when used)
+
+    factory = DriveFactory(hil_options, _test_dir(request, hil_options, tmp_path))
+    yield factory
+    factory.close()
