@@ -16,10 +16,10 @@ Fixtures: ``hil_drive`` (``hil_drive(CONFIG, node_id=5, sync_clock=True)`` start
 ``hil drive``, a virtual CiA 402 drive on CANopen, on the session's bus or a fresh
 embedded hub; stopped when the test ends), ``hil_bench`` (a
 :class:`~hil.testing.runner.HilBench`; ``hil_bench.run(CONFIG, scenario=...,
-duration=...)`` starts a fresh bench and returns a :class:`~hil.testing.result.BenchRun`), ``hil_bench_factory`` (more than one bench in a
-test: ``hil_bench_factory("name")``), ``hil_bench_module`` (runs shared by a module's
-tests) with ``hil_record(run)`` (link a shared run to a test's report), ``hil_options``,
-``hil_mode``.
+duration=...)`` starts a fresh bench and returns a :class:`~hil.testing.result.BenchRun`),
+``hil_bench_factory`` (more than one bench in a test: ``hil_bench_factory("name")``),
+``hil_bench_module`` (runs shared by a module's tests) with ``hil_record(run)`` (link a
+shared run to a test's report), ``hil_options``, ``hil_mode``.
 
 Marker: ``@pytest.mark.hil_modes("offline", "lockstep")`` runs a test only in those modes
 (skipped, with the reason, in the others).
