@@ -18,7 +18,6 @@ import math
 import os
 import sys
 import time
-import tomllib
 from pathlib import Path
 from typing import Any
 
@@ -35,7 +34,8 @@ from hil.campaign.grid import (
 from hil.cli.common import progress_bar
 from hil.config import BenchConfig, inline_scenario
 from hil.errors import BenchError, CheckFailedError, ConfigError
-from hil.report.outputs import prepare_out_dir, write_json
+from hil.inputs import read_toml
+from hil.store.files import prepare_out_dir, write_json
 
 __all__ = ["Value", "apply_key", "grid_points", "parse_assignment", "parse_value",
            "point_document"]
@@ -149,12 +149,7 @@ def run(args: argparse.Namespace) -> int:
     """Execute ``hil sweep``."""
     path = Path(args.config)
     source = str(path)
-    try:
-        base = tomllib.loads(path.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise ConfigError(f"{path}: cannot read config: {exc.strerror or exc}") from exc
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{path}: not valid TOML: {exc}") from exc
+    base = read_toml(path, "config")
     base = inline_scenario(base, path, source)  # scenario.* keys then address the file's
     if not args.grid:
         raise ConfigError("give at least one --grid KEY=V1,V2,...")

@@ -15,7 +15,9 @@ physics for that tick, not latched). No command at all for ``watchdog_ticks``
 ticks trips the watchdog: the plant latches its safe state
 (``[safety] safe_state``: active short circuit or freewheel through the diodes),
 keeps stepping it for ``safe_hold_s`` of simulated time so the trace shows the
-currents decaying, and ends the run. The watchdog counts the ticks the firmware had to
+currents decaying, and ends the run. A plant cut off from the bus (the hub or its
+adapter gone) latches its safe state at once, steps it for ``safe_hold_s`` without pacing
+and ends with the transport error. The watchdog counts the ticks the firmware had to
 answer in since the first measurement it left unanswered went out: a tick is a whole one
 when at least half a period of wall time passed since the previous one, and the fraction
 of a period that passed otherwise. When the plant itself
@@ -51,7 +53,16 @@ import numpy as np
 from firmware_model.drive import IMMEDIATE, DriveCommand, StateCommand
 from firmware_model.signals import GateCommand, Measurement, PwmCommand
 from hil.errors import TransportError
-from hil.link.codec import GATE_COMMAND, MEASUREMENT, PWM_COMMAND, Codec
+from hil.link.codec import (
+    FIRMWARE_HEARTBEAT,
+    GATE_COMMAND,
+    MEASUREMENT,
+    PLANT_HEARTBEAT,
+    PWM_COMMAND,
+    TRUTH_CURRENT,
+    TRUTH_POSITION,
+    Codec,
+)
 from hil.link.faults import Detector, node_injectors, unexplained
 from hil.link.frames import (
     BenchCommand,
@@ -76,7 +87,9 @@ from hil.runtime.link_twin import (
 )
 from hil.runtime.node import NodeLink
 from hil.runtime.offline import build_plant
-from hil.runtime.records import (
+from hil.runtime.rt import GcPause, RtReport, apply_rt, node_settings
+from hil.runtime.sequencer import enable_steps, schedule
+from hil.store.records import (
     FLUSH_PERIOD_S,
     FLUSH_STEPS,
     PLANT_ROWS,
@@ -91,8 +104,6 @@ from hil.runtime.records import (
     peak_rss_mib,
     write_status,
 )
-from hil.runtime.rt import GcPause, RtReport, apply_rt, node_settings
-from hil.runtime.sequencer import enable_steps, schedule
 from hil.timing.hops import HOP_CYCLES, PLANT_COLUMNS, PLANT_HOPS, HopTrace
 from hil.timing.pacer import Pacer
 
@@ -138,7 +149,7 @@ def watchdog_credit(interval_s: float, period_s: float) -> float:
 
 
 class PlantStream:
-    """The plant's records streamed into its ``--out`` folder (see :mod:`hil.runtime.records`).
+    """The plant's records streamed into its ``--out`` folder (see :mod:`hil.store.records`).
 
     :meth:`flush` drains the emulator's rows and samples and the timing samples into
     append-only tables and rewrites ``plant_status.json``; memory stays flat and a
@@ -205,7 +216,9 @@ class PlantNode:
         self._next_flush_k = 0
         self.realtime = realtime
         self.link = NodeLink(bus, codec, NodeRole.PLANT, fd=config.bus.fd, clock=clock,
-                             link=config.link, period_s=config.control_period)
+                             link=config.link, period_s=config.control_period,
+                             paced=realtime,
+                             own=(MEASUREMENT, PLANT_HEARTBEAT, TRUTH_POSITION, TRUTH_CURRENT))
         scale, period, link = config.timing.time_scale, config.control_period, self.link
         # the receiver's own clock (its resync silence rule): the wall clock in real time,
         # the plant's step in lockstep (the offline twin's time of its receiver)
@@ -217,6 +230,8 @@ class PlantNode:
         self.emulator = build_plant(config, faults)
         self.peer_timeout = peer_timeout
         self.command_timeout = command_timeout
+        self._expected_echo = -1
+        """The measurement counter a lockstep command must echo (clean lockstep)."""
         self.clock = clock
         self.timing = PlantTiming()
         self.rt_report: RtReport | None = None
@@ -320,7 +335,12 @@ class PlantNode:
         payload = frame.payload
         if (isinstance(payload, Heartbeat) and payload.role is NodeRole.FIRMWARE
                 and payload.state is NodeState.FAULT):
-            raise TransportError("firmware reports FAULT")
+            hb = self.link.receiver.sequences[FIRMWARE_HEARTBEAT].stats
+            foreign = hb.out_of_order + hb.sync + hb.duplicate
+            raise TransportError(
+                "firmware reports FAULT" + (
+                    f" (on a FirmwareHeartbeat stream with {foreign} frames of another "
+                    "sender: the FAULT may be forged)" if foreign else ""))
         if isinstance(payload, BenchControl) and payload.command is BenchCommand.RESET:
             self.reset_latch()
         if isinstance(payload, StateCommand) and payload.command is DriveCommand.ENABLE:
@@ -377,6 +397,7 @@ class PlantNode:
     # ---------------------------------------------------------------- lockstep
     def _await_command(self, counter: int, sent_at: float) -> Command:
         link = self.link
+        self._expected_echo = counter
         deadline = sent_at + self.command_timeout
         while True:
             now = self.clock()
@@ -402,6 +423,11 @@ class PlantNode:
             else:
                 self._check_peer(frame)
 
+    def _answers_expected(self, frame: DecodedFrame) -> bool:
+        payload = frame.payload
+        return (not isinstance(payload, GateCommand | PwmCommand)
+                or payload.counter == self._expected_echo)
+
     def run_lockstep(self, steps: int, progress: Callable[[int, int], None] | None = None) -> None:
         """Run ``steps`` control periods, one per command frame."""
         if self._fault_loop:
@@ -410,6 +436,11 @@ class PlantNode:
         link = self.link
         emulator = self.emulator
         timing = self.timing
+        # the firmware answers each measurement once, in order: a command echoing another
+        # measurement than the one just sent came from another sender (a replay, a forger):
+        # it is counted and never touches the command stream's E2E reference
+        for name in (GATE_COMMAND, PWM_COMMAND):
+            link.receiver.plausible[link.codec.frame_ids[name]] = self._answers_expected
         meas = emulator.start()
         link.state = NodeState.RUNNING
         link.beat(force=True)
@@ -593,6 +624,18 @@ class PlantNode:
         h_tick, h_sent, h_stamp, h_arrived = hops.columns
         hop_cycles = hops.capacity
 
+        def plausible(frame: DecodedFrame) -> bool:
+            # a command answers a measurement sent and not answered yet; any other came
+            # from another sender and never touches the command stream's E2E reference
+            payload = frame.payload
+            if not isinstance(payload, GateCommand | PwmCommand):
+                return True
+            j = last_sent - ((last_sent - payload.counter) & 0xFF)
+            return j >= 0 and j > state["newest"]
+
+        for name in (GATE_COMMAND, PWM_COMMAND):
+            link.receiver.plausible[link.codec.frame_ids[name]] = plausible
+
         def poll(timeout: float) -> None:
             frame = receive(timeout)
             if frame is None:
@@ -695,6 +738,20 @@ class PlantNode:
                 if len(sent_at) > 512:
                     for old in [i for i in sent_at if i < k - 256]:
                         del sent_at[old]
+        except TransportError:
+            # cut off from the bus (the hub or the adapter gone): no command can come any
+            # more, so the safe state latches now (the watchdog would after watchdog_ticks)
+            # and its decay is stepped to the end of safe_hold_s; the run then ends as the
+            # transport error it is (docs/design/safe_state.md)
+            left = min(stop_at - emulator.steps, hold_ticks) if emulator.latched else hold_ticks
+            if not emulator.latched:
+                emulator.latch(LatchCause.WATCHDOG)
+                logger.error("bus lost at tick %d: safe state (%s) at once, stepped for "
+                             "%d ticks", emulator.steps, self.config.safety.safe_state.value,
+                             left)
+            for _ in range(max(left, 0)):
+                emulator.step(idle)
+            raise
         finally:
             timing.loop_wall_s = clock() - t_first
             gc_pause.stop()
@@ -721,7 +778,7 @@ class PlantNode:
         """Stream what is buffered to the ``--out`` tables and rewrite the status file.
 
         With ``background`` (the control loop's periodic flushes) the buffers are taken
-        here and written by the stream's :class:`~hil.runtime.records.BackgroundWriter`, so
+        here and written by the stream's :class:`~hil.store.records.BackgroundWriter`, so
         a write the kernel holds up never holds up a tick; without it (the last flush) every
         write handed over before is finished first and this one is done at once.
 
@@ -760,6 +817,7 @@ class PlantNode:
             "loop_wall_s": timing.loop_wall_s,
             "cycles": timing.cycles,
             "link": counters_dict(timing.link),
+            "second_sender": dict(self.link.receiver.stats.second_sender),
             "state": self.link.state.name,
             "peak_rss_mib": peak_rss_mib(),
             "ended_by": None if ended_by is None else ended_by.value,
