@@ -1,7 +1,7 @@
 """Power stage with switches off: free-wheeling diodes, open phases, event-driven integration.
 
 When every leg of the inverter is switched (upper or lower switch on) the stage is a
-voltage source and :func:`hil.plant.pmsm.advance` integrates the motor. This module
+voltage source and :func:`hil.plant.interval.advance` advances the motor. This module
 integrates the cases where at least one leg is not: a leg whose two switches are off
 (``LEG_OFF``: inverter disabled, "freewheel") conducts only through its diodes, a
 disconnected leg (``LEG_OPEN``: the ``open_phase`` fault) never conducts.
@@ -147,7 +147,7 @@ def dq_rhs(  # noqa: PLR0917  (positional kernel)
     f: FloatBuffer, u_alpha: float, u_beta: float, i_d: float, i_q: float, w: float,
     th: float, t_load: float,
 ) -> tuple[float, float, float]:
-    """di_d/dt, di_q/dt (A/s), domega/dt (rad/s^2) of the dq model (as pmsm.advance)."""
+    """di_d/dt, di_q/dt (A/s), domega/dt (rad/s^2) of the dq model (as pmsm.advance_rk4)."""
     p = f[lay.POLES]
     l_d, l_q, psi = f[lay.L_D], f[lay.L_Q], f[lay.PSI_P]
     c, s = math.cos(p * th), math.sin(p * th)
@@ -504,7 +504,7 @@ def advance_stage(  # noqa: PLR0917  (positional kernel)
 ) -> None:
     """Integrate to ``t_end`` (s) with leg modes ``m_a, m_b, m_c`` (``LEG_*``).
 
-    Samples, load changes and sub-steps as :func:`hil.plant.pmsm.advance`; returns early
+    Samples, load changes and sub-steps as :func:`hil.plant.pmsm.advance_rk4`; returns early
     (at ``f[T]`` < ``t_end``) when a trip latches, so the caller applies the safe state.
     """
     n[lay.N_INTEG] += 1
