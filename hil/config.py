@@ -57,7 +57,6 @@ from __future__ import annotations
 import enum
 import math
 import os
-import tomllib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -78,6 +77,7 @@ from firmware_model.config import (
 from firmware_model.drive import DriveCommand
 from hil.errors import ConfigError
 from hil.faults.schedule import FaultEntry, FaultSchedule, parse_entries
+from hil.inputs import MAX_TOML_BYTES, read_toml
 from hil.link.sequence import (
     DEFAULT_MAX_DELTA,
     DEFAULT_MIN_OK,
@@ -96,9 +96,9 @@ from hil.plant.params import (
     SensorParams,
     table_profile,
 )
-from hil.response.apply import apply_stimuli
-from hil.response.stimulus import Stimulus
-from hil.response.stimulus import from_table as stimulus_from_table
+from hil.stimuli.apply import apply_stimuli
+from hil.stimuli.stimulus import Stimulus
+from hil.stimuli.stimulus import from_table as stimulus_from_table
 
 MAX_STEPS = 4_000_000
 """Most control steps a run may have (100 s of the paper's 25 µs cycle).
@@ -107,7 +107,7 @@ Memory does not grow with the run (traces are streamed to disk in chunks), but t
 files do: about 430 bytes per MPC step (rows, 5 µs samples, firmware record, timing),
 so the limit is ~1.7 GB of node files plus the outputs."""
 
-MAX_CONFIG_BYTES = 1 << 20
+MAX_CONFIG_BYTES = MAX_TOML_BYTES
 """Largest config file read (1 MiB): a bigger one is not a bench config."""
 
 MAGNITUDE_LIMIT = 1e12
@@ -151,7 +151,7 @@ class ScenarioConfig:
     """The scenario file it came from (None: an inline ``[scenario]``)."""
     stimuli: tuple[Stimulus, ...] = ()
     """``[[scenario.stimuli]]`` (or ``[[stimuli]]`` in a scenario file): frequency-response
-    stimuli (:mod:`hil.response.stimulus`)."""
+    stimuli (:mod:`hil.stimuli.stimulus`)."""
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -284,25 +284,7 @@ class BenchConfig:
             non-physical.
         """
         path = Path(path)
-        try:
-            with path.open("rb") as handle:
-                raw = handle.read(MAX_CONFIG_BYTES + 1)
-        except OSError as exc:
-            raise ConfigError(f"{path}: cannot read config: {exc.strerror or exc}") from exc
-        if len(raw) > MAX_CONFIG_BYTES:
-            raise ConfigError(f"{path}: larger than {MAX_CONFIG_BYTES} bytes: not a bench config")
-        try:
-            text = raw.decode("utf-8")
-        except UnicodeDecodeError as exc:
-            raise ConfigError(
-                f"{path}: not UTF-8 text (byte {raw[exc.start]:#04x} at offset {exc.start}): "
-                "a config is a TOML text file") from None
-        if "\x00" in text:
-            raise ConfigError(f"{path}: contains NUL bytes: a binary file, not a TOML config")
-        try:
-            data = tomllib.loads(text)
-        except tomllib.TOMLDecodeError as exc:
-            raise ConfigError(f"{path}: not valid TOML: {exc}") from exc
+        data = read_toml(path, "config", MAX_CONFIG_BYTES)
         return cls.from_dict(data, source=str(path), path=path)
 
     @classmethod
@@ -388,7 +370,7 @@ TORQUE_LIMIT = 1e4
 def _with_stimuli(firmware: FirmwareConfig, scenario: ScenarioConfig,
                   source: str) -> tuple[FirmwareConfig, ScenarioConfig]:
     """The firmware and scenario with the scenario's stimuli applied (its load profile
-    takes a ``t_load`` stimulus; :mod:`hil.response.apply`)."""
+    takes a ``t_load`` stimulus; :mod:`hil.stimuli.apply`)."""
     try:
         firmware, load = apply_stimuli(firmware, scenario.load, scenario.stimuli)
     except ValueError as exc:
@@ -457,17 +439,33 @@ def load_scenario_file(name: str, config_path: Path | None,
     if not file.is_absolute() and config_path is not None:
         file = config_path.parent / file
     try:
-        text = file.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ConfigError(f"{source}: scenario: cannot read scenario file {file}: "
-                          f"{exc.strerror or exc}") from exc
-    except UnicodeDecodeError as exc:
-        raise ConfigError(f"{source}: scenario: {file} is not UTF-8 text") from exc
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{file}: not valid TOML: {exc}") from exc
+        data = read_toml(file, "scenario file", MAX_TOML_BYTES)
+    except ConfigError as exc:
+        raise ConfigError(f"{source}: scenario: {exc}") from None
     return file, data
+
+
+def design_input_limits(model: MotorModel, t_s: float, i_max: float,
+                        counts: int) -> tuple[float, float]:
+    """Upper limits (rad/s) of a designed loop's frequency: (Nyquist, i_max).
+
+    * a tenth of the Nyquist rate of ``t_s`` (``0.1 pi / t_s``): a discrete loop faster
+      than that is no longer the linear loop it was designed as;
+    * the position loop whose current for one encoder count of error,
+      ``K_theta * 2 pi / counts`` with ``K_theta = omega_n^2 J / k_t``, reaches ``i_max``:
+      beyond it the quantisation alone saturates the current.
+
+    Example (the paper drive: 12 566 rad/s and ~7 050 rad/s)
+    -------
+    >>> from firmware_model.config import MotorModel
+    >>> m = MotorModel(r_s=0.12, l_d=3.3e-4, l_q=3.3e-4, psi_p=0.07 / 7.5, p=5,
+    ...                j_rotor=5.88e-4, b_visc=1e-4)
+    >>> [round(x) for x in design_input_limits(m, 25e-6, 40.0, 65536)]
+    [12566, 7048]
+    """
+    nyquist = 0.1 * math.pi / t_s
+    follow = math.sqrt(i_max * model.k_t * counts / (2.0 * math.pi * model.j_rotor))
+    return nyquist, follow
 
 
 def inline_scenario(data: dict[str, Any], config_path: Path | None,
@@ -965,7 +963,7 @@ class _Parser:
         mpc = s.sub("mpc")
         weights: MpcWeights | None = None
         if kind is not ControllerKind.FOC:
-            weights = self._weights(mpc, kind, model, t_s)
+            weights = self._weights(mpc, kind, model, t_s, i_max, sensors.encoder_counts)
         mpc.done()
         sensor_model = SensorModel(adc_lsb=sensors.adc_lsb,
                                    encoder_counts=sensors.encoder_counts,
@@ -1023,8 +1021,11 @@ class _Parser:
         except ValueError as exc:
             raise ConfigError(f"{self.source}: controller: {exc}") from exc
 
-    def _weights(self, s: _Section, kind: ControllerKind, model: MotorModel,
-                 t_s: float) -> MpcWeights:
+    def _weights(self, s: _Section, kind: ControllerKind, model: MotorModel,  # noqa: PLR0917
+                 t_s: float, i_max: float, counts: int) -> MpcWeights:
+        """``[controller.mpc]`` weights: typed, the paper's, or designed from a loop whose
+        design inputs have physical ranges (:func:`design_input_limits`); designed weights
+        are then checked as typed ones are."""
         how = s.string("weights", "designed",
                        choices=("paper_si", "paper_el", "designed", "custom"))
         w3 = s.number("w3", 5e-6, positive=True)
@@ -1039,10 +1040,22 @@ class _Parser:
             w = weight_design.paper_weights(
                 reading, model.p, speed_variant=kind is ControllerKind.MPC_SPEED_P)
             return replace(w, w3=w3, w4=w4)
+        nyquist_hi, follow_hi = design_input_limits(model, t_s, i_max, counts)
         if kind is ControllerKind.MPC_POSITION:
-            return weight_design.design_position_weights(
-                model, t_s, omega_n=s.number("omega_n", weight_design.OMEGA_N, positive=True),
-                zeta=s.number("zeta", weight_design.ZETA, positive=True), w3=w3, w4=w4)
-        return weight_design.design_speed_weights(
-            model, t_s, omega_c=s.number("omega_c", weight_design.OMEGA_C, positive=True),
-            w3=w3, w4=w4)
+            hi = min(nyquist_hi, follow_hi)
+            omega_n = s.number("omega_n", weight_design.OMEGA_N, positive=True, lo=1.0, hi=hi)
+            designed = weight_design.design_position_weights(
+                model, t_s, omega_n=omega_n,
+                zeta=s.number("zeta", weight_design.ZETA, positive=True, lo=0.05, hi=20.0),
+                w3=w3, w4=w4)
+            source = f"omega_n = {omega_n:g} rad/s (usable 1..{hi:.4g})"
+        else:
+            omega_c = s.number("omega_c", weight_design.OMEGA_C, positive=True, lo=1.0,
+                               hi=nyquist_hi)
+            designed = weight_design.design_speed_weights(model, t_s, omega_c=omega_c,
+                                                          w3=w3, w4=w4)
+            source = f"omega_c = {omega_c:g} rad/s (usable 1..{nyquist_hi:.4g})"
+        for name in ("w1", "w2"):  # the designed weights obey the typed ones' limits
+            s.check_number(f"{name} (designed from {source})", getattr(designed, name),
+                           nonnegative=True)
+        return designed

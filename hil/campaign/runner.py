@@ -20,8 +20,8 @@ from hil.campaign.summary import write_summary
 from hil.campaign.worker import run_cell, worker_name
 from hil.ending import ignore_signals
 from hil.errors import ConfigError
-from hil.report.outputs import OutDirLock, atomic_file, prepare_out_dir
 from hil.runtime.manifest import code_version
+from hil.store.files import OutDirLock, atomic_file, prepare_out_dir
 
 if TYPE_CHECKING:
     from collections.abc import Callable, Sequence

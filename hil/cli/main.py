@@ -2,7 +2,7 @@
 
 Each module in :data:`SUBCOMMANDS` provides ``add_subparser(subparsers)`` which
 registers its parser and ``set_defaults(func=...)``; ``func(args) -> int`` returns
-the exit code (SPEC §5: 0 ok, 1 check failed, 2 bad usage/config/input,
+the exit code (docs/design/spec.md §5: 0 ok, 1 check failed, 2 bad usage/config/input,
 3 bus/transport/peer failure, 130 interrupted).
 """
 
@@ -25,7 +25,7 @@ from hil.ending import (
     interrupt_reason,
 )
 from hil.errors import BenchError, ConfigError, TransportError
-from hil.report.outputs import DISK_FULL_ERRNOS
+from hil.store.files import DISK_FULL_ERRNOS
 
 if TYPE_CHECKING:
     from collections.abc import Sequence
@@ -51,6 +51,7 @@ SUBCOMMANDS: tuple[str, ...] = (
     "dbc",
     "faults",
     "response",
+    "drive",
 )
 """Subcommand modules under ``hil.cli``, in the order ``--help`` lists them."""
 
@@ -127,7 +128,8 @@ def _fast_exit(code: int) -> None:
 
 
 def _dispatch(args: argparse.Namespace) -> int:
-    """Run the subcommand; every failure becomes one line and an exit code (SPEC §5)."""
+    """Run the subcommand; every failure becomes one line and an exit code (docs/design/spec.md
+    §5)."""
     try:
         code: int = args.func(args)
     except KeyboardInterrupt as exc:

@@ -4,20 +4,22 @@ manifest, a space reserve for the outputs, and how the run's ending is reported.
 from __future__ import annotations
 
 import contextlib
+import fcntl
 import logging
 import os
 import shutil
 import sys
+from pathlib import Path
 from typing import TYPE_CHECKING
 
-from hil.errors import DiskFullError
-from hil.report.outputs import DISK_FULL_ERRNOS, OutDirLock, prepare_out_dir
+from hil.cli.recover import refuse_killed
+from hil.errors import ConfigError, DiskFullError
 from hil.runtime.manifest import Manifest
+from hil.store.files import DISK_FULL_ERRNOS, LOCK_NAME, OutDirLock, prepare_out_dir
 
 if TYPE_CHECKING:
     import argparse
     from collections.abc import Iterator
-    from pathlib import Path
 
     from hil.config import BenchConfig
 
@@ -67,6 +69,10 @@ def run_folder(args: argparse.Namespace, config: BenchConfig, command: str) -> I
 
     The manifest is written at once and the lock released when the block ends.
     """
+    before = _entries(Path(args.out))
+    if before is not None and not _lock_held(Path(args.out)):
+        # a killed bench's node files are never overwritten unseen (nothing touched yet)
+        refuse_killed(Path(args.out))
     out = prepare_out_dir(args.out)
     lock = OutDirLock(out)
     lock.acquire()
@@ -81,9 +87,52 @@ def run_folder(args: argparse.Namespace, config: BenchConfig, command: str) -> I
             raise
         folder.take_reserve()
         yield folder
+    except ConfigError:  # refused before it ran (e.g. the arming interlock): as it was
+        folder.release_reserve()
+        lock.release()
+        _restore(out, before)
+        raise
     finally:
         folder.release_reserve()
         lock.release()
+
+
+def _lock_held(out: Path) -> bool:
+    """True while a live process holds ``out``'s run lock (its flock)."""
+    try:
+        fd = os.open(out / LOCK_NAME, os.O_RDONLY)
+    except OSError:
+        return False
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        return True
+    finally:
+        os.close(fd)  # closing drops a lock taken here
+    return False
+
+
+def _entries(out: Path) -> set[str] | None:
+    """The names in ``out`` before a run (None: it did not exist)."""
+    try:
+        return {p.name for p in out.iterdir()}
+    except FileNotFoundError:
+        return None
+    except OSError:
+        return set()
+
+
+def _restore(out: Path, before: set[str] | None) -> None:
+    """Remove what a refused run created in ``out`` (and ``out`` if it created that)."""
+    with contextlib.suppress(OSError):
+        for path in out.iterdir():
+            if before is None or path.name not in before:
+                if path.is_dir() and not path.is_symlink():
+                    shutil.rmtree(path, ignore_errors=True)
+                else:
+                    path.unlink(missing_ok=True)
+        if before is None:
+            out.rmdir()
 
 
 def report_ending(text: str) -> None:
