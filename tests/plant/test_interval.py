@@ -16,7 +16,7 @@ import pytest
 
 from hil.config import BenchConfig
 from hil.plant.inverter import vector_voltage
-from hil.plant.params import Integrator, LoadProfile, PmsmParams
+from hil.plant.params import Integrator, LoadProfile, PmsmParams, SafeState
 from hil.plant.pmsm import PmsmPlant
 from hil.runtime.offline import simulate
 from tests.plant.converged import (
@@ -126,3 +126,44 @@ def test_the_interval_solution_moves_the_metrics_by_less_than_3_digits(tmp_path:
     for key in ("position_error_rms_rad", "position_error_max_rad", "speed_error_rms_rad_s",
                 "id_rms_a", "current_peak_a", "switching_frequency_hz"):
         assert new[key] == pytest.approx(old[key], rel=1e-3), key
+
+
+@pytest.mark.parametrize("safe", [SafeState.ASC, SafeState.FREEWHEEL])
+def test_a_trip_inside_an_interval_is_integrated_again_by_rk4(safe: SafeState) -> None:
+    """Vector 100 at standstill drives i_a up ~2.4 A per period (no torque on the d axis):
+    the 20 A trip falls inside the 9th period. That interval is rolled back and integrated
+    by RK4, which latches at the same 5 µs checkpoint as the RK4 path; the active short
+    circuit after it is a constant voltage again (interval solution), the freewheel's diodes
+    are the power stage's integrator."""
+    from firmware_model.signals import GateCommand
+    from hil.plant.emulator import PlantEmulator
+    from hil.plant.params import InverterParams, SafetyParams, SensorParams
+
+    motor = PmsmParams(r_s=0.12, l_d=0.33e-3, l_q=0.33e-3, psi_p=0.07 / 7.5, p=5,
+                       j_rotor=5.88e-4, b_visc=1e-4)
+
+    def run(integrator: Integrator) -> PlantEmulator:
+        emulator = PlantEmulator(motor, InverterParams(u_dc=48.0),
+                                 SensorParams(current_noise_std=0.0), LoadProfile(),
+                                 control_period=25e-6, pwm=False, actuation_delay_steps=0,
+                                 rng=np.random.default_rng(1),
+                                 safety=SafetyParams(safe_state=safe, i_trip=20.0),
+                                 integrator=integrator)
+        emulator.start()
+        for _ in range(20):
+            emulator.step(GateCommand(counter=0, vector=4))
+        return emulator
+
+    new, old = run(Integrator.CLOSED_FORM), run(Integrator.RK4)
+    assert old.latch_step == 8
+    assert new.latch_step == old.latch_step
+    assert new.latch_time == old.latch_time
+    assert 8 * 25e-6 < new.latch_time < 9 * 25e-6
+    # 8 periods by the series, the 9th by RK4 up to the trip, then the safe state's rest
+    # of it and 11 periods more
+    after = 1 + 11
+    if safe is SafeState.ASC:
+        assert new.intervals == {"closed_form": 8 + after, "integrator": 1}
+    else:
+        assert new.intervals == {"closed_form": 8, "integrator": 1 + after}
+    assert old.intervals == {"closed_form": 0, "integrator": 9 + after}
