@@ -241,8 +241,9 @@ def plant_figures(runs: int, steps: int | None) -> dict[str, Any]:
     configs = {i: replace(config, integrator=i) for i in Integrator}
     loop: dict[str, list[float]] = {i.value: [] for i in Integrator}
     firmware: dict[str, list[float]] = {i.value: [] for i in Integrator}
-    for _ in range(runs):  # alternating: the machine's drift hits both alike
-        for integrator, c in configs.items():
+    orders = [list(configs.items()), list(reversed(configs.items()))]
+    for run in range(runs):  # alternating, ABBA: the machine's drift and the order hit both
+        for integrator, c in orders[run % 2]:
             result = simulate(c)
             loop[integrator.value].append(result.loop_wall_s)
             firmware[integrator.value].append(statistics.median(result.firmware.step_ns) / 1e3)
@@ -251,8 +252,8 @@ def plant_figures(runs: int, steps: int | None) -> dict[str, Any]:
     replay_steps = _replay_kernel()
     step: dict[str, list[float]] = {i.value: [] for i in Integrator}
     intervals: dict[str, Any] = {}
-    for _ in range(runs):
-        for integrator, c in configs.items():
+    for run in range(runs):
+        for integrator, c in orders[run % 2]:
             plant = build_plant(c)
             plant.start()
             plant.reserve(vectors.size + 1)
