@@ -14,8 +14,14 @@ WORST = 10
 """Failing cells listed under "Worst cases"."""
 
 
-def _first_line(text: str) -> str:
-    return (text or "").strip().splitlines()[0] if (text or "").strip() else ""
+def headline(text: str) -> str:
+    """A check's message in one line: which check failed and what was measured."""
+    lines = [ln.strip() for ln in (text or "").strip().splitlines()]
+    if not lines:
+        return ""
+    head = lines[0].split(" (")[0] if " failed (" in lines[0] else lines[0]
+    measured = next((ln for ln in lines if ln.startswith("measured:")), "")
+    return f"{head}: {measured}" if measured else head
 
 
 def _md(text: str) -> str:
@@ -76,7 +82,7 @@ def write_summary(cells: Sequence[Cell], rows: dict[str, dict[str, Any]], *, nam
         for cell, row in bad[:WORST]:
             axes = ", ".join(f"{k}={v}" for k, v in cell.labels.items())
             lines.append(f"| [{cell.id}]({cell.task.artifacts}/) | {_md(axes)} | "
-                         f"{row.get('status')} | {_md(_first_line(str(row.get('message'))))} |")
+                         f"{row.get('status')} | {_md(headline(str(row.get('message'))))} |")
         if len(bad) > WORST:
             lines.append(f"\n{len(bad) - WORST} more in results.csv (passed = False).")
         lines.append("")

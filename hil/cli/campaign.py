@@ -17,6 +17,7 @@ from rich.progress import (
     TimeRemainingColumn,
 )
 
+from hil.campaign.summary import headline
 from hil.cli.common import stderr_console
 
 if TYPE_CHECKING:
@@ -143,6 +144,5 @@ def run(args: argparse.Namespace) -> int:
     for cell in result.selected:
         row = result.rows.get(cell.id, {})
         if row and not row.get("passed"):
-            first = (str(row.get("message") or "").strip().splitlines() or [""])[0]
-            print(f"  {cell.id} {row.get('status')}: {first}")
+            print(f"  {cell.id} {row.get('status')}: {headline(str(row.get('message')))}")
     return result.exit_code

@@ -97,7 +97,9 @@ def test_a_failing_cell_carries_the_check_message_and_only_reruns_it(tmp_path: P
             messages.append(str(exc.value))
         assert row["message"] == "\n\n".join(messages)
         assert row["message"].startswith("metric_below(position_error_rms_rad) failed")
-        assert row["message"].splitlines()[0] in first.stdout
+        measured = row["message"].splitlines()[2].strip()  # "measured: ..."
+        assert f"{cell} failed: metric_below(position_error_rms_rad) failed: {measured}" \
+            in first.stdout
     target = next(r for r in failed if r["faults"] == "none")
     before = json.loads((out / "runs" / target["cell"] / "row.json").read_text())
     again = hil("campaign", str(campaign), "--out", str(out), "--only", target["cell"],
