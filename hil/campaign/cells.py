@@ -45,6 +45,8 @@ class CellTask:
     """The config's TOML document, scenario inlined, overrides applied."""
     config_path: str
     faults: tuple[FaultEntry, ...]
+    fault_args: tuple[str, ...]
+    """The same schedule as ``hil bench`` options (lockstep runs read the fault files)."""
     seed: int | None
     duration_s: float | None
     mode: str
@@ -157,7 +159,8 @@ def expand(campaign: Campaign, code: dict[str, Any]) -> list[Cell]:
                                       *((k, value_label(v)) for k, v in point.items()))
                             task = CellTask(
                                 cell="", labels=labels, document=doc,
-                                config_path=str(cfg.path), faults=faults.entries, seed=seed,
+                                config_path=str(cfg.path), faults=faults.entries,
+                                fault_args=faults.args, seed=seed,
                                 duration_s=campaign.duration_s, mode=mode,
                                 criteria=tuple(c for c in campaign.criteria
                                                if c.applies(dict(labels))),

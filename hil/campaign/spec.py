@@ -165,7 +165,9 @@ def parse_campaign(data: dict[str, Any], file: Path) -> Campaign:
     scenarios = tuple(_scenario(v, base, where)
                       for v in _list(axes, "scenarios", where, [None]))
     faults = tuple(_faults(v, base, where) for v in _list(axes, "faults", where, [NO_FAULTS]))
-    seeds = tuple(_seed(v, where) for v in _list(axes, "seeds", where, [None]))
+    seeds: tuple[int | None, ...] = (tuple(_seed(v, where) for v in _list(axes, "seeds", where,
+                                                                        None))
+                                     if "seeds" in axes else (None,))
     modes = tuple(_list(axes, "modes", where, ["offline"]))
     for mode in modes:
         if mode not in MODES:

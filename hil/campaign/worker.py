@@ -142,14 +142,6 @@ def _offline(task: CellTask, config: BenchConfig) -> tuple[BenchRun, dict[str, b
     return run, files
 
 
-def _fault_file(entries: tuple[Any, ...]) -> dict[str, Any]:
-    faults = []
-    for entry in entries:
-        item = {k: v for k, v in entry.as_dict().items() if k != "source" and v is not None}
-        faults.append(item)
-    return {"faults": faults}
-
-
 def _lockstep(task: CellTask, config: BenchConfig) -> tuple[BenchRun, dict[str, bytes]]:
     with tempfile.TemporaryDirectory(prefix=f"hil-campaign-{task.cell}-") as tmp:
         folder = Path(tmp)
@@ -159,10 +151,7 @@ def _lockstep(task: CellTask, config: BenchConfig) -> tuple[BenchRun, dict[str, 
         cmd = [sys.executable, "-m", "hil.cli.main", "bench", str(cfg), "--out", str(out),
                "--mode", "lockstep", "--no-progress", "--seed", str(config.scenario.seed),
                "--duration", repr(config.scenario.duration)]
-        if task.faults:
-            faults = folder / "faults.toml"
-            faults.write_text(tomlw.dumps(_fault_file(task.faults)), encoding="utf-8")
-            cmd += ["--faults", str(faults)]
+        cmd += list(task.fault_args)  # as offline: the same sources, the same echo
         try:
             proc = subprocess.run(cmd, capture_output=True, text=True, check=False,
                                   timeout=LOCKSTEP_TIMEOUT_S, cwd=folder)

@@ -113,3 +113,34 @@ def test_a_failing_cell_carries_the_check_message_and_only_reruns_it(tmp_path: P
     assert {k: v for k, v in after["metrics"].items() if k not in strip} == \
         {k: v for k, v in before["metrics"].items() if k not in strip}
     assert len(read_jsonl(out / "results.jsonl")) == 6  # the tables still cover every cell
+
+
+@pytest.mark.slow
+def test_a_lockstep_cell_gives_the_offline_cells_figures(tmp_path: Path) -> None:
+    # the same runs offline and as hil bench --mode lockstep over the embedded hub
+    configs = Path(__file__).resolve().parents[2] / "bench_configs"
+    campaign = write_campaign(tmp_path, f"""
+[campaign]
+duration_s = 0.005
+[axes]
+configs = ["{configs}/paper_mpc_position_designed.toml"]
+faults = ["none", "drop@0.001:every=5,target=measurement"]
+modes = ["offline", "lockstep"]
+[[criteria]]
+check = "stays_within"
+signal = "current"
+hi = 60.0
+""")
+    out = tmp_path / "out"
+    result = hil("campaign", str(campaign), "--out", str(out), "--workers", "2",
+                 "--no-progress")
+    assert result.returncode == 0, result.stderr
+    rows = read_jsonl(out / "results.jsonl")
+    assert sorted(r["mode"] for r in rows) == ["lockstep", "lockstep", "offline", "offline"]
+    for faults in ("none", "drop@0.001:every=5,target=measurement"):
+        offline, lockstep = (next(r for r in rows if r["faults"] == faults and r["mode"] == m)
+                             for m in ("offline", "lockstep"))
+        assert (out / "runs" / lockstep["cell"] / "timing.json").is_file()
+        assert lockstep["bus.frames.Measurement"] > 0  # it ran over the bus
+        same = set(offline) - WALL_CLOCK_KEYS - {"cell", "mode", "worker", "attempts"}
+        assert {k: lockstep[k] for k in same} == {k: offline[k] for k in same}
