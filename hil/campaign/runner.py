@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING, Any
 
 from hil.campaign.cells import expand
 from hil.campaign.engine import Outcome, ProgressFn, Task, run_tasks
+from hil.campaign.executors import PoolSeam
 from hil.campaign.spec import load_campaign
 from hil.campaign.store import load_finished, save_run, table_rows, write_tables
 from hil.campaign.summary import write_summary
@@ -111,7 +112,7 @@ def run_campaign(path: str | Path, out_dir: str | Path, *, make_seam: Callable[[
 
         try:
             if seam is not None:
-                if getattr(seam, "workers", 0) and seam.description.startswith("process"):
+                if isinstance(seam, PoolSeam):
                     _warm_up(todo)
                 tasks = [Task(c.id, run_cell, (c.task,)) for c in todo]
                 run_tasks(seam, tasks, retries=campaign.retries if retries is None else retries,
