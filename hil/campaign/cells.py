@@ -23,7 +23,7 @@ from hil.errors import ConfigError
 from hil.faults.physical import check_supported
 from hil.faults.schedule import Mode
 from hil.inputs import read_toml
-from hil.report.outputs import jsonable
+from hil.store.files import jsonable
 
 if TYPE_CHECKING:
     from hil.campaign.criteria import Criterion

@@ -17,10 +17,10 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from hil.report.outputs import atomic_file, write_json
 from hil.response.margins import loop_margins, summary
 from hil.response.measure import LOOP
-from hil.response.stimulus import UNITS
+from hil.stimuli.stimulus import UNITS
+from hil.store.files import atomic_file, write_json
 
 if TYPE_CHECKING:
     from pathlib import Path

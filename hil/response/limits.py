@@ -28,11 +28,11 @@ import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
-from hil.response.stimulus import UNITS
+from hil.stimuli.stimulus import UNITS
 
 if TYPE_CHECKING:
     from hil.config import BenchConfig
-    from hil.response.stimulus import Plan
+    from hil.stimuli.stimulus import Plan
 
 
 @dataclass(frozen=True, slots=True)

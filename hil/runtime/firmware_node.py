@@ -17,7 +17,7 @@ Time base: the measurement counter. A measurement taken after a counter gap of `
 (``n - 1`` measurements lost on the link) advances the firmware ``n`` control periods
 (:meth:`Firmware.step` with ``periods = n``), so its references never slip behind the
 plant; its record holds the last entry over the lost periods (one row per control
-period), and the gaps are counted (:class:`~hil.runtime.records.LinkCounters`).
+period), and the gaps are counted (:class:`~hil.store.records.LinkCounters`).
 
 Invalid measurements: after ``[link] max_invalid_measurements`` consecutive measurement
 frames the E2E receiver rejected (corrupt, repeated, out of sequence, synchronising), the
@@ -39,8 +39,8 @@ from firmware_model.firmware import build_firmware
 from firmware_model.signals import GateCommand, Measurement, PwmCommand
 from hil.config import BenchMode
 from hil.errors import TransportError
-from hil.link.codec import MEASUREMENT
-from hil.link.faults import Detector, node_injectors, unexplained
+from hil.link.codec import BENCH_CONTROL, MEASUREMENT
+from hil.link.faults import FIRMWARE_SENDS, Detector, node_injectors, unexplained
 from hil.link.frames import (
     BenchCommand,
     BenchControl,
@@ -53,7 +53,8 @@ from hil.link.motion import MoveAssembler, MovePositionFrame, MoveStartFrame, Mo
 from hil.link.plausible import EncoderWindow
 from hil.runtime.link_twin import FirmwareEdge
 from hil.runtime.node import NodeLink
-from hil.runtime.records import (
+from hil.runtime.sequencer import drive_report
+from hil.store.records import (
     FIRMWARE_RECORD,
     FIRMWARE_STATUS,
     FLUSH_PERIOD_S,
@@ -68,7 +69,6 @@ from hil.runtime.records import (
     peak_rss_mib,
     write_status,
 )
-from hil.runtime.sequencer import drive_report
 from hil.timing.hops import FIRMWARE_COLUMNS, FIRMWARE_HOPS, HOP_CYCLES, HopTrace
 
 if TYPE_CHECKING:
@@ -96,8 +96,8 @@ class FirmwareNode:
         Firmware config (controller, timing).
     out : Path, optional
         Folder its record streams into (``firmware_record.f64``, ``firmware_status.json``,
-        flushed every :data:`~hil.runtime.records.FLUSH_STEPS` steps or
-        :data:`~hil.runtime.records.FLUSH_PERIOD_S` s); None keeps it in memory.
+        flushed every :data:`~hil.store.records.FLUSH_STEPS` steps or
+        :data:`~hil.store.records.FLUSH_PERIOD_S` s); None keeps it in memory.
     bus, codec :
         The injected bus and the node's codec.
     peer_timeout : float
@@ -134,7 +134,8 @@ class FirmwareNode:
                              paced=realtime,
                              # a run's measurements start at counter 0 (the plant's first
                              # frame; a fault schedule may take it away)
-                             first=None if config.faults.link else {MEASUREMENT: 0})
+                             first=None if config.faults.link else {MEASUREMENT: 0},
+                             own=FIRMWARE_SENDS)
         self.firmware = build_firmware(config.firmware)
         self.drive = Drive(self.firmware, quick_stop_alpha=config.firmware.quick_stop_alpha)
         """The drive state machine around the firmware: it executes the moves and state
@@ -146,6 +147,8 @@ class FirmwareNode:
         self.clock = clock
         self.telemetry_every = max(1, round(TELEMETRY_PERIOD / config.control_period))
         self.stopped_by = ""
+        self.stop_detail = ""
+        """Why a STOP may not be the bench's: it came on a stream another sender uses."""
         self.dropped_on_purpose = 0
         pwm = config.firmware.kind is ControllerKind.FOC
         self._link_faults = bool(config.faults.link)
@@ -336,6 +339,14 @@ class FirmwareNode:
             elif isinstance(payload, BenchControl) and payload.command in (
                     BenchCommand.STOP, BenchCommand.EMERGENCY_STOP):
                 self.stopped_by = payload.command.name
+                bc = link.receiver.sequences[BENCH_CONTROL].stats
+                foreign = bc.out_of_order + bc.sync + bc.duplicate
+                if foreign:
+                    self.stop_detail = (
+                        f"{payload.command.name} arrived on a BenchControl stream with "
+                        f"{foreign} frames of another sender (replayed or forged): it may "
+                        "not be the bench's")
+                    logger.warning("firmware: %s", self.stop_detail)
                 break
         if capacity and self.out is not None:
             hops.save(self.out / FIRMWARE_HOPS, n)
@@ -352,7 +363,7 @@ class FirmwareNode:
         """Append the buffered record to ``firmware_record.f64``, rewrite the status file.
 
         With ``background`` (the loop's periodic flushes) the writes are handed to a
-        :class:`~hil.runtime.records.BackgroundWriter`; without it (the last flush) the
+        :class:`~hil.store.records.BackgroundWriter`; without it (the last flush) the
         writes handed over before are finished first.
         """
         if self.writer is None or self.out is None:
@@ -363,6 +374,8 @@ class FirmwareNode:
             "link": counters_dict(self.counters),
             "dropped_on_purpose": self.dropped_on_purpose,
             "stopped_by": self.stopped_by or None,
+            "stopped_by_detail": self.stop_detail or None,
+            "second_sender": dict(self.link.receiver.stats.second_sender),
             "state": self.link.state.name,
             "peak_rss_mib": peak_rss_mib(),
             "ended_by": None if ended_by is None else ended_by.value,

@@ -53,7 +53,16 @@ import numpy as np
 from firmware_model.drive import IMMEDIATE, DriveCommand, StateCommand
 from firmware_model.signals import GateCommand, Measurement, PwmCommand
 from hil.errors import TransportError
-from hil.link.codec import GATE_COMMAND, MEASUREMENT, PWM_COMMAND, Codec
+from hil.link.codec import (
+    FIRMWARE_HEARTBEAT,
+    GATE_COMMAND,
+    MEASUREMENT,
+    PLANT_HEARTBEAT,
+    PWM_COMMAND,
+    TRUTH_CURRENT,
+    TRUTH_POSITION,
+    Codec,
+)
 from hil.link.faults import Detector, node_injectors, unexplained
 from hil.link.frames import (
     BenchCommand,
@@ -78,7 +87,9 @@ from hil.runtime.link_twin import (
 )
 from hil.runtime.node import NodeLink
 from hil.runtime.offline import build_plant
-from hil.runtime.records import (
+from hil.runtime.rt import GcPause, RtReport, apply_rt, node_settings
+from hil.runtime.sequencer import enable_steps, schedule
+from hil.store.records import (
     FLUSH_PERIOD_S,
     FLUSH_STEPS,
     PLANT_ROWS,
@@ -93,8 +104,6 @@ from hil.runtime.records import (
     peak_rss_mib,
     write_status,
 )
-from hil.runtime.rt import GcPause, RtReport, apply_rt, node_settings
-from hil.runtime.sequencer import enable_steps, schedule
 from hil.timing.hops import HOP_CYCLES, PLANT_COLUMNS, PLANT_HOPS, HopTrace
 from hil.timing.pacer import Pacer
 
@@ -140,7 +149,7 @@ def watchdog_credit(interval_s: float, period_s: float) -> float:
 
 
 class PlantStream:
-    """The plant's records streamed into its ``--out`` folder (see :mod:`hil.runtime.records`).
+    """The plant's records streamed into its ``--out`` folder (see :mod:`hil.store.records`).
 
     :meth:`flush` drains the emulator's rows and samples and the timing samples into
     append-only tables and rewrites ``plant_status.json``; memory stays flat and a
@@ -208,7 +217,8 @@ class PlantNode:
         self.realtime = realtime
         self.link = NodeLink(bus, codec, NodeRole.PLANT, fd=config.bus.fd, clock=clock,
                              link=config.link, period_s=config.control_period,
-                             paced=realtime)
+                             paced=realtime,
+                             own=(MEASUREMENT, PLANT_HEARTBEAT, TRUTH_POSITION, TRUTH_CURRENT))
         scale, period, link = config.timing.time_scale, config.control_period, self.link
         # the receiver's own clock (its resync silence rule): the wall clock in real time,
         # the plant's step in lockstep (the offline twin's time of its receiver)
@@ -325,7 +335,12 @@ class PlantNode:
         payload = frame.payload
         if (isinstance(payload, Heartbeat) and payload.role is NodeRole.FIRMWARE
                 and payload.state is NodeState.FAULT):
-            raise TransportError("firmware reports FAULT")
+            hb = self.link.receiver.sequences[FIRMWARE_HEARTBEAT].stats
+            foreign = hb.out_of_order + hb.sync + hb.duplicate
+            raise TransportError(
+                "firmware reports FAULT" + (
+                    f" (on a FirmwareHeartbeat stream with {foreign} frames of another "
+                    "sender: the FAULT may be forged)" if foreign else ""))
         if isinstance(payload, BenchControl) and payload.command is BenchCommand.RESET:
             self.reset_latch()
         if isinstance(payload, StateCommand) and payload.command is DriveCommand.ENABLE:
@@ -763,7 +778,7 @@ class PlantNode:
         """Stream what is buffered to the ``--out`` tables and rewrite the status file.
 
         With ``background`` (the control loop's periodic flushes) the buffers are taken
-        here and written by the stream's :class:`~hil.runtime.records.BackgroundWriter`, so
+        here and written by the stream's :class:`~hil.store.records.BackgroundWriter`, so
         a write the kernel holds up never holds up a tick; without it (the last flush) every
         write handed over before is finished first and this one is done at once.
 
@@ -802,6 +817,7 @@ class PlantNode:
             "loop_wall_s": timing.loop_wall_s,
             "cycles": timing.cycles,
             "link": counters_dict(timing.link),
+            "second_sender": dict(self.link.receiver.stats.second_sender),
             "state": self.link.state.name,
             "peak_rss_mib": peak_rss_mib(),
             "ended_by": None if ended_by is None else ended_by.value,

@@ -17,7 +17,7 @@ import pytest
 from firmware_model.ramp import RampGenerator, paper_moves
 from hil.canopen import cia402 as sm
 from hil.plant import layout as lay
-from hil.runtime.records import FIRMWARE_RECORD, PLANT_ROWS, RECORD_COLUMNS, FileTable, column
+from hil.store.records import FIRMWARE_RECORD, PLANT_ROWS, RECORD_COLUMNS, FileTable, column
 from tests.cia402.master import CONFIG, NODE, Lockstep
 
 if TYPE_CHECKING:
@@ -231,7 +231,9 @@ def test_following_error_window_faults_with_emcy_8611(start_drive, master) -> No
 def test_master_heartbeat_lost_emcy_8130_and_the_configured_reaction(start_drive,
                                                                      master) -> None:
     network, make = master
-    drive = start_drive()  # real time: the consumer runs on the wall clock
+    # the consumer runs on the wall clock in both modes; --sync-clock keeps the drive's
+    # physics off the host's CPUs, so the check is not queued behind it on a loaded host
+    drive = start_drive("--sync-clock")
     node = make()
     emcy: list[tuple[float, bytes]] = []
     network.subscribe(0x80 + NODE, lambda _i, data, _t: emcy.append((time.monotonic(),

@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING
 
 from hil.config import BenchConfig
 from hil.response import limits
-from hil.response.stimulus import Stimulus, plan
+from hil.stimuli.stimulus import Stimulus, plan
 from tests.response.conftest import DATA, ROOT
 
 if TYPE_CHECKING:

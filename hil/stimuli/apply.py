@@ -12,12 +12,12 @@ from typing import TYPE_CHECKING
 
 from firmware_model.config import ControllerKind
 from hil.plant.params import table_profile
-from hil.response.stimulus import load_table, plan
+from hil.stimuli.stimulus import load_table, plan
 
 if TYPE_CHECKING:
     from firmware_model.config import FirmwareConfig
     from hil.plant.params import LoadProfile
-    from hil.response.stimulus import Stimulus
+    from hil.stimuli.stimulus import Stimulus
 
 CURRENT_LOOP_POINTS = ("i_q_ref", "u_q")
 """Points only a controller with a current loop and a modulator has (FOC)."""
