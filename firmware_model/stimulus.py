@@ -8,7 +8,8 @@ workspace (``ws[iw[STIM_OFF]:]``, ``iw[STIM_N]`` rows; none = no work at all):
             :data:`I_Q_REF` (A, FOC), :data:`U_Q` (V, FOC's output)
 ``kind``    :data:`SINE`, :data:`LIN_CHIRP`, :data:`LOG_CHIRP` or :data:`OFFSET`
 ``amp``     amplitude in the point's unit (an offset's value)
-``f0 f1``   frequency, Hz (a chirp sweeps ``f0`` to ``f1`` over its window)
+``f0 f1``   frequency, Hz (a chirp sweeps ``f0`` to ``f1`` over its window); an
+            offset's ramp time, s (it rises linearly to ``amp`` over ``f0``)
 ``phase``   rad at the window's start
 ``t0 t1``   window, s of the firmware's time base (``k T``): zero outside it
 ==========  ==================================================================
@@ -70,8 +71,10 @@ def _component(ws: FloatBuffer, j: int, t: float) -> tuple[float, float]:
         return 0.0, 0.0
     inside = t < t1
     tau = t - t0 if inside else t1 - t0
-    if kind == OFFSET:
-        return (amp if inside else 0.0), amp * tau
+    if kind == OFFSET:  # ramps in linearly over f0 seconds (0: a step)
+        if tau < f0:
+            return (amp * tau / f0 if inside else 0.0), 0.5 * amp * tau * tau / f0
+        return (amp if inside else 0.0), amp * (tau - 0.5 * f0)
     if kind == SINE:
         ph = _TWO_PI * f0 * tau + phase
         w = _TWO_PI * f0

@@ -14,12 +14,13 @@ point          current estimate    why
 =============  ==================  =========================================
 
 summed over components that act together (a multisine: a bound on its peak), the
-largest of components that follow each other (a stepped sine), plus the friction of an
-``omega_ref`` offset. The voltage estimate is ``|R + j w L_q|`` times each component's
-current plus the back-EMF ``p psi_p`` of its speed amplitude (summed or the largest,
-likewise) and of the offset; at ``u_q`` that is the amplitude itself. Either above its
-limit (``i_max``, ``u_dc / sqrt 3``) refuses the stimulus, naming the limit and the
-largest amplitude allowed (the estimates scale with the amplitude).
+largest of components that follow each other (a stepped sine), plus the friction and
+the ramp's acceleration ``J offset / ramp`` of an ``omega_ref`` offset. The voltage
+estimate is ``|R + j w L_q|`` times each component's current plus the back-EMF
+``p psi_p`` of its speed amplitude (summed or the largest, likewise) and of the offset;
+at ``u_q`` that is the amplitude itself. Either above its limit (``i_max``,
+``u_dc / sqrt 3``) refuses the stimulus, naming the limit and the largest amplitude
+allowed (the estimates scale with the amplitude).
 """
 
 from __future__ import annotations
@@ -28,7 +29,7 @@ import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
-from hil.response.stimulus import UNITS
+from hil.response.stimulus import UNITS, offset_ramp_s
 
 if TYPE_CHECKING:
     from hil.config import BenchConfig
@@ -61,7 +62,9 @@ def estimate(config: BenchConfig, plan: Plan) -> Estimate:
         voltage = max((p[1] + emf_of(config) * p[2] for p in parts), default=0.0)
         speed = 0.0
     offset_speed = abs(stim.offset) if stim.point == "omega_ref" else 0.0
-    i_off = m.b_visc * offset_speed / k_t
+    ramp = offset_ramp_s(stim)
+    i_off = (m.b_visc * offset_speed
+             + (m.j_rotor * offset_speed / ramp if ramp > 0.0 else 0.0)) / k_t
     emf = emf_of(config)
     return Estimate(current, i_off, voltage + emf * speed, emf * offset_speed + m.r_s * i_off)
 

@@ -9,7 +9,8 @@ key                unit    meaning
 ``signal``         -       ``multisine`` (Schroeder phases), ``steps`` (stepped sine),
                            ``sine``, ``chirp`` (linear), ``logchirp``
 ``amplitude``      point   a sine's amplitude; a multisine's peak; a chirp's amplitude
-``offset``         point   operating point from t = 0 (a speed, a held position)
+``offset``         point   operating point (a speed, a held position), ramped in
+                           linearly over the first half of ``start_s``
 ``f_min_hz``       Hz      lowest frequency (``sine``: its frequency)
 ``f_max_hz``       Hz      highest frequency
 ``points``         1       log-spaced frequencies (steps, multisine); output bands (chirps)
@@ -160,6 +161,11 @@ def multisine_bins(f_min: float, f_max: float, points: int,
                      f"{f_max!r} Hz")
 
 
+def offset_ramp_s(stim: Stimulus) -> float:
+    """How long the offset takes to ramp in, s: the first half of ``start_s``."""
+    return 0.5 * stim.start_s
+
+
 def plan(stim: Stimulus, dt: float) -> Plan:
     """Lay ``stim`` out on the control period ``dt`` (s).
 
@@ -175,8 +181,9 @@ def plan(stim: Stimulus, dt: float) -> Plan:
     i_start = math.ceil(stim.start_s / dt - 1e-9)
     t_start = i_start * dt
     rows: list[tuple[float, ...]] = []
-    if stim.offset != 0.0:
-        rows.append(_row(code, fs.OFFSET, stim.offset, 0.0, 0.0, 0.0, 0.0, math.inf))
+    if stim.offset != 0.0:  # ramped in over the first half of the start
+        rows.append(_row(code, fs.OFFSET, stim.offset, offset_ramp_s(stim), 0.0, 0.0, 0.0,
+                         math.inf))
     if stim.signal == "multisine":
         n, harmonics = multisine_bins(stim.f_min_hz, stim.f_max_hz, stim.points, dt)
         phases = schroeder_phases(len(harmonics))
