@@ -107,6 +107,12 @@ def _label(config: BenchConfig, amplitude: float, n_amp: int, taken: set[str]) -
 def run(args: argparse.Namespace) -> int:
     """Execute ``hil response``."""
     signals = tuple(s.strip() for s in args.measure.split(",") if s.strip())
+    unknown = [s for s in signals if s not in SIGNALS]
+    if unknown:
+        raise ConfigError(f"--measure: unknown signal(s) {', '.join(unknown)} (one of "
+                          f"{', '.join(SIGNALS)})")
+    if not signals and args.inject != "u_q":
+        raise ConfigError(f"--measure: name at least one signal ({', '.join(SIGNALS)})")
     configs = [BenchConfig.from_toml(c) for c in args.configs]
     stimuli = []
     for amplitude in args.amplitude:

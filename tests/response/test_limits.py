@@ -71,3 +71,10 @@ def test_measured_current_reaching_i_max_stops_the_run(hil_cli: HilCli,
     assert re.search(r"stopped at t = [0-9.]+ s: the measured current \|i_dq\| = [0-9.]+ A "
                      r"reached i_max = 2 A", done.stderr), done.stderr
     assert not (out / "response.csv").exists()
+
+
+def test_unknown_signal_exits_2(hil_cli: HilCli, tmp_path: Path) -> None:
+    done = hil_cli("response", str(MPC), "--inject", "theta_ref", "--measure", "speed",
+                   "--amplitude", "1e-4", "--out", str(tmp_path / "x"), "--no-progress")
+    assert done.returncode == 2
+    assert "--measure: unknown signal(s) speed" in done.stderr
