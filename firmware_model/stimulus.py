@@ -15,7 +15,7 @@ workspace (``ws[iw[STIM_OFF]:]``, ``iw[STIM_N]`` rows; none = no work at all):
 ==========  ==================================================================
 
 A stepped sine is a sequence of sine windows, a multisine several sines sharing one
-window (Schroeder phases are chosen by the bench, :mod:`hil.response.stimulus`).
+window (Schroeder phases are chosen by the bench, :mod:`hil.stimuli.stimulus`).
 
 At ``omega_ref`` the position reference takes the stimulus's integral too (the position
 that speed implies), so the position loop follows the speed change instead of fighting

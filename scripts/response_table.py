@@ -32,7 +32,7 @@ from hil.config import BenchConfig  # noqa: E402
 from hil.response import limits  # noqa: E402
 from hil.response.files import Entry, bode_figure, write_all  # noqa: E402
 from hil.response.measure import measure  # noqa: E402
-from hil.response.stimulus import Stimulus, plan  # noqa: E402
+from hil.stimuli.stimulus import Stimulus, plan  # noqa: E402
 
 MOTORS = {"paper": "paper_foc.toml", "small_24v_4pp": "small_24v_4pp.toml",
           "servo_heavy_regen": "servo_heavy_regen.toml"}

@@ -56,8 +56,12 @@ def worker_name() -> str:
 
 def ignore_sigint() -> None:
     """Pool initializer: a terminal's Ctrl-C reaches the whole process group; the
-    campaign's own process handles it (and ends the workers), not each worker."""
+    campaign's own process handles it (and ends the workers), not each worker. SIGTERM and
+    SIGHUP end a worker at once (a forked worker inherits ``hil``'s handlers, which would
+    turn the pool's terminate into an exception the worker survives)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    signal.signal(signal.SIGHUP, signal.SIG_DFL)
 
 
 def clean(value: Any) -> Any:
@@ -109,7 +113,7 @@ def _offline(task: CellTask, config: BenchConfig) -> tuple[BenchRun, dict[str, b
     from hil.report.metrics import table_metrics, tables_of  # noqa: PLC0415
     from hil.report.outputs import trace_arrays  # noqa: PLC0415
     from hil.runtime.offline import simulate  # noqa: PLC0415
-    from hil.runtime.records import TableColumns  # noqa: PLC0415
+    from hil.store.records import TableColumns  # noqa: PLC0415
 
     result = simulate(config)
     rows, samples, record = tables_of(result.plant, result.samples, result.firmware)

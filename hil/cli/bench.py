@@ -15,6 +15,8 @@ from rich.table import Table
 
 from hil.cli.busargs import add_bus_options, bus_settings, refuse_in_process_bus
 from hil.cli.common import (
+    EFFECTIVE_CONFIG_FILE,
+    EFFECTIVE_CONFIG_OPTION,
     add_config_argument,
     add_log_options,
     add_rt_priority_argument,
@@ -22,9 +24,12 @@ from hil.cli.common import (
     load_config,
     log_time_of,
     progress_bar,
+    save_effective_config,
     stderr_console,
+    with_mode,
 )
 from hil.cli.faults_common import fault_latch_exit, run_latch, section_latch_s
+from hil.cli.recover import killed_run, recorded_argv
 from hil.cli.run_folder import RunFolder, report_ending, run_folder
 from hil.config import BenchMode
 from hil.ending import EndReason, exit_code
@@ -39,13 +44,17 @@ from hil.faults.report import (
 from hil.faults.schedule import Mode as FaultMode
 from hil.feasibility import warn_if_infeasible
 from hil.link.codec import Codec, check_sensors_fit
+from hil.link.receiver import FrameReceiver
 from hil.plant import layout as lay
 from hil.plant.layout import SAMPLE_FIELDS
 from hil.report.metrics import table_metrics
-from hil.report.outputs import check_output_file, write_json, write_run_tables
-from hil.runtime.bench import bus_summary, node_fault_records, run_bench
+from hil.report.outputs import write_run_tables
+from hil.runtime.bench import BenchOutcome, bus_summary, node_fault_records, run_bench
+from hil.runtime.manifest import Manifest
 from hil.runtime.offline import FileSink, simulate
-from hil.runtime.records import (
+from hil.runtime.rt import read_reports
+from hil.store.files import OutDirLock, check_output_file, write_json
+from hil.store.records import (
     CellColumn,
     FileTable,
     FirmwareRecord,
@@ -53,15 +62,13 @@ from hil.runtime.records import (
     TableColumns,
     peak_rss_mib,
 )
-from hil.runtime.rt import read_reports
-from hil.timing.report import timing_report, tracking_violations
+from hil.timing.report import mark_completion, timing_report, tracking_violations
 from hil.timing.stalls import StallWatchers, explain_misses, host_report, merged
 
 if TYPE_CHECKING:
     from hil.config import BenchConfig, BusSettings
     from hil.link.recording import LogTime
-    from hil.runtime.bench import BenchOutcome
-    from hil.runtime.records import Table as RecordTable
+    from hil.store.records import Table as RecordTable
 
 logger = logging.getLogger(__name__)
 
@@ -105,7 +112,16 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
         epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     add_config_argument(parser)
-    parser.add_argument("--out", required=True, metavar="DIR", help="output directory")
+    for action in parser._actions:  # CONFIG is optional with --recover
+        if action.dest == "config":
+            action.nargs = "?"
+            action.default = None
+    parser.add_argument("--out", default=None, metavar="DIR",
+                        help="output directory (required)")
+    parser.add_argument("--recover", default=None, metavar="OUT",
+                        help="assemble metrics, timing and trace of a run in OUT whose "
+                        "`hil bench` process was killed, from the node files (ended_by "
+                        "killed); no CONFIG needed")
     parser.add_argument("--mode", choices=[m.value for m in BenchMode], default=None,
                         help="override [timing] mode (default: the config's)")
     parser.add_argument("--time-scale", type=float, default=None, metavar="X",
@@ -173,37 +189,30 @@ def summary_table(timing: dict[str, Any]) -> Table:
     table.caption = (
         f"deadline misses {timing['deadline_misses']}, lost {timing['frames_lost']}, "
         f"corrupt {timing['frames_corrupt']}, duplicate {timing['frames_duplicate']}, "
-        f"out of order {timing['frames_out_of_order']}: "
+        f"out of order {timing['frames_out_of_order']}, "
+        f"error frames {timing.get('frames_error', 0)}: "
         + ("PASSED" if timing["passed"] else "FAILED: " + "; ".join(timing["violations"])))
     return table
 
 
-def _overrides(args: argparse.Namespace, mode: BenchMode) -> list[str]:
-    overrides = ["--mode", mode.value]
-    if args.scenario is not None:
-        overrides += ["--scenario", str(Path(args.scenario).resolve())]
-    if args.duration is not None:
-        overrides += ["--duration", repr(args.duration)]
-    if args.seed is not None:
-        overrides += ["--seed", str(args.seed)]
-    if args.time_scale is not None:
-        overrides += ["--time-scale", repr(args.time_scale)]
-    if args.faults is not None:
-        overrides += ["--faults", str(args.faults)]
-    for text in args.fault:
-        overrides += ["--fault", text]
-    if args.rt_priority is not None:
-        overrides += ["--rt-priority", str(args.rt_priority)]
-    if args.arm:
-        overrides.append("--arm")
-    return overrides
+def _child_args(args: argparse.Namespace, config: BenchConfig, out: Path) -> list[str]:
+    """What each node process is told besides its bus: the effective config, validated here
+    and serialised once (every override and the mode applied to it), and ``--arm``."""
+    path = out / "nodes" / EFFECTIVE_CONFIG_FILE
+    save_effective_config(config, path)
+    return [EFFECTIVE_CONFIG_OPTION, str(path), *(["--arm"] if args.arm else [])]
 
 
 def run(args: argparse.Namespace) -> int:
     """Execute ``hil bench``."""
+    if args.recover is not None:
+        return recover_killed(Path(args.recover))
+    if args.config is None or args.out is None:
+        raise ConfigError("hil bench: CONFIG and --out DIR are required (or --recover OUT)")
     config = load_config(args)
     warn_if_infeasible(config)
     mode = BenchMode(args.mode) if args.mode else config.timing.mode
+    config = with_mode(config, mode)
     check_realtime_config(config, mode)
     if args.watch_host and mode is not BenchMode.REALTIME:
         raise ConfigError("--watch-host: host stalls only matter in real time "
@@ -257,14 +266,14 @@ def _run_nodes(args: argparse.Namespace, config: BenchConfig,  # noqa: PLR0917
     if dashboard is not None:
         with dashboard:
             outcome = run_bench(config, Path(args.config), out, settings,
-                                overrides=_overrides(args, mode), log_file=args.log,
+                                child_args=_child_args(args, config, out), log_file=args.log,
                                 log_time=log_time, armed=args.arm,
                                 verbose=args.verbose > 0, **kwargs)
     else:
         with progress_bar(f"bench {config.name} ({mode.value})",
                           not args.no_progress) as progress:
             outcome = run_bench(config, Path(args.config), out, settings,
-                                overrides=_overrides(args, mode), log_file=args.log,
+                                child_args=_child_args(args, config, out), log_file=args.log,
                                 log_time=log_time, armed=args.arm,
                                 progress=progress, verbose=args.verbose > 0,
                                 on_started=lambda: console.print(
@@ -280,7 +289,8 @@ def _finish(folder: RunFolder, args: argparse.Namespace, config: BenchConfig,  #
     ended_by = outcome.ended_by
     console.print(f"bus: {outcome.interface} {outcome.channel} ({outcome.transport_reason})")
     nodes = NodeTables.open(outcome.work)
-    # SPEC §5: the loop alone, as the plant timed it (first to last control step); the
+    # docs/design/spec.md §5: the loop alone, as the plant timed it (first to last control step);
+    # the
     # orchestrator's own span (children's start-up, logs) only if the plant did not say
     loop_wall_s = (nodes.plant_timing.loop_wall_s if nodes.plant_timing.loop_wall_s > 0.0
                    else outcome.loop_wall_s)
@@ -291,6 +301,7 @@ def _finish(folder: RunFolder, args: argparse.Namespace, config: BenchConfig,  #
                             nodes.leg_transitions, loop_wall_s, profile=profile,
                             plant_intervals=nodes.plant_status.get("plant_intervals") or {})
     metrics["bus"] = bus_summary(outcome)
+    metrics["mode"] = mode.value
     extra: list[str] = []
     if (mode is BenchMode.REALTIME and config.timing.max_tracking_ratio is not None
             and ended_by is EndReason.COMPLETED and metrics["steps"] == config.steps):
@@ -324,7 +335,8 @@ def _finish(folder: RunFolder, args: argparse.Namespace, config: BenchConfig,  #
                                     if not v.startswith("plant watchdog tripped")]
             timing["passed"] = not timing["violations"] and latch_met_bounds(section)
     timing["rt"] = read_reports(out / "nodes")
-    timing["ended_by"] = ended_by.value
+    mark_completion(timing, ended_by, metrics["steps"], config.steps)
+    _foreign_senders(timing, nodes.plant_status, nodes.firmware_status)
     timing["exit_codes"] = {"plant": outcome.plant_exit, "firmware": outcome.firmware_exit}
     scheduled: set[int] = set()
     if config.faults and mode is BenchMode.REALTIME:
@@ -367,7 +379,8 @@ def _finish(folder: RunFolder, args: argparse.Namespace, config: BenchConfig,  #
         report_ending(f"interrupted after {steps} steps ({ended_by.value}); outputs written "
                       f"to {out}")
         return exit_code(ended_by)
-    if ended_by in (EndReason.PEER_LOST, EndReason.TRANSPORT_ERROR, EndReason.DISK_FULL):
+    if ended_by in (EndReason.PEER_LOST, EndReason.TRANSPORT_ERROR, EndReason.DISK_FULL,
+                    EndReason.KILLED):
         detail = "; ".join(m.splitlines()[0] for m in outcome.messages) or ended_by.value
         report_ending(f"error: run ended by {ended_by.value} after {steps} steps ({detail}); "
                       f"outputs of the steps completed written to {out}")
@@ -383,6 +396,56 @@ def _finish(folder: RunFolder, args: argparse.Namespace, config: BenchConfig,  #
         report_ending("error: timing check failed: " + "; ".join(timing["violations"]))
         return 1
     return 0
+
+
+def _foreign_senders(timing: dict[str, Any], plant: dict[str, Any],
+                     firmware: dict[str, Any]) -> None:
+    """timing.json's ``second_sender`` (frames on a node's own ids, per name) and
+    ``ended_by_detail`` (a STOP that came on a stream another sender used)."""
+    second = {"plant": dict(plant.get("second_sender") or {}),
+              "firmware": dict(firmware.get("second_sender") or {})}
+    timing["second_sender"] = second
+    for node, names in second.items():
+        if names:
+            listed = ", ".join(f"{n} x{c}" for n, c in sorted(names.items()))
+            line = f"a second sender on the {node}'s identifiers: {listed}"
+            logger.warning("%s", line)
+            timing["passed"] = False
+            timing.setdefault("violations", []).append(line)
+    detail = firmware.get("stopped_by_detail")
+    if detail:
+        timing["ended_by_detail"] = detail
+        logger.warning("%s", detail)
+
+
+def recover_killed(out: Path) -> int:
+    """``hil bench --recover OUT``: the outputs of a run whose bench process was killed
+    (exit 3: the run did not complete; ConfigError when ``out`` holds no such run)."""
+    from hil.cli.main import build_parser  # noqa: PLC0415  (main imports this module)
+
+    manifest = killed_run(out)
+    if manifest is None:
+        raise ConfigError(f"--recover {out}: no killed `hil bench` run there (a run folder "
+                          "whose manifest.json has no ending, with its nodes/ files)")
+    args = build_parser().parse_args(["bench", *recorded_argv(manifest)])
+    config = load_config(args)
+    mode = BenchMode(args.mode) if args.mode else config.timing.mode
+    lock = OutDirLock(out)
+    lock.acquire()  # refused while the run is alive; a dead owner's lock is taken over
+    try:
+        folder = RunFolder(out, lock, Manifest(out, config, command="bench"))
+        folder.manifest.data = manifest
+        folder.release_reserve()
+        outcome = BenchOutcome(
+            interface="-", channel="-", transport_reason="recovered: the bench was killed",
+            work=out / "nodes", monitor=FrameReceiver(Codec()).stats, loop_wall_s=0.0,
+            plant_exit=None, firmware_exit=None, ended_by=EndReason.KILLED,
+            messages=["the `hil bench` process was killed; outputs assembled from the node "
+                      "files by `hil bench --recover`"])
+        args.no_plots = True
+        return _finish(folder, args, config, mode, outcome, stderr_console(), None)
+    finally:
+        lock.release()
 
 
 PLOT_POINTS = 200_000

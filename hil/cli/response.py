@@ -10,11 +10,11 @@ from hil.cli.common import progress_bar
 from hil.config import BenchConfig
 from hil.ending import exit_code, ignore_signals, interrupt_reason
 from hil.errors import ConfigError
-from hil.report.outputs import prepare_out_dir
 from hil.response.files import Entry, describe, write_all
 from hil.response.measure import MODES, SIGNALS, measure
-from hil.response.stimulus import POINTS, Stimulus
-from hil.response.stimulus import SIGNALS as STIMULI
+from hil.stimuli.stimulus import POINTS, Stimulus
+from hil.stimuli.stimulus import SIGNALS as STIMULI
+from hil.store.files import prepare_out_dir
 
 EPILOG = """\
 examples:

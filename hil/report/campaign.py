@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING
 from markdown_it import MarkdownIt
 
 from hil.errors import ConfigError
-from hil.report.outputs import atomic_file
+from hil.store.files import atomic_file
 
 if TYPE_CHECKING:
     from pathlib import Path

@@ -1,4 +1,4 @@
-"""Tracking and quality metrics of a run (SPEC §5, keys frozen).
+"""Tracking and quality metrics of a run (docs/design/spec.md §5, keys frozen).
 
 Everything but the timing figures is computed from the true plant states sampled
 every 5 µs, against the exact reference the firmware executed (the profile of the moves it
@@ -17,7 +17,7 @@ from firmware_model.config import ControllerKind
 from firmware_model.jit import float_buffer
 from firmware_model.ramp import RampGenerator
 from hil.plant.layout import ROW_FIELDS, SAMPLE_FIELDS
-from hil.runtime.records import RECORD_COLUMNS, ArrayTable, column_blocks, read_padded
+from hil.store.records import RECORD_COLUMNS, ArrayTable, column_blocks, read_padded
 from hil.timing.stats import extent, mapped, percentiles
 
 if TYPE_CHECKING:
@@ -28,12 +28,12 @@ if TYPE_CHECKING:
     from hil.config import BenchConfig
     from hil.plant.emulator import PlantLog
     from hil.plant.pmsm import SampleLog
-    from hil.runtime.records import FirmwareRecord, Table
+    from hil.store.records import FirmwareRecord, Table
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
 class MetricWindows:
-    """Time windows (s) of the window-based metrics; SPEC §5 defaults."""
+    """Time windows (s) of the window-based metrics; docs/design/spec.md §5 defaults."""
 
     ripple: tuple[float, float] = (0.10, 0.15)
     ripple_mean_width: float = 0.5e-3
@@ -131,7 +131,7 @@ def table_metrics(  # noqa: PLR0917
     profile: Sequence[tuple[float, float, float, float]] = (),
     plant_intervals: Mapping[str, int] | None = None,
 ) -> dict[str, Any]:
-    """The ``metrics.json`` dictionary (SPEC §5 keys; NaN becomes null), streamed.
+    """The ``metrics.json`` dictionary (docs/design/spec.md §5 keys; NaN becomes null), streamed.
 
     ``plant_intervals`` (``{"closed_form": n, "integrator": n}``: the constant-voltage
     intervals the plant advanced by its interval solution and by RK4, see

@@ -29,11 +29,11 @@ import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
-from hil.response.stimulus import UNITS, offset_ramp_s
+from hil.stimuli.stimulus import UNITS, offset_ramp_s
 
 if TYPE_CHECKING:
     from hil.config import BenchConfig
-    from hil.response.stimulus import Plan
+    from hil.stimuli.stimulus import Plan
 
 
 @dataclass(frozen=True, slots=True)

@@ -17,7 +17,7 @@ Time base: the measurement counter. A measurement taken after a counter gap of `
 (``n - 1`` measurements lost on the link) advances the firmware ``n`` control periods
 (:meth:`Firmware.step` with ``periods = n``), so its references never slip behind the
 plant; its record holds the last entry over the lost periods (one row per control
-period), and the gaps are counted (:class:`~hil.runtime.records.LinkCounters`).
+period), and the gaps are counted (:class:`~hil.store.records.LinkCounters`).
 
 Invalid measurements: after ``[link] max_invalid_measurements`` consecutive measurement
 frames the E2E receiver rejected (corrupt, repeated, out of sequence, synchronising), the
@@ -39,8 +39,8 @@ from firmware_model.firmware import build_firmware
 from firmware_model.signals import GateCommand, Measurement, PwmCommand
 from hil.config import BenchMode
 from hil.errors import TransportError
-from hil.link.codec import MEASUREMENT
-from hil.link.faults import Detector, node_injectors, unexplained
+from hil.link.codec import BENCH_CONTROL, MEASUREMENT
+from hil.link.faults import FIRMWARE_SENDS, Detector, node_injectors, unexplained
 from hil.link.frames import (
     BenchCommand,
     BenchControl,
@@ -50,9 +50,11 @@ from hil.link.frames import (
     NodeState,
 )
 from hil.link.motion import MoveAssembler, MovePositionFrame, MoveStartFrame, MoveVelocityFrame
+from hil.link.plausible import EncoderWindow
 from hil.runtime.link_twin import FirmwareEdge
 from hil.runtime.node import NodeLink
-from hil.runtime.records import (
+from hil.runtime.sequencer import drive_report
+from hil.store.records import (
     FIRMWARE_RECORD,
     FIRMWARE_STATUS,
     FLUSH_PERIOD_S,
@@ -67,7 +69,6 @@ from hil.runtime.records import (
     peak_rss_mib,
     write_status,
 )
-from hil.runtime.sequencer import drive_report
 from hil.timing.hops import FIRMWARE_COLUMNS, FIRMWARE_HOPS, HOP_CYCLES, HopTrace
 
 if TYPE_CHECKING:
@@ -95,8 +96,8 @@ class FirmwareNode:
         Firmware config (controller, timing).
     out : Path, optional
         Folder its record streams into (``firmware_record.f64``, ``firmware_status.json``,
-        flushed every :data:`~hil.runtime.records.FLUSH_STEPS` steps or
-        :data:`~hil.runtime.records.FLUSH_PERIOD_S` s); None keeps it in memory.
+        flushed every :data:`~hil.store.records.FLUSH_STEPS` steps or
+        :data:`~hil.store.records.FLUSH_PERIOD_S` s); None keeps it in memory.
     bus, codec :
         The injected bus and the node's codec.
     peer_timeout : float
@@ -123,8 +124,18 @@ class FirmwareNode:
                        if out is not None else None)
         self.background = BackgroundWriter("firmware-writer")
         self.steps = 0
+        if realtime is None:
+            realtime = config.timing.mode is BenchMode.REALTIME
+        # a clean lockstep run loses no measurement: only the next counter is taken, so a
+        # replayed one a few ahead is not; real time: a jump needs the time it stands for
         self.link = NodeLink(bus, codec, NodeRole.FIRMWARE, fd=config.bus.fd, clock=clock,
-                             link=config.link, period_s=config.control_period)
+                             link=config.link, period_s=config.control_period,
+                             strict=() if realtime or config.faults.link else (MEASUREMENT,),
+                             paced=realtime,
+                             # a run's measurements start at counter 0 (the plant's first
+                             # frame; a fault schedule may take it away)
+                             first=None if config.faults.link else {MEASUREMENT: 0},
+                             own=FIRMWARE_SENDS)
         self.firmware = build_firmware(config.firmware)
         self.drive = Drive(self.firmware, quick_stop_alpha=config.firmware.quick_stop_alpha)
         """The drive state machine around the firmware: it executes the moves and state
@@ -136,6 +147,8 @@ class FirmwareNode:
         self.clock = clock
         self.telemetry_every = max(1, round(TELEMETRY_PERIOD / config.control_period))
         self.stopped_by = ""
+        self.stop_detail = ""
+        """Why a STOP may not be the bench's: it came on a stream another sender uses."""
         self.dropped_on_purpose = 0
         pwm = config.firmware.kind is ControllerKind.FOC
         self._link_faults = bool(config.faults.link)
@@ -149,13 +162,32 @@ class FirmwareNode:
                                        period=config.control_period, seed=config.scenario.seed)
             self.link.injectors = injectors if injectors else None
         self.max_invalid = config.link.max_invalid_measurements
+        self.window: EncoderWindow | None = None
+        """A measurement's encoder count must be reachable from the last one's (runs
+        without a fault schedule: a scheduled encoder fault must reach the firmware)."""
+        if not config.faults:
+            m = config.motor  # the plant's: the physics the readings come from
+            # the largest torque: the trip current or the short-circuit current (ASC)
+            i_max = max(config.safety.i_trip, m.psi_p / min(m.l_d, m.l_q))
+            alpha = 1.5 * m.p * m.psi_p * i_max / m.j_rotor
+            self.window = EncoderWindow(config.safety.omega_trip, alpha,
+                                        config.control_period,
+                                        codec.sensor_layout.encoder_counts,
+                                        config.link.e2e_max_delta_counter)
+            self.link.receiver.plausible[codec.frame_ids[MEASUREMENT]] = self.window.check
+        self.realtime = realtime
+        self.guards_invalid = realtime or self._link_faults
+        """Whether invalid measurements can make it request the safe state. Not in a clean
+        lockstep run: its plant waits for every answer, and only the next counter is taken
+        (``strict``), so no frame of another sender can lock the real stream out; frames
+        another sender puts on the bus are counted, never a reason to stop. In real time
+        the invalid frames must also span ``max_invalid_measurements`` periods without a
+        measurement taken (a flood between two good frames does not)."""
         self.safe_state_requests = 0
         self.safe_requested_at = -1
         """Measurement counter the safe-state request echoed (-1: none)."""
         self.edge = FirmwareEdge(self.firmware, codec, self.record, self.link.injectors,
                                  drive=self.drive)
-        if realtime is None:
-            realtime = config.timing.mode is BenchMode.REALTIME
         period, scale, edge = config.control_period, config.timing.time_scale, self.edge
         # the receiver's own clock (its resync silence rule): real time, the wall clock;
         # lockstep, the firmware's time base (the offline twin's t_f): it does not run while
@@ -235,6 +267,9 @@ class FirmwareNode:
         telemetry_every = self.telemetry_every
         meas_seq = link.receiver.sequences[MEASUREMENT]
         max_invalid = self.max_invalid
+        guards, realtime, window = self.guards_invalid, self.realtime, self.window
+        rx_at, period = link.rx_at, self.config.control_period
+        assert rx_at is not None
         safe = False
         expected = 0  # the measurement counter expected next (echoed by a safe request)
         next_flush_t = self.clock() + FLUSH_PERIOD_S
@@ -248,7 +283,8 @@ class FirmwareNode:
             frame = link.receive(0.05)
             now = self.clock()
             self._beat(now)
-            if not safe and meas_seq.consecutive_invalid >= max_invalid:
+            if (not safe and guards and meas_seq.consecutive_invalid >= max_invalid
+                    and (not realtime or meas_seq.silent_for(rx_at() / period) >= max_invalid)):
                 safe = True
                 self._request_safe_state(expected)
             if n >= next_flush_n or now >= next_flush_t:
@@ -280,6 +316,8 @@ class FirmwareNode:
                     link.state = NodeState.RUNNING
                     logger.info("firmware: first measurement, running")
                 expected = (payload.counter + 1) & 0xFF
+                if window is not None:
+                    window.taken(payload)
                 j, command, compute_ns = step(payload, meas_seq.last_gap)
                 stepped = clock()
                 link.tx_step = j
@@ -301,6 +339,14 @@ class FirmwareNode:
             elif isinstance(payload, BenchControl) and payload.command in (
                     BenchCommand.STOP, BenchCommand.EMERGENCY_STOP):
                 self.stopped_by = payload.command.name
+                bc = link.receiver.sequences[BENCH_CONTROL].stats
+                foreign = bc.out_of_order + bc.sync + bc.duplicate
+                if foreign:
+                    self.stop_detail = (
+                        f"{payload.command.name} arrived on a BenchControl stream with "
+                        f"{foreign} frames of another sender (replayed or forged): it may "
+                        "not be the bench's")
+                    logger.warning("firmware: %s", self.stop_detail)
                 break
         if capacity and self.out is not None:
             hops.save(self.out / FIRMWARE_HOPS, n)
@@ -317,7 +363,7 @@ class FirmwareNode:
         """Append the buffered record to ``firmware_record.f64``, rewrite the status file.
 
         With ``background`` (the loop's periodic flushes) the writes are handed to a
-        :class:`~hil.runtime.records.BackgroundWriter`; without it (the last flush) the
+        :class:`~hil.store.records.BackgroundWriter`; without it (the last flush) the
         writes handed over before are finished first.
         """
         if self.writer is None or self.out is None:
@@ -328,6 +374,8 @@ class FirmwareNode:
             "link": counters_dict(self.counters),
             "dropped_on_purpose": self.dropped_on_purpose,
             "stopped_by": self.stopped_by or None,
+            "stopped_by_detail": self.stop_detail or None,
+            "second_sender": dict(self.link.receiver.stats.second_sender),
             "state": self.link.state.name,
             "peak_rss_mib": peak_rss_mib(),
             "ended_by": None if ended_by is None else ended_by.value,

@@ -34,16 +34,15 @@ from hil.link.codec import GATE_COMMAND, MEASUREMENT, PWM_COMMAND, Codec
 from hil.link.faults import Detector, NodeInjectors, node_injectors
 from hil.link.receiver import FrameReceiver
 from hil.plant.params import LatchCause, MissedCommand
-from hil.runtime.records import FirmwareRecord
+from hil.runtime.progress import PROGRESS_EVERY, ProgressCallback
 from hil.runtime.sequencer import deliver, drive_report, enable_steps, schedule
+from hil.store.records import FirmwareRecord
 
 if TYPE_CHECKING:
     from firmware_model.firmware import Firmware
     from firmware_model.signals import Command
     from hil.config import BenchConfig
-    from hil.runtime.offline import ProgressCallback
 
-PROGRESS_EVERY = 500
 
 
 class CounterClock:
@@ -51,8 +50,8 @@ class CounterClock:
     receiver bridged before it (``last_gap``, never more than ``e2e_max_delta_counter - 1``:
     a replayed or forged counter can never move it further).
 
-    Example
-    -------
+    Examples
+    --------
     >>> c = CounterClock()
     >>> [c.index(v, gap) for v, gap in ((0, 0), (1, 0), (3, 1), (7, 3))]
     [0, 1, 3, 7]
@@ -187,8 +186,8 @@ class SafeRequest:
     the firmware sends one command with ``enable = 0`` echoing :attr:`expected` (the counter
     after the last measurement it stepped on) and answers no measurement after it.
 
-    Example
-    -------
+    Examples
+    --------
     >>> from hil.link.codec import Codec
     >>> rx = FrameReceiver(Codec())
     >>> r = SafeRequest(3)

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from hil.config import BenchConfig
-from hil.response.model import current_loop
+from hil.stimuli.model import current_loop
 from tests.response.conftest import DATA
 
 if TYPE_CHECKING:

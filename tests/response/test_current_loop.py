@@ -12,7 +12,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from hil.config import BenchConfig
-from hil.response.model import current_loop
+from hil.stimuli.model import current_loop
 from tests.response.conftest import DATA, ROOT
 
 if TYPE_CHECKING:
@@ -32,7 +32,7 @@ def _csv(path: Path) -> dict[str, np.ndarray]:
 def test_current_loop_matches_the_discrete_model(hil_cli: HilCli, tmp_path: Path) -> None:
     """10 Hz .. PWM/10 = 1 kHz: within 0.5 dB and 5 deg of T_i(z), coherence >= 0.95.
 
-    The model (hil.response.model.current_loop) is the winding under the zero-order-held
+    The model (hil.stimuli.model.current_loop) is the winding under the zero-order-held
     mean PWM voltage with the shipped PI and resistive-drop feed-forward; the plant
     switches at exact instants, adds sensor noise (0.05 A) and 1/32 A ADC steps and the
     firmware closes the loop on its EKF's current. 12 frequencies, 3 averaged periods of

@@ -24,7 +24,7 @@ def test_compliance_is_the_inertia_far_above_the_speed_loop(hil_cli: HilCli,
     """0.5 N*m at 1 kHz, 8 averaged periods (0.03 s simulated).
 
     Tolerance 1.5 dB: the speed loop's ``|1 / (1 + L)|`` at 1 kHz is +1.0 dB by the model
-    (``hil.response.model.speed_open_loop``: |L| = -19 dB near its -180 deg phase), the
+    (``hil.stimuli.model.speed_open_loop``: |L| = -19 dB near its -180 deg phase), the
     load table's linear interpolation between control periods -0.3 dB; phase 90 deg
     +- 15 deg (the loop moves the phase by at most asin(0.11) = 6.5 deg at |L| = -19 dB;
     linear interpolation is symmetric about the samples, so it adds no phase).

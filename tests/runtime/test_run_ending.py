@@ -1,5 +1,6 @@
 """Nothing lost, ever: however a bench run ends (a node or the hub killed outright, a signal,
-a full disk), every process stops within 2 s, the exit code says why (SPEC §5) and the run
+a full disk), every process stops within 2 s, the exit code says why (docs/design/spec.md §5) and
+the run
 folder holds readable outputs of the steps completed. Real processes, the embedded hub."""
 
 from __future__ import annotations
@@ -113,6 +114,13 @@ def _outputs(out: Path) -> tuple[dict, dict, dict]:  # type: ignore[type-arg]
         assert samples["t"].size > 0
     assert manifest["ended_by"] == timing["ended_by"]
     assert manifest["steps_completed"] == metrics["steps"]
+    # a run that did not complete its steps never passed, whatever its checks said
+    finished = timing["ended_by"] == "completed"
+    assert timing["completed"] is finished, timing["ended_by"]
+    if not finished:
+        assert timing["passed"] is False
+        assert any(v.startswith("run not completed: " + timing["ended_by"])
+                   for v in timing["violations"]), timing["violations"]
     assert manifest["seed"] == 1
     assert len(manifest["dbc_sha256"]) == 64
     assert not [p.name for p in out.rglob("*.tmp*")]  # atomic writes leave nothing behind
@@ -124,6 +132,10 @@ WATCHDOG_TICKS = 20
 """Real-time kill tests: 20 ticks of 25 ms (time scale 1000) = 0.5 s of wall time without a
 command latches the safe state; on this shared 2-core machine stalls of 0.37 s were seen,
 which the shipped 20 x 10 ms would take for a dead firmware."""
+
+
+SAFE_HOLD_TICKS = 200
+"""[safety] safe_hold_s = 5 ms (the default) of 25 us periods."""
 
 
 @pytest.fixture
@@ -165,7 +177,14 @@ def test_kill_9_of_a_node_or_the_hub_ends_with_exit_3_and_outputs(
         assert "Traceback" not in text, (name, text)
     # the recording is finalised and readable, and carries the run's measurements
     frames = list(can.LogReader(str(log)))
-    assert len(frames) > metrics["steps"]
+    # cut off from the bus, the plant steps its safe state for safe_hold_s (5 ms = 200
+    # periods) with nothing to send (tests/runtime/test_safe_state_realtime.py)
+    on_bus = metrics["steps"] - (SAFE_HOLD_TICKS if victim == "hub" else 0)
+    assert len(frames) > on_bus > 0
+    if victim == "hub":
+        with np.load(out / "trace.npz") as trace:
+            assert np.all(trace["latch"][on_bus:] != 0)
+            assert not np.any(trace["latch"][:on_bus])
     assert not any(_alive(p) for p in procs.values())  # no orphan
     if victim == "firmware":
         # the plant's watchdog saw the commands stop and latched the safe state: it held
