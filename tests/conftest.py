@@ -19,6 +19,9 @@ from hilcli import run_hil
 
 from hil.link.hub import EmbeddedHub
 
+pytest_plugins = ["pytester"]
+"""The plugin tests (tests/testing, tests/response) run inner pytest sessions."""
+
 if TYPE_CHECKING:
     import subprocess
     from collections.abc import Callable, Iterator

@@ -7,5 +7,3 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[2]
 DATA = Path(__file__).resolve().parent / "data"
 
-pytest_plugins = ["pytester"]
-"""The plugin's response checks run in inner pytest sessions."""
