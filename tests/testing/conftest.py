@@ -1,2 +1,0 @@
-"""The plugin's own tests run inner pytest sessions."""
-
