@@ -35,7 +35,7 @@ from hil.config import BenchConfig  # noqa: E402
 from hil.response import limits  # noqa: E402
 from hil.response.files import Entry, write_all  # noqa: E402
 from hil.response.measure import measure  # noqa: E402
-from hil.response.stimulus import Stimulus, plan  # noqa: E402
+from hil.stimuli.stimulus import Stimulus, plan  # noqa: E402
 
 TARGET_S = 30.0
 

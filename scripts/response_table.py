@@ -32,7 +32,7 @@ from hil.config import BenchConfig  # noqa: E402
 from hil.response import limits  # noqa: E402
 from hil.response.files import Entry, bode_figure, write_all  # noqa: E402
 from hil.response.measure import measure  # noqa: E402
-from hil.response.stimulus import Stimulus, plan  # noqa: E402
+from hil.stimuli.stimulus import Stimulus, plan  # noqa: E402
 
 MOTORS = {"paper": "paper_foc.toml", "small_24v_4pp": "small_24v_4pp.toml",
           "servo_heavy_regen": "servo_heavy_regen.toml"}
@@ -51,7 +51,7 @@ LOOPS: dict[str, dict[str, Any]] = {
     "position": {"point": "theta_ref", "measure": ("theta",), "amplitude": 2e-3,
                  "f_min_hz": 2.0, "f_max_hz": 200.0, "points": 10},
     "speed": {"point": "omega_ref", "measure": ("omega",), "amplitude": 0.5,
-              "f_min_hz": 10.0, "f_max_hz": 1500.0, "points": 10},
+              "f_min_hz": 10.0, "f_max_hz": 800.0, "points": 10},
 }
 """Each loop's stimulus: point, measured signal, default amplitude (rad, rad/s), range."""
 

@@ -14,14 +14,15 @@ from typing import TYPE_CHECKING, Any
 
 from hil.campaign.cells import expand
 from hil.campaign.engine import Outcome, ProgressFn, Task, run_tasks
+from hil.campaign.executors import PoolSeam
 from hil.campaign.spec import load_campaign
 from hil.campaign.store import load_finished, save_run, table_rows, write_tables
 from hil.campaign.summary import write_summary
 from hil.campaign.worker import run_cell, worker_name
 from hil.ending import ignore_signals
 from hil.errors import ConfigError
-from hil.report.outputs import OutDirLock, atomic_file, prepare_out_dir
 from hil.runtime.manifest import code_version
+from hil.store.files import OutDirLock, atomic_file, prepare_out_dir
 
 if TYPE_CHECKING:
     from collections.abc import Callable, Sequence
@@ -111,7 +112,7 @@ def run_campaign(path: str | Path, out_dir: str | Path, *, make_seam: Callable[[
 
         try:
             if seam is not None:
-                if getattr(seam, "workers", 0) and seam.description.startswith("process"):
+                if isinstance(seam, PoolSeam):
                     _warm_up(todo)
                 tasks = [Task(c.id, run_cell, (c.task,)) for c in todo]
                 run_tasks(seam, tasks, retries=campaign.retries if retries is None else retries,

@@ -35,7 +35,7 @@ from hil.cli.common import progress_bar
 from hil.config import BenchConfig, inline_scenario
 from hil.errors import BenchError, CheckFailedError, ConfigError
 from hil.inputs import read_toml
-from hil.report.outputs import prepare_out_dir, write_json
+from hil.store.files import prepare_out_dir, write_json
 
 __all__ = ["Value", "apply_key", "grid_points", "parse_assignment", "parse_value",
            "point_document"]

@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING
 from firmware_model import design, load_observer
 from firmware_model import weights as weight_design
 from firmware_model.config import ControllerKind
-from hil.response.model import speed_crossover_hz
+from hil.stimuli.model import speed_crossover_hz
 
 if TYPE_CHECKING:
     from hil.config import BenchConfig

@@ -32,8 +32,8 @@ from hil.errors import CheckFailedError, ConfigError, TransportError
 from hil.plant import layout as lay
 from hil.response import limits
 from hil.response.estimate import Response, closed_loop, open_loop
-from hil.response.stimulus import Plan, Stimulus, plan, stimulus_values, to_toml
 from hil.runtime.offline import MemorySink
+from hil.stimuli.stimulus import Plan, Stimulus, plan, stimulus_values, to_toml
 
 if TYPE_CHECKING:
     from pathlib import Path
@@ -41,7 +41,7 @@ if TYPE_CHECKING:
     from numpy.typing import NDArray
 
     from hil.config import BenchConfig
-    from hil.runtime.offline import ProgressCallback
+    from hil.runtime.progress import ProgressCallback
 
 SIGNALS = ("theta", "omega", "i_q", "i_d", "theta_hat", "omega_hat")
 """Signals a response can be measured on (trace columns: true states, firmware estimates)."""
