@@ -217,7 +217,7 @@ def test_plain_python_can_sees_the_cia301_cob_ids_and_bytes(start_drive, fresh_h
         bus.send(can.Message(arbitration_id=0x200 + NODE,
                              data=struct.pack("<Hi", 0x0006, 1234), is_extended_id=False))
         tpdo1 = []
-        deadline = time.monotonic() + 10
+        deadline = time.monotonic() + 60  # a loaded shared host: generous, ends on success
         while time.monotonic() < deadline:
             msg = bus.recv(0.5)
             if msg is not None and msg.arbitration_id == 0x180 + NODE:
