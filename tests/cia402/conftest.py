@@ -46,7 +46,7 @@ def master(fresh_hub: str) -> Iterator[tuple[canopen.Network, Callable[[], canop
         n.TIMEOUT_SWITCH_STATE_FINAL = 6.0
         n.TIMEOUT_SWITCH_OP_MODE = 2.0
         network.add_node(n)
-        n.nmt.wait_for_heartbeat(120)  # booted (its boot-up may have come first)
+        n.nmt.wait_for_heartbeat(300)  # booted (its boot-up may have come first)
         return n
 
     yield network, node

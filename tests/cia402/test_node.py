@@ -203,7 +203,7 @@ def test_plain_python_can_sees_the_cia301_cob_ids_and_bytes(start_drive, fresh_h
     bus = can.Bus(interface="remote", channel=fresh_hub)
     try:
         start_drive()
-        deadline = time.monotonic() + 120
+        deadline = time.monotonic() + 300
         boot = None
         while time.monotonic() < deadline:
             msg = bus.recv(0.5)

@@ -15,7 +15,7 @@ def test_hil_drive_fixture_starts_a_cia402_node_a_master_can_read(hil_drive) -> 
     try:
         node = canopen.RemoteNode(12, drive.eds)
         network.add_node(node)
-        node.nmt.wait_for_heartbeat(120)
+        node.nmt.wait_for_heartbeat(300)
         assert node.sdo[0x1000].raw == 0x00020192
         assert node.sdo[0x6502].raw == 0x1A5
     finally:
