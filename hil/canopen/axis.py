@@ -28,7 +28,7 @@ from firmware_model.drive import (
 )
 from firmware_model.firmware import MpcFirmware, build_firmware
 from firmware_model.foc import FocFirmware
-from firmware_model.jit import float_buffer, int_buffer
+from firmware_model.jit import JIT, float_buffer, int_buffer
 from firmware_model.sensors import EncoderUnwrapper
 from firmware_model.signals import DUTY_CODE_MAX
 from hil.plant import layout as lay
@@ -87,6 +87,11 @@ class Axis:
         self._clock = int_buffer(2)
         self._idle_duty = (DUTY_CODE_MAX + 1) // 2
         self._unwrap = EncoderUnwrapper(self.counts)
+        if JIT:  # compile (or load) the loop now, before the node answers anyone: zero steps
+            buf = self.plant.buffers
+            run_steps(buf.f, buf.n, buf.samples, buf.rows, float_buffer(self._ws),
+                      int_buffer(self._iw), self._record, self._step_ns, self._clock,
+                      self._foc, 0, 0, 0, 0, MISSED_HOLD, 0)
         self.plant.start()
         self.count = self._unwrap.update(self.plant.measurement.encoder_count)
         """Multi-turn encoder count of the latest measurement (position actual, increments)."""
