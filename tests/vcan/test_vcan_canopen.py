@@ -13,7 +13,7 @@ from pathlib import Path
 import canopen
 import pytest
 
-pytestmark = [pytest.mark.vcan, pytest.mark.timeout(900)]
+pytestmark = [pytest.mark.vcan, pytest.mark.timeout(1800)]
 
 ROOT = Path(__file__).resolve().parents[2]
 CONFIG = ROOT / "bench_configs" / "paper_mpc_position_designed.toml"
@@ -39,7 +39,9 @@ def test_base_node_402_over_vcan(vcan_channel: str, tmp_path: Path) -> None:
          "--out", str(tmp_path / "drive")],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        node.nmt.wait_for_heartbeat(600)
+        # the drive boots after its kernels are compiled or loaded: with a cold numba cache
+        # under qemu TCG that alone took more than 600 s (the one VM run of this test)
+        node.nmt.wait_for_heartbeat(1200)
         node.setup_402_state_machine()
         node.nmt.state = "OPERATIONAL"
         node.check_statusword(timeout=5.0)
