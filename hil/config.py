@@ -455,7 +455,9 @@ def design_input_limits(model: MotorModel, t_s: float, i_max: float,
       ``K_theta * 2 pi / counts`` with ``K_theta = omega_n^2 J / k_t``, reaches ``i_max``:
       beyond it the quantisation alone saturates the current.
 
-    Example (the paper drive: 12 566 rad/s and ~7 050 rad/s)
+    On the paper drive: 12 566 rad/s and ~7 050 rad/s.
+
+    Example
     -------
     >>> from firmware_model.config import MotorModel
     >>> m = MotorModel(r_s=0.12, l_d=3.3e-4, l_q=3.3e-4, psi_p=0.07 / 7.5, p=5,

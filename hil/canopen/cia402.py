@@ -4,26 +4,26 @@ Pure logic (no bus, no physics): :func:`next_state` is the standard's transition
 (CiA 402-2, device control), :func:`statusword` the bits a master reads. The device
 (:mod:`hil.canopen.device`) applies the side effects of each transition to the axis.
 
-=====  ===========================  =====================================================
- no.   from -> to                    controlword command
-=====  ===========================  =====================================================
- 2     SWITCH ON DISABLED -> READY   shutdown (xxxx x110)
- 3     READY -> SWITCHED ON          switch on (xxxx x111)
- 3+4   READY -> OPERATION ENABLED    switch on + enable operation (xxxx 1111)
- 4     SWITCHED ON -> OP. ENABLED    enable operation (xxxx 1111)
- 5     OP. ENABLED -> SWITCHED ON    disable operation (xxxx 0111)
- 6     SWITCHED ON -> READY          shutdown
- 7     READY -> SWITCH ON DISABLED   disable voltage (xxxx xx0x) or quick stop (xxxx x01x)
- 8     OP. ENABLED -> READY          shutdown
- 9     OP. ENABLED -> SW. ON DIS.    disable voltage
- 10    SWITCHED ON -> SW. ON DIS.    disable voltage or quick stop
- 11    OP. ENABLED -> QUICK STOP     quick stop (xxxx x01x)
- 12    QUICK STOP -> SW. ON DIS.     disable voltage, or the quick stop finished (605A 1..3)
- 13    any -> FAULT REACTION ACTIVE  a fault (not a controlword)
- 14    FAULT REACTION -> FAULT       the reaction finished (not a controlword)
- 15    FAULT -> SWITCH ON DISABLED   fault reset: rising edge of bit 7
- 16    QUICK STOP -> OP. ENABLED     enable operation (605A 5..8 only)
-=====  ===========================  =====================================================
+=====  ==============================  =====================================================
+ no.   from -> to                      controlword command
+=====  ==============================  =====================================================
+ 2     SWITCH ON DISABLED -> READY     shutdown (xxxx x110)
+ 3     READY -> SWITCHED ON            switch on (xxxx x111)
+ 3+4   READY -> OPERATION ENABLED      switch on + enable operation (xxxx 1111)
+ 4     SWITCHED ON -> OP. ENABLED      enable operation (xxxx 1111)
+ 5     OP. ENABLED -> SWITCHED ON      disable operation (xxxx 0111)
+ 6     SWITCHED ON -> READY            shutdown
+ 7     READY -> SWITCH ON DISABLED     disable voltage (xxxx xx0x) or quick stop (xxxx x01x)
+ 8     OP. ENABLED -> READY            shutdown
+ 9     OP. ENABLED -> SW. ON DIS.      disable voltage
+ 10    SWITCHED ON -> SW. ON DIS.      disable voltage or quick stop
+ 11    OP. ENABLED -> QUICK STOP       quick stop (xxxx x01x)
+ 12    QUICK STOP -> SW. ON DIS.       disable voltage, or the quick stop finished (605A 1..3)
+ 13    any -> FAULT REACTION ACTIVE    a fault (not a controlword)
+ 14    FAULT REACTION -> FAULT         the reaction finished (not a controlword)
+ 15    FAULT -> SWITCH ON DISABLED     fault reset: rising edge of bit 7
+ 16    QUICK STOP -> OP. ENABLED       enable operation (605A 5..8 only)
+=====  ==============================  =====================================================
 
 Example
 -------

@@ -8,10 +8,10 @@ mode-specific statusword bits. It holds no bus: the device calls it with the obj
   0x6083 (the profile's deceleration is 0x6083 too: the bench's trapezoid is symmetric);
   bit 5 "change set immediately" (0: the new set-point waits until the move in progress
   has reached its target), bit 6 "relative" (to the last target), bit 8 "halt" (0x6084).
-  Status: bit 10 target reached (demand at the target and |0x6064 - target| <= 0x6067 for
+  Status: bit 10 target reached (demand at the target and ``|0x6064 - target| <= 0x6067`` for
   0x6068 ms), bit 12 set-point acknowledge, bit 13 following error.
 * profile velocity (3): 0x60FF ramped with 0x6083 (halt: 0x6084). Bit 10 target reached
-  (|0x606C - 0x60FF| <= 0x606D for 0x606E ms), bit 12 speed = 0.
+  (``|0x606C - 0x60FF| <= 0x606D`` for 0x606E ms), bit 12 speed = 0.
 * homing (6): 35/37 (here is home), 34/33 (the next index pulse, encoder count 0 of a
   revolution, in the positive / negative direction at 0x6099:2 with 0x609A). The home
   position becomes 0x607C. Bit 12 homing attained, bit 10 target reached.

@@ -2,7 +2,7 @@
 
 Each analysis window of a :class:`~hil.stimuli.stimulus.Plan` is cut into ``periods``
 segments of whole periods of the stimulus; their DFTs at the window's bins give the
-averaged cross and auto spectra
+averaged cross and auto spectra::
 
     H1 = sum conj(U) Y / sum |U|^2,   coherence = |sum conj(U) Y|^2 / (sum |U|^2 sum |Y|^2)
 

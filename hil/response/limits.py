@@ -3,15 +3,15 @@
 A rigid-body estimate of the q current each sine component needs, at its angular
 frequency ``w`` with amplitude ``A`` (the plant's ``J``, ``k_t``):
 
-=============  ==================  =========================================
-point          current estimate    why
-=============  ==================  =========================================
-``theta_ref``  ``J w^2 A / k_t``   accelerate the inertia along ``A sin wt``
-``omega_ref``  ``J w A / k_t``     the same for a speed amplitude
-``i_q_ref``    ``A``               the current itself
-``t_load``     ``A / k_t``         the torque that holds the load
-``u_q``        ``A / |R + j w L_q|``  the current the winding lets through
-=============  ==================  =========================================
+=============  ======================  =========================================
+point          current estimate        why
+=============  ======================  =========================================
+``theta_ref``  ``J w^2 A / k_t``       accelerate the inertia along ``A sin wt``
+``omega_ref``  ``J w A / k_t``         the same for a speed amplitude
+``i_q_ref``    ``A``                   the current itself
+``t_load``     ``A / k_t``             the torque that holds the load
+``u_q``        ``A / |R + j w L_q|``   the current the winding lets through
+=============  ======================  =========================================
 
 summed over components that act together (a multisine: a bound on its peak), the
 largest of components that follow each other (a stepped sine), plus the friction and

@@ -1,26 +1,26 @@
 """Frequency-response stimuli of a scenario (``[[scenario.stimuli]]``, a scenario file's
 ``[[stimuli]]``): what they are, the firmware rows they become, the analysis windows.
 
-=================  ======  ==========================================================
-key                unit    meaning
-=================  ======  ==========================================================
-``point``          -       ``theta_ref`` (rad), ``omega_ref`` (rad/s), ``i_q_ref`` (A,
-                           FOC), ``u_q`` (V, FOC's output) or ``t_load`` (N*m, the plant)
-``signal``         -       ``multisine`` (Schroeder phases), ``steps`` (stepped sine),
-                           ``sine``, ``chirp`` (linear), ``logchirp``
-``amplitude``      point   a sine's amplitude; a multisine's peak; a chirp's amplitude
-``offset``         point   operating point (a speed, a held position), ramped in
-                           linearly over the first half of ``start_s``
-``f_min_hz``       Hz      lowest frequency (``sine``: its frequency)
-``f_max_hz``       Hz      highest frequency
-``points``         1       log-spaced frequencies (steps, multisine); output bands (chirps)
-``start_s``        s       when the stimulus starts (settling of the operating point)
-``settle_periods`` 1       periods discarded before the analysis (steps: of each
-                           frequency, at least ``settle_s``)
-``settle_s``       s       steps: least settling time at each frequency
-``periods``        1       periods averaged (H1, coherence; at least 2)
-``period_s``       s       chirps: one sweep (default ``10 / f_min_hz``)
-=================  ======  ==========================================================
+==================  ======  ==========================================================
+key                 unit    meaning
+==================  ======  ==========================================================
+``point``           -       ``theta_ref`` (rad), ``omega_ref`` (rad/s), ``i_q_ref`` (A,
+                            FOC), ``u_q`` (V, FOC's output) or ``t_load`` (N*m, the plant)
+``signal``          -       ``multisine`` (Schroeder phases), ``steps`` (stepped sine),
+                            ``sine``, ``chirp`` (linear), ``logchirp``
+``amplitude``       point   a sine's amplitude; a multisine's peak; a chirp's amplitude
+``offset``          point   operating point (a speed, a held position), ramped in
+                            linearly over the first half of ``start_s``
+``f_min_hz``        Hz      lowest frequency (``sine``: its frequency)
+``f_max_hz``        Hz      highest frequency
+``points``          1       log-spaced frequencies (steps, multisine); output bands (chirps)
+``start_s``         s       when the stimulus starts (settling of the operating point)
+``settle_periods``  1       periods discarded before the analysis (steps: of each
+                            frequency, at least ``settle_s``)
+``settle_s``        s       steps: least settling time at each frequency
+``periods``         1       periods averaged (H1, coherence; at least 2)
+``period_s``        s       chirps: one sweep (default ``10 / f_min_hz``)
+==================  ======  ==========================================================
 
 Multisines and chirps are periodic (period ``N`` control steps, an integer), so each
 period's FFT has no leakage; a stepped sine's frequencies are rounded so that
