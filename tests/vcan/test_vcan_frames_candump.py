@@ -31,6 +31,7 @@ HEARTBEATS = ("PlantHeartbeat", "FirmwareHeartbeat")
 HEARTBEAT_EDGE = 2
 
 
+@pytest.mark.timeout(1800)  # the emulated VM: a lockstep bench alone takes minutes there
 def test_bus_frames_equal_candumps_counts(
     candump: Callable[[str], Candump], hil_dbc: Any, vcan_channel: str, tmp_path: Path,
     timing_slack: float,
