@@ -145,9 +145,9 @@ def main(argv: list[str] | None = None) -> int:
                    "numpy": np.__version__,
                    "regenerate": "python scripts/golden.py " + config.stem, **prints}
             path.write_text(json.dumps(doc, indent=1, sort_keys=False) + "\n", encoding="utf-8")
-            same = prints["offline"] == prints["lockstep"]
+            same = prints["offline"]["arrays"] == prints["lockstep"]["arrays"]
             print(f"{path.relative_to(ROOT)}: written (lockstep "
-                  f"{'bit-identical to' if same else 'DIFFERS from'} offline)")
+                  f"{'bit-identical to' if same else 'DIFFERS from'} offline in every array)")
     return status
 
 
