@@ -108,10 +108,13 @@ class PositionMove:
 @dataclass(frozen=True, slots=True, kw_only=True)
 class ProfileReset:
     """From ``start`` (s) the reference stands still at ``theta`` (rad): the drive's
-    "position demand = actual position" when it is (re-)enabled."""
+    "position demand = actual position" when it is (re-)enabled. With ``omega`` (rad/s)
+    it runs on from ``theta`` at that constant speed instead (a cyclic synchronous
+    set-point interpolated linearly until the next one)."""
 
     start: float
     theta: float
+    omega: float = 0.0
 
 
 ProfileEntry = Move | PositionMove | ProfileReset
@@ -244,6 +247,9 @@ class FirmwareConfig:
     where the d axis lies against the encoder's zero (0 = aligned, as the plant's encoder).
     The ramp's positions are shifted by the same angle, so a wrong belief misaligns the
     commutation (the Park angle, by ``p`` times it) but not the position loop."""
+    stimuli: tuple[tuple[float, ...], ...] = ()
+    """Frequency-response stimulus components the firmware adds at its injection points
+    (rows of :mod:`firmware_model.stimulus`; empty: none, and no cost)."""
     missed_holds: bool = True
     """What the power stage applies over a period no fresh command reached (a lost
     measurement has no answer): True = the last command (hold), False = no voltage (the

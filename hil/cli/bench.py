@@ -59,7 +59,7 @@ from hil.store.records import (
     TableColumns,
     peak_rss_mib,
 )
-from hil.timing.report import timing_report, tracking_violations
+from hil.timing.report import mark_completion, timing_report, tracking_violations
 from hil.timing.stalls import StallWatchers, explain_misses, host_report, merged
 
 if TYPE_CHECKING:
@@ -178,7 +178,8 @@ def summary_table(timing: dict[str, Any]) -> Table:
     table.caption = (
         f"deadline misses {timing['deadline_misses']}, lost {timing['frames_lost']}, "
         f"corrupt {timing['frames_corrupt']}, duplicate {timing['frames_duplicate']}, "
-        f"out of order {timing['frames_out_of_order']}: "
+        f"out of order {timing['frames_out_of_order']}, "
+        f"error frames {timing.get('frames_error', 0)}: "
         + ("PASSED" if timing["passed"] else "FAILED: " + "; ".join(timing["violations"])))
     return table
 
@@ -282,7 +283,8 @@ def _finish(folder: RunFolder, args: argparse.Namespace, config: BenchConfig,  #
     drive = nodes.firmware_status.get("drive") or {}
     profile = nodes.firmware_status.get("profile") or []
     metrics = table_metrics(config, nodes.rows, nodes.samples, nodes.record,
-                            nodes.leg_transitions, loop_wall_s, profile=profile)
+                            nodes.leg_transitions, loop_wall_s, profile=profile,
+                            plant_intervals=nodes.plant_status.get("plant_intervals") or {})
     metrics["bus"] = bus_summary(outcome)
     metrics["mode"] = mode.value
     extra: list[str] = []
@@ -318,7 +320,7 @@ def _finish(folder: RunFolder, args: argparse.Namespace, config: BenchConfig,  #
                                     if not v.startswith("plant watchdog tripped")]
             timing["passed"] = not timing["violations"] and latch_met_bounds(section)
     timing["rt"] = read_reports(out / "nodes")
-    timing["ended_by"] = ended_by.value
+    mark_completion(timing, ended_by, metrics["steps"], config.steps)
     timing["exit_codes"] = {"plant": outcome.plant_exit, "firmware": outcome.firmware_exit}
     scheduled: set[int] = set()
     if config.faults and mode is BenchMode.REALTIME:
