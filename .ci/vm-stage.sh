@@ -12,8 +12,7 @@
 # skipped, failed or errored. Prints how many passed and how long the stage took.
 #
 # Environment (optional): VM_STAGE_MODE=auto|vm|host (default auto), VCAN_CHANNEL (vcan0),
-# VCAN_VM_TIMEOUT (default here 2400 s: the vcan tests, the acceptance tests and examples/ in
-# lockstep take 15-22 min in the emulated VM on this 2-core machine), and everything scripts/vcan-vm.sh reads.
+# VCAN_VM_TIMEOUT (default here 2400 s), and everything scripts/vcan-vm.sh reads.
 set -euo pipefail
 
 REPO="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd -P)"
@@ -69,25 +68,13 @@ say "vcan test files: ${files[*]}"
 OUT="$(mktemp -d "${TMPDIR:-/tmp}/vm-stage.XXXXXX")"
 trap 'rm -rf "$OUT"' EXIT
 JUNIT="$OUT/junit.xml"
-JUNIT_ACC="$OUT/junit-acceptance.xml"
 pytest_cmd=(python -m pytest -m vcan -p no:cacheprovider -p no:hypothesispytest -rA --junitxml="$JUNIT"
             -o junit_family=xunit2 "${files[@]}")
-# The paper's acceptance tests (tests/runtime/test_closed_loop.py, written with the pytest
-# plugin) in lockstep on vcan0 too: the FOC run of the full cycle only, to keep the stage
-# short (an MPC cycle costs ~1 min more under emulation; lockstep == offline bit for bit).
-acceptance_cmd=(python -m pytest tests/runtime/test_closed_loop.py -p no:cacheprovider
-                -p no:hypothesispytest -rA --junitxml="$JUNIT_ACC" -o junit_family=xunit2
-                --hil-mode lockstep --hil-interface socketcan --hil-channel "$CH" --hil-no-plots
-                --timeout 900  # the full cycle under emulation: ~4 min alone, over 5 on a busy host
-                -k "test_position_error_rms_within_target and paper_foc")
-# ... and the user-style suite of examples/ (short moves, a load step, enable/disable), as a
-# user would run it against vcan0
-JUNIT_EX="$OUT/junit-examples.xml"
-examples_cmd=(python -m pytest examples -p no:cacheprovider -p no:hypothesispytest -rA
-              --junitxml="$JUNIT_EX" -o junit_family=xunit2 --hil-mode lockstep
-              --hil-interface socketcan --hil-channel "$CH" --hil-no-plots
-              -k "not test_real_time")  # the real-time-only case: not in lockstep
-both_cmd="$(printf '%q ' "${pytest_cmd[@]}"); rc1=\$?; $(printf '%q ' "${acceptance_cmd[@]}"); rc2=\$?; $(printf '%q ' "${examples_cmd[@]}"); rc3=\$?; exit \$(( rc1 ? rc1 : rc2 ? rc2 : rc3 ))"
+# Only what needs a real vcan0 runs here (the emulated VM is ~10x slower): the paper's
+# acceptance tests and the examples/ suite run on the host (pytest, scripts/test.sh), on the
+# embedded hub, in lockstep and offline; the lockstep bench on vcan0 equal to its offline twin
+# is tests/vcan/test_vcan_bench.py, so the bus path over SocketCAN stays covered.
+both_cmd="$(printf '%q ' "${pytest_cmd[@]}")"
 
 if [[ "$MODE" == host ]]; then
     if ! command -v candump >/dev/null; then
@@ -103,12 +90,6 @@ if [[ "$MODE" == host ]]; then
     set +e
     PATH="$VENV/bin:$PATH" VIRTUAL_ENV="$VENV" "${pytest_cmd[@]}"
     rc=$?
-    PATH="$VENV/bin:$PATH" VIRTUAL_ENV="$VENV" "${acceptance_cmd[@]}"
-    rc2=$?
-    PATH="$VENV/bin:$PATH" VIRTUAL_ENV="$VENV" "${examples_cmd[@]}"
-    rc3=$?
-    [[ $rc -ne 0 ]] || rc=$rc2
-    [[ $rc -ne 0 ]] || rc=$rc3
     set -e
     where="host $CH"
 elif [[ "$MODE" == vm ]]; then
@@ -126,7 +107,7 @@ fi
 elapsed=$(( $(date +%s) - t0 ))
 
 # Count from pytest's own report: a skipped vcan test is a failure here, and so is none at all.
-counts="$("$PY" - "$JUNIT" "$JUNIT_ACC" "$JUNIT_EX" <<'EOF' 2>/dev/null || echo "missing"
+counts="$("$PY" - "$JUNIT" <<'EOF' 2>/dev/null || echo "missing"
 import sys, xml.etree.ElementTree as ET
 suites = []
 for path in sys.argv[1:]:

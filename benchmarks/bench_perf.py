@@ -102,7 +102,7 @@ def product_figures(steps: int, repeat: int) -> dict[str, Any]:
     """Per-call medians of the product's paths in this process's mode (plain or compiled)."""
     from firmware_model import jit
     from firmware_model.firmware import build_firmware
-    from hil.plant.pmsm import PmsmPlant
+    from hil.plant.motor import PmsmPlant
     from hil.runtime.offline import build_plant, simulate
 
     out: dict[str, Any] = {"jit": jit.JIT}

@@ -10,7 +10,21 @@ cd "$repo"
 bash scripts/setup.sh || exit 1
 py=.venv/bin/python
 status=0
-step() { echo; echo "== $*"; }
+# each stage's wall time, printed at the end (CI must stay under 20 minutes on 2 cores)
+stage_names=(); stage_secs=(); stage_t0=$(date +%s); stage_now=""
+step() {
+    local t; t=$(date +%s)
+    if [[ -n "$stage_now" ]]; then stage_names+=("$stage_now"); stage_secs+=($(( t - stage_t0 ))); fi
+    stage_now="$1"; stage_t0=$t
+    echo; echo "== $*"
+}
+stage_times() {
+    local t; t=$(date +%s)
+    [[ -n "$stage_now" ]] && { stage_names+=("$stage_now"); stage_secs+=($(( t - stage_t0 ))); }
+    echo; echo "== stage times (s)"
+    local i
+    for i in "${!stage_names[@]}"; do printf '%6d  %s\n' "${stage_secs[$i]}" "${stage_names[$i]}"; done
+}
 
 step "ruff"
 .venv/bin/ruff check . || status=1
@@ -21,7 +35,7 @@ step "import-linter (layers one way, core stays pure)"
 step "docs (Sphinx -W, doctests of the pages and the docstrings)"
 bash scripts/docs.sh || status=1
 step "pytest"
-"$py" -m pytest -m "not vcan" -p no:cacheprovider
+"$py" -m pytest -m "not vcan" -p no:cacheprovider --durations=30
 rc=$?
 if [[ $rc -eq 5 ]]; then
     echo "pytest collected no tests: that is a failure" >&2
@@ -60,6 +74,7 @@ if [[ "${1:-}" != "--no-vcan" ]]; then
         status=1
     fi
 fi
+stage_times
 echo
 if [[ $status -eq 0 ]]; then echo "test.sh: all stages passed"; else echo "test.sh: FAILED" >&2; fi
 exit $status

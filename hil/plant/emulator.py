@@ -32,8 +32,9 @@ from hil.plant.inverter import (
     segment_vector,
     state_voltage,
 )
+from hil.plant.motor import PmsmPlant
 from hil.plant.params import Integrator, LatchCause, SafeState, SafetyParams
-from hil.plant.pmsm import PmsmPlant, latch, load_at, table_columns
+from hil.plant.pmsm import latch, load_at, table_columns
 from hil.plant.sensors import adc_code, encoder_count
 from hil.plant.stage import (
     LEG_HIGH,

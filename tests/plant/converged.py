@@ -15,8 +15,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from hil.plant.inverter import vector_voltage
+from hil.plant.motor import PmsmPlant
 from hil.plant.params import LoadProfile
-from hil.plant.pmsm import PmsmPlant
 from hil.runtime.offline import simulate
 
 if TYPE_CHECKING:
@@ -50,7 +50,7 @@ def closed_loop_window(config: BenchConfig, start: float) -> Window:
 
 def replay(motor: PmsmParams, window: Window, period: float, **plant: object) -> np.ndarray:
     """The 5 µs samples (t, i_d, i_q, omega, theta, t_load) of the product's plant
-    (:class:`~hil.plant.pmsm.PmsmPlant` with ``plant`` options) replaying ``window``."""
+    (:class:`~hil.plant.motor.PmsmPlant` with ``plant`` options) replaying ``window``."""
     vectors, state, load = window
     pmsm = PmsmPlant(motor, load, **plant)  # type: ignore[arg-type]
     i_d, i_q, omega, theta = state

@@ -16,8 +16,8 @@ import pytest
 
 from hil.config import BenchConfig
 from hil.plant.inverter import vector_voltage
+from hil.plant.motor import PmsmPlant
 from hil.plant.params import Integrator, LoadProfile, PmsmParams
-from hil.plant.pmsm import PmsmPlant
 from hil.runtime.offline import simulate
 from tests.plant.converged import (
     WINDOW_START,

@@ -9,8 +9,8 @@ import pytest
 from pwm_reference import pwm_segments
 
 from hil.plant.inverter import vector_voltage
+from hil.plant.motor import PmsmPlant
 from hil.plant.params import LoadProfile, PmsmParams
-from hil.plant.pmsm import PmsmPlant
 
 MOTOR = PmsmParams(r_s=0.12, l_d=0.33e-3, l_q=0.33e-3, psi_p=0.07 / 7.5, p=5,
                    j_rotor=5.88e-4, b_visc=1e-4)

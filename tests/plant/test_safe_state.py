@@ -25,7 +25,7 @@ from hil.plant.stage import LEG_OFF, advance_stage
 
 if TYPE_CHECKING:
     from hil.plant.emulator import PlantEmulator
-    from hil.plant.pmsm import PmsmPlant
+    from hil.plant.motor import PmsmPlant
 
 U_DC = 48.0
 H_MAX = 5e-6
