@@ -32,7 +32,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from firmware_model.signals import GateCommand, Measurement, PwmCommand
+from firmware_model.signals import DUTY_CODE_MAX, GateCommand, Measurement, PwmCommand
 from hil.dashboard.snapshot import (
     TREND_KEYS,
     CommandKind,
@@ -63,9 +63,6 @@ if TYPE_CHECKING:
 
     from hil.link.codec import Codec
 
-ADC_LSB = 1.0 / 32.0
-"""A per ADC code of the measurement frame's phase currents (DBC: 12-bit, ±64 A)."""
-DUTY_FULL_SCALE = 4095
 MAX_UNKNOWN_IDS = 32
 """Foreign identifiers tracked individually in the frame table (more are only counted)."""
 
@@ -211,6 +208,9 @@ class DashboardState:
         if stale_after <= 0.0 or rate_window <= 0.0 or window < 1:
             raise ValueError("stale_after, rate_window and window must be positive")
         self.codec = codec
+        # the scales the codec read off the DBC (A per ADC code) and the firmware's duty code
+        # full scale: the dashboard owns none of its own
+        self._adc_lsb = codec.sensor_layout.adc_lsb
         self.clock = clock
         self.stale_after = stale_after
         self.timing = timing
@@ -361,7 +361,7 @@ class DashboardState:
             self._trend_t[name] = now
 
     def _on_measurement(self, m: Measurement, ts: float, now: float) -> None:
-        i_a, i_b = m.i_a_code * ADC_LSB, m.i_b_code * ADC_LSB
+        i_a, i_b = m.i_a_code * self._adc_lsb, m.i_b_code * self._adc_lsb
         self._set("i_a", i_a, now)
         self._set("i_b", i_b, now)
         self._set("i_c", -(i_a + i_b), now)
@@ -399,8 +399,8 @@ class DashboardState:
         self._command_kind = CommandKind.PWM
         self._vector = None
         self._last_gate_vector = None
-        self._duties = (p.duty_a_code / DUTY_FULL_SCALE, p.duty_b_code / DUTY_FULL_SCALE,
-                        p.duty_c_code / DUTY_FULL_SCALE)
+        self._duties = (p.duty_a_code / DUTY_CODE_MAX, p.duty_b_code / DUTY_CODE_MAX,
+                        p.duty_c_code / DUTY_CODE_MAX)
 
     def _on_truth_current(self, c: TruthCurrent, now: float) -> None:
         self._set("i_d", c.i_d, now)
