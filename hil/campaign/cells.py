@@ -12,7 +12,6 @@ from __future__ import annotations
 import copy
 import hashlib
 import json
-import tomllib
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -23,6 +22,7 @@ from hil.config import BenchConfig, inline_scenario, load_scenario_file
 from hil.errors import ConfigError
 from hil.faults.physical import check_supported
 from hil.faults.schedule import Mode
+from hil.inputs import read_toml
 from hil.store.files import jsonable
 
 if TYPE_CHECKING:
@@ -45,6 +45,8 @@ class CellTask:
     """The config's TOML document, scenario inlined, overrides applied."""
     config_path: str
     faults: tuple[FaultEntry, ...]
+    fault_args: tuple[str, ...]
+    """The same schedule as ``hil bench`` options (lockstep runs read the fault files)."""
     seed: int | None
     duration_s: float | None
     mode: str
@@ -104,13 +106,7 @@ def cell_id(config: BenchConfig, mode: str, code: dict[str, Any]) -> str:
 
 
 def _base_document(axis: ConfigAxis) -> dict[str, Any]:
-    try:
-        data = tomllib.loads(axis.path.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise ConfigError(f"{axis.path}: cannot read config: {exc.strerror or exc}") from exc
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{axis.path}: not valid TOML: {exc}") from exc
-    return inline_scenario(data, axis.path, str(axis.path))
+    return inline_scenario(read_toml(axis.path, "config"), axis.path, str(axis.path))
 
 
 def _with_scenario(doc: dict[str, Any], scenario: ScenarioAxis) -> dict[str, Any]:
@@ -163,7 +159,8 @@ def expand(campaign: Campaign, code: dict[str, Any]) -> list[Cell]:
                                       *((k, value_label(v)) for k, v in point.items()))
                             task = CellTask(
                                 cell="", labels=labels, document=doc,
-                                config_path=str(cfg.path), faults=faults.entries, seed=seed,
+                                config_path=str(cfg.path), faults=faults.entries,
+                                fault_args=faults.args, seed=seed,
                                 duration_s=campaign.duration_s, mode=mode,
                                 criteria=tuple(c for c in campaign.criteria
                                                if c.applies(dict(labels))),

@@ -29,6 +29,7 @@ from hil.cli.common import (
     with_mode,
 )
 from hil.cli.faults_common import fault_latch_exit, run_latch, section_latch_s
+from hil.cli.recover import killed_run, recorded_argv
 from hil.cli.run_folder import RunFolder, report_ending, run_folder
 from hil.config import BenchMode
 from hil.ending import EndReason, exit_code
@@ -43,14 +44,16 @@ from hil.faults.report import (
 from hil.faults.schedule import Mode as FaultMode
 from hil.feasibility import warn_if_infeasible
 from hil.link.codec import Codec, check_sensors_fit
+from hil.link.receiver import FrameReceiver
 from hil.plant import layout as lay
 from hil.plant.layout import SAMPLE_FIELDS
 from hil.report.metrics import table_metrics
 from hil.report.outputs import write_run_tables
-from hil.runtime.bench import bus_summary, node_fault_records, run_bench
+from hil.runtime.bench import BenchOutcome, bus_summary, node_fault_records, run_bench
+from hil.runtime.manifest import Manifest
 from hil.runtime.offline import FileSink, simulate
 from hil.runtime.rt import read_reports
-from hil.store.files import check_output_file, write_json
+from hil.store.files import OutDirLock, check_output_file, write_json
 from hil.store.records import (
     CellColumn,
     FileTable,
@@ -65,7 +68,6 @@ from hil.timing.stalls import StallWatchers, explain_misses, host_report, merged
 if TYPE_CHECKING:
     from hil.config import BenchConfig, BusSettings
     from hil.link.recording import LogTime
-    from hil.runtime.bench import BenchOutcome
     from hil.store.records import Table as RecordTable
 
 logger = logging.getLogger(__name__)
@@ -79,6 +81,7 @@ examples:
   hil bench bench_configs/paper_mpc_speed_p.toml -i socketcan -c vcan0 --out runs/vcan
   hil bench bench_configs/paper_mpc_position_designed.toml --out runs/drop \
       --fault drop@0:every=25,target=measurement
+  hil bench --recover runs/bench      # the outputs of a run whose hil bench was killed
 
 interface 'auto' (the default [bus]) uses SocketCAN vcan0 where the kernel has it, else an
 embedded python-can-remote hub on 127.0.0.1. Writes OUT/metrics.json (with "bus"),
@@ -86,7 +89,12 @@ OUT/timing.json (with "ended_by"), OUT/trace.npz, OUT/samples.npz, OUT/manifest.
 nodes' streamed tables and logs in OUT/nodes/. --log records every frame with python-can's
 writers (.blf .asc .log=candump .csv .trc .db .mf4), stamped with simulated time in
 lockstep (--log-time wall for wall-clock time), finalised however the run ends.
-Whatever ends the run, the outputs hold the steps completed. Exit codes: 0 passed, 1 a
+Whatever ends the run, the outputs hold the steps completed; timing.json "completed" is
+false (and "passed" false) on every run that did not complete its steps. After kill -9 of
+hil bench itself, --recover OUT (or hil report OUT) assembles them (ended_by "killed"); a
+new run into that OUT is refused until then. Frames of another sender on the bus are
+counted (unexplained out of order / duplicate, second_sender) and fail the checks. Exit
+codes: 0 passed, 1 a
 timing threshold of [timing] violated (named in timing.json), 2 bad input or OUT in use
 by another run, 3 a node, the hub or the bus lost, or the disk full, 130 SIGINT,
 143 SIGTERM, 129 SIGHUP.
@@ -110,7 +118,16 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
         epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     add_config_argument(parser)
-    parser.add_argument("--out", required=True, metavar="DIR", help="output directory")
+    for action in parser._actions:  # CONFIG is optional with --recover
+        if action.dest == "config":
+            action.nargs = "?"
+            action.default = None
+    parser.add_argument("--out", default=None, metavar="DIR",
+                        help="output directory (required)")
+    parser.add_argument("--recover", default=None, metavar="OUT",
+                        help="assemble metrics, timing and trace of a run in OUT whose "
+                        "`hil bench` process was killed, from the node files (ended_by "
+                        "killed); no CONFIG needed")
     parser.add_argument("--mode", choices=[m.value for m in BenchMode], default=None,
                         help="override [timing] mode (default: the config's)")
     parser.add_argument("--time-scale", type=float, default=None, metavar="X",
@@ -194,6 +211,10 @@ def _child_args(args: argparse.Namespace, config: BenchConfig, out: Path) -> lis
 
 def run(args: argparse.Namespace) -> int:
     """Execute ``hil bench``."""
+    if args.recover is not None:
+        return recover_killed(Path(args.recover))
+    if args.config is None or args.out is None:
+        raise ConfigError("hil bench: CONFIG and --out DIR are required (or --recover OUT)")
     config = load_config(args)
     warn_if_infeasible(config)
     mode = BenchMode(args.mode) if args.mode else config.timing.mode
@@ -321,6 +342,7 @@ def _finish(folder: RunFolder, args: argparse.Namespace, config: BenchConfig,  #
             timing["passed"] = not timing["violations"] and latch_met_bounds(section)
     timing["rt"] = read_reports(out / "nodes")
     mark_completion(timing, ended_by, metrics["steps"], config.steps)
+    _foreign_senders(timing, nodes.plant_status, nodes.firmware_status)
     timing["exit_codes"] = {"plant": outcome.plant_exit, "firmware": outcome.firmware_exit}
     scheduled: set[int] = set()
     if config.faults and mode is BenchMode.REALTIME:
@@ -363,7 +385,8 @@ def _finish(folder: RunFolder, args: argparse.Namespace, config: BenchConfig,  #
         report_ending(f"interrupted after {steps} steps ({ended_by.value}); outputs written "
                       f"to {out}")
         return exit_code(ended_by)
-    if ended_by in (EndReason.PEER_LOST, EndReason.TRANSPORT_ERROR, EndReason.DISK_FULL):
+    if ended_by in (EndReason.PEER_LOST, EndReason.TRANSPORT_ERROR, EndReason.DISK_FULL,
+                    EndReason.KILLED):
         detail = "; ".join(m.splitlines()[0] for m in outcome.messages) or ended_by.value
         report_ending(f"error: run ended by {ended_by.value} after {steps} steps ({detail}); "
                       f"outputs of the steps completed written to {out}")
@@ -379,6 +402,56 @@ def _finish(folder: RunFolder, args: argparse.Namespace, config: BenchConfig,  #
         report_ending("error: timing check failed: " + "; ".join(timing["violations"]))
         return 1
     return 0
+
+
+def _foreign_senders(timing: dict[str, Any], plant: dict[str, Any],
+                     firmware: dict[str, Any]) -> None:
+    """timing.json's ``second_sender`` (frames on a node's own ids, per name) and
+    ``ended_by_detail`` (a STOP that came on a stream another sender used)."""
+    second = {"plant": dict(plant.get("second_sender") or {}),
+              "firmware": dict(firmware.get("second_sender") or {})}
+    timing["second_sender"] = second
+    for node, names in second.items():
+        if names:
+            listed = ", ".join(f"{n} x{c}" for n, c in sorted(names.items()))
+            line = f"a second sender on the {node}'s identifiers: {listed}"
+            logger.warning("%s", line)
+            timing["passed"] = False
+            timing.setdefault("violations", []).append(line)
+    detail = firmware.get("stopped_by_detail")
+    if detail:
+        timing["ended_by_detail"] = detail
+        logger.warning("%s", detail)
+
+
+def recover_killed(out: Path) -> int:
+    """``hil bench --recover OUT``: the outputs of a run whose bench process was killed
+    (exit 3: the run did not complete; ConfigError when ``out`` holds no such run)."""
+    from hil.cli.main import build_parser  # noqa: PLC0415  (main imports this module)
+
+    manifest = killed_run(out)
+    if manifest is None:
+        raise ConfigError(f"--recover {out}: no killed `hil bench` run there (a run folder "
+                          "whose manifest.json has no ending, with its nodes/ files)")
+    args = build_parser().parse_args(["bench", *recorded_argv(manifest)])
+    config = load_config(args)
+    mode = BenchMode(args.mode) if args.mode else config.timing.mode
+    lock = OutDirLock(out)
+    lock.acquire()  # refused while the run is alive; a dead owner's lock is taken over
+    try:
+        folder = RunFolder(out, lock, Manifest(out, config, command="bench"))
+        folder.manifest.data = manifest
+        folder.release_reserve()
+        outcome = BenchOutcome(
+            interface="-", channel="-", transport_reason="recovered: the bench was killed",
+            work=out / "nodes", monitor=FrameReceiver(Codec()).stats, loop_wall_s=0.0,
+            plant_exit=None, firmware_exit=None, ended_by=EndReason.KILLED,
+            messages=["the `hil bench` process was killed; outputs assembled from the node "
+                      "files by `hil bench --recover`"])
+        args.no_plots = True
+        return _finish(folder, args, config, mode, outcome, stderr_console(), None)
+    finally:
+        lock.release()
 
 
 PLOT_POINTS = 200_000

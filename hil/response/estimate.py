@@ -1,6 +1,6 @@
 """H1 frequency-response estimate and coherence from a run's trace.
 
-Each analysis window of a :class:`~hil.response.stimulus.Plan` is cut into ``periods``
+Each analysis window of a :class:`~hil.stimuli.stimulus.Plan` is cut into ``periods``
 segments of whole periods of the stimulus; their DFTs at the window's bins give the
 averaged cross and auto spectra::
 
@@ -20,7 +20,7 @@ import numpy as np
 if TYPE_CHECKING:
     from numpy.typing import NDArray
 
-    from hil.response.stimulus import Plan
+    from hil.stimuli.stimulus import Plan
 
 
 @dataclass(frozen=True, slots=True)

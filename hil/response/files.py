@@ -19,7 +19,7 @@ import numpy as np
 
 from hil.response.margins import loop_margins, summary
 from hil.response.measure import LOOP
-from hil.response.stimulus import UNITS
+from hil.stimuli.stimulus import UNITS
 from hil.store.files import atomic_file, write_json
 
 if TYPE_CHECKING:

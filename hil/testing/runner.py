@@ -163,7 +163,7 @@ class HilBench:
         from hil.errors import BenchError  # noqa: PLC0415
         from hil.response.files import Entry, write_all  # noqa: PLC0415
         from hil.response.measure import measure as run_measurement  # noqa: PLC0415
-        from hil.response.stimulus import Stimulus  # noqa: PLC0415
+        from hil.stimuli.stimulus import Stimulus  # noqa: PLC0415
         from hil.testing.response import ResponseRun  # noqa: PLC0415
 
         cfg = self._path(config)

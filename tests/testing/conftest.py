@@ -1,3 +1,0 @@
-"""The plugin's own tests run inner pytest sessions."""
-
-pytest_plugins = ["pytester"]
