@@ -24,8 +24,8 @@ it; the integral is exact for sines and offsets and the slowly-varying approxima
 (the position offset it built up) in place. No acceleration feed-forward is added: the
 stimulus probes the feedback loops.
 
-Example
--------
+Examples
+--------
 >>> from firmware_model.jit import float_buffer
 >>> ws = float_buffer([THETA_REF, SINE, 0.01, 50.0, 0.0, 0.0, 0.0, 1.0])
 >>> d = stimulus_at(ws, 0, 1, 0.005)  # a quarter period of 50 Hz: the crest

@@ -37,8 +37,8 @@ def _kind(mode: int) -> str:
 def require_regular(path: str | Path, what: str) -> Path:
     """``path`` if it names a regular file (symlinks followed), else ConfigError.
 
-    Example
-    -------
+    Examples
+    --------
     >>> require_regular("/dev/zero", "recording")
     Traceback (most recent call last):
     ...
@@ -86,8 +86,8 @@ def read_capped(path: str | Path, what: str, limit: int) -> bytes:
 def read_toml(path: str | Path, what: str, limit: int = MAX_TOML_BYTES) -> dict[str, Any]:
     """Parse TOML file ``path`` (regular, at most ``limit`` bytes, UTF-8, no NUL).
 
-    Example
-    -------
+    Examples
+    --------
     >>> import tempfile
     >>> with tempfile.NamedTemporaryFile("w", suffix=".toml", delete=False) as f:
     ...     _ = f.write("a = 1")

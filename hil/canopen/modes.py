@@ -201,7 +201,7 @@ class Motion:
     # ------------------------------------------------------------- status
     reached = False
     zero_speed = 0
-    """Profile velocity: |0x606C| at most this (0x606D) is "speed = 0" (bit 12)."""
+    """Profile velocity: ``|0x606C|`` at most this (0x606D) is "speed = 0" (bit 12)."""
 
     def update(self, inputs: Inputs) -> None:
         """After the axis advanced: target reached, homing progress, pending set-points."""

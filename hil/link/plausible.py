@@ -47,8 +47,8 @@ class EncoderWindow:
     max_delta : int
         Periods a taken measurement may follow the last one by (``e2e_max_delta_counter``).
 
-    Example
-    -------
+    Examples
+    --------
     >>> w = EncoderWindow(100.0, 1e5, 25e-6, 65536, 4)
     >>> w.taken(Measurement(0, 0, 0, 65530))
     >>> w.fits(Measurement(1, 0, 0, 20)), w.fits(Measurement(1, 0, 0, 30000))

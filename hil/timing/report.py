@@ -141,8 +141,8 @@ def mark_completion(report: dict[str, Any], ended_by: EndReason, steps: int,
     design). Any other ending (a signal, a lost peer, the bus, a full disk, a kill)
     leaves it incomplete, and an incomplete run never passed.
 
-    Example
-    -------
+    Examples
+    --------
     >>> r = {"passed": True, "violations": []}
     >>> mark_completion(r, EndReason.SIGINT, 10, 100)
     >>> r["completed"], r["passed"], r["violations"]
