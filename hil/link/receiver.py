@@ -157,6 +157,10 @@ class FrameReceiver:
         self._frames: dict[str, int] = dict.fromkeys(codec.frame_ids, 0)
         self._own = {codec.frame_ids[name]: name for name in own}
         self._second: dict[str, int] = {}
+        self._echo: dict[tuple[int, bytes], int] = {}
+        """Frames this node sent on a bus that delivers them back to it (udp_multicast),
+        each awaiting its echo (:meth:`expect_echo`): an own frame that matches one is this
+        node's, not a second sender's."""
         self._received = 0
         self._unknown = 0
         self._dlc = 0
@@ -176,6 +180,15 @@ class FrameReceiver:
         self._received += 1
         own = self._own.get(frame_id)
         if own is not None:
+            key = (frame_id, bytes(data))
+            pending = self._echo.get(key, 0)
+            if pending:  # this node's own frame, delivered back by the bus
+                if pending == 1:
+                    del self._echo[key]
+                else:
+                    self._echo[key] = pending - 1
+                self._received -= 1
+                return None
             self._second[own] = self._second.get(own, 0) + 1
             return None
         try:
@@ -209,6 +222,12 @@ class FrameReceiver:
                 return None
         self._frames[frame.name] += 1
         return frame
+
+    def expect_echo(self, frame_id: int, data: bytes | bytearray) -> None:
+        """This node sent ``(frame_id, data)`` on a bus that delivers a sender's frames back
+        to it (udp_multicast): its echo is then not counted as a second sender's frame."""
+        key = (frame_id, bytes(data))
+        self._echo[key] = self._echo.get(key, 0) + 1
 
     def handle_message(self, msg: can.Message, at: float | None = None) -> DecodedFrame | None:
         """:meth:`handle` for a python-can message (error, remote and extended frames dropped)."""

@@ -31,6 +31,16 @@ HEARTBEAT_PERIOD = 0.1
 """Seconds between heartbeats (10 Hz)."""
 
 
+
+def echoes_own_frames(bus: can.BusABC) -> bool:
+    """Whether ``bus`` delivers a sender's own frames back to it.
+
+    python-can's udp_multicast does (its sockets loop multicast back so that processes on one
+    host hear each other, and it has no ``receive_own_messages=False``); SocketCAN, the
+    virtual bus and the embedded hub do not.
+    """
+    return any(c.__name__ == "UdpMulticastBus" for c in type(bus).__mro__)
+
 class NodeLink:
     """A node's end of the bus: send encoded frames, receive checked ones, beat.
 
@@ -66,6 +76,9 @@ class NodeLink:
             codec, max_delta=lc.e2e_max_delta_counter, min_ok=lc.e2e_min_ok_to_valid,
             period_s=period_s, silence=lc.resync_silence_periods if period_s else None,
             strict=strict, paced=paced, first=first, own=own)
+        self.echoes = echoes_own_frames(bus)
+        """The bus delivers this node's frames back to it (udp_multicast): each one sent is
+        announced to the receiver, which then does not take its echo for a second sender."""
         self.rx_at: Callable[[], float] | None = None
         """The node's own clock in simulated seconds, for the receiver's silence rule
         (lockstep: its step; real time: the wall clock over the time scale); None: the
@@ -106,6 +119,8 @@ class NodeLink:
         try:
             if injectors is None:
                 msg = make_message(frame[0], frame[1], fd=self.fd)
+                if self.echoes:
+                    self.receiver.expect_echo(frame[0], frame[1])
                 self.bus.send(msg)
                 self.sent += 1
                 if tap is not None:
@@ -115,6 +130,8 @@ class NodeLink:
             frames = injectors.emit(name, self.tx_step, frame)
             for fid, data in frames:
                 msg = make_message(fid, data, fd=self.fd)
+                if self.echoes:
+                    self.receiver.expect_echo(fid, data)
                 self.bus.send(msg)
                 if tap is not None:
                     tap(msg)

@@ -128,7 +128,7 @@ EDITS: list[tuple[str, tuple[str, str] | bytes | None, list[str], str]] = [
 # a config naming a scenario file (scenario = "NAME.toml"): (id, the file's text or None for a
 # missing file, expected text: the scenario file and the key)
 SCENARIO_FILES: list[tuple[str, str | bytes | None, str]] = [
-    ("scenario_missing", None, "scenario: cannot read scenario file"),
+    ("scenario_missing", None, "scenario_missing.toml: cannot read scenario file"),
     ("scenario_not_utf8", b"duration = 0.01 # \xff\n", "is not UTF-8"),
     ("scenario_syntax", "duration = \n", "not valid TOML"),
     ("scenario_unknown_key", "duration = 0.01\nspeed = 3\n", "scenario_unknown_key.toml: "

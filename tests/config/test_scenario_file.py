@@ -93,8 +93,9 @@ def test_a_missing_scenario_file_exits_2_naming_config_key_and_file(tmp_path: Pa
         [sys.executable, "-m", "hil.cli.main", "simulate", str(cfg), "--out",
          str(tmp_path / "out")], capture_output=True, text=True, timeout=120, check=False)
     assert proc.returncode == 2
-    assert "c.toml: scenario: cannot read scenario file" in proc.stderr
-    assert "nope.toml" in proc.stderr
+    # the config file and its key first, then the scenario file that could not be read
+    assert "c.toml: scenario: " in proc.stderr
+    assert "nope.toml: cannot read scenario file" in proc.stderr
     assert "Traceback" not in proc.stderr
 
 
