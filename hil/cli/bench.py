@@ -41,6 +41,7 @@ from hil.faults.report import (
     scheduled_miss_ticks,
     sum_injected,
 )
+from hil.faults.schedule import FaultKind
 from hil.faults.schedule import Mode as FaultMode
 from hil.feasibility import warn_if_infeasible
 from hil.link.codec import Codec, check_sensors_fit
@@ -342,7 +343,8 @@ def _finish(folder: RunFolder, args: argparse.Namespace, config: BenchConfig,  #
             timing["passed"] = not timing["violations"] and latch_met_bounds(section)
     timing["rt"] = read_reports(out / "nodes")
     mark_completion(timing, ended_by, metrics["steps"], config.steps)
-    _foreign_senders(timing, nodes.plant_status, nodes.firmware_status)
+    babbled = frozenset(e.target for e in config.faults.link if e.kind is FaultKind.BABBLE)
+    _foreign_senders(timing, nodes.plant_status, nodes.firmware_status, babbled)
     timing["exit_codes"] = {"plant": outcome.plant_exit, "firmware": outcome.firmware_exit}
     scheduled: set[int] = set()
     if config.faults and mode is BenchMode.REALTIME:
@@ -405,13 +407,17 @@ def _finish(folder: RunFolder, args: argparse.Namespace, config: BenchConfig,  #
 
 
 def _foreign_senders(timing: dict[str, Any], plant: dict[str, Any],
-                     firmware: dict[str, Any]) -> None:
+                     firmware: dict[str, Any], babbled: frozenset[str] = frozenset()) -> None:
     """timing.json's ``second_sender`` (frames on a node's own ids, per name) and
-    ``ended_by_detail`` (a STOP that came on a stream another sender used)."""
+    ``ended_by_detail`` (a STOP that came on a stream another sender used).
+
+    Frames of a message the fault schedule babbles (``babble`` with that ``target``) are the
+    schedule's second sender: counted, not a violation."""
     second = {"plant": dict(plant.get("second_sender") or {}),
               "firmware": dict(firmware.get("second_sender") or {})}
     timing["second_sender"] = second
-    for node, names in second.items():
+    for node, counts in second.items():
+        names = {n: c for n, c in counts.items() if n not in babbled}
         if names:
             listed = ", ".join(f"{n} x{c}" for n, c in sorted(names.items()))
             line = f"a second sender on the {node}'s identifiers: {listed}"

@@ -133,7 +133,9 @@ class FirmwareNode:
         self.link = NodeLink(bus, codec, NodeRole.FIRMWARE, fd=config.bus.fd, clock=clock,
                              link=config.link, period_s=wall_period,
                              strict=() if realtime or config.faults.link else (MEASUREMENT,),
-                             paced=realtime,
+                             # a fault schedule bunches frames on purpose (delay, reorder):
+                             # pacing is the clean stream's rule
+                             paced=realtime and not config.faults.link,
                              # a run's measurements start at counter 0 (the plant's first
                              # frame; a fault schedule may take it away)
                              first=None if config.faults.link else {MEASUREMENT: 0},

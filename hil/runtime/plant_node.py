@@ -219,7 +219,7 @@ class PlantNode:
                              link=config.link,
                              period_s=config.control_period * (
                                  config.timing.time_scale if realtime else 1.0),
-                             paced=realtime,
+                             paced=bool(realtime) and not config.faults.link,
                              own=(MEASUREMENT, PLANT_HEARTBEAT, TRUTH_POSITION, TRUTH_CURRENT))
         period, link = config.control_period, self.link
         # the receiver's own clock (its resync silence rule): the frames' bus time stamps in
