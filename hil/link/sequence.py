@@ -125,6 +125,12 @@ class SequenceStats:
     resyncs: int = 0
 
 
+PACE_BURST_PERIODS = 64.0
+"""A paced stream's burst allowance: frames sooner than their pace are taken while the
+stream's own accumulated lateness (periods it was held up, e.g. by a host stall, up to this
+many) covers them. A foreign sender can so slip in at most the lateness the live stream
+built up, and none into a stream that keeps its pace."""
+
 class SequenceChecker:
     """E2E counter check and receiver state machine for one stream.
 
@@ -194,6 +200,7 @@ class SequenceChecker:
         "_cand_ok",
         "_corrupt",
         "_duplicate",
+        "_late",
         "_lost",
         "_out_of_order",
         "_resyncs",
@@ -246,6 +253,7 @@ class SequenceChecker:
         self.last: int | None = None
         self.last_gap = 0
         self._taken_at = 0.0
+        self._late = 0.0
         self.state = E2eState.NODATA
         self.consecutive_invalid = 0
         self._cand = -1
@@ -268,6 +276,8 @@ class SequenceChecker:
             self.last = counter
             self.last_gap = 0
             self._taken_at = now
+            # one frame of start-up jitter (a node's first ticks) is the stream's own
+            self._late = 1.0
             self._accepted += 1
             self.consecutive_invalid = 0
             self.state = E2eState.INIT
@@ -275,8 +285,15 @@ class SequenceChecker:
             self._cand_ok = 0
             return SeqStatus.FIRST
         delta = (counter - last) % mod
+        gap = now - self._taken_at
+        late = self._late + gap - delta  # the stream's lateness once this frame is taken
+        # paced: a frame sooner than its pace (half a period of jitter allowed) is taken only
+        # while the lateness the stream itself built up covers it (frames a host stall held
+        # up, then delivered in a burst); a stream that keeps its pace has none to give
         if 1 <= delta <= self.max_delta and not (
-                self.paced and now - self._taken_at < max(0.5, delta - 1.5)):
+                self.paced and gap < max(0.5, delta - 1.5) and late < -0.5):
+            if self.paced:
+                self._late = min(PACE_BURST_PERIODS, max(0.0, late))
             self.last = counter
             self.last_gap = delta - 1
             self._taken_at = now
