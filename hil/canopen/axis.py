@@ -26,21 +26,18 @@ from firmware_model.drive import (
     StateCommand,
     VelocityMove,
 )
-from firmware_model.firmware import MpcFirmware, build_firmware
-from firmware_model.foc import FocFirmware
+from firmware_model.firmware import build_firmware
 from firmware_model.jit import JIT, float_buffer, int_buffer
 from firmware_model.sensors import EncoderUnwrapper
 from firmware_model.signals import DUTY_CODE_MAX
 from hil.plant import layout as lay
 from hil.plant.params import LatchCause
-from hil.runtime.offline import MISSED_HOLD, RECORD_WIDTH, build_plant, run_steps
+from hil.runtime.offline import MISSED_HOLD, RECORD_WIDTH, build_plant, kernel_state, run_steps
 from hil.store.records import RECORD_COLUMNS
 
 if TYPE_CHECKING:
     from numpy.typing import NDArray
 
-    from firmware_model.firmware import Firmware
-    from firmware_model.jit import FloatBuffer, IntBuffer
     from hil.config import BenchConfig
     from hil.runtime.offline import RunSink
 
@@ -48,16 +45,6 @@ CHUNK = 200
 """Most steps per call of the compiled loop (its record buffers are this long); the encoder
 is unwrapped after each, so the axis may turn up to half a revolution per chunk (628 rad/s
 at T_s = 25 µs)."""
-
-
-def _kernel_state(firmware: Firmware) -> tuple[FloatBuffer, IntBuffer, bool]:
-    if isinstance(firmware, MpcFirmware):
-        ws, iw = firmware.kernel_state
-        return ws, iw, False
-    if isinstance(firmware, FocFirmware):
-        ws, iw = firmware.kernel_state
-        return ws, iw, True
-    raise TypeError(f"no step kernel for {type(firmware).__name__}")
 
 
 class Axis:
@@ -81,7 +68,7 @@ class Axis:
         self.firmware = build_firmware(config.firmware)
         self.drive = Drive(self.firmware, quick_stop_alpha=config.firmware.quick_stop_alpha)
         self.sink = sink
-        self._ws, self._iw, self._foc = _kernel_state(self.firmware)
+        self._ws, self._iw, self._foc = kernel_state(self.firmware)
         self._record = float_buffer(CHUNK * RECORD_WIDTH)
         self._step_ns = int_buffer(CHUNK)
         self._clock = int_buffer(2)

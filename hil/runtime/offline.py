@@ -245,7 +245,8 @@ def _joined(chunks: list[NDArray[np.float64]], width: int) -> NDArray[np.float64
     return np.concatenate(chunks) if chunks else np.empty((0, width))
 
 
-def _kernel_state(firmware: Firmware) -> tuple[FloatBuffer, IntBuffer, bool]:
+def kernel_state(firmware: Firmware) -> tuple[FloatBuffer, IntBuffer, bool]:
+    """The compiled step's workspace of ``firmware`` (floats, ints) and whether it is FOC."""
     if isinstance(firmware, MpcFirmware):
         ws, iw = firmware.kernel_state
         return ws, iw, False
@@ -283,7 +284,7 @@ def simulate(config: BenchConfig, progress: ProgressCallback | None = None,
     arms = enable_steps(items)
     na = 0
     steps = config.steps
-    ws, iw, foc = _kernel_state(firmware)
+    ws, iw, foc = kernel_state(firmware)
     chunk = CHUNK_STEPS  # also without a progress bar: Ctrl-C is seen between chunks
     record = float_buffer(chunk * RECORD_WIDTH)
     step_ns = int_buffer(chunk)
