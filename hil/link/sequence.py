@@ -125,11 +125,6 @@ class SequenceStats:
     resyncs: int = 0
 
 
-PACE_BURST_PERIODS = 64.0
-"""A paced stream's burst allowance: frames sooner than their pace are taken while the
-stream's own accumulated lateness (periods it was held up, e.g. by a host stall, up to this
-many) covers them. A foreign sender can so slip in at most the lateness the live stream
-built up, and none into a stream that keeps its pace."""
 
 class SequenceChecker:
     """E2E counter check and receiver state machine for one stream.
@@ -154,7 +149,12 @@ class SequenceChecker:
         frame at the earliest, a forward jump of ``delta`` only ``delta - 1.5`` periods
         after it (the ``delta - 1`` lost frames had time to be sent; half a period of
         jitter allowed); an earlier one is a frame from another sender (a replay at
-        1 kHz cannot take over a stream of 10 Hz), dropped as out of order.
+        1 kHz cannot take over a stream of 10 Hz), dropped as out of order. Sooner frames
+        are taken while the stream's own lateness covers them: the periods its frames came
+        later than the pace of its first one (a sender behind its schedule after a host
+        stall catches up in a burst), plus ``max_delta`` periods of start-up jitter. A
+        foreign sender can so take the stream at most as far ahead as the live sender's
+        own schedule (seen from its first frame) plus ``max_delta``, never beyond.
     first : int, optional
         The counter a stream starts with (a bench run's measurements: 0): after a reset
         only that one is taken as the first frame, so a replay already on the bus
@@ -276,8 +276,9 @@ class SequenceChecker:
             self.last = counter
             self.last_gap = 0
             self._taken_at = now
-            # one frame of start-up jitter (a node's first ticks) is the stream's own
-            self._late = 1.0
+            # start-up jitter (the first frame the slowest of a node's first ticks): as many
+            # periods as a gap may bridge, the room a forward jump has anyway
+            self._late = float(self.max_delta)
             self._accepted += 1
             self.consecutive_invalid = 0
             self.state = E2eState.INIT
@@ -293,7 +294,7 @@ class SequenceChecker:
         if 1 <= delta <= self.max_delta and not (
                 self.paced and gap < max(0.5, delta - 1.5) and late < -0.5):
             if self.paced:
-                self._late = min(PACE_BURST_PERIODS, max(0.0, late))
+                self._late = max(0.0, late)
             self.last = counter
             self.last_gap = delta - 1
             self._taken_at = now

@@ -219,7 +219,12 @@ class PlantNode:
                              link=config.link,
                              period_s=config.control_period * (
                                  config.timing.time_scale if realtime else 1.0),
-                             paced=bool(realtime) and not config.faults.link,
+                             # not paced: in real time a command is taken only when it
+                             # answers a measurement this plant sent and has no answer
+                             # for yet (run_realtime's plausible), a bound on the plant's
+                             # own clock that a second sender cannot move; pacing the
+                             # command stream too would count the firmware's catch-up
+                             # after a stall (its answers in a burst) as foreign
                              own=(MEASUREMENT, PLANT_HEARTBEAT, TRUTH_POSITION, TRUTH_CURRENT))
         period, link = config.control_period, self.link
         # the receiver's own clock (its resync silence rule): the frames' bus time stamps in
