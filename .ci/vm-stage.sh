@@ -68,8 +68,12 @@ say "vcan test files: ${files[*]}"
 OUT="$(mktemp -d "${TMPDIR:-/tmp}/vm-stage.XXXXXX")"
 trap 'rm -rf "$OUT"' EXIT
 JUNIT="$OUT/junit.xml"
-pytest_cmd=(python -m pytest -m vcan -p no:cacheprovider -p no:hypothesispytest -rA --junitxml="$JUNIT"
-            -o junit_family=xunit2 "${files[@]}")
+pytest_cmd=(python -m pytest -m vcan -p no:cacheprovider -p no:hypothesispytest -rA --durations=0
+            --junitxml="$JUNIT" -o junit_family=xunit2 "${files[@]}")
+# The VM reads the repo read-only (scripts/vcan-vm.sh, "Cached root"): its bytecode is compiled
+# here, where it takes seconds, not once per process in the emulated guest (the collection
+# above wrote pytest's own for the test files).
+"$PY" -m compileall -q hil firmware_model tests >/dev/null || true
 # Only what needs a real vcan0 runs here (the emulated VM is ~10x slower): the paper's
 # acceptance tests and the examples/ suite run on the host (pytest, scripts/test.sh), on the
 # embedded hub, in lockstep and offline; the lockstep bench on vcan0 equal to its offline twin

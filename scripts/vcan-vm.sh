@@ -40,6 +40,17 @@
 #                    CI, PYTEST_ADDOPTS, HIL_* and VCAN_* are always copied
 #   VCAN_VM_VERBOSE  1: show the kernel console and virtme-ng's own messages
 #   VCAN_VM_NO_INSTALL  1: never install, fail with 127 when something is missing
+#   VCAN_VM_CACHED_ROOT 0: run CMD on virtme-ng's own root (uncached 9p); default 1, see below
+#
+# Cached root. virtme-ng shares the host's root over 9p without a cache (its C virtiofsd
+# fallback), and under TCG every stat and read is an emulated virtio round trip: `python -c
+# pass` took 24 s, `import numpy` 52-95 s on a loaded host. So the host's / is exported a
+# second time (read-only, its own 9p device) and mounted inside with cache=loose (the guest's
+# page and dentry caches keep what one process read for the next), and CMD runs chrooted in
+# it: the same paths, the repo and its venv read-only (bytecode is not written), /tmp (the
+# tests' tmp_path, this script's and the caller's rw directories) as in the guest. The host's
+# files do not change while the VM runs (the host stages ran before), so a cache that never
+# revalidates is exact here.
 set -euo pipefail
 
 log() { printf '[vcan-vm] %s\n' "$*" >&2; }
@@ -62,6 +73,7 @@ VENV="${VCAN_VM_VENV:-$REPO/.venv}"
 TOOLS="${VCAN_VM_TOOLS:-${XDG_CACHE_HOME:-$HOME/.cache}/pmsm-hil-bench/vng-venv}"
 VERBOSE="${VCAN_VM_VERBOSE:-0}"
 NO_INSTALL="${VCAN_VM_NO_INSTALL:-0}"
+CACHED_ROOT="${VCAN_VM_CACHED_ROOT:-1}"
 
 # ---------------------------------------------------------------- install what is missing
 apt_install() {
@@ -158,7 +170,7 @@ passenv="CI PYTEST_ADDOPTS ${VCAN_VM_PASSENV:-} $(compgen -e | grep -E '^(HIL|VC
         [[ -n "${!v+x}" ]] && printf 'export %s=%q\n' "$v" "${!v}"
     done
     printf 'export VCAN_CHANNEL=%q HIL_IN_VM=1 HOME=/root LANG=C.UTF-8 PYTHONUNBUFFERED=1\n' "$CHANNEL"
-    printf 'CH=%q REPO=%q VENV=%q\n' "$CHANNEL" "$REPO" "$VENV"
+    printf 'CH=%q REPO=%q VENV=%q CACHED_ROOT=%q\n' "$CHANNEL" "$REPO" "$VENV" "$CACHED_ROOT"
     cat <<'EOF'
 if ! { modprobe vcan && { ip link show dev "$CH" >/dev/null 2>&1 || ip link add dev "$CH" type vcan; } \
         && ip link set up dev "$CH"; } >"$0.setup" 2>&1; then
@@ -171,9 +183,31 @@ if [[ -x "$VENV/bin/python" ]]; then
 fi
 export PATH="$PATH:/usr/local/bin"
 cd "$REPO" || { echo "setup-failed" > "$0.status"; exit 126; }
+# the host's / again, cached (see "Cached root" in scripts/vcan-vm.sh); CMD runs chrooted in it
+R=/run/hil-cached-root
+ROOT_CMD=()
+if [[ "$CACHED_ROOT" == 1 ]]; then
+    if mkdir -p "$R" \
+        && mount -t 9p -o trans=virtio,version=9p2000.L,access=any,msize=512000,cache=loose,ro hilroot "$R" \
+        && mount -t proc proc "$R/proc" && mount --rbind /sys "$R/sys" && mount --rbind /dev "$R/dev" \
+        && mount -t tmpfs tmpfs "$R/run" && mount --rbind /tmp "$R/tmp"; then
+        mkdir -p /tmp/vm-home/.cache
+        cp -r /root/.cache/matplotlib /tmp/vm-home/.cache/ 2>/dev/null || true
+        export HOME=/tmp/vm-home PYTHONDONTWRITEBYTECODE=1
+        ROOT_CMD=(chroot "$R" /bin/bash -c 'cd "$1" && eval "$2"' bash "$REPO")
+    else
+        echo "[vcan-vm] warning: no cached root (mount of the hilroot 9p share failed): CMD runs on the uncached 9p root" >&2
+    fi
+fi
 echo "cmd-start $(cut -d" " -f1 /proc/uptime)" >> "$0.phase"
 EOF
-    printf '%s\n' "( $CMDLINE )"
+    if [[ "$CACHED_ROOT" == 1 ]]; then
+        # CMD as one string for the chrooted bash (or, without a cached root, this one)
+        printf 'CMDLINE=%q\n' "$CMDLINE"
+        printf '%s\n' 'if [[ ${#ROOT_CMD[@]} -gt 0 ]]; then "${ROOT_CMD[@]}" "$CMDLINE"; else ( eval "$CMDLINE" ); fi'
+    else
+        printf '%s\n' "( $CMDLINE )"
+    fi
     cat <<'EOF'
 rc=$?
 echo "cmd-end $(cut -d" " -f1 /proc/uptime)" >> "$0.phase"
@@ -191,6 +225,9 @@ for d in ${VCAN_VM_RWDIRS:-}; do
     vng_args+=(--rwdir "$(cd "$d" && pwd -P)")
 done
 [[ "$VERBOSE" == 1 ]] && vng_args+=(--verbose)
+if [[ "$CACHED_ROOT" == 1 ]]; then  # last: vng passes --qemu-opts to qemu as they are
+    vng_args+=("--qemu-opts=-fsdev local,id=hilroot,path=/,security_model=none,readonly=on,multidevs=remap -device virtio-9p-pci,fsdev=hilroot,mount_tag=hilroot")
+fi
 
 log "booting $(basename "$KERNEL") under qemu TCG (cpus=$CPUS mem=$MEMORY timeout=${TIMEOUT}s), $CHANNEL inside"
 t0="$(date +%s.%N)"

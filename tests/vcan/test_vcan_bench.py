@@ -27,7 +27,7 @@ HIL = [sys.executable, "-m", "hil.cli.main"]
 def _run_bench(out: Path, vcan_channel: str, *extra: str, timeout: float) -> dict[str, Any]:
     proc = subprocess.run(
         [*HIL, "bench", str(CONFIG), "--out", str(out), "-i", "socketcan", "-c", vcan_channel,
-         "--no-progress", "--log", str(out / "bus.log"), *extra],
+         "--no-progress", "--no-plots", "--log", str(out / "bus.log"), *extra],
         capture_output=True, text=True, timeout=timeout, check=False)
     return {"returncode": proc.returncode, "stderr": proc.stderr, "out": out}
 

@@ -33,7 +33,7 @@ def test_shadow_on_vcan_agrees_with_the_same_config(tmp_path: Path, vcan_channel
         assert "listening on socketcan" in line, line
         bench = subprocess.run(
             [*HIL, "bench", str(CONFIG), "--out", str(tmp_path / "bench"), "-i", "socketcan",
-             "-c", vcan_channel, "--no-progress", "--duration", DURATION],
+             "-c", vcan_channel, "--no-progress", "--no-plots", "--duration", DURATION],
             capture_output=True, text=True, timeout=120 * timing_slack, check=False)
         assert bench.returncode == 0, bench.stderr
         out, err = shadow.communicate(timeout=60 * timing_slack)
