@@ -4,10 +4,12 @@
 # scripts/vcan-vm.sh).
 #   bash scripts/test.sh            everything
 #   bash scripts/test.sh --no-vcan  skip the vcan stage (quick local run)
+#   HIL_TEST_WORKERS=1 bash scripts/test.sh   the host tests in one process (default: 2 workers)
 set -uo pipefail
 repo="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$repo"
-bash scripts/setup.sh || exit 1
+# .ci/run has just installed from scratch: no second pip pass over the same requirements
+[[ "${HIL_CI_INSTALLED:-}" == 1 ]] || bash scripts/setup.sh || exit 1
 py=.venv/bin/python
 status=0
 # each stage's wall time, printed at the end (CI must stay under 20 minutes on 2 cores)
@@ -34,15 +36,27 @@ step "import-linter (layers one way, core stays pure)"
 .venv/bin/lint-imports || status=1
 step "docs (Sphinx -W, doctests of the pages and the docstrings)"
 bash scripts/docs.sh || status=1
-step "pytest"
-"$py" -m pytest -m "not vcan" -p no:cacheprovider --durations=30
-rc=$?
-if [[ $rc -eq 5 ]]; then
-    echo "pytest collected no tests: that is a failure" >&2
-    status=1
-elif [[ $rc -ne 0 ]]; then
-    status=1
-fi
+pytest_pass() {  # pytest ARGS...: exit 5 (no test collected) is a failure too
+    "$py" -m pytest -p no:cacheprovider "$@"
+    local rc=$?
+    if [[ $rc -eq 5 ]]; then
+        echo "pytest collected no tests: that is a failure" >&2
+        status=1
+    elif [[ $rc -ne 0 ]]; then
+        status=1
+    fi
+}
+# The host tests on both cores (pytest-xdist; a file's tests stay on one worker, so its
+# module and session fixtures run once), then the `serial` ones (real time: wall-clock
+# deadlines, pacing, watchdogs; tests/conftest.py says which) alone, one at a time.
+# HIL_TEST_WORKERS=1: one process, as before (default 2, the machine's cores).
+workers="${HIL_TEST_WORKERS:-2}"
+[[ "$workers" =~ ^[1-9][0-9]*$ ]] || { echo "HIL_TEST_WORKERS must be a positive integer" >&2; exit 2; }
+xdist=(); [[ "$workers" -gt 1 ]] && xdist=(-n "$workers" --dist loadfile)
+step "pytest on $workers worker(s) (all but vcan and serial)"
+pytest_pass -m "not vcan and not serial" "${xdist[@]}" --durations=30
+step "pytest serial (real time, one test at a time)"
+pytest_pass -m "not vcan and serial" --durations=10
 step "examples/ with the pytest plugin: offline and lockstep, JUnit XML with artefact links"
 ex_tmp="$(mktemp -d "${TMPDIR:-/tmp}/hil-examples.XXXXXX")"
 for mode in offline lockstep; do

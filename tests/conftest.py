@@ -1,7 +1,17 @@
-"""Project-wide fixtures: virtual-bus leak check, free TCP ports, an embedded CAN hub."""
+"""Project-wide fixtures: virtual-bus leak check, free TCP ports, an embedded CAN hub; the
+``serial`` mark.
+
+``serial``: scripts/test.sh runs the host tests on both cores (pytest-xdist), except the
+``serial`` ones, which run afterwards one at a time: real-time runs hold wall-clock deadlines,
+pacing and watchdogs that a second test beside them would steal the core from. A test is
+``serial`` when it says so (``@pytest.mark.serial``) or when its code, or the code of a fixture
+of this tree it uses, names real time (``realtime``, as in ``--mode realtime``).
+"""
 
 from __future__ import annotations
 
+import functools
+import inspect
 import os
 import socket
 import sys
@@ -12,6 +22,8 @@ if os.environ.get("HIL_IN_VM"):
     # emulated CI VM, where no test writes .mf4 (hil's own entry point does the same unless a
     # command names an .mf4)
     sys.modules.setdefault("asammdf", None)  # type: ignore[arg-type]
+
+from pathlib import Path
 
 import can.interfaces.virtual
 import pytest
@@ -29,6 +41,42 @@ if TYPE_CHECKING:
     from hilcli import HilCli
 
 
+TESTS = Path(__file__).resolve().parent
+REAL_TIME_WORDS = ("realtime", "real_time")
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    config.addinivalue_line(
+        "markers", "serial: real time (load-sensitive): scripts/test.sh runs it alone, after the "
+        "parallel pass")
+
+
+@functools.cache
+def _names_real_time(func: Callable[..., object]) -> bool:
+    try:
+        if TESTS not in Path(inspect.getfile(func)).resolve().parents:
+            return False  # a fixture of pytest or of a plugin
+        source = inspect.getsource(func)
+    except (OSError, TypeError):
+        return False
+    return any(word in source for word in REAL_TIME_WORDS)
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    for item in items:
+        if item.get_closest_marker("serial") is not None:
+            continue
+        funcs: list[Callable[..., object]] = []
+        function = getattr(item, "function", None)
+        if function is not None:
+            funcs.append(function)
+        info = getattr(item, "_fixtureinfo", None)
+        if info is not None:
+            funcs += [d.func for defs in info.name2fixturedefs.values() for d in defs]
+        if any(_names_real_time(f) for f in funcs):
+            item.add_marker(pytest.mark.serial)
+
+
 @pytest.fixture(autouse=True)
 def _no_virtual_channel_leak() -> Iterator[None]:
     """Fail a test that leaves a python-can ``virtual`` bus open (python-can's conftest)."""
@@ -36,7 +84,8 @@ def _no_virtual_channel_leak() -> Iterator[None]:
     yield
     with can.interfaces.virtual.channels_lock:
         leaked = set(can.interfaces.virtual.channels) - before
-    assert not leaked, f"virtual CAN channels left open (call bus.shutdown()): {sorted(leaked)}"
+    left = sorted(leaked, key=str)
+    assert not leaked, f"virtual CAN channels left open (call bus.shutdown()): {left}"
 
 
 def _free_port() -> int:
