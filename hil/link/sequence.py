@@ -126,6 +126,22 @@ class SequenceStats:
 
 
 
+PACE_START_PERIODS = 64.0
+"""Paced streams: how many periods of lateness a stream's first frame may have had (its
+sender descheduled in its first ticks on a loaded host, then catching up in a burst of
+in-sequence frames). This start allowance fades by :data:`PACE_FADE_PERIODS` per taken
+frame down to :data:`PACE_FLOOR_PERIODS`: after the first 126 frames a foreign sender can
+take a paced stream at most one period ahead of the live sender's own schedule."""
+PACE_FADE_PERIODS = 0.5
+"""Per taken frame, how much of the start allowance fades."""
+PACE_FLOOR_PERIODS = 1.0
+"""The allowance that stays: one period of jitter beyond the pace."""
+PACE_DRIFT_KEEP = 1.0 - 1.0 / 1024.0
+"""Per taken frame sooner than the pace, the share of its earliness kept: the pace follows
+a sender whose clock runs faster than the receiver's (crystals differ by ~1e-4) by up to
+0.5 / 1024 period per frame, and a foreign sender gains no more than that."""
+
+
 class SequenceChecker:
     """E2E counter check and receiver state machine for one stream.
 
@@ -145,16 +161,19 @@ class SequenceChecker:
         silence needed (tools that only watch a bus).
     paced : bool, optional
         The stream's frames come once per period of ``now`` (real time, the frames' bus
-        time stamps): the next counter is taken only half a period after the last taken
-        frame at the earliest, a forward jump of ``delta`` only ``delta - 1.5`` periods
-        after it (the ``delta - 1`` lost frames had time to be sent; half a period of
-        jitter allowed); an earlier one is a frame from another sender (a replay at
-        1 kHz cannot take over a stream of 10 Hz), dropped as out of order. Sooner frames
-        are taken while the stream's own lateness covers them: the periods its frames came
-        later than the pace of its first one (a sender behind its schedule after a host
-        stall catches up in a burst), plus ``max_delta`` periods of start-up jitter. A
-        foreign sender can so take the stream at most as far ahead as the live sender's
-        own schedule (seen from its first frame) plus ``max_delta``, never beyond.
+        time stamps). A forward jump of ``delta >= 2`` is taken only ``delta - 1.5``
+        periods after the last taken frame at the earliest (the ``delta - 1`` lost frames
+        had time to be sent; half a period of jitter allowed; at least half a period).
+        The next counter (``delta == 1``) sooner than its pace (the earliest pace the
+        stream has shown, half a period of jitter allowed) is taken while the stream's
+        own lateness covers it: the periods its frames came later than that pace (a
+        sender behind its schedule after a host stall catches up in a burst) plus an
+        allowance for a late first frame (a node descheduled in its first ticks):
+        measured from :meth:`pace_from` when the sender announced its start, else
+        :data:`PACE_START_PERIODS` fading to :data:`PACE_FLOOR_PERIODS`. A foreign
+        sender can so take the stream at most that far ahead of the live sender's own
+        schedule, and never faster than one frame per period after it; an earlier frame
+        is dropped as out of order (a forger at 1 kHz cannot run a stream of 10 Hz).
     first : int, optional
         The counter a stream starts with (a bench run's measurements: 0): after a reset
         only that one is taken as the first frame, so a replay already on the bus
@@ -195,6 +214,7 @@ class SequenceChecker:
 
     __slots__ = (
         "_accepted",
+        "_allow",
         "_cand",
         "_cand_first",
         "_cand_ok",
@@ -203,6 +223,7 @@ class SequenceChecker:
         "_late",
         "_lost",
         "_out_of_order",
+        "_pace_from",
         "_resyncs",
         "_sync",
         "_taken_at",
@@ -254,6 +275,8 @@ class SequenceChecker:
         self.last_gap = 0
         self._taken_at = 0.0
         self._late = 0.0
+        self._allow = 0.0
+        self._pace_from: float | None = None
         self.state = E2eState.NODATA
         self.consecutive_invalid = 0
         self._cand = -1
@@ -276,9 +299,12 @@ class SequenceChecker:
             self.last = counter
             self.last_gap = 0
             self._taken_at = now
-            # start-up jitter (the first frame the slowest of a node's first ticks): as many
-            # periods as a gap may bridge, the room a forward jump has anyway
-            self._late = float(self.max_delta)
+            if self._pace_from is None:
+                # the first frame may itself have come late (its sender descheduled)
+                self._late = self._allow = PACE_START_PERIODS
+            else:  # its sender said when its schedule began: how late it came is known
+                self._allow = PACE_FLOOR_PERIODS
+                self._late = PACE_FLOOR_PERIODS + max(0.0, now - self._pace_from)
             self._accepted += 1
             self.consecutive_invalid = 0
             self.state = E2eState.INIT
@@ -288,13 +314,20 @@ class SequenceChecker:
         delta = (counter - last) % mod
         gap = now - self._taken_at
         late = self._late + gap - delta  # the stream's lateness once this frame is taken
-        # paced: a frame sooner than its pace (half a period of jitter allowed) is taken only
-        # while the lateness the stream itself built up covers it (frames a host stall held
-        # up, then delivered in a burst); a stream that keeps its pace has none to give
-        if 1 <= delta <= self.max_delta and not (
-                self.paced and gap < max(0.5, delta - 1.5) and late < -0.5):
+        # paced: a forward jump needs the time its lost frames took; the next counter sooner
+        # than its pace is taken while the lateness the stream built up covers it (frames a
+        # host stall held up, then delivered in a burst, always in sequence)
+        if 1 <= delta <= self.max_delta and not (self.paced and (
+                late < -0.5 if delta == 1 else gap < delta - 1.5)):
             if self.paced:
-                self._late = max(0.0, late)
+                if late < 0.0:  # sooner than the pace (jitter, or a sender's faster clock):
+                    late *= PACE_DRIFT_KEEP  # the pace follows, slowly
+                # what is left of the start allowance is what the stream did not need; it
+                # fades while the stream runs
+                allow = min(self._allow, max(0.0, late))
+                fade = max(0.0, min(PACE_FADE_PERIODS, allow - PACE_FLOOR_PERIODS))
+                self._allow = allow - fade
+                self._late = late - fade
             self.last = counter
             self.last_gap = delta - 1
             self._taken_at = now
@@ -342,6 +375,15 @@ class SequenceChecker:
         self._cand_ok = 0
         self.state = E2eState.INVALID
         return SeqStatus.OUT_OF_ORDER
+
+    def pace_from(self, now: float) -> None:
+        """Before the first frame: the stream's sender began its schedule at ``now`` (no
+        earlier), e.g. the heartbeat a plant sends as it starts its real-time loop; the
+        first frame's lateness is then measured from it and the start allowance is
+        :data:`PACE_FLOOR_PERIODS` instead of :data:`PACE_START_PERIODS`. Ignored once the
+        stream has begun; the latest call before the first frame counts."""
+        if self.last is None:
+            self._pace_from = now
 
     def silent_for(self, now: float) -> float:
         """Periods since the last taken frame (``now`` on the clock :meth:`check` gets)."""

@@ -46,6 +46,7 @@ from hil.link.frames import (
     BenchControl,
     Fault,
     FirmwareTelemetry,
+    Heartbeat,
     NodeRole,
     NodeState,
 )
@@ -339,6 +340,12 @@ class FirmwareNode:
                     self._send_telemetry(vector, compute_ns, payload.counter)
                 n += 1
                 self.steps = n
+            elif isinstance(payload, Heartbeat):
+                if (realtime and not started and payload.role is NodeRole.PLANT
+                        and payload.state is NodeState.RUNNING):
+                    # the plant sends this as it starts its real-time loop: its measurement
+                    # k is due no sooner than k periods after it (the pacing's start)
+                    meas_seq.pace_from(frame.timestamp / wall)
             elif self._motion(payload):
                 pass
             elif isinstance(payload, BenchControl) and payload.command in (

@@ -668,11 +668,13 @@ class PlantNode:
         applied_index = -1
         answered = self.answered if self._link_faults else None
         meas = emulator.start()
-        link.state = NodeState.RUNNING
-        link.beat(force=True)
         gc_pause = GcPause()
         gc_pause.start()
         pacer.start()
+        # the RUNNING heartbeat right at the schedule's start (after the collection above):
+        # the firmware paces the measurement stream from it (SequenceChecker.pace_from)
+        link.state = NodeState.RUNNING
+        link.beat(force=True)
         cpu0 = time.process_time()
         t_first = clock()
         try:
