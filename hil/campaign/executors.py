@@ -108,10 +108,16 @@ class DaskSeam:
         dd = self._dd
         if self._scheduler is None:
             if self._cluster is None:
-                self._cluster = dd.LocalCluster(
-                    n_workers=self._local_workers, threads_per_worker=1, processes=True,
-                    dashboard_address=":0", scheduler_port=0,
-                    silence_logs=logging.WARNING)
+                import dask  # noqa: PLC0415  (with distributed)
+
+                # the workers' statistical profiler samples the running task's stack every
+                # 10 ms: a few per cent of a run's wall time here, for a profile nobody
+                # reads (the nanny hands this config to the worker processes)
+                with dask.config.set({"distributed.worker.profile.enabled": False}):
+                    self._cluster = dd.LocalCluster(
+                        n_workers=self._local_workers, threads_per_worker=1,
+                        processes=True, dashboard_address=":0", scheduler_port=0,
+                        silence_logs=logging.WARNING)
             address = self._cluster.scheduler_address
         else:
             address = self._scheduler

@@ -137,8 +137,10 @@ def _offline(task: CellTask, config: BenchConfig) -> tuple[BenchRun, dict[str, b
     trace = trace_arrays(config, result.plant, result.firmware)
     run = BenchRun(name=task.cell, mode="offline", artifacts=Path(task.artifacts),
                    trace=trace, metrics=metrics, timing=None, drive=clean(result.drive))
+    # the compressed trace costs about as much as the closed loop: only when it is kept
     files = {"trace.npz": _npz_bytes(trace),
-             "drive.json": json.dumps(run.drive, indent=2).encode("utf-8")}
+             "drive.json": json.dumps(run.drive, indent=2).encode("utf-8")
+             } if task.keep_trace else {}
     return run, files
 
 
