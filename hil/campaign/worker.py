@@ -107,32 +107,18 @@ def _npz_bytes(trace: dict[str, Any]) -> bytes:
 
 
 def _offline(task: CellTask, config: BenchConfig) -> tuple[BenchRun, dict[str, bytes]]:
-    from hil.faults.latch import run_latch  # noqa: PLC0415  (worker-side imports)
-    from hil.faults.report import fault_section, latch_caused_by_fault  # noqa: PLC0415
-    from hil.plant import layout  # noqa: PLC0415
+    from hil.faults.run_faults import add_fault_section  # noqa: PLC0415  (worker-side)
     from hil.report.metrics import table_metrics, tables_of  # noqa: PLC0415
     from hil.report.outputs import trace_arrays  # noqa: PLC0415
     from hil.runtime.offline import simulate  # noqa: PLC0415
-    from hil.store.records import TableColumns  # noqa: PLC0415
 
     result = simulate(config)
     rows, samples, record = tables_of(result.plant, result.samples, result.firmware)
     metrics = table_metrics(config, rows, samples, record, result.plant.leg_transitions,
                             result.loop_wall_s, profile=result.profile)
     if config.faults:  # as hil simulate reports a fault run
-        latch = run_latch(config, TableColumns(rows, layout.ROW_FIELDS), result.watchdog_step,
-                          TableColumns(samples, layout.SAMPLE_FIELDS))
-        section = fault_section(config.faults, result.link_faults or {},
-                                run_end_s=metrics["sim_time_s"], latch=latch,
-                                period_s=config.control_period,
-                                missed_command=config.safety.missed_command.value,
-                                physical=result.physical_faults)
-        metrics["fault_schedule"] = config.faults.as_list()
-        metrics["faults"] = section
-        if latch is not None and latch_caused_by_fault(section):
-            metrics["ended_by"] = "fault_latch"
-        elif result.watchdog_step >= 0:
-            metrics["ended_by"] = "watchdog"
+        add_fault_section(metrics, config, rows, samples, link_faults=result.link_faults,
+                          physical=result.physical_faults, watchdog_step=result.watchdog_step)
     metrics = clean(metrics)
     trace = trace_arrays(config, result.plant, result.firmware)
     run = BenchRun(name=task.cell, mode="offline", artifacts=Path(task.artifacts),

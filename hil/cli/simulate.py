@@ -9,18 +9,17 @@ import time
 from typing import Any
 
 from hil.cli.common import add_config_argument, load_config, progress_bar
-from hil.cli.faults_common import fault_latch_exit, run_latch
+from hil.cli.faults_common import fault_latch_exit
 from hil.cli.run_folder import report_ending, run_folder
-from hil.ending import EndReason, exit_code, ignore_signals
-from hil.faults.report import fault_section, latch_caused_by_fault
+from hil.ending import exit_code, ignore_signals
+from hil.faults.report import latch_caused_by_fault
+from hil.faults.run_faults import add_fault_section
 from hil.faults.schedule import Mode
 from hil.feasibility import cycle_feasibility, warn_if_infeasible
-from hil.plant import layout as lay
 from hil.report.design import describe_design
 from hil.report.metrics import table_metrics
 from hil.report.outputs import write_run_tables
 from hil.runtime.offline import FileSink, simulate
-from hil.store.records import TableColumns
 
 EPILOG = """\
 examples:
@@ -92,22 +91,11 @@ def run(args: argparse.Namespace) -> int:
                                     result.loop_wall_s, profile=result.profile,
                                     plant_intervals=result.plant_intervals)
             if config.faults:
-                latch = run_latch(config, TableColumns(rows, lay.ROW_FIELDS),
-                                  result.watchdog_step, TableColumns(samples, lay.SAMPLE_FIELDS))
-                section = fault_section(config.faults, result.link_faults or {},
-                                        run_end_s=metrics["sim_time_s"], latch=latch,
-                                        period_s=config.control_period,
-                                        missed_command=config.safety.missed_command.value,
-                                        physical=result.physical_faults)
-                metrics["fault_schedule"] = config.faults.as_list()
-                metrics["faults"] = section
-                if latch is not None and not result.interrupted and \
-                        latch_caused_by_fault(section):
-                    ended_by = EndReason.FAULT_LATCH
-                    metrics["ended_by"] = ended_by.value
-                elif result.watchdog_step >= 0 and not result.interrupted:
-                    ended_by = EndReason.WATCHDOG
-                    metrics["ended_by"] = ended_by.value
+                latch, section, explained = add_fault_section(
+                    metrics, config, rows, samples, link_faults=result.link_faults,
+                    physical=result.physical_faults, watchdog_step=result.watchdog_step,
+                    interrupted=result.interrupted)
+                ended_by = explained or ended_by
             write_run_tables(out, config, metrics, rows, samples, record, drive=result.drive)
             folder.manifest.finish(ended_by, metrics["steps"])
         finally:

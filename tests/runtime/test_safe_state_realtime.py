@@ -1,7 +1,7 @@
 """Real time, kill -9 of the firmware and, separately, of the hub: the plant applies its
 configured safe state within ``watchdog_ticks`` periods of the last command it received,
 the true currents then follow the analytic solution of the circuit that safe state forms,
-and the plant writes its outputs (docs/design/safe_state.md).
+and the plant writes its outputs (docs/design/safe-state.md).
 
 The run: the shipped real-time config cut short (tests/shipped.py), time scale 1000 (25 ms
 wall periods, room for this shared machine's stalls), killed 3.5 s into the run: in the
