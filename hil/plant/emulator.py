@@ -477,11 +477,18 @@ class PlantEmulator:
         half = (DUTY_CODE_MAX + 1) // 2
         emulator_step(f, n, samples, rows, 0, half, half, half, ENABLED)
 
-    def _idle_command(self) -> Command:
+    def idle_command(self) -> Command:
+        """The command applied before the first one arrives: vector 000, or 50 % duty on
+        every leg (PWM)."""
         if self.pwm:
             half = (DUTY_CODE_MAX + 1) // 2
             return PwmCommand(counter=0, duty_a_code=half, duty_b_code=half, duty_c_code=half)
         return GateCommand(counter=0, vector=0)
+
+    @property
+    def started(self) -> bool:
+        """True once :meth:`start` ran (rows and samples exist to drain)."""
+        return self._started
 
     @property
     def steps(self) -> int:
@@ -553,7 +560,7 @@ class PlantEmulator:
         n[lay.PEND_EN] = ENABLED
         plant.f[lay.TRIP_T] = math.nan
         plant.f[lay.PAIR_I] = 0.0
-        idle = self._idle_command()
+        idle = self.idle_command()
         if isinstance(idle, GateCommand):
             n[lay.PEND], n[lay.PEND + 1], n[lay.PEND + 2], n[lay.PEND + 3] = idle.vector, 0, 0, 0
         else:

@@ -130,7 +130,9 @@ class MissedPolicy:
     ``[safety] missed_command`` (hold, zero or the safe state for that step); after
     ``watchdog_ticks`` steps without a fresh command the watchdog latches the safe state and
     the run ends ``safe_hold`` steps later (so the trace shows the decay). Shared by the
-    lockstep plant and the offline twin, so both apply the same command every step.
+    lockstep plant and the offline twin, so both apply the same command every step; the
+    real-time plant (:mod:`hil.runtime.plant_realtime`) applies the same rule
+    (:meth:`apply`) with its own, wall-clock watchdog.
     """
 
     def __init__(self, idle: Command, missed: MissedCommand, watchdog_ticks: int,  # noqa: PLR0917
@@ -148,6 +150,8 @@ class MissedPolicy:
         self._fresh: Command | None = None
         self.watchdog_step = -1
         self.tripped_now = False
+        self.applied_index = -1
+        """The measurement index the applied command answered (-1: none yet)."""
 
     def offer(self, index: int, command: Command) -> bool:
         """An accepted command answering measurement ``index``; True when it is the newest."""
@@ -157,13 +161,16 @@ class MissedPolicy:
             return True
         return False
 
-    def command(self, k: int) -> tuple[Command, bool]:
-        """The command for step ``k`` and whether the step is a safe-state tick."""
-        self.tripped_now = False
+    def apply(self, k: int) -> tuple[Command, bool]:
+        """The missed-command rule alone: the command for step ``k`` (the newest offered
+        since the last step, else what ``missed`` says) and whether the step is a
+        safe-state tick. :attr:`missed_run` > 0 after it: step ``k`` had no fresh command.
+        """
         fresh, self._fresh = self._fresh, None
         safe_tick = False
         if fresh is not None:
             self.applied = fresh
+            self.applied_index = self.newest
             self.missed_run = 0
         elif k > 0:
             self.missed_run += 1
@@ -172,11 +179,19 @@ class MissedPolicy:
                 self.applied = self.idle
             elif self.missed is MissedCommand.SAFE:
                 safe_tick = True
+        return self.applied, safe_tick
+
+    def command(self, k: int) -> tuple[Command, bool]:
+        """The command for step ``k`` and whether the step is a safe-state tick
+        (:meth:`apply`), and the watchdog: ``watchdog_ticks`` steps after the newest
+        answered measurement it trips (:attr:`tripped_now`)."""
+        self.tripped_now = False
+        applied, safe_tick = self.apply(k)
         if (self.watchdog_step < 0 and k - self.newest >= self.watchdog_ticks):
             self.watchdog_step = k
             self.tripped_now = True
             self.stop_at = k + self.safe_hold
-        return self.applied, safe_tick
+        return applied, safe_tick
 
 
 class SafeRequest:
@@ -273,7 +288,7 @@ def run_twin(config: BenchConfig, plant: Any, steps: int,
     edge = FirmwareEdge(firmware, codec_f, record, f_inj, drive=drive)
     cmd_name = PWM_COMMAND if pwm else GATE_COMMAND
     meas = plant.measurement
-    policy = MissedPolicy(plant._idle_command(), config.safety.missed_command,
+    policy = MissedPolicy(plant.idle_command(), config.safety.missed_command,
                           config.timing.watchdog_ticks,
                           round(config.safety.safe_hold_s / period), steps,
                           config.safety.hold_max_ticks)
