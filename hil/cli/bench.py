@@ -44,7 +44,8 @@ from hil.faults.report import (
 from hil.faults.schedule import FaultKind
 from hil.faults.schedule import Mode as FaultMode
 from hil.feasibility import warn_if_infeasible
-from hil.link.codec import Codec, check_sensors_fit
+from hil.link.catalogue import check_sensors_fit
+from hil.link.codec import Codec
 from hil.link.receiver import FrameReceiver
 from hil.plant import layout as lay
 from hil.plant.layout import SAMPLE_FIELDS
@@ -227,18 +228,19 @@ def run(args: argparse.Namespace) -> int:
     config.faults.check_mode(FaultMode(mode.value))
     settings = bus_settings(config.bus, args, where=f"{args.config}: [bus]")
     refuse_in_process_bus(settings, "hil bench (plant and firmware)")
-    check_sensors_fit(config, Codec(node_id=settings.node_id))
+    codec = Codec(node_id=settings.node_id)  # this process's one codec (the DBC loaded once)
+    check_sensors_fit(config, codec)
     log_time = log_time_of(args, mode)  # checks --log's format, makes its folder
     check_output_file(args.log, "--log")
     with run_folder(args, config, "bench") as folder:
-        return _run_in(folder, args, config, mode, settings, log_time)
+        return _run_in(folder, args, config, mode, settings, log_time, codec)
 
 
 def _run_in(folder: RunFolder, args: argparse.Namespace, config: BenchConfig,  # noqa: PLR0917
-            mode: BenchMode, settings: BusSettings, log_time: LogTime) -> int:
+            mode: BenchMode, settings: BusSettings, log_time: LogTime, codec: Codec) -> int:
     out = folder.out
     console = stderr_console()
-    kwargs: dict[str, Any] = {}
+    kwargs: dict[str, Any] = {"codec": codec}
     dashboard = None
     if args.dashboard:
         from hil.dashboard.app import LiveDashboard  # noqa: PLC0415
@@ -247,14 +249,15 @@ def _run_in(folder: RunFolder, args: argparse.Namespace, config: BenchConfig,  #
         virtual = settings.interface == "auto" or is_virtual(settings.interface,
                                                               settings.channel)
         dashboard = LiveDashboard(
-            Codec(node_id=settings.node_id), title=config.name,
+            codec, title=config.name,
             console=Console(stderr=True),  # `hil bench --dashboard > metrics.json` still draws
             bitrate=None if virtual else settings.bitrate, fd=settings.fd,
             data_bitrate=None if virtual else settings.data_bitrate,
             control_period=config.control_period,
             nominal_period=(config.control_period * config.timing.time_scale
                             if mode is BenchMode.REALTIME else None))
-        kwargs = {"on_message": dashboard.feed, "should_stop": lambda: dashboard.quit_requested}
+        kwargs |= {"on_message": dashboard.feed,
+                   "should_stop": lambda: dashboard.quit_requested}
     watchers = StallWatchers(out / "host_stalls") if args.watch_host else None
     if watchers is not None:
         watchers.start()
@@ -264,7 +267,7 @@ def _run_in(folder: RunFolder, args: argparse.Namespace, config: BenchConfig,  #
     finally:
         watched = watchers.stop() if watchers is not None else False
     return _finish(folder, args, config, mode, outcome, console,
-                   None if watchers is None else (watchers, watched))
+                   None if watchers is None else (watchers, watched), codec)
 
 
 def _run_nodes(args: argparse.Namespace, config: BenchConfig,  # noqa: PLR0917
@@ -284,13 +287,14 @@ def _run_nodes(args: argparse.Namespace, config: BenchConfig,  # noqa: PLR0917
                                 log_time=log_time, armed=args.arm,
                                 progress=progress, verbose=args.verbose > 0,
                                 on_started=lambda: console.print(
-                                    f"bench: nodes running, {config.steps} steps"))
+                                    f"bench: nodes running, {config.steps} steps"),
+                                **kwargs)
     return outcome
 
 
 def _finish(folder: RunFolder, args: argparse.Namespace, config: BenchConfig,  # noqa: PLR0917
             mode: BenchMode, outcome: BenchOutcome, console: Console,
-            host: tuple[StallWatchers, bool] | None) -> int:
+            host: tuple[StallWatchers, bool] | None, codec: Codec) -> int:
     out = folder.out
     folder.release_reserve()
     ended_by = outcome.ended_by
@@ -312,7 +316,7 @@ def _finish(folder: RunFolder, args: argparse.Namespace, config: BenchConfig,  #
     extra: list[str] = []
     if (mode is BenchMode.REALTIME and config.timing.max_tracking_ratio is not None
             and ended_by is EndReason.COMPLETED and metrics["steps"] == config.steps):
-        metrics["offline_twin"], extra = _twin_check(config, metrics, out)
+        metrics["offline_twin"], extra = _twin_check(config, metrics, out, codec)
     node_faults = node_fault_records(out) if config.faults else {}
     if outcome.babble is not None:
         node_faults["bench"] = outcome.babble
@@ -442,6 +446,7 @@ def recover_killed(out: Path) -> int:
     args = build_parser().parse_args(["bench", *recorded_argv(manifest)])
     config = load_config(args)
     mode = BenchMode(args.mode) if args.mode else config.timing.mode
+    codec = Codec(node_id=config.bus.node_id)
     lock = OutDirLock(out)
     lock.acquire()  # refused while the run is alive; a dead owner's lock is taken over
     try:
@@ -450,12 +455,12 @@ def recover_killed(out: Path) -> int:
         folder.release_reserve()
         outcome = BenchOutcome(
             interface="-", channel="-", transport_reason="recovered: the bench was killed",
-            work=out / "nodes", monitor=FrameReceiver(Codec()).stats, loop_wall_s=0.0,
+            work=out / "nodes", monitor=FrameReceiver(codec).stats, loop_wall_s=0.0,
             plant_exit=None, firmware_exit=None, ended_by=EndReason.KILLED,
             messages=["the `hil bench` process was killed; outputs assembled from the node "
                       "files by `hil bench --recover`"])
         args.no_plots = True
-        return _finish(folder, args, config, mode, outcome, stderr_console(), None)
+        return _finish(folder, args, config, mode, outcome, stderr_console(), None, codec)
     finally:
         lock.release()
 
@@ -495,13 +500,13 @@ def _plot_samples(samples: RecordTable) -> SimpleNamespace:
     return SimpleNamespace(**{name: table[:, i] for i, name in enumerate(SAMPLE_FIELDS)})
 
 
-def _twin_check(config: BenchConfig, metrics: dict[str, Any], out: Path) -> tuple[
-        dict[str, Any], list[str]]:
+def _twin_check(config: BenchConfig, metrics: dict[str, Any], out: Path,
+                codec: Codec) -> tuple[dict[str, Any], list[str]]:
     """The offline twin's tracking figures (streamed through a scratch folder)."""
     work = out / ".twin"
     sink = FileSink(work)
     try:
-        twin = simulate(config, sink=sink)
+        twin = simulate(config, sink=sink, codec=codec)
         sink.close()
         rows, samples, record = sink.tables()
         twin_metrics = table_metrics(config, rows, samples, record, sink.leg_transitions,

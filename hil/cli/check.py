@@ -12,7 +12,8 @@ from hil.cli.common import load_config
 from hil.config import BenchMode
 from hil.feasibility import cycle_feasibility
 from hil.link.budget import LinkCheck, background_traffic, check_link
-from hil.link.codec import GATE_COMMAND, MEASUREMENT, PWM_COMMAND, Codec, check_sensors_fit
+from hil.link.catalogue import check_sensors_fit
+from hil.link.codec import GATE_COMMAND, MEASUREMENT, PWM_COMMAND, Codec
 from hil.runtime.firmware_node import TELEMETRY_PERIOD
 
 if TYPE_CHECKING:

@@ -32,7 +32,8 @@ from hil.errors import DiskFullError, TransportError
 from hil.faults.schedule import FaultKind
 from hil.faults.schedule import Mode as FaultMode
 from hil.link.bus import shutdown_quietly
-from hil.link.codec import Codec, check_sensors_fit
+from hil.link.catalogue import check_sensors_fit
+from hil.link.codec import Codec
 from hil.link.recording import Recording
 from hil.store.files import jsonable, prepare_out_dir, write_json
 

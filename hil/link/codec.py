@@ -1,7 +1,9 @@
 """The DBC codec: dataclasses <-> (CAN ID, payload bytes), with AUTOSAR E2E.
 
-One :class:`Codec` per node process, built once from the DBC (compiled by cantools,
-message objects, E2E tables and identifiers precomputed). The hot frames
+One :class:`Codec` per node process, built once from the DBC's
+:class:`~hil.link.catalogue.Catalogue` (compiled by cantools, message objects, E2E tables,
+identifiers and scales precomputed); the codec adds what is one sender's own, its transmit
+counters (:meth:`Codec.sibling`: another sender on the same catalogue). The hot frames
 (``Measurement``, ``GateCommand``, ``PwmCommand``) go through cantools with
 ``scaling=False``, so the integer codes of :mod:`firmware_model.signals` map 1:1 onto the
 raw signal values; an offline run and a bus run see bit-identical values. Nothing packs
@@ -12,21 +14,28 @@ Identifiers: the DBC defines node 1; the codec moves every frame to ``node_id <<
 
 from __future__ import annotations
 
-import hashlib
-import importlib.resources
 import math
-from dataclasses import dataclass
-from pathlib import Path
 from typing import TYPE_CHECKING, Any
-
-import cantools
-import cantools.database
-import cantools.database.errors
 
 from firmware_model.drive import DriveState
 from firmware_model.signals import DUTY_CODE_MAX, Command, GateCommand, Measurement, PwmCommand
 from hil.errors import ConfigError
-from hil.link.e2e import E2eProfile2, E2eProfile5
+from hil.link.catalogue import (
+    BENCH_CONTROL,
+    FIRMWARE_HEARTBEAT,
+    GATE_COMMAND,
+    MEASUREMENT,
+    NODE_ID_SHIFT,
+    PLANT_HEARTBEAT,
+    PWM_COMMAND,
+    TELEMETRY_POSITION,
+    TELEMETRY_SPEED,
+    TELEMETRY_STEP,
+    TRUTH_CURRENT,
+    TRUTH_POSITION,
+    Catalogue,
+    Scaled,
+)
 from hil.link.errors import CrcError, DlcError, SignalValueError, UnknownIdError
 from hil.link.frames import (
     FAULT_SIGNALS,
@@ -51,28 +60,16 @@ from hil.link.motion import MotionCodec
 
 if TYPE_CHECKING:
     from collections.abc import Callable, Mapping
+    from pathlib import Path
 
-    from hil.config import BenchConfig
+    from hil.link.e2e import E2eProfile2, E2eProfile5
     from hil.link.motion import MotionPayload
 
-DBC_NODE_ID = 1
-"""The node id the DBC file itself is written for."""
-NODE_ID_SHIFT = 5
-"""CAN ID = node_id << NODE_ID_SHIFT | cmd (ODrive style)."""
-CMD_MASK = (1 << NODE_ID_SHIFT) - 1
-MAX_NODE_ID = (1 << (11 - NODE_ID_SHIFT)) - 1
-
-MEASUREMENT = "Measurement"
-GATE_COMMAND = "GateCommand"
-PWM_COMMAND = "PwmCommand"
-BENCH_CONTROL = "BenchControl"
-PLANT_HEARTBEAT = "PlantHeartbeat"
-FIRMWARE_HEARTBEAT = "FirmwareHeartbeat"
-TELEMETRY_POSITION = "FirmwareTelemetryPosition"
-TELEMETRY_SPEED = "FirmwareTelemetrySpeed"
-TELEMETRY_STEP = "FirmwareTelemetryStep"
-TRUTH_POSITION = "PlantTruthPosition"
-TRUTH_CURRENT = "PlantTruthCurrent"
+__all__ = [  # the message names of the catalogue too
+    "BENCH_CONTROL", "FIRMWARE_HEARTBEAT", "GATE_COMMAND", "MEASUREMENT", "PLANT_HEARTBEAT",
+    "PWM_COMMAND", "TELEMETRY_POSITION", "TELEMETRY_SPEED", "TELEMETRY_STEP",
+    "TRUTH_CURRENT", "TRUTH_POSITION", "Catalogue", "Codec", "Frame",
+]
 
 _NOT_AVAILABLE_16 = -32768
 
@@ -80,141 +77,7 @@ Frame = tuple[int, bytes]
 """(CAN identifier, payload bytes)."""
 
 
-def default_dbc_path() -> Path:
-    """Locate ``hil_pmsm.dbc``: package data ``hil/link/data`` first, then ``<repo>/dbc``.
-
-    Raises
-    ------
-    ConfigError
-        If neither exists.
-    """
-    resource = importlib.resources.files("hil.link").joinpath("data/hil_pmsm.dbc")
-    if resource.is_file():
-        return Path(str(resource))
-    repo = Path(__file__).resolve().parents[2] / "dbc" / "hil_pmsm.dbc"
-    if repo.is_file():
-        return repo
-    raise ConfigError(f"cannot find hil_pmsm.dbc (looked in package data and {repo})")
-
-
-def load_dbc(dbc_path: str | Path | None = None) -> tuple[Path, cantools.database.can.Database]:
-    """(path, database) of ``dbc_path`` (default :func:`default_dbc_path`), loaded strictly.
-
-    Raises
-    ------
-    ConfigError
-        The file cannot be read, is no valid DBC, or holds no CAN database.
-
-    Examples
-    --------
-    >>> path, db = load_dbc()
-    >>> path.name, db.get_message_by_name("Measurement").frame_id
-    ('hil_pmsm.dbc', 33)
-    """
-    path = Path(dbc_path) if dbc_path is not None else default_dbc_path()
-    try:
-        db = cantools.database.load_file(str(path), database_format="dbc", strict=True)
-    except (OSError, cantools.database.errors.Error) as exc:
-        raise ConfigError(f"cannot load DBC {path}: {exc}") from exc
-    if not isinstance(db, cantools.database.can.Database):
-        raise ConfigError(f"{path} is not a CAN database")
-    return path, db
-
-
-def layout_hash(db: cantools.database.can.Database) -> int:
-    """16-bit hash of the frame and signal layout (what the heartbeats carry as DbcHash).
-
-    Comments and attributes do not change it; any identifier, length, bit position, size,
-    signedness, type or scaling does.
-    """
-    parts: list[str] = []
-    for msg in sorted(db.messages, key=lambda m: m.frame_id):
-        parts.append(f"{msg.name}:{msg.frame_id}:{msg.length}")
-        for sig in sorted(msg.signals, key=lambda s: s.start):
-            parts.append(
-                f" {sig.name},{sig.start},{sig.length},{sig.byte_order},{sig.is_signed},"
-                f"{sig.is_float},{sig.scale!r},{sig.offset!r}"
-            )
-    digest = hashlib.sha256("\n".join(parts).encode()).digest()
-    return int.from_bytes(digest[-2:], "big")
-
-
-@dataclass(frozen=True, slots=True)
-class _Scaled:
-    """Raw limits and scale of one integer signal (offset 0 throughout the DBC)."""
-
-    scale: float
-    raw_min: int
-    raw_max: int
-
-    def to_raw(self, value: float) -> int:
-        raw = round(value / self.scale)
-        return self.raw_min if raw < self.raw_min else min(raw, self.raw_max)
-
-
-def _scaled(msg: Any, name: str, *, reserve_min: bool = False) -> _Scaled:
-    sig = msg.get_signal_by_name(name)
-    lo, hi = (
-        (-(1 << (sig.length - 1)), (1 << (sig.length - 1)) - 1)
-        if sig.is_signed
-        else (
-            0,
-            (1 << sig.length) - 1,
-        )
-    )
-    return _Scaled(float(sig.scale), lo + 1 if reserve_min else lo, hi)
-
-
-@dataclass(frozen=True, slots=True)
-class SensorLayout:
-    """The sensor codes the DBC's Measurement carries (the single source of truth).
-
-    ============== ==== ==============================================
-    adc_bits       -    width of the signed ADC code (``I_a``, ``I_b``)
-    adc_lsb        A    current per ADC code (the signals' scale)
-    adc_code_min   -    lowest code (-2**(adc_bits-1))
-    adc_code_max   -    highest code (2**(adc_bits-1) - 1)
-    encoder_counts -    encoder counts per turn (2**width of ``Encoder``)
-    ============== ==== ==============================================
-    """
-
-    adc_bits: int
-    adc_lsb: float
-    adc_code_min: int
-    adc_code_max: int
-    encoder_counts: int
-
-
-def check_sensors_fit(config: BenchConfig, codec: Codec) -> None:
-    """Refuse (ConfigError, exit 2) a ``[sensors]`` model the DBC's Measurement cannot carry.
-
-    The offline twin would quantise with the config's ADC and encoder while the bus carries
-    the DBC's codes: the two must be the same model, so a mismatch is an error naming both.
-
-    Examples
-    --------
-    >>> from hil.config import BenchConfig
-    >>> check_sensors_fit(BenchConfig.from_toml("bench_configs/paper_foc.toml"), Codec())
-    """
-    s, d = config.sensors, codec.sensor_layout
-    where = f"{config.path or config.name}: [sensors]"
-    dbc = f"the DBC {codec.dbc_path.name}"
-    problems = []
-    if s.adc_bits != d.adc_bits:
-        problems.append(f"adc_bits = {s.adc_bits}, but {dbc} has Measurement.I_a/I_b as "
-                        f"{d.adc_bits}-bit codes")
-    if not math.isclose(s.adc_lsb, d.adc_lsb, rel_tol=1e-9, abs_tol=0.0):
-        problems.append(f"adc_lsb = {s.adc_lsb!r} A, but {dbc} scales Measurement.I_a/I_b by "
-                        f"{d.adc_lsb!r} A per code")
-    if s.encoder_counts != d.encoder_counts:
-        problems.append(f"encoder_counts = {s.encoder_counts}, but {dbc} has Measurement."
-                        f"Encoder for {d.encoder_counts} counts per turn")
-    if problems:
-        raise ConfigError(f"{where} does not fit the bus: " + "; ".join(problems)
-                          + " (change the config, or the DBC and every node with it)")
-
-
-def _saturating(value: float, s: _Scaled) -> int:
+def _saturating(value: float, s: Scaled) -> int:
     if math.isnan(value):
         return 0
     if math.isinf(value):
@@ -247,39 +110,35 @@ class Codec:
     Measurement(counter=7, i_a_code=-32, i_b_code=64, encoder_count=1000)
     """
 
-    def __init__(self, dbc_path: str | Path | None = None, *, node_id: int = 1) -> None:
-        if not 0 <= node_id <= MAX_NODE_ID:
-            raise ConfigError(f"node_id must be 0..{MAX_NODE_ID}, got {node_id!r}")
-        path, db = load_dbc(dbc_path)
-        self.dbc_path = path
-        self.node_id = node_id
-        self.database = db
-        self.layout_hash = layout_hash(db)
-        self._msgs: dict[str, Any] = {}
-        self.frame_ids: Mapping[str, int] = {}
-        ids: dict[str, int] = {}
-        for msg in db.messages:
-            if msg.is_extended_frame or msg.frame_id >> NODE_ID_SHIFT != DBC_NODE_ID:
-                raise ConfigError(
-                    f"{path}: message {msg.name} has id {msg.frame_id:#x}, not a node-"
-                    f"{DBC_NODE_ID} standard id"
-                )
-            self._msgs[msg.name] = msg
-            ids[msg.name] = (node_id << NODE_ID_SHIFT) | (msg.frame_id & CMD_MASK)
-        self.frame_ids = ids
-        self.names: Mapping[int, str] = {fid: name for name, fid in ids.items()}
-        self.lengths: Mapping[str, int] = {m.name: int(m.length) for m in db.messages}
+    def __init__(self, dbc_path: str | Path | None = None, *, node_id: int = 1,
+                 catalogue: Catalogue | None = None) -> None:
+        cat = catalogue if catalogue is not None else Catalogue(dbc_path, node_id=node_id)
+        self.catalogue = cat
+        """The DBC's messages and layout (shared with :meth:`sibling` codecs)."""
+        self.dbc_path = cat.dbc_path
+        self.node_id = cat.node_id
+        self.database = cat.database
+        self.layout_hash = cat.layout_hash
+        self.frame_ids: Mapping[str, int] = cat.frame_ids
+        self.names: Mapping[int, str] = cat.names
+        self.lengths: Mapping[str, int] = cat.lengths
+        self.e2e: Mapping[str, E2eProfile5 | E2eProfile2] = cat.e2e
+        self.sensor_layout = cat.sensor_layout
+        self._msgs = cat.messages
+        self._init_hot_paths()
+        self._tx_counter: dict[str, int] = dict.fromkeys(cat.frame_ids, 0)
         try:
-            self._init_hot_paths()
+            self.motion = MotionCodec(self._msgs, cat.frame_ids, self.next_counter,
+                                      self.set_counter)
         except KeyError as exc:
-            raise ConfigError(f"{path}: missing message or signal {exc}") from exc
-        self._tx_counter: dict[str, int] = dict.fromkeys(ids, 0)
-        try:
-            self.motion = MotionCodec(self._msgs, ids, self.next_counter, self.set_counter)
-        except KeyError as exc:
-            raise ConfigError(f"{path}: missing message or signal {exc}") from exc
+            raise ConfigError(f"{cat.dbc_path}: missing message or signal {exc}") from exc
         for fid, dec in self.motion.decoders().items():
             self._decoders[fid] = self._motion_decoder(dec)
+
+    def sibling(self) -> Codec:
+        """Another sender's codec on the same catalogue: its own transmit counters, nothing
+        loaded again (a node's copy of its peer's sender, the offline twin's two nodes)."""
+        return Codec(catalogue=self.catalogue)
 
     def _motion_decoder(
         self, dec: Callable[[int, bytes], tuple[str, int, MotionPayload]]
@@ -291,6 +150,7 @@ class Codec:
 
     # ------------------------------------------------------------------ setup
     def _init_hot_paths(self) -> None:
+        cat = self.catalogue
         m = self._msgs
         self._m_meas = m[MEASUREMENT]
         self._m_gate = m[GATE_COMMAND]
@@ -303,37 +163,26 @@ class Codec:
         self._m_xpos = m[TRUTH_POSITION]
         self._m_xcur = m[TRUTH_CURRENT]
         ids = self.frame_ids
-        self.e2e: Mapping[str, E2eProfile5 | E2eProfile2] = {
-            MEASUREMENT: E2eProfile5(ids[MEASUREMENT]),
-            GATE_COMMAND: E2eProfile5(ids[GATE_COMMAND]),
-            BENCH_CONTROL: E2eProfile5(ids[BENCH_CONTROL]),
-            PLANT_HEARTBEAT: E2eProfile5(ids[PLANT_HEARTBEAT]),
-            FIRMWARE_HEARTBEAT: E2eProfile5(ids[FIRMWARE_HEARTBEAT]),
-            PWM_COMMAND: E2eProfile2(tuple((ids[PWM_COMMAND] + c) % 256 for c in range(16))),
-        }
         self._p_meas = self.e2e[MEASUREMENT]
         self._p_gate = self.e2e[GATE_COMMAND]
         self._p_ctrl = self.e2e[BENCH_CONTROL]
         self._p_pwm = self.e2e[PWM_COMMAND]
-        adc = _scaled(self._m_meas, "I_a")
-        if _scaled(self._m_meas, "I_b") != adc:
-            raise ConfigError(f"{self.dbc_path}: Measurement.I_a and I_b differ in layout")
-        enc = self._m_meas.get_signal_by_name("Encoder")
-        self.sensor_layout = SensorLayout(
-            adc_bits=int(self._m_meas.get_signal_by_name("I_a").length), adc_lsb=adc.scale,
-            adc_code_min=adc.raw_min, adc_code_max=adc.raw_max,
-            encoder_counts=1 << int(enc.length))
-        self._adc_min, self._adc_max = adc.raw_min, adc.raw_max
-        self._encoder_max = self.sensor_layout.encoder_counts - 1
+        layout = self.sensor_layout
+        self._adc_min, self._adc_max = layout.adc_code_min, layout.adc_code_max
+        self._encoder_max = layout.encoder_counts - 1
         self._p_hb = {ids[PLANT_HEARTBEAT]: self.e2e[PLANT_HEARTBEAT],
                       ids[FIRMWARE_HEARTBEAT]: self.e2e[FIRMWARE_HEARTBEAT]}
-        self._s_omega = _scaled(self._m_tspd, "OmegaRef")
-        self._s_tload_hat = _scaled(self._m_tspd, "TLoadHat", reserve_min=True)
-        self._s_alpha = _scaled(self._m_tspd, "AlphaRef")
-        self._s_compute = _scaled(self._m_tstep, "ComputeTime")
-        self._s_tload = _scaled(self._m_xpos, "TLoad", reserve_min=True)
-        self._s_idq = _scaled(self._m_xcur, "I_d")
-        self._s_uptime = {msg.name: _scaled(msg, "Uptime") for msg in self._m_hb.values()}
+        self._s_omega_ref = cat.scale(TELEMETRY_SPEED, "OmegaRef")
+        self._s_omega_hat = cat.scale(TELEMETRY_SPEED, "OmegaHat")
+        self._s_tload_hat = cat.scale(TELEMETRY_SPEED, "TLoadHat")
+        self._s_alpha = cat.scale(TELEMETRY_SPEED, "AlphaRef")
+        self._s_compute = cat.scale(TELEMETRY_STEP, "ComputeTime")
+        self._s_omega = cat.scale(TRUTH_POSITION, "Omega")
+        self._s_tload = cat.scale(TRUTH_POSITION, "TLoad")
+        self._s_i_d = cat.scale(TRUTH_CURRENT, "I_d")
+        self._s_i_q = cat.scale(TRUTH_CURRENT, "I_q")
+        self._s_uptime = {msg.name: cat.scale(msg.name, "Uptime")
+                          for msg in self._m_hb.values()}
         self._decoders: dict[int, Callable[[int, bytes, float], DecodedFrame]] = {
             ids[MEASUREMENT]: self._dec_measurement,
             ids[GATE_COMMAND]: self._dec_gate,
@@ -509,7 +358,6 @@ class Codec:
             padding=False,
             strict=False,
         )
-        so = self._s_omega
         tl = (
             _NOT_AVAILABLE_16
             if math.isnan(t.t_load_hat)
@@ -517,8 +365,8 @@ class Codec:
         )
         spd = self._m_tspd.encode(
             {
-                "OmegaRef": _saturating(t.omega_ref, so),
-                "OmegaHat": _saturating(t.omega_hat, so),
+                "OmegaRef": _saturating(t.omega_ref, self._s_omega_ref),
+                "OmegaHat": _saturating(t.omega_hat, self._s_omega_hat),
                 "TLoadHat": tl,
                 "AlphaRef": _saturating(t.alpha_ref, self._s_alpha),
             },
@@ -558,8 +406,8 @@ class Codec:
         )
         cur = self._m_xcur.encode(
             {
-                "I_d": _saturating(x.i_d, self._s_idq),
-                "I_q": _saturating(x.i_q, self._s_idq),
+                "I_d": _saturating(x.i_d, self._s_i_d),
+                "I_q": _saturating(x.i_q, self._s_i_q),
                 "MeasCounter": x.meas_counter & 0xFF,
                 "Vector": _vector_raw(x.vector),
             },
@@ -694,11 +542,10 @@ class Codec:
 
     def _dec_tspd(self, frame_id: int, data: bytes, ts: float) -> DecodedFrame:
         r = self._raw(self._m_tspd, frame_id, data)
-        so = self._s_omega.scale
         tl = r["TLoadHat"]
         p = TelemetrySpeed(
-            omega_ref=r["OmegaRef"] * so,
-            omega_hat=r["OmegaHat"] * so,
+            omega_ref=r["OmegaRef"] * self._s_omega_ref.scale,
+            omega_hat=r["OmegaHat"] * self._s_omega_hat.scale,
             t_load_hat=math.nan if tl == _NOT_AVAILABLE_16 else tl * self._s_tload_hat.scale,
             alpha_ref=r["AlphaRef"] * self._s_alpha.scale,
         )
@@ -725,10 +572,9 @@ class Codec:
 
     def _dec_xcur(self, frame_id: int, data: bytes, ts: float) -> DecodedFrame:
         r = self._raw(self._m_xcur, frame_id, data)
-        s = self._s_idq.scale
         p = TruthCurrent(
-            i_d=r["I_d"] * s,
-            i_q=r["I_q"] * s,
+            i_d=r["I_d"] * self._s_i_d.scale,
+            i_q=r["I_q"] * self._s_i_q.scale,
             meas_counter=r["MeasCounter"],
             vector=_vector_value(r["Vector"], frame_id),
         )

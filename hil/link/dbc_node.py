@@ -13,7 +13,7 @@ import re
 from typing import TYPE_CHECKING
 
 from hil.errors import ConfigError
-from hil.link.codec import CMD_MASK, DBC_NODE_ID, MAX_NODE_ID, NODE_ID_SHIFT, load_dbc
+from hil.link.catalogue import CMD_MASK, DBC_NODE_ID, MAX_NODE_ID, NODE_ID_SHIFT, load_dbc
 
 if TYPE_CHECKING:
     from pathlib import Path

@@ -285,6 +285,7 @@ def run_bench(
     should_stop: Callable[[], bool] | None = None,
     on_started: Callable[[], None] | None = None,
     stop_grace: float = 1.0,
+    codec: Codec | None = None,
 ) -> BenchOutcome:
     """Run plant and firmware as two processes on the configured bus until either ends.
 
@@ -295,7 +296,8 @@ def run_bench(
 
     ``on_message`` sees every frame the monitor drains (a dashboard's feed);
     ``should_stop`` is polled by the loop, True stops the run as Ctrl-C does;
-    ``on_started`` is called once, when the first measurement is on the bus.
+    ``on_started`` is called once, when the first measurement is on the bus. ``codec`` is
+    the caller's (the process's one; default: built here).
     ``log_file`` records every frame the monitor sees (python-can's writer for its suffix,
     timestamps per ``log_time``); it is finalised whatever ends the run. The children get
     ``settings`` (with ``auto`` resolved) unchanged, as one ``--bus-settings`` argument, and
@@ -309,7 +311,8 @@ def run_bench(
                   "rt_plant.json", "rt_firmware.json"):
         (work / stale).unlink(missing_ok=True)
     steps = config.steps
-    codec = Codec(node_id=settings.node_id)
+    if codec is None:
+        codec = Codec(node_id=settings.node_id)
     monitor_rx = FrameReceiver(codec, max_delta=config.link.e2e_max_delta_counter,
                                min_ok=config.link.e2e_min_ok_to_valid)
     children = _Children()
@@ -339,7 +342,7 @@ def run_bench(
             babble_bus = open_armed_bus(node_settings, armed=armed,
                                         what="babble frames (a fault flood)")
             stack.callback(shutdown_quietly, babble_bus)
-            babble = BabbleNode(config, babble_bus, Codec(node_id=settings.node_id))
+            babble = BabbleNode(config, babble_bus, codec.sibling())
             stack.callback(babble.stop)
         signals = _DeferredSignals()
         stack.callback(signals.restore)

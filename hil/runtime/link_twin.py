@@ -258,8 +258,8 @@ def placeholder_command(pwm: bool, counter: int) -> Command:
 
 
 def run_twin(config: BenchConfig, plant: Any, steps: int,
-             progress: ProgressCallback | None = None) -> tuple[FirmwareRecord, TwinResult,
-                                                                bool]:
+             progress: ProgressCallback | None = None, *,
+             codec: Codec | None = None) -> tuple[FirmwareRecord, TwinResult, bool]:
     """Run ``steps`` steps of ``plant`` (a started :class:`PlantEmulator`) with link faults.
 
     Returns the firmware record (one row per step), the edges' view and whether Ctrl-C
@@ -271,7 +271,9 @@ def run_twin(config: BenchConfig, plant: Any, steps: int,
     pwm = config.firmware.kind is ControllerKind.FOC
     period = config.control_period
     seed = config.scenario.seed
-    codec_p, codec_f = Codec(node_id=node_id), Codec(node_id=node_id)
+    # the two senders' codecs: one catalogue (``codec``'s, if given), their own counters
+    base = codec if codec is not None else Codec(node_id=node_id)
+    codec_p, codec_f = base.sibling(), base.sibling()
     p_inj = node_injectors(config.faults, codec_p, "plant", pwm=pwm, period=period, seed=seed)
     f_inj = node_injectors(config.faults, codec_f, "firmware", pwm=pwm, period=period,
                            seed=seed)

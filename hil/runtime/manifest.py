@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from hil import __version__
-from hil.link.codec import default_dbc_path
+from hil.link.catalogue import default_dbc_path
 from hil.store.files import jsonable, write_json
 
 if TYPE_CHECKING:

@@ -258,7 +258,8 @@ def kernel_state(firmware: Firmware) -> tuple[FloatBuffer, IntBuffer, bool]:
 
 def simulate(config: BenchConfig, progress: ProgressCallback | None = None,
              sink: RunSink | None = None, *,
-             faults: PlantFaultSchedule | None = None) -> RunResult:
+             faults: PlantFaultSchedule | None = None,
+             codec: Codec | None = None) -> RunResult:
     """Run the scenario of ``config`` offline (with the physical ``faults``; default: those
     of the config's fault schedule) and return what it produced.
 
@@ -272,15 +273,16 @@ def simulate(config: BenchConfig, progress: ProgressCallback | None = None,
     and receives the scenario's moves and commands from the sequencer at the very steps
     a bus run sends them (:mod:`hil.runtime.sequencer`). Stretches in which the drive runs
     go through the compiled loop in chunks cut at every such event (and fault step);
-    disabled steps are handled one by one (a chunk of one step each).
+    disabled steps are handled one by one (a chunk of one step each). ``codec`` is the
+    caller's (its DBC's scales quantise the moves; default: built here).
     """
     if config.faults.link:
-        return _simulate_link_faults(config, progress, sink)
+        return _simulate_link_faults(config, progress, sink, codec)
     t_build = time.perf_counter()
     plant = build_plant(config, faults)
     firmware = build_firmware(config.firmware)
     drive = Drive(firmware, quick_stop_alpha=config.firmware.quick_stop_alpha)
-    items = schedule(config, Codec())
+    items = schedule(config, codec if codec is not None else Codec())
     arms = enable_steps(items)
     na = 0
     steps = config.steps
@@ -411,7 +413,7 @@ class FileSink:
 
 
 def _simulate_link_faults(config: BenchConfig, progress: ProgressCallback | None,
-                          sink: RunSink | None) -> RunResult:
+                          sink: RunSink | None, codec: Codec | None = None) -> RunResult:
     """The twin of a lockstep run with link faults: frames through both nodes' edges.
 
     It keeps the run in memory (link-fault runs are test-length); with a ``sink`` the
@@ -424,7 +426,7 @@ def _simulate_link_faults(config: BenchConfig, progress: ProgressCallback | None
     start = time.perf_counter()
     plant.start()
     plant.reserve(steps)
-    record, twin, interrupted = run_twin(config, plant, steps, progress)
+    record, twin, interrupted = run_twin(config, plant, steps, progress, codec=codec)
     wall = time.perf_counter() - start
     if progress is not None and not interrupted:
         progress(steps, steps)

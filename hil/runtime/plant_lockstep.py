@@ -7,7 +7,7 @@ from typing import TYPE_CHECKING
 
 from firmware_model.signals import GateCommand, Measurement, PwmCommand
 from hil.errors import TransportError
-from hil.link.codec import GATE_COMMAND, MEASUREMENT, PWM_COMMAND, Codec
+from hil.link.codec import GATE_COMMAND, MEASUREMENT, PWM_COMMAND
 from hil.link.faults import node_injectors
 from hil.link.frames import NodeState
 from hil.runtime.link_twin import (
@@ -52,8 +52,7 @@ class LockstepFaultLoop:
         timing = node.timing
         cfg = node.config
         pwm = emulator.pwm
-        node_id = link.codec.node_id
-        shadow_codec = Codec(node_id=node_id)
+        shadow_codec = link.codec.sibling()  # the firmware's sender: its own counters
         fw_view = firmware_receiver(cfg, shadow_codec)
         fw_request = SafeRequest(cfg.link.max_invalid_measurements)
         fw_tx = node_injectors(cfg.faults, shadow_codec, "firmware", pwm=pwm,

@@ -1,6 +1,7 @@
 """The config travels once: `hil bench` validates the effective config (every override and
 the mode applied to the object), serialises it once, and each node process runs with exactly
-that object instead of re-reading the TOML and re-applying command-line strings.
+that object instead of re-reading the TOML and re-applying command-line strings; and each
+process loads the DBC once (one :class:`~hil.link.codec.Codec`, siblings share its catalogue).
 
 Each node writes the config it received (``nodes/plant_config.json``,
 ``nodes/firmware_config.json``) from its own process; the parent writes ``manifest.json``
@@ -42,7 +43,7 @@ def test_bench_mode_realtime_on_a_lockstep_config_reaches_every_node_and_output(
         tmp_path: Path) -> None:
     config_path = _lockstep_config(tmp_path)
     out = tmp_path / "run"
-    proc = subprocess.run([*HIL, "bench", str(config_path), "--mode", "realtime",
+    proc = subprocess.run([*HIL, "-v", "bench", str(config_path), "--mode", "realtime",
                            "--duration", str(DURATION_S), "--seed", "3", "--out", str(out),
                            "--no-progress", "--no-plots"],
                           capture_output=True, text=True, timeout=500, check=False, cwd=ROOT)
@@ -64,6 +65,13 @@ def test_bench_mode_realtime_on_a_lockstep_config_reaches_every_node_and_output(
     expected = with_mode(BenchConfig.from_toml(config_path).with_duration(DURATION_S)
                          .with_seed(3), BenchMode.REALTIME)
     assert load_effective_config(out / "nodes" / EFFECTIVE_CONFIG_FILE) == expected
+    # one Codec per process: each loaded and compiled the DBC once (its catalogue's log
+    # line, -v), the parent (bus monitor, offline twin, checks) and both nodes
+    loaded = "hil.link.catalogue: DBC "
+    assert proc.stderr.count(loaded) == 1, proc.stderr
+    for role in ("plant", "firmware"):
+        log = (out / "nodes" / f"{role}.log").read_text(encoding="utf-8")
+        assert log.count(loaded) == 1, (role, log)
 
 
 def test_a_node_refuses_an_unreadable_effective_config(tmp_path: Path) -> None:

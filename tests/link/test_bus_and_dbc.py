@@ -20,7 +20,8 @@ from hil.link.bus import (
     resolve_auto,
     socketcan_available,
 )
-from hil.link.codec import Codec, default_dbc_path, layout_hash
+from hil.link.catalogue import default_dbc_path, layout_hash
+from hil.link.codec import Codec
 from hil.link.receiver import FrameReceiver
 
 REPO = Path(__file__).resolve().parents[2]

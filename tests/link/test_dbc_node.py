@@ -10,7 +10,8 @@ import cantools
 import pytest
 
 from firmware_model.signals import GateCommand, Measurement, PwmCommand
-from hil.link.codec import Codec, default_dbc_path
+from hil.link.catalogue import default_dbc_path
+from hil.link.codec import Codec
 from hil.link.frames import BenchCommand, BenchControl
 
 if TYPE_CHECKING:

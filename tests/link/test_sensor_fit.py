@@ -11,7 +11,8 @@ import pytest
 
 from hil.config import BenchConfig
 from hil.errors import ConfigError
-from hil.link.codec import Codec, check_sensors_fit
+from hil.link.catalogue import check_sensors_fit
+from hil.link.codec import Codec
 from tests.shipped import config_text
 
 ROOT = Path(__file__).resolve().parents[2]

@@ -14,7 +14,8 @@ import cantools
 import pytest
 
 from hil.config import BenchConfig
-from hil.link.codec import Codec, default_dbc_path
+from hil.link.catalogue import default_dbc_path
+from hil.link.codec import Codec
 from hil.link.recording import FORMATS
 
 HIL = [sys.executable, "-m", "hil.cli.main"]
