@@ -42,7 +42,6 @@ Examples
 
 from __future__ import annotations
 
-import math
 from typing import TYPE_CHECKING, Protocol
 
 from firmware_model import ekf as _ekf
@@ -53,9 +52,7 @@ from firmware_model.clock import busy_wait
 from firmware_model.config import ControllerKind, FirmwareConfig
 from firmware_model.foc import FocFirmware
 from firmware_model.jit import JIT, float_buffer, int_buffer, kernel
-from firmware_model.predictor import State, model_params
 from firmware_model.ramp import RampGenerator
-from firmware_model.sensors import EncoderUnwrapper
 from firmware_model.signals import Command, FirmwareLog, GateCommand, Measurement
 from firmware_model.transforms import state_voltages
 
@@ -64,6 +61,7 @@ if TYPE_CHECKING:
 
     from firmware_model.config import ProfileEntry
     from firmware_model.jit import FloatBuffer, IntBuffer
+    from firmware_model.predictor import State
 
 # MPC-specific float fields (after the common header of firmware_model.workspace)
 _W = _w.COMMON_END  # w1..w4 (w1 unused by P+MPC)
@@ -264,25 +262,14 @@ class MpcFirmware(_w.WorkspaceFirmware):
         back = _lo.back_steps(cfg.t_s)
         observer = t.q_t_load_quiet > 0.0
         values = [0.0] * (_w.OBS + (_lo.block_size(back) if observer else 0))
-        values[_w.MP:_w.MP + 9] = model_params(cfg.motor, cfg.t_s)
+        ints = [0] * _w.INT_SIZE
+        _w.estimator_values(values, ints, cfg, cfg.t_s, 1.0)
         if observer:
             values[_w.OBS:_w.OBS + _lo.RING] = _lo.parameters(cfg, t)
-        values[_w.Q:_w.Q + 4] = (t.q_i, t.q_omega, t.q_theta, t.q_t_load)
-        values[_w.R:_w.R + 2] = (t.r_i, t.r_theta)
-        values[_w.LSB] = cfg.sensors.adc_lsb
-        values[_w.RAD] = EncoderUnwrapper(cfg.sensors.encoder_counts).radians_per_count
-        values[_w.ENC_OFF] = cfg.encoder_offset
-        values[_w.J_EPS] = t.j_uncertainty * cfg.motor.j_rotor
-        values[_w.U_DC] = cfg.u_dc
-        values[_w.I_MAX] = cfg.i_max
         values[_W:_W + 4] = (w.w1, w.w2, w.w3, w.w4)
         values[_KP] = cfg.position_kp
         values[_UAB:_UAB + 16] = [v for pair in state_voltages(cfg.u_dc) for v in pair]
-        ints = [0] * _w.INT_SIZE
-        ints[_w.DELAY] = cfg.actuation_delay_steps
-        ints[_w.MISSED_HOLDS] = 1 if cfg.missed_holds else 0
         ints[_w.POSITION] = 1 if cfg.kind is ControllerKind.MPC_POSITION else 0
-        ints[_w.ENC_N] = cfg.sensors.encoder_counts
         ints[_w.OBS_ON] = 1 if observer else 0
         ints[_w.OBS_BACK] = back
         _w.add_stimuli(values, ints, cfg.stimuli)
@@ -293,34 +280,9 @@ class MpcFirmware(_w.WorkspaceFirmware):
             mpc_step(float_buffer(self._ws), int_buffer(self._iw), 0, 0, 0, 1)
         self.reset()
 
-    @property
-    def kernel_state(self) -> tuple[FloatBuffer, IntBuffer]:
-        """The workspace ``(ws, iw)`` that :func:`mpc_step` advances (shared, not a copy)."""
-        return self._ws, self._iw
-
-    def reset(self) -> None:
-        """Back to the state before the first step."""
-        ws, iw = self._ws, self._iw
-        iw[_w.K] = 0
-        iw[_w.GAPS] = 0
-        iw[_w.GAP_PERIODS] = 0
-        iw[_w.ENC_LAST] = -1
-        iw[_w.ENC_TOTAL] = 0
-        self._restart_estimator()
-        _w.store_log(ws, iw, 0.0, False)
-
-    def _restart_estimator(self) -> None:
-        ws, iw = self._ws, self._iw
-        iw[_w.VEC] = 0
-        iw[_w.INIT] = 1
-        P0 = _ekf.initial_covariance(self._cfg.ekf)
-        for i in range(5):
-            ws[_w.X + i] = 0.0
-            ws[_w.XC + i] = 0.0
-        for i in range(15):
-            ws[_w.P + i] = P0[i]
-            ws[_w.PC + i] = P0[i]
-        ws[_w.LOG + 8] = math.nan
+    def _restart_outputs(self) -> None:
+        """Vector 000 until the next step chooses one."""
+        self._iw[_w.VEC] = 0
 
     def idle(self, meas: Measurement, periods: int = 1) -> GateCommand:
         """A disabled step: no control, vector 000 with ``enable`` = 0 (the power stage is
@@ -329,24 +291,6 @@ class MpcFirmware(_w.WorkspaceFirmware):
                      periods)
         self._iw[_w.VEC] = 0
         return GateCommand(meas.counter, 0, False)
-
-    def restart(self, meas: Measurement) -> float:
-        """Restart the estimator from ``meas`` at this step (time base kept); returns the
-        measured position, rad (the drive holds its reference there)."""
-        theta = _w.measured_outputs(self._ws, self._iw, meas.i_a_code, meas.i_b_code,
-                                    meas.encoder_count)[2]
-        self._restart_estimator()
-        return float(theta)
-
-    @property
-    def steps(self) -> int:
-        """Control periods since the last reset (steps handled plus periods bridged)."""
-        return int(self._iw[_w.K])
-
-    @property
-    def log(self) -> FirmwareLog:
-        """References at ``t_k``, corrected estimates at ``t_k``, winning cost."""
-        return FirmwareLog(*_w.read_block(self._ws, _w.LOG, _w.LOG_SIZE))
 
     def step(self, meas: Measurement, periods: int = 1) -> GateCommand:
         """Handle the measurement sampled ``periods`` control periods after the previous one

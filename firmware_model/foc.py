@@ -67,16 +67,15 @@ from firmware_model import workspace as _w
 from firmware_model.clock import busy_wait
 from firmware_model.config import ControllerKind, FirmwareConfig
 from firmware_model.jit import JIT, float_buffer, int_buffer, kernel
-from firmware_model.predictor import State, model_params
 from firmware_model.ramp import RampGenerator
-from firmware_model.sensors import EncoderUnwrapper
-from firmware_model.signals import FirmwareLog, PwmCommand
+from firmware_model.signals import PwmCommand
 from firmware_model.stimulus import stimulus_at
 from firmware_model.svpwm import limit_voltage, mean_voltage, modulate
 
 if TYPE_CHECKING:
 
     from firmware_model.jit import FloatBuffer, IntBuffer
+    from firmware_model.predictor import State
     from firmware_model.signals import Measurement
 
 _SQRT3 = math.sqrt(3.0)
@@ -235,6 +234,7 @@ class FocFirmware(_w.WorkspaceFirmware):
     """
 
     __slots__ = ("_cfg", "_extra", "_iw", "_ws")
+    _PWM = True
 
     def __init__(self, cfg: FirmwareConfig) -> None:
         if cfg.kind is not ControllerKind.FOC:
@@ -244,28 +244,14 @@ class FocFirmware(_w.WorkspaceFirmware):
         dt = cfg.control_period
         segments = RampGenerator(cfg.moves, theta0=cfg.encoder_offset).segments
         values = [0.0] * (_w.SEG + 4 * _w.MAX_SEGMENTS)
-        values[_w.MP:_w.MP + 9] = model_params(cfg.motor, dt)
-        t = cfg.ekf
+        ints = [0] * _w.INT_SIZE
         # q_* are per MPC step t_s. The filter's gains depend on q / (r dt^2) (the ratio of
         # the process- to the measurement-noise densities, q / dt over r dt), and r is per
         # sample: (dt / t_s)^2 keeps the observer's dynamics, in seconds, those of t_s.
-        scale = (dt / cfg.t_s) ** 2
-        values[_w.Q:_w.Q + 4] = (t.q_i * scale, t.q_omega * scale, t.q_theta * scale,
-                                 t.q_t_load * scale)
-        values[_w.R:_w.R + 2] = (t.r_i, t.r_theta)
-        values[_w.LSB] = cfg.sensors.adc_lsb
-        values[_w.RAD] = EncoderUnwrapper(cfg.sensors.encoder_counts).radians_per_count
-        values[_w.ENC_OFF] = cfg.encoder_offset
-        values[_w.J_EPS] = t.j_uncertainty * cfg.motor.j_rotor
-        values[_w.U_DC] = cfg.u_dc
-        values[_w.I_MAX] = cfg.i_max
+        _w.estimator_values(values, ints, cfg, dt, (dt / cfg.t_s) ** 2)
         g = cfg.foc
         values[_POS_KP:_POS_KP + 5] = (g.position_kp, g.speed_kp, g.speed_ki, g.current_kp,
                                        g.current_ki)
-        ints = [0] * _w.INT_SIZE
-        ints[_w.DELAY] = cfg.actuation_delay_steps
-        ints[_w.MISSED_HOLDS] = 1 if cfg.missed_holds else 0
-        ints[_w.ENC_N] = cfg.sensors.encoder_counts
         _w.add_stimuli(values, ints, cfg.stimuli)
         self._ws = float_buffer(values)
         self._iw = int_buffer(ints)
@@ -274,25 +260,9 @@ class FocFirmware(_w.WorkspaceFirmware):
             foc_step(float_buffer(self._ws), int_buffer(self._iw), 0, 0, 0, 1)
         self.reset()
 
-    @property
-    def kernel_state(self) -> tuple[FloatBuffer, IntBuffer]:
-        """The workspace ``(ws, iw)`` that :func:`foc_step` advances (shared, not a copy)."""
-        return self._ws, self._iw
-
-    def reset(self) -> None:
-        """Back to the state before the first step (integrators zero, duties 50 %)."""
+    def _restart_outputs(self) -> None:
+        """50 % duties (zero voltage), integrators zero."""
         ws, iw = self._ws, self._iw
-        iw[_w.K] = 0
-        iw[_w.GAPS] = 0
-        iw[_w.GAP_PERIODS] = 0
-        iw[_w.ENC_LAST] = -1
-        iw[_w.ENC_TOTAL] = 0
-        self._restart_estimator()
-        _w.store_log(ws, iw, 0.0, True)
-
-    def _restart_estimator(self) -> None:
-        ws, iw = self._ws, self._iw
-        iw[_w.INIT] = 1
         codes = modulate(0.0, 0.0, self._cfg.u_dc)
         for i in range(3):
             iw[_w.CODES + i] = codes[i]
@@ -301,19 +271,6 @@ class FocFirmware(_w.WorkspaceFirmware):
         ws[_INT_W] = 0.0
         ws[_INT_D] = 0.0
         ws[_INT_Q] = 0.0
-        P0 = _ekf.initial_covariance(self._cfg.ekf)
-        for i in range(5):
-            ws[_w.X + i] = 0.0
-            ws[_w.XC + i] = 0.0
-        for i in range(15):
-            ws[_w.P + i] = P0[i]
-            ws[_w.PC + i] = P0[i]
-        ws[_w.LOG + 8] = math.nan
-
-    @property
-    def steps(self) -> int:
-        """Steps handled since the last reset."""
-        return int(self._iw[_w.K])
 
     def idle(self, meas: Measurement, periods: int = 1) -> PwmCommand:
         """A disabled step: no control, 50 % duties (zero voltage) with ``enable`` = 0 (the
@@ -327,24 +284,6 @@ class FocFirmware(_w.WorkspaceFirmware):
         self._ws[_UAB] = 0.0
         self._ws[_UAB + 1] = 0.0
         return PwmCommand(meas.counter, codes[0], codes[1], codes[2], False)
-
-    def restart(self, meas: Measurement) -> float:
-        """Restart estimator and integrators from ``meas`` at this step; the measured
-        position, rad."""
-        theta = _w.measured_outputs(self._ws, self._iw, meas.i_a_code, meas.i_b_code,
-                                    meas.encoder_count)[2]
-        self._restart_estimator()
-        return float(theta)
-
-    @property
-    def log(self) -> FirmwareLog:
-        """References and corrected estimates at ``t_k``; cost NaN (no cost in FOC).
-
-        ``t_load_hat`` is NaN (docs/design/spec.md §5 fixes it for FOC); the estimate the speed
-        loop feeds
-        forward is available through :attr:`state_estimate`.
-        """
-        return FirmwareLog(*_w.read_block(self._ws, _w.LOG, _w.LOG_SIZE))
 
     def step(self, meas: Measurement, periods: int = 1) -> PwmCommand:
         """Handle the measurement (zero-vector centre) sampled ``periods`` PWM periods after

@@ -63,11 +63,14 @@ int offset        meaning
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, ClassVar
 
+from firmware_model import ekf as _ekf
 from firmware_model.jit import kernel, to_list
+from firmware_model.predictor import model_params
 from firmware_model.ramp import RampGenerator, evaluate_ramp
-from firmware_model.sensors import unwrap_count
+from firmware_model.sensors import EncoderUnwrapper, unwrap_count
+from firmware_model.signals import FirmwareLog
 from firmware_model.stimulus import I_Q_REF, ROW, U_Q, flatten, stimulus_at
 
 if TYPE_CHECKING:
@@ -77,6 +80,7 @@ if TYPE_CHECKING:
     from firmware_model.ekf import Cov
     from firmware_model.jit import FloatBuffer, IntBuffer
     from firmware_model.predictor import ModelParams, State
+    from firmware_model.signals import Measurement
 
 _SQRT3 = math.sqrt(3.0)
 
@@ -282,12 +286,37 @@ def read_block(ws: FloatBuffer, start: int, size: int) -> tuple[float, ...]:
     return tuple(to_list(ws, start, start + size))
 
 
+def estimator_values(values: list[float], ints: list[int], cfg: FirmwareConfig,
+                     dt: float, q_scale: float) -> None:
+    """Write what both firmware variants' estimators and limits take from ``cfg`` into a
+    new workspace's ``values`` and ``ints``: the model over ``dt``, the EKF's covariances
+    (process noise times ``q_scale``: ``(dt / t_s)^2`` keeps FOC's observer, in seconds,
+    that of t_s), the sensor scales, the limits, the delay and the missed-command rule."""
+    t = cfg.ekf
+    values[MP:MP + 9] = model_params(cfg.motor, dt)
+    values[Q:Q + 4] = (t.q_i * q_scale, t.q_omega * q_scale, t.q_theta * q_scale,
+                       t.q_t_load * q_scale)
+    values[R:R + 2] = (t.r_i, t.r_theta)
+    values[LSB] = cfg.sensors.adc_lsb
+    values[RAD] = EncoderUnwrapper(cfg.sensors.encoder_counts).radians_per_count
+    values[ENC_OFF] = cfg.encoder_offset
+    values[J_EPS] = t.j_uncertainty * cfg.motor.j_rotor
+    values[U_DC] = cfg.u_dc
+    values[I_MAX] = cfg.i_max
+    ints[DELAY] = cfg.actuation_delay_steps
+    ints[MISSED_HOLDS] = 1 if cfg.missed_holds else 0
+    ints[ENC_N] = cfg.sensors.encoder_counts
+
+
 class WorkspaceFirmware:
     """What both firmware variants offer over their workspace (``_ws``, ``_iw``, ``_cfg``
-    set by the variant's constructor): the reference program, the gap counters and the
-    state estimate."""
+    set by the variant's constructor): reset and restart, the reference program, the gap
+    counters, the log and the state estimate. A variant sets :attr:`_PWM` and writes its
+    own outputs at a restart (:meth:`_restart_outputs`)."""
 
     __slots__ = ()
+    _PWM: ClassVar[bool] = False
+    """True: PWM duties (FOC; the log's ``t_load_hat`` is NaN), False: gate vectors (MPC)."""
     _cfg: FirmwareConfig
     _ws: FloatBuffer
     _iw: IntBuffer
@@ -296,6 +325,61 @@ class WorkspaceFirmware:
     def config(self) -> FirmwareConfig:
         """The configuration it was built from."""
         return self._cfg
+
+    @property
+    def kernel_state(self) -> tuple[FloatBuffer, IntBuffer]:
+        """The workspace ``(ws, iw)`` the variant's step kernel advances (shared, not a
+        copy)."""
+        return self._ws, self._iw
+
+    def reset(self) -> None:
+        """Back to the state before the first step (FOC: integrators zero, duties 50 %)."""
+        ws, iw = self._ws, self._iw
+        iw[K] = 0
+        iw[GAPS] = 0
+        iw[GAP_PERIODS] = 0
+        iw[ENC_LAST] = -1
+        iw[ENC_TOTAL] = 0
+        self._restart_estimator()
+        store_log(ws, iw, 0.0, self._PWM)
+
+    def _restart_outputs(self) -> None:
+        """The variant's outputs and controller state at a restart (none here)."""
+
+    def _restart_estimator(self) -> None:
+        """The estimate re-initialised from the next measurement, the outputs restarted."""
+        ws, iw = self._ws, self._iw
+        self._restart_outputs()
+        iw[INIT] = 1
+        P0 = _ekf.initial_covariance(self._cfg.ekf)
+        for i in range(5):
+            ws[X + i] = 0.0
+            ws[XC + i] = 0.0
+        for i in range(15):
+            ws[P + i] = P0[i]
+            ws[PC + i] = P0[i]
+        ws[LOG + 8] = math.nan
+
+    def restart(self, meas: Measurement) -> float:
+        """Restart the estimator (FOC: and the integrators) from ``meas`` at this step, the
+        time base kept; returns the measured position, rad (the drive holds its reference
+        there)."""
+        theta = measured_outputs(self._ws, self._iw, meas.i_a_code, meas.i_b_code,
+                                 meas.encoder_count)[2]
+        self._restart_estimator()
+        return float(theta)
+
+    @property
+    def steps(self) -> int:
+        """Control periods since the last reset (steps handled plus periods bridged)."""
+        return int(self._iw[K])
+
+    @property
+    def log(self) -> FirmwareLog:
+        """References at ``t_k``, corrected estimates at ``t_k``, the winning cost (FOC:
+        cost NaN, and ``t_load_hat`` NaN as docs/design/spec.md §5 fixes it; the estimate the
+        speed loop feeds forward is in :attr:`state_estimate`)."""
+        return FirmwareLog(*read_block(self._ws, LOG, LOG_SIZE))
 
     def set_profile(self, program: Sequence[ProfileEntry]) -> None:
         """Replace the reference program (a drive's moves; effective from the next step)."""
