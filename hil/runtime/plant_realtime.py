@@ -225,11 +225,13 @@ class RealtimeLoop:
         for name in (GATE_COMMAND, PWM_COMMAND):
             link.receiver.plausible[link.codec.frame_ids[name]] = self.plausible
         meas = emulator.start()
-        link.state = NodeState.RUNNING
-        link.beat(force=True)
         gc_pause = GcPause()
         gc_pause.start()
         self.pacer.start()
+        # the RUNNING heartbeat right at the schedule's start (after the collection above):
+        # the firmware paces the measurement stream from it (SequenceChecker.pace_from)
+        link.state = NodeState.RUNNING
+        link.beat(force=True)
         cpu0 = time.process_time()
         t_first = node.clock()
         try:
