@@ -215,7 +215,7 @@ def _load_avg() -> str:
 
 def _replay_kernel() -> Any:
     from firmware_model.jit import kernel
-    from hil.plant.emulator import ENABLED, emulator_step
+    from hil.plant.step import ENABLED, emulator_step
 
     @kernel
     def replay_steps(f: Any, n: Any, samples: Any, rows: Any, vectors: Any) -> None:

@@ -40,7 +40,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from hil.plant import layout as lay
-from hil.plant.stage import LEG_HIGH, LEG_LOW, LEG_OFF, LEG_OPEN
+from hil.plant.circuit import LEG_HIGH, LEG_LOW, LEG_OFF, LEG_OPEN
 
 if TYPE_CHECKING:
     from firmware_model.jit import FloatBuffer, IntBuffer
