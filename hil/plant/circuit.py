@@ -43,7 +43,7 @@ from typing import TYPE_CHECKING
 
 from firmware_model.jit import kernel
 from hil.plant import layout as lay
-from hil.plant.pmsm import phase_currents_dq
+from hil.plant.pmsm import angle_cos_sin, phase_currents_cs
 
 if TYPE_CHECKING:
     from firmware_model.jit import FloatBuffer, IntBuffer
@@ -94,7 +94,8 @@ def phase_currents(f: FloatBuffer, n: IntBuffer) -> tuple[float, float, float]:
     if topo == TOPO_NONE:
         return 0.0, 0.0, 0.0
     if topo == TOPO_THREE:
-        return phase_currents_dq(f[lay.I_D], f[lay.I_Q], f[lay.POLES] * f[lay.THETA])
+        c, s = angle_cos_sin(f, f[lay.THETA])
+        return phase_currents_cs(f[lay.I_D], f[lay.I_Q], c, s)
     ip = f[lay.PAIR_I]
     if topo == 0:
         return 0.0, ip, -ip

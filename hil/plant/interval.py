@@ -43,6 +43,7 @@ from firmware_model.jit import kernel
 from hil.plant import layout as lay
 from hil.plant.pmsm import (
     advance_rk4,
+    angle_cos_sin,
     latch,
     load_piece,
     next_load_change,
@@ -100,7 +101,6 @@ def expand(  # noqa: PLR0917  (positional kernel)
     pl_q = p * l_q
     pl_d = p * l_d
     p_psi = p * psi
-    th_el = p * th
     b_d = _D  # locals: a plain-Python run reads them faster than globals
     b_q = _Q
     b_w = _W
@@ -110,10 +110,11 @@ def expand(  # noqa: PLR0917  (positional kernel)
     f[b_q] = i_q
     f[b_w] = w
     f[_TH] = th
-    f[b_c] = math.cos(th_el)
-    f[b_s] = math.sin(th_el)
-    tol_i = 0.0
-    tol_w = 0.0
+    f[b_c], f[b_s] = angle_cos_sin(f, th)
+    eps = EPS_SERIES
+    inv_z = 1.0 / eps
+    inv_i = 0.0
+    inv_w = 0.0
     last = math.inf
     for k in range(lay.SERIES_ORDER):
         wq = 0.0
@@ -159,16 +160,14 @@ def expand(  # noqa: PLR0917  (positional kernel)
         size_w = abs(w1)
         if not size_i + size_w < math.inf:  # overflow or nan: not this interval
             return -1
-        size_z = abs(c1) + abs(s1)
         if k == 0:  # the scales: the state and its change over the interval
             scale_i = abs(i_d) + abs(i_q) + size_i
-            tol_i = EPS_SERIES * scale_i
             # the speed: its value, its change, and what the current's scale can move it
-            tol_w = EPS_SERIES * (abs(w) + size_w + hj * kt15 * psi * scale_i)
-        size = size_i / tol_i if tol_i > 0.0 else 0.0
-        if tol_w > 0.0:
-            size = max(size, size_w / tol_w)
-        size = max(size, size_z / EPS_SERIES)
+            scale_w = abs(w) + size_w + hj * kt15 * psi * scale_i
+            # reciprocals of the tolerances (0: a quantity that does not move here)
+            inv_i = 1.0 / (eps * scale_i) if scale_i > 0.0 else 0.0
+            inv_w = 1.0 / (eps * scale_w) if scale_w > 0.0 else 0.0
+        size = max(size_i * inv_i, size_w * inv_w, (abs(c1) + abs(s1)) * inv_z)
         if size <= 1.0 and size <= last:
             return k + 1
         last = size

@@ -32,6 +32,8 @@ float offset    meaning
 ``SERIES``      scratch of the interval solution (:mod:`hil.plant.interval`): the power
                 series' coefficients of i_d, i_q, omega, theta, cos and sin of the
                 electrical angle, ``SERIES_ORDER + 1`` each
+``ANGLE``       the angle cache (:func:`hil.plant.pmsm.angle_cos_sin`): theta (rad, mech)
+                and cos, sin of its electrical angle, NaN = none
 ``LOAD``        load profile, ``(time s, torque N*m, slope N*m/s)`` triples
                 (``LoadProfile.breakpoints``), ``n[N_LOADS]`` of them; then the sensor
                 noise buffer from ``n[NOISE_OFF]``
@@ -95,7 +97,8 @@ T_EXTRA = 31
 DC_C, DC_RS, DC_UTRIP, DC_UCH, DC_RCH, DC_SRC = 32, 33, 34, 35, 36, 37
 SERIES_ORDER = 24
 SERIES = 38
-LOAD = SERIES + 6 * (SERIES_ORDER + 1)
+ANGLE = SERIES + 6 * (SERIES_ORDER + 1)
+LOAD = ANGLE + 3
 
 SAMPLES, N_LOADS, K, LEGS, LEG_TRANS = 0, 1, 2, 3, 4
 PEND = 5

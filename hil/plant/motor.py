@@ -85,6 +85,7 @@ class PmsmPlant:
         values[lay.DC_UTRIP] = values[lay.DC_UCH] = values[lay.DC_RCH] = math.inf
         values[lay.FI_GAIN] = values[lay.FI_GAIN + 1] = 1.0
         values[lay.FI_STUCK] = values[lay.FI_STUCK + 1] = math.nan
+        values[lay.ANGLE] = math.nan  # no angle cached
         for i, (time_s, torque, slope) in enumerate(breakpoints):
             values[lay.LOAD + 3 * i: lay.LOAD + 3 * i + 3] = (time_s, torque, slope)
         self.f: FloatBuffer = float_buffer(values)

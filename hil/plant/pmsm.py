@@ -147,6 +147,36 @@ def record_sample(f: FloatBuffer, n: IntBuffer, samples: FloatBuffer) -> None:
 
 
 @kernel
+def angle_cos_sin(f: FloatBuffer, th: float) -> tuple[float, float]:
+    """``cos, sin`` of the electrical angle ``f[POLES] * th`` (``th`` in rad, mechanical).
+
+    The last pair is kept in ``f[ANGLE:ANGLE + 3]``: a step computes it once for the state
+    its row logs, its interval starts from and its sensors read, not three times. The
+    values are the same IEEE results either way (``th = 0`` is not cached: its sine's
+    sign of zero follows the argument's).
+    """
+    if th == f[lay.ANGLE] and th != 0.0:
+        return f[lay.ANGLE + 1], f[lay.ANGLE + 2]
+    th_el = f[lay.POLES] * th
+    c = math.cos(th_el)
+    s = math.sin(th_el)
+    f[lay.ANGLE] = th
+    f[lay.ANGLE + 1] = c
+    f[lay.ANGLE + 2] = s
+    return c, s
+
+
+@kernel
+def phase_currents_cs(i_d: float, i_q: float, c: float, s: float) -> tuple[float, float, float]:
+    """Phase currents (A) of the dq currents at an electrical angle of cosine ``c``, sine
+    ``s``."""
+    i_alpha = i_d * c - i_q * s
+    i_beta = i_d * s + i_q * c
+    i_b = -0.5 * i_alpha + 0.5 * SQRT3 * i_beta
+    return i_alpha, i_b, -i_alpha - i_b
+
+
+@kernel
 def phase_currents_dq(i_d: float, i_q: float, th_el: float) -> tuple[float, float, float]:
     """Phase currents (A) of the dq currents at electrical angle ``th_el``."""
     c, s = math.cos(th_el), math.sin(th_el)

@@ -30,7 +30,7 @@ from hil.plant.inverter import (
     state_voltage,
 )
 from hil.plant.params import LatchCause
-from hil.plant.pmsm import latch, load_at
+from hil.plant.pmsm import angle_cos_sin, latch, load_at
 from hil.plant.sensors import adc_code, encoder_count
 from hil.plant.stage import advance_stage
 
@@ -51,8 +51,7 @@ def measure(f: FloatBuffer, n: IntBuffer) -> tuple[int, int, int]:
     th = f[lay.THETA]
     i_d = f[lay.I_D]
     i_q = f[lay.I_Q]
-    th_el = f[lay.POLES] * th
-    c, s = math.cos(th_el), math.sin(th_el)
+    c, s = angle_cos_sin(f, th)
     i_alpha = i_d * c - i_q * s
     i_beta = i_d * s + i_q * c
     i_a = i_alpha
