@@ -1,22 +1,30 @@
-"""The drive around the controller: a CiA 402 style state machine and the motion program.
+"""The drive around the controller: the CiA 402 state machine and the motion program.
 
 A real servo drive does not generate its own working cycle: a PLC or motion controller
 enables it and sends it moves. :class:`Drive` wraps a firmware (:mod:`firmware_model.firmware`,
 :mod:`firmware_model.foc`) with
 
-* the drive state machine (CiA 402 device control, simplified)::
+* the CiA 402 drive state machine (device control; the transition table is
+  :func:`firmware_model.cia402.transition`, shared with the CANopen device)::
 
-      SWITCH_ON_DISABLED --shutdown--> READY_TO_SWITCH_ON --enable--> OPERATION_ENABLED
-             ^   ^                                                      |    |
-             |   '-------------------- disable -------------------------'    | quick stop
-             |                                                               v
-             '------- (speed reference reached 0) ------------- QUICK_STOP_ACTIVE
-      any state --fault--> FAULT --fault reset--> SWITCH_ON_DISABLED
+      SWITCH_ON_DISABLED --shutdown (2)--> READY_TO_SWITCH_ON --switch on (3)--> SWITCHED_ON
+      READY_TO_SWITCH_ON, SWITCHED_ON --enable (3+4, 4)--> OPERATION_ENABLED
+      OPERATION_ENABLED --switch on (5)--> SWITCHED_ON --shutdown (6)--> READY_TO_SWITCH_ON
+      OPERATION_ENABLED --shutdown (8)--> READY_TO_SWITCH_ON
+      any but FAULT --disable (7, 9, 10, 12)--> SWITCH_ON_DISABLED
+      OPERATION_ENABLED --quick stop (11)--> QUICK_STOP_ACTIVE --(standstill)--> SWITCH_ON_DISABLED
+      READY_TO_SWITCH_ON, SWITCHED_ON --quick stop (7, 10)--> SWITCH_ON_DISABLED
+      any --fault (13)--> FAULT_REACTION_ACTIVE --(next step, 14)--> FAULT
+      FAULT --fault reset (15)--> SWITCH_ON_DISABLED
 
-  ``enable`` from SWITCH_ON_DISABLED passes READY_TO_SWITCH_ON in the same step
-  (controlword 0x06 then 0x0F). Only OPERATION_ENABLED and QUICK_STOP_ACTIVE run the
-  controller; in every other state the drive answers each measurement with the disabled
-  command (vector 000 / 50 % duties), keeps its time base and follows the encoder.
+  The bench's ``enable`` does transitions 3+4 in one step (READY_TO_SWITCH_ON or
+  SWITCHED_ON -> OPERATION_ENABLED); from SWITCH_ON_DISABLED it passes READY_TO_SWITCH_ON
+  in the same step (2, then 3+4: controlword 0x06 then 0x0F). Only OPERATION_ENABLED and
+  QUICK_STOP_ACTIVE run the controller; in every other state the drive answers each
+  measurement with the disabled command (vector 000 / 50 % duties), keeps its time base
+  and follows the encoder. A fault (a trip, the watchdog) enters FAULT_REACTION_ACTIVE at
+  once; its reaction is to stop driving the inverter (0x605E = 0, disable drive function),
+  done with the next measurement, which enters FAULT.
 * the motion program: :data:`MotionMove` entries (velocity moves as today's ramps, position
   moves with velocity and acceleration limits, CiA 402 profile position / ODrive
   ``input_pos`` conventions), each starting at an exact control step, from which the
@@ -40,6 +48,7 @@ import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
+from firmware_model.cia402 import Control, DriveState, transition
 from firmware_model.config import Move, PositionMove, ProfileReset
 
 if TYPE_CHECKING:
@@ -50,15 +59,8 @@ IMMEDIATE = -1
 """``start_step`` of a move or command that takes effect at the next step it is seen."""
 
 
-class DriveState(enum.Enum):
-    """CiA 402 drive states (statusword), as the firmware heartbeat's ``DriveState``."""
-
-    NOT_READY_TO_SWITCH_ON = 0
-    SWITCH_ON_DISABLED = 1
-    READY_TO_SWITCH_ON = 2
-    OPERATION_ENABLED = 3
-    QUICK_STOP_ACTIVE = 4
-    FAULT = 5
+__all__ = ["IMMEDIATE", "Drive", "DriveCommand", "DriveState", "MotionMove",
+           "PositionMoveCommand", "StateCommand", "Transition", "VelocityMove"]
 
 
 class DriveCommand(enum.Enum):
@@ -75,6 +77,17 @@ class DriveCommand(enum.Enum):
     """Decelerate to standstill with the quick-stop deceleration, then SWITCH_ON_DISABLED."""
     FAULT_RESET = 5
     """FAULT -> SWITCH_ON_DISABLED."""
+    SWITCH_ON = 6
+    """READY_TO_SWITCH_ON -> SWITCHED_ON (power stage on, not driven), or
+    OPERATION_ENABLED -> SWITCHED_ON (disable operation)."""
+
+
+_CONTROL = {DriveCommand.SHUTDOWN: Control.SHUTDOWN, DriveCommand.ENABLE: Control.ENABLE_OPERATION,
+            DriveCommand.DISABLE: Control.DISABLE_VOLTAGE,
+            DriveCommand.QUICK_STOP: Control.QUICK_STOP,
+            DriveCommand.FAULT_RESET: Control.FAULT_RESET,
+            DriveCommand.SWITCH_ON: Control.SWITCH_ON}
+"""The CiA 402 device-control command of each ``DriveControl`` command."""
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -237,10 +250,11 @@ class Drive:
         return theta - self._offset, omega, alpha
 
     def fault(self, cause: str) -> None:
-        """Enter FAULT at once (a detected fault: the power stage tripped, ...)."""
-        if self.state is not DriveState.FAULT:
+        """A detected fault (the power stage tripped, ...): FAULT_REACTION_ACTIVE at once
+        (between steps), FAULT with the next step (the reaction: the inverter not driven)."""
+        if self.state not in (DriveState.FAULT, DriveState.FAULT_REACTION_ACTIVE):
             self.fault_cause = cause
-            self._go(DriveState.FAULT, cause, self.k)  # between steps: from the next one
+            self._go(DriveState.FAULT_REACTION_ACTIVE, cause, self.k)
 
     # -------------------------------------------------------------------- step
     def next_event(self) -> int | None:
@@ -263,6 +277,8 @@ class Drive:
         """
         k = self.k + periods - 1
         self._now = k
+        if self.state is DriveState.FAULT_REACTION_ACTIVE:
+            self._go(DriveState.FAULT, "fault reaction finished (disable drive function)")
         if self.state is DriveState.QUICK_STOP_ACTIVE and k >= self._quick_stop_end:
             self._go(DriveState.SWITCH_ON_DISABLED, "quick stop: standstill reached")
         while self._pending and self._pending[0].start_step <= k:
@@ -303,26 +319,22 @@ class Drive:
         self.state = new
 
     def _apply(self, cmd: DriveCommand, meas: Measurement) -> None:
-        s = self.state
         if cmd is DriveCommand.NOP:
             return
-        if cmd is DriveCommand.FAULT_RESET:
-            if s is DriveState.FAULT:
-                self._go(DriveState.SWITCH_ON_DISABLED, "fault reset")
+        s = self.state
+        control = _CONTROL[cmd]
+        if cmd is DriveCommand.ENABLE and s is DriveState.SWITCH_ON_DISABLED:
+            self._go(DriveState.READY_TO_SWITCH_ON, "enable: shutdown (2)")
+            s = self.state
+        new = transition(s, control)
+        if new is s:
             return
-        if s is DriveState.FAULT:
-            return  # only a fault reset leaves FAULT
-        if cmd is DriveCommand.SHUTDOWN:
-            if s in (DriveState.SWITCH_ON_DISABLED, DriveState.OPERATION_ENABLED):
-                self._go(DriveState.READY_TO_SWITCH_ON, "shutdown")
-        elif cmd is DriveCommand.ENABLE:
-            if s in (DriveState.SWITCH_ON_DISABLED, DriveState.READY_TO_SWITCH_ON):
-                self._enable(meas)
-        elif cmd is DriveCommand.DISABLE:
-            if s is not DriveState.SWITCH_ON_DISABLED:
-                self._go(DriveState.SWITCH_ON_DISABLED, "disable")
-        elif s is DriveState.OPERATION_ENABLED:  # QUICK_STOP
+        if new is DriveState.OPERATION_ENABLED:
+            self._enable(meas)
+        elif new is DriveState.QUICK_STOP_ACTIVE:
             self._quick_stop()
+        else:
+            self._go(new, control.value)
 
     def _enable(self, meas: Measurement) -> None:
         k = self._now
@@ -331,7 +343,7 @@ class Drive:
             theta = self.firmware.restart(meas)
             self._add(ProfileReset(start=k * self.period, theta=theta))
         self._ever_enabled = True
-        self._go(DriveState.OPERATION_ENABLED, "enable")
+        self._go(DriveState.OPERATION_ENABLED, "enable operation")
 
     def _quick_stop(self) -> None:
         k = self._now

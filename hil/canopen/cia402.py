@@ -1,7 +1,9 @@
 """The CiA 402 device-control state machine: controlword in, state and statusword out.
 
-Pure logic (no bus, no physics): :func:`next_state` is the standard's transition table
-(CiA 402-2, device control), :func:`statusword` the bits a master reads. The device
+Pure logic (no bus, no physics): :func:`next_state` decodes a controlword into a
+device-control command and takes the standard's transition table (CiA 402-2, device
+control) from :func:`firmware_model.cia402.transition`, the same table the firmware's
+drive uses; :func:`statusword` gives the bits a master reads. The device
 (:mod:`hil.canopen.device`) applies the side effects of each transition to the axis.
 
 =====  ============================  =====================================================
@@ -36,20 +38,17 @@ Examples
 
 from __future__ import annotations
 
-import enum
+from firmware_model.cia402 import QUICK_STOP_STAYS, Control, transition
+from firmware_model.cia402 import DriveState as State
 
+__all__ = ["QUICK_STOP_STAYS", "RUNNING", "State", "command_of", "next_state", "state_of",
+           "statusword"]
 
-class State(enum.Enum):
-    """The eight CiA 402 states, valued by their statusword bits (mask 0x6F)."""
-
-    NOT_READY_TO_SWITCH_ON = 0x00
-    SWITCH_ON_DISABLED = 0x40
-    READY_TO_SWITCH_ON = 0x21
-    SWITCHED_ON = 0x23
-    OPERATION_ENABLED = 0x27
-    QUICK_STOP_ACTIVE = 0x07
-    FAULT_REACTION_ACTIVE = 0x0F
-    FAULT = 0x08
+STATE_BITS = {State.NOT_READY_TO_SWITCH_ON: 0x00, State.SWITCH_ON_DISABLED: 0x40,
+              State.READY_TO_SWITCH_ON: 0x21, State.SWITCHED_ON: 0x23,
+              State.OPERATION_ENABLED: 0x27, State.QUICK_STOP_ACTIVE: 0x07,
+              State.FAULT_REACTION_ACTIVE: 0x0F, State.FAULT: 0x08}
+"""Each state's statusword bits (mask 0x6F)."""
 
 
 # controlword bits (CiA 402)
@@ -79,27 +78,29 @@ SW_OP_12 = 1 << 12
 SW_OP_13 = 1 << 13
 """Following error (pp, csp), max slippage (pv), homing error (hm)."""
 
-QUICK_STOP_STAYS = frozenset({5, 6, 7, 8})
-"""Quick stop option codes (0x605A) that stay in QUICK STOP ACTIVE after the stop."""
-
 RUNNING = frozenset({State.OPERATION_ENABLED, State.QUICK_STOP_ACTIVE,
                      State.FAULT_REACTION_ACTIVE})
 """States in which the power stage may be driven."""
 
 
-def command_of(cw: int) -> str:
-    """The device-control command a controlword carries (bits 0..3, 7), by CiA 402's name."""
+def control_of(cw: int) -> Control:
+    """The device-control command a controlword carries (bits 0..3, 7)."""
     if cw & CW_FAULT_RESET:
-        return "fault reset"
+        return Control.FAULT_RESET
     if not cw & CW_ENABLE_VOLTAGE:
-        return "disable voltage"
+        return Control.DISABLE_VOLTAGE
     if not cw & CW_QUICK_STOP:
-        return "quick stop"
+        return Control.QUICK_STOP
     if not cw & CW_SWITCH_ON:
-        return "shutdown"
+        return Control.SHUTDOWN
     if not cw & CW_ENABLE_OPERATION:
-        return "switch on"
-    return "enable operation"
+        return Control.SWITCH_ON
+    return Control.ENABLE_OPERATION
+
+
+def command_of(cw: int) -> str:
+    """The device-control command a controlword carries, by CiA 402's name."""
+    return control_of(cw).value
 
 
 def next_state(state: State, cw: int, previous_cw: int, *,
@@ -111,39 +112,10 @@ def next_state(state: State, cw: int, previous_cw: int, *,
     OPERATION ENABLED) is allowed. Faults (13, 14) and the end of a quick stop (12 for
     options 1..3) are not controlword transitions: the device makes them.
     """
-    s = State
-    if state is s.FAULT:
-        rising = bool(cw & CW_FAULT_RESET) and not previous_cw & CW_FAULT_RESET
-        return s.SWITCH_ON_DISABLED if rising else state
-    if state in (s.NOT_READY_TO_SWITCH_ON, s.FAULT_REACTION_ACTIVE):
-        return state
-    if cw & CW_FAULT_RESET:
-        return state  # bit 7 means nothing outside FAULT
-    cmd = command_of(cw)
-    if cmd == "disable voltage":
-        return state if state is s.SWITCH_ON_DISABLED else s.SWITCH_ON_DISABLED  # 7, 9, 10, 12
-    if cmd == "quick stop":
-        if state is s.OPERATION_ENABLED:
-            return s.QUICK_STOP_ACTIVE  # 11
-        if state in (s.READY_TO_SWITCH_ON, s.SWITCHED_ON):
-            return s.SWITCH_ON_DISABLED  # 7, 10
-        return state
-    if state is s.QUICK_STOP_ACTIVE:
-        if cmd == "enable operation" and quick_stop_option in QUICK_STOP_STAYS:
-            return s.OPERATION_ENABLED  # 16
-        return state
-    if cmd == "shutdown":
-        if state in (s.SWITCH_ON_DISABLED, s.SWITCHED_ON, s.OPERATION_ENABLED):
-            return s.READY_TO_SWITCH_ON  # 2, 6, 8
-        return state
-    if cmd == "switch on":
-        if state in (s.READY_TO_SWITCH_ON, s.OPERATION_ENABLED):
-            return s.SWITCHED_ON  # 3, 5
-        return state
-    # enable operation
-    if state in (s.READY_TO_SWITCH_ON, s.SWITCHED_ON):
-        return s.OPERATION_ENABLED  # 3+4, 4
-    return state
+    control = control_of(cw)
+    if control is Control.FAULT_RESET and previous_cw & CW_FAULT_RESET:
+        return state  # bit 7 held: only its rising edge resets
+    return transition(state, control, quick_stop_option=quick_stop_option)
 
 
 def statusword(state: State, *, target_reached: bool = False, op12: bool = False,
@@ -155,7 +127,7 @@ def statusword(state: State, *, target_reached: bool = False, op12: bool = False
     from READY TO SWITCH ON on, and in FAULT REACTION ACTIVE); quick stop (bit 5) is set
     outside QUICK STOP ACTIVE in the states that have it (the mask 0x6F of the standard).
     """
-    word = state.value
+    word = STATE_BITS[state]
     if state not in (State.NOT_READY_TO_SWITCH_ON, State.SWITCH_ON_DISABLED, State.FAULT):
         word |= SW_VOLTAGE_ENABLED
     if target_reached:
@@ -178,6 +150,6 @@ def state_of(word: int) -> State | None:
     for st in State:
         mask = 0x4F if st in (State.NOT_READY_TO_SWITCH_ON, State.SWITCH_ON_DISABLED,
                               State.FAULT, State.FAULT_REACTION_ACTIVE) else 0x6F
-        if word & mask == st.value & mask:
+        if word & mask == STATE_BITS[st] & mask:
             return st
     return None

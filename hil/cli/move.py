@@ -80,13 +80,15 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
     parser = subparsers.add_parser(
         "move", help="send moves and drive state commands to a drive on a bus",
         description="Command a drive (a standalone `hil firmware` or a real drive speaking "
-        "this DBC) over CAN: state commands first (in the order shutdown, enable, disable, "
-        "quick stop, fault reset), then at most one move.",
+        "this DBC) over CAN: state commands first (in the order shutdown, switch on, enable, "
+        "disable, quick stop, fault reset), then at most one move.",
         epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("config", nargs="?", default=None, metavar="CONFIG",
                         help="bench config whose [bus] and [link] to use (optional)")
     g = parser.add_argument_group("drive state commands (CiA 402)")
     for flag, help_text in (("--shutdown", "switch-on disabled -> ready to switch on"),
+                            ("--switch-on", "ready to switch on (or operation enabled) -> "
+                             "switched on: power stage on, not driven"),
                             ("--enable", "-> operation enabled"),
                             ("--disable", "disable voltage -> switch-on disabled"),
                             ("--quick-stop", "decelerate to standstill, then disabled"),
@@ -134,7 +136,8 @@ def _items(args: argparse.Namespace) -> tuple[list[StateCommand], MotionMove | N
     if step != IMMEDIATE and step < 0:
         raise ConfigError(f"--at-step must be >= 0, got {step}")
     commands = [StateCommand(command=cmd, start_step=step) for flag, cmd in (
-        ("shutdown", DriveCommand.SHUTDOWN), ("enable", DriveCommand.ENABLE),
+        ("shutdown", DriveCommand.SHUTDOWN), ("switch_on", DriveCommand.SWITCH_ON),
+        ("enable", DriveCommand.ENABLE),
         ("disable", DriveCommand.DISABLE), ("quick_stop", DriveCommand.QUICK_STOP),
         ("fault_reset", DriveCommand.FAULT_RESET)) if getattr(args, flag)]
     move: MotionMove | None = None

@@ -107,6 +107,9 @@ def _commands(args: argparse.Namespace, node: canopen.BaseNode402, units: Units,
     if args.shutdown:
         node.state = "READY TO SWITCH ON"
         print("sent shutdown")
+    if args.switch_on:
+        node.state = "SWITCHED ON"
+        print("sent switch on")
     if args.enable or args.position is not None or args.velocity is not None or args.csp:
         node.state = "OPERATION ENABLED"
         print("drive state OPERATION ENABLED" if args.enable else "enabled")

@@ -21,6 +21,8 @@ def _move(bus: list[str], *args: str) -> subprocess.CompletedProcess[str]:
 def test_hil_move_canopen_moves_one_revolution_in_si_units(start_drive, fresh_hub) -> None:
     bus = ["-i", "remote", "-c", fresh_hub]
     drive = start_drive()
+    p = _move(bus, "--switch-on", "--wait-state", "SwitchedOn", "--timeout", "120")
+    assert p.returncode == 0, p.stdout + p.stderr
     p = _move(bus, "--enable", "--wait-state", "OperationEnabled", "--timeout", "120")
     assert p.returncode == 0, p.stdout + p.stderr
     assert "65536 units/rad" not in p.stdout  # the factor group: 65536 / 2 pi per rad

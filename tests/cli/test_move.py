@@ -42,6 +42,10 @@ def test_hil_move_enables_the_drive_and_moves_it_to_a_position(fresh_hub: str,
                               str(tmp_path / "plant")],
                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
+        p = _move(bus, "--shutdown", "--switch-on", "--wait-state", "SwitchedOn",
+                  "--timeout", "120")
+        assert p.returncode == 0, p.stderr
+        assert "drive state SWITCHED_ON" in p.stdout
         p = _move(bus, "--enable", "--wait-state", "OperationEnabled", "--timeout", "120")
         assert p.returncode == 0, p.stderr
         assert "drive state OPERATION_ENABLED" in p.stdout
@@ -63,7 +67,7 @@ def test_hil_move_enables_the_drive_and_moves_it_to_a_position(fresh_hub: str,
     status = read_status(tmp_path / "fw" / FIRMWARE_STATUS)  # the firmware's last words
     drive = status["drive"]
     assert [t["to"] for t in drive["transitions"]] == [
-        "OPERATION_ENABLED", "SWITCH_ON_DISABLED"]
+        "READY_TO_SWITCH_ON", "SWITCHED_ON", "OPERATION_ENABLED", "SWITCH_ON_DISABLED"]
     assert [m["kind"] for m in drive["moves"]] == ["position"]
     assert drive["moves"][0]["theta_target_rad"] == pytest.approx(1.0, abs=1e-4)
     # the executed reference ends on the target; the rotor followed it (firmware's log)

@@ -77,18 +77,51 @@ def test_fault_latches_until_fault_reset(mpc_config: FirmwareConfig) -> None:
     drive.command(_cmd(DriveCommand.ENABLE))
     drive.step(meas)
     drive.fault("over-current")
-    assert drive.state is DriveState.FAULT
-    drive.command(_cmd(DriveCommand.ENABLE))  # ignored in FAULT
+    # CiA 402 transition 13 at once; the reaction (stop driving the inverter) is the next
+    # step, which ends it in FAULT (14)
+    assert drive.state is DriveState.FAULT_REACTION_ACTIVE
+    assert not drive.running
+    drive.command(_cmd(DriveCommand.ENABLE))  # ignored in FAULT REACTION ACTIVE and FAULT
     cmd = drive.step(meas)
     assert drive.state is DriveState.FAULT
     assert isinstance(cmd, GateCommand)
-    assert cmd.vector == 0
+    assert (cmd.vector, cmd.enable) == (0, False)
+    drive.command(_cmd(DriveCommand.ENABLE))
+    drive.step(meas)
+    assert drive.state is DriveState.FAULT
     drive.command(_cmd(DriveCommand.FAULT_RESET))
     drive.command(_cmd(DriveCommand.ENABLE))
     drive.step(meas)
     assert drive.state is DriveState.OPERATION_ENABLED
-    assert [t.cause for t in drive.transitions] == ["enable", "over-current", "fault reset",
-                                                    "enable"]
+    assert [(t.new.name, t.cause) for t in drive.transitions] == [
+        ("READY_TO_SWITCH_ON", "enable: shutdown (2)"),
+        ("OPERATION_ENABLED", "enable operation"),
+        ("FAULT_REACTION_ACTIVE", "over-current"),
+        ("FAULT", "fault reaction finished (disable drive function)"),
+        ("SWITCH_ON_DISABLED", "fault reset"),
+        ("READY_TO_SWITCH_ON", "enable: shutdown (2)"),
+        ("OPERATION_ENABLED", "enable operation")]
+
+
+def test_switched_on_keeps_the_power_stage_undriven(mpc_config: FirmwareConfig) -> None:
+    """SWITCHED ON (3 from READY TO SWITCH ON, 5 from OPERATION ENABLED) answers with the
+    disabled command; enable from it is transition 4; quick stop in it is 10."""
+    drive = _drive(mpc_config)
+    meas = Measurement(0, 0, 0, 0)
+    drive.command(_cmd(DriveCommand.SWITCH_ON, 1))  # nothing from SWITCH ON DISABLED
+    drive.command(_cmd(DriveCommand.SHUTDOWN, 2))
+    drive.command(_cmd(DriveCommand.SWITCH_ON, 3))
+    drive.command(_cmd(DriveCommand.ENABLE, 5))
+    drive.command(_cmd(DriveCommand.SWITCH_ON, 7))  # disable operation
+    drive.command(_cmd(DriveCommand.QUICK_STOP, 9))
+    enabled = []
+    for _ in range(10):
+        enabled.append(drive.step(meas).enable)
+    assert enabled == [False] * 5 + [True] * 2 + [False] * 3
+    assert [(t.step, t.new) for t in drive.transitions] == [
+        (2, DriveState.READY_TO_SWITCH_ON), (3, DriveState.SWITCHED_ON),
+        (5, DriveState.OPERATION_ENABLED), (7, DriveState.SWITCHED_ON),
+        (9, DriveState.SWITCH_ON_DISABLED)]
 
 
 def test_quick_stop_decelerates_then_disables(mpc_config: FirmwareConfig) -> None:

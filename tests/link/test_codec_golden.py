@@ -112,8 +112,8 @@ def test_heartbeat_golden(codec: Codec) -> None:
     frame_id, data = codec.encode_heartbeat(hb)
     # CRC 0-1, counter 200 (byte 2), faults 0x42 (byte 3), DbcHash (4-5), byte 6 =
     # role 1 | state 3 << 2 | (uptime 12 & 7) << 5, byte 7 = uptime 12 >> 3 (whole seconds,
-    # 5 bits) | DriveState 3 << 5
-    assert (frame_id, data.hex()[4:]) == (0x029, "c842cdab8d61")
+    # 5 bits) | DriveState 4 (OperationEnabled) << 5
+    assert (frame_id, data.hex()[4:]) == (0x029, "c842cdab8d81")
     assert compute_profile5_crc(data, 0x029) == data[0] | data[1] << 8
     assert codec.decode(frame_id, data, 0.0).payload == replace(hb, uptime=12.0)
     plant = Heartbeat(

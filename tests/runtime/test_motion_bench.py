@@ -57,8 +57,9 @@ def test_position_move_and_state_commands_lockstep_equal_offline(name: str,
     assert d_bus["moves"] == d_off["moves"]
     period = 25e-6 if name != "paper_foc" else 1e-4
     assert [(t["t_s"], t["to"]) for t in d_bus["transitions"]] == [
-        (0.0, "OPERATION_ENABLED"), (pytest.approx(0.023), "SWITCH_ON_DISABLED"),
-        (pytest.approx(0.024), "OPERATION_ENABLED")]
+        (0.0, "READY_TO_SWITCH_ON"), (0.0, "OPERATION_ENABLED"),
+        (pytest.approx(0.023), "SWITCH_ON_DISABLED"),
+        (pytest.approx(0.024), "READY_TO_SWITCH_ON"), (pytest.approx(0.024), "OPERATION_ENABLED")]
     assert d_bus["moves"][0]["start_step"] == round(0.002 / period)
     # while disabled the firmware sends enable = 0: the plant applies its safe state (latch
     # cause DISABLE) from the first disabled command it applies to the last; the bench's
