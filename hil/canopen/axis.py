@@ -165,6 +165,14 @@ class Axis:
         """Cyclic set-point: the reference runs from ``theta`` at ``omega`` from the next step."""
         self.drive.stream(theta, omega)
 
+    def stream_ramp(self, theta: float, omega: float, omega_end: float, alpha: float) -> None:
+        """Cyclic set-point with an acceleration: from ``theta`` at ``omega``, the speed
+        ramped with ``|alpha|`` (rad/s²) to ``omega_end`` (rad/s) and held there (the
+        program stays two entries long, whatever the number of set-points)."""
+        self.drive.stream(theta, omega)
+        self.drive.submit(VelocityMove(start_step=IMMEDIATE, omega_target=omega_end,
+                                       alpha=max(abs(alpha), 1e-9)))
+
     # -------------------------------------------------------------------- step
     def advance(self, steps: int) -> None:
         """Simulate ``steps`` control periods (the drive's state decides what runs).

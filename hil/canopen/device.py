@@ -32,7 +32,8 @@ from hil.canopen import cia402 as sm
 from hil.canopen import objects as ob
 from hil.canopen.axis import Axis
 from hil.canopen.modes import Factors, Inputs, Motion
-from hil.canopen.pdo import Pdo, check_mapping_entry, check_mapping_length, pack, read_pdo, unpack
+from hil.canopen.pdo import Pdo, pack, read_pdo, unpack
+from hil.canopen.writes import check_write
 from hil.plant.params import LatchCause
 
 if TYPE_CHECKING:
@@ -43,10 +44,6 @@ if TYPE_CHECKING:
 
 logger = logging.getLogger(__name__)
 
-ABORT_STATE = 0x08000022
-"""SDO abort: not possible in the present device state (PDO / unit objects in OPERATIONAL)."""
-ABORT_RANGE = 0x06090030
-"""SDO abort: value range exceeded."""
 TICK_S = 0.001
 """Ticker period: event timers, inhibit times, heartbeat consumer, real-time physics."""
 MAX_CATCH_UP_S = 0.05
@@ -204,7 +201,8 @@ class VirtualDrive:
                       homing_method=g(0x6098), homing_speed_zero=g(0x6099, 2),
                       homing_acceleration=g(0x609A), limit_min=g(0x607D, 1),
                       limit_max=g(0x607D, 2),
-                      interpolation_s=period if period > 0 else self.cycle_s)
+                      interpolation_s=period if period > 0 else self.cycle_s,
+                      target_torque_nm=g(0x6071) * self.rated_torque * 1e-6)
 
     @property
     def cycle_s(self) -> float:
@@ -214,48 +212,13 @@ class VirtualDrive:
     # ---------------------------------------------------------------- SDO writes
     def _on_write(self, index: int, subindex: int, od: Any, data: bytes) -> None:
         with self.lock:
-            self._check_write(index, subindex, data)
+            check_write(self.node, index, subindex, data, counts=self.axis.counts,
+                        period=self.axis.period if self.sync_clock else None)
             if index in _INPUT_OBJECTS:
                 self.inputs.append(["w", index, subindex, bytes(data).hex()])
             # the store happens after the callbacks: store first so the handlers see it
             self.node.data_store.setdefault(index, {})[subindex] = bytes(data)
             self._apply_write(index, subindex, od.decode_raw(data))
-
-    def _check_write(self, index: int, sub: int, data: bytes) -> None:
-        value = int.from_bytes(data, "little", signed=False) if len(data) <= 4 else 0
-        operational = self.nmt_state == "OPERATIONAL"
-        if index in ob.PDO_PARAMS:
-            if operational:
-                raise SdoAbortedError(ABORT_STATE)
-            if 0x1600 <= index < 0x1800 or 0x1A00 <= index < 0x1C00:
-                if sub == 0:
-                    self.node.data_store.setdefault(index, {})
-                    old = self.node.data_store[index].get(0)
-                    self.node.data_store[index][0] = bytes(data)
-                    try:
-                        check_mapping_length(self.node, index, value)
-                    finally:
-                        if old is None:
-                            del self.node.data_store[index][0]
-                        else:
-                            self.node.data_store[index][0] = old
-                else:
-                    check_mapping_entry(self.node, value)
-        if index in ob.FACTOR_GROUP:
-            if operational:
-                raise SdoAbortedError(ABORT_STATE)
-            if value == 0:
-                raise SdoAbortedError(ABORT_RANGE)
-            if index == 0x608F and sub == 1 and value != self.axis.counts * self.get(0x608F, 2):
-                raise SdoAbortedError(ABORT_RANGE)  # the encoder has what it has
-        if index == 0x1006 and self.sync_clock and value:
-            steps = value * 1e-6 / self.axis.period
-            if abs(steps - round(steps)) > 1e-6:
-                raise SdoAbortedError(ABORT_RANGE)  # --sync-clock: whole control periods
-        if index == 0x6060 and (data[0] not in ob.MODE_NAMES and data[0] != 0):
-            raise SdoAbortedError(ABORT_RANGE)
-        if index == 0x6098 and data[0] not in ob.HOMING_METHODS:
-            raise SdoAbortedError(ABORT_RANGE)
 
     def _apply_write(self, index: int, sub: int, value: Any) -> None:
         if index in ob.PDO_PARAMS:
@@ -511,7 +474,7 @@ class VirtualDrive:
     def _sync_step(self) -> None:
         """One SYNC's effect on the axis (shared by the bus and the replay)."""
         self.syncs += 1
-        if self.state is sm.State.OPERATION_ENABLED and self.motion.mode in (ob.CSP, ob.CSV):
+        if self.state is sm.State.OPERATION_ENABLED and self.motion.mode in ob.CYCLIC:
             self.motion.sync_target(self._inputs())
         if self.sync_clock:
             self.axis.advance(round(self.cycle_s / self.axis.period))

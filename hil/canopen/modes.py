@@ -18,6 +18,14 @@ mode-specific statusword bits. It holds no bus: the device calls it with the obj
 * cyclic synchronous position / velocity (8, 9): the target taken at each SYNC, the position
   demand interpolated linearly over 0x60C2 (velocity: held until the next SYNC). Bit 12
   "target followed", bit 13 following error (csp).
+* cyclic synchronous torque (10): 0x6071 in ‰ of 0x6076, taken at each SYNC and
+  interpolated linearly over 0x60C2 from the previous target. The bench's controllers
+  follow a position/speed reference, not a torque one, so the torque is applied through the
+  drive's model of the mechanics: over each period the speed demand ramps with
+  ``(mean torque - b_visc * omega) / j_rotor`` (the firmware's motor parameters), which the
+  controller follows with that torque plus whatever the load takes. At no load the motor
+  gives the target torque (0x6077 follows 0x6071); under a load the speed follows the
+  target torque alone, as a drive with a load feed-forward would. Bit 12 "target followed".
 """
 
 from __future__ import annotations
@@ -27,7 +35,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 from hil.canopen import cia402 as sm
-from hil.canopen.objects import CSP, CSV, HM, PP, PV
+from hil.canopen.objects import CSP, CST, CSV, CYCLIC, HM, PP, PV
 
 if TYPE_CHECKING:
     from hil.canopen.axis import Axis
@@ -69,6 +77,8 @@ class Inputs:
     limit_min: int = -(1 << 31)
     limit_max: int = (1 << 31) - 1
     interpolation_s: float = 1e-3
+    target_torque_nm: float = 0.0
+    """0x6071 (‰ of 0x6076) in N*m."""
 
 
 class Motion:
@@ -88,6 +98,7 @@ class Motion:
         self.homing = "idle"
         self._index_target = 0.0
         self._prev_csp: float | None = None
+        self._prev_cst: float | None = None
         self._window_since: float | None = None
         self._prev_cw = 0
 
@@ -113,6 +124,7 @@ class Motion:
         """A new 0x6060: the next targets are read in that mode."""
         self.mode = mode
         self._prev_csp = None
+        self._prev_cst = None
         self._window_since = None
         self.homing = "idle"
 
@@ -121,6 +133,7 @@ class Motion:
         self.target_raw = None
         self.pending = None
         self._prev_csp = None
+        self._prev_cst = None
         self._window_since = None
 
     def controlword(self, cw: int, inputs: Inputs) -> None:
@@ -197,6 +210,16 @@ class Motion:
             self._prev_csp = new
         elif self.mode == CSV:
             axis.stream(axis.theta_demand, self.rad_of_user_rate(inputs.target_velocity))
+        elif self.mode == CST:
+            torque = inputs.target_torque_nm
+            prev = torque if self._prev_cst is None else self._prev_cst
+            self._prev_cst = torque
+            motor = axis.config.firmware.motor
+            omega = axis.omega_demand
+            # the torque interpolated linearly over the period: its mean accelerates
+            alpha = (0.5 * (prev + torque) - motor.b_visc * omega) / motor.j_rotor
+            axis.stream_ramp(axis.theta_demand, omega, omega + alpha * inputs.interpolation_s,
+                             alpha)
 
     # ------------------------------------------------------------- status
     reached = False
@@ -247,6 +270,6 @@ class Motion:
         if self.mode == HM:
             done = self.homing == "attained"
             return done, done, False
-        if self.mode in (CSP, CSV):
+        if self.mode in CYCLIC:
             return False, True, following_error and self.mode == CSP
         return False, False, False

@@ -21,11 +21,14 @@ DEVICE_TYPE = 0x00020192
 """0x1000: servo drive (type 2) of device profile 402."""
 
 # mode codes of 0x6060 / 0x6061 (CiA 402)
-PP, PV, HM, CSP, CSV = 1, 3, 6, 8, 9
+PP, PV, HM, CSP, CSV, CST = 1, 3, 6, 8, 9, 10
 MODE_NAMES = {0: "no mode", PP: "profile position", PV: "profile velocity", HM: "homing",
-              CSP: "cyclic synchronous position", CSV: "cyclic synchronous velocity"}
-SUPPORTED_MODES = (1 << 0) | (1 << 2) | (1 << 5) | (1 << 7) | (1 << 8)
-"""0x6502: pp, pv, hm, csp, csv."""
+              CSP: "cyclic synchronous position", CSV: "cyclic synchronous velocity",
+              CST: "cyclic synchronous torque"}
+CYCLIC = (CSP, CSV, CST)
+"""The modes whose target is taken at each SYNC."""
+SUPPORTED_MODES = (1 << 0) | (1 << 2) | (1 << 5) | (1 << 7) | (1 << 8) | (1 << 9)
+"""0x6502: pp, pv, hm, csp, csv, cst."""
 
 HOMING_METHODS = (33, 34, 35, 37)
 """0x6098 values implemented: index pulse negative / positive, current position (35, 37)."""

@@ -16,6 +16,7 @@ import pytest
 
 from firmware_model.ramp import RampGenerator, paper_moves
 from hil.canopen import cia402 as sm
+from hil.config import BenchConfig
 from hil.plant import layout as lay
 from hil.store.records import FIRMWARE_RECORD, PLANT_ROWS, RECORD_COLUMNS, FileTable, column
 from tests.cia402.master import CONFIG, NODE, Lockstep
@@ -131,6 +132,54 @@ def test_profile_velocity_and_homing_on_the_spot_and_on_the_index(start_drive,
     true = _true_counts(drive.out)
     k = len(true) - STEPS_PER_SYNC  # the step of the last frame read
     assert abs((true[k] + COUNTS / 2) % COUNTS - COUNTS / 2) <= 5  # at the index
+
+
+def test_cyclic_synchronous_torque_accelerates_the_rotor_with_the_target(start_drive,
+                                                                        master) -> None:
+    """Mode 10: 0x6071 (‰ of 0x6076) taken at each SYNC and interpolated over the period;
+    the rotor's true speed follows omega' = (T - b omega) / J, and the motor's true torque
+    (k_t i_q) less the config's load (a step during the second phase) is the target."""
+    _network, make = master
+    drive = start_drive("--sync-clock")
+    node = make()
+    assert node.sdo[0x6502].raw & (1 << 9)  # cst announced
+    rated = node.sdo[0x6076].raw * 1e-3  # N*m (the torque at i_max)
+    step = _setup(node, [0x60410010, 0x606C0020, 0x60770010], mode=10)
+    assert node.sdo[0x6061].raw == 10
+    node.sdo[0x6071].raw = 100  # 10 % of the rated torque
+    replies = [struct.unpack("<Hih", step.sync()) for _ in range(100)]
+    node.sdo[0x6071].raw = -100
+    replies += [struct.unpack("<Hih", step.sync()) for _ in range(100)]
+    step.sync()
+    code, err = drive.stop()
+    assert code == 130, err
+    assert all(w & 0x6F == 0x27 and w & sm.SW_OP_12 for w, _, _ in replies)
+    motor = BenchConfig.from_toml(CONFIG).firmware.motor
+    j, b = motor.j_rotor, motor.b_visc
+    # the torque of each 1 ms period: the mean of its two SYNC targets (linear interpolation)
+    torque = 0.1 * rated
+    means = [torque] * 100 + [0.0] + [-torque] * 99
+    model = [0.0]
+    for tau in means:  # exact over a period of constant torque
+        decay = math.exp(-b * 1e-3 / j)
+        model.append((model[-1] - tau / b) * decay + tau / b)
+    rows = FileTable(drive.out / PLANT_ROWS, lay.ROW_WIDTH)
+    omega = column(rows, lay.ROW_FIELDS.index("omega"))
+    i_q = column(rows, lay.ROW_FIELDS.index("i_q"))
+    t_load = column(rows, lay.ROW_FIELDS.index("t_load"))
+    # 0.2 rad/s: ten times the controller's tracking lag measured at 47 rad/s (0.02 rad/s)
+    for n in (25, 50, 100, 150, 200):
+        assert abs(omega[n * STEPS_PER_SYNC] - model[n]) < 0.2, n
+        assert abs(replies[n - 1][1] * 2 * math.pi / COUNTS - model[n]) < 0.2, n  # 0x606C
+    assert model[100] > 45.0  # it did accelerate: T / J * 0.1 s = 47.6 rad/s
+    # the torque over the steady part of each phase, averaged over 80 periods: the MPC's
+    # current ripple averages out to 0.1 % (measured); 2 % of the target
+    for lo, hi, want in ((20, 100, torque), (120, 200, -torque)):
+        span = slice(lo * STEPS_PER_SYNC, hi * STEPS_PER_SYNC)
+        t_e = motor.k_t * i_q[span]
+        assert (t_e - t_load[span]).mean() == pytest.approx(want, rel=0.02)
+        actual = np.mean([q for _, _, q in replies[lo:hi]]) * rated * 1e-3  # 0x6077
+        assert actual == pytest.approx(t_e.mean(), abs=0.02 * torque)
 
 
 def _paper_positions(seconds: float) -> list[int]:

@@ -17,7 +17,7 @@ def test_hil_drive_fixture_starts_a_cia402_node_a_master_can_read(hil_drive) -> 
         network.add_node(node)
         node.nmt.wait_for_heartbeat(300)
         assert node.sdo[0x1000].raw == 0x00020192
-        assert node.sdo[0x6502].raw == 0x1A5
+        assert node.sdo[0x6502].raw == 0x3A5  # pp, pv, hm, csp, csv, cst
     finally:
         network.disconnect()
     assert drive.stop() == 130
