@@ -54,6 +54,21 @@ class Units:
         return cls(feed / feed_shaft * gear_shaft / gear_motor / (2 * math.pi))
 
 
+def deaf_to_own_rpdos(node: canopen.BaseNode402) -> None:
+    """Stop ``canopen`` from receiving the master's own RPDOs.
+
+    ``canopen`` subscribes every PDO map it read, RPDOs too. On a bus that hands a sender
+    its own frames back (udp_multicast) two echoes of an RPDO set the map's ``period``,
+    ``is_periodic`` turns true, and ``BaseNode402.controlword`` stops transmitting (it
+    expects a periodic task to carry the new value): the drive never sees the command.
+    """
+    network, maps = node.network, node.rpdo.map
+    for pdo_map in maps.values() if maps is not None else ():
+        if pdo_map.on_message in network.subscribers.get(pdo_map.cob_id, []):
+            network.unsubscribe(pdo_map.cob_id, pdo_map.on_message)
+        pdo_map.period = None
+
+
 def _cia_name(state_name: str) -> str:
     return state_name.replace("_", " ")
 
@@ -87,6 +102,7 @@ def run(args: argparse.Namespace, bus: can.BusABC, node_id: int,
         units = Units.read(node)
         node.nmt.state = "PRE-OPERATIONAL"
         node.setup_402_state_machine()  # type: ignore[no-untyped-call]
+        deaf_to_own_rpdos(node)
         node.nmt.state = "OPERATIONAL"
         if 0x6041 in node.tpdo_pointers:
             node.check_statusword(timeout=2.0)  # type: ignore[no-untyped-call]
