@@ -98,6 +98,9 @@ class VirtualDrive:
         self._last_sent: dict[int, tuple[float, bytes]] = {}
         self._pending_tpdo: set[int] = set()
         self._last_status = -1
+        self._refreshed: tuple[int, bool] | None = None
+        """(step, heartbeat lost) of the last :meth:`_refresh`: what the outputs depend on
+        between the events that refresh them (writes, SYNCs)."""
         self._hb_seen: float | None = None
         self._hb_lost = False
         self._stop = threading.Event()
@@ -351,18 +354,21 @@ class VirtualDrive:
         else:
             self._fe_since = None
 
-    def following_error(self) -> int:
-        """0x60F4: position demand - position actual, user units."""
-        demand = self.axis.theta_demand / self.axis.rad_per_count
+    def following_error(self, theta_demand: float | None = None) -> int:
+        """0x60F4: position demand (rad; default the axis') - position actual, user units."""
+        theta = self.axis.theta_demand if theta_demand is None else theta_demand
+        demand = theta / self.axis.rad_per_count
         return round((demand - self.axis.count) * self.motion.factors.user_per_increment)
 
     # ---------------------------------------------------------------- outputs
     def _refresh(self) -> None:
         """Actual values and the statusword into the OD; event TPDOs on a change."""
         axis, m = self.axis, self.motion
-        fe = self.following_error()
+        self._refreshed = (axis.k, self._hb_lost)
+        theta_demand = axis.theta_demand  # the program's reference: evaluated once
+        fe = self.following_error(theta_demand)
         self._put(0x6064, 0, m.to_user(axis.count))
-        self._put(0x6062, 0, m.to_user(axis.theta_demand / axis.rad_per_count))
+        self._put(0x6062, 0, m.to_user(theta_demand / axis.rad_per_count))
         self._put(0x60F4, 0, fe)
         self._put(0x606C, 0, m.user_rate(axis.omega_hat) if axis.drive.running else 0)
         torque = round(axis.torque_hat / (self.rated_torque * 1e-3) * 1000.0)
@@ -496,7 +502,11 @@ class VirtualDrive:
                 self._heartbeat_check(now)
                 self._heartbeat_producer(now)
                 self._event_timers(now)
-                self._refresh()
+                if self._refreshed != (self.axis.k, self._hb_lost):
+                    # only when something changed: a refresh costs ~25 us of CPU here and
+                    # tens of times more under software emulation (the CI VM), where one
+                    # per 1 ms tick kept the lock and the SDO server waited behind it
+                    self._refresh()
                 self._flush_tpdos(now)
             if self.sync_clock:
                 continue

@@ -51,17 +51,21 @@ def _until(node: canopen.BaseNode402, state: str, seconds: float) -> None:
 
 
 def run(interface: str, channel: str, out: Path, *, node_id: int = 9, arm: bool = False,
-        boot_timeout: float = 300.0) -> dict[str, Any]:
-    """Drive, walk, trip, reset; the states reached, the EMCY frames, the drive's exit."""
+        boot_timeout: float = 300.0, slack: float = 1.0) -> dict[str, Any]:
+    """Drive, walk, trip, reset; the states reached, the EMCY frames, the drive's exit.
+
+    ``slack`` scales the master's timeouts (SDO answer, state changes): 10 inside the
+    emulated CI VM, where every process runs about that much slower."""
     out.mkdir(parents=True, exist_ok=True)
     seen: dict[str, Any] = {"states": [], "emcy": []}
     network = canopen.Network(can.Bus(interface=interface, channel=channel))
     network.connect()
     node = canopen.BaseNode402(node_id, str(EDS))
-    node.TIMEOUT_CHECK_TPDO = 1.0  # a shared 2-core host (see tests/cia402/conftest.py)
-    node.TIMEOUT_SWITCH_STATE_SINGLE = 2.0
-    node.TIMEOUT_SWITCH_STATE_FINAL = 6.0
-    node.TIMEOUT_SWITCH_OP_MODE = 2.0
+    node.TIMEOUT_CHECK_TPDO = 1.0 * slack  # a shared 2-core host (tests/cia402/conftest.py)
+    node.TIMEOUT_SWITCH_STATE_SINGLE = 2.0 * slack
+    node.TIMEOUT_SWITCH_STATE_FINAL = 6.0 * slack
+    node.TIMEOUT_SWITCH_OP_MODE = 2.0 * slack
+    node.sdo.RESPONSE_TIMEOUT *= slack
     network.add_node(node)
     network.subscribe(0x80 + node_id, lambda _i, data, _t: seen["emcy"].append(bytes(data)))
     started = time.monotonic()
@@ -78,6 +82,7 @@ def run(interface: str, channel: str, out: Path, *, node_id: int = 9, arm: bool 
         node.nmt.state = "OPERATIONAL"
         node.check_statusword(timeout=5.0)  # type: ignore[no-untyped-call]
         seen["states"].append(node.state)
+        seen["ready_s"] = time.monotonic() - started
         for target in WALK:
             try:
                 node.state = target
@@ -86,17 +91,18 @@ def run(interface: str, channel: str, out: Path, *, node_id: int = 9, arm: bool 
             seen["states"].append(node.state)
         node.sdo[0x605A].raw = 6  # stay in QUICK STOP ACTIVE; enable operation returns (16)
         node.controlword = 0x0F
-        _until(node, "OPERATION ENABLED", 10)
+        _until(node, "OPERATION ENABLED", 10 * slack)
         seen["states"].append(node.state)
         for _ in range(200):  # 0.2 s of SYNCs: the 2.5 N*m impulse at 0.1 s trips 20 A
             network.send_message(0x80, b"")
             time.sleep(0.01)
-        _until(node, "FAULT", 30)
+        _until(node, "FAULT", 30 * slack)
         seen["states"].append(node.state)
         seen["error_code"] = node.sdo[0x603F].raw
         node.controlword = 0x80  # fault reset: the rising edge of bit 7
-        _until(node, "SWITCH ON DISABLED", 10)
+        _until(node, "SWITCH ON DISABLED", 10 * slack)
         seen["states"].append(node.state)
+        seen["done_s"] = time.monotonic() - started
     finally:
         drive.send_signal(signal.SIGINT)
         try:
