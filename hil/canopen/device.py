@@ -136,10 +136,14 @@ class VirtualDrive:
         self._start_ticker()
 
     def _boot(self) -> None:
-        """Boot-up frame, then PRE-OPERATIONAL (the heartbeat follows from the ticker)."""
-        self._send(0x700 + self.node_id, b"\x00")
+        """PRE-OPERATIONAL, then the boot-up frame (the heartbeat follows from the ticker).
+
+        In this order: a master answers the boot-up with NMT start at once, and canopen's
+        NMT slave handles it on the notifier thread without our lock; set after the frame,
+        PRE-OPERATIONAL could overwrite the OPERATIONAL it had already set."""
         self.node.nmt._state = 127  # PRE-OPERATIONAL
         self._hb_sent = -math.inf
+        self._send(0x700 + self.node_id, b"\x00")
 
     def _heartbeat_producer(self, now: float) -> None:
         period = int(self.get(0x1017)) * 1e-3
