@@ -58,8 +58,11 @@ SUBCOMMANDS: tuple[str, ...] = (
 EXIT_INTERRUPTED = EXIT_SIGINT
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """Build the top-level parser with every available subcommand."""
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """Build the top-level parser with every available subcommand, or with ``command``
+    alone (what :func:`main` does when the command line names one: a process imports
+    only its own command's modules, ~35 % fewer for `hil drive`; under the CI VM's
+    software emulation and 9p file system each module costs a fraction of a second)."""
     parser = argparse.ArgumentParser(
         prog="hil",
         description="HIL test bench over CAN for PMSM servo drives (FCS-MPC position control).",
@@ -76,7 +79,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("-q", "--quiet", action="store_true", help="only warnings and errors")
     parser.add_argument("--debug", action="store_true", help="show tracebacks on errors")
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
-    for name in SUBCOMMANDS:
+    for name in SUBCOMMANDS if command is None else (command,):
         try:
             module = importlib.import_module(f"hil.cli.{name}")
         except ModuleNotFoundError as exc:
@@ -104,7 +107,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         # python-can's can.io imports asammdf (and pandas) whenever it is installed, +0.3 s
         # CPU in every node (10x that in the CI VM): only a command naming an .mf4 loads it
         sys.modules.setdefault("asammdf", None)  # type: ignore[arg-type]
-    parser = build_parser()
+    named = next((a for a in map(str, args_seen) if not a.startswith("-")), None)
+    parser = build_parser(named if named in SUBCOMMANDS else None)
     args = parser.parse_args(argv)
     _configure_logging(args.verbose, args.quiet)
     if args.command is None:
