@@ -71,7 +71,7 @@ def run(interface: str, channel: str, out: Path, *, node_id: int = 9, arm: bool 
     started = time.monotonic()
     drive = subprocess.Popen(
         [*HIL, "drive", str(tripping_config(out)), "--node-id", str(node_id), "-i", interface,
-         "-c", channel, "--sync-clock", "--fault", "load_impulse@0.1+0.01:torque=2.5",
+         "-c", channel, "--sync-clock", "--fault", "load_impulse@0.002+0.01:torque=2.5",
          "--out", str(out / "drive"), *(["--arm"] if arm else [])],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
@@ -93,10 +93,17 @@ def run(interface: str, channel: str, out: Path, *, node_id: int = 9, arm: bool 
         node.controlword = 0x0F
         _until(node, "OPERATION ENABLED", 10 * slack)
         seen["states"].append(node.state)
-        for _ in range(200):  # 0.2 s of SYNCs: the 2.5 N*m impulse at 0.1 s trips 20 A
+        # SYNCs in lockstep with the drive: each SDO answer comes after that SYNC's physics
+        # (one notifier thread, frames in order), so no backlog of SYNCs builds up where the
+        # physics is slow (plain Python under the VM's emulation: tens of ms per step)
+        syncs = 0
+        while syncs < 200:  # the 2.5 N*m impulse at 2 ms needs 35 A: trips 20 A
+            syncs += 1
             network.send_message(0x80, b"")
-            time.sleep(0.01)
-        _until(node, "FAULT", 30 * slack)
+            if node.sdo[0x6041].raw & 0x4F == 0x08:  # FAULT
+                break
+        seen["syncs_to_fault"] = syncs
+        _until(node, "FAULT", 10 * slack)
         seen["states"].append(node.state)
         seen["error_code"] = node.sdo[0x603F].raw
         node.controlword = 0x80  # fault reset: the rising edge of bit 7

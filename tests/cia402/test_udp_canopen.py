@@ -65,6 +65,7 @@ def test_base_node_402_over_udp_multicast(tmp_path: Path) -> None:
                               "FAULT", "SWITCH ON DISABLED"]
     # the over-current EMCY (code, error register: generic + current), then the error reset
     assert seen["emcy"] == [[0x2310, 0x03], [0, 0]]
+    assert seen["syncs_to_fault"] <= 20  # 1 ms per SYNC: the trip within 2 + a few ms
     assert seen["error_code"] == 0x2310
     report = json.loads((tmp_path / "drive" / "canopen.json").read_text())
     path = [t["to"] for t in report["transitions"]]

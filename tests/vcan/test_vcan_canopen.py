@@ -31,4 +31,5 @@ def test_base_node_402_over_vcan(vcan_channel: str, timing_slack: float,
                               "OPERATION ENABLED", "QUICK STOP ACTIVE", "OPERATION ENABLED",
                               "FAULT", "SWITCH ON DISABLED"]
     assert seen["emcy"] == [[0x2310, 0x03], [0, 0]]
+    assert seen["syncs_to_fault"] <= 20  # 1 ms per SYNC: the trip within 2 + a few ms
     assert seen["error_code"] == 0x2310
