@@ -29,10 +29,9 @@ from firmware_model.drive import (
 from firmware_model.firmware import build_firmware
 from firmware_model.jit import JIT, float_buffer, int_buffer
 from firmware_model.sensors import EncoderUnwrapper
-from firmware_model.signals import DUTY_CODE_MAX
 from hil.plant import layout as lay
 from hil.plant.params import LatchCause
-from hil.runtime.offline import MISSED_HOLD, RECORD_WIDTH, build_plant, kernel_state, run_steps
+from hil.runtime.offline import RECORD_WIDTH, build_plant, kernel_state, run_steps
 from hil.store.records import RECORD_COLUMNS
 
 if TYPE_CHECKING:
@@ -72,13 +71,12 @@ class Axis:
         self._record = float_buffer(CHUNK * RECORD_WIDTH)
         self._step_ns = int_buffer(CHUNK)
         self._clock = int_buffer(2)
-        self._idle_duty = (DUTY_CODE_MAX + 1) // 2
         self._unwrap = EncoderUnwrapper(self.counts)
         if JIT:  # compile (or load) the loop now, before the node answers anyone: zero steps
             buf = self.plant.buffers
             run_steps(buf.f, buf.n, buf.samples, buf.rows, float_buffer(self._ws),
                       int_buffer(self._iw), self._record, self._step_ns, self._clock,
-                      self._foc, 0, 0, 0, 0, MISSED_HOLD, 0)
+                      self._foc, 0, 0, 0)
         self.plant.start()
         self.count = self._unwrap.update(self.plant.measurement.encoder_count)
         """Multi-turn encoder count of the latest measurement (position actual, increments)."""
@@ -190,8 +188,7 @@ class Axis:
                 plant.reserve(k1 - k)
                 buf = plant.buffers
                 run_steps(buf.f, buf.n, buf.samples, buf.rows, self._ws, self._iw,
-                          self._record, self._step_ns, self._clock, self._foc, 0, k, k1, 0,
-                          MISSED_HOLD, self._idle_duty)
+                          self._record, self._step_ns, self._clock, self._foc, 0, k, k1)
                 plant.advanced(k1 - k)
             else:
                 r, log_of = self._record, self.firmware

@@ -68,7 +68,7 @@ if TYPE_CHECKING:
 __all__ = [  # the message names of the catalogue too
     "BENCH_CONTROL", "FIRMWARE_HEARTBEAT", "GATE_COMMAND", "MEASUREMENT", "PLANT_HEARTBEAT",
     "PWM_COMMAND", "TELEMETRY_POSITION", "TELEMETRY_SPEED", "TELEMETRY_STEP",
-    "TRUTH_CURRENT", "TRUTH_POSITION", "Catalogue", "Codec", "Frame",
+    "TRUTH_CURRENT", "TRUTH_POSITION", "Codec", "Frame",
 ]
 
 _NOT_AVAILABLE_16 = -32768

@@ -25,13 +25,11 @@ from firmware_model.drive import Drive
 from firmware_model.firmware import MpcFirmware, build_firmware, mpc_step
 from firmware_model.foc import FocFirmware, foc_step
 from firmware_model.jit import JIT, as_array, float_buffer, int_buffer, kernel, monotonic_ns
-from firmware_model.signals import DUTY_CODE_MAX
 from hil.ending import EndReason, interrupt_reason
 from hil.faults.physical import plant_schedule
 from hil.link.codec import Codec
 from hil.plant import layout as lay
-from hil.plant.emulator import ENABLED, SAFE_TICK, PlantEmulator, PlantLog, emulator_step
-from hil.plant.params import MissedCommand
+from hil.plant.emulator import ENABLED, PlantEmulator, PlantLog, emulator_step
 from hil.plant.pmsm import SampleLog
 from hil.runtime.link_twin import run_twin
 from hil.runtime.sequencer import deliver, drive_report, enable_steps, schedule
@@ -59,11 +57,6 @@ if TYPE_CHECKING:
 
 CHUNK_STEPS = 2000
 """Steps per call of the compiled loop (progress is reported between calls)."""
-
-MISSED_HOLD, MISSED_ZERO, MISSED_SAFE = 0, 1, 2
-"""``[safety] missed_command`` as the offline kernel takes it."""
-_MISSED = {MissedCommand.HOLD: MISSED_HOLD, MissedCommand.ZERO: MISSED_ZERO,
-           MissedCommand.SAFE: MISSED_SAFE}
 
 RECORD_WIDTH = 6
 """Firmware record row: theta_ref, omega_ref, theta_hat, omega_hat, t_load_hat, cost."""
@@ -132,54 +125,32 @@ def build_plant(config: BenchConfig, faults: PlantFaultSchedule | None = None) -
 def run_steps(  # noqa: PLR0917  (positional kernel)
     f: FloatBuffer, n: IntBuffer, samples: FloatBuffer, rows: FloatBuffer,
     ws: FloatBuffer, iw: IntBuffer, record: FloatBuffer, step_ns: IntBuffer,
-    clock: IntBuffer, foc: bool, extra_ns: int, k0: int, k1: int, drop_every: int,
-    missed: int, idle_duty: int,
+    clock: IntBuffer, foc: bool, extra_ns: int, k0: int, k1: int,
 ) -> None:
     """Closed-loop steps ``k0..k1-1``: firmware step (timed), record, plant step.
 
     The firmware answers the plant's latest measurement (``n[MEAS:]``); its log row
     goes to ``record`` (``RECORD_WIDTH`` floats per step, from row 0 for step ``k0``)
     and its wall time, ns, to ``step_ns``. ``extra_ns`` is the firmware's emulated extra
-    compute time (busy wait). ``drop_every`` > 0 loses measurement k when
-    ``k % drop_every == drop_every - 1`` (the bus runs' ``[faults]
-    drop_measurement_every``): no firmware step, its record row holds the last log
-    (``step_ns`` -1), the plant applies what its ``[safety] missed_command`` says
-    (``missed``: :data:`MISSED_HOLD` the last command, :data:`MISSED_ZERO` 000 / the idle
-    duty code ``idle_duty``, :data:`MISSED_SAFE` the safe state for that period), and the
-    next step bridges the gap (``periods`` = 2), as plant and firmware do on the bus.
+    compute time (busy wait). Every measurement is answered: a run whose frames are lost
+    (the fault schedule's drops) goes through the frame-level twin
+    (:mod:`hil.runtime.link_twin`), whose plant applies the missed-command rule of
+    :class:`~hil.runtime.link_twin.MissedPolicy`.
     """
     meas = lay.MEAS
     for k in range(k0, k1):
         code_a, code_b, enc = n[meas], n[meas + 1], n[meas + 2]
         vector, duty_a, duty_b, duty_c = 0, 0, 0, 0
-        enable = ENABLED
-        if drop_every > 0 and k % drop_every == drop_every - 1:
-            # no command will answer it: the plant's missed_command policy
-            if missed == MISSED_ZERO:
-                if foc:
-                    duty_a, duty_b, duty_c = idle_duty, idle_duty, idle_duty
-                # else vector 000
-            elif foc:
-                duty_a, duty_b, duty_c = iw[_w.CODES], iw[_w.CODES + 1], iw[_w.CODES + 2]
-            else:
-                vector = iw[_w.VEC]
-            if missed == MISSED_SAFE:
-                enable = SAFE_TICK
-            step_ns[k - k0] = -1
+        t0 = monotonic_ns(clock)
+        if foc:
+            duty_a, duty_b, duty_c = foc_step(ws, iw, code_a, code_b, enc, 1)
         else:
-            periods = 1
-            if drop_every > 1 and k > 0 and (k - 1) % drop_every == drop_every - 1:
-                periods = 2
-            t0 = monotonic_ns(clock)
-            if foc:
-                duty_a, duty_b, duty_c = foc_step(ws, iw, code_a, code_b, enc, periods)
-            else:
-                vector = mpc_step(ws, iw, code_a, code_b, enc, periods)
-            t1 = monotonic_ns(clock)
-            if extra_ns > 0:
-                while t1 - t0 < extra_ns:
-                    t1 = monotonic_ns(clock)
-            step_ns[k - k0] = t1 - t0
+            vector = mpc_step(ws, iw, code_a, code_b, enc, 1)
+        t1 = monotonic_ns(clock)
+        if extra_ns > 0:
+            while t1 - t0 < extra_ns:
+                t1 = monotonic_ns(clock)
+        step_ns[k - k0] = t1 - t0
         j = (k - k0) * RECORD_WIDTH
         record[j] = ws[_w.LOG]
         record[j + 1] = ws[_w.LOG + 1]
@@ -187,7 +158,7 @@ def run_steps(  # noqa: PLR0917  (positional kernel)
         record[j + 3] = ws[_w.LOG + 4]
         record[j + 4] = ws[_w.LOG + 5]
         record[j + 5] = ws[_w.LOG + 8]
-        emulator_step(f, n, samples, rows, vector, duty_a, duty_b, duty_c, enable)
+        emulator_step(f, n, samples, rows, vector, duty_a, duty_b, duty_c, ENABLED)
 
 
 def _record_rows(record: FloatBuffer, step_ns: IntBuffer, steps: int) -> NDArray[np.float64]:
@@ -292,13 +263,10 @@ def simulate(config: BenchConfig, progress: ProgressCallback | None = None,
     step_ns = int_buffer(chunk)
     clock = int_buffer(2)
     extra_ns = round(config.firmware.extra_compute_delay * 1e9)
-    drop_every = 0  # the fault schedule's drops run through the frame-level twin
-    missed = _MISSED[config.safety.missed_command]
-    idle_duty = (DUTY_CODE_MAX + 1) // 2
     if JIT:  # compile (or load) the loop before timing it: zero steps
         buf = plant.buffers
         run_steps(buf.f, buf.n, buf.samples, buf.rows, float_buffer(ws), int_buffer(iw),
-                  record, step_ns, clock, foc, extra_ns, 0, 0, 0, MISSED_HOLD, 0)
+                  record, step_ns, clock, foc, extra_ns, 0, 0)
     startup = time.perf_counter() - t_build
     memory = MemorySink() if sink is None else None
     out: RunSink = memory if memory is not None else sink  # type: ignore[assignment]
@@ -330,7 +298,7 @@ def simulate(config: BenchConfig, progress: ProgressCallback | None = None,
                 plant.reserve(k1 - k)
                 buf = plant.buffers
                 run_steps(buf.f, buf.n, buf.samples, buf.rows, ws, iw, record, step_ns, clock,
-                          foc, extra_ns, k, k1, drop_every, missed, idle_duty)
+                          foc, extra_ns, k, k1)
                 plant.advanced(k1 - k)
             else:
                 t0 = time.perf_counter_ns()
