@@ -62,13 +62,13 @@ def run(args: argparse.Namespace) -> int:
     signal.signal(signal.SIGTERM, _interrupt)
     hub = EmbeddedHub(args.port, log_level=args.server_log)
     with hub:
-        print(f"hub listening: interface=remote channel={hub.channel}")
-        print(f"  hil plant CONFIG -i remote -c {hub.channel}")
-        print(f"  hil firmware CONFIG -i remote -c {hub.channel}")
-        print(f"  hil dashboard CONFIG -i remote -c {hub.channel}")
-        print(f"  python -m can.viewer -i remote -c {hub.channel}")
-        print("Ctrl-C to stop", flush=True)
-        try:
+        try:  # a signal right after the first line (a script that read the channel) too
+            print(f"hub listening: interface=remote channel={hub.channel}", flush=True)
+            print(f"  hil plant CONFIG -i remote -c {hub.channel}")
+            print(f"  hil firmware CONFIG -i remote -c {hub.channel}")
+            print(f"  hil dashboard CONFIG -i remote -c {hub.channel}")
+            print(f"  python -m can.viewer -i remote -c {hub.channel}")
+            print("Ctrl-C to stop", flush=True)
             while hub.running:
                 time.sleep(0.2)
         except KeyboardInterrupt:
