@@ -25,7 +25,7 @@ from hil.link.codec import (
 )
 from hil.link.errors import CrcError, DlcError, FrameError, SignalValueError, UnknownIdError
 from hil.link.motion import DRIVE_CONTROL, MOVE_POSITION, MOVE_START, MOVE_VELOCITY
-from hil.link.sequence import SequenceChecker, SequenceStats
+from hil.link.sequence import SeqStatus, SequenceChecker, SequenceStats
 
 if TYPE_CHECKING:
     from collections.abc import Callable, Mapping
@@ -151,6 +151,11 @@ class FrameReceiver:
         frame that fails it came from another sender (counted out of order; the stream's
         reference untouched). E.g. the lockstep plant takes only the command answering
         the measurement it just sent."""
+        self.repeated: dict[int, Callable[[DecodedFrame], None]] = {}
+        """Per frame id, told of each frame with a good CRC the counter check dropped as
+        a repeat of the counter last taken (``duplicate``, still counted there): the
+        lockstep firmware compares it with the measurement it answered
+        (:class:`~hil.runtime.firmware_node.FirmwareNode`)."""
         self._by_id: dict[int, SequenceChecker] = {
             codec.frame_ids[name]: seq for name, seq in self.sequences.items()
         }
@@ -213,15 +218,24 @@ class FrameReceiver:
             if seq is not None:
                 if frame.counter is not None and seq.last == frame.counter % seq.modulus:
                     seq.check(frame.counter)  # a repeated frame stays a duplicate
+                    self._repeated(frame_id, frame)
                 else:
                     seq.count_foreign()
             return None
         if seq is not None and frame.counter is not None:
             now = (timestamp if at is None else at) * self._per_s
-            if not seq.check(frame.counter, now).accepted:
+            status = seq.check(frame.counter, now)
+            if not status.accepted:
+                if status is SeqStatus.DUPLICATE:
+                    self._repeated(frame_id, frame)
                 return None
         self._frames[frame.name] += 1
         return frame
+
+    def _repeated(self, frame_id: int, frame: DecodedFrame) -> None:
+        hook = self.repeated.get(frame_id)
+        if hook is not None:
+            hook(frame)
 
     def expect_echo(self, frame_id: int, data: bytes | bytearray) -> None:
         """This node sent ``(frame_id, data)`` on a bus that delivers a sender's frames back

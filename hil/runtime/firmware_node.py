@@ -24,6 +24,16 @@ frames the E2E receiver rejected (corrupt, repeated, out of sequence, synchronis
 firmware requests the safe state once (a command with ``enable = 0``, echoing the counter
 it expected next), reports ``SAFE_STATE`` in its heartbeat and stops commanding (latched
 until the run ends).
+
+Idempotent answers (a clean lockstep run): a measurement whose counter the firmware took
+last and answered comes again (a second client replaying a recording of a run of the same
+configuration, whose frames are the same bits, can deliver measurement ``k`` before the
+plant does). Its receiver drops it as a repeat, state untouched (no estimator or controller
+step). When its payload is bit-identical to the one answered, the firmware sends the same
+command frame again (same bytes, same E2E counter): whichever copy reaches the plant while it
+awaits that answer is taken, the others are repeats there. When the payload differs, two
+senders use the measurement counters: counted (``measurement_conflicts`` in
+``firmware_status.json``) and logged, never answered.
 """
 
 from __future__ import annotations
@@ -81,6 +91,7 @@ if TYPE_CHECKING:
     from hil.config import BenchConfig
     from hil.ending import EndReason
     from hil.link.codec import Codec
+    from hil.link.frames import DecodedFrame
 
 logger = logging.getLogger(__name__)
 
@@ -188,6 +199,17 @@ class FirmwareNode:
         another sender puts on the bus are counted, never a reason to stop. In real time
         the invalid frames must also span ``max_invalid_measurements`` periods without a
         measurement taken (a flood between two good frames does not)."""
+        self.idempotent = not realtime and not self._link_faults
+        """Answer a repeat of the measurement last answered again (clean lockstep)."""
+        self._answer: tuple[Measurement, tuple[int, bytes]] | None = None
+        """The measurement last answered and the command frame that answered it."""
+        self._repeats: list[Measurement] = []
+        self.answers_repeated = 0
+        """Command frames sent again for a bit-identical repeat of the measurement answered."""
+        self.measurement_conflicts = 0
+        """Repeats of the counter answered with another payload (a second sender)."""
+        if self.idempotent:
+            self.link.receiver.repeated[codec.frame_ids[MEASUREMENT]] = self._on_repeat
         self.safe_state_requests = 0
         self.safe_requested_at = -1
         """Measurement counter the safe-state request echoed (-1: none)."""
@@ -210,6 +232,28 @@ class FirmwareNode:
         return {**injected,
                 "detected": link.detector.as_list() if link.detector is not None else []}
 
+    def _on_repeat(self, frame: DecodedFrame) -> None:
+        payload = frame.payload
+        if isinstance(payload, Measurement):
+            self._repeats.append(payload)
+
+    def _answer_repeats(self) -> None:
+        """Send the answer again for each bit-identical repeat of the measurement answered
+        last; count a repeat with another payload as a second sender's."""
+        answer = self._answer
+        for meas in self._repeats:
+            if answer is not None and meas == answer[0]:
+                self.link.send(answer[1])
+                self.answers_repeated += 1
+            elif answer is not None and meas.counter == answer[0].counter:
+                self.measurement_conflicts += 1
+                if self.measurement_conflicts == 1:
+                    logger.warning(
+                        "firmware: measurement %d came again with another payload than the "
+                        "one answered: a second sender uses the measurement counters",
+                        meas.counter)
+        self._repeats.clear()
+
     def _request_safe_state(self, echo: int) -> None:
         """One command with ``enable = 0``; then the firmware stops commanding."""
         link = self.link
@@ -222,6 +266,7 @@ class FirmwareNode:
         link.send(link.codec.encode_command(command))
         self.safe_state_requests += 1
         self.safe_requested_at = echo
+        self._answer = None  # latched: no answer is sent again
         link.state = NodeState.SAFE_STATE
         link.faults |= Fault.NO_MEASUREMENT | Fault.CORRUPT_FRAMES
         self._beat(self.clock(), force=True)
@@ -274,6 +319,7 @@ class FirmwareNode:
         meas_seq = link.receiver.sequences[MEASUREMENT]
         max_invalid = self.max_invalid
         guards, realtime, window = self.guards_invalid, self.realtime, self.window
+        idempotent = self.idempotent
         wall = self.config.control_period * self.config.timing.time_scale
         safe = False
         expected = 0  # the measurement counter expected next (echoed by a safe request)
@@ -288,6 +334,8 @@ class FirmwareNode:
             frame = link.receive(0.05)
             now = self.clock()
             self._beat(now)
+            if self._repeats:
+                self._answer_repeats()
             if (not safe and guards and meas_seq.consecutive_invalid >= max_invalid
                     and (not realtime
                          or meas_seq.silent_for(time.time() / wall) >= max_invalid)):
@@ -327,7 +375,10 @@ class FirmwareNode:
                 j, command, compute_ns = step(payload, meas_seq.last_gap)
                 stepped = clock()
                 link.tx_step = j
-                send(encode(command))
+                answer = encode(command)
+                send(answer)
+                if idempotent:
+                    self._answer = (payload, answer)
                 if n < capacity:
                     h_sent[n] = clock()
                     h_stepped[n] = stepped
@@ -388,6 +439,8 @@ class FirmwareNode:
             "stopped_by": self.stopped_by or None,
             "stopped_by_detail": self.stop_detail or None,
             "second_sender": dict(self.link.receiver.stats.second_sender),
+            "answers_repeated": self.answers_repeated,
+            "measurement_conflicts": self.measurement_conflicts,
             "state": self.link.state.name,
             "peak_rss_mib": peak_rss_mib(),
             "ended_by": None if ended_by is None else ended_by.value,

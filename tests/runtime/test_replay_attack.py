@@ -1,12 +1,22 @@
 """A second python-can client on the bench's hub replays a recorded run while a paper run goes.
 
-The recording (``hil bench --log``, :func:`recorded_lockstep`) is the same paper cycle: its
-measurement and command frames carry valid CRCs and every counter value, so whatever the
-receivers' reference is, some replayed frames fit the counter window. Replayed at ~1 kHz
-(250 Hz in lockstep, ``LOCKSTEP_REPLAY_HZ``) for the whole run, they must cost themselves
-only (:mod:`hil.link.sequence`): the firmware steps once per plant step (its step count
-equals the plant's), its clock never moves, the tracking stays where the clean run has it
-and the replayed frames are counted as unexplained, so the run exits 1 on its checks, never 3.
+The recording (``hil bench --log``, :func:`recorded_lockstep`: 20 ms of the paper cycle with
+a load step at 12 ms) carries valid CRCs and every counter value, so whatever the receivers'
+reference is, some replayed frames fit the counter window. Replayed for the whole run, they
+must cost themselves only (:mod:`hil.link.sequence`): the firmware steps once per plant step
+(its step count equals the plant's), its clock never moves, the tracking stays where the
+clean run has it and the replayed frames are counted as unexplained, so the run exits 1 on
+its checks, never 3.
+
+Lockstep at ~1 kHz replays the recording into a run of the recording's own configuration:
+its frames are the same bits as the live ones, so a replay that leads the live stream
+delivers measurement k before the plant does; the firmware answers it, and answers the live
+copy again with the same command frame (idempotent answers, :mod:`hil.runtime.firmware_node`).
+Lockstep against a run of another configuration (0.1 s, load step at 60 ms: the recording's
+frames differ from the live ones after 12 ms) replays at 250 Hz (``LOCKSTEP_REPLAY_HZ``):
+a replay of different frames that leads the live stream in phase is taken first (E2E cannot
+tell who sent a frame; docs/guide/link-integrity.md), and it leads it only when it is faster
+than the bench steps.
 
 Bounds that do not depend on the host's speed: step counts are exact; the position error
 and the current peak are compared with the offline twin of the same config (a lockstep
@@ -42,11 +52,12 @@ if TYPE_CHECKING:
 HIL = [sys.executable, "-m", "hil.cli.main"]
 REPLAY_HZ = 1000.0
 LOCKSTEP_REPLAY_HZ = 250.0
-"""Lockstep has no clock to pace by, and a lockstep run's frames are the same bits every
-run: a replay of such a recording sent faster than the bench steps leads its measurement
-stream (docs/guide/link-integrity.md). What holds is a replay slower than the bench: at
-250 Hz a replayed measurement comes every ~12 ms, the bench steps in 2.4 ms (9.7 s for
-4000 steps in CI); at 1 kHz (one every ~3 ms) a bench slowed beside another test lost."""
+"""A replay of *another* run's frames into a lockstep run: lockstep has no clock to pace
+by, and a replay that leads the measurement stream in phase with frames whose content fits
+is taken before the live ones (docs/guide/link-integrity.md). What holds is a replay
+slower than the bench: at 250 Hz a replayed measurement comes every ~12 ms, the bench steps
+in 2.4 ms (9.7 s for 4000 steps in CI); at 1 kHz (one every ~3 ms) a bench slowed beside
+another test lost (position error 9.1e-3 rad against 1.2 x 9.8e-4)."""
 
 
 def _recorded_frames(log: Path) -> list[can.Message]:
@@ -94,14 +105,14 @@ class _Replayer(threading.Thread):
 
 
 def _attacked(config: Path, out: Path, frames: list[can.Message], mode: str,
-              extra: list[str]) -> tuple[subprocess.CompletedProcess[str], int]:
+              extra: list[str], *, rate_hz: float = REPLAY_HZ,
+              ) -> tuple[subprocess.CompletedProcess[str], int]:
     with EmbeddedHub() as hub:
         proc = subprocess.Popen(
             [*HIL, "bench", str(config), "--mode", mode, "--out", str(out), "--no-progress",
              "--no-plots", "-i", "remote", "-c", hub.channel, *extra],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        replayer = _Replayer(hub.channel, frames,
-                             LOCKSTEP_REPLAY_HZ if mode == "lockstep" else REPLAY_HZ)
+        replayer = _Replayer(hub.channel, frames, rate_hz)
         # from the run's first measurement on (before it, a replayed counter 0 could be
         # taken as the run's first frame: E2E cannot tell who starts a stream)
         meas_id = Codec().frame_ids[MEASUREMENT]
@@ -133,14 +144,15 @@ def _peak_idq(trace) -> float:  # type: ignore[no-untyped-def]
     return float(np.max(np.hypot(trace["i_d"], trace["i_q"])))
 
 
-def _check(out: Path, clean_out: Path, config: Path, proc, sent: int) -> None:  # type: ignore[no-untyped-def]
+def _check(out: Path, clean_out: Path, config: Path, proc, sent: int,  # type: ignore[no-untyped-def]
+           *, min_sent: int = 500) -> dict:  # type: ignore[type-arg]
     assert proc.returncode == 1, proc.stderr  # the checks failed (foreign frames), not 3
     timing = json.loads((out / "timing.json").read_text())
     status = json.loads((out / "nodes" / "firmware_status.json").read_text())
     metrics = json.loads((out / "metrics.json").read_text())
     clean_metrics, clean_trace = _clean(config, clean_out)
     steps = clean_metrics["steps"]
-    assert sent > 500, sent  # 250 Hz / 1 kHz for the whole run
+    assert sent > min_sent, sent  # 250 Hz / 1 kHz for the whole run
     # the firmware stepped once per plant step: its clock never moved
     assert timing["cycles"] == steps
     assert status["steps"] == steps
@@ -156,6 +168,7 @@ def _check(out: Path, clean_out: Path, config: Path, proc, sent: int) -> None:  
     assert metrics["position_error_rms_rad"] <= 1.2 * clean_metrics["position_error_rms_rad"]
     with np.load(out / "trace.npz") as trace:
         assert abs(_peak_idq(trace) - _peak_idq(clean_trace)) <= 0.5
+    return status
 
 
 @pytest.mark.slow
@@ -166,8 +179,31 @@ def test_a_replay_on_the_bus_cannot_move_a_lockstep_run(
     _, log = recorded_lockstep
     frames = _recorded_frames(log)
     config = short_config("paper_mpc_position_designed", duration=0.1, load_at=0.06)
-    proc, sent = _attacked(config, tmp_path / "attacked", frames, "lockstep", [])
+    proc, sent = _attacked(config, tmp_path / "attacked", frames, "lockstep", [],
+                           rate_hz=LOCKSTEP_REPLAY_HZ)
     _check(tmp_path / "attacked", tmp_path / "clean", config, proc, sent)
+
+
+@pytest.mark.slow
+@pytest.mark.serial
+@pytest.mark.timeout(900)
+def test_a_1khz_replay_of_the_same_run_costs_a_lockstep_run_nothing(
+        recorded_lockstep, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    config, log = recorded_lockstep
+    frames = _recorded_frames(log)
+    proc, sent = _attacked(config, tmp_path / "attacked", frames, "lockstep", [],
+                           rate_hz=REPLAY_HZ)
+    # 800 steps: at least ~0.8 s of bench time, one frame per ms replayed all along
+    status = _check(tmp_path / "attacked", tmp_path / "clean", config, proc, sent,
+                    min_sent=200)
+    # every repeat of the measurement last answered (the replayed copy or the live one,
+    # whichever came second) had the same bits and was answered again with the same
+    # command frame; none stepped the firmware (its steps equal the plant's, above)
+    assert status["measurement_conflicts"] == 0, status
+    assert status["answers_repeated"] == status["link"]["duplicate"], status
+    metrics = json.loads((tmp_path / "attacked" / "metrics.json").read_text())
+    clean = json.loads((tmp_path / "clean" / "metrics.json").read_text())
+    assert metrics["position_error_rms_rad"] == clean["position_error_rms_rad"]
 
 
 @pytest.mark.slow
