@@ -46,7 +46,13 @@ def test_the_readme_is_a_front_page() -> None:
 
 
 def test_no_page_points_outside_the_repository() -> None:
+    """The README, the docs, the configs and the code cite the project's own pages only."""
     pages = [README, *(p for p in (ROOT / "docs").rglob("*.md") if "_build" not in p.parts)]
+    for folder, pattern in (("bench_configs", "*.toml"), ("hil", "*.py"),
+                            ("firmware_model", "*.py"), ("tests", "*.py"),
+                            ("benchmarks", "*.py"), ("scripts", "*.py"), ("examples", "*.py")):
+        pages += (ROOT / folder).rglob(pattern)
     outside = re.compile(r"\.\./shared|/work/shared|SPEC §")
-    bad = [str(p.relative_to(ROOT)) for p in pages if outside.search(p.read_text("utf-8"))]
-    assert not bad, f"pages citing files outside the repository: {bad}"
+    bad = [str(p.relative_to(ROOT)) for p in pages
+           if p != Path(__file__) and outside.search(p.read_text("utf-8"))]
+    assert not bad, f"files citing files outside the repository: {bad}"

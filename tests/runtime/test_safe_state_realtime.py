@@ -7,7 +7,7 @@ The run: the shipped real-time config cut short (tests/shipped.py), time scale 1
 wall periods, room for this shared machine's stalls), killed 3.5 s into the run: in the
 ramp, with ~40 A of q current flowing, so a wrong circuit shows as amperes.
 
-Analytic references (SPEC §1 dq model, L_d = L_q = L, star connection):
+Analytic references (docs/design/spec.md §1 dq model, L_d = L_q = L, star connection):
 
 - **ASC** (and the zero vector 000, the same circuit): u_d = u_q = 0, so over a sample
   interval of speed omega_e the currents obey x' = A x + b with
