@@ -18,7 +18,7 @@ from hil.campaign.executors import PoolSeam
 from hil.campaign.spec import load_campaign
 from hil.campaign.store import load_finished, save_run, table_rows, write_tables
 from hil.campaign.summary import write_summary
-from hil.campaign.worker import run_cell, worker_name
+from hil.campaign.worker import run_cell, warm_up, worker_name
 from hil.ending import ignore_signals
 from hil.errors import ConfigError
 from hil.runtime.manifest import code_version
@@ -69,15 +69,6 @@ def select(cells: Sequence[Cell], only: Sequence[str]) -> list[Cell]:
     return [c for c in cells if c.id in chosen]
 
 
-def _warm_up(cells: Sequence[Cell]) -> None:
-    """Compile (or load) the kernels once in this process: forked pool workers inherit
-    them instead of each loading them."""
-    from hil.runtime.offline import simulate  # noqa: PLC0415
-
-    config = cells[0].task.build()
-    simulate(config.with_duration(config.control_period * 2))
-
-
 def run_campaign(path: str | Path, out_dir: str | Path, *, make_seam: Callable[[], Seam],
                  only: Sequence[str] = (), retries: int | None = None,
                  progress: ProgressFn | None = None, command: str = "",
@@ -113,7 +104,7 @@ def run_campaign(path: str | Path, out_dir: str | Path, *, make_seam: Callable[[
         try:
             if seam is not None:
                 if isinstance(seam, PoolSeam):
-                    _warm_up(todo)
+                    warm_up(todo[0].task)
                 tasks = [Task(c.id, run_cell, (c.task,)) for c in todo]
                 run_tasks(seam, tasks, retries=campaign.retries if retries is None else retries,
                           on_done=done, progress=progress,

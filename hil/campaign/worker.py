@@ -11,6 +11,7 @@ row's verdict comes from :func:`hil.campaign.criteria.judge` on a
 from __future__ import annotations
 
 import contextlib
+import functools
 import io
 import json
 import math
@@ -21,6 +22,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Mapping
 from dataclasses import replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -33,8 +35,13 @@ from hil.errors import BenchError, TransportError
 from hil.testing.result import BenchRun
 
 if TYPE_CHECKING:
+    from collections.abc import Callable, Iterator
+
+    from numpy.typing import NDArray
+
     from hil.campaign.cells import CellTask
     from hil.config import BenchConfig
+    from hil.link.codec import Codec
 
 LOCKSTEP_TIMEOUT_S = 3600.0
 """A lockstep child that has not ended after this long is killed (a hung bus)."""
@@ -100,27 +107,76 @@ def run_cell(task: CellTask) -> dict[str, Any]:
     return row
 
 
-def _npz_bytes(trace: dict[str, Any]) -> bytes:
+class LazyTrace(Mapping[str, "NDArray[Any]"]):
+    """A run's trace columns, built on first use: criteria on metrics alone (and a
+    campaign without criteria or kept traces) never pay for them."""
+
+    def __init__(self, build: Callable[[], dict[str, NDArray[Any]]]) -> None:
+        self._build = build
+        self._columns: dict[str, NDArray[Any]] | None = None
+
+    def _get(self) -> dict[str, NDArray[Any]]:
+        if self._columns is None:
+            self._columns = self._build()
+        return self._columns
+
+    def __getitem__(self, name: str) -> NDArray[Any]:
+        return self._get()[name]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._get())
+
+    def __len__(self) -> int:
+        return len(self._get())
+
+
+def _npz_bytes(trace: Mapping[str, NDArray[Any]]) -> bytes:
     buffer = io.BytesIO()
-    np.savez_compressed(buffer, **trace)
+    columns: dict[str, Any] = dict(trace)
+    np.savez_compressed(buffer, **columns)
     return buffer.getvalue()
+
+
+@functools.lru_cache(maxsize=4)
+def process_codec(node_id: int) -> Codec:
+    """This process's codec of the DBC for ``node_id``, loaded and compiled once (about
+    0.1 s, as long as a short run's closed loop): each run takes a :meth:`~Codec.sibling`
+    of it (its own transmit counters). A pool forked after :func:`warm_up` inherits it."""
+    from hil.link.codec import Codec  # noqa: PLC0415  (worker-side)
+
+    return Codec(node_id=node_id)
+
+
+def warm_up(task: CellTask) -> None:
+    """Compile (or load) the kernels and the codec once in this process, with a two-step
+    run of ``task``'s config: a pool's forked workers inherit both instead of each
+    loading them."""
+    from hil.runtime.offline import simulate  # noqa: PLC0415
+
+    config = task.build()
+    simulate(config.with_duration(config.control_period * 2),
+             codec=process_codec(config.bus.node_id).sibling())
 
 
 def _offline(task: CellTask, config: BenchConfig) -> tuple[BenchRun, dict[str, bytes]]:
     from hil.faults.run_faults import add_fault_section  # noqa: PLC0415  (worker-side)
-    from hil.report.metrics import table_metrics, tables_of  # noqa: PLC0415
-    from hil.report.outputs import trace_arrays  # noqa: PLC0415
-    from hil.runtime.offline import simulate  # noqa: PLC0415
+    from hil.report.metrics import table_metrics  # noqa: PLC0415
+    from hil.report.outputs import trace_of_tables  # noqa: PLC0415
+    from hil.runtime.offline import MemorySink, simulate  # noqa: PLC0415
 
-    result = simulate(config)
-    rows, samples, record = tables_of(result.plant, result.samples, result.firmware)
-    metrics = table_metrics(config, rows, samples, record, result.plant.leg_transitions,
-                            result.loop_wall_s, profile=result.profile)
+    # the chunks go to the tables as they are: the metrics and the trace read them,
+    # no column is copied out into logs and stacked back
+    sink = MemorySink()
+    result = simulate(config, sink=sink, codec=process_codec(config.bus.node_id).sibling())
+    rows, samples, record = sink.tables()
+    metrics = table_metrics(config, rows, samples, record, sink.leg_transitions,
+                            result.loop_wall_s, profile=result.profile,
+                            plant_intervals=result.plant_intervals)
     if config.faults:  # as hil simulate reports a fault run
         add_fault_section(metrics, config, rows, samples, link_faults=result.link_faults,
                           physical=result.physical_faults, watchdog_step=result.watchdog_step)
     metrics = clean(metrics)
-    trace = trace_arrays(config, result.plant, result.firmware)
+    trace = LazyTrace(lambda: trace_of_tables(config, rows, record))
     run = BenchRun(name=task.cell, mode="offline", artifacts=Path(task.artifacts),
                    trace=trace, metrics=metrics, timing=None, drive=clean(result.drive))
     # the compressed trace costs about as much as the closed loop: only when it is kept

@@ -32,6 +32,13 @@ def trace_arrays(
     from hil.report.metrics import tables_of  # noqa: PLC0415  (metrics imports this module)
 
     rows, _samples, record = tables_of(plant, SampleLog(), firmware)
+    return trace_of_tables(config, rows, record)
+
+
+def trace_of_tables(config: BenchConfig, rows: Table, record: Table) -> dict[
+        str, np.ndarray[Any, Any]]:
+    """The ``trace.npz`` columns, one row per plant row, of the plant's rows and the
+    firmware's record as tables (:meth:`hil.runtime.offline.MemorySink.tables`)."""
     steps = rows.rows
     return {name: np.concatenate(list(blocks(steps))) if steps else
             np.empty(0, dtype=dtype)

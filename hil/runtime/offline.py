@@ -38,6 +38,7 @@ from hil.store.records import (
     PLANT_ROWS,
     PLANT_SAMPLES,
     RECORD_COLUMNS,
+    ArrayTable,
     FileTable,
     FirmwareRecord,
     TableWriter,
@@ -192,6 +193,14 @@ class MemorySink:
         self.samples.append(samples)
         self.record.append(record)
         self.leg_transitions = leg_transitions
+
+    def tables(self) -> tuple[ArrayTable, ArrayTable, ArrayTable]:
+        """Plant rows, samples and firmware record as the tables the metrics and the trace
+        read (:func:`~hil.report.metrics.table_metrics`): the chunks joined, no column
+        copied out and back (what a campaign cell needs, :meth:`logs` is for the logs)."""
+        return (ArrayTable(_joined(self.rows, lay.ROW_WIDTH)),
+                ArrayTable(_joined(self.samples, lay.SAMPLE_WIDTH)),
+                ArrayTable(_joined(self.record, len(RECORD_COLUMNS))))
 
     def logs(self) -> tuple[PlantLog, SampleLog, FirmwareRecord]:
         """Plant rows, samples and firmware record as the in-memory logs."""
