@@ -78,7 +78,7 @@ class BenchConfig:
         cls, data: dict[str, Any], *, source: str = "<config>", path: Path | None = None
     ) -> BenchConfig:
         """Build from a parsed TOML document (``source`` names it in errors)."""
-        return cls(**parse_config(data, source, path))
+        return parse_config(data, source, path, cls)
 
     @property
     def control_period(self) -> float:

@@ -1,12 +1,12 @@
-"""A parsed bench config document -> the parts of a :class:`~hil.config.bench.BenchConfig`
-(each section read and checked, the controller designed, the stimuli applied)."""
+"""A parsed bench config document -> a :class:`~hil.config.bench.BenchConfig` (each
+section read and checked, the controller designed, the stimuli applied)."""
 
 from __future__ import annotations
 
 import math
 import os
 from dataclasses import replace
-from typing import TYPE_CHECKING, Any, TypedDict
+from typing import TYPE_CHECKING, Any
 
 from hil.config.controller import parse_controller
 from hil.config.design import design_firmware
@@ -18,7 +18,6 @@ from hil.config.schema import (
     BenchMode,
     BusSettings,
     LinkConfig,
-    ScenarioConfig,
     TimingConfig,
 )
 from hil.config.section import Section
@@ -34,7 +33,6 @@ from hil.plant.params import (
     Integrator,
     InverterParams,
     MissedCommand,
-    PmsmParams,
     SafeState,
     SafetyParams,
     SensorParams,
@@ -43,31 +41,14 @@ from hil.plant.params import (
 if TYPE_CHECKING:
     from pathlib import Path
 
-    from firmware_model.config import FirmwareConfig
-    from hil.faults.schedule import FaultSchedule
+    from hil.config.bench import BenchConfig
+    from hil.plant.params import PmsmParams
 
 
-class ConfigParts(TypedDict):
-    """The fields of a :class:`~hil.config.bench.BenchConfig` a config document gives."""
-
-    path: Path | None
-    name: str
-    motor: PmsmParams
-    inverter: InverterParams
-    sensors: SensorParams
-    scenario: ScenarioConfig
-    firmware: FirmwareConfig
-    timing: TimingConfig
-    bus: BusSettings
-    faults: FaultSchedule
-    safety: SafetyParams
-    link: LinkConfig
-    dc_link: DcLinkParams | None
-    integrator: Integrator
-
-
-def parse_config(data: dict[str, Any], source: str, path: Path | None) -> ConfigParts:
-    """Every section of ``data`` (``source`` names it in errors; ``path`` is the file a
+def parse_config(data: dict[str, Any], source: str, path: Path | None,
+                 into: type[BenchConfig]) -> BenchConfig:
+    """The config ``into`` (:class:`~hil.config.bench.BenchConfig`, which calls this) of
+    every section of ``data`` (``source`` names it in errors; ``path`` is the file a
     scenario file is relative to).
 
     Raises
@@ -120,10 +101,10 @@ def parse_config(data: dict[str, Any], source: str, path: Path | None) -> Config
         raise ConfigError(f"{source}: unknown top-level key(s)/section(s): {unknown}")
     check_duration(f"{source}: scenario.duration", scenario.duration,
                    firmware.control_period)
-    return ConfigParts(path=path, name=name, motor=motor, inverter=inverter,
-                       sensors=sensors, scenario=scenario, firmware=firmware,
-                       timing=timing, bus=bus, faults=scenario.faults, safety=safety,
-                       link=link, dc_link=dc_link, integrator=integrator)
+    return into(path=path, name=name, motor=motor, inverter=inverter, sensors=sensors,
+                scenario=scenario, firmware=firmware, timing=timing, bus=bus,
+                faults=scenario.faults, safety=safety, link=link, dc_link=dc_link,
+                integrator=integrator)
 
 
 def _link(s: Section) -> LinkConfig:
