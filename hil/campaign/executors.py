@@ -89,6 +89,21 @@ def _distributed(option: str) -> Any:
     return distributed
 
 
+LOCAL_CLUSTER_CONFIG: dict[str, Any] = {
+    # the workers' statistical profiler samples the running task's stack every 10 ms: a
+    # few per cent of a run's wall time, for a profile nobody reads (the nanny hands this
+    # config to the worker processes)
+    "distributed.worker.profile.enabled": False,
+    # Dask starts its workers with MALLOC_TRIM_THRESHOLD_=65536, which fixes glibc's mmap
+    # threshold at 128 KiB: every large array of a run is then mapped, faulted in and
+    # unmapped afresh (3x the page faults, 4x the system time, +15-25 % CPU per run
+    # against a pool worker). None unsets it: the workers allocate as the pool's do.
+    "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None,
+}
+"""The ``dask.config`` a ``--dask-local`` cluster starts with (measured in the docs'
+campaign throughput results)."""
+
+
 class DaskSeam:
     """Dask distributed: a scheduler's address or a fresh ``LocalCluster``."""
 
@@ -110,10 +125,7 @@ class DaskSeam:
             if self._cluster is None:
                 import dask  # noqa: PLC0415  (with distributed)
 
-                # the workers' statistical profiler samples the running task's stack every
-                # 10 ms: a few per cent of a run's wall time here, for a profile nobody
-                # reads (the nanny hands this config to the worker processes)
-                with dask.config.set({"distributed.worker.profile.enabled": False}):
+                with dask.config.set(LOCAL_CLUSTER_CONFIG):
                     self._cluster = dd.LocalCluster(
                         n_workers=self._local_workers, threads_per_worker=1,
                         processes=True, dashboard_address=":0", scheduler_port=0,

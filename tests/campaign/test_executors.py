@@ -117,3 +117,20 @@ def test_a_killed_pool_worker_loses_runs_then_the_rerun_completes_them(tmp_path:
     # the runs finished before the kill were kept, not run again
     kept = {r["cell"]: r["worker"] for r in done}
     assert {r["cell"]: r["worker"] for r in rows if r["cell"] in kept} == kept
+
+
+def test_local_cluster_workers_allocate_memory_as_pool_workers(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    # Dask's default MALLOC_TRIM_THRESHOLD_=65536 fixes glibc's mmap threshold: a run's
+    # arrays were faulted in afresh, +15-25 % CPU per run; --dask-local unsets it
+    from hil.campaign.executors import make_seam
+
+    monkeypatch.delenv("MALLOC_TRIM_THRESHOLD_", raising=False)  # not this process's either
+    seam = make_seam(workers=None, dask_local=1, scheduler=None)
+    try:
+        environ = seam.executor().submit(dict, os.environ).result(timeout=120)
+    finally:
+        seam.close(interrupted=False)
+    assert "MALLOC_TRIM_THRESHOLD_" not in environ
+    assert environ["OMP_NUM_THREADS"] == "1"  # Dask's other worker settings stay
+    assert "MALLOC_TRIM_THRESHOLD_" not in os.environ  # the nanny did not set it here
