@@ -22,6 +22,7 @@ of >= 0.5 s), with the load average before and after. Exit 1 if a target is miss
     .venv/bin/python benchmarks/bench_campaign.py                   # 16 runs of 2 s
     .venv/bin/python benchmarks/bench_campaign.py --duration 8      # runs of >= 0.5 s
     .venv/bin/python benchmarks/bench_campaign.py --runs 4 --duration 0.01   # smoke only
+    .venv/bin/python benchmarks/bench_campaign.py --profile          # where a cell's time goes
 
 Run it on a quiet machine: the ratios mean nothing while other work shares the cores.
 """
@@ -112,6 +113,22 @@ def solo(runs: int, duration: float) -> int:
     return 0
 
 
+def profile(duration: float) -> int:
+    """cProfile of one cell as a warmed pool worker runs it: the calls that take the most."""
+    import cProfile
+    import pstats
+
+    tasks = cell_tasks(2, duration)
+    run_cell(*tasks[0].args)  # kernels and codec loaded, as a warmed pool worker
+    profiler = cProfile.Profile()
+    profiler.enable()
+    row = run_cell(*tasks[1].args)
+    profiler.disable()
+    print(f"one cell of {duration:g} s simulated: {row['run_wall_s']:.3f} s (under cProfile)")
+    pstats.Stats(profiler).sort_stats("cumulative").print_stats(25)
+    return 0
+
+
 def ceiling(processes: int, runs: int, duration: float) -> tuple[float, int]:
     """Wall seconds for ``processes`` independent processes to run the ``runs`` cells each,
     all started together, and the runs that passed."""
@@ -159,10 +176,14 @@ def main() -> int:
     parser.add_argument("--duration", type=float, default=2.0,
                         help="simulated seconds per run (2 s is ~0.15 s of wall time)")
     parser.add_argument("--no-dask", action="store_true", help="the process pool only")
+    parser.add_argument("--profile", action="store_true",
+                        help="only cProfile one cell as a warmed pool worker runs it")
     parser.add_argument("--solo", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.solo:
         return solo(args.runs, args.duration)
+    if args.profile:
+        return profile(args.duration)
     load_before = os.getloadavg()
     tasks = cell_tasks(args.runs, args.duration)
     results: dict[tuple[str, int], float] = {}
