@@ -155,12 +155,25 @@ def ceiling(processes: int, runs: int, duration: float) -> tuple[float, int]:
     return max(ends) - t0, sum(passed)
 
 
+WARM_ROUNDS = 5
+"""Untimed warm-up rounds at most, until every worker has run a cell."""
+
+
 def timed(seam: Seam, tasks: list[Task], warm: list[Task]) -> tuple[float, int]:
-    """Wall seconds of the timed tasks (after the untimed warm-up) and the runs that passed."""
+    """Wall seconds of the timed tasks (after the untimed warm-up: cells until every worker
+    has run one, its kernels and codec loaded) and the runs that passed."""
     kept = _Kept(seam)
     done: list[Outcome] = []
     try:
-        run_tasks(kept, warm, retries=0, on_done=lambda o: None)
+        seen: set[str] = set()
+        for _round in range(WARM_ROUNDS):
+            warmed: list[Outcome] = []
+            run_tasks(kept, warm, retries=0, on_done=warmed.append)
+            seen |= {str(o.value["worker"]) for o in warmed if o.value is not None}
+            if len(seen) >= seam.workers:
+                break
+        else:
+            print(f"warning: only {len(seen)} of {seam.workers} workers ran a warm-up cell")
         t0 = time.perf_counter()
         run_tasks(kept, tasks, retries=0, on_done=done.append)
         wall = time.perf_counter() - t0
