@@ -36,7 +36,7 @@ import subprocess
 import sys
 import threading
 import time
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import can
 import numpy as np
@@ -145,7 +145,7 @@ def _peak_idq(trace) -> float:  # type: ignore[no-untyped-def]
 
 
 def _check(out: Path, clean_out: Path, config: Path, proc, sent: int,  # type: ignore[no-untyped-def]
-           *, min_sent: int = 500) -> dict:  # type: ignore[type-arg]
+           *, min_sent: int = 500) -> Any:
     assert proc.returncode == 1, proc.stderr  # the checks failed (foreign frames), not 3
     timing = json.loads((out / "timing.json").read_text())
     status = json.loads((out / "nodes" / "firmware_status.json").read_text())
