@@ -54,7 +54,7 @@ from hil.report.outputs import write_run_tables
 from hil.runtime.bench import BenchOutcome, bus_summary, node_fault_records, run_bench
 from hil.runtime.manifest import Manifest
 from hil.runtime.offline import FileSink, simulate
-from hil.runtime.rt import read_reports
+from hil.runtime.rt import read_reports, refusal_lines
 from hil.store.files import OutDirLock, check_output_file, write_json
 from hil.store.records import (
     CellColumn,
@@ -383,6 +383,8 @@ def _finish(folder: RunFolder, args: argparse.Namespace, config: BenchConfig,  #
             f"misses {host['deadline_misses_by_host']} by host stalls, "
             f"{host['deadline_misses_unexplained']} unexplained"
             if host["watched"] else "host stalls: not watched (no SCHED_FIFO here)")
+    for line in refusal_lines(timing.get("rt", {})):
+        stdout.print(line)
     stdout.print(f"timing checks: {'PASS' if timing['passed'] else 'FAIL'}"
                  + ("" if timing["passed"] else " (" + "; ".join(timing["violations"]) + ")"))
     stdout.print(f"wrote {out}/metrics.json, timing.json, trace.npz, samples.npz"

@@ -233,6 +233,7 @@ def _timing(s: Section) -> TimingConfig:
         lock_memory=s.boolean("lock_memory", False),
         plant_cpus=_cpus(s, "plant_cpus"),
         firmware_cpus=_cpus(s, "firmware_cpus"),
+        cpu_placement=s.string("cpu_placement", "none", choices=("none", "auto")),
     )
     s.done()
     return timing

@@ -95,6 +95,10 @@ class TimingConfig:
     """Real time: CPU affinity of the plant process (empty = unchanged)."""
     firmware_cpus: tuple[int, ...] = ()
     """Real time: CPU affinity of the firmware process (empty = unchanged)."""
+    cpu_placement: str = "none"
+    """Real time: ``"auto"`` puts the plant alone on the last CPU of the process's affinity
+    and the firmware on the others when there are 2 or more (``plant_cpus`` /
+    ``firmware_cpus`` given win); ``"none"`` leaves the scheduler to place them."""
 
 
 DEFAULT_MAX_INVALID_MEASUREMENTS = 10

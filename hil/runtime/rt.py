@@ -43,7 +43,7 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
-    from collections.abc import Iterator
+    from collections.abc import Collection, Iterator, Mapping
     from pathlib import Path
 
     from hil.config import TimingConfig
@@ -199,11 +199,54 @@ def gc_paused(enabled: bool = True) -> Iterator[None]:
     finally:
         pause.stop()
 
+
+def placement(role: str, cpus: Collection[int]) -> tuple[int, ...]:
+    """``[timing] cpu_placement = "auto"``: the CPUs of the ``"plant"`` or ``"firmware"``
+    node among ``cpus`` (the process's affinity): the plant alone on the last one, the
+    firmware on the others; ``()`` (leave it) with fewer than 2.
+
+    The plant's pick-up of a command is the tail of a short period (issue 30: p99 260 µs
+    of a 700 µs period over udp_multicast): on a CPU of its own the plant is never
+    waiting for the firmware (or the bench's monitor) to leave the CPU when the command
+    arrives. Both nodes inherit one mask from ``hil bench``, so they agree.
+
+    >>> placement("plant", {0, 1}), placement("firmware", {0, 1})
+    ((1,), (0,))
+    >>> placement("firmware", {0, 1, 2, 3}), placement("plant", {3})
+    ((0, 1, 2), ())
+    """
+    ordered = sorted(cpus)
+    if len(ordered) < 2:
+        return ()
+    return (ordered[-1],) if role == "plant" else tuple(ordered[:-1])
+
+
 def node_settings(timing: TimingConfig, role: str) -> RtSettings:
-    """The :class:`RtSettings` of the ``"plant"`` or ``"firmware"`` node from ``[timing]``."""
+    """The :class:`RtSettings` of the ``"plant"`` or ``"firmware"`` node from ``[timing]``
+    (``plant_cpus`` / ``firmware_cpus`` given win over ``cpu_placement = "auto"``)."""
     cpus = timing.plant_cpus if role == "plant" else timing.firmware_cpus
+    if not cpus and timing.cpu_placement == "auto":
+        cpus = placement(role, os.sched_getaffinity(0))
     return RtSettings(priority=timing.rt_priority, policy=RtPolicy(timing.rt_policy),
                       cpus=cpus, lock_memory=timing.lock_memory)
+
+
+def refusal_lines(reports: Mapping[str, object]) -> list[str]:
+    """One line per refused step of :func:`read_reports`' reports, the nodes that share a
+    reason named together (a priority refused to both nodes is said once).
+
+    >>> why = "SCHED_FIFO 80 not permitted"
+    >>> refusal_lines({"plant": {"refused": {"priority": why}},
+    ...                "firmware": {"refused": {"priority": why}}})
+    ['real-time hygiene: priority refused to plant and firmware: SCHED_FIFO 80 not permitted']
+    """
+    by_reason: dict[tuple[str, str], list[str]] = {}
+    for role, report in reports.items():
+        refused = report.get("refused", {}) if isinstance(report, dict) else {}
+        for key, why in (refused.items() if isinstance(refused, dict) else ()):
+            by_reason.setdefault((str(key), str(why)), []).append(role)
+    return [f"real-time hygiene: {key} refused to {' and '.join(roles)}: {why}"
+            for (key, why), roles in by_reason.items()]
 
 
 def write_report(out: Path, role: str, report: RtReport) -> None:
