@@ -384,7 +384,7 @@ def _finish(folder: RunFolder, args: argparse.Namespace, config: BenchConfig,  #
             f"{host['deadline_misses_unexplained']} unexplained"
             if host["watched"] else "host stalls: not watched (no SCHED_FIFO here)")
     for line in refusal_lines(timing.get("rt", {})):
-        stdout.print(line)
+        stdout.print(line, soft_wrap=True)
     stdout.print(f"timing checks: {'PASS' if timing['passed'] else 'FAIL'}"
                  + ("" if timing["passed"] else " (" + "; ".join(timing["violations"]) + ")"))
     stdout.print(f"wrote {out}/metrics.json, timing.json, trace.npz, samples.npz"
