@@ -18,11 +18,17 @@ Run::
 
     .venv/bin/python benchmarks/bench_pacer.py                 # 3 periods, 5000 ticks each
     .venv/bin/python benchmarks/bench_pacer.py --ticks 2000 --rounds 3 --periods-us 1000
+    .venv/bin/python benchmarks/bench_pacer.py --no-quiet-check --ticks 200 --rounds 1  # smoke
+
+It ends with issue 30's targets per period: the pacer's p99 against cyclictest's p99 (within
+2x at 700 µs and 1 ms) and, at 1 ms, the pacer's waiting CPU (<= 35 % of a core), each
+"met" or "missed", for the fixed and the adaptive margin.
 
 A real-time figure is taken on a quiet machine only: the benchmark first waits (at most 5
 minutes) for :func:`hil.timing.quiet.require_quiet` (every CPU >= 90 % idle over 5 s, no
 host stall over 2 ms where SCHED_FIFO is permitted) and otherwise prints ``machine busy:
-rerun`` and exits 3.
+rerun`` and exits 3. ``--no-quiet-check`` skips it (a smoke on a busy machine): the output
+is then marked ``NOT A QUIET-MACHINE FIGURE``.
 """
 
 from __future__ import annotations
@@ -39,6 +45,12 @@ import time
 from pathlib import Path
 
 import numpy as np
+
+NOT_QUIET = "NOT A QUIET-MACHINE FIGURE"
+P99_RATIO = 2.0
+"""The pacer's p99 within 2x of cyclictest's p99 (issue 30)."""
+CPU_SHARE = 0.35
+"""The pacer's waiting CPU at 1 ms: at most 35 % of a core (issue 30)."""
 
 
 def child(period: float, ticks: int, priority: int, adaptive: bool) -> dict[str, object]:
@@ -96,7 +108,8 @@ def _run_child(period: float, ticks: int, priority: int, adaptive: bool) -> dict
     cmd = [sys.executable, __file__, "--child", "--period", repr(period), "--ticks", str(ticks),
            "--priority", str(priority)] + (["--adaptive"] if adaptive else [])
     proc = subprocess.run(cmd, check=True, capture_output=True, text=True)
-    return json.loads(proc.stdout)
+    result: dict[str, object] = json.loads(proc.stdout)
+    return result
 
 
 def main() -> int:
@@ -106,6 +119,10 @@ def main() -> int:
     ap.add_argument("--ticks", type=int, default=5000)
     ap.add_argument("--rounds", type=int, default=3, help="alternating rounds per period")
     ap.add_argument("--priority", type=int, default=80)
+    ap.add_argument("--no-quiet-check", action="store_true",
+                    help=f"skip the quiet-machine gate (output marked {NOT_QUIET!r})")
+    ap.add_argument("--json", type=Path, default=None, metavar="FILE",
+                    help="write the rows (medians over the rounds) to FILE")
     ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--period", type=float, help=argparse.SUPPRESS)
     ap.add_argument("--adaptive", action="store_true", help=argparse.SUPPRESS)
@@ -113,9 +130,15 @@ def main() -> int:
     if args.child:
         print(json.dumps(child(args.period, args.ticks, args.priority, args.adaptive)))
         return 0
-    from hil.timing.quiet import require_quiet
+    from hil.timing.quiet import load_average, require_quiet
 
-    require_quiet()
+    if args.ticks < 1 or args.rounds < 1 or any(not p > 0 for p in args.periods_us):
+        ap.error("--ticks, --rounds and --periods-us must be > 0")
+    if args.no_quiet_check:
+        print(f"quiet-machine check skipped (--no-quiet-check): {NOT_QUIET}\n"
+              f"before: {load_average()}")
+    else:
+        require_quiet()
     ct = _ensure_cyclictest()
     if ct is None:
         print("cyclictest not found and not installable (apt-get install rt-tests)")
@@ -148,7 +171,37 @@ def main() -> int:
         print(f"| {period_us:.0f} µs | {name} | {med['p50_us']:.1f} / {med['p99_us']:.1f} / "
               f"{med['max_us']:.0f} | {cpu} |")
     print("\n(medians over the rounds of each run's p50, p99, max and CPU share)")
+    targets(rows)
+    if args.json is not None:
+        args.json.write_text(json.dumps([{"period_us": p, "what": n, **m} for p, n, m in rows],
+                                        indent=1), encoding="utf-8")
+        print(f"wrote {args.json}")
+    if args.no_quiet_check:
+        print(f"({NOT_QUIET}; after: {load_average()})")
     return 0
+
+
+def targets(rows: list[tuple[float, str, dict[str, float]]]) -> None:
+    """Issue 30: the pacer's p99 within 2x of cyclictest's at 700 µs and 1 ms; its waiting
+    CPU <= 35 % of a core at 1 ms."""
+    print("issue 30 targets:")
+    for period_us in sorted({p for p, _, _ in rows}):
+        ct = next((m for p, n, m in rows if p == period_us and n == "cyclictest"), None)
+        for p, name, med in rows:
+            if p != period_us or name == "cyclictest":
+                continue
+            line = f"  {period_us:.0f} µs {name}:"
+            if ct is not None and period_us in (700.0, 1000.0):
+                ratio = med["p99_us"] / max(ct["p99_us"], 1.0)  # cyclictest bins are 1 µs
+                line += (f" p99 {med['p99_us']:.1f} / cyclictest p99 {ct['p99_us']:.1f} = "
+                         f"{ratio:.2f} x ({'met' if ratio <= P99_RATIO else 'missed'}, "
+                         f"<= {P99_RATIO:g} x)")
+            if period_us == 1000.0:
+                cpu = med["cpu_share"]
+                line += (f" waiting CPU {100 * cpu:.0f} % of a core "
+                         f"({'met' if cpu <= CPU_SHARE else 'missed'}, "
+                         f"<= {100 * CPU_SHARE:.0f} %)")
+            print(line)
 
 
 if __name__ == "__main__":

@@ -13,6 +13,7 @@ SCHED_FIFO nothing is explained.
 
     .venv/bin/python benchmarks/bench_soak.py                        # 10 min, soak.toml
     .venv/bin/python benchmarks/bench_soak.py --minutes 2 --out runs/soak
+    .venv/bin/python benchmarks/bench_soak.py --no-quiet-check --minutes 0.6   # smoke
 
 Prints one line per process (RSS after 30 s, at the end, growth) and the frame accounting;
 exit 0 when every check passes, 1 otherwise. Wall-clock figures depend on the machine's load.
@@ -20,7 +21,8 @@ exit 0 when every check passes, 1 otherwise. Wall-clock figures depend on the ma
 A real-time figure is taken on a quiet machine only: the benchmark first waits (at most 5
 minutes) for :func:`hil.timing.quiet.require_quiet` (every CPU >= 90 % idle over 5 s, no
 host stall over 2 ms where SCHED_FIFO is permitted) and otherwise prints ``machine busy:
-rerun`` and exits 3.
+rerun`` and exits 3. ``--no-quiet-check`` skips it (a smoke on a busy machine): the output
+is then marked ``NOT A QUIET-MACHINE FIGURE``.
 """
 
 from __future__ import annotations
@@ -40,6 +42,7 @@ HIL = [sys.executable, "-m", "hil.cli.main"]
 FIRST_SAMPLE_S = 30.0
 SAMPLE_EVERY_S = 5.0
 MAX_GROWTH = 0.10
+NOT_QUIET = "NOT A QUIET-MACHINE FIGURE"
 
 
 def _children(pid: int) -> list[int]:
@@ -132,14 +135,25 @@ def main() -> int:
     parser.add_argument("--config", type=Path, default=CONFIG)
     parser.add_argument("--faults", type=Path, default=FAULTS)
     parser.add_argument("--out", type=Path, default=None)
-    parser.add_argument("--rt-priority", type=int, default=0, metavar="N",
+    parser.add_argument("--rt-priority", type=int, default=None, metavar="N",
                         help="run the node loops at SCHED_FIFO priority N (hil bench "
-                             "--rt-priority; 0: normal scheduling, the default)")
+                             "--rt-priority; 0: normal scheduling; default: the config's "
+                             "[timing] rt_priority, 80 in the shipped one, where permitted)")
+    parser.add_argument("--no-quiet-check", action="store_true",
+                        help=f"skip the quiet-machine gate (output marked {NOT_QUIET!r})")
     args = parser.parse_args()
+    if not args.minutes > 0:
+        parser.error("--minutes must be > 0")
+    if args.rt_priority is not None and not 0 <= args.rt_priority <= 99:
+        parser.error("--rt-priority must be 0..99")
     from hil.config import BenchConfig
-    from hil.timing.quiet import require_quiet
+    from hil.timing.quiet import load_average, require_quiet
 
-    require_quiet()
+    if args.no_quiet_check:
+        print(f"quiet-machine check skipped (--no-quiet-check): {NOT_QUIET}\n"
+              f"before: {load_average()}")
+    else:
+        require_quiet()
 
     config = BenchConfig.from_toml(args.config)
     scale = config.timing.time_scale
@@ -148,8 +162,8 @@ def main() -> int:
     out = args.out or Path(tempfile.mkdtemp(prefix="soak-"))
     cmd = [*HIL, "bench", str(args.config), "--mode", "realtime", "--duration", repr(duration),
            "--faults", str(args.faults), "--out", str(out), "--no-progress", "--no-plots",
-           "--watch-host", *(["--rt-priority", str(args.rt_priority)] if args.rt_priority
-                             else [])]
+           "--watch-host", *(["--rt-priority", str(args.rt_priority)]
+                             if args.rt_priority is not None else [])]
     print(f"soak: {args.minutes:g} min real time at time_scale {scale:g} "
           f"({duration:.3f} s simulated, {round(duration / period)} cycles), faults "
           f"{args.faults.name}, out {out}", flush=True)
@@ -221,7 +235,8 @@ def main() -> int:
               f"{near:.0%} came within {PAUSE_WINDOW_S * 1e3:.0f} ms after a stall of every "
               f"CPU at once (the whole VM paused), against {base:.0%} of all ticks")
     ok = ok and unexplained_misses == 0 and not any(unexplained.values())
-    print("soak: " + ("PASS" if ok else "FAIL"))
+    print("soak: " + ("PASS" if ok else "FAIL")
+          + (f" ({NOT_QUIET}; after: {load_average()})" if args.no_quiet_check else ""))
     return 0 if ok else 1
 
 
