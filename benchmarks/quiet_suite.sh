@@ -3,6 +3,8 @@
 #
 #   bash benchmarks/quiet_suite.sh              # the whole suite, ~33 min on a quiet machine
 #   bash benchmarks/quiet_suite.sh --with-vm    # then the optional vcan0-in-the-VM step (+~20 min)
+#   bash benchmarks/quiet_suite.sh --with-ab    # then optional A/B runs at 700 µs (+~5 min):
+#                                               # busy-poll the whole period, no CPU placement
 #   bash benchmarks/quiet_suite.sh --only 05    # one step (by its number), e.g. a rerun
 #   OUT=runs/mine bash benchmarks/quiet_suite.sh
 #   bash benchmarks/quiet_suite.sh --smoke      # every step with tiny settings and no quiet
@@ -19,14 +21,16 @@ here="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd -P)"
 cd "$here"
 py=".venv/bin/python"
 with_vm=0
+with_ab=0
 smoke=0
 only=""
 while [ $# -gt 0 ]; do
     case "$1" in
         --with-vm) with_vm=1 ;;
+        --with-ab) with_ab=1 ;;
         --smoke) smoke=1 ;;
         --only) only="${2:?--only needs a step number}"; shift ;;
-        -h|--help) sed -n '2,17p' "$0"; exit 0 ;;
+        -h|--help) sed -n '2,19p' "$0"; exit 0 ;;
         *) echo "unknown option: $1 (see --help)" >&2; exit 2 ;;
     esac
     shift
@@ -106,6 +110,17 @@ if [ "$with_vm" = 1 ] || [ "$only" = 08 ]; then
     step 08 vm-vcan 1200 bash scripts/vcan-vm.sh \
         ".venv/bin/python benchmarks/bench_realtime.py --no-quiet-check --runs 1 \
          --scales 1600 1200 800 --duration 0.05 --probe-count 1000"
+fi
+# 9-10 (optional): what the placement and polling give at 700 µs (same config, one key each)
+if [ "$with_ab" = 1 ] || [ "$only" = 09 ] || [ "$only" = 10 ]; then
+    # the pacer polls the bus without sleeping for spin_us before each tick: 650 µs of a
+    # 700 µs period covers the command's arrival (echo ~160-340 µs after the send)
+    step 09 netns-700us-busypoll 135 "$py" benchmarks/bench_realtime.py --netns "${rt[@]}" \
+        --scales 28 "${cycle[@]}" "${probe[@]}" --set spin_us=650 \
+        --config bench_configs/paper_mpc_realtime_700us.toml --json "$out/09-busypoll.json"
+    step 10 netns-700us-noplace 135 "$py" benchmarks/bench_realtime.py --netns "${rt[@]}" \
+        --scales 28 "${cycle[@]}" "${probe[@]}" --set 'cpu_placement="none"' \
+        --config bench_configs/paper_mpc_realtime_700us.toml --json "$out/10-noplace.json"
 fi
 echo
 echo "quiet suite ended $(date -u +%FT%TZ); load $(cut -d' ' -f1-3 /proc/loadavg)" | tee -a "$summary"
