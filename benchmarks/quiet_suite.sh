@@ -45,12 +45,15 @@ if [ "$smoke" = 1 ]; then
     rt=(--runs 1 --no-quiet-check); cycle=(--duration 0.004); probe=(--probe-count 200)
     ct_s=3; st_s=3; pacer=(--rounds 1 --ticks 300 --no-quiet-check)
     soak=(--minutes 0.6 --no-quiet-check)
-    echo "SMOKE RUN (--smoke): NOT A QUIET-MACHINE FIGURE, nothing here is a measurement"
 fi
 {
     echo "quiet suite started $(date -u +%FT%TZ) on $(uname -n) ($(nproc) CPUs, $(uname -r))"
     echo "git $(git rev-parse --short HEAD 2>/dev/null || echo '?'); load $(cut -d' ' -f1-3 /proc/loadavg)"
-} | tee "$summary"
+} | tee -a "$summary"
+if [ "$smoke" = 1 ]; then
+    echo "SMOKE RUN (--smoke): NOT A QUIET-MACHINE FIGURE, nothing here is a measurement" |
+        tee -a "$summary"
+fi
 
 step() {  # step NUMBER NAME ESTIMATE_S COMMAND...
     local n="$1" name="$2" est="$3"; shift 3
@@ -83,6 +86,7 @@ cyclic() {
     if ! command -v cyclictest >/dev/null; then
         echo "cyclictest not found: apt-get install rt-tests"; return 2
     fi
+    echo "cyclictest -m -p 80 -i 1000 -D $ct_s -h 5000 -q --json=$out/01-cyclictest.json"
     cyclictest -m -p 80 -i 1000 -D "$ct_s" -h 5000 -q --json="$out/01-cyclictest.json"
 }
 
