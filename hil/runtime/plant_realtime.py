@@ -89,6 +89,8 @@ class RealtimeLoop:
         self.sent_at: dict[int, float] = {}
         """Wall time each unanswered measurement went out (for the latency)."""
         self.last_sent = -1
+        self.awaited = -1
+        """The measurement index whose command the current wait still expects."""
         self.prev_sent = True
         self.stop_at = steps
         self.answered_at_trip: int | None = None
@@ -108,6 +110,11 @@ class RealtimeLoop:
             return True
         j = self._echoed(payload.counter)
         return j >= 0 and j > self.policy.newest
+
+    def awaiting(self) -> bool:
+        """The command answering the previous measurement has not come yet (the pacer then
+        polls for it to the deadline instead of spinning on the clock alone)."""
+        return self.policy.newest < self.awaited
 
     def poll(self, timeout: float) -> None:
         """Receive one frame (up to ``timeout`` s): a command goes to the policy, any other
@@ -165,7 +172,8 @@ class RealtimeLoop:
         node = self.node
         link, emulator, timing, policy = node.link, node.emulator, node.timing, self.policy
         stats = node.stats
-        late = self.pacer.wait(k, self.poll)
+        self.awaited = k - 1
+        late = self.pacer.wait(k, self.poll, self.awaiting)
         t_tick = node.clock()
         if stats:
             timing.tick.append(t_tick)

@@ -11,6 +11,12 @@ poll that returns after the time it was given reports how late it woke, the marg
 1.5x the recent worst oversleep plus 10 µs (a peak tracker decaying by 1 % a tick),
 clamped to ``[min_spin, spin]``. At real-time priority a sleeper wakes ~15 µs late, so
 the margin drops from 300 µs to a few tens and the CPU spent spinning with it.
+
+The last ``final_spin`` seconds spin on the clock alone, except while the caller's
+``awaiting()`` says a frame is still due by this deadline (the plant: the command that
+answers the previous measurement): then the bus is polled (timeout 0) to the deadline,
+so a command that arrives in those last microseconds is taken, not counted as a miss; the
+tick is then late by at most one poll, and only in a cycle whose command was late.
 """
 
 from __future__ import annotations
@@ -78,12 +84,13 @@ class Pacer:
         """When tick ``k`` is due (clock s)."""
         return self.t0 + k * self.period
 
-    def wait(self, k: int, poll: Callable[[float], None]) -> float:
+    def wait(self, k: int, poll: Callable[[float], None],
+             awaiting: Callable[[], bool] | None = None) -> float:
         """Wait for tick ``k``, polling meanwhile; return its lateness (s, >= 0).
 
         ``poll(timeout)`` is called with the time left minus the spin margin while
-        that is positive, with 0 while spinning, and not at all in the last
-        ``final_spin`` seconds.
+        that is positive, with 0 while spinning, and in the last ``final_spin`` seconds
+        only while ``awaiting()`` is true (without ``awaiting``: not at all).
         """
         due = self.t0 + k * self.period
         clock = self.clock
@@ -102,7 +109,7 @@ class Pacer:
                     self._oversleep_peak = max(self._oversleep_peak, over)
                     self.spin = min(self.max_spin,
                                     max(self.min_spin, 1.5 * self._oversleep_peak + 10e-6))
-            elif left > self.final_spin:
+            elif left > self.final_spin or (awaiting is not None and awaiting()):
                 poll(0.0)
             else:
                 # the last few µs: the clock alone (a poll may cost more than what is left)
