@@ -5,6 +5,8 @@
 #   bash benchmarks/quiet_suite.sh --with-vm    # then the optional vcan0-in-the-VM step (+~20 min)
 #   bash benchmarks/quiet_suite.sh --with-ab    # then optional A/B runs at 700 µs (+~5 min):
 #                                               # busy-poll the whole period, no CPU placement
+#   bash benchmarks/quiet_suite.sh --only 11    # the shipped config at its own time_scale, 3 runs
+#                                               # (after setting it: hil bench exits 0, p50/echo)
 #   bash benchmarks/quiet_suite.sh --only 05    # one step (by its number), e.g. a rerun
 #   OUT=runs/mine bash benchmarks/quiet_suite.sh
 #   bash benchmarks/quiet_suite.sh --smoke      # every step with tiny settings and no quiet
@@ -30,7 +32,7 @@ while [ $# -gt 0 ]; do
         --with-ab) with_ab=1 ;;
         --smoke) smoke=1 ;;
         --only) only="${2:?--only needs a step number}"; shift ;;
-        -h|--help) sed -n '2,19p' "$0"; exit 0 ;;
+        -h|--help) sed -n '2,20p' "$0"; exit 0 ;;
         *) echo "unknown option: $1 (see --help)" >&2; exit 2 ;;
     esac
     shift
@@ -125,6 +127,13 @@ if [ "$with_ab" = 1 ] || [ "$only" = 09 ] || [ "$only" = 10 ]; then
     step 10 netns-700us-noplace 135 "$py" benchmarks/bench_realtime.py --netns "${rt[@]}" \
         --scales 28 "${cycle[@]}" "${probe[@]}" --set 'cpu_placement="none"' \
         --config bench_configs/paper_mpc_realtime_700us.toml --json "$out/10-noplace.json"
+fi
+# 11 (--only 11): paper_mpc_realtime.toml at the time_scale it ships, three runs in a row
+if [ "$only" = 11 ]; then
+    shipped=$("$py" -c 'import tomllib, sys; print(tomllib.load(open(sys.argv[1], "rb"))["timing"]["time_scale"])' \
+        bench_configs/paper_mpc_realtime.toml)
+    step 11 shipped $((3 * (${shipped%.*} * 35 / 100 + 35))) "$py" benchmarks/bench_realtime.py \
+        "${rt[@]}" --scales "$shipped" "${cycle[@]}" "${probe[@]}" --json "$out/11-shipped.json"
 fi
 echo
 echo "quiet suite ended $(date -u +%FT%TZ); load $(cut -d' ' -f1-3 /proc/loadavg)" | tee -a "$summary"
