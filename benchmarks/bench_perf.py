@@ -206,7 +206,8 @@ class NumpyRk4Plant:
 
 
 
-def _load_avg() -> str:
+def load_avg() -> str:
+    """The 1, 5 and 15 min load averages ("-" where the system has none)."""
     try:
         return " ".join(f"{x:.2f}" for x in os.getloadavg())
     except OSError:
@@ -226,6 +227,47 @@ def _replay_kernel() -> Any:
     return replay_steps
 
 
+def alternating(runs: int, items: list[tuple[str, Any]],
+                measure: Any) -> dict[str, list[float]]:
+    """``measure(item)`` for every ``(name, item)``, ``runs`` rounds in alternating order
+    (ABBA: the machine's drift and the order hit each alike); the figures per name."""
+    out: dict[str, list[float]] = {name: [] for name, _ in items}
+    for run in range(runs):
+        for name, item in items if run % 2 == 0 else list(reversed(items)):
+            out[name].append(measure(item))
+    return out
+
+
+class PlantReplay:
+    """The recorded gate vectors of one closed loop replayed through the emulator's step
+    (``hil.plant.step.emulator_step``) inside one compiled loop: no firmware, no Python
+    dispatch. :meth:`time_step` builds a fresh plant of a config and returns the time per
+    step (µs) on ``clock``; :attr:`intervals` keeps each integrator's ``plant_intervals``."""
+
+    def __init__(self, vectors: np.ndarray, clock: Any = time.perf_counter) -> None:
+        self.vectors = vectors
+        self.clock = clock
+        self.kernel = _replay_kernel()
+        self.intervals: dict[str, dict[str, int]] = {}
+
+    def time_step(self, config: Any) -> float:
+        """One replay of :attr:`vectors` on a fresh plant of ``config``: µs per step."""
+        from firmware_model import jit
+        from hil.runtime.offline import build_plant
+
+        plant = build_plant(config)
+        plant.start()
+        plant.reserve(self.vectors.size + 1)
+        buf = plant.buffers
+        if jit.JIT:  # compile (or load) outside the timing
+            self.kernel(buf.f, buf.n, buf.samples, buf.rows, self.vectors[:0])
+        t0 = self.clock()
+        self.kernel(buf.f, buf.n, buf.samples, buf.rows, self.vectors)
+        elapsed = self.clock() - t0
+        self.intervals[config.integrator.value] = plant.intervals
+        return float(elapsed / self.vectors.size * 1e6)
+
+
 def plant_figures(runs: int, steps: int | None) -> dict[str, Any]:
     """Interval solution vs RK4 in this process's mode: loop and plant step, alternating."""
     from dataclasses import replace
@@ -233,40 +275,25 @@ def plant_figures(runs: int, steps: int | None) -> dict[str, Any]:
     from firmware_model import jit
     from hil.config import BenchConfig
     from hil.plant.params import Integrator
-    from hil.runtime.offline import build_plant, simulate
+    from hil.runtime.offline import simulate
 
     config = BenchConfig.from_toml(CONFIGS["mpc"])
     if steps is not None:
         config = config.with_duration(steps * config.control_period)
-    configs = {i: replace(config, integrator=i) for i in Integrator}
-    loop: dict[str, list[float]] = {i.value: [] for i in Integrator}
+    configs = [(i.value, replace(config, integrator=i)) for i in Integrator]
     firmware: dict[str, list[float]] = {i.value: [] for i in Integrator}
-    orders = [list(configs.items()), list(reversed(configs.items()))]
-    for run in range(runs):  # alternating, ABBA: the machine's drift and the order hit both
-        for integrator, c in orders[run % 2]:
-            result = simulate(c)
-            loop[integrator.value].append(result.loop_wall_s)
-            firmware[integrator.value].append(statistics.median(result.firmware.step_ns) / 1e3)
-    recorded = simulate(config)
-    vectors = np.asarray(recorded.plant.vector, dtype=np.int64)
-    replay_steps = _replay_kernel()
-    step: dict[str, list[float]] = {i.value: [] for i in Integrator}
-    intervals: dict[str, Any] = {}
-    for run in range(runs):
-        for integrator, c in orders[run % 2]:
-            plant = build_plant(c)
-            plant.start()
-            plant.reserve(vectors.size + 1)
-            buf = plant.buffers
-            if jit.JIT:  # compile (or load) outside the timing
-                replay_steps(buf.f, buf.n, buf.samples, buf.rows, vectors[:0])
-            t0 = time.perf_counter()
-            replay_steps(buf.f, buf.n, buf.samples, buf.rows, vectors)
-            step[integrator.value].append((time.perf_counter() - t0) / vectors.size * 1e6)
-            intervals[integrator.value] = plant.intervals
+
+    def loop_s(c: Any) -> float:
+        result = simulate(c)
+        firmware[c.integrator.value].append(statistics.median(result.firmware.step_ns) / 1e3)
+        return float(result.loop_wall_s)
+
+    loop = alternating(runs, configs, loop_s)
+    replay = PlantReplay(np.asarray(simulate(config).plant.vector, dtype=np.int64))
+    step = alternating(runs, configs, replay.time_step)
     return {"jit": jit.JIT, "steps": config.steps, "sim_time_s": config.scenario.duration,
             "loop_s": loop, "firmware_us": firmware, "plant_step_us": step,
-            "intervals": intervals}
+            "intervals": replay.intervals}
 
 
 def accuracy_figures() -> dict[str, Any]:
@@ -575,7 +602,7 @@ def main() -> int:
     if args.shipped_table:
         print(shipped_table())
         return 0
-    load_before = _load_avg()
+    load_before = load_avg()
     plant_fast = plant_figures(args.runs, 2000 if args.quick else None)
     plant_plain = None if args.no_plain else _plain_plant_figures(
         max(1, min(args.runs, 3)), 400 if args.quick else 2000)
@@ -583,7 +610,7 @@ def main() -> int:
     sweep = (sweep_figures(args.sweep_points, 0.02 if args.quick else None)
              if args.sweep_points > 0 else None)
     if args.plant_only:
-        plant_report(plant_fast, plant_plain, accuracy, sweep, (load_before, _load_avg()))
+        plant_report(plant_fast, plant_plain, accuracy, sweep, (load_before, load_avg()))
         if args.json:
             Path(args.json).write_text(json.dumps({"plant": plant_fast, "plant_plain": plant_plain,
                                                    "accuracy": accuracy, "sweep": sweep},
@@ -594,7 +621,7 @@ def main() -> int:
     plain = None if args.no_plain else _plain_figures(min(args.steps, 4000), args.repeat)
     startup = None if args.quick else startup_figures()
     report(ref, plain, fast, startup)
-    plant_report(plant_fast, plant_plain, accuracy, sweep, (load_before, _load_avg()))
+    plant_report(plant_fast, plant_plain, accuracy, sweep, (load_before, load_avg()))
     if args.json:
         Path(args.json).write_text(json.dumps({"reference": ref, "plain": plain, "fast": fast,
                                                "startup": startup, "plant": plant_fast,

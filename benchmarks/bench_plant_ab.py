@@ -20,37 +20,16 @@ Python, accuracy, sweep throughput) in wall time, for a quiet machine.
 from __future__ import annotations
 
 import argparse
-import os
 import statistics
 import sys
 import time
 from dataclasses import replace
 from pathlib import Path
-from typing import Any
 
 import numpy as np
+from bench_perf import PlantReplay, alternating, load_avg
 
 ROOT = Path(__file__).resolve().parents[1]
-
-
-def _load_avg() -> str:
-    try:
-        return " ".join(f"{x:.2f}" for x in os.getloadavg())
-    except OSError:
-        return "-"
-
-
-def _replay_kernel() -> Any:
-    from firmware_model.jit import kernel
-    from hil.plant.step import ENABLED, emulator_step
-
-    @kernel
-    def replay_steps(f: Any, n: Any, samples: Any, rows: Any, vectors: Any) -> None:
-        """The recorded gate vectors through the emulator's step, one compiled loop."""
-        for k in range(vectors.size):
-            emulator_step(f, n, samples, rows, vectors[k], 0, 0, 0, ENABLED)
-
-    return replay_steps
 
 
 def main() -> int:
@@ -66,34 +45,24 @@ def main() -> int:
     from firmware_model.config import ControllerKind
     from hil.config import BenchConfig
     from hil.plant.params import Integrator
-    from hil.runtime.offline import build_plant, simulate
+    from hil.runtime.offline import simulate
 
     config = BenchConfig.from_toml(ROOT / "bench_configs" / f"{args.config}.toml")
     if config.firmware.kind is ControllerKind.FOC:
         parser.error(f"{args.config} is a PWM (FOC) config: this replays gate vectors")
     if args.steps > 0:
         config = config.with_duration(args.steps * config.control_period)
-    load_before = _load_avg()
-    vectors = np.asarray(simulate(config).plant.vector, dtype=np.int64)
-    replay_steps = _replay_kernel()
+    load_before = load_avg()
+    replay = PlantReplay(np.asarray(simulate(config).plant.vector, dtype=np.int64),
+                         clock=time.process_time)
     configs = [(i.value, replace(config, integrator=i)) for i in Integrator]
-    times: dict[str, list[float]] = {name: [] for name, _ in configs}
-    intervals: dict[str, dict[str, int]] = {}
-    for run in range(args.rounds):
-        for name, c in configs if run % 2 == 0 else reversed(configs):
-            plant = build_plant(c)
-            plant.start()
-            plant.reserve(vectors.size + 1)
-            buf = plant.buffers
-            replay_steps(buf.f, buf.n, buf.samples, buf.rows, vectors[:0])  # compiled now
-            t0 = time.process_time()
-            replay_steps(buf.f, buf.n, buf.samples, buf.rows, vectors)
-            times[name].append((time.process_time() - t0) / vectors.size * 1e6)
-            intervals[name] = plant.intervals
+    times = alternating(args.rounds, configs, replay.time_step)
+    intervals = replay.intervals
+    vectors = replay.vectors
     ratios = [a / b for a, b in zip(times["rk4"], times["closed_form"], strict=True)]
     print(f"plant step alone, {args.config}, {vectors.size} steps, {args.rounds} alternating "
           f"rounds, process CPU time")
-    print(f"  load average before {load_before}, after {_load_avg()}")
+    print(f"  load average before {load_before}, after {load_avg()}")
     for name in ("rk4", "closed_form"):
         print(f"  {name:12s} fastest {min(times[name]):.3f} µs/step, median "
               f"{statistics.median(times[name]):.3f}   plant_intervals {intervals[name]}")
