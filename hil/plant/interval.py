@@ -41,6 +41,7 @@ from typing import TYPE_CHECKING
 
 from firmware_model.jit import kernel
 from hil.plant import layout as lay
+from hil.plant.exponential import advance_exponential
 from hil.plant.pmsm import (
     advance_rk4,
     angle_cos_sin,
@@ -274,8 +275,10 @@ def advance(  # noqa: PLR0917  (positional kernel)
     """Advance the three-phase plant to ``t_end`` (s) under constant u_alpha, u_beta (V):
     the interval solution where it applies (counted in ``n[N_CLOSED]``), else RK4
     (:func:`advance_rk4`, counted in ``n[N_INTEG]``); see the module docstring."""
-    if (n[lay.INTEGRATOR] != 0 and n[lay.DCL] == 0
-            and advance_interval(f, n, samples, u_alpha, u_beta, t_end)):
+    if n[lay.INTEGRATOR] != 0 and n[lay.DCL] == 0 and (
+            (f[lay.L_D] == f[lay.L_Q]
+             and advance_exponential(f, n, samples, u_alpha, u_beta, t_end))
+            or advance_interval(f, n, samples, u_alpha, u_beta, t_end)):
         n[lay.N_CLOSED] += 1
         return
     n[lay.N_INTEG] += 1
