@@ -47,6 +47,10 @@ _EPS_T = 1e-12
 M_MIN, M_MAX = 4, 8
 """Sample steps per interval the closed form takes (fewer: the series)."""
 WH_MAX = 0.1
+REFRESH = 64
+"""The end's cos, sin of the angle are the start's turned (no libm call), except every
+REFRESH-th control period, where the sensors compute them afresh: the turned pair's
+rounding (~1e-16 per interval) cannot pile up."""
 """Largest |p omega| * h (rad) the closed form takes (4x the paper cycle's top speed)."""
 
 
@@ -96,7 +100,7 @@ def advance_exponential(  # noqa: PLR0917  (positional kernel)
     first = n[lay.SAMPLES]
     if abs((first - 1) * dt - t0) > _EPS_T or f[lay.H_MAX] < dt - _EPS_T:
         return False
-    m = round((t_end - t0) / dt)
+    m = int((t_end - t0) / dt + 0.5)
     if m < M_MIN or m > M_MAX or abs((first - 1 + m) * dt - t_end) > _EPS_T:
         return False
     if next_load_change(f, n, t0) < t_end - _EPS_T:
@@ -139,8 +143,16 @@ def advance_exponential(  # noqa: PLR0917  (positional kernel)
     cr = 1.0 - x2 * (0.5 - x2 * (1.0 / 24.0 - x2 * (1.0 / 720.0 - x2 * (1.0 / 40320.0))))
     sr = -x * (1.0 - x2 * (1.0 / 6.0 - x2 * (1.0 / 120.0 - x2 * (1.0 / 5040.0
                                                             - x2 * (1.0 / 362880.0)))))
-    e1 = math.exp(-a * dt)
-    d1 = -math.expm1(-a * dt)
+    x_a = a * dt
+    if f[lay.EXP] == x_a:  # the same motor and grid as the last interval
+        e1 = f[lay.EXP + 1]
+        d1 = f[lay.EXP + 2]
+    else:
+        e1 = math.exp(-x_a)
+        d1 = -math.expm1(-x_a)
+        f[lay.EXP] = x_a
+        f[lay.EXP + 1] = e1
+        f[lay.EXP + 2] = d1
     apsi_den = a * psi / (a * a + w * w)
     cc_re = apsi_den * a
     cc_im = -apsi_den * w
@@ -242,6 +254,14 @@ def advance_exponential(  # noqa: PLR0917  (positional kernel)
     samples[je + 2] = last_q
     samples[je + 3] = w_end
     samples[je + 4] = th_end
+    if n[lay.K] & (REFRESH - 1) != 0:
+        # the end's cos, sin: the start's turned by w h + eta (the sensors read them)
+        ez = eta_e - eta_e * eta_e * eta_e * (1.0 / 6.0)
+        r_re = sk_re * ce + sk_im * ez
+        r_im = sk_re * ez - sk_im * ce
+        f[lay.ANGLE] = th_end
+        f[lay.ANGLE + 1] = c0 * r_re - s0 * r_im
+        f[lay.ANGLE + 2] = c0 * r_im + s0 * r_re
     n[lay.SAMPLES] = first + m
     f[lay.T] = t_end
     f[lay.I_D] = last_d

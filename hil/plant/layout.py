@@ -34,6 +34,8 @@ float offset    meaning
                 electrical angle, ``SERIES_ORDER + 1`` each
 ``ANGLE``       the angle cache (:func:`hil.plant.pmsm.angle_cos_sin`): theta (rad, mech)
                 and cos, sin of its electrical angle, NaN = none
+``EXP``         the closed form's constants (:mod:`hil.plant.exponential`): r_s / L times
+                the sample step, and e^-x, -expm1(-x) of it (0 = none yet)
 ``LOAD``        load profile, ``(time s, torque N*m, slope N*m/s)`` triples
                 (``LoadProfile.breakpoints``), ``n[N_LOADS]`` of them; then the sensor
                 noise buffer from ``n[NOISE_OFF]``
@@ -98,7 +100,8 @@ DC_C, DC_RS, DC_UTRIP, DC_UCH, DC_RCH, DC_SRC = 32, 33, 34, 35, 36, 37
 SERIES_ORDER = 24
 SERIES = 38
 ANGLE = SERIES + 6 * (SERIES_ORDER + 1)
-LOAD = ANGLE + 3
+EXP = ANGLE + 3
+LOAD = EXP + 3
 
 SAMPLES, N_LOADS, K, LEGS, LEG_TRANS = 0, 1, 2, 3, 4
 PEND = 5
