@@ -42,3 +42,38 @@ def test_phase_currents_from_the_pair_equal_those_from_the_angle() -> None:
 
 def test_a_new_plant_has_no_angle_cached() -> None:
     assert math.isnan(_plant().f[lay.ANGLE])
+
+
+def test_the_closed_forms_turned_pair_stays_on_its_angle() -> None:
+    """The round-rotor closed form (hil.plant.exponential) leaves the end's cos, sin turned
+    from the start's (a libm call only every REFRESH-th period): over 400 periods of a
+    real emulator at speed they stay within 1e-13 of cos, sin of the angle they are kept
+    with (rounding ~1e-16 per interval; a wrong turn would be off by ~p omega h = 0.025)."""
+    import numpy as np
+
+    from firmware_model.signals import GateCommand
+    from hil.plant.emulator import PlantEmulator
+    from hil.plant.exponential import REFRESH
+    from hil.plant.params import InverterParams, SensorParams
+
+    emulator = PlantEmulator(MOTOR, InverterParams(u_dc=48.0),
+                             SensorParams(current_noise_std=0.0), LoadProfile(),
+                             control_period=25e-6, pwm=False, actuation_delay_steps=0,
+                             rng=np.random.default_rng(1))
+    emulator.start()
+    f = emulator.buffers.f
+    f[lay.OMEGA] = 150.0
+    turned = 0
+    differ = 0  # pairs not bit-equal to libm's: the turned ones are really what is kept
+    for k in range(400):
+        emulator.step(GateCommand(counter=0, vector=(1, 3, 2, 6, 4, 5, 0, 7)[k % 8]))
+        th = f[lay.ANGLE]
+        assert th == f[lay.THETA]
+        p = f[lay.POLES]
+        assert abs(f[lay.ANGLE + 1] - math.cos(p * th)) < 1e-13
+        assert abs(f[lay.ANGLE + 2] - math.sin(p * th)) < 1e-13
+        turned += (k + 1) % REFRESH != 0
+        differ += f[lay.ANGLE + 1] != math.cos(p * th) or f[lay.ANGLE + 2] != math.sin(p * th)
+    assert emulator.intervals == {"closed_form": 400, "integrator": 0}
+    assert turned > 300
+    assert differ > 0
