@@ -273,8 +273,10 @@ def advance(  # noqa: PLR0917  (positional kernel)
     t_end: float,
 ) -> None:
     """Advance the three-phase plant to ``t_end`` (s) under constant u_alpha, u_beta (V):
-    the interval solution where it applies (counted in ``n[N_CLOSED]``), else RK4
-    (:func:`advance_rk4`, counted in ``n[N_INTEG]``); see the module docstring."""
+    for L_d = L_q the round-rotor closed form
+    (:func:`hil.plant.exponential.advance_exponential`) where it applies, else the series
+    here (both counted in ``n[N_CLOSED]``), else RK4 (:func:`advance_rk4`, counted in
+    ``n[N_INTEG]``); see the module docstring."""
     if n[lay.INTEGRATOR] != 0 and n[lay.DCL] == 0 and (
             (f[lay.L_D] == f[lay.L_Q]
              and advance_exponential(f, n, samples, u_alpha, u_beta, t_end))
