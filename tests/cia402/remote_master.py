@@ -31,6 +31,24 @@ WALK = ("READY TO SWITCH ON", "SWITCHED ON", "OPERATION ENABLED", "SWITCHED ON",
         "SWITCH ON DISABLED", "OPERATION ENABLED", "QUICK STOP ACTIVE")
 """The states the master asks for, in order (BaseNode402 finds each path)."""
 
+STATES_SEEN = ["SWITCH ON DISABLED", "READY TO SWITCH ON", "SWITCHED ON", "OPERATION ENABLED",
+               "SWITCHED ON", "SWITCH ON DISABLED", "OPERATION ENABLED", "QUICK STOP ACTIVE",
+               "OPERATION ENABLED", "FAULT", "SWITCH ON DISABLED"]
+"""What the drive reports to :func:`run`: the start, the walk, back from quick stop, the
+trip, the reset (written out, not derived from :data:`WALK`)."""
+
+
+def assert_walked_tripped_and_reset(seen: dict[str, Any]) -> None:
+    """Assert what :func:`run` returned, whatever the bus: the drive ended on SIGINT (130),
+    every state of :data:`STATES_SEEN` in order, the over-current EMCY (code 0x2310, error
+    register: generic + current) then the error reset's, the trip within 20 SYNCs (1 ms
+    each: the 2.5 N*m impulse at 2 ms crosses 20 A within a few ms), and 0x603F."""
+    assert seen["returncode"] == 130, seen["stderr"]
+    assert seen["states"] == STATES_SEEN
+    assert seen["emcy"] == [[0x2310, 0x03], [0, 0]]
+    assert seen["syncs_to_fault"] <= 20
+    assert seen["error_code"] == 0x2310
+
 
 def tripping_config(out: Path) -> Path:
     """The paper config with a 20 A over-current trip of the power stage."""

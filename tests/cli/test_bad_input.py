@@ -1,6 +1,11 @@
 """Bad input through the real `hil` command: exit 2, one line naming the file and key,
 no traceback, nothing run (each case answers within seconds: nothing is allocated for a
-duration before it is validated)."""
+duration before it is validated).
+
+A few cases (:data:`IN_A_PROCESS`: one of each kind of input and of each subcommand) run as
+their own ``hil`` process, for the exit status and stderr a shell sees; the rest run the same
+command line in this process (:func:`hilcli.run_hil`, what ``hil_cli`` does): an interpreter
+start-up per case would cost ~80 s of CPU for the same check of the same code."""
 
 from __future__ import annotations
 
@@ -10,12 +15,20 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import pytest
+from hilcli import run_hil
 
 from tests.shipped import config_text
 
 ROOT = Path(__file__).resolve().parents[2]
 BASE = ROOT / "bench_configs" / "paper_mpc_position_designed.toml"
 HIL = [sys.executable, "-m", "hil.cli.main"]
+IN_A_PROCESS = frozenset({
+    "non_utf8", "toml_syntax", "duration_1e9", "cli_duration_inf", "r_s_negative",
+    "scenario_missing", "config_too_big", "bench_time_scale_inf", "plant_peer_timeout_inf",
+    "firmware_timeout_negative", "cli_scenario_bad_key"})
+"""Cases run as a ``hil`` process of their own: the file's encoding and syntax, a range, a
+command-line value, a scenario file, a size limit, and each subcommand (simulate, bench,
+plant, firmware)."""
 
 
 def _edit(text: str, old: str, new: str) -> str:
@@ -165,7 +178,9 @@ def _check(case: str, proc: subprocess.CompletedProcess[str], expected: str) -> 
 
 
 @pytest.mark.timeout(900)
-def test_bad_config_and_options_exit_2_with_one_line(tmp_path: Path) -> None:
+def test_bad_config_and_options_exit_2_with_one_line(tmp_path: Path,
+                                                     capsys: pytest.CaptureFixture[str]
+                                                     ) -> None:
     text = _config_text()
     jobs: list[tuple[str, list[str], str, bool]] = []
     for case, edit, extra, expected in EDITS:
@@ -233,8 +248,12 @@ def test_bad_config_and_options_exit_2_with_one_line(tmp_path: Path) -> None:
         case, args, expected, single = job
         return case, _run(args, tmp_path), expected, single
 
-    with ThreadPoolExecutor(max_workers=3) as pool:
-        results = list(pool.map(one, jobs))
+    assert IN_A_PROCESS <= {job[0] for job in jobs}
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        results = list(pool.map(one, [job for job in jobs if job[0] in IN_A_PROCESS]))
+    for case, args, expected, single in jobs:
+        if case not in IN_A_PROCESS:
+            results.append((case, run_hil(capsys, *args), expected, single))
     for case, proc, expected, single in results:
         _check(case, proc, expected)
         if single:  # our own messages are one line; argparse adds its usage line

@@ -2,15 +2,13 @@
 
 udp_multicast never runs in the main namespace here (its packets would leave on eth0):
 each test runs ``hil`` under ``unshare -n`` with only the loopback up and multicast routed
-on it. Skipped where a network namespace cannot be made (not root, no user namespaces).
+on it (:mod:`tests.netns`). Skipped where a network namespace cannot be made (not root, no
+user namespaces).
 """
 
 from __future__ import annotations
 
 import json
-import shutil
-import subprocess
-import sys
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -19,34 +17,15 @@ from twins import assert_columns_equal, offline_trace
 
 from hil.config import BenchConfig
 from hil.timing import hops
+from tests.netns import needs_netns, run_hil_in_netns
 
 if TYPE_CHECKING:
     from pathlib import Path
 
 GROUP = "239.74.163.2"
 BUS = ("-i", "udp_multicast", "-c", GROUP)
-SETUP = "ip link set lo up && ip route add 224.0.0.0/4 dev lo"
 
-
-def _netns_possible() -> bool:
-    if shutil.which("unshare") is None or shutil.which("ip") is None:
-        return False
-    try:
-        proc = subprocess.run(["unshare", "-n", "sh", "-c", SETUP], capture_output=True,
-                              timeout=20, check=False)
-    except (OSError, subprocess.TimeoutExpired):
-        return False
-    return proc.returncode == 0
-
-
-pytestmark = pytest.mark.skipif(not _netns_possible(),
-                                reason="no private network namespace (unshare -n) here")
-
-
-def _hil_in_netns(*args: str, timeout: float = 300.0) -> subprocess.CompletedProcess[str]:
-    cmd = ["unshare", "-n", "sh", "-c", SETUP + ' && exec "$@"', "sh",
-           sys.executable, "-m", "hil.cli.main", *args]
-    return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, check=False)
+pytestmark = needs_netns
 
 
 @pytest.mark.timeout(600)
@@ -54,11 +33,11 @@ def test_lockstep_over_udp_multicast_equals_offline(short_config, tmp_path: Path
     path = short_config("paper_mpc_position_designed", duration=0.01, load_at=0.006)
     out = tmp_path / "bench"
     # udp_multicast is physical to the arming interlock: without --arm nothing energises
-    refused = _hil_in_netns("bench", str(path), "--out", str(tmp_path / "refused"),
+    refused = run_hil_in_netns("bench", str(path), "--out", str(tmp_path / "refused"),
                             "--no-progress", "--no-plots", *BUS)
     assert refused.returncode == 2, refused.stderr
     assert "--arm" in refused.stderr
-    proc = _hil_in_netns("bench", str(path), "--out", str(out), "--no-progress", "--no-plots",
+    proc = run_hil_in_netns("bench", str(path), "--out", str(out), "--no-progress", "--no-plots",
                          *BUS, "--arm")
     assert proc.returncode == 0, proc.stderr
     assert "udp_multicast" in proc.stdout + proc.stderr
@@ -75,7 +54,7 @@ def test_realtime_over_udp_multicast_with_hop_budget(short_config, tmp_path: Pat
     # 2-core machine, so the run itself is not what is tested, its accounting is
     path = short_config("paper_mpc_realtime", duration=0.01, load_at=0.006)
     out = tmp_path / "rt"
-    proc = _hil_in_netns("bench", str(path), "--mode", "realtime", "--time-scale", "400",
+    proc = run_hil_in_netns("bench", str(path), "--mode", "realtime", "--time-scale", "400",
                          "--out", str(out), "--no-progress", "--no-plots", *BUS, "--arm")
     timing = json.loads((out / "timing.json").read_text())
     assert timing["mode"] == "realtime", proc.stderr
@@ -109,7 +88,7 @@ def test_probe_over_udp_multicast_loses_no_ping(tmp_path: Path) -> None:
     # a node hears its own frames on udp_multicast: the prober must wait for the echo
     # node's heartbeat, not its own, or the first pings go out before the echo listens
     out = tmp_path / "probe.json"
-    proc = _hil_in_netns("probe", "--count", "200", "--out", str(out), *BUS, "--arm")
+    proc = run_hil_in_netns("probe", "--count", "200", "--out", str(out), *BUS, "--arm")
     assert proc.returncode == 0, proc.stdout + proc.stderr
     result = json.loads(out.read_text())
     assert result["lost"] == 0

@@ -10,7 +10,7 @@ from typing import TYPE_CHECKING
 
 import pytest
 
-from tests.cia402.remote_master import run
+from tests.cia402.remote_master import assert_walked_tripped_and_reset, run
 
 if TYPE_CHECKING:
     from pathlib import Path
@@ -25,11 +25,4 @@ def test_base_node_402_over_vcan(vcan_channel: str, timing_slack: float,
     print(f"vcan canopen: heartbeat after {seen.get('boot_s', -1):.1f} s, master ready "
           f"{seen.get('ready_s', -1):.1f} s, done {seen.get('done_s', -1):.1f} s",
           file=sys.stderr)
-    assert seen["returncode"] == 130, seen["stderr"]
-    assert seen["states"] == ["SWITCH ON DISABLED", "READY TO SWITCH ON", "SWITCHED ON",
-                              "OPERATION ENABLED", "SWITCHED ON", "SWITCH ON DISABLED",
-                              "OPERATION ENABLED", "QUICK STOP ACTIVE", "OPERATION ENABLED",
-                              "FAULT", "SWITCH ON DISABLED"]
-    assert seen["emcy"] == [[0x2310, 0x03], [0, 0]]
-    assert seen["syncs_to_fault"] <= 20  # 1 ms per SYNC: the trip within 2 + a few ms
-    assert seen["error_code"] == 0x2310
+    assert_walked_tripped_and_reset(seen)
