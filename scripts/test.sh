@@ -28,6 +28,26 @@ stage_times() {
     for i in "${!stage_names[@]}"; do printf '%6d  %s\n' "${stage_secs[$i]}" "${stage_names[$i]}"; done
 }
 
+# The compiled kernels (numba) of a fresh clone are not cached yet: the first test of each
+# pytest worker that runs one would compile it, both workers the same ones at once (~50 s of
+# CPU each). One process compiles them here instead, in the background on one core while
+# the lint and docs stages (one core most of the time; the docs import with HIL_JIT=0) run,
+# and the tests load them from the on-disk cache. A kernel it misses is compiled where it
+# is first used, as before; the stage's time is printed before the pytest stage.
+warm_dir="$(mktemp -d "${TMPDIR:-/tmp}/hil-jit-warm.XXXXXX")"
+jit_warm() {
+    local t0 cfg rc=0; t0=$(date +%s)
+    for cfg in bench_configs/*.toml; do
+        "$py" -m hil.cli.main simulate "$cfg" --duration 0.002 --no-progress \
+            --out "$warm_dir/$(basename "$cfg" .toml)" >/dev/null 2>&1 || rc=1
+    done
+    "$py" -m hil.cli.main bench bench_configs/paper_mpc_position_designed.toml --mode lockstep \
+        --duration 0.002 --no-progress --no-plots --out "$warm_dir/bench" >/dev/null 2>&1 || rc=1
+    echo "jit warm-up: kernels compiled into the cache in $(( $(date +%s) - t0 )) s (exit $rc)"
+}
+jit_warm > "$warm_dir/log" 2>&1 &
+warm_pid=$!
+
 step "ruff"
 .venv/bin/ruff check . || status=1
 step "mypy (strict)"
@@ -53,6 +73,10 @@ pytest_pass() {  # pytest ARGS...: exit 5 (no test collected) is a failure too
 workers="${HIL_TEST_WORKERS:-2}"
 [[ "$workers" =~ ^[1-9][0-9]*$ ]] || { echo "HIL_TEST_WORKERS must be a positive integer" >&2; exit 2; }
 xdist=(); [[ "$workers" -gt 1 ]] && xdist=(-n "$workers" --dist loadfile)
+step "jit warm-up (what is left of it)"
+# its failures do not matter here (a test that needs the kernel fails on its own)
+wait "$warm_pid" || true
+cat "$warm_dir/log"; rm -rf "$warm_dir"
 step "pytest on $workers worker(s) (all but vcan and serial)"
 pytest_pass -m "not vcan and not serial" "${xdist[@]}" --durations=30
 step "pytest serial (real time, one test at a time)"
