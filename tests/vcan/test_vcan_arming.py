@@ -46,14 +46,24 @@ def _make_fake_vcan() -> str:
 @pytest.mark.timeout(600)
 def test_a_vcan_named_link_of_another_kind_is_refused(tmp_path: Path) -> None:
     kind = _make_fake_vcan()
+    procs: dict[str, subprocess.Popen[str]] = {}
     try:
         assert identify_bus("socketcan", FAKE).kind is BusKind.PHYSICAL
+        # both commands at once: each is an interpreter start-up (tens of seconds inside the
+        # emulated VM) that must refuse before it opens the link
         for sub in ("plant", "probe"):
             args = [sub, str(FOC), "--out", str(tmp_path / sub)] if sub == "plant" else [sub]
-            proc = subprocess.run([*HIL, *args, "-i", "socketcan", "-c", FAKE],
-                                  capture_output=True, text=True, timeout=300, check=False)
-            assert proc.returncode == 2, (sub, proc.stderr)
-            assert f"kernel link kind of {FAKE} is '{kind}', not 'vcan'" in proc.stderr, sub
-            assert "--arm" in proc.stderr
+            procs[sub] = subprocess.Popen([*HIL, *args, "-i", "socketcan", "-c", FAKE],
+                                          stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                          text=True)
+        for sub, proc in procs.items():
+            _, err = proc.communicate(timeout=300)
+            assert proc.returncode == 2, (sub, err)
+            assert f"kernel link kind of {FAKE} is '{kind}', not 'vcan'" in err, sub
+            assert "--arm" in err
     finally:
+        for proc in procs.values():
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
         subprocess.run(["ip", "link", "del", "dev", FAKE], capture_output=True, check=False)
