@@ -11,7 +11,10 @@ Inside the emulated VM everything is ~10x slower: timing checks scale with ``tim
 
 Fixtures meant to be shared (a session-scoped bench run over vcan0 can build on them):
 ``vcan_channel``, ``in_vm``, ``timing_slack``, ``open_bus``, ``hil_dbc_path``, ``hil_dbc``,
-``candump`` (a capture of everything on the channel, decoded later), ``vcan_peer_script``.
+``candump`` (a capture of everything on the channel, decoded later), ``vcan_peer_script``,
+``vcan_lockstep_run`` (the one lockstep bench of the session, with a candump capture and a
+`hil shadow` beside it: each process start costs tens of seconds in the emulated VM, so the
+tests of what crossed the bus, of the twin and of the shadow read the same run).
 """
 
 from __future__ import annotations
@@ -26,6 +29,7 @@ import subprocess
 import sys
 import threading
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -39,6 +43,9 @@ HERE = Path(__file__).resolve().parent
 REPO = HERE.parents[1]
 DBC_PATH = REPO / "dbc" / "hil_pmsm.dbc"
 PEER_SCRIPT = HERE / "_vcan_peer.py"
+SHORT_CONFIG = REPO / "tests" / "data" / "vcan_short_mpc.toml"
+"""The vcan tests' lockstep cycle (30 ms, 1200 steps): full FCS-MPC, actuation delay 1."""
+HIL = [sys.executable, "-m", "hil.cli.main"]
 
 ARPHRD_CAN = 280
 IFF_UP = 0x1
@@ -352,3 +359,58 @@ def candump(vcan_channel: str, tmp_path: Path, timing_slack: float) -> Callable[
         return Candump(vcan_channel, tmp_path / f"{name}.log", timing_slack)
 
     return _make
+
+
+# ------------------------------------------------------------------ the session's lockstep run
+@dataclass(frozen=True)
+class VcanLockstepRun:
+    """What the session's lockstep bench on the channel left, and what listened beside it."""
+
+    out: Path
+    """The bench's ``--out`` folder (its ``--log`` is ``out / "bus.log"``, candump -L format)."""
+    returncode: int
+    stderr: str
+    frames: list[Any]
+    """``candump -L`` of the channel from before the bench started to after it ended."""
+    shadow_out: Path
+    """`hil shadow`'s ``--out`` folder."""
+    shadow_returncode: int
+    shadow_stdout: str
+    shadow_stderr: str
+
+
+@pytest.fixture(scope="session")
+def vcan_lockstep_run(vcan_channel: str, timing_slack: float,
+                      tmp_path_factory: pytest.TempPathFactory) -> VcanLockstepRun:
+    """One lockstep ``hil bench`` of :data:`SHORT_CONFIG` on the channel, with ``--log``, a
+    candump capture started before it, and a passive `hil shadow` of the same config
+    listening before its first measurement (it never sends: the capture holds the bench's
+    frames alone)."""
+    base = tmp_path_factory.mktemp("vcan-lockstep")
+    out = base / "bench"
+    shadow_out = base / "shadow"
+    # the bench's two nodes start before the first measurement (~1 min each inside the
+    # emulated VM): the shadow waits, and idles, timing_slack x its defaults
+    shadow = subprocess.Popen(
+        [*HIL, "shadow", str(SHORT_CONFIG), "-i", "socketcan", "-c", vcan_channel,
+         "--out", str(shadow_out), "--peer-timeout", repr(60.0 * timing_slack),
+         "--idle-timeout", repr(5.0 * timing_slack)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        with Candump(vcan_channel, base / "candump.log", timing_slack) as cap:
+            assert shadow.stderr is not None
+            line = shadow.stderr.readline()  # printed once its socket is bound
+            assert "listening on socketcan" in line, line + shadow.stderr.read()
+            bench = subprocess.run(
+                [*HIL, "bench", str(SHORT_CONFIG), "--mode", "lockstep", "--out", str(out),
+                 "-i", "socketcan", "-c", vcan_channel, "--no-progress", "--no-plots",
+                 "--log", str(out / "bus.log")],
+                capture_output=True, text=True, timeout=120 * timing_slack, check=False)
+            frames = cap.stop()
+        shadow_stdout, shadow_stderr = shadow.communicate(timeout=60 * timing_slack)
+    finally:
+        if shadow.poll() is None:
+            shadow.kill()
+            shadow.wait()
+    return VcanLockstepRun(out, bench.returncode, bench.stderr, frames, shadow_out,
+                           shadow.returncode, shadow_stdout, shadow_stderr)

@@ -1,7 +1,9 @@
 """The bench on a real SocketCAN vcan0: lockstep equals its offline twin; real time runs.
 
 One lockstep and one real-time bench run per session (imports are ~10x slower inside the
-CI VM); correctness is exact, timing only what an emulated VM can honestly hold.
+CI VM; the lockstep one, ``vcan_lockstep_run`` of tests/vcan/conftest.py, also serves
+test_vcan_frames_candump.py and test_vcan_shadow.py); correctness is exact, timing only what
+an emulated VM can honestly hold.
 """
 
 from __future__ import annotations
@@ -11,12 +13,15 @@ import json
 import subprocess
 import sys
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import can
 import numpy as np
 import pytest
 from twins import assert_columns_equal
+
+if TYPE_CHECKING:
+    from .conftest import VcanLockstepRun
 
 pytestmark = pytest.mark.vcan
 
@@ -33,13 +38,6 @@ def _run_bench(out: Path, vcan_channel: str, *extra: str, timeout: float) -> dic
 
 
 @pytest.fixture(scope="session")
-def lockstep_run(tmp_path_factory: pytest.TempPathFactory, vcan_channel: str,
-                 timing_slack: float) -> dict[str, Any]:
-    return _run_bench(tmp_path_factory.mktemp("lockstep"), vcan_channel,
-                      timeout=120 * timing_slack)
-
-
-@pytest.fixture(scope="session")
 def realtime_run(tmp_path_factory: pytest.TempPathFactory, vcan_channel: str,
                  timing_slack: float) -> dict[str, Any]:
     scale = 40.0 * timing_slack  # 1 ms wall period here, 10 ms inside the emulated VM
@@ -47,14 +45,16 @@ def realtime_run(tmp_path_factory: pytest.TempPathFactory, vcan_channel: str,
                       "--time-scale", str(scale), timeout=120 * timing_slack)
 
 
-def test_lockstep_bench_on_vcan_equals_offline_twin(lockstep_run: dict[str, Any]) -> None:
+@pytest.mark.timeout(1800)  # the first one runs the session's bench, shadow, candump
+def test_lockstep_bench_on_vcan_equals_offline_twin(vcan_lockstep_run: VcanLockstepRun
+                                                    ) -> None:
     from hil.config import BenchConfig
     from hil.report.metrics import compute_metrics
     from hil.report.outputs import trace_arrays
     from hil.runtime.offline import simulate
 
-    assert lockstep_run["returncode"] == 0, lockstep_run["stderr"]
-    out: Path = lockstep_run["out"]
+    assert vcan_lockstep_run.returncode == 0, vcan_lockstep_run.stderr
+    out = vcan_lockstep_run.out
     bench = json.loads((out / "metrics.json").read_text())
     assert bench["bus"]["interface"] == "socketcan"
     config = BenchConfig.from_toml(CONFIG)
@@ -68,12 +68,14 @@ def test_lockstep_bench_on_vcan_equals_offline_twin(lockstep_run: dict[str, Any]
         assert_columns_equal(trace, columns)
 
 
-def test_lockstep_frames_on_vcan_have_consecutive_counters(lockstep_run: dict[str, Any]) -> None:
+@pytest.mark.timeout(1800)  # the first one runs the session's bench, shadow, candump
+def test_lockstep_frames_on_vcan_have_consecutive_counters(vcan_lockstep_run: VcanLockstepRun
+                                                           ) -> None:
     from hil.config import BenchConfig
     from hil.link.codec import Codec
 
-    assert lockstep_run["returncode"] == 0, lockstep_run["stderr"]
-    out: Path = lockstep_run["out"]
+    assert vcan_lockstep_run.returncode == 0, vcan_lockstep_run.stderr
+    out = vcan_lockstep_run.out
     steps = BenchConfig.from_toml(CONFIG).steps
     codec = Codec()
     counters: dict[str, list[int]] = {"Measurement": [], "GateCommand": []}

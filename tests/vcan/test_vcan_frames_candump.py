@@ -2,52 +2,39 @@
 that shares no code with the bench, started before it: equal counts per DBC frame for
 Measurement, GateCommand and the motion frames; heartbeats within +-2 (they are sent on a
 wall-clock timer from each node's start to its end, outside the monitor's START..end
-window at the edges). The hub twin of this test is
+window at the edges). The run is the session's ``vcan_lockstep_run`` (tests/vcan/conftest.py;
+the `hil shadow` beside it never sends). The hub twin of this test is
 ``tests/runtime/test_independent_listener.py``."""
 
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from collections import Counter
-from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import pytest
 
 if TYPE_CHECKING:
-    from collections.abc import Callable
-
-    from .conftest import Candump
+    from .conftest import VcanLockstepRun
 
 pytestmark = pytest.mark.vcan
 
-CONFIG = Path(__file__).resolve().parents[1] / "data" / "vcan_short_mpc.toml"
-HIL = [sys.executable, "-m", "hil.cli.main"]
 EQUAL = ("Measurement", "GateCommand", "DriveControl", "MoveStart", "MoveVelocity",
          "MovePosition")
 HEARTBEATS = ("PlantHeartbeat", "FirmwareHeartbeat")
 HEARTBEAT_EDGE = 2
 
 
-@pytest.mark.timeout(1800)  # the emulated VM: a lockstep bench alone takes minutes there
-def test_bus_frames_equal_candumps_counts(
-    candump: Callable[[str], Candump], hil_dbc: Any, vcan_channel: str, tmp_path: Path,
-    timing_slack: float,
-) -> None:
-    out = tmp_path / "bench"
-    with candump("bench") as cap:
-        proc = subprocess.run(
-            [*HIL, "bench", str(CONFIG), "--mode", "lockstep", "--out", str(out), "-i",
-             "socketcan", "-c", vcan_channel, "--no-progress", "--no-plots"],
-            capture_output=True, text=True, timeout=120 * timing_slack, check=False)
-        assert proc.returncode == 0, proc.stderr
-    frames = cap.stop()
+@pytest.mark.timeout(1800)  # the first one runs the session's bench, shadow, candump
+def test_bus_frames_equal_candumps_counts(vcan_lockstep_run: VcanLockstepRun,
+                                          hil_dbc: Any) -> None:
+    run = vcan_lockstep_run
+    assert run.returncode == 0, run.stderr
     names = {m.frame_id: m.name for m in hil_dbc.messages}
-    heard = Counter(names.get(m.arbitration_id, hex(m.arbitration_id)) for m in frames)
-    counted = json.loads((out / "metrics.json").read_text())["bus"]["frames"]
-    steps = json.loads((out / "metrics.json").read_text())["steps"]
+    heard = Counter(names.get(m.arbitration_id, hex(m.arbitration_id)) for m in run.frames)
+    metrics = json.loads((run.out / "metrics.json").read_text())
+    counted = metrics["bus"]["frames"]
+    steps = metrics["steps"]
     assert heard["Measurement"] == counted["Measurement"] == steps
     assert heard["GateCommand"] == counted["GateCommand"] == steps
     for name in EQUAL:

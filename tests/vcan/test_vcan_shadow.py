@@ -1,52 +1,37 @@
 """`hil shadow` on a real SocketCAN vcan0: passive beside a lockstep bench whose firmware runs
-the same config, it agrees on every decision (kept short: ~10x slower inside the CI VM)."""
+the same config, it agrees on every decision. The run is the session's ``vcan_lockstep_run``
+(tests/vcan/conftest.py: the shadow listens before the bench starts; each process start
+costs tens of seconds inside the emulated CI VM)."""
 
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
-from pathlib import Path
+from typing import TYPE_CHECKING
 
 import pytest
 
+from hil.config import BenchConfig
+
+from .conftest import SHORT_CONFIG
+
+if TYPE_CHECKING:
+    from .conftest import VcanLockstepRun
+
 pytestmark = pytest.mark.vcan
 
-CONFIG = Path(__file__).resolve().parents[1] / "data" / "vcan_short_mpc.toml"
-HIL = [sys.executable, "-m", "hil.cli.main"]
-DURATION = "0.01"  # s: 400 steps, a piece of the ramp (actuation delay 1)
 
-
-@pytest.mark.timeout(1800)  # inside the emulated VM: two interpreter start-ups at ~1 min each
-def test_shadow_on_vcan_agrees_with_the_same_config(tmp_path: Path, vcan_channel: str,
-                                                    timing_slack: float) -> None:
-    shadow = subprocess.Popen(
-        # the bench's two nodes start before the first measurement: ~1 min each inside the
-        # emulated VM, so the shadow waits (and idles) timing_slack x its defaults
-        [*HIL, "shadow", str(CONFIG), "-i", "socketcan", "-c", vcan_channel,
-         "--out", str(tmp_path / "shadow"), "--peer-timeout", repr(60.0 * timing_slack),
-         "--idle-timeout", repr(5.0 * timing_slack)],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
-        assert shadow.stderr is not None
-        line = shadow.stderr.readline()  # printed once its socket is bound
-        assert "listening on socketcan" in line, line
-        bench = subprocess.run(
-            [*HIL, "bench", str(CONFIG), "--out", str(tmp_path / "bench"), "-i", "socketcan",
-             "-c", vcan_channel, "--no-progress", "--no-plots", "--duration", DURATION],
-            capture_output=True, text=True, timeout=120 * timing_slack, check=False)
-        assert bench.returncode == 0, bench.stderr
-        out, err = shadow.communicate(timeout=60 * timing_slack)
-    finally:
-        if shadow.poll() is None:
-            shadow.kill()
-            shadow.wait()
-    assert shadow.returncode == 0, err
-    data = json.loads((tmp_path / "shadow" / "shadow.json").read_text(encoding="utf-8"))
+@pytest.mark.timeout(1800)  # the first one runs the session's bench, shadow, candump
+def test_shadow_on_vcan_agrees_with_the_same_config(vcan_lockstep_run: VcanLockstepRun
+                                                    ) -> None:
+    run = vcan_lockstep_run
+    assert run.returncode == 0, run.stderr
+    assert run.shadow_returncode == 0, run.shadow_stderr
+    steps = BenchConfig.from_toml(SHORT_CONFIG).steps  # 1200: actuation delay 1, every one
+    data = json.loads((run.shadow_out / "shadow.json").read_text(encoding="utf-8"))
     assert data["agreement"] == 1.0
-    assert data["frames_compared"] == 400
+    assert data["frames_compared"] == steps
     assert data["mismatches"] == 0
     assert data["commands_missing"] == 0
     assert data["ended_by"] == "stop"
     assert data["source"]["bus"]["interface"] == "socketcan"
-    assert "agreement 1.000000 over 400 decisions" in out
+    assert f"agreement 1.000000 over {steps} decisions" in run.shadow_stdout
