@@ -248,7 +248,8 @@ def advance_exponential(  # noqa: PLR0917  (positional kernel)
         samples[j] = t
         samples[j + 3] += dw * r4
         samples[j + 4] += dth * r4 * r
-        samples[j + 5] = t_load if slope == 0.0 else load_at(f, n, t)
+        # the end sample on a load breakpoint takes the new value, as record_sample does
+        samples[j + 5] = t_load if slope == 0.0 and k < m else load_at(f, n, t)
     je = j0 + (m - 1) * lay.SAMPLE_WIDTH
     samples[je + 1] = last_d
     samples[je + 2] = last_q
