@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import logging
+import secrets
 import shutil
 from pathlib import Path
 from types import SimpleNamespace
@@ -46,6 +48,7 @@ from hil.faults.schedule import Mode as FaultMode
 from hil.feasibility import warn_if_infeasible
 from hil.link.catalogue import check_sensors_fit
 from hil.link.codec import Codec
+from hil.link.e2e import E2E_KEY_MAX
 from hil.link.receiver import FrameReceiver
 from hil.plant import layout as lay
 from hil.plant.layout import SAMPLE_FIELDS
@@ -211,6 +214,16 @@ def _child_args(args: argparse.Namespace, config: BenchConfig, out: Path) -> lis
     return [EFFECTIVE_CONFIG_OPTION, str(path), *(["--arm"] if args.arm else [])]
 
 
+def with_run_key(settings: BusSettings, config: BenchConfig) -> tuple[BusSettings, BenchConfig]:
+    """Settings and config with the run's E2E key: ``per_run`` draws one here, once, in the
+    parent (:func:`secrets.randbelow`: no seed or result depends on it); both nodes get it
+    in their settings and effective config, the manifest records it."""
+    key = secrets.randbelow(E2E_KEY_MAX + 1) if settings.e2e_key is None else settings.e2e_key
+    settings = dataclasses.replace(settings, e2e_key=key)
+    return settings, dataclasses.replace(
+        config, bus=dataclasses.replace(config.bus, e2e_key=key))
+
+
 def run(args: argparse.Namespace) -> int:
     """Execute ``hil bench``."""
     if args.recover is not None:
@@ -228,7 +241,9 @@ def run(args: argparse.Namespace) -> int:
     config.faults.check_mode(FaultMode(mode.value))
     settings = bus_settings(config.bus, args, where=f"{args.config}: [bus]")
     refuse_in_process_bus(settings, "hil bench (plant and firmware)")
-    codec = Codec(node_id=settings.node_id)  # this process's one codec (the DBC loaded once)
+    settings, config = with_run_key(settings, config)
+    # this process's one codec (the DBC loaded once), with the run's key
+    codec = Codec(node_id=settings.node_id, e2e_key=settings.e2e_key or 0)
     check_sensors_fit(config, codec)
     log_time = log_time_of(args, mode)  # checks --log's format, makes its folder
     check_output_file(args.log, "--log")
@@ -448,7 +463,7 @@ def recover_killed(out: Path) -> int:
     args = build_parser().parse_args(["bench", *recorded_argv(manifest)])
     config = load_config(args)
     mode = BenchMode(args.mode) if args.mode else config.timing.mode
-    codec = Codec(node_id=config.bus.node_id)
+    codec = Codec(node_id=config.bus.node_id, e2e_key=int(manifest.get("e2e_key") or 0))
     lock = OutDirLock(out)
     lock.acquire()  # refused while the run is alive; a dead owner's lock is taken over
     try:

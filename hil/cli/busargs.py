@@ -13,6 +13,7 @@ import can
 import can.cli
 import can.util
 
+from hil.config.schema import PER_RUN
 from hil.errors import ConfigError
 from hil.link.bus import (
     AUTO,
@@ -54,6 +55,8 @@ ARM_HELP = ("allow frames that energise (measurements, gate vectors) on a bus th
             "virtual by its own account: a python-can-remote server other than the embedded "
             "hub, a SocketCAN link the kernel does not call vcan, any adapter")
 
+_UNSET: Any = argparse.SUPPRESS  # --e2e-key absent: keep [bus] e2e_key
+
 _CLI_KEYS = ("interface", "channel", "bitrate", "fd", "data_bitrate")
 
 
@@ -64,9 +67,31 @@ def _interface_type(value: str) -> str:
         raise argparse.ArgumentTypeError(str(exc).split(": ", 1)[1]) from exc
 
 
+E2E_KEY_HELP = (
+    "16-bit E2E key folded into every frame's DataID (0..65535, or per_run). `hil bench` "
+    "draws one per run (per_run, the default) and hands it to both nodes; it is in the "
+    "run's manifest.json. A node or tool started alone (hil plant, hil firmware, shadow, "
+    "dashboard, move, ...) cannot share a random key: there per_run means 0 (the DBC as "
+    "written), so give both sides the same --e2e-key, or the bench run's key to a listener")
+
+
+def e2e_key_type(text: str) -> int | None:
+    """argparse type of ``--e2e-key``: ``per_run`` (None) or an integer 0..65535."""
+    if text == PER_RUN:
+        return None
+    try:
+        value = int(text, 0)
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"expected {PER_RUN} or an integer 0..65535, got {text!r}") from None
+    if not 0 <= value <= 0xFFFF:
+        raise argparse.ArgumentTypeError(f"must be 0..65535 (16 bits), got {text!r}")
+    return value
+
+
 def add_bus_options(parser: argparse.ArgumentParser, *, arm: bool = True) -> None:
     """python-can's bus arguments (-i/-c/-b/--fd/--data-bitrate/--timing/--bus-kwargs),
-    ``-i`` also taking ``auto`` (with a did-you-mean), plus --node-id,
+    ``-i`` also taking ``auto`` (with a did-you-mean), plus --node-id, --e2e-key,
     --use-python-can-config and (for commands that send) --arm."""
     can.cli.add_bus_arguments(parser, group_title="bus (overrides the config's [bus])")
     for action in parser._actions:
@@ -78,6 +103,8 @@ def add_bus_options(parser: argparse.ArgumentParser, *, arm: bool = True) -> Non
                            "the config's [bus] interface, else auto (vcan0 or an embedded hub)")
     group = parser.add_argument_group("node")
     group.add_argument("--node-id", type=int, default=None, help="axis node id 0..63")
+    group.add_argument("--e2e-key", type=e2e_key_type, default=_UNSET, metavar="K|per_run",
+                       help=E2E_KEY_HELP)
     group.add_argument("--use-python-can-config", action="store_true",
                        help="fill what neither the command line nor [bus] sets (interface "
                        "when 'auto', channel, bitrate, ...) from python-can's config: "
@@ -154,6 +181,8 @@ def bus_settings(base: BusSettings, args: argparse.Namespace, *,
         if not 0 <= ns["node_id"] <= 63:
             raise ConfigError(f"--node-id must be 0..63, got {ns['node_id']}")
         changes["node_id"] = ns["node_id"]
+    if ns.get("e2e_key", _UNSET) is not _UNSET:
+        changes["e2e_key"] = ns["e2e_key"]
     if ns.get("use_python_can_config"):
         changes["use_python_can_config"] = True
     settings = replace(base, **changes)

@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING
 
 from hil.cli.busargs import add_bus_options, bus_settings
 from hil.cli.common import load_config
-from hil.config import BenchMode
+from hil.config import BenchMode, e2e_key_of
 from hil.feasibility import cycle_feasibility
 from hil.link.budget import LinkCheck, background_traffic, check_link
 from hil.link.catalogue import check_sensors_fit
@@ -159,7 +159,7 @@ def run(args: argparse.Namespace) -> int:
     settings = bus_settings(config.bus, args, where=f"{args.config}: [bus]")
     mode = BenchMode(args.mode) if args.mode else config.timing.mode
     time_scale = args.time_scale if args.time_scale is not None else config.timing.time_scale
-    codec = Codec(node_id=settings.node_id)
+    codec = Codec(node_id=settings.node_id, e2e_key=e2e_key_of(settings))
     check_sensors_fit(config, codec)
     # the nodes send one telemetry / truth group per TELEMETRY_PERIOD of simulated time
     node_rate = 1.0 / (TELEMETRY_PERIOD * time_scale)

@@ -20,7 +20,7 @@ from hil.cli.busargs import (
     require_standalone_bus,
 )
 from hil.cli.common import add_log_options, log_time_of
-from hil.config import BenchConfig, BenchMode, BusSettings
+from hil.config import BenchConfig, BenchMode, BusSettings, e2e_key_of
 from hil.dashboard.app import LiveDashboard
 from hil.errors import ConfigError, TransportError
 from hil.link.bus import is_virtual
@@ -120,7 +120,7 @@ def run(args: argparse.Namespace) -> int:
     nominal = None
     if config is not None and config.timing.mode is BenchMode.REALTIME:
         nominal = config.control_period * config.timing.time_scale
-    codec = Codec(node_id=settings.node_id)
+    codec = Codec(node_id=settings.node_id, e2e_key=e2e_key_of(settings))
     mode = config.timing.mode if config is not None else BenchMode.REALTIME
     log_time = log_time_of(args, mode)
     if args.log is not None and log_time is LogTime.SIM and config is None:

@@ -32,7 +32,7 @@ from hil.cli.busargs import (
     refuse_in_process_bus,
     require_standalone_bus,
 )
-from hil.config import BenchConfig, BusSettings
+from hil.config import BenchConfig, BusSettings, e2e_key_of
 from hil.errors import CheckFailedError, ConfigError, TransportError
 from hil.link.codec import Codec
 from hil.link.frames import Heartbeat, NodeRole, TelemetryPosition, TelemetrySpeed
@@ -202,7 +202,7 @@ def run(args: argparse.Namespace) -> int:
     # the drive adopts a new sender's counters after this many frames in a row
     min_ok = config.link.e2e_min_ok_to_valid if config is not None else DEFAULT_MIN_OK
     settings = bus_settings(base, args, where=f"{args.config}: [bus]" if args.config else "[bus]")
-    codec = Codec(node_id=settings.node_id)
+    codec = Codec(node_id=settings.node_id, e2e_key=e2e_key_of(settings))
     try:
         if move is not None:
             move = codec.motion.quantise(move)

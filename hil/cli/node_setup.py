@@ -26,7 +26,7 @@ from hil.cli.common import (
     log_time_of,
     with_mode,
 )
-from hil.config import BenchMode
+from hil.config import BenchMode, e2e_key_of
 from hil.ending import EndReason, ignore_signals, interrupt_reason
 from hil.errors import DiskFullError, TransportError
 from hil.faults.schedule import FaultKind
@@ -117,8 +117,10 @@ def setup_node(args: argparse.Namespace, energises: str, *, role: str) -> NodeSe
     settings = bus_settings(config.bus, args, where=f"{args.config}: [bus]")
     refuse_in_process_bus(settings, f"hil {role} (its peer is another process)")
     settings = require_standalone_bus(settings)
+    # started by `hil bench`: the run's key came in the settings; alone: per_run is 0
+    settings = replace(settings, e2e_key=e2e_key_of(settings))
     log_time = log_time_of(args, mode)
-    codec = Codec(node_id=settings.node_id)
+    codec = Codec(node_id=settings.node_id, e2e_key=settings.e2e_key or 0)
     check_sensors_fit(config, codec)
     out = prepare_out_dir(args.out)
     # the config this node runs with, as it received it (hil bench: the effective config)

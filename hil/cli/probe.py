@@ -15,7 +15,7 @@ from hil.cli.busargs import (
     refuse_in_process_bus,
 )
 from hil.cli.common import stderr_console
-from hil.config import BenchConfig, BusSettings
+from hil.config import BenchConfig, BusSettings, e2e_key_of
 from hil.errors import ConfigError
 from hil.link.codec import Codec
 from hil.runtime.probe import probe, run_echo
@@ -76,7 +76,7 @@ def run(args: argparse.Namespace) -> int:
     if args.echo:
         bus = open_armed_bus(settings, armed=args.arm, what="the echo's gate frames")
         try:
-            run_echo(bus, Codec(node_id=settings.node_id))
+            run_echo(bus, Codec(node_id=settings.node_id, e2e_key=e2e_key_of(settings)))
         finally:
             bus.shutdown()
         return 0

@@ -14,9 +14,10 @@ from hil.cli.busargs import (
 )
 from hil.cli.common import ignore_further_interrupts
 from hil.cli.main import EXIT_INTERRUPTED
-from hil.config import BenchConfig
+from hil.config import BenchConfig, e2e_key_of
 from hil.errors import ConfigError
 from hil.link.codec import Codec
+from hil.runtime.manifest import recording_e2e_key
 from hil.runtime.replay import play_to_bus, read_recording, replay
 
 EPILOG = """\
@@ -28,11 +29,12 @@ examples:
       -i remote -c ws://127.0.0.1:47000/
 
 Without --to-bus: feeds the recorded Measurement and BenchControl frames (E2E and sequence
-checked, as the firmware node does) to the firmware model of CONFIG and checks that it
+checked, as the firmware node does, with the run's E2E key: the e2e_key of the manifest.json
+next to RECORDING, or --e2e-key K) to the firmware model of CONFIG and checks that it
 produces exactly the recorded GateCommand vectors / PwmCommand duty codes. Exit 0 on an
 exact match; 1 at the first divergence, printed with its step, simulated time, counter,
 recorded frame, expected and produced vector and the model's cost of both; 2 for an
-unreadable recording or config.
+unreadable recording or config, or one whose frames all fail their E2E check (wrong key).
 
 With --to-bus: sends every recorded frame onto the bus (CONFIG's [bus], overridden by the
 bus options) at its recorded timing. A non-virtual bus needs --arm.
@@ -72,8 +74,10 @@ def run(args: argparse.Namespace) -> int:
         return _to_bus(args, config)
     if _bus_options_given(args):
         raise ConfigError("bus options (-i/-c/-b/--fd/--arm ...) only apply with --to-bus")
-    codec = Codec(node_id=settings.node_id)
-    result = replay(config, read_recording(args.recording), codec)
+    key = recording_e2e_key(args.recording, getattr(args, "e2e_key", None),
+                            default=e2e_key_of(settings))
+    codec = Codec(node_id=settings.node_id, e2e_key=key)
+    result = replay(config, read_recording(args.recording), codec, source=args.recording)
     if result.divergence is not None:
         print(f"replay: divergence at {result.divergence.describe()}", file=sys.stderr)
         print(f"replay: {result.compared} commands matched before it", file=sys.stderr)

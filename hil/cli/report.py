@@ -6,6 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from hil.cli.busargs import e2e_key_type
 from hil.cli.recover import killed_run
 from hil.errors import ConfigError
 from hil.report.campaign import is_campaign_dir, write_campaign_report
@@ -45,6 +46,9 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
                         "folder: default that folder)")
     parser.add_argument("--node-id", type=int, default=1,
                         help="axis node id of the frames in recordings (default: %(default)s)")
+    parser.add_argument("--e2e-key", type=e2e_key_type, default=None, metavar="K",
+                        help="E2E key of the recordings' frames (0..65535; default: the "
+                        "e2e_key of the manifest.json next to each recording, else 0)")
     parser.set_defaults(func=run)
 
 
@@ -71,7 +75,8 @@ def run(args: argparse.Namespace) -> int:
         return 0
     if args.out is None:
         raise ConfigError("--out REPORT is required (except for one campaign folder)")
-    runs = [load_source(path, node_id=args.node_id) for path in args.inputs]
+    runs = [load_source(path, node_id=args.node_id, e2e_key=args.e2e_key)
+            for path in args.inputs]
     labels: dict[str, int] = {}
     for i, r in enumerate(runs):  # two inputs named alike get told apart
         n = labels.get(r.label, 0)

@@ -15,9 +15,10 @@ from hil.cli.busargs import (
 )
 from hil.cli.common import ignore_further_interrupts
 from hil.cli.main import EXIT_INTERRUPTED
-from hil.config import BenchConfig
+from hil.config import BenchConfig, e2e_key_of
 from hil.errors import BenchError, ConfigError
 from hil.link.codec import Codec
+from hil.runtime.manifest import check_e2e_key_fits, recording_e2e_key
 from hil.runtime.replay import read_recording
 from hil.runtime.shadow import DEFAULT_TIE_THRESHOLD, Shadow, shadow_bus, shadow_recording
 from hil.store.files import prepare_out_dir, write_json
@@ -32,7 +33,11 @@ examples:
       --min-agreement 0.99
 
 Live (no RECORDING): listens on CONFIG's [bus] (overridden by the bus options) and never
-sends, so it needs no --arm. For every Measurement the firmware model of CONFIG decides; the
+sends, so it needs no --arm. A `hil bench` run protects its frames with a key drawn per run:
+give it as --e2e-key K (its manifest.json's e2e_key); per_run means 0 here. Over a RECORDING
+the key is the e2e_key of the manifest.json next to it (--out OUT --log OUT/bus.asc), unless
+--e2e-key is given; all frames failing their E2E check is exit 2 (wrong key).
+For every Measurement the firmware model of CONFIG decides; the
 GateCommand the firmware under test sent for it (matched by the echoed counter) is compared
 with that decision, and the model's observer is fed the vector the firmware under test
 applied (one disagreement does not cascade). Two different vectors whose costs (17) lie
@@ -97,7 +102,12 @@ def run(args: argparse.Namespace) -> int:
     """Execute ``hil shadow``."""
     config = BenchConfig.from_toml(args.config)
     settings = bus_settings(config.bus, args)
-    shadow = Shadow(config, Codec(node_id=settings.node_id), tie_threshold=args.tie_threshold)
+    # live: --e2e-key (a passive listener cannot learn a run's key); a recording: the key
+    # of the manifest.json next to it unless --e2e-key says otherwise
+    key = e2e_key_of(settings) if args.recording is None else recording_e2e_key(
+        args.recording, getattr(args, "e2e_key", None), default=e2e_key_of(settings))
+    codec = Codec(node_id=settings.node_id, e2e_key=key)
+    shadow = Shadow(config, codec, tie_threshold=args.tie_threshold)
     out = prepare_out_dir(args.out)
     code = 0
     error: BenchError | None = None
@@ -108,6 +118,7 @@ def run(args: argparse.Namespace) -> int:
                               "RECORDING")
         source = {"recording": str(args.recording)}
         ended_by = shadow_recording(shadow, read_recording(args.recording))
+        check_e2e_key_fits(args.recording, shadow.model.receiver.stats, codec)
     else:
         settings = require_standalone_bus(settings)
         source = {"bus": {"interface": settings.interface, "channel": settings.channel,
@@ -125,6 +136,11 @@ def run(args: argparse.Namespace) -> int:
         except BenchError as exc:
             ended_by = "peer_lost"
             error = exc
+            try:  # frames came, but none under this key
+                check_e2e_key_fits(f"{settings.interface} {settings.channel or ''}",
+                                   shadow.model.receiver.stats, codec)
+            except ConfigError as wrong_key:
+                error = wrong_key
         finally:
             bus.shutdown()
     summary = shadow.summary(ended_by=ended_by, min_agreement=args.min_agreement,

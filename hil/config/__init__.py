@@ -38,7 +38,8 @@ Sections (all values SI unless the key carries a unit suffix)::
                  watchdog_ticks, max_latency_p99_us, max_period_error_p99_us,
                  max_deadline_miss_ratio, max_frames_lost, max_frames_corrupt
                  max_latency_p99_period_ratio, max_tracking_ratio, statistics, spin_us
-    [bus]        interface, channel, bitrate, fd, data_bitrate, node_id, use_python_can_config,
+    [bus]        interface, channel, bitrate, fd, data_bitrate, node_id,
+                 e2e_key = "per_run" | 0..65535, use_python_can_config,
                  timing = {...}, kwargs = {...}
     [[scenario.faults]] kind, start_s, duration_s, parameters (see hil.faults.schedule)
     [link]       e2e_max_delta_counter, e2e_min_ok_to_valid, max_invalid_measurements,
@@ -74,12 +75,14 @@ from hil.config.limits import (
 from hil.config.scenario import inline_scenario, load_scenario_file
 from hil.config.schema import (
     DEFAULT_MAX_INVALID_MEASUREMENTS,
+    PER_RUN,
     BenchMode,
     BusSettings,
     LinkConfig,
     ScenarioCommand,
     ScenarioConfig,
     TimingConfig,
+    e2e_key_of,
 )
 
 __all__ = [
@@ -88,6 +91,7 @@ __all__ = [
     "MAGNITUDE_LIMIT",
     "MAX_CONFIG_BYTES",
     "MAX_STEPS",
+    "PER_RUN",
     "SEED_MAX",
     "TIME_SCALE_RANGE",
     "TORQUE_LIMIT",
@@ -101,6 +105,7 @@ __all__ = [
     "check_duration",
     "check_range",
     "design_input_limits",
+    "e2e_key_of",
     "inline_scenario",
     "load_scenario_file",
 ]

@@ -15,6 +15,7 @@ from hil.config.motor import parse_firmware_motor, parse_motor
 from hil.config.scenario import scenario_entry, with_stimuli
 from hil.config.schema import (
     DEFAULT_MAX_INVALID_MEASUREMENTS,
+    PER_RUN,
     BenchMode,
     BusSettings,
     LinkConfig,
@@ -230,6 +231,15 @@ def _cpus(s: Section, key: str) -> tuple[int, ...]:
                       f"got {raw!r}")
     return tuple(raw)
 
+def _e2e_key(s: Section) -> int | None:
+    value = s.raw("e2e_key", PER_RUN)
+    if value == PER_RUN:
+        return None
+    if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= 0xFFFF:
+        raise s.error("e2e_key", f'expected "{PER_RUN}" or an integer 0..65535, got {value!r}')
+    return value
+
+
 def _bus(s: Section) -> BusSettings:
     given = tuple(sorted(s.data))
     timing = s.data.pop("timing", {})
@@ -257,6 +267,7 @@ def _bus(s: Section) -> BusSettings:
         fd=s.boolean("fd", False),
         data_bitrate=data_bitrate,
         node_id=s.integer("node_id", 1, lo=0, hi=63),
+        e2e_key=_e2e_key(s),
         use_python_can_config=s.boolean("use_python_can_config", False),
         timing=tuple(sorted(timing.items())),
         kwargs=tuple(sorted(extra.items())),

@@ -131,6 +131,16 @@ class LinkConfig:
     resync_silence_periods: int = DEFAULT_RESYNC_SILENCE
 
 
+PER_RUN = "per_run"
+"""``[bus] e2e_key`` / ``--e2e-key`` value: a key drawn per ``hil bench`` run (default)."""
+
+
+def e2e_key_of(settings: BusSettings) -> int:
+    """The E2E key a process started alone uses: the one given, else 0 ("per_run" has no
+    run to draw it for: a standalone node cannot share a random key with its peer)."""
+    return 0 if settings.e2e_key is None else settings.e2e_key
+
+
 @dataclass(frozen=True, slots=True, kw_only=True)
 class BusSettings:
     """Where the bench's CAN traffic goes (python-can names and options)."""
@@ -141,6 +151,10 @@ class BusSettings:
     fd: bool = False
     data_bitrate: int | None = None
     node_id: int = 1
+    e2e_key: int | None = None
+    """16-bit E2E key folded into every DataID (:mod:`hil.link.e2e`); None is "per_run":
+    ``hil bench`` draws one per run, a node or tool started alone uses 0 (the DBC as
+    written). See :func:`e2e_key_of`."""
     use_python_can_config: bool = False
     timing: tuple[tuple[str, int], ...] = ()
     """python-can bit timing (``f_clock``, ``brp``, ``tseg1``, ... or ``nom_*``/``data_*``)."""

@@ -20,7 +20,13 @@ import cantools.database
 import cantools.database.errors
 
 from hil.errors import ConfigError
-from hil.link.e2e import E2eProfile2, E2eProfile5
+from hil.link.e2e import (
+    E2eProfile2,
+    E2eProfile5,
+    check_e2e_key,
+    keyed_data_id,
+    keyed_data_ids,
+)
 
 if TYPE_CHECKING:
     from collections.abc import Mapping
@@ -201,12 +207,15 @@ class Catalogue:
         The DBC; default :func:`default_dbc_path`.
     node_id : int
         Axis node id 0..63 (default 1); identifiers become ``node_id << 5 | cmd``.
+    e2e_key : int
+        The run's 16-bit E2E key folded into every DataID (:mod:`hil.link.e2e`); 0 (the
+        default) is the DBC as its comments define it.
 
     Raises
     ------
     ConfigError
-        Bad node id, unreadable DBC, or a DBC whose identifiers are not for node 1 or that
-        lacks a message or signal the bench uses.
+        Bad node id or E2E key, unreadable DBC, or a DBC whose identifiers are not for
+        node 1 or that lacks a message or signal the bench uses.
 
     Examples
     --------
@@ -215,9 +224,14 @@ class Catalogue:
     ('0x41', 0.03125)
     """
 
-    def __init__(self, dbc_path: str | Path | None = None, *, node_id: int = 1) -> None:
+    def __init__(self, dbc_path: str | Path | None = None, *, node_id: int = 1,
+                 e2e_key: int = 0) -> None:
         if not 0 <= node_id <= MAX_NODE_ID:
             raise ConfigError(f"node_id must be 0..{MAX_NODE_ID}, got {node_id!r}")
+        try:
+            self.e2e_key = check_e2e_key(e2e_key)
+        except ValueError as exc:
+            raise ConfigError(str(exc)) from exc
         path, db = load_dbc(dbc_path)
         self.dbc_path = path
         self.node_id = node_id
@@ -245,15 +259,14 @@ class Catalogue:
             raise ConfigError(f"{path}: missing message or signal {exc}") from exc
 
     def _init_layout(self) -> None:
-        m, ids = self.messages, self.frame_ids
+        m, ids, key = self.messages, self.frame_ids, self.e2e_key
         self.e2e: Mapping[str, E2eProfile5 | E2eProfile2] = {
-            MEASUREMENT: E2eProfile5(ids[MEASUREMENT]),
-            GATE_COMMAND: E2eProfile5(ids[GATE_COMMAND]),
-            BENCH_CONTROL: E2eProfile5(ids[BENCH_CONTROL]),
-            PLANT_HEARTBEAT: E2eProfile5(ids[PLANT_HEARTBEAT]),
-            FIRMWARE_HEARTBEAT: E2eProfile5(ids[FIRMWARE_HEARTBEAT]),
-            PWM_COMMAND: E2eProfile2(tuple((ids[PWM_COMMAND] + c) % 256 for c in range(16))),
+            **{name: E2eProfile5(keyed_data_id(ids[name], key))
+               for name in (MEASUREMENT, GATE_COMMAND, BENCH_CONTROL, PLANT_HEARTBEAT,
+                            FIRMWARE_HEARTBEAT)},
+            PWM_COMMAND: E2eProfile2(keyed_data_ids(ids[PWM_COMMAND], key)),
         }
+        """The E2E profile of each protected message, keyed by :attr:`e2e_key`."""
         meas = m[MEASUREMENT]
         adc = scaled(meas, "I_a")
         if scaled(meas, "I_b") != adc:

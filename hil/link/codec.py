@@ -94,11 +94,17 @@ class Codec:
         The DBC; default :func:`default_dbc_path`.
     node_id : int
         Axis node id 0..63 (default 1); identifiers become ``node_id << 5 | cmd``.
+    e2e_key : int
+        The run's 16-bit E2E key folded into every DataID (:mod:`hil.link.e2e`): a frame
+        protected under another key fails its check here. 0 (the default) is the DBC as
+        its comments define it.
+    catalogue : Catalogue, optional
+        A catalogue already loaded (its node id and key are used; the others are ignored).
 
     Raises
     ------
     ConfigError
-        Bad node id, unreadable DBC, or a DBC whose identifiers are not for node 1.
+        Bad node id or key, unreadable DBC, or a DBC whose identifiers are not for node 1.
 
     Examples
     --------
@@ -111,12 +117,15 @@ class Codec:
     """
 
     def __init__(self, dbc_path: str | Path | None = None, *, node_id: int = 1,
-                 catalogue: Catalogue | None = None) -> None:
-        cat = catalogue if catalogue is not None else Catalogue(dbc_path, node_id=node_id)
+                 e2e_key: int = 0, catalogue: Catalogue | None = None) -> None:
+        cat = catalogue if catalogue is not None else Catalogue(dbc_path, node_id=node_id,
+                                                                e2e_key=e2e_key)
         self.catalogue = cat
         """The DBC's messages and layout (shared with :meth:`sibling` codecs)."""
         self.dbc_path = cat.dbc_path
         self.node_id = cat.node_id
+        self.e2e_key = cat.e2e_key
+        """The run's E2E key (0: the DBC as written)."""
         self.database = cat.database
         self.layout_hash = cat.layout_hash
         self.frame_ids: Mapping[str, int] = cat.frame_ids
@@ -129,7 +138,7 @@ class Codec:
         self._tx_counter: dict[str, int] = dict.fromkeys(cat.frame_ids, 0)
         try:
             self.motion = MotionCodec(self._msgs, cat.frame_ids, self.next_counter,
-                                      self.set_counter)
+                                      self.set_counter, e2e_key=cat.e2e_key)
         except KeyError as exc:
             raise ConfigError(f"{cat.dbc_path}: missing message or signal {exc}") from exc
         for fid, dec in self.motion.decoders().items():

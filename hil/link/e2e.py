@@ -10,6 +10,26 @@ The results are bit-identical to :func:`cantools.autosar.end_to_end.compute_prof
 and ``compute_profile2_crc`` (the tests check it); the byte tables are derived from
 ``crccheck`` once per :class:`E2eProfile5` / :class:`E2eProfile2` instance so the per-frame
 cost is a table walk (~0.6 µs) instead of ~5 µs through the helpers.
+
+The E2E key
+-----------
+The bench folds a 16-bit **E2E key** into every DataID (:func:`keyed_data_id`,
+:func:`keyed_data_ids`): Profile 5 DataID = CAN id XOR key, Profile 2 DataID list entry =
+((CAN id + counter) + key) mod 256. Key 0 is the DBC exactly as its comments define it
+(what a physical device implementing the DBC as written sends). ``hil bench`` draws a key
+per run, so frames recorded in another run fail their E2E check in this one:
+
+- A different key is always detected. The CRCs are linear over GF(2): for two inputs of
+  the same length, ``crc(a) XOR crc(b)`` is the CRC register's response to ``a XOR b``
+  with a zero initial value, and a nonzero difference confined to the last one or two
+  bytes fed (the DataID bytes come last) always changes a CRC-16 / CRC-8: the register
+  is a bijection of its last 16 (8) input bits, so no nonzero difference of at most 16
+  (8) bits is a multiple of the generator polynomial. A frame protected under key A
+  therefore never checks under key B != A (Profile 5: any two different 16-bit keys;
+  Profile 2: keys whose low bytes differ, since only ``key mod 256`` enters the sum).
+- Two runs share a key with probability 2^-16 (Profile 2 frames: 2^-8, their DataID is
+  one byte); then, and only then, does a replay of one into the other pass E2E, and the
+  counter window (:mod:`hil.link.sequence`) is what remains.
 """
 
 from __future__ import annotations
@@ -17,6 +37,35 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import crccheck.crc  # type: ignore[import-untyped]
+
+E2E_KEY_MAX = 0xFFFF
+"""Largest E2E key (16 bits)."""
+
+
+def check_e2e_key(key: object) -> int:
+    """``key`` if it is an E2E key 0..65535, else ValueError."""
+    if isinstance(key, bool) or not isinstance(key, int) or not 0 <= key <= E2E_KEY_MAX:
+        raise ValueError(f"E2E key must be an integer 0..{E2E_KEY_MAX}, got {key!r}")
+    return key
+
+
+def keyed_data_id(can_id: int, key: int = 0) -> int:
+    """Profile 5 DataID of a frame: its CAN id XOR the 16-bit E2E key.
+
+    >>> keyed_data_id(0x021), hex(keyed_data_id(0x021, 0xBEEF))
+    (33, '0xbece')
+    """
+    return (can_id ^ check_e2e_key(key)) & 0xFFFF
+
+
+def keyed_data_ids(can_id: int, key: int = 0) -> tuple[int, ...]:
+    """Profile 2 DataID list of a frame: ((CAN id + counter) + key) mod 256, counter 0..15.
+
+    >>> keyed_data_ids(0x023)[:3], keyed_data_ids(0x023, 0x0101)[:3]
+    ((35, 36, 37), (36, 37, 38))
+    """
+    check_e2e_key(key)
+    return tuple((can_id + c + key) % 256 for c in range(16))
 
 
 def _crc16_table() -> tuple[int, ...]:

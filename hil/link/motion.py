@@ -34,7 +34,7 @@ from firmware_model.drive import (
     StateCommand,
     VelocityMove,
 )
-from hil.link.e2e import E2eProfile2, E2eProfile5
+from hil.link.e2e import E2eProfile2, E2eProfile5, keyed_data_id, keyed_data_ids
 from hil.link.errors import CrcError, DlcError, SignalValueError
 from hil.link.sequence import DEFAULT_MIN_OK
 
@@ -102,16 +102,15 @@ class MotionCodec:
 
     def __init__(self, messages: Mapping[str, Any], ids: Mapping[str, int],
                  next_counter: Callable[[str, int], int],
-                 set_counter: Callable[[str, int], None]) -> None:
+                 set_counter: Callable[[str, int], None], *, e2e_key: int = 0) -> None:
         self._m = {name: messages[name] for name in MOTION_MESSAGES}
         self._ids = {name: ids[name] for name in MOTION_MESSAGES}
         self._next = next_counter
         self._set_counter = set_counter
         self.e2e: dict[str, E2eProfile5 | E2eProfile2] = {
-            DRIVE_CONTROL: E2eProfile5(ids[DRIVE_CONTROL])}
+            DRIVE_CONTROL: E2eProfile5(keyed_data_id(ids[DRIVE_CONTROL], e2e_key))}
         for name in (MOVE_START, MOVE_VELOCITY, MOVE_POSITION):
-            fid = ids[name]
-            self.e2e[name] = E2eProfile2(tuple((fid + c) % 256 for c in range(16)))
+            self.e2e[name] = E2eProfile2(keyed_data_ids(ids[name], e2e_key))
         self._move_id = 0
         self._scale = {
             "alpha": self._signal(MOVE_START, "Alpha"),

@@ -39,6 +39,7 @@ from hil.link.frames import (
 from hil.link.receiver import FrameReceiver
 from hil.report.response_section import first_run_dir, load_response
 from hil.runtime.firmware_node import TELEMETRY_PERIOD
+from hil.runtime.manifest import check_e2e_key_fits, recording_e2e_key
 from hil.runtime.replay import read_recording
 
 if TYPE_CHECKING:
@@ -92,14 +93,18 @@ class RunData:
     """A ``hil response`` folder's ``response.json`` and Bode figure (data URI)."""
 
 
-def load_source(path: str | Path, *, node_id: int = 1) -> RunData:
+def load_source(path: str | Path, *, node_id: int = 1, e2e_key: int | None = None) -> RunData:
     """A run directory or a recording as :class:`RunData`.
+
+    A recording is decoded with ``e2e_key`` (``--e2e-key``), else the key of the
+    ``manifest.json`` next to it, else 0 (:func:`~hil.runtime.manifest.recording_e2e_key`).
 
     Raises
     ------
     ConfigError
         Missing path, a directory without ``trace.npz`` and ``metrics.json``, an
-        unreadable file, or a recording without measurement frames.
+        unreadable file, a recording without measurement frames, or one whose protected
+        frames all fail their E2E check (wrong key).
     """
     p = Path(path)
     if p.is_dir():
@@ -110,7 +115,7 @@ def load_source(path: str | Path, *, node_id: int = 1) -> RunData:
                                        response=response)
         return _load_run_dir(p)
     if p.is_file():
-        return _load_recording(p, node_id)
+        return _load_recording(p, node_id, recording_e2e_key(p, e2e_key))
     raise ConfigError(f"{p}: no such run directory or recording")
 
 
@@ -215,8 +220,8 @@ class _Decoded:
         return self.steps - 1 - ((self.last_counter - counter) % 256)
 
 
-def _load_recording(path: Path, node_id: int) -> RunData:
-    codec = Codec(node_id=node_id)
+def _load_recording(path: Path, node_id: int, e2e_key: int) -> RunData:
+    codec = Codec(node_id=node_id, e2e_key=e2e_key)
     rx = FrameReceiver(codec)
     d = _Decoded()
     for msg in read_recording(path):
@@ -225,6 +230,7 @@ def _load_recording(path: Path, node_id: int) -> RunData:
         frame = rx.handle(msg.arbitration_id, msg.data, msg.timestamp)
         if frame is not None:
             _take(d, frame.payload, msg.timestamp)
+    check_e2e_key_fits(path, rx.stats, codec)
     if d.steps == 0:
         raise ConfigError(f"{path}: no Measurement frame of node {node_id} in the recording")
     if len(d.tele_k) > 1:

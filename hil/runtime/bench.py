@@ -20,7 +20,7 @@ from typing import TYPE_CHECKING, Any, ClassVar
 
 import can
 
-from hil.config import BenchMode
+from hil.config import BenchMode, e2e_key_of
 from hil.ending import (
     EXIT_SIGINT,
     EXIT_TRANSPORT,
@@ -312,7 +312,7 @@ def run_bench(
         (work / stale).unlink(missing_ok=True)
     steps = config.steps
     if codec is None:
-        codec = Codec(node_id=settings.node_id)
+        codec = Codec(node_id=settings.node_id, e2e_key=e2e_key_of(settings))
     monitor_rx = FrameReceiver(codec, max_delta=config.link.e2e_max_delta_counter,
                                min_ok=config.link.e2e_min_ok_to_valid)
     children = _Children()

@@ -7,6 +7,7 @@ when it ends, with ``ended_by`` (:class:`~hil.ending.EndReason`).
 from __future__ import annotations
 
 import hashlib
+import json
 import subprocess
 import sys
 import time
@@ -14,6 +15,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from hil import __version__
+from hil.errors import ConfigError
 from hil.link.catalogue import default_dbc_path
 from hil.store.files import jsonable, write_json
 
@@ -22,8 +24,28 @@ if TYPE_CHECKING:
 
     from hil.config import BenchConfig
     from hil.ending import EndReason
+    from hil.link.codec import Codec
+    from hil.link.receiver import LinkStats
 
 MANIFEST_NAME = "manifest.json"
+
+
+def recording_e2e_key(recording: str | Path, given: int | None = None, *,
+                      default: int = 0) -> int:
+    """The E2E key to decode ``recording`` with: ``given`` (``--e2e-key``) when set, else
+    ``e2e_key`` of the ``manifest.json`` next to it (a ``hil bench --out OUT --log
+    OUT/bus.asc`` run), else ``default`` (0: the DBC as written)."""
+    if given is not None:
+        return given
+    manifest = Path(recording).parent / MANIFEST_NAME
+    if not manifest.is_file():
+        return default
+    try:
+        key = json.loads(manifest.read_text(encoding="utf-8")).get("e2e_key")
+    except (OSError, ValueError, AttributeError):
+        return default
+    valid = isinstance(key, int) and not isinstance(key, bool) and 0 <= key <= 0xFFFF
+    return key if valid else default
 
 
 def dbc_sha256() -> str:
@@ -50,6 +72,26 @@ def code_version() -> dict[str, Any]:
     return info
 
 
+WRONG_KEY = ("every frame failed its E2E check: wrong --e2e-key? the run's key is in its "
+             "manifest.json")
+"""What a tool says when a recording or bus decodes to nothing but CRC failures."""
+
+
+def check_e2e_key_fits(source: object, stats: LinkStats, codec: Codec) -> None:
+    """Refuse (ConfigError, exit 2) a source whose E2E-protected frames all failed their
+    CRC: decoded with another run's key, it would otherwise give a silently empty result.
+
+    Raises
+    ------
+    ConfigError
+        CRC failures and not one protected frame that passed.
+    """
+    passed = sum(stats.frames.get(name, 0) for name in codec.e2e)
+    if stats.crc_errors and not passed:
+        raise ConfigError(f"{source}: {stats.crc_errors} protected frames decoded with E2E "
+                          f"key {codec.e2e_key}, none passed: {WRONG_KEY}")
+
+
 class Manifest:
     """The manifest of one run folder; :meth:`write` it at start and at the end."""
 
@@ -64,6 +106,7 @@ class Manifest:
             "seed": config.scenario.seed,
             "steps_planned": config.steps,
             "dbc_sha256": dbc_sha256(),
+            "e2e_key": config.bus.e2e_key,
             "code_version": code_version(),
             "python": sys.version.split()[0],
             "started_unix_s": time.time(),

@@ -19,6 +19,7 @@ from hil.errors import ConfigError
 from hil.inputs import require_regular
 from hil.link.bus import make_message
 from hil.runtime.conformance import ConformanceModel
+from hil.runtime.manifest import check_e2e_key_fits
 
 if TYPE_CHECKING:
     from collections.abc import Callable, Iterable, Iterator
@@ -91,9 +92,17 @@ class ReplayResult:
         return self.divergence is None and self.unmatched == 0 and self.compared > 0
 
 
-def replay(config: BenchConfig, frames: Iterable[can.Message], codec: Codec) -> ReplayResult:
+def replay(config: BenchConfig, frames: Iterable[can.Message], codec: Codec, *,
+           source: object = "the recording") -> ReplayResult:
     """Feed the recorded frames to the firmware model of ``config``; stop at the first
-    command it does not reproduce exactly (or at BenchControl STOP)."""
+    command it does not reproduce exactly (or at BenchControl STOP).
+
+    Raises
+    ------
+    ConfigError
+        Every E2E-protected frame of ``source`` failed its check (the codec's key is not
+        the run's, :func:`~hil.runtime.manifest.check_e2e_key_fits`).
+    """
     model = ConformanceModel(config.firmware, codec)
     compared = 0
     divergence = None
@@ -109,6 +118,7 @@ def replay(config: BenchConfig, frames: Iterable[can.Message], codec: Codec) -> 
             compared += 1
         if model.stopped_by:
             break
+    check_e2e_key_fits(source, model.receiver.stats, codec)
     pending = 1 if model.pending_command is not None and divergence is None else 0
     return ReplayResult(frames=model.frames, measurements=model.steps, compared=compared,
                         missing=model.missing + pending, unmatched=model.unmatched,
