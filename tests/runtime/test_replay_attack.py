@@ -1,32 +1,28 @@
-"""A second python-can client on the bench's hub replays a recorded run while a paper run goes.
+"""A second python-can client on the bench's hub replays another run's recording at ~1 kHz.
 
 The recording (``hil bench --log``, :func:`recorded_lockstep`: 20 ms of the paper cycle with
-a load step at 12 ms) carries valid CRCs and every counter value, so whatever the receivers'
-reference is, some replayed frames fit the counter window. Replayed for the whole run, they
-must cost themselves only (:mod:`hil.link.sequence`): the firmware steps once per plant step
-(its step count equals the plant's), its clock never moves, the tracking stays where the
-clean run has it and the replayed frames are counted as unexplained, so the run exits 1 on
-its checks, never 3.
+a load step at 12 ms) carries valid CRCs and every counter value, but under the E2E key of
+*its* run (:mod:`hil.link.e2e`: ``hil bench`` draws one per run and folds it into every
+DataID). Replayed into another run for the whole run, every replayed frame fails its E2E
+check at the node it reaches (counted corrupt, not explained by any fault schedule), so the
+run exits 1 on its checks, never 3, and nothing else happens: the firmware steps once per
+plant step, no counter is adopted, no measurement is answered twice.
 
-Lockstep at ~1 kHz replays the recording into a run of the recording's own configuration:
-its frames are the same bits as the live ones, so a replay that leads the live stream
-delivers measurement k before the plant does; the firmware answers it, and answers the live
-copy again with the same command frame (idempotent answers, :mod:`hil.runtime.firmware_node`).
-Lockstep against a run of another configuration (0.1 s, load step at 60 ms: the recording's
-frames differ from the live ones after 12 ms) replays at 250 Hz (``LOCKSTEP_REPLAY_HZ``):
-a replay of different frames that leads the live stream in phase is taken first (E2E cannot
-tell who sent a frame; docs/guide/link-integrity.md), and it leads it only when it is faster
-than the bench steps.
+Lockstep: into a run of the recording's own configuration (the replayed frames carry the
+same signals as the live ones, only their CRC differs) and into a run of another
+configuration (50 ms, load step at 30 ms), the attacked trace equals the offline twin's
+bit for bit: the replay cost nothing at all. The same-run repeat mechanism
+(``FrameReceiver.repeated``, ``answers_repeated``) is left for a live re-send within a run
+(docs/guide/link-integrity.md); here it never fires.
 
-Bounds that do not depend on the host's speed: step counts are exact; the position error
-and the current peak are compared with the offline twin of the same config (a lockstep
-run equals it bit for bit; a real-time run at a time scale that leaves the firmware 200x
-its compute time per period misses no deadline; the firmware and the plant each count
-every step, so the step counts hold whatever the host does). 1.2x on the RMS position
-error and
-0.5 A on the current peak: the room a handful of stale measurements can take (one stale
-encoder reading moves the EKF's estimate by less than the encoder's quantum of 0.1 mrad
-times its gain; one stale vector lasts 25 us: di = u_dc / (3 l_q) * T_s < 0.5 A).
+Real time (bounds that do not depend on the host's speed): step counts are exact; the
+position error and the current peak are compared with the offline twin of the same config
+(a real-time run at a time scale that leaves the firmware 200x its compute time per period
+misses no deadline). 1.2x on the RMS position error and 0.5 A on the current peak: the
+room a late command can take (one stale vector lasts 25 us: di = u_dc / (3 l_q) * T_s <
+0.5 A).
+
+The keys of two runs are equal with probability 2^-16; the test says so when it happens.
 """
 
 from __future__ import annotations
@@ -51,13 +47,9 @@ if TYPE_CHECKING:
 
 HIL = [sys.executable, "-m", "hil.cli.main"]
 REPLAY_HZ = 1000.0
-LOCKSTEP_REPLAY_HZ = 250.0
-"""A replay of *another* run's frames into a lockstep run: lockstep has no clock to pace
-by, and a replay that leads the measurement stream in phase with frames whose content fits
-is taken before the live ones (docs/guide/link-integrity.md). What holds is a replay
-slower than the bench: at 250 Hz a replayed measurement comes every ~12 ms, the bench steps
-in 2.4 ms (9.7 s for 4000 steps in CI); at 1 kHz (one every ~3 ms) a bench slowed beside
-another test lost (position error 9.1e-3 rad against 1.2 x 9.8e-4)."""
+LIVE_SLACK = 8
+"""Replayed frames sent before the last live measurement the replayer heard that a node may
+not have read yet when the run ended (the hub's queue to each node; the STOP follows)."""
 
 
 def _recorded_frames(log: Path) -> list[can.Message]:
@@ -71,7 +63,9 @@ def _recorded_frames(log: Path) -> list[can.Message]:
 
 
 class _Replayer(threading.Thread):
-    """Sends the recorded frames round and round at ``rate_hz`` until stopped."""
+    """Sends the recorded frames round and round at ``rate_hz`` until stopped; counts what
+    it had sent when it last heard a live measurement (``sent_live``: frames a node alive
+    since received)."""
 
     def __init__(self, channel: str, frames: list[can.Message], rate_hz: float) -> None:
         super().__init__(daemon=True)
@@ -79,7 +73,14 @@ class _Replayer(threading.Thread):
         self.bus = can.Bus(interface="remote", channel=channel, ignore_config=True)
         self.frames = frames
         self.sent = 0
+        self.sent_live = 0
+        self.meas_id = Codec().frame_ids[MEASUREMENT]
         self.halt = threading.Event()
+
+    def _drain(self) -> None:
+        while (msg := self.bus.recv(0.0)) is not None:
+            if msg.arbitration_id == self.meas_id:
+                self.sent_live = self.sent
 
     def run(self) -> None:
         period = 1.0 / self.rate_hz
@@ -91,6 +92,7 @@ class _Replayer(threading.Thread):
                                       is_extended_id=False, is_fd=msg.is_fd))
             self.sent += 1
             i += 1
+            self._drain()
             nxt += period
             delay = nxt - time.perf_counter()
             if delay > 0:
@@ -105,21 +107,19 @@ class _Replayer(threading.Thread):
 
 
 def _attacked(config: Path, out: Path, frames: list[can.Message], mode: str,
-              extra: list[str], *, rate_hz: float = REPLAY_HZ,
-              ) -> tuple[subprocess.CompletedProcess[str], int]:
+              ) -> tuple[subprocess.CompletedProcess[str], _Replayer]:
     with EmbeddedHub() as hub:
         proc = subprocess.Popen(
             [*HIL, "bench", str(config), "--mode", mode, "--out", str(out), "--no-progress",
-             "--no-plots", "-i", "remote", "-c", hub.channel, *extra],
+             "--no-plots", "-i", "remote", "-c", hub.channel],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        replayer = _Replayer(hub.channel, frames, rate_hz)
-        # from the run's first measurement on (before it, a replayed counter 0 could be
-        # taken as the run's first frame: E2E cannot tell who starts a stream)
-        meas_id = Codec().frame_ids[MEASUREMENT]
+        replayer = _Replayer(hub.channel, frames, REPLAY_HZ)
+        # from the run's first measurement on, as before the key: the key, not the timing,
+        # is what now rejects every replayed frame
         deadline = time.monotonic() + 300
         while time.monotonic() < deadline and proc.poll() is None:
             msg = replayer.bus.recv(0.2)
-            if msg is not None and msg.arbitration_id == meas_id:
+            if msg is not None and msg.arbitration_id == replayer.meas_id:
                 break
         replayer.start()
         try:
@@ -129,8 +129,7 @@ def _attacked(config: Path, out: Path, frames: list[can.Message], mode: str,
             if proc.poll() is None:
                 proc.kill()
                 proc.wait()
-    return subprocess.CompletedProcess(proc.args, proc.returncode, stdout, stderr), \
-        replayer.sent
+    return subprocess.CompletedProcess(proc.args, proc.returncode, stdout, stderr), replayer
 
 
 def _clean(config: Path, out: Path) -> tuple[dict, np.lib.npyio.NpzFile]:  # type: ignore[type-arg]
@@ -144,66 +143,74 @@ def _peak_idq(trace) -> float:  # type: ignore[no-untyped-def]
     return float(np.max(np.hypot(trace["i_d"], trace["i_q"])))
 
 
-def _check(out: Path, clean_out: Path, config: Path, proc, sent: int,  # type: ignore[no-untyped-def]
-           *, min_sent: int = 500) -> Any:
+def _key(run: Path) -> int:
+    key = json.loads((run / "manifest.json").read_text())["e2e_key"]
+    assert isinstance(key, int)
+    return key
+
+
+def _check(out: Path, clean_out: Path, config: Path, proc, replayer: _Replayer,  # type: ignore[no-untyped-def]
+           *, recorded_key: int) -> tuple[dict[str, Any], dict[str, Any], Any]:
     assert proc.returncode == 1, proc.stderr  # the checks failed (foreign frames), not 3
+    key = _key(out)
+    assert key != recorded_key, f"both runs drew E2E key {key} (probability 2^-16)"
     timing = json.loads((out / "timing.json").read_text())
     status = json.loads((out / "nodes" / "firmware_status.json").read_text())
-    metrics = json.loads((out / "metrics.json").read_text())
     clean_metrics, clean_trace = _clean(config, clean_out)
     steps = clean_metrics["steps"]
-    assert sent > min_sent, sent  # 250 Hz / 1 kHz for the whole run
+    assert replayer.sent > 200, replayer.sent  # ~1 kHz for the whole run
     # the firmware stepped once per plant step: its clock never moved
     assert timing["cycles"] == steps
     assert status["steps"] == steps
-    assert status["link"]["gaps"] == 0
-    assert status["link"]["resyncs"] == 0
-    # the replayed frames are counted, as not explained by any fault schedule
+    link = status["link"]
+    assert (link["gaps"], link["resyncs"]) == (0, 0), link
+    # every replayed frame failed its E2E check where it arrived (measurements at the
+    # firmware, commands at the plant): counted corrupt, unexplained; none passed to be
+    # judged by its counter
     unexplained = timing["unexplained"]
-    assert unexplained["out_of_order"] + unexplained["duplicate"] > 0, unexplained
+    assert (unexplained["duplicate"], unexplained["out_of_order"]) == (0, 0), unexplained
+    assert replayer.sent_live - LIVE_SLACK <= unexplained["corrupt"] <= replayer.sent, (
+        unexplained, replayer.sent_live, replayer.sent)
+    assert timing["frames_corrupt"] == unexplained["corrupt"]
+    assert (link["duplicate"], link["out_of_order"]) == (0, 0), link
+    assert status["answers_repeated"] == 0, status
+    assert status["measurement_conflicts"] == 0, status
     assert not timing["passed"]
     assert timing["completed"]
-    assert any("out of sequence" in v for v in timing["violations"]), timing["violations"]
-    # the tracking and the currents stay where the clean run has them
-    assert metrics["position_error_rms_rad"] <= 1.2 * clean_metrics["position_error_rms_rad"]
-    with np.load(out / "trace.npz") as trace:
-        assert abs(_peak_idq(trace) - _peak_idq(clean_trace)) <= 0.5
-    return status
+    assert any("frames corrupt" in v for v in timing["violations"]), timing["violations"]
+    return timing, clean_metrics, clean_trace
+
+
+def _lockstep(config: Path, log: Path, tmp_path: Path) -> None:
+    proc, replayer = _attacked(config, tmp_path / "attacked", _recorded_frames(log), "lockstep")
+    _, clean_metrics, clean_trace = _check(tmp_path / "attacked", tmp_path / "clean", config,
+                                           proc, replayer, recorded_key=_key(log.parent / "run"))
+    # the replay cost nothing at all: the lockstep trace is the offline twin's, bit for bit
+    metrics = json.loads((tmp_path / "attacked" / "metrics.json").read_text())
+    assert metrics["position_error_rms_rad"] == clean_metrics["position_error_rms_rad"]
+    with clean_trace, np.load(tmp_path / "attacked" / "trace.npz") as trace:
+        assert sorted(trace.files) == sorted(clean_trace.files)
+        for name in trace.files:
+            np.testing.assert_array_equal(trace[name], clean_trace[name], err_msg=name)
 
 
 @pytest.mark.slow
 @pytest.mark.serial
 @pytest.mark.timeout(900)
-def test_a_replay_on_the_bus_cannot_move_a_lockstep_run(
+def test_a_1khz_replay_of_another_config_costs_a_lockstep_run_nothing(
         recorded_lockstep, short_config, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
     _, log = recorded_lockstep
-    frames = _recorded_frames(log)
-    config = short_config("paper_mpc_position_designed", duration=0.1, load_at=0.06)
-    proc, sent = _attacked(config, tmp_path / "attacked", frames, "lockstep", [],
-                           rate_hz=LOCKSTEP_REPLAY_HZ)
-    _check(tmp_path / "attacked", tmp_path / "clean", config, proc, sent)
+    config = short_config("paper_mpc_position_designed", duration=0.05, load_at=0.03)
+    _lockstep(config, log, tmp_path)
 
 
 @pytest.mark.slow
 @pytest.mark.serial
 @pytest.mark.timeout(900)
-def test_a_1khz_replay_of_the_same_run_costs_a_lockstep_run_nothing(
+def test_a_1khz_replay_of_the_same_config_costs_a_lockstep_run_nothing(
         recorded_lockstep, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
     config, log = recorded_lockstep
-    frames = _recorded_frames(log)
-    proc, sent = _attacked(config, tmp_path / "attacked", frames, "lockstep", [],
-                           rate_hz=REPLAY_HZ)
-    # 800 steps: at least ~0.8 s of bench time, one frame per ms replayed all along
-    status = _check(tmp_path / "attacked", tmp_path / "clean", config, proc, sent,
-                    min_sent=200)
-    # every repeat of the measurement last answered (the replayed copy or the live one,
-    # whichever came second) had the same bits and was answered again with the same
-    # command frame; none stepped the firmware (its steps equal the plant's, above)
-    assert status["measurement_conflicts"] == 0, status
-    assert status["answers_repeated"] == status["link"]["duplicate"], status
-    metrics = json.loads((tmp_path / "attacked" / "metrics.json").read_text())
-    clean = json.loads((tmp_path / "clean" / "metrics.json").read_text())
-    assert metrics["position_error_rms_rad"] == clean["position_error_rms_rad"]
+    _lockstep(config, log, tmp_path)
 
 
 @pytest.mark.slow
@@ -220,5 +227,11 @@ def test_a_replay_on_the_bus_cannot_move_a_real_time_run(
         "time_scale": "4000.0", "max_tracking_ratio": "1000.0",
         "max_latency_p99_period_ratio": "1000.0", "max_deadline_miss_ratio": "1.0"})
     config.write_text(text, encoding="utf-8")
-    proc, sent = _attacked(config, tmp_path / "attacked", frames, "realtime", [])
-    _check(tmp_path / "attacked", tmp_path / "clean", config, proc, sent)
+    proc, replayer = _attacked(config, tmp_path / "attacked", frames, "realtime")
+    _, clean_metrics, clean_trace = _check(tmp_path / "attacked", tmp_path / "clean", config,
+                                           proc, replayer, recorded_key=_key(log.parent / "run"))
+    # the tracking and the currents stay where the clean run has them
+    metrics = json.loads((tmp_path / "attacked" / "metrics.json").read_text())
+    assert metrics["position_error_rms_rad"] <= 1.2 * clean_metrics["position_error_rms_rad"]
+    with clean_trace, np.load(tmp_path / "attacked" / "trace.npz") as trace:
+        assert abs(_peak_idq(trace) - _peak_idq(clean_trace)) <= 0.5
