@@ -10,6 +10,7 @@ from its own: the test compares them, and the three outputs that name the mode.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import subprocess
 import sys
@@ -64,6 +65,11 @@ def test_bench_mode_realtime_on_a_lockstep_config_reaches_every_node_and_output(
     # the object the nodes read is the one an independent load with the same overrides gives
     expected = with_mode(BenchConfig.from_toml(config_path).with_duration(DURATION_S)
                          .with_seed(3), BenchMode.REALTIME)
+    # ... and the E2E key the parent drew for this run (per_run), the manifest's
+    assert expected.bus.e2e_key is None
+    assert isinstance(manifest["e2e_key"], int)
+    expected = dataclasses.replace(expected, bus=dataclasses.replace(
+        expected.bus, e2e_key=manifest["e2e_key"]))
     assert load_effective_config(out / "nodes" / EFFECTIVE_CONFIG_FILE) == expected
     # one Codec per process: each loaded and compiled the DBC once (its catalogue's log
     # line, -v), the parent (bus monitor, offline twin, checks) and both nodes

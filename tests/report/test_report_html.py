@@ -88,7 +88,7 @@ def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     root = tmp_path_factory.mktemp("report_runs")
     sim = _hil("simulate", str(CONFIG), "--out", str(root / "sim"), "--duration", "0.02")
     assert sim.returncode == 0, sim.stderr
-    log = root / "bus.asc"
+    log = root / "bench" / "bus.asc"  # next to the run's manifest.json (its E2E key)
     bench = _hil(
         "bench",
         str(CONFIG),

@@ -43,12 +43,13 @@ def session_short_config(tmp_path_factory: pytest.TempPathFactory):  # type: ign
 @pytest.fixture(scope="session")
 def recorded_lockstep(session_short_config) -> tuple[Path, Path]:  # type: ignore[no-untyped-def]
     """(config, recording): a lockstep `hil bench --log bus.asc` run of a shortened paper
-    cycle (full MPC, designed weights, 20 ms = 800 steps, a load step at 12 ms)."""
+    cycle (full MPC, designed weights, 20 ms = 800 steps, a load step at 12 ms); the
+    recording lies in the run folder, next to the manifest.json with the run's E2E key."""
     import subprocess
     import sys
 
     config = session_short_config("paper_mpc_position_designed", duration=0.02, load_at=0.012)
-    log = config.parent / "bus.asc"
+    log = config.parent / "run" / "bus.asc"
     proc = subprocess.run(
         [sys.executable, "-m", "hil.cli.main", "bench", str(config), "--out",
          str(config.parent / "run"), "--no-progress", "--log", str(log)],

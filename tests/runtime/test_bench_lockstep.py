@@ -20,6 +20,7 @@ from hil.config import BenchConfig
 from hil.link.codec import Codec
 from hil.report.metrics import compute_metrics
 from hil.runtime.offline import simulate
+from tests.runkey import run_key
 
 PAPER_CONFIGS = ("paper_mpc_position_si", "paper_mpc_position_el", "paper_mpc_position_designed",
                  "paper_mpc_speed_p", "paper_foc")
@@ -79,7 +80,7 @@ def test_lockstep_bench_reproduces_offline_twin(name: str, short_config, tmp_pat
     command = "PwmCommand" if name == "paper_foc" else "GateCommand"
     assert frames["Measurement"] >= config.steps
     assert frames[command] >= config.steps
-    codec = Codec()
+    codec = Codec(e2e_key=run_key(out))  # the run's key, from its manifest.json
     meas_id = codec.frame_ids["Measurement"]
     counters = [codec.decode(m.arbitration_id, bytes(m.data), m.timestamp).counter
                 for m in can.LogReader(str(log)) if m.arbitration_id == meas_id]

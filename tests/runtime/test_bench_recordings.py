@@ -12,11 +12,14 @@ from pathlib import Path
 import can
 import cantools
 import pytest
+from cantools.autosar.end_to_end import compute_profile2_crc, compute_profile5_crc
 
 from hil.config import BenchConfig
 from hil.link.catalogue import default_dbc_path
 from hil.link.codec import Codec
+from hil.link.e2e import E2eProfile2, E2eProfile5
 from hil.link.recording import FORMATS
+from tests.runkey import run_key
 
 HIL = [sys.executable, "-m", "hil.cli.main"]
 ROOT = Path(__file__).resolve().parents[2]
@@ -45,11 +48,20 @@ def test_bench_recording_in_every_format(suffix: str, tmp_path: Path) -> None:
     assert (out / "timing.json").is_file()
     db = cantools.database.load_file(str(default_dbc_path()))
     codec = Codec(node_id=1)
+    key = run_key(out)  # the run's E2E key: the DataID is CAN id ^ key (profile 2: + key)
+    profiles = {**codec.e2e, **codec.motion.e2e}
     names: Counter[str] = Counter()
     meas_stamps = []
     for msg in can.LogReader(str(log)):
         name = codec.names[msg.arbitration_id]
-        db.decode_message(msg.arbitration_id, bytes(msg.data))  # every frame decodes
+        data, fid = bytes(msg.data), msg.arbitration_id
+        db.decode_message(fid, data)  # every frame decodes
+        # and every protected frame checks with cantools' own AUTOSAR helpers and the key
+        if isinstance(profiles.get(name), E2eProfile5):
+            assert compute_profile5_crc(data, fid ^ key) == data[0] | data[1] << 8, name
+        elif isinstance(profiles.get(name), E2eProfile2):
+            assert compute_profile2_crc(data, (fid + (data[1] & 0x0F) + key) % 256) \
+                == data[0], name
         names[name] += 1
         if name == "Measurement":
             meas_stamps.append(msg.timestamp)

@@ -14,6 +14,7 @@ import pytest
 from firmware_model.signals import GateCommand
 from hil.link.bus import open_bus
 from hil.link.codec import Codec
+from tests.runkey import run_key
 
 if TYPE_CHECKING:
     from pathlib import Path
@@ -27,7 +28,7 @@ CHANGED_STEP = 300  # a gate frame in the middle of the ramp (counter 300 % 256 
 def _with_changed_gate(src: Path, dst: Path, step: int) -> tuple[int, int, int]:
     """Copy ``src`` to ``dst`` (format by extension) with the gate frame answering the
     ``step``-th measurement carrying another vector; returns (counter, old, new)."""
-    codec = Codec()
+    codec = Codec(e2e_key=run_key(src.parent))  # the recorded run's key
     gate_id = codec.frame_ids["GateCommand"]
     seen = -1
     changed: tuple[int, int, int] | None = None
@@ -73,8 +74,12 @@ def test_recorded_lockstep_run_replays_exactly(
     with can.Logger(str(candump)) as writer:
         for msg in can.LogReader(str(log)):
             writer.on_message_received(msg)
-    proc = hil_cli("replay", str(config), str(candump))
+    # away from its run's manifest.json: the key is given, and without it every frame fails
+    proc = hil_cli("replay", str(config), str(candump), "--e2e-key", str(run_key(log.parent)))
     assert proc.returncode == 0, proc.stderr
+    proc = hil_cli("replay", str(config), str(candump))
+    assert proc.returncode == 2, proc.stderr
+    assert "wrong --e2e-key? the run's key is in its manifest.json" in proc.stderr
 
 
 @pytest.mark.timeout(600)
@@ -84,7 +89,7 @@ def test_one_changed_gate_frame_is_reported_at_that_frame(
     config, log = recorded_lockstep
     changed = tmp_path / "changed.log"
     counter, old, new = _with_changed_gate(log, changed, CHANGED_STEP)
-    proc = hil_cli("replay", str(config), str(changed))
+    proc = hil_cli("replay", str(config), str(changed), "--e2e-key", str(run_key(log.parent)))
     assert proc.returncode == 1, proc.stderr
     line = proc.stderr.splitlines()[0]
     assert f"step {CHANGED_STEP} (t = {CHANGED_STEP * 25e-6:.6f} s, counter {counter}," in line

@@ -184,7 +184,7 @@ def _check(out: Path, clean_out: Path, config: Path, proc, replayer: _Replayer, 
 def _lockstep(config: Path, log: Path, tmp_path: Path) -> None:
     proc, replayer = _attacked(config, tmp_path / "attacked", _recorded_frames(log), "lockstep")
     _, clean_metrics, clean_trace = _check(tmp_path / "attacked", tmp_path / "clean", config,
-                                           proc, replayer, recorded_key=_key(log.parent / "run"))
+                                           proc, replayer, recorded_key=_key(log.parent))
     # the replay cost nothing at all: the lockstep trace is the offline twin's, bit for bit
     metrics = json.loads((tmp_path / "attacked" / "metrics.json").read_text())
     assert metrics["position_error_rms_rad"] == clean_metrics["position_error_rms_rad"]
@@ -229,7 +229,7 @@ def test_a_replay_on_the_bus_cannot_move_a_real_time_run(
     config.write_text(text, encoding="utf-8")
     proc, replayer = _attacked(config, tmp_path / "attacked", frames, "realtime")
     _, clean_metrics, clean_trace = _check(tmp_path / "attacked", tmp_path / "clean", config,
-                                           proc, replayer, recorded_key=_key(log.parent / "run"))
+                                           proc, replayer, recorded_key=_key(log.parent))
     # the tracking and the currents stay where the clean run has them
     metrics = json.loads((tmp_path / "attacked" / "metrics.json").read_text())
     assert metrics["position_error_rms_rad"] <= 1.2 * clean_metrics["position_error_rms_rad"]

@@ -18,6 +18,7 @@ from hil.config import BenchConfig
 from hil.link.codec import PLANT_HEARTBEAT, Codec
 from hil.link.frames import Fault, Heartbeat, NodeState
 from hil.plant.params import LatchCause
+from tests.runkey import run_key
 
 if TYPE_CHECKING:
     from pathlib import Path
@@ -71,7 +72,7 @@ def test_over_current_trip_in_lockstep_equals_offline_and_shows_in_heartbeat(
         assert late.sum() > 40
         assert np.max(i_abs[late]) < 0.1 * np.max(i_abs)
     # the plant's heartbeat says so
-    codec = Codec()
+    codec = Codec(e2e_key=run_key(out))  # the run's key, from its manifest.json
     hb_id = codec.frame_ids[PLANT_HEARTBEAT]
     beats = [codec.decode(m.arbitration_id, bytes(m.data), m.timestamp).payload
              for m in can.LogReader(str(log)) if m.arbitration_id == hb_id]

@@ -96,11 +96,14 @@ def test_live_shadow_beside_a_firmware_with_one_weight_10_percent_off(
     cross-evaluation of the two configs on the same measurements."""
     shipped = Path(ROOT_CONFIG)
     under_test = weight_off(shipped, tmp_path / "w3_off.toml")
-    same = start_shadow(under_test, fresh_hub, tmp_path / "same")
-    model = start_shadow(shipped, fresh_hub, tmp_path / "model")
+    # a passive listener cannot learn a per-run key: the run's key is fixed and given
+    key = ["--e2e-key", "4660"]
+    same = start_shadow(under_test, fresh_hub, tmp_path / "same", *key)
+    model = start_shadow(shipped, fresh_hub, tmp_path / "model", *key)
     bench = _hil(
         "bench",
         str(under_test),
+        *key,
         "-i",
         "remote",
         "-c",

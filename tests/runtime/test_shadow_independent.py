@@ -55,7 +55,7 @@ def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     shipped, deviant = tmp / "shipped.toml", tmp / "w3_off.toml"
     shipped.write_text(text, encoding="utf-8")
     deviant.write_text(text.replace("\nw3 = 5e-6\n", "\nw3 = 5.5e-6\n"), encoding="utf-8")
-    log = tmp / "bus.blf"
+    log = tmp / "bench" / "bus.blf"  # next to the run's manifest.json (its E2E key)
     bench = _hil("bench", str(deviant), "--mode", "lockstep", "--log", str(log), "--out",
                  str(tmp / "bench"), "--no-progress", "--no-plots")
     assert bench.returncode == 0, bench.stderr

@@ -388,13 +388,15 @@ def vcan_lockstep_run(vcan_channel: str, timing_slack: float,
     frames alone)."""
     base = tmp_path_factory.mktemp("vcan-lockstep")
     out = base / "bench"
+    # a passive listener cannot learn a per-run E2E key: the run's key is fixed and given
+    key = ["--e2e-key", "4660"]
     shadow_out = base / "shadow"
     # the bench's two nodes start before the first measurement (~1 min each inside the
     # emulated VM): the shadow waits, and idles, timing_slack x its defaults
     shadow = subprocess.Popen(
         [*HIL, "shadow", str(SHORT_CONFIG), "-i", "socketcan", "-c", vcan_channel,
          "--out", str(shadow_out), "--peer-timeout", repr(60.0 * timing_slack),
-         "--idle-timeout", repr(5.0 * timing_slack)],
+         "--idle-timeout", repr(5.0 * timing_slack), *key],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         with Candump(vcan_channel, base / "candump.log", timing_slack) as cap:
@@ -404,7 +406,7 @@ def vcan_lockstep_run(vcan_channel: str, timing_slack: float,
             bench = subprocess.run(
                 [*HIL, "bench", str(SHORT_CONFIG), "--mode", "lockstep", "--out", str(out),
                  "-i", "socketcan", "-c", vcan_channel, "--no-progress", "--no-plots",
-                 "--log", str(out / "bus.log")],
+                 "--log", str(out / "bus.log"), *key],
                 capture_output=True, text=True, timeout=120 * timing_slack, check=False)
             frames = cap.stop()
         shadow_stdout, shadow_stderr = shadow.communicate(timeout=60 * timing_slack)

@@ -73,11 +73,12 @@ def test_lockstep_frames_on_vcan_have_consecutive_counters(vcan_lockstep_run: Vc
                                                            ) -> None:
     from hil.config import BenchConfig
     from hil.link.codec import Codec
+    from tests.runkey import run_key
 
     assert vcan_lockstep_run.returncode == 0, vcan_lockstep_run.stderr
     out = vcan_lockstep_run.out
     steps = BenchConfig.from_toml(CONFIG).steps
-    codec = Codec()
+    codec = Codec(e2e_key=run_key(out))  # the run's key, from its manifest.json
     counters: dict[str, list[int]] = {"Measurement": [], "GateCommand": []}
     for msg in can.LogReader(str(out / "bus.log")):  # candump -L format, written by can.Logger
         name = codec.names.get(msg.arbitration_id)
