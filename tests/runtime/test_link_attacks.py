@@ -210,7 +210,10 @@ def test_forged_heartbeats_do_not_stop_a_live_bench(short_config, tmp_path: Path
     # room for the forged frames below
     text = set_keys(path.read_text(encoding="utf-8"), "timing", {"max_frames_corrupt": "100000"})
     path.write_text(text, encoding="utf-8")
-    codec = Codec()
+    # a forger within the run: it knows the run's E2E key (fixed here; another run's frames
+    # fail E2E outright, tests/runtime/test_replay_attack.py)
+    key = 0x2A17
+    codec = Codec(e2e_key=key)
     rng = np.random.default_rng(10)
     forged: list[tuple[int, bytes]] = []
     for name, role in ((FIRMWARE_HEARTBEAT, 1), (PLANT_HEARTBEAT, 0)):
@@ -224,7 +227,7 @@ def test_forged_heartbeats_do_not_stop_a_live_bench(short_config, tmp_path: Path
         bus = can.Bus(interface="remote", channel=hub.channel, ignore_config=True)
         proc = subprocess.Popen(
             [*HIL, "bench", str(path), "--mode", "lockstep", "--out", str(out),
-             "--no-progress", "-i", "remote", "-c", hub.channel],
+             "--no-progress", "-i", "remote", "-c", hub.channel, "--e2e-key", str(key)],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         try:
             fw_hb = codec.frame_ids[FIRMWARE_HEARTBEAT]
