@@ -172,3 +172,10 @@ def test_two_runs_of_one_config_get_two_keys_and_the_same_trace(tmp_path: Path) 
                            timeout=300, check=False)
     assert right.returncode == 0, right.stderr
     assert "exact" in right.stdout
+    # the other readers of a recording say the same of a wrong key
+    for tool in (["shadow", config, log, "--out", str(tmp_path / "s")],
+                 ["report", log, "--out", str(tmp_path / "r")]):
+        proc = subprocess.run([*HIL, *tool, "--e2e-key", str(key_b)], capture_output=True,
+                              text=True, timeout=300, check=False)
+        assert proc.returncode == 2, (tool[0], proc.stderr)
+        assert "wrong --e2e-key?" in proc.stderr, (tool[0], proc.stderr)
