@@ -36,6 +36,7 @@ from hil.link.receiver import FrameReceiver
 from hil.link.recording import LogTime, Recording
 from hil.runtime.babble import BabbleNode
 from hil.runtime.connect import open_armed_bus, settings_argument
+from hil.runtime.rt import RtReport, bench_cpus, pin_process, write_report
 from hil.store.records import NODE_FILES, PLANT_STATUS, hold_record_tail, read_status
 
 if TYPE_CHECKING:
@@ -308,7 +309,7 @@ def run_bench(
     work.mkdir(parents=True, exist_ok=True)
     for stale in (*NODE_FILES, "plant_log.npz", "firmware_record.npz", "plant_timing.npz",
                   "firmware_link.npz", "plant_faults.json", "firmware_faults.json",
-                  "rt_plant.json", "rt_firmware.json"):
+                  "rt_plant.json", "rt_firmware.json", "rt_bench.json"):
         (work / stale).unlink(missing_ok=True)
     steps = config.steps
     if codec is None:
@@ -354,6 +355,13 @@ def run_bench(
                 children.start(name, cmd, work / f"{name}.log")
             plant = children.procs["plant"]
             firmware = children.procs["firmware"]
+            own_cpus = bench_cpus(config.timing) if realtime else ()
+            if own_cpus:  # the nodes pinned themselves from the mask they inherited
+                pinned = {role: pin_process(pid, own_cpus) for role, pid in
+                          (("monitor", os.getpid()), ("hub", resolved.hub_pid))
+                          if pid is not None}
+                write_report(work, "bench", RtReport(applied={
+                    "cpus": list(own_cpus), "pinned": sorted(r for r, ok in pinned.items() if ok)}))
             meas_id = codec.frame_ids["Measurement"]
             while plant.poll() is None:
                 signals.check()

@@ -64,6 +64,7 @@ from hil.link.motion import MoveAssembler, MovePositionFrame, MoveStartFrame, Mo
 from hil.link.plausible import EncoderWindow
 from hil.runtime.link_twin import FirmwareEdge
 from hil.runtime.node import NodeLink
+from hil.runtime.rt import normal_priority
 from hil.runtime.sequencer import drive_report
 from hil.store.records import (
     FIRMWARE_RECORD,
@@ -134,7 +135,7 @@ class FirmwareNode:
         self.out = out
         self.writer = (TableWriter(out / FIRMWARE_RECORD, len(RECORD_COLUMNS))
                        if out is not None else None)
-        self.background = BackgroundWriter("firmware-writer")
+        self.background = BackgroundWriter("firmware-writer", on_start=normal_priority)
         self.steps = 0
         if realtime is None:
             realtime = config.timing.mode is BenchMode.REALTIME

@@ -7,6 +7,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from hil.plant import layout as lay
+from hil.runtime.rt import normal_priority
 from hil.store.records import (
     PLANT_ROWS,
     PLANT_SAMPLES,
@@ -45,7 +46,7 @@ class PlantStream:
         self.timing = {name: TableWriter(out / f"plant_{name}.f64", 1)
                        for name in TIMING_COLUMNS}
         self.status_path = out / PLANT_STATUS
-        self.background = BackgroundWriter("plant-writer")
+        self.background = BackgroundWriter("plant-writer", on_start=normal_priority)
 
     def close(self) -> None:
         """Finish the writes handed to the background, close every table."""

@@ -17,6 +17,11 @@ step               what it does
 ``gc``             the garbage collector's generations frozen and automatic collection
                    disabled inside the loop (``gc.freeze`` / ``gc.disable``), restored
                    after it: no collection pause in the middle of a tick.
+``switch``         the interpreter's thread switch interval (``sys.setswitchinterval``)
+                   from CPython's 5 ms to 200 µs: a node's writer thread that holds the
+                   GIL when a frame arrives delays the loop's pick-up by up to that
+                   interval. Always applied (harmless: it matters only while two
+                   threads want the GIL, i.e. during a flush).
 =================  ====================================================================
 
 Examples
@@ -39,6 +44,7 @@ import gc
 import json
 import logging
 import os
+import sys
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
@@ -53,6 +59,13 @@ logger = logging.getLogger(__name__)
 _PR_SET_TIMERSLACK = 29
 _MCL_CURRENT = 1
 _MCL_FUTURE = 2
+
+
+SWITCH_INTERVAL_S = 2e-4
+"""The node loops' thread switch interval (CPython's default: 5 ms). The nodes write their
+tables on a thread of their own (:class:`~hil.store.records.BackgroundWriter`); when a
+frame arrives while that thread holds the GIL, the loop waits until the holder drops it,
+at the latest after this interval."""
 
 
 class RtPolicy(enum.Enum):
@@ -74,6 +87,7 @@ class RtSettings:
     ``cpus``         CPU ids    affinity; empty = unchanged
     ``lock_memory``  -          ``mlockall`` current and future pages
     ``gc_freeze``    -          freeze + disable the garbage collector in the loop
+    ``switch_interval_s``  s    the interpreter's thread switch interval
     ===============  =========  ===================================================
     """
 
@@ -82,12 +96,16 @@ class RtSettings:
     cpus: tuple[int, ...] = ()
     lock_memory: bool = False
     gc_freeze: bool = True
+    switch_interval_s: float = SWITCH_INTERVAL_S
 
     def __post_init__(self) -> None:
         if not 0 <= self.priority <= 99:
             raise ValueError(f"priority must be 0..99, got {self.priority}")
         if any(c < 0 for c in self.cpus):
             raise ValueError(f"cpus must be CPU ids >= 0, got {self.cpus}")
+        if not 0.0 < self.switch_interval_s <= 1.0:
+            raise ValueError(f"switch_interval_s must be in (0, 1] s, got "
+                             f"{self.switch_interval_s}")
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -150,10 +168,28 @@ def apply_rt(settings: RtSettings) -> RtReport:
             err = ctypes.get_errno()
             refused["lock_memory"] = (os.strerror(err) if err else "mlockall not available")
     applied["gc_freeze"] = settings.gc_freeze
+    sys.setswitchinterval(settings.switch_interval_s)
+    applied["switch_interval_s"] = sys.getswitchinterval()
     report = RtReport(applied=applied, refused=refused)
     for key, why in refused.items():
         logger.warning("real-time hygiene: %s refused: %s", key, why)
     return report
+
+
+def normal_priority() -> None:
+    """Put the calling thread back to ``SCHED_OTHER`` if it inherited a real-time policy.
+
+    A node's :class:`~hil.store.records.BackgroundWriter` runs this first: the loop's
+    ``SCHED_FIFO`` is inherited by the threads it starts, and at equal FIFO priority on
+    the loop's CPU the writer would run each job to its end before the loop could take
+    the next frame; at normal priority the loop preempts it when a frame arrives. Linux
+    applies ``sched_setscheduler(0, ...)`` to the calling thread only, and lowering one's
+    own priority is always permitted.
+    """
+    realtime = {getattr(os, n) for n in ("SCHED_FIFO", "SCHED_RR") if hasattr(os, n)}
+    with contextlib.suppress(OSError, AttributeError):
+        if os.sched_getscheduler(0) in realtime:
+            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
 
 
 class GcPause:
@@ -231,6 +267,34 @@ def node_settings(timing: TimingConfig, role: str) -> RtSettings:
                       cpus=cpus, lock_memory=timing.lock_memory)
 
 
+def bench_cpus(timing: TimingConfig) -> tuple[int, ...]:
+    """The CPUs the bench's own processes keep to under ``cpu_placement = "auto"``: the
+    firmware's, so the plant's CPU stays the plant's alone (``()``: leave them).
+
+    The bench's monitor and the embedded hub relay every frame; on the plant's CPU they
+    would wait behind the plant's real-time loop until the scheduler moved them.
+    """
+    if timing.cpu_placement != "auto" or timing.plant_cpus or timing.firmware_cpus:
+        return ()
+    return placement("firmware", os.sched_getaffinity(0))
+
+
+def pin_process(pid: int, cpus: Collection[int]) -> bool:
+    """Set the affinity of every thread of process ``pid`` (threads it starts later inherit
+    it); False when the process or the permission is not there."""
+    done = False
+    for _ in range(2):  # a thread started while the first pass ran
+        try:
+            tids = [int(t) for t in os.listdir(f"/proc/{pid}/task")]
+        except OSError:
+            return False
+        for tid in tids:
+            with contextlib.suppress(OSError):
+                os.sched_setaffinity(tid, set(cpus))
+                done = True
+    return done
+
+
 def refusal_lines(reports: Mapping[str, object]) -> list[str]:
     """One line per refused step of :func:`read_reports`' reports, the nodes that share a
     reason named together (a priority refused to both nodes is said once).
@@ -258,9 +322,10 @@ def write_report(out: Path, role: str, report: RtReport) -> None:
 
 
 def read_reports(out: Path) -> dict[str, object]:
-    """Both nodes' reports found in ``out`` (``{}`` when none ran in real time)."""
+    """The nodes' reports found in ``out`` and the bench's own placement (``rt_bench.json``,
+    under ``cpu_placement = "auto"``); ``{}`` when none ran in real time."""
     found: dict[str, object] = {}
-    for role in ("plant", "firmware"):
+    for role in ("plant", "firmware", "bench"):
         path = out / f"rt_{role}.json"
         if path.is_file():
             try:

@@ -199,8 +199,9 @@ class BackgroundWriter:
     >>> writer.close()
     """
 
-    def __init__(self, name: str) -> None:
+    def __init__(self, name: str, on_start: Callable[[], None] | None = None) -> None:
         self.name = name
+        self._on_start = on_start  # run first on the thread (a node: its priority)
         self._jobs: queue.Queue[Callable[[], None] | None] = queue.Queue()
         self._error: BaseException | None = None
         self._thread: threading.Thread | None = None
@@ -241,6 +242,8 @@ class BackgroundWriter:
             raise self._error
 
     def _work(self) -> None:
+        if self._on_start is not None:
+            self._on_start()
         while True:
             job = self._jobs.get()
             try:

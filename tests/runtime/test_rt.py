@@ -134,3 +134,30 @@ def test_rt_priority_out_of_range_is_a_usage_error(tmp_path: Path) -> None:
     assert proc.returncode == 2
     assert "rt_priority must be 0..99" in proc.stderr
     assert "Traceback" not in proc.stderr
+
+
+_WRITER_PROBE = """
+import json, os, sys
+from hil.runtime.rt import RtSettings, apply_rt, normal_priority
+from hil.store.records import BackgroundWriter
+report = apply_rt(RtSettings(priority=5))
+seen = []
+writer = BackgroundWriter("probe", on_start=normal_priority)
+writer.submit(lambda: seen.append(os.sched_getscheduler(0)))
+writer.wait()
+print(json.dumps({"loop": os.sched_getscheduler(0), "writer": seen[0],
+                  "switch": sys.getswitchinterval(), "applied": report.applied}))
+"""
+
+
+def test_a_real_time_node_writes_on_a_normal_priority_thread() -> None:
+    """The loop at SCHED_FIFO (as root), its table writer back at SCHED_OTHER: at equal FIFO
+    priority on the loop's CPU the writer would hold the CPU until each write ends; and the
+    switch interval at 200 µs, so a writer holding the GIL gives it up within that."""
+    proc = subprocess.run([sys.executable, "-c", _WRITER_PROBE], capture_output=True,
+                          text=True, timeout=60, check=True)
+    got = json.loads(proc.stdout)
+    assert got["loop"] == (os.SCHED_FIFO if os.geteuid() == 0 else os.SCHED_OTHER)
+    assert got["writer"] == os.SCHED_OTHER
+    assert got["switch"] == pytest.approx(2e-4)
+    assert got["applied"]["switch_interval_s"] == pytest.approx(2e-4)
