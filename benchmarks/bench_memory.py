@@ -6,10 +6,17 @@ of every process (the bench orchestrator, the plant and the firmware node, each 
 reports it in ``timing.json`` ``peak_rss_mib``; offline, the ``hil simulate`` process as
 the kernel reports it for a waited child). The nodes stream their records to disk in
 chunks and the outputs are assembled block by block, so the long run's peaks stay
-within 10 % of the short run's (exit 1 if not).
+within 10 % of the short run's (exit 1 if not). The load average before and after is
+printed with the figures (peak RSS does not depend on the load, the wall times do).
 
     .venv/bin/python benchmarks/bench_memory.py                     # 2 s and 20 s
     .venv/bin/python benchmarks/bench_memory.py --short 0.2 --long 2 --no-bench
+    .venv/bin/python benchmarks/bench_memory.py --short 0.05 --long 0.5 --no-simulate
+
+The last is the pair tests/ once ran (2 000 and 20 000 lockstep steps: before the records
+were streamed each step cost the bench ~2.7 KiB, 48 MiB over the 18 000 more, beyond the
+10 % limit), and ``--short 0.5 --long 5 --no-bench`` the offline one (20 000 and 200 000
+steps: the old preallocated record grew tens of MiB over them).
 
 The 20 s lockstep run is 800 000 control steps over the embedded hub: several minutes.
 """
@@ -18,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import subprocess
 import sys
 import tempfile
@@ -70,15 +78,22 @@ def main() -> int:
     parser.add_argument("--no-simulate", action="store_true", help="lockstep bench only")
     args = parser.parse_args()
     failed = False
+    load_before = os.getloadavg()
     with tempfile.TemporaryDirectory() as tmp:
         rows: list[tuple[str, dict[str, float], dict[str, float]]] = []
+        # a kernel compiled (not loaded from numba's cache) costs ~90 MiB once: a tiny run
+        # first, so that neither measured run compiles
+        simulate_peak(0.001, Path(tmp) / "warm")
         if not args.no_simulate:
             rows.append(("simulate", simulate_peak(args.short, Path(tmp) / "s1"),
                          simulate_peak(args.long, Path(tmp) / "s2")))
         if not args.no_bench:
             rows.append(("bench", bench_peaks(args.short, Path(tmp) / "b1"),
                          bench_peaks(args.long, Path(tmp) / "b2")))
-    print(f"peak RSS (MiB), {args.short:g} s vs {args.long:g} s, limit +{LIMIT:.0%}")
+    load_after = os.getloadavg()
+    print(f"peak RSS (MiB), {args.short:g} s vs {args.long:g} s, limit +{LIMIT:.0%}; "
+          f"load {' '.join(f'{x:.2f}' for x in load_before)} before, "
+          f"{' '.join(f'{x:.2f}' for x in load_after)} after")
     print(f"{'run':10} {'process':10} {'short':>9} {'long':>9} {'growth':>8}")
     for run, short, long in rows:
         for proc in ("simulate", "bench", "plant", "firmware"):

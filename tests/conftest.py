@@ -5,7 +5,9 @@
 ``serial`` ones, which run afterwards one at a time: real-time runs hold wall-clock deadlines,
 pacing and watchdogs that a second test beside them would steal the core from. A test is
 ``serial`` when it says so (``@pytest.mark.serial``) or when its code, or the code of a fixture
-of this tree it uses, names real time (``realtime``, as in ``--mode realtime``).
+of this tree it uses, names real time (``realtime``, as in ``--mode realtime``), unless it is
+marked ``not_real_time``: it names real time but runs no real-time loop (a refusal of
+``--mode realtime`` options, ``hil check``'s static answer, a shipped config's name offline).
 """
 
 from __future__ import annotations
@@ -49,6 +51,9 @@ def pytest_configure(config: pytest.Config) -> None:
     config.addinivalue_line(
         "markers", "serial: real time (load-sensitive): scripts/test.sh runs it alone, after the "
         "parallel pass")
+    config.addinivalue_line(
+        "markers", "not_real_time: names real time but runs no real-time loop (a refusal, a "
+        "static check, an offline run of a real-time config): it runs on the parallel pass")
 
 
 @functools.cache
@@ -65,6 +70,8 @@ def _names_real_time(func: Callable[..., object]) -> bool:
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     for item in items:
         if item.get_closest_marker("serial") is not None:
+            continue
+        if item.get_closest_marker("not_real_time") is not None:
             continue
         funcs: list[Callable[..., object]] = []
         function = getattr(item, "function", None)

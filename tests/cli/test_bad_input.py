@@ -177,6 +177,7 @@ def _check(case: str, proc: subprocess.CompletedProcess[str], expected: str) -> 
     assert expected in err, (case, expected, err)
 
 
+@pytest.mark.not_real_time  # its one --mode realtime case is refused before any run
 @pytest.mark.timeout(900)
 def test_bad_config_and_options_exit_2_with_one_line(tmp_path: Path,
                                                      capsys: pytest.CaptureFixture[str]

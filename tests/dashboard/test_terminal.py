@@ -8,6 +8,7 @@ import fcntl
 import os
 import re
 import select
+import signal
 import struct
 import subprocess
 import sys
@@ -118,8 +119,8 @@ def test_dashboard_next_to_a_bench_on_the_hub_moves_and_quits(tmp_path: Path) ->
             assert term.read_until(re.compile(rb"no heartbeat yet"), 60), term.tail()
             bench = subprocess.Popen(
                 [*HIL, "bench", str(CONFIG), "--out", str(tmp_path / "run"), "--no-progress",
-                 "-i", "remote", "-c", hub.channel],
-                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                 "--no-plots", "-i", "remote", "-c", hub.channel],
+                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
             assert term.read_until(LIVE_RATE, 180), term.tail()
             assert not term.modes_restored()
             seen = re.compile(rb"\xce\xb8 +(-?\d+\.\d{4}) rad")  # "θ 12.3456 rad"
@@ -135,7 +136,15 @@ def test_dashboard_next_to_a_bench_on_the_hub_moves_and_quits(tmp_path: Path) ->
             os.write(term.master, b"q")
             assert term.wait(30) == 0, term.tail()
             assert term.modes_restored()
+            # the dashboard only listened: its quitting left the bench running (or done, on
+            # a fast machine); the rest of the paper cycle shows nothing more here, so the
+            # bench is stopped as Ctrl-C would (exit 130 with its outputs) instead of waited
+            # for (~20 s under load)
+            if bench.poll() is None:
+                os.killpg(bench.pid, signal.SIGINT)  # as a terminal's Ctrl-C: its group
+            assert bench.wait(120) in (0, 130)
         finally:
             term.close()
-            if bench is not None:
+            if bench is not None and bench.poll() is None:
+                bench.kill()
                 bench.wait(120)

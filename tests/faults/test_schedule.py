@@ -132,6 +132,7 @@ def test_old_faults_table_exits_2_naming_the_new_form(old: str, short_path, tmp_
     assert old.split(" =", maxsplit=1)[0] in err
 
 
+@pytest.mark.not_real_time  # a refusal that names realtime in its message
 def test_bench_refuses_babble_in_lockstep(tmp_path: Path,
                                           capsys: pytest.CaptureFixture[str]) -> None:
     code = main(["bench", "bench_configs/paper_foc.toml", "--out", str(tmp_path / "o"),

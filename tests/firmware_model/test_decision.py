@@ -33,6 +33,7 @@ def _measurements(config: BenchConfig, trace: dict[str, np.ndarray[Any, Any]]) -
                                               trace["encoder"], strict=True))]
 
 
+@pytest.mark.not_real_time  # the real-time config's controller, simulated offline
 @pytest.mark.parametrize("name", ["paper_mpc_position_designed", "paper_mpc_speed_p",
                                   "paper_mpc_realtime"])
 def test_costs_are_the_kernels_costs(name: str) -> None:

@@ -15,7 +15,8 @@ MPC = str(REPO / "bench_configs" / "paper_mpc_position_designed.toml")
 FOC = str(REPO / "bench_configs" / "paper_foc.toml")
 PHYSICAL = ["-i", "pcan", "-c", "PCAN_USBBUS1"]
 
-pytestmark = pytest.mark.timeout(60)
+# hil check --mode realtime answers from the link budget alone: no real-time run here
+pytestmark = [pytest.mark.timeout(60), pytest.mark.not_real_time]
 
 
 def test_lockstep_on_a_virtual_bus_is_never_refused(capsys: pytest.CaptureFixture[str]) -> None:

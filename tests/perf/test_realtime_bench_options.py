@@ -22,6 +22,8 @@ if TYPE_CHECKING:
 ROOT = Path(__file__).resolve().parents[2]
 BENCH = ROOT / "benchmarks"
 SHIPPED = ROOT / "bench_configs" / "paper_mpc_realtime.toml"
+# usage errors and a derived config: the benchmarks run nothing in real time here
+pytestmark = pytest.mark.not_real_time
 
 
 def _module(name: str) -> ModuleType:

@@ -52,6 +52,11 @@ def test_lockstep_bench_reproduces_offline_twin(name: str, short_config, tmp_pat
     # the readable summary and, by default, the paper-style figures
     assert "position error RMS" in proc.stdout
     assert "timing checks: PASS" in proc.stdout
+    # each process reports its peak resident set (benchmarks/bench_memory.py compares a run's
+    # with a 10x longer one's): an interpreter with numpy and the kernels loaded is > 20 MiB
+    peaks = json.loads((out / "timing.json").read_text())["peak_rss_mib"]
+    assert set(peaks) == {"bench", "plant", "firmware"}
+    assert all(isinstance(v, float) and v > 20.0 for v in peaks.values()), peaks
     figures = sorted(p.name for p in out.glob("fig*.png"))
     if name == "paper_mpc_position_designed":
         assert {"fig4_iq.png", "fig7_position_error.png"} <= set(figures)

@@ -58,6 +58,7 @@ def test_a_slow_firmware_misses_are_never_the_hosts(short_config, tmp_path: Path
     assert "unexplained" in done.stdout
 
 
+@pytest.mark.not_real_time  # refused in lockstep before any run
 def test_watch_host_is_refused_outside_real_time(short_config, tmp_path: Path) -> None:
     path = short_config("paper_mpc_position_designed", duration=0.001)
     done = subprocess.run([*HIL, "bench", str(path), "--mode", "lockstep", "--out",

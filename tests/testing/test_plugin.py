@@ -39,6 +39,7 @@ def test_only_on_a_bus(hil_bench):
 '''
 
 
+@pytest.mark.not_real_time  # an offline session; the realtime-only test is skipped
 def test_a_failing_check_says_expected_measured_when_and_where(
         pytester: pytest.Pytester, tmp_path: Path) -> None:
     pytester.makepyfile(test_user=USER_TESTS)
