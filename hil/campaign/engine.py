@@ -10,14 +10,15 @@ outcomes handed to ``on_done`` so far are the campaign's finished runs.
 
 from __future__ import annotations
 
+import queue
 import time
 from collections.abc import Callable
-from concurrent.futures import FIRST_COMPLETED, Future, wait
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     from collections.abc import Sequence
+    from concurrent.futures import Future
 
     from hil.campaign.executors import Seam
 
@@ -51,6 +52,20 @@ def _describe(exc: BaseException) -> str:
     return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
 
 
+def _drain(finished: queue.SimpleQueue[Future[dict[str, Any]]], *,
+           timeout: float) -> list[Future[dict[str, Any]]]:
+    """The futures that ended: at least one, waiting up to ``timeout`` (none after it)."""
+    try:
+        done = [finished.get(timeout=timeout)]
+    except queue.Empty:
+        return []
+    while True:
+        try:
+            done.append(finished.get_nowait())
+        except queue.Empty:
+            return done
+
+
 def run_tasks(seam: Seam, tasks: Sequence[Task], *, retries: int,
               on_done: Callable[[Outcome], None], progress: ProgressFn | None = None,
               failed: Callable[[Outcome], bool] = lambda o: o.value is None) -> list[Outcome]:
@@ -73,10 +88,17 @@ def run_tasks(seam: Seam, tasks: Sequence[Task], *, retries: int,
                     if not seam.is_infrastructure(exc):
                         raise
                     lost.append((task, exc))
-            pending = set(futures)
+            # each future puts itself on a queue when it ends: a completion costs the parent
+            # O(1), where concurrent.futures.wait() installs a waiter on every pending future
+            # per call (O(n) each, O(n^2) over a campaign of thousands of runs)
+            finished: queue.SimpleQueue[Future[dict[str, Any]]] = queue.SimpleQueue()
+            for fut in futures:
+                fut.add_done_callback(finished.put)
+            remaining = len(futures)
             last = 0.0
-            while pending:
-                done, pending = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
+            while remaining:
+                done = _drain(finished, timeout=0.5)
+                remaining -= len(done)
                 for fut in done:
                     task = futures[fut]
                     try:

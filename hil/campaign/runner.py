@@ -104,7 +104,7 @@ def run_campaign(path: str | Path, out_dir: str | Path, *, make_seam: Callable[[
         try:
             if seam is not None:
                 if isinstance(seam, PoolSeam):
-                    warm_up(todo[0].task)
+                    warm_up(todo[0].task.build())
                 tasks = [Task(c.id, run_cell, (c.task,)) for c in todo]
                 run_tasks(seam, tasks, retries=campaign.retries if retries is None else retries,
                           on_done=done, progress=progress,

@@ -42,6 +42,7 @@ if TYPE_CHECKING:
     from hil.campaign.cells import CellTask
     from hil.config import BenchConfig
     from hil.link.codec import Codec
+    from hil.runtime.offline import MemorySink, RunResult
 
 LOCKSTEP_TIMEOUT_S = 3600.0
 """A lockstep child that has not ended after this long is killed (a hung bus)."""
@@ -147,27 +148,32 @@ def process_codec(node_id: int) -> Codec:
     return Codec(node_id=node_id)
 
 
-def warm_up(task: CellTask) -> None:
+def warm_up(config: BenchConfig) -> None:
     """Compile (or load) the kernels and the codec once in this process, with a two-step
-    run of ``task``'s config: a pool's forked workers inherit both instead of each
-    loading them."""
+    run of ``config``: a pool's forked workers inherit both instead of each loading them."""
     from hil.runtime.offline import simulate  # noqa: PLC0415
 
-    config = task.build()
     simulate(config.with_duration(config.control_period * 2),
              codec=process_codec(config.bus.node_id).sibling())
+
+
+def simulate_in_memory(config: BenchConfig) -> tuple[RunResult, MemorySink]:
+    """The offline run of ``config`` with this process's codec, its chunks kept as they
+    are (:meth:`~hil.runtime.offline.MemorySink.tables` joins them once; no column is
+    copied out into logs and stacked back): what a campaign cell and a sweep point run."""
+    from hil.runtime.offline import MemorySink, simulate  # noqa: PLC0415  (worker-side)
+
+    sink = MemorySink()
+    result = simulate(config, sink=sink, codec=process_codec(config.bus.node_id).sibling())
+    return result, sink
 
 
 def _offline(task: CellTask, config: BenchConfig) -> tuple[BenchRun, dict[str, bytes]]:
     from hil.faults.run_faults import add_fault_section  # noqa: PLC0415  (worker-side)
     from hil.report.metrics import table_metrics  # noqa: PLC0415
     from hil.report.outputs import trace_of_tables  # noqa: PLC0415
-    from hil.runtime.offline import MemorySink, simulate  # noqa: PLC0415
 
-    # the chunks go to the tables as they are: the metrics and the trace read them,
-    # no column is copied out into logs and stacked back
-    sink = MemorySink()
-    result = simulate(config, sink=sink, codec=process_codec(config.bus.node_id).sibling())
+    result, sink = simulate_in_memory(config)
     rows, samples, record = sink.tables()
     metrics = table_metrics(config, rows, samples, record, sink.leg_transitions,
                             result.loop_wall_s, profile=result.profile,

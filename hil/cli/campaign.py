@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 import shlex
 import sys
+import time
 from typing import TYPE_CHECKING
 
 from rich.progress import (
@@ -74,6 +75,12 @@ def add_subparser(subparsers: argparse._SubParsersAction[argparse.ArgumentParser
     parser.set_defaults(func=run)
 
 
+REFRESH_S = 0.5
+"""The bar is redrawn at most this often, and only when the engine reports (each run's
+end, or once a second): rich's own refresh thread redraws 10 times a second, about
+7 ms of the parent's CPU a second, taken from the workers sharing the cores."""
+
+
 class _Bar:
     """runs done / failed / ETA with rich."""
 
@@ -81,6 +88,7 @@ class _Bar:
         self.progress: Progress | None = None
         self.enabled = enabled
         self.task = TaskID(0)
+        self._drawn = 0.0
 
     def start(self, result: CampaignResult) -> None:
         print(f"campaign: {len(result.selected)} runs ({result.skipped} already finished, "
@@ -90,13 +98,18 @@ class _Bar:
         self.progress = Progress(
             TextColumn("[bold]campaign"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
             TextColumn("[red]{task.fields[failed]} failed"), TimeElapsedColumn(),
-            TextColumn("ETA"), TimeRemainingColumn(), console=stderr_console(), transient=True)
+            TextColumn("ETA"), TimeRemainingColumn(), console=stderr_console(), transient=True,
+            auto_refresh=False)
         self.task = self.progress.add_task("campaign", total=result.ran, failed=0)
         self.progress.start()
 
     def update(self, done: int, failed: int, total: int) -> None:
         if self.progress is not None:
             self.progress.update(self.task, completed=done, total=total, failed=failed)
+            now = time.monotonic()
+            if now - self._drawn >= REFRESH_S or done == total:
+                self.progress.refresh()
+                self._drawn = now
 
     def stop(self) -> None:
         if self.progress is not None:

@@ -31,6 +31,7 @@ from hil.campaign.grid import (
     parse_value,
     point_document,
 )
+from hil.campaign.worker import simulate_in_memory, warm_up
 from hil.cli.common import progress_bar
 from hil.config import BenchConfig, inline_scenario
 from hil.errors import BenchError, CheckFailedError, ConfigError
@@ -87,15 +88,18 @@ def _config(data: dict[str, Any], source: str, path: Path, point: dict[str, Valu
 
 def run_point(data: dict[str, Any], source: str, path: str,
               point: dict[str, Value], duration: float | None) -> dict[str, Any]:
-    """Worker: simulate one point; its metrics (``metrics.json`` keys) and wall times."""
-    from hil.report.metrics import compute_metrics  # noqa: PLC0415  (worker-side imports)
-    from hil.runtime.offline import simulate  # noqa: PLC0415
+    """Worker: simulate one point; its metrics (``metrics.json`` keys) and wall times.
+
+    As a campaign cell runs (:func:`hil.campaign.worker.simulate_in_memory`): the
+    process's codec, loaded once, and the run's chunks read as tables, not logs."""
+    from hil.report.metrics import table_metrics  # noqa: PLC0415  (worker-side imports)
 
     t0 = time.perf_counter()
     config = _config(data, source, Path(path), point, duration)
-    result = simulate(config)
-    metrics = compute_metrics(config, result.plant, result.samples, result.firmware,
-                              result.loop_wall_s)
+    result, sink = simulate_in_memory(config)
+    rows, samples, record = sink.tables()
+    metrics = table_metrics(config, rows, samples, record, sink.leg_transitions,
+                            result.loop_wall_s, profile=result.profile)
     return {"metrics": metrics, "point_wall_s": time.perf_counter() - t0,
             "startup_s": result.startup_s}
 
@@ -109,13 +113,6 @@ def run_point_row(data: dict[str, Any], source: str, path: str,
         return {"error": str(exc)}
     except Exception as exc:  # a point that crashed must not lose the others
         return {"error": f"{type(exc).__name__}: {exc}"}
-
-
-def _warm_up(config: BenchConfig) -> None:
-    """Compile (or load) the kernels once in the parent, so forked workers inherit them."""
-    from hil.runtime.offline import simulate  # noqa: PLC0415
-
-    simulate(config.with_duration(config.control_period * 2))
 
 
 def _csv_cell(value: Any) -> Any:
@@ -173,7 +170,7 @@ def run(args: argparse.Namespace) -> int:
         "duration_s": configs[0].scenario.duration, "workers": min(workers, len(points)),
     }
     t_warm = time.perf_counter()
-    _warm_up(configs[0])
+    warm_up(configs[0])  # kernels and codec: the forked workers inherit them
     header["startup_s"] = time.perf_counter() - t_warm
     rows: list[dict[str, Any] | None] = [None] * len(points)
     t0 = time.perf_counter()
