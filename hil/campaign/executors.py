@@ -99,6 +99,16 @@ LOCAL_CLUSTER_CONFIG: dict[str, Any] = {
     # unmapped afresh (3x the page faults, 4x the system time, +15-25 % CPU per run
     # against a pool worker). None unsets it: the workers allocate as the pool's do.
     "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None,
+    # an idle 2-worker LocalCluster took 7-9 % of one core (its process, the nannies and
+    # the workers together), on a machine whose two cores the runs need: most of it the
+    # 20 ms event-loop tick every process keeps (it only times the loop for a warning),
+    # the rest the 0.5 s system monitor, the 0.1 s memory monitor and work stealing (each
+    # cell is one queued task: the scheduler hands it to the worker that frees up). With
+    # these: 1.4 % (measured 2026-12-22, 10 s idle, docs' campaign throughput results).
+    "distributed.admin.tick.interval": "1s",
+    "distributed.admin.system-monitor.interval": "5s",
+    "distributed.worker.memory.monitor-interval": "1s",
+    "distributed.scheduler.work-stealing": False,
 }
 """The ``dask.config`` a ``--dask-local`` cluster starts with (measured in the docs'
 campaign throughput results)."""
