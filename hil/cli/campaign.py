@@ -107,7 +107,7 @@ class _Bar:
         if self.progress is not None:
             self.progress.update(self.task, completed=done, total=total, failed=failed)
             now = time.monotonic()
-            if now - self._drawn >= REFRESH_S or done == total:
+            if now - self._drawn >= REFRESH_S:  # the last state is drawn on stop()
                 self.progress.refresh()
                 self._drawn = now
 
