@@ -302,6 +302,7 @@ def main() -> int:
     else:
         require_quiet()  # prints the load before, and after when the process ends
 
+    started = time.monotonic()
     probe = cell_tasks(4, args.duration)
     run_cpu = own_run_cpu(probe)
     runs1 = args.runs or max(2, math.ceil(args.seconds / run_cpu))
@@ -310,7 +311,8 @@ def main() -> int:
     per_round = (len(kinds) + (not args.no_ceiling)) * 2 * runs1 * run_cpu
     print(f"one run: {run_cpu:.3f} s of CPU in this process; {runs1} runs on 1 worker, "
           f"{runs2} on 2; {args.repeats} rounds of about {per_round:.0f} s each "
-          f"(~{args.repeats * (per_round + 15 * len(kinds)) / 60:.1f} min in all)", flush=True)
+          f"(~{args.repeats * (per_round + 10 * (len(kinds) + 1)) / 60:.1f} min in all with "
+          "the start of each process and cluster)", flush=True)
 
     folder = Path(tempfile.mkdtemp(prefix="bench-campaign-files-"))
     files = {1: campaign_file(folder, runs1, args.duration, "one.toml"),
@@ -390,7 +392,8 @@ def main() -> int:
         if machine < SPEED_UP_MIN:
             print(f"  the machine itself gives independent processes {machine:.2f}x < "
                   f"{SPEED_UP_MIN}x: no executor can reach the target here")
-    print(f"{os.cpu_count()} cores; {per_run:.3f} s per run on one pool worker (median)")
+    print(f"{os.cpu_count()} cores; {per_run:.3f} s per run on one pool worker (median); "
+          f"the benchmark took {(time.monotonic() - started) / 60:.1f} min")
     if args.no_quiet:
         print(f"after: {load_average()}")
         return 0  # a smoke run: it ran; its figures decide nothing
