@@ -32,7 +32,7 @@ Waits first for the quiet-machine check (:func:`hil.timing.quiet.require_quiet`:
 ``machine busy: rerun``, when it stays busy) and prints the load before and after.
 Exit 1 if a target is missed.
 
-    .venv/bin/python benchmarks/bench_campaign.py                # the figures (~7 min)
+    .venv/bin/python benchmarks/bench_campaign.py                # the figures (~8 min)
     .venv/bin/python benchmarks/bench_campaign.py --quick        # smoke run, no figures (~1 min)
     .venv/bin/python benchmarks/bench_campaign.py --profile      # where one cell's time goes
 """
