@@ -367,8 +367,8 @@ def main() -> int:
                                  overheads[w], "+.1%"))
     per_run = statistics.median(r["pool", 1].s_per_run for r in results)
     failed = False
-    print("verdicts (on the medians)" + (": a smoke run, they decide nothing" if args.no_quiet
-                                        else "") + ":")
+    print("verdicts (on the medians" + ("; a smoke run: they decide nothing" if args.no_quiet
+                                       else "") + "):")
     for kind in kinds:
         median = statistics.median(speed_ups[kind])
         hits = sum(s >= SPEED_UP_MIN for s in speed_ups[kind])
