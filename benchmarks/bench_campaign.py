@@ -22,8 +22,9 @@ code or the machine is the limit.
 on 1 worker, pool then Dask on 2; the next round Dask first: ABAB, BABA), so a drift of the
 machine hits both. Each measurement also prints the CPU time per run (not wall time: what
 the other processes on the machine disturb least) of the campaign's own process (the engine,
-the result files, a ``LocalCluster``'s scheduler) and of the workers, beside the run's own
-CPU time in one process: what the executor costs beyond the runs.
+the result files, a ``LocalCluster``'s scheduler) and of the workers (or the independent
+processes), beside the run's own CPU time measured in one process first: what the executor
+costs beyond the runs, and whether two runs at once cost more CPU each than one.
 
 Prints, per ratio, min / median / max over the rounds and the verdict per target on the
 median: speed-up from 1 to 2 workers >= 1.7x for the pool and for Dask; Dask overhead per
@@ -150,10 +151,11 @@ def solo(runs: int, duration: float) -> int:
     run_cell(*tasks[0].args)  # kernels and codec loaded, as a warmed pool worker
     print("ready", flush=True)
     sys.stdin.readline()
+    cpu0 = cpu_self()
     passed = sum(run_cell(*task.args)["status"] == "passed" for task in tasks)
     # the instant the last run ended (CLOCK_MONOTONIC, the same clock in every process):
-    # the interpreter's exit afterwards is no part of the runs
-    print(f"{time.monotonic()!r} {passed}", flush=True)
+    # the interpreter's exit afterwards is no part of the runs; and the runs' CPU time
+    print(f"{time.monotonic()!r} {passed} {cpu_self() - cpu0!r}", flush=True)
     return 0
 
 
@@ -207,12 +209,12 @@ def ceiling(processes: int, runs: int, duration: float) -> Measured:
         for child in children:
             if child.poll() is None:
                 child.kill()
-    ends, passed = zip(*((float(end), int(ok)) for end, ok in map(str.split, outputs)),
-                       strict=True)
+    ends, passed, cpus = zip(*((float(end), int(ok), float(cpu))
+                               for end, ok, cpu in map(str.split, outputs)), strict=True)
     if sum(passed) != processes * runs:
         raise RuntimeError(f"ceiling x{processes}: only {sum(passed)} of "
                            f"{processes * runs} runs passed")
-    return Measured(processes * runs, max(ends) - t0, 0.0, None)
+    return Measured(processes * runs, max(ends) - t0, 0.0, sum(cpus))
 
 
 def timed(seam: Seam, campaign: Path, warm: list[Task]) -> Measured:
@@ -334,11 +336,13 @@ def main() -> int:
             for kind in ["independent", *order] if not args.no_ceiling else order:
                 m = got[kind, workers]
                 unit = "process" if kind == "independent" else "worker"
-                cpu = "" if kind == "independent" else (
-                    f"; CPU per run: campaign process {m.parent_cpu_s / m.runs * 1e3:5.1f} ms"
-                    + ("" if m.workers_cpu_s is None else
-                       f", workers {m.workers_cpu_s / m.runs * 1e3:5.0f} ms"
-                       f" (+{(m.workers_cpu_s / m.runs - run_cpu) * 1e3:.0f} ms)"))
+                cpu = "; CPU per run: " + (
+                    "" if kind == "independent" else
+                    f"campaign process {m.parent_cpu_s / m.runs * 1e3:5.1f} ms, ") + (
+                    "" if m.workers_cpu_s is None else
+                    f"{'processes' if unit == 'process' else 'workers'} "
+                    f"{m.workers_cpu_s / m.runs * 1e3:5.0f}"
+                    f" ms ({(m.workers_cpu_s / m.runs - run_cpu) * 1e3:+.0f} ms)")
                 print(f"  {kind:11s} {workers} {unit}{'es' * (workers > 1 and unit == 'process')}"
                       f"{'s' * (workers > 1 and unit == 'worker')}: {m.runs} runs in "
                       f"{m.wall_s:6.2f} s = {m.runs / m.wall_s:5.2f} runs/s{cpu}", flush=True)
