@@ -36,6 +36,7 @@ Exit 1 if a target is missed.
     .venv/bin/python benchmarks/bench_campaign.py                # the figures (~8 min)
     .venv/bin/python benchmarks/bench_campaign.py --quick        # smoke run, no figures (~1 min)
     .venv/bin/python benchmarks/bench_campaign.py --profile      # where one cell's time goes
+    .venv/bin/python benchmarks/bench_campaign.py --parent-costs # the campaign process's parts
 """
 
 from __future__ import annotations
@@ -62,6 +63,7 @@ from hil.campaign.executors import DaskSeam, PoolSeam, Seam  # noqa: E402
 from hil.campaign.runner import run_campaign  # noqa: E402
 from hil.campaign.spec import load_campaign  # noqa: E402
 from hil.campaign.worker import run_cell  # noqa: E402
+from hil.errors import ConfigError  # noqa: E402
 from hil.runtime.manifest import code_version  # noqa: E402
 from hil.timing.quiet import load_average, require_quiet  # noqa: E402
 
@@ -175,6 +177,56 @@ def profile(duration: float) -> int:
     return 0
 
 
+def parent_costs(duration: float, runs: int = 32) -> int:
+    """The campaign process's CPU per part, each measured alone (``--parent-costs``)."""
+    from hil.campaign.runner import CampaignResult
+    from hil.campaign.store import save_run, table_rows, write_tables
+    from hil.cli.campaign import _Bar
+
+    with tempfile.TemporaryDirectory(prefix="bench-campaign-") as tmp:
+        path = campaign_file(Path(tmp), runs, duration)
+        cpu0 = cpu_self()
+        cells = expand(load_campaign(path), code_version())
+        print(f"cells expanded: {(cpu_self() - cpu0) / runs * 1e3:.2f} ms of CPU per cell")
+        row = run_cell(cells[0].task)
+        out = Path(tmp) / "out"
+        out.mkdir()
+        rows = {}
+        cpu0, wall0 = cpu_self(), time.perf_counter()
+        for cell in cells:
+            rows[cell.id] = save_run(out, cell, dict(row))
+        print(f"a run's files (save_run): {(cpu_self() - cpu0) / runs * 1e3:.2f} ms of CPU, "
+              f"{(time.perf_counter() - wall0) / runs * 1e3:.2f} ms wall per run")
+        cpu0 = cpu_self()
+        write_tables(out, table_rows(cells, rows), name="bench")
+        print(f"tables at the end: {(cpu_self() - cpu0) * 1e3:.1f} ms of CPU for {runs} rows")
+        bar = _Bar(True)
+        bar.start(CampaignResult(cells=cells, selected=cells, rows={}, ran=runs,
+                                 executor="no executor (the bar alone)"))
+        cpu0 = cpu_self()
+        for i in range(50):  # the engine's reports: once a second, and each run's end
+            bar.update(i % runs, 0, runs)
+            time.sleep(0.1)
+        bar.stop()
+        print(f"progress bar, reported 10 times a second: {(cpu_self() - cpu0) / 5 * 1e3:.1f} "
+              "ms of CPU per second")
+    try:
+        seam = DaskSeam(local_workers=2)
+    except ConfigError as exc:  # distributed missing: the pool's parts only
+        print(f"no Dask LocalCluster: {exc}")
+        return 0
+    try:
+        time.sleep(3)  # the cluster settled
+        cpu0, kids0 = cpu_self(), cpu_descendants() or 0.0
+        time.sleep(10)
+        idle, kids = cpu_self() - cpu0, (cpu_descendants() or 0.0) - kids0
+        print(f"idle 2-worker LocalCluster: {idle / 10:.1%} of one core in this process, "
+              f"{kids / 10:.1%} in its nannies and workers")
+    finally:
+        seam.close(interrupted=False)
+    return 0
+
+
 @dataclass(frozen=True, slots=True)
 class Measured:
     """One measurement."""
@@ -267,7 +319,7 @@ def summary(name: str, values: list[float], fmt: str) -> str:
 
 def main() -> int:
     parser = argparse.ArgumentParser(
-        description=__doc__.splitlines()[0], epilog="\n".join(__doc__.splitlines()[-4:]),
+        description=__doc__.splitlines()[0], epilog="\n".join(__doc__.splitlines()[-5:]),
         formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--duration", type=float, default=8.0,
                         help="simulated seconds per run (8 s is ~0.6 s of CPU on this "
@@ -287,6 +339,9 @@ def main() -> int:
                         help="smoke run: --duration 0.05 --runs 2 --repeats 1 --no-quiet")
     parser.add_argument("--profile", action="store_true",
                         help="only cProfile one cell as a warmed pool worker runs it")
+    parser.add_argument("--parent-costs", action="store_true",
+                        help="only the campaign process's CPU per part (files, bar, tables, "
+                        "an idle LocalCluster)")
     parser.add_argument("--solo", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.quick:
@@ -298,6 +353,8 @@ def main() -> int:
         return solo(args.runs or 1, args.duration)
     if args.profile:
         return profile(args.duration)
+    if args.parent_costs:
+        return parent_costs(args.duration)
     if args.no_quiet:
         print(f"before: {load_average()} (no quiet-machine check: a smoke run, the figures "
               "are no results)")
