@@ -143,13 +143,19 @@ del _t0
 
 
 def kernel(fn: F) -> F:
-    """Compile ``fn`` with numba (nopython, cached, IEEE-exact) when :data:`JIT` is on."""
+    """Compile ``fn`` with numba (nopython, cached, IEEE-exact) when :data:`JIT` is on.
+
+    Without numba's reference counting (``_nrt=False``): kernels work on buffers they are
+    handed and allocate nothing, so the atomic increments and decrements numba otherwise
+    wraps around every buffer passed between kernels (~1/6 of the plant step's time)
+    are dead weight; a kernel that allocates fails to compile ("NRT required").
+    """
     if not JIT:
         return fn
     config = _numba.config
     old = config.CACHE_DIR
     config.CACHE_DIR = _CACHE
-    options = {"fastmath": False, "error_model": "python"}
+    options = {"fastmath": False, "error_model": "python", "_nrt": False}
     try:
         compiled: F = _numba.njit(cache=bool(_CACHE), **options)(fn)
     except RuntimeError:  # no source file to key a cache on (an interactive definition)

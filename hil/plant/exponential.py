@@ -36,7 +36,7 @@ import math
 from fractions import Fraction
 from typing import TYPE_CHECKING
 
-from firmware_model.jit import kernel
+from firmware_model.jit import float_buffer, kernel
 from hil.plant import layout as lay
 from hil.plant.pmsm import angle_cos_sin, load_at, next_load_change
 
@@ -84,8 +84,12 @@ def _tables() -> tuple[tuple[float, ...], tuple[float, ...]]:
     return tuple(single), tuple(double)
 
 
-_W, _V = _tables()
-"""Flat tables: the weights of M start at index M (M + 1) / 2."""
+_W_TABLE, _V_TABLE = _tables()
+_W = float_buffer(_W_TABLE)
+_V = float_buffer(_V_TABLE)
+"""Flat tables: the weights of M start at index M (M + 1) / 2. Compiled, a global array is
+a constant of the kernel: indexing it is one load (a global tuple indexed at run time
+compiles to a jump table, two indirect branches per sample)."""
 
 
 @kernel

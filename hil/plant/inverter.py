@@ -60,9 +60,33 @@ def pwm_edges(duty_a: float, duty_b: float, duty_c: float, period: float) -> Edg
 
 @kernel
 def pwm_times(edges: Edges, period: float) -> Times:
-    """The period's switching instants in order, with 0 and ``period`` (duplicates kept)."""
-    t = sorted([0.0, period, edges[0], edges[1], edges[2], edges[3], edges[4], edges[5]])
-    return (t[0], t[1], t[2], t[3], t[4], t[5], t[6], t[7])
+    """The period's switching instants in order, with 0 and ``period`` (duplicates kept).
+
+    Batcher's odd-even merge network (19 compare-exchanges on scalars): the values
+    :func:`sorted` gives, without the list it allocates per call.
+    """
+    t0, t1, t2, t3 = 0.0, period, edges[0], edges[1]
+    t4, t5, t6, t7 = edges[2], edges[3], edges[4], edges[5]
+    t0, t1 = min(t0, t1), max(t0, t1)
+    t2, t3 = min(t2, t3), max(t2, t3)
+    t4, t5 = min(t4, t5), max(t4, t5)
+    t6, t7 = min(t6, t7), max(t6, t7)
+    t0, t2 = min(t0, t2), max(t0, t2)
+    t1, t3 = min(t1, t3), max(t1, t3)
+    t4, t6 = min(t4, t6), max(t4, t6)
+    t5, t7 = min(t5, t7), max(t5, t7)
+    t1, t2 = min(t1, t2), max(t1, t2)
+    t5, t6 = min(t5, t6), max(t5, t6)
+    t0, t4 = min(t0, t4), max(t0, t4)
+    t1, t5 = min(t1, t5), max(t1, t5)
+    t2, t6 = min(t2, t6), max(t2, t6)
+    t3, t7 = min(t3, t7), max(t3, t7)
+    t2, t4 = min(t2, t4), max(t2, t4)
+    t3, t5 = min(t3, t5), max(t3, t5)
+    t1, t2 = min(t1, t2), max(t1, t2)
+    t3, t4 = min(t3, t4), max(t3, t4)
+    t5, t6 = min(t5, t6), max(t5, t6)
+    return (t0, t1, t2, t3, t4, t5, t6, t7)
 
 
 @kernel
