@@ -38,7 +38,7 @@ from typing import TYPE_CHECKING
 
 from firmware_model.jit import float_buffer, kernel
 from hil.plant import layout as lay
-from hil.plant.pmsm import angle_cos_sin, load_at, next_load_change
+from hil.plant.pmsm import angle_cos_sin, load_at, load_scan
 
 if TYPE_CHECKING:
     from firmware_model.jit import FloatBuffer, IntBuffer
@@ -107,7 +107,9 @@ def advance_exponential(  # noqa: PLR0917  (positional kernel)
     m = int((t_end - t0) / dt + 0.5)
     if m < M_MIN or m > M_MAX or abs((first - 1 + m) * dt - t_end) > _EPS_T:
         return False
-    if next_load_change(f, n, t0) < t_end - _EPS_T:
+    # one scan of the profile: the start's load, its piece's slope, the next breakpoints
+    t_load, piece_slope, after, change = load_scan(f, n, t0)
+    if change < t_end - _EPS_T:
         return False
     r_s = f[lay.R_S]
     ell = f[lay.L_D]
@@ -123,7 +125,6 @@ def advance_exponential(  # noqa: PLR0917  (positional kernel)
     c0, s0 = angle_cos_sin(f, th0)
     u_d = u_alpha * c0 + u_beta * s0
     u_q = -u_alpha * s0 + u_beta * c0
-    t_load = load_at(f, n, t0)
     slope = 0.0
     if n[lay.LOAD_RAMPS] != 0:
         slope = load_at(f, n, t0 + dt) - t_load  # per sample step (a line on the piece)
@@ -244,6 +245,11 @@ def advance_exponential(  # noqa: PLR0917  (positional kernel)
     last_d = (phi_re * ce + phi_im * eta_e + dl_re - psi) * inv_l
     last_q = (phi_im * ce - phi_re * eta_e + dl_im) * inv_l
     inv_m = 1.0 / m
+    t_last = (first - 1 + m) * dt
+    # the end's load: the start's on a flat piece with no breakpoint up to the end (the
+    # same IEEE value load_at gives there), else evaluated
+    load_end = (t_load if after > t_last and piece_slope == 0.0
+                else load_at(f, n, t_last))
     for k in range(1, m + 1):
         j = j0 + (k - 1) * lay.SAMPLE_WIDTH
         r = k * inv_m
@@ -253,7 +259,10 @@ def advance_exponential(  # noqa: PLR0917  (positional kernel)
         samples[j + 3] += dw * r4
         samples[j + 4] += dth * r4 * r
         # the end sample on a load breakpoint takes the new value, as record_sample does
-        samples[j + 5] = t_load if slope == 0.0 and k < m else load_at(f, n, t)
+        if slope != 0.0:
+            samples[j + 5] = load_at(f, n, t)
+        else:
+            samples[j + 5] = t_load if k < m else load_end
     je = j0 + (m - 1) * lay.SAMPLE_WIDTH
     samples[je + 1] = last_d
     samples[je + 2] = last_q

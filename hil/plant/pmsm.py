@@ -123,6 +123,35 @@ def load_at(f: FloatBuffer, n: IntBuffer, t: float) -> float:
 
 
 @kernel
+def load_scan(f: FloatBuffer, n: IntBuffer, t: float) -> tuple[float, float, float, float]:
+    """One scan of the load profile at ``t`` (s): the load there (:func:`load_at`, N*m),
+    the slope of its piece (N*m/s), the first breakpoint after ``t`` and the first after
+    ``t + _EPS_T`` (:func:`next_load_change`); +inf where there is none."""
+    value: float = f[lay.T_LOAD0]
+    slope: float = 0.0
+    after = math.inf
+    change = math.inf
+    beyond = False
+    for i in range(n[lay.N_LOADS]):
+        j = lay.LOAD + 3 * i
+        start: float = f[j]
+        if not beyond:
+            if t >= start:
+                value = f[j + 1] + f[j + 2] * (t - start)
+                slope = f[j + 2]
+            else:
+                beyond = True
+                after = start
+        if start > t + _EPS_T:
+            change = start
+            break
+    extra: float = f[lay.T_EXTRA]
+    if extra != 0.0:  # a load impulse (hil.plant.faults)
+        value += extra
+    return value, slope, after, change
+
+
+@kernel
 def next_load_change(f: FloatBuffer, n: IntBuffer, t: float) -> float:
     """First load breakpoint (a step, a ramp's start or end) after ``t`` (s), +inf if none."""
     for i in range(n[lay.N_LOADS]):

@@ -31,4 +31,7 @@ def adc_code(current: float, lsb: float, code_min: int, code_max: int) -> int:
 @kernel
 def encoder_count(theta: float, counts: int) -> int:
     """Encoder count 0..counts-1 of the mechanical angle ``theta`` (rad, multi-turn)."""
-    return math.floor((theta % TWO_PI) / TWO_PI * counts) % counts
+    count = math.floor((theta % TWO_PI) / TWO_PI * counts)
+    if 0 <= count < counts:  # the usual case: no integer division (``% counts``) needed
+        return count
+    return count % counts
