@@ -5,6 +5,7 @@ Build it with ``bash scripts/docs.sh`` (warnings are errors; the doctests run to
 
 from __future__ import annotations
 
+import pkgutil
 import sys
 import types
 from pathlib import Path
@@ -23,8 +24,9 @@ extensions = [
     "sphinx.ext.autodoc",
     "sphinx.ext.autosummary",
     "sphinx.ext.doctest",
-    "sphinx.ext.viewcode",
 ]
+# no sphinx.ext.viewcode: a highlighted copy of every module's source cost ~15 % of the build
+# (the source is in the repository, and each object's module is named on its page)
 source_suffix = {".md": "markdown", ".rst": "restructuredtext"}
 root_doc = "index"
 exclude_patterns = ["_build", "figures/comparison.md", "dashboard.txt"]
@@ -33,6 +35,18 @@ myst_enable_extensions = ["colon_fence", "dollarmath", "deflist"]
 myst_heading_anchors = 3
 
 autosummary_generate = True
+
+
+def _packages(*names: str) -> list[str]:
+    """Every package (not plain module) under ``names``: the API template gives each a page."""
+    found = list(names)
+    for name in names:
+        module = __import__(name)
+        found += [m.name for m in pkgutil.walk_packages(module.__path__, name + ".") if m.ispkg]
+    return found
+
+
+autosummary_context = {"packages": _packages("hil", "firmware_model")}
 autodoc_default_options = {"members": True, "show-inheritance": False}
 autodoc_typehints = "none"
 autodoc_mock_imports: list[str] = []

@@ -79,16 +79,16 @@ class RtPolicy(enum.Enum):
 class RtSettings:
     """What a real-time node loop asks of the OS.
 
-    ===============  =========  ===================================================
-    field            unit       meaning
-    ===============  =========  ===================================================
-    ``priority``     1..99      real-time priority; 0 = normal scheduling (default)
-    ``policy``       -          :class:`RtPolicy` used when ``priority`` > 0
-    ``cpus``         CPU ids    affinity; empty = unchanged
-    ``lock_memory``  -          ``mlockall`` current and future pages
-    ``gc_freeze``    -          freeze + disable the garbage collector in the loop
-    ``switch_interval_s``  s    the interpreter's thread switch interval
-    ===============  =========  ===================================================
+    =====================  =========  ===================================================
+    field                  unit       meaning
+    =====================  =========  ===================================================
+    ``priority``           1..99      real-time priority; 0 = normal scheduling (default)
+    ``policy``             -          :class:`RtPolicy` used when ``priority`` > 0
+    ``cpus``               CPU ids    affinity; empty = unchanged
+    ``lock_memory``        -          ``mlockall`` current and future pages
+    ``gc_freeze``          -          freeze + disable the garbage collector in the loop
+    ``switch_interval_s``  s          the interpreter's thread switch interval
+    =====================  =========  ===================================================
     """
 
     priority: int = 0
