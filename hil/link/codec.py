@@ -242,9 +242,7 @@ class Codec:
                 "I_b": m.i_b_code,
                 "Encoder": m.encoder_count,
             },
-            scaling=False,
-            padding=False,
-            strict=False,
+            scaling=False, padding=False, strict=False,
         )
         return self.frame_ids[MEASUREMENT], self._p_meas.protect(raw)
 
@@ -278,9 +276,7 @@ class Codec:
                     "S_c": v & 1,
                     "Enable": 1 if cmd.enable else 0,
                 },
-                scaling=False,
-                padding=False,
-                strict=False,
+                scaling=False, padding=False, strict=False,
             )
             return self.frame_ids[GATE_COMMAND], self._p_gate.protect(raw)
         if not (
@@ -301,9 +297,7 @@ class Codec:
                 "Duty_b": cmd.duty_b_code,
                 "Duty_c": cmd.duty_c_code,
             },
-            scaling=False,
-            padding=False,
-            strict=False,
+            scaling=False, padding=False, strict=False,
         )
         return self.frame_ids[PWM_COMMAND], self._p_pwm.protect(raw)
 
@@ -318,9 +312,7 @@ class Codec:
                 "Mode": ctrl.mode.value,
                 "Seed": ctrl.seed,
             },
-            scaling=False,
-            padding=False,
-            strict=False,
+            scaling=False, padding=False, strict=False,
         )
         return self.frame_ids[BENCH_CONTROL], self._p_ctrl.protect(raw)
 
@@ -363,9 +355,7 @@ class Codec:
         ids = self.frame_ids
         pos = self._m_tpos.encode(
             {"ThetaRef": t.theta_ref, "ThetaHat": t.theta_hat},
-            scaling=False,
-            padding=False,
-            strict=False,
+            scaling=False, padding=False, strict=False,
         )
         tl = (
             _NOT_AVAILABLE_16
@@ -379,9 +369,7 @@ class Codec:
                 "TLoadHat": tl,
                 "AlphaRef": _saturating(t.alpha_ref, self._s_alpha),
             },
-            scaling=False,
-            padding=False,
-            strict=False,
+            scaling=False, padding=False, strict=False,
         )
         step = self._m_tstep.encode(
             {
@@ -390,9 +378,7 @@ class Codec:
                 "MeasCounter": t.meas_counter & 0xFF,
                 "Vector": _vector_raw(t.vector),
             },
-            scaling=False,
-            padding=False,
-            strict=False,
+            scaling=False, padding=False, strict=False,
         )
         return (
             (ids[TELEMETRY_POSITION], bytes(pos)),
@@ -409,9 +395,7 @@ class Codec:
                 "Omega": _saturating(x.omega, self._s_omega),
                 "TLoad": _saturating(x.t_load, self._s_tload),
             },
-            scaling=False,
-            padding=False,
-            strict=False,
+            scaling=False, padding=False, strict=False,
         )
         cur = self._m_xcur.encode(
             {
@@ -420,9 +404,7 @@ class Codec:
                 "MeasCounter": x.meas_counter & 0xFF,
                 "Vector": _vector_raw(x.vector),
             },
-            scaling=False,
-            padding=False,
-            strict=False,
+            scaling=False, padding=False, strict=False,
         )
         return (ids[TRUTH_POSITION], bytes(pos)), (ids[TRUTH_CURRENT], bytes(cur))
 
