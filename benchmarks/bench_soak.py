@@ -2,7 +2,8 @@
 schedule running. Passes when the receivers counted nothing the schedule did not inject
 (zero unexplained lost/duplicate/out-of-order/corrupt frames), no unexplained deadline
 miss, and the resident memory of every process (bench, plant, firmware, hub) at the end
-is at most 10 % above what it was after 30 s.
+is at most 10 % above what it was after 30 s. A warm-up run of the same command
+(``WARM_CYCLES``) fills numba's cache first, so no node compiles inside the soak.
 
 A deadline miss is explained when the machine took the time: the bench runs with
 ``--watch-host`` (a watcher per CPU at the top SCHED_FIFO priority, which preempts every
@@ -38,6 +39,9 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "bench_configs" / "paper_mpc_realtime.toml"
 FAULTS = ROOT / "bench_configs" / "faults" / "soak.toml"
+WARM_CYCLES = 1000
+"""Cycles of the warm-up run (10 s at the shipped 10 ms): every fault kind of the schedule
+fires in it (the sparsest, ``stale_counter``, every 700th command)."""
 HIL = [sys.executable, "-m", "hil.cli.main"]
 FIRST_SAMPLE_S = 30.0
 SAMPLE_EVERY_S = 5.0
@@ -164,6 +168,20 @@ def main() -> int:
            "--faults", str(args.faults), "--out", str(out), "--no-progress", "--no-plots",
            "--watch-host", *(["--rt-priority", str(args.rt_priority)]
                              if args.rt_priority is not None else [])]
+    # Warm-up: a short run of the same command fills numba's cache first. A node that
+    # compiles its kernels inside the soak grows by what LLVM keeps (a cold cache showed
+    # the plant at 236 MiB after 30 s and 302 MiB at the end, against ~162 MiB warm:
+    # kernels first used late in the run compile then), which says nothing of a leak.
+    warm = [*cmd[:cmd.index("--duration") + 1], repr(WARM_CYCLES * period),
+            *cmd[cmd.index("--duration") + 2:]]
+    warm[warm.index("--out") + 1] = str(Path(tempfile.mkdtemp(prefix="soak-warm-")) / "r")
+    t_warm = time.monotonic()
+    warmed = subprocess.run(warm, capture_output=True, text=True, check=False)
+    if warmed.returncode not in (0, 1):  # 1: a short run's timing checks, not a failure here
+        print(f"warm-up run failed (exit {warmed.returncode}): {warmed.stderr.strip()[-400:]}")
+        return 3
+    print(f"warm-up: {WARM_CYCLES} cycles of the same command first (kernels compiled and "
+          f"cached), {time.monotonic() - t_warm:.0f} s", flush=True)
     print(f"soak: {args.minutes:g} min real time at time_scale {scale:g} "
           f"({duration:.3f} s simulated, {round(duration / period)} cycles), faults "
           f"{args.faults.name}, out {out}", flush=True)
