@@ -20,19 +20,15 @@ written once at the end, keep theirs.
 
 from __future__ import annotations
 
-import contextlib
 import csv
 import io
 import json
 import math
-import os
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 from xml.etree import ElementTree as ET
 
-from hil.campaign.worker import clean
-from hil.errors import DiskFullError
-from hil.store.files import DISK_FULL_ERRNOS, atomic_file
+from hil.store.files import atomic_file, write_json
 
 if TYPE_CHECKING:
     from collections.abc import Iterable, Sequence
@@ -85,34 +81,15 @@ def save_run(out: Path, cell: Cell, row: dict[str, Any]) -> dict[str, Any]:
     folder = out / cell.task.artifacts
     folder.mkdir(parents=True, exist_ok=True)
     files: dict[str, bytes] = row.pop("files", {}) or {}
-    for name, data in files.items():
-        renamed_into_place(folder / name, data)
+    for name, data in files.items():  # renamed into place, not fsync-ed (module docstring)
+        with atomic_file(folder / name, durable=False) as handle:
+            handle.write(data)
     stored = {"cell": cell.id, "axes": cell.labels, **row, "criteria": criteria_of(cell),
               "reproduce": cell.reproduce}
     if row.get("metrics"):
-        renamed_into_place(folder / "metrics.json", _json_bytes(row["metrics"]))
-    renamed_into_place(folder / "row.json", _json_bytes(stored))
+        write_json(folder / "metrics.json", row["metrics"], durable=False)
+    write_json(folder / "row.json", stored, durable=False)
     return stored
-
-
-def _json_bytes(data: dict[str, Any]) -> bytes:
-    """As :func:`hil.store.files.write_json` writes it: NaN and inf as null."""
-    return (json.dumps(clean(data), indent=2) + "\n").encode("utf-8")
-
-
-def renamed_into_place(path: Path, data: bytes) -> None:
-    """Write ``data`` to a hidden file next to ``path`` and rename it over ``path``: never
-    half a file, no ``fsync`` (see the module docstring)."""
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    try:
-        tmp.write_bytes(data)
-        tmp.replace(path)
-    except BaseException as exc:
-        with contextlib.suppress(OSError):
-            tmp.unlink()
-        if isinstance(exc, OSError) and exc.errno in DISK_FULL_ERRNOS:
-            raise DiskFullError(f"cannot write {path}: {exc.strerror}") from exc
-        raise
 
 
 def table_rows(cells: Sequence[Cell], rows: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:

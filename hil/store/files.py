@@ -139,18 +139,21 @@ def _read_pid(path: Path) -> str:
 
 
 @contextlib.contextmanager
-def atomic_file(path: Path) -> Iterator[IO[bytes]]:
+def atomic_file(path: Path, *, durable: bool = True) -> Iterator[IO[bytes]]:
     """Open a hidden temporary file next to ``path``; renamed over it when the block ends.
 
     On any failure the temporary file is removed and the target left as it was;
     ``ENOSPC``/``EFBIG``/``EDQUOT`` become :class:`DiskFullError` (exit code 3).
+    ``durable``: ``fsync`` the file before the rename (survives a crash of the operating
+    system); without it the rename alone still never leaves half a file to a reader.
     """
     tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
     try:
         with tmp.open("wb") as handle:
             yield handle
-            handle.flush()
-            os.fsync(handle.fileno())
+            if durable:
+                handle.flush()
+                os.fsync(handle.fileno())
         tmp.replace(path)
     except BaseException as exc:
         with contextlib.suppress(OSError):
@@ -174,10 +177,11 @@ def _clean(value: Any) -> Any:
     return value
 
 
-def write_json(path: Path, data: dict[str, Any]) -> None:
-    """Write JSON with NaN/inf as null, atomically (write then rename)."""
+def write_json(path: Path, data: dict[str, Any], *, durable: bool = True) -> None:
+    """Write JSON with NaN/inf as null, atomically (write then rename; ``durable`` as
+    :func:`atomic_file` has it)."""
     text = json.dumps(_clean(data), indent=2) + "\n"
-    with atomic_file(path) as handle:
+    with atomic_file(path, durable=durable) as handle:
         handle.write(text.encode("utf-8"))
 
 
