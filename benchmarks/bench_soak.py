@@ -164,17 +164,20 @@ def main() -> int:
     period = config.control_period
     duration = args.minutes * 60.0 / scale
     out = args.out or Path(tempfile.mkdtemp(prefix="soak-"))
-    cmd = [*HIL, "bench", str(args.config), "--mode", "realtime", "--duration", repr(duration),
-           "--faults", str(args.faults), "--out", str(out), "--no-progress", "--no-plots",
-           "--watch-host", *(["--rt-priority", str(args.rt_priority)]
-                             if args.rt_priority is not None else [])]
+
+    def bench(seconds: float, folder: Path) -> list[str]:
+        return [*HIL, "bench", str(args.config), "--mode", "realtime", "--duration",
+                repr(seconds), "--faults", str(args.faults), "--out", str(folder),
+                "--no-progress", "--no-plots", "--watch-host",
+                *(["--rt-priority", str(args.rt_priority)]
+                  if args.rt_priority is not None else [])]
+
+    cmd = bench(duration, out)
     # Warm-up: a short run of the same command fills numba's cache first. A node that
     # compiles its kernels inside the soak grows by what LLVM keeps (a cold cache showed
     # the plant at 236 MiB after 30 s and 302 MiB at the end, against ~162 MiB warm:
     # kernels first used late in the run compile then), which says nothing of a leak.
-    warm = [*cmd[:cmd.index("--duration") + 1], repr(WARM_CYCLES * period),
-            *cmd[cmd.index("--duration") + 2:]]
-    warm[warm.index("--out") + 1] = str(Path(tempfile.mkdtemp(prefix="soak-warm-")) / "r")
+    warm = bench(WARM_CYCLES * period, Path(tempfile.mkdtemp(prefix="soak-warm-")) / "r")
     t_warm = time.monotonic()
     warmed = subprocess.run(warm, capture_output=True, text=True, check=False)
     if warmed.returncode not in (0, 1):  # 1: a short run's timing checks, not a failure here

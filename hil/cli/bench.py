@@ -33,7 +33,7 @@ from hil.cli.common import (
 from hil.cli.faults_common import fault_latch_exit, run_latch, section_latch_s
 from hil.cli.recover import killed_run, recorded_argv
 from hil.cli.run_folder import RunFolder, report_ending, run_folder
-from hil.config import BenchMode
+from hil.config import BenchMode, e2e_key_of
 from hil.ending import EndReason, exit_code
 from hil.errors import ConfigError
 from hil.faults.report import (
@@ -243,7 +243,7 @@ def run(args: argparse.Namespace) -> int:
     refuse_in_process_bus(settings, "hil bench (plant and firmware)")
     settings, config = with_run_key(settings, config)
     # this process's one codec (the DBC loaded once), with the run's key
-    codec = Codec(node_id=settings.node_id, e2e_key=settings.e2e_key or 0)
+    codec = Codec(node_id=settings.node_id, e2e_key=e2e_key_of(settings))
     check_sensors_fit(config, codec)
     log_time = log_time_of(args, mode)  # checks --log's format, makes its folder
     check_output_file(args.log, "--log")

@@ -24,6 +24,7 @@ from hil.link.bus import (
     require_armed,
     resolve_auto,
 )
+from hil.link.e2e import E2E_KEY_MAX, check_e2e_key
 from hil.runtime.connect import (
     SETTINGS_OPTION,
     open_armed_bus,
@@ -83,10 +84,12 @@ def e2e_key_type(text: str) -> int | None:
         value = int(text, 0)
     except ValueError:
         raise argparse.ArgumentTypeError(
-            f"expected {PER_RUN} or an integer 0..65535, got {text!r}") from None
-    if not 0 <= value <= 0xFFFF:
-        raise argparse.ArgumentTypeError(f"must be 0..65535 (16 bits), got {text!r}")
-    return value
+            f"expected {PER_RUN} or an integer 0..{E2E_KEY_MAX}, got {text!r}") from None
+    try:
+        return check_e2e_key(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"must be 0..{E2E_KEY_MAX} (16 bits), got {text!r}") from None
 
 
 def add_bus_options(parser: argparse.ArgumentParser, *, arm: bool = True) -> None:

@@ -120,7 +120,7 @@ def setup_node(args: argparse.Namespace, energises: str, *, role: str) -> NodeSe
     # started by `hil bench`: the run's key came in the settings; alone: per_run is 0
     settings = replace(settings, e2e_key=e2e_key_of(settings))
     log_time = log_time_of(args, mode)
-    codec = Codec(node_id=settings.node_id, e2e_key=settings.e2e_key or 0)
+    codec = Codec(node_id=settings.node_id, e2e_key=e2e_key_of(settings))
     check_sensors_fit(config, codec)
     out = prepare_out_dir(args.out)
     # the config this node runs with, as it received it (hil bench: the effective config)

@@ -23,6 +23,7 @@ from hil.config.schema import (
 )
 from hil.config.section import Section
 from hil.errors import ConfigError
+from hil.link.e2e import E2E_KEY_MAX, check_e2e_key
 from hil.link.sequence import (
     DEFAULT_MAX_DELTA,
     DEFAULT_MIN_OK,
@@ -235,9 +236,11 @@ def _e2e_key(s: Section) -> int | None:
     value = s.raw("e2e_key", PER_RUN)
     if value == PER_RUN:
         return None
-    if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= 0xFFFF:
-        raise s.error("e2e_key", f'expected "{PER_RUN}" or an integer 0..65535, got {value!r}')
-    return value
+    try:
+        return check_e2e_key(value)
+    except ValueError:
+        raise s.error("e2e_key", f'expected "{PER_RUN}" or an integer 0..{E2E_KEY_MAX}, '
+                      f"got {value!r}") from None
 
 
 def _bus(s: Section) -> BusSettings:

@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING, Any
 from hil import __version__
 from hil.errors import ConfigError
 from hil.link.catalogue import default_dbc_path
+from hil.link.e2e import check_e2e_key
 from hil.store.files import jsonable, write_json
 
 if TYPE_CHECKING:
@@ -44,8 +45,10 @@ def recording_e2e_key(recording: str | Path, given: int | None = None, *,
         key = json.loads(manifest.read_text(encoding="utf-8")).get("e2e_key")
     except (OSError, ValueError, AttributeError):
         return default
-    valid = isinstance(key, int) and not isinstance(key, bool) and 0 <= key <= 0xFFFF
-    return key if valid else default
+    try:
+        return check_e2e_key(key)
+    except ValueError:  # absent (None) or not a key: the manifest does not say
+        return default
 
 
 def dbc_sha256() -> str:
