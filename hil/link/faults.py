@@ -424,9 +424,13 @@ class Detector:
         """The plant's time stamp of a received command frame: the simulated time of the
         measurement it answers (``echo``, the 8-bit counter it echoes; newest sent: ``k``),
         or for a rejected frame, of the one after the last good answer. Unlike the plant's
-        tick, this does not drift when an overloaded plant falls behind the wall clock."""
+        tick, this does not drift when an overloaded plant falls behind the wall clock.
+        The answered measurement is the oldest after the last good answer that ``echo``
+        fits, as the real-time plant takes it (answers come in order, however late)."""
         if echo is not None:
-            idx = k - ((k - echo) & 0xFF)
+            idx = self._last_echo + 1 + ((echo - self._last_echo - 1) & 0xFF)
+            if idx > k:  # fits no measurement sent since: the newest it can answer
+                idx = k - ((k - echo) & 0xFF)
             self._last_echo = max(self._last_echo, idx)
             return idx * self.period
         return (self._last_echo + 1) * self.period

@@ -98,9 +98,23 @@ class RealtimeLoop:
         self.h_tick, self.h_sent, self.h_stamp, self.h_arrived = self.hops.columns
 
     def _echoed(self, counter: int) -> int:
-        """The newest measurement index an 8-bit echo ``counter`` can answer."""
-        last = self.last_sent
-        return last - ((last - counter) & 0xFF)
+        """The measurement an 8-bit echo ``counter`` answers: the oldest one not answered
+        yet that it fits (above :attr:`last_sent` when it fits none).
+
+        A firmware answers its measurements in order, so its next answer is for the oldest
+        unanswered one (or one a few later, after measurements lost on the way). Taking the
+        oldest fit keeps that exact however late the answers come: a firmware more than 256
+        periods behind sends echoes that also fit a newer measurement, and the newest fit
+        would count its answers as on time, its lag as lost frames and the answers that no
+        longer fit as a second sender's (a real-time run on an overloaded machine).
+
+        >>> loop = RealtimeLoop.__new__(RealtimeLoop)
+        >>> loop.policy = type("P", (), {"newest": 299})()
+        >>> loop._echoed(300 & 0xFF)  # answered up to 299, sent up to 600: 300, not 556
+        300
+        """
+        newest = self.policy.newest
+        return newest + 1 + ((counter - newest - 1) & 0xFF)
 
     def plausible(self, frame: DecodedFrame) -> bool:
         """A command answers a measurement sent and not answered yet; any other came from
@@ -108,8 +122,7 @@ class RealtimeLoop:
         payload = frame.payload
         if not isinstance(payload, GateCommand | PwmCommand):
             return True
-        j = self._echoed(payload.counter)
-        return j >= 0 and j > self.policy.newest
+        return self._echoed(payload.counter) <= self.last_sent
 
     def awaiting(self) -> bool:
         """The command answering the previous measurement has not come yet (the pacer then
@@ -129,7 +142,7 @@ class RealtimeLoop:
             return
         arrived = node.clock()
         j = self._echoed(payload.counter)
-        if j < 0 or not self.policy.offer(j, payload):
+        if j > self.last_sent or not self.policy.offer(j, payload):
             node.timing.stale_commands += 1
             return
         sent = self.sent_at.pop(j, None)

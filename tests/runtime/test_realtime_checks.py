@@ -91,6 +91,29 @@ def test_slow_firmware_misses_deadlines_and_fails_the_run(short_config, tmp_path
 
 
 @pytest.mark.timeout(300)
+def test_a_firmware_more_than_256_periods_late_is_late_not_another_sender(
+        short_config, tmp_path: Path) -> None:
+    # a 5 ms step on a 1 ms tick over 800 ticks: the answer to measurement j comes ~4j ms
+    # after it, so from j ~ 64 on an answer is more than 256 periods late and its 8-bit echo
+    # fits a newer measurement too; the plant takes it for the oldest unanswered one it fits
+    # (a firmware answers in order), so the lag is measured as it is, every tick after the
+    # first few misses its deadline, and nothing is counted as lost or as a second sender's
+    path = _realtime_config(short_config, tmp_path, duration=0.02, timing={
+        "time_scale": "40.0", "extra_compute_delay_us": "5000.0", "watchdog_ticks": "100000"})
+    proc, timing = _bench(path, tmp_path / "out")
+    assert proc.returncode == 1, proc.stderr
+    assert timing["cycles"] == 800
+    assert timing["latency_us"]["max"] > 256 * 1000.0  # answers beyond the echo's lap
+    assert timing["deadline_misses"] >= timing["cycles"] - 10
+    for key in ("frames_lost", "frames_duplicate", "frames_out_of_order", "frames_corrupt",
+                "stale_commands"):
+        assert timing[key] == 0, (key, timing["link"])
+    for violation in timing["violations"]:
+        assert violation.startswith(("deadline misses", "latency p99", "position_error_rms",
+                                     "speed_error_rms")), violation
+
+
+@pytest.mark.timeout(300)
 def test_frames_dropped_at_the_sender_show_up_as_injected_losses(
         short_config, tmp_path: Path) -> None:
     path = _realtime_config(short_config, tmp_path, timing={

@@ -40,7 +40,11 @@ def _run_bench(out: Path, vcan_channel: str, *extra: str, timeout: float) -> dic
 @pytest.fixture(scope="session")
 def realtime_run(tmp_path_factory: pytest.TempPathFactory, vcan_channel: str,
                  timing_slack: float) -> dict[str, Any]:
-    scale = 40.0 * timing_slack  # 1 ms wall period here, 10 ms inside the emulated VM
+    # 2 ms wall period here, 20 ms inside the emulated VM: at 10 ms the VM's firmware (plain
+    # Python under software emulation) fell up to 2.5 s behind (1198 of 1200 deadlines
+    # missed), near the 256 measurements a socket's receive queue holds before the kernel
+    # drops frames; at 20 ms its lag stayed under 1 s (tests/data/vcan_short_mpc.toml)
+    scale = 80.0 * timing_slack
     return _run_bench(tmp_path_factory.mktemp("realtime"), vcan_channel, "--mode", "realtime",
                       "--time-scale", str(scale), timeout=120 * timing_slack)
 
@@ -105,6 +109,9 @@ def test_short_realtime_run_on_vcan(realtime_run: dict[str, Any]) -> None:
     assert timing["cycles"] == BenchConfig.from_toml(CONFIG).steps
     assert timing["frames_lost"] == 0
     assert timing["frames_corrupt"] == 0
+    # however late the answers came, none was counted as repeated or a second sender's
+    assert timing["frames_duplicate"] == timing["frames_out_of_order"] == 0, timing["link"]
+    assert timing["stale_commands"] == 0
     assert timing["watchdog_tripped_at_cycle"] is None
     assert timing["period_us"]["p50"] == pytest.approx(timing["nominal_period_us"], rel=0.1)
     for violation in timing["violations"]:
