@@ -365,6 +365,9 @@ class FirmwareNode:
             if isinstance(payload, Measurement):
                 if safe:
                     last_meas = now  # latched: no more commands, but the plant is alive
+                    # its time base still follows the measurements it takes: what it
+                    # detects after the latch is stamped at their steps, not at the latch's
+                    link.tx_step += 1 + meas_seq.last_gap
                     continue
                 if not started:
                     started = True

@@ -287,6 +287,7 @@ def run_twin(config: BenchConfig, plant: Any, steps: int,
     items = schedule(config, codec_p)  # the plant process's sequencer
     arms = enable_steps(items)
     nxt = na = 0
+    latched = 0  # periods the firmware's time base moved since its safe-state request
     edge = FirmwareEdge(firmware, codec_f, record, f_inj, drive=drive)
     cmd_name = PWM_COMMAND if pwm else GATE_COMMAND
     meas = plant.measurement
@@ -308,7 +309,9 @@ def run_twin(config: BenchConfig, plant: Any, steps: int,
                 plant.arm_release()
                 na += 1
             for fid, data in p_inj.emit(MEASUREMENT, k, codec_p.encode_measurement(meas)):
-                t_f = (edge.clock.j + 1) * period  # the firmware's own time (see NodeLink)
+                # the firmware's own time (see NodeLink); after its safe-state request it
+                # follows the measurements it takes, as the node's does
+                t_f = (edge.clock.j + latched + 1) * period
                 d = rx_f.handle(fid, data, t, t_f)
                 det_f.observe(fid, d.counter if d is not None else None, d is None, t_f)
                 answers: list[tuple[int, bytes]] = []
@@ -320,6 +323,8 @@ def run_twin(config: BenchConfig, plant: Any, steps: int,
                     j, command, _ = edge.step(d.payload, meas_seq.last_gap)
                     request.stepped(d.payload.counter)
                     answers = f_inj.emit(cmd_name, j, codec_f.encode_command(command))
+                if request.requested and d is not None and isinstance(d.payload, Measurement):
+                    latched += 1 + meas_seq.last_gap
                 for gid, gdata in answers:
                     e = rx_p.handle(gid, gdata, t)
                     echo = (e.payload.counter

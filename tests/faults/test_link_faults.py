@@ -140,6 +140,33 @@ def test_a_long_measurement_silence_in_lockstep_ends_in_the_firmwares_safe_reque
 
 
 @pytest.mark.timeout(300)
+def test_what_the_firmware_detects_after_its_safe_request_is_stamped_at_its_time(
+        short_path) -> None:
+    """Three corrupt measurements in a row (max_invalid_measurements = 3) make the firmware
+    request the safe state at ~4.1 ms; the next good one is 4 counters on, a loss it bridges,
+    so it keeps taking measurements through the plant's 5 ms safe hold. A duplicate fault
+    from 6 ms is then detected by its receiver *at 6 ms*: after the request the firmware's
+    time base still follows the measurements it takes (it stood at the request's step
+    before, so this detection fell before its fault and read "not detected"); lockstep
+    equals offline."""
+    config = BenchConfig.from_toml(short_path(keys={"link": {"max_invalid_measurements": "3"}}))
+    config = config.with_faults([
+        parse_cli_fault("corrupt_crc@0.004+0.000075:every=1,target=measurement"),
+        parse_cli_fault("duplicate@0.006+0.001:every=3,target=measurement")])
+    twin = simulate(config)
+    run = run_lockstep(config)
+    assert_columns_equal(run.trace, trace_arrays(config, twin.plant, twin.firmware))
+    assert run.firmware.counters.safe_state_requests == 1
+    end = config.steps * T_S
+    offline = fault_section(config.faults, twin.link_faults or {}, run_end_s=end, period_s=T_S)
+    nodes = {"plant": run.plant.faults_json(), "firmware": run.firmware.faults_json()}
+    assert fault_section(config.faults, nodes, run_end_s=end, period_s=T_S) == offline
+    dup = offline[1]
+    assert dup["detected_by"] == "firmware E2E receiver: Measurement rejected", dup
+    assert 0.006 <= dup["detected_at_s"] <= 0.007, dup
+
+
+@pytest.mark.timeout(300)
 def test_offline_run_with_an_inert_fault_equals_the_compiled_loop(short_path) -> None:
     # the frame-level twin and the compiled loop are the same physics, bit for bit
     config = _config(short_path, "drop@0.011:every=100000")
