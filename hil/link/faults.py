@@ -91,6 +91,10 @@ class EntryRecord:
     def hit(self, k: int) -> None:
         """Count one affected frame at sender step ``k``."""
         self.frames_affected += 1
+        self.place(k)
+
+    def place(self, k: int) -> None:
+        """Place an affected frame (counted already) at step ``k``."""
         if self.first_step < 0:
             self.first_step = k
         self.last_step = k

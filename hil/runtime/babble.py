@@ -7,6 +7,12 @@ the first measurement is on the bus (simulated time 0 = that moment; simulated s
 absolute deadlines, and counts what the nodes' receivers must count because of it: both
 nodes receive every frame of their node id, so each flood frame is rejected twice (a copy
 of a node's receiver fed with the flood says how: corrupt, unknown, ...).
+
+Its records place each flood frame where the bench's monitor read it on the bus: at the
+plant step of the last measurement before it (:meth:`BabbleNode.observe`, the 8-bit
+counters unwrapped in bus order), where the receivers' events place it too. Neither a
+monitor that reads late nor the plant's own drops, silences, duplicates or replays move
+that step.
 """
 
 from __future__ import annotations
@@ -14,12 +20,14 @@ from __future__ import annotations
 import logging
 import threading
 import time
+from collections import deque
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from hil.faults.schedule import FaultKind
 from hil.link.bus import make_message
+from hil.link.errors import FrameError
 from hil.link.faults import EntryRecord, target_messages
 from hil.link.receiver import FrameReceiver
 
@@ -64,10 +72,14 @@ class BabbleNode:
         self._rng = np.random.default_rng([config.scenario.seed & 0xFFFF_FFFF, 0xBAB])
         self.errors = 0
         self.plant_step = 0
-        """The plant's step as the bench last saw it (the step of its latest measurement):
-        what each flood frame is recorded at. The flood keeps its windows by its own clock
-        (wall time / time_scale from :meth:`start`), which host stalls move away from the
-        plant's; the receivers' events carry the plant's steps, so the records must too."""
+        """The step of the last plant measurement the monitor read (:meth:`observe`): what a
+        flood frame read after it is recorded at. The flood keeps its windows by its own
+        clock (wall time / time_scale from :meth:`start`), which host stalls move away from
+        the plant's; the receivers' events carry the plant's steps, so the records must too."""
+        self._meas_id = codec.frame_ids["Measurement"]
+        self._last_counter = -1
+        self._pending: dict[tuple[int, bytes], deque[int]] = {}
+        """Flood frames sent and not read back by the monitor yet: entry index, by frame."""
 
     def __bool__(self) -> bool:
         return bool(self.entries)
@@ -98,22 +110,51 @@ class BabbleNode:
                     continue
                 due = max(next_due[i], e.start_s * scale)
                 if now >= due:
-                    self._send(i, e.param("payload"), self.plant_step)
+                    self._send(i, e.param("payload"))
                     next_due[i] = due + 1.0 / e.param("rate_hz")
                 wait = min(wait, max(0.0, next_due[i] - now))
             self._stop.wait(wait)
 
-    def _send(self, index: int, payload: str, step: int) -> None:
+    def observe(self, msg: can.Message) -> bool:
+        """One frame the bench's monitor read, in bus order: True for a flood frame (placed
+        at :attr:`plant_step`); a plant measurement moves :attr:`plant_step` on."""
+        key = (msg.arbitration_id, bytes(msg.data))
+        pending = self._pending.get(key)
+        if pending:
+            self.records[pending.popleft()].place(self.plant_step)
+            return True
+        if msg.arbitration_id == self._meas_id:
+            try:
+                counter = self.codec.decode(msg.arbitration_id, msg.data, 0.0).counter
+            except FrameError:  # corrupted on purpose by the plant's schedule: no counter
+                return False
+            if counter is None:
+                return False
+            if self._last_counter < 0:
+                self.plant_step = counter  # measurement k carries counter k mod 256
+            else:
+                delta = (counter - self._last_counter) & 0xFF
+                if not 1 <= delta < 0x80:  # a repeat, a replay or a reordered frame
+                    return False
+                self.plant_step += delta
+            self._last_counter = counter
+        return False
+
+    def _send(self, index: int, payload: str) -> None:
+        """Send one flood frame; :meth:`observe` places it when the monitor reads it back."""
         fid = self.ids[index]
         length = self.codec.lengths[self.codec.names[fid]]
         data = (bytes(length) if payload == "zeros"
                 else bytes(self._rng.integers(0, 256, length, dtype=np.uint8).tolist()))
+        pending = self._pending.setdefault((fid, data), deque())
+        pending.append(index)  # before it is on the bus: the monitor may read it at once
         try:
             self.bus.send(make_message(fid, data, fd=self.config.bus.fd))
         except Exception:  # the bus may be going down at the end of the run
             self.errors += 1
+            pending.pop()
             return
-        self.records[index].hit(step)
+        self.records[index].frames_affected += 1
         self.shadow.handle(fid, data, 0.0)
 
     def as_dict(self) -> dict[str, Any]:

@@ -100,8 +100,11 @@ class _Children:
         """Start a node; its output goes to ``log`` through this process, which keeps the
         last lines too (a node on a full disk cannot write its own log)."""
         logger.debug("starting %s: %s", name, " ".join(cmd))
+        # a session of its own, as the hub's: Ctrl-C in a terminal signals the terminal's
+        # foreground group, and a node that took it itself could end before this process
+        # saw its own and read as a lost peer (exit 3); this process stops the nodes
         proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                                stdin=subprocess.DEVNULL)
+                                stdin=subprocess.DEVNULL, start_new_session=True)
         self.procs[name] = proc
         self.tails[name] = collections.deque(maxlen=40)
         reader = threading.Thread(target=self._pump, args=(proc, log, self.tails[name]),
@@ -372,14 +375,14 @@ def run_bench(
                         recording.write(msg)
                     if on_message is not None:
                         on_message(msg)
-                    if msg.arbitration_id == meas_id:
+                    if babble is not None and babble.observe(msg):
+                        pass  # a flood frame, not the plant's
+                    elif msg.arbitration_id == meas_id:
                         if seen == 0:
                             if on_started is not None:
                                 on_started()
                             if babble is not None:
                                 babble.start()
-                        if babble is not None:
-                            babble.plant_step = seen
                         seen += 1
                     msg = None if signals.requested else reader.get_message(0.0)
                 if progress is not None:
