@@ -100,6 +100,7 @@ def test_lockstep_frames_on_vcan_have_consecutive_counters(vcan_lockstep_run: Vc
 
 def test_short_realtime_run_on_vcan(realtime_run: dict[str, Any]) -> None:
     from hil.config import BenchConfig
+    from hil.link.codec import Codec
 
     out: Path = realtime_run["out"]
     # exit 1 is allowed only for deadline/latency limits an emulated VM may not hold
@@ -113,7 +114,16 @@ def test_short_realtime_run_on_vcan(realtime_run: dict[str, Any]) -> None:
     assert timing["frames_duplicate"] == timing["frames_out_of_order"] == 0, timing["link"]
     assert timing["stale_commands"] == 0
     assert timing["watchdog_tripped_at_cycle"] is None
-    assert timing["period_us"]["p50"] == pytest.approx(timing["nominal_period_us"], rel=0.1)
+    # paced on the wall clock, by the kernel's own time stamps: tick k is never before
+    # t0 + k periods, so the measurements on vcan0 span at least the schedule (a slower VM
+    # only makes the span longer; the same config in lockstep takes a fraction of it). How
+    # closely the VM keeps each period is a benchmark's figure, not this test's
+    meas_id = Codec().frame_ids["Measurement"]
+    stamps = [msg.timestamp for msg in can.LogReader(str(out / "bus.log"))
+              if msg.arbitration_id == meas_id]
+    steps = BenchConfig.from_toml(CONFIG).steps
+    assert len(stamps) == steps
+    assert stamps[-1] - stamps[0] >= 0.9 * (steps - 1) * timing["nominal_period_us"] * 1e-6
     for violation in timing["violations"]:
         assert violation.startswith(("deadline misses", "latency p99", "period error",
                                      "position_error_rms", "speed_error_rms")), violation
