@@ -77,6 +77,19 @@ def sender_of(message: str) -> str:
     return "plant" if message in PLANT_SENDS else "firmware"
 
 
+def oldest_fit(answered: int, echo: int) -> int:
+    """The measurement a command echoing the 8-bit counter ``echo`` answers, when
+    ``answered`` is the newest one answered so far: the oldest after it that ``echo``
+    fits. A firmware answers its measurements in order, so this stays exact however late
+    its answers come (the newest fit would take an answer more than 256 periods late
+    for one 256 periods newer).
+
+    >>> oldest_fit(299, 300 & 0xFF), oldest_fit(-1, 0), oldest_fit(10, 13)
+    (300, 0, 13)
+    """
+    return answered + 1 + ((echo - answered - 1) & 0xFF)
+
+
 @dataclass(slots=True)
 class EntryRecord:
     """What one scheduled link fault did at this sender."""
@@ -432,7 +445,7 @@ class Detector:
         The answered measurement is the oldest after the last good answer that ``echo``
         fits, as the real-time plant takes it (answers come in order, however late)."""
         if echo is not None:
-            idx = self._last_echo + 1 + ((echo - self._last_echo - 1) & 0xFF)
+            idx = oldest_fit(self._last_echo, echo)
             if idx > k:  # fits no measurement sent since: the newest it can answer
                 idx = k - ((k - echo) & 0xFF)
             self._last_echo = max(self._last_echo, idx)

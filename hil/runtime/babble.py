@@ -27,7 +27,6 @@ import numpy as np
 
 from hil.faults.schedule import FaultKind
 from hil.link.bus import make_message
-from hil.link.errors import FrameError
 from hil.link.faults import EntryRecord, target_messages
 from hil.link.receiver import FrameReceiver
 
@@ -36,6 +35,7 @@ if TYPE_CHECKING:
 
     from hil.config import BenchConfig
     from hil.link.codec import Codec
+    from hil.link.frames import DecodedFrame
 
 logger = logging.getLogger(__name__)
 
@@ -115,21 +115,16 @@ class BabbleNode:
                 wait = min(wait, max(0.0, next_due[i] - now))
             self._stop.wait(wait)
 
-    def observe(self, msg: can.Message) -> bool:
-        """One frame the bench's monitor read, in bus order: True for a flood frame (placed
-        at :attr:`plant_step`); a plant measurement moves :attr:`plant_step` on."""
-        key = (msg.arbitration_id, bytes(msg.data))
-        pending = self._pending.get(key)
+    def observe(self, msg: can.Message, frame: DecodedFrame | None) -> bool:
+        """One frame the bench's monitor read, in bus order, with what its receiver made of
+        it (``None``: rejected): True for a flood frame (placed at :attr:`plant_step`); a
+        plant measurement the receiver took moves :attr:`plant_step` on."""
+        pending = self._pending.get((msg.arbitration_id, bytes(msg.data)))
         if pending:
             self.records[pending.popleft()].place(self.plant_step)
             return True
-        if msg.arbitration_id == self._meas_id:
-            try:
-                counter = self.codec.decode(msg.arbitration_id, msg.data, 0.0).counter
-            except FrameError:  # corrupted on purpose by the plant's schedule: no counter
-                return False
-            if counter is None:
-                return False
+        counter = None if frame is None else frame.counter
+        if counter is not None and msg.arbitration_id == self._meas_id:
             if self._last_counter < 0:
                 self.plant_step = counter  # measurement k carries counter k mod 256
             else:

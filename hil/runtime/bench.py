@@ -370,14 +370,13 @@ def run_bench(
                 signals.check()
                 msg = reader.get_message(0.1)
                 while msg is not None:
-                    monitor_rx.handle_message(msg)
+                    frame = monitor_rx.handle_message(msg)
                     if recording is not None:
                         recording.write(msg)
                     if on_message is not None:
                         on_message(msg)
-                    if babble is not None and babble.observe(msg):
-                        pass  # a flood frame, not the plant's
-                    elif msg.arbitration_id == meas_id:
+                    flood = babble is not None and babble.observe(msg, frame)
+                    if not flood and msg.arbitration_id == meas_id:
                         if seen == 0:
                             if on_started is not None:
                                 on_started()

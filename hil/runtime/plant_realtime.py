@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING
 from firmware_model.signals import GateCommand, PwmCommand
 from hil.errors import TransportError
 from hil.link.codec import GATE_COMMAND, PWM_COMMAND
+from hil.link.faults import oldest_fit
 from hil.link.frames import Fault, NodeState
 from hil.plant.params import LatchCause
 from hil.runtime.link_twin import MissedPolicy
@@ -101,20 +102,13 @@ class RealtimeLoop:
         """The measurement an 8-bit echo ``counter`` answers: the oldest one not answered
         yet that it fits (above :attr:`last_sent` when it fits none).
 
-        A firmware answers its measurements in order, so its next answer is for the oldest
-        unanswered one (or one a few later, after measurements lost on the way). Taking the
-        oldest fit keeps that exact however late the answers come: a firmware more than 256
-        periods behind sends echoes that also fit a newer measurement, and the newest fit
-        would count its answers as on time, its lag as lost frames and the answers that no
-        longer fit as a second sender's (a real-time run on an overloaded machine).
-
-        >>> loop = RealtimeLoop.__new__(RealtimeLoop)
-        >>> loop.policy = type("P", (), {"newest": 299})()
-        >>> loop._echoed(300 & 0xFF)  # answered up to 299, sent up to 600: 300, not 556
-        300
+        A firmware answers its measurements in order (:func:`hil.link.faults.oldest_fit`):
+        a firmware more than 256 periods behind sends echoes that also fit a newer
+        measurement, and the newest fit would count its answers as on time, its lag as lost
+        frames and the answers that no longer fit as a second sender's (a real-time run on
+        an overloaded machine).
         """
-        newest = self.policy.newest
-        return newest + 1 + ((counter - newest - 1) & 0xFF)
+        return oldest_fit(self.policy.newest, counter)
 
     def plausible(self, frame: DecodedFrame) -> bool:
         """A command answers a measurement sent and not answered yet; any other came from

@@ -12,6 +12,7 @@ from hil.config import BenchConfig
 from hil.faults.schedule import parse_cli_fault
 from hil.link.bus import make_message
 from hil.link.codec import Codec
+from hil.link.receiver import FrameReceiver
 from hil.runtime.babble import BabbleNode
 
 CONFIG = Path(__file__).resolve().parents[2] / "bench_configs" / "paper_mpc_realtime.toml"
@@ -34,16 +35,17 @@ def test_flood_frames_are_recorded_at_the_plant_step_they_followed_on_the_bus() 
     with can.Bus(interface="virtual", channel="babble-test", receive_own_messages=False) as bus, \
             can.Bus(interface="virtual", channel="babble-test") as monitor:
         node = BabbleNode(config, bus, Codec(node_id=1))
+        receiver = FrameReceiver(Codec(node_id=1))  # the bench monitor's
         for k in (*range(4000), 3999, 3990, *range(4000, 4500), *range(4520, 5020)):
-            frame = plant.encode_measurement(Measurement(k & 0xFF, 0, 0, 0))
-            assert not node.observe(make_message(*frame))
+            msg = make_message(*plant.encode_measurement(Measurement(k & 0xFF, 0, 0, 0)))
+            assert not node.observe(msg, receiver.handle_message(msg))
         assert node.plant_step == 5019
         node.start()
         time.sleep(0.01)
         node.stop()
         frames = 0
         while (msg := monitor.recv(0.0)) is not None:
-            assert node.observe(msg)  # every flood frame is told from the plant's
+            assert node.observe(msg, receiver.handle_message(msg))  # told from the plant's
             frames += 1
     record = node.as_dict()["entries"][0]
     assert frames >= 5

@@ -106,8 +106,9 @@ def test_short_realtime_run_on_vcan(realtime_run: dict[str, Any]) -> None:
     # exit 1 is allowed only for deadline/latency limits an emulated VM may not hold
     assert realtime_run["returncode"] in (0, 1), realtime_run["stderr"]
     timing = json.loads((out / "timing.json").read_text())
+    steps = BenchConfig.from_toml(CONFIG).steps
     assert timing["mode"] == "realtime"
-    assert timing["cycles"] == BenchConfig.from_toml(CONFIG).steps
+    assert timing["cycles"] == steps
     assert timing["frames_lost"] == 0
     assert timing["frames_corrupt"] == 0
     # however late the answers came, none was counted as repeated or a second sender's
@@ -121,7 +122,6 @@ def test_short_realtime_run_on_vcan(realtime_run: dict[str, Any]) -> None:
     meas_id = Codec().frame_ids["Measurement"]
     stamps = [msg.timestamp for msg in can.LogReader(str(out / "bus.log"))
               if msg.arbitration_id == meas_id]
-    steps = BenchConfig.from_toml(CONFIG).steps
     assert len(stamps) == steps
     assert stamps[-1] - stamps[0] >= 0.9 * (steps - 1) * timing["nominal_period_us"] * 1e-6
     for violation in timing["violations"]:
